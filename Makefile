@@ -1,0 +1,37 @@
+# Two commands on a fresh machine (Python >= 3.10 and make):
+#   make demo   set up .venv, install kdgc, run the paper's experiment (plots in results/paper)
+#   make test   set up .venv with the test extras, run ruff and the whole test suite
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= results/paper
+
+.PHONY: demo test install install-test bench clean
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@ $(VENV)/.installed
+
+install: $(VENV)/.installed
+install-test: $(VENV)/.installed-test
+
+demo: install
+	$(VENV)/bin/kdgc paper all --out $(OUT)
+
+test: install-test
+	$(VENV)/bin/ruff check kdgc tests benchmarks
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) benchmarks/bench_step.py
+
+clean:
+	rm -rf $(VENV) results build dist *.egg-info

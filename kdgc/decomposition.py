@@ -1,0 +1,233 @@
+"""Kinematic decomposition of the joint space (paper eqs. 1-9).
+
+The right singular vectors of the task Jacobian J = U [Σ̃ 0] [R N]ᵀ split q̇
+into a part that moves the task, R q̇_net, and the null motion N q̇_null.
+The laws only need J⁺ = R (JR)⁻¹ and the projector P_null = N Nᵀ = I − J⁺J,
+which do not depend on which orthonormal basis LAPACK returns; N itself is
+needed only for quantities stored in null coordinates, and those use a basis
+continued from step to step (:class:`NullBasisContinuation`).
+
+Time derivatives are analytic (SPEC §2), never finite differences of an SVD basis:
+
+* J̇⁺ = −J⁺ J̇ J⁺ + P_null J̇ᵀ (J Jᵀ)⁻¹
+* Ṅ = −J⁺ J̇ N            (gauge Nᵀ Ṅ = 0)
+* Ṙ = P_null J̇ᵀ J⁺ᵀ R      (gauge Rᵀ Ṙ = 0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ._checks import as_array
+from .errors import CheckFailed, SingularConfiguration
+
+#: default relative rank threshold σ_min/σ_max below which J counts as singular
+SINGULAR_TOL = 1e-8
+
+
+@dataclass(frozen=True, eq=False)
+class JointSplit:
+    """The joint-space split of one Jacobian J (m×n, full row rank).
+
+    Attributes:
+        J: the Jacobian (m, n).
+        Jdot: its time derivative (m, n), or None.
+        J_pinv: J⁺ = Jᵀ (J Jᵀ)⁻¹ = R (JR)⁻¹ (n, m).
+        N: orthonormal basis of the null space of J (n, r).
+        R: orthonormal basis of the row space of J (n, m).
+        P_null: null-space projector I − J⁺J = N Nᵀ (n, n).
+        singular_values: σ_1 ≥ … ≥ σ_m of J (m,).
+        JJt_inv: (J Jᵀ)⁻¹ (m, m).
+        J_pinv_dot: d/dt J⁺ (n, m), or None without Jdot.
+        Ndot: Ṅ = −J⁺ J̇ N (n, r), or None.
+        Rdot: Ṙ = P_null J̇ᵀ J⁺ᵀ R (n, m), or None.
+    """
+
+    J: np.ndarray
+    Jdot: np.ndarray | None
+    J_pinv: np.ndarray
+    N: np.ndarray
+    R: np.ndarray
+    P_null: np.ndarray
+    singular_values: np.ndarray
+    JJt_inv: np.ndarray
+    J_pinv_dot: np.ndarray | None
+    Ndot: np.ndarray | None
+    Rdot: np.ndarray | None
+
+    @property
+    def m(self) -> int:
+        """Task dimension."""
+        return self.J.shape[0]
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.J.shape[1]
+
+    @property
+    def r(self) -> int:
+        """Degree of redundancy n − m."""
+        return self.N.shape[1]
+
+    @property
+    def condition(self) -> float:
+        """Condition number σ_max / σ_min of J."""
+        return float(self.singular_values[0] / self.singular_values[-1])
+
+    @property
+    def manipulability(self) -> float:
+        """Yoshikawa's manipulability m(q) = √det(J Jᵀ) = Π σ_i."""
+        return float(np.prod(self.singular_values))
+
+    def with_null_basis(self, N: np.ndarray) -> JointSplit:
+        """The same split expressed with another orthonormal null basis N' = N Q.
+
+        Ṅ is recomputed in the same gauge (Ṅ' = −J⁺J̇N' = Ṅ Q).
+        """
+        Ndot = None if self.Jdot is None else -self.J_pinv @ (self.Jdot @ N)
+        return replace(self, N=N, Ndot=Ndot)
+
+    def check(self, tol: float = 1e-12) -> dict:
+        """Verify the paper's properties (3)-(8) and the derivative gauges.
+
+        Residuals are relative (divided by the norm of the quantities compared).
+
+        Returns:
+            name → residual.
+
+        Raises:
+            CheckFailed: if any residual exceeds ``tol``.
+        """
+        J, Jp, N, R = self.J, self.J_pinv, self.N, self.R
+        n, m = self.n, self.m
+        I_n = np.eye(n)
+        nJ = np.linalg.norm(J)
+        JR = J @ R
+        res = {
+            "(3) J+J = R R^T": _nrm(Jp @ J - R @ R.T),
+            "(4) I - J+J = N N^T": _nrm(I_n - Jp @ J - N @ N.T),
+            "(5) R^T R = I": _nrm(R.T @ R - np.eye(m)),
+            "(6) N^T N = I": _nrm(N.T @ N - np.eye(self.r)),
+            "(5-6) R^T N = 0": _nrm(R.T @ N),
+            "(6) J N = 0": _nrm(J @ N) / nJ,
+            "(7) (JR)^-1 J = R^T": _nrm(np.linalg.solve(JR, J) - R.T),
+            "(8) R (JR)^-1 = J+": _nrm(R @ np.linalg.inv(JR) - Jp) / _nrm(Jp),
+            "(8) J+ J + N N^T = I": _nrm(Jp @ J + N @ N.T - I_n),
+            "J J+ = I": _nrm(J @ Jp - np.eye(m)),
+        }
+        if self.Jdot is not None:
+            sc = max(_nrm(self.Ndot), _nrm(self.J_pinv_dot) / _nrm(Jp), 1.0)
+            res["d/dt(J N) = 0"] = _nrm(self.Jdot @ N + J @ self.Ndot) / (nJ * sc)
+            res["N^T Ndot = 0"] = _nrm(N.T @ self.Ndot) / sc
+            res["d/dt(J J+) = 0"] = _nrm(self.Jdot @ Jp + J @ self.J_pinv_dot) / (nJ * _nrm(Jp) * sc)
+            if self.Rdot is not None:
+                res["R^T Rdot = 0"] = _nrm(R.T @ self.Rdot) / sc
+        res = {k: float(v) for k, v in res.items()}
+        failed = {k: v for k, v in res.items() if not v <= tol}
+        if failed:
+            raise CheckFailed(failed, res, tol)
+        return res
+
+
+def _nrm(a: np.ndarray) -> float:
+    return float(np.linalg.norm(a)) if a.size else 0.0
+
+
+def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -> JointSplit:
+    """Split the joint space of a Jacobian (paper eqs. 1-9).
+
+    Args:
+        J: task Jacobian (m, n), m ≤ n, or a :class:`kdgc.Snapshot` (then J and
+            J̇ are taken from it and ``Jdot`` must be None). Any reference frame:
+            the split is that of the matrix.
+        Jdot: its time derivative (m, n) [1/s], or None (no derivatives).
+        with_R: also form R and Ṙ (not needed by the control laws).
+        tol: J counts as singular when σ_min < tol · σ_max.
+
+    Raises:
+        ShapeError, NonFiniteError: bad input.
+        SingularConfiguration: J has (numerically) lost rank; σ_min in the message.
+    """
+    if hasattr(J, "J") and hasattr(J, "Jdot"):
+        J, Jdot = J.J, J.Jdot
+    J = as_array(J, (None, None), "J")
+    m, n = J.shape
+    if m > n or m == 0:
+        from .errors import ShapeError
+
+        raise ShapeError("J", (f"m <= n, m >= 1", n), J.shape)
+    U, S, Vt = np.linalg.svd(J, full_matrices=True)
+    if not S[-1] >= tol * S[0] or S[0] == 0.0:
+        raise SingularConfiguration(S[-1], S[0], "J")
+    Sinv = 1.0 / S
+    Rb = Vt[:m].T
+    N = Vt[m:].T.copy()
+    J_pinv = (Rb * Sinv) @ U.T
+    JJt_inv = (U * Sinv**2) @ U.T
+    P_null = N @ N.T
+    J_pinv_dot = Ndot = Rdot = None
+    if Jdot is not None:
+        Jdot = as_array(Jdot, (m, n), "Jdot")
+        JpJd = J_pinv @ Jdot
+        J_pinv_dot = -JpJd @ J_pinv + P_null @ (Jdot.T @ JJt_inv)
+        Ndot = -JpJd @ N
+        if with_R:
+            Rdot = P_null @ (Jdot.T @ (J_pinv.T @ Rb))
+    return JointSplit(
+        J=J, Jdot=Jdot, J_pinv=J_pinv, N=N, R=Rb.copy(), P_null=P_null,
+        singular_values=S, JJt_inv=JJt_inv, J_pinv_dot=J_pinv_dot, Ndot=Ndot,
+        Rdot=Rdot if with_R else None,
+    )
+
+
+def procrustes_align(B: np.ndarray, B_prev: np.ndarray) -> np.ndarray:
+    """Rotate the orthonormal basis B (n, r) to the best fit of B_prev.
+
+    Returns B W Zᵀ where W S Zᵀ = svd(Bᵀ B_prev) (orthogonal Procrustes):
+    the basis of the same subspace closest to B_prev in the Frobenius norm.
+    """
+    W, _, Zt = np.linalg.svd(B.T @ B_prev)
+    return B @ (W @ Zt)
+
+
+class NullBasisContinuation:
+    """A null-space basis that moves continuously from step to step.
+
+    LAPACK's null basis flips sign (r = 1) or rotates arbitrarily (r > 1)
+    between consecutive steps; anything stored in null coordinates across
+    steps (∫ė_null, logs, plots of q̇_null) needs this continued basis.
+
+    Example:
+        >>> cont = NullBasisContinuation()
+        >>> js = cont(decompose(J, Jdot))      # js.N is continuous in time
+
+    For r > 1 the continued basis has holonomy (it does not return to itself
+    after a closed loop in q); prefer gauge-invariant quantities such as
+    ‖q̇_null,d − q̇_null‖ for reporting.
+    """
+
+    def __init__(self):
+        self.N_prev: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the previous basis (the next one is taken as LAPACK returns it)."""
+        self.N_prev = None
+
+    def align(self, N: np.ndarray) -> np.ndarray:
+        """Return N rotated to the best fit of the previous basis (no state change)."""
+        if self.N_prev is None or self.N_prev.shape != N.shape or N.shape[1] == 0:
+            return N
+        return procrustes_align(N, self.N_prev)
+
+    def commit(self, N: np.ndarray) -> None:
+        """Store N as the previous basis."""
+        self.N_prev = N
+
+    def __call__(self, js: JointSplit) -> JointSplit:
+        """Align ``js`` to the previous basis, store it and return the aligned split."""
+        N = self.align(js.N)
+        self.commit(N)
+        return js if N is js.N else js.with_null_basis(N)

@@ -1,0 +1,169 @@
+"""The robot registry: ``kdgc.ROBOTS`` and :func:`load_robot`.
+
+Each entry is a frozen :class:`RobotDescription`; the mapping is sorted by name.
+URDFs shipped with kdgc live in the top-level ``robots/`` folder of the source
+tree, installed as ``kdgc/_robots`` in a wheel; others come from the installed
+``example-robot-data`` package.
+"""
+
+from __future__ import annotations
+
+import site
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+from .errors import ConfigurationError, KdgcError
+from .robot import Robot
+
+
+def robots_dir() -> Path:
+    """Folder holding kdgc's own robot descriptions (wheel or source tree)."""
+    here = Path(__file__).resolve().parent
+    for cand in (here / "_robots", here.parent / "robots"):
+        if cand.is_dir():
+            return cand
+    raise KdgcError(
+        f"kdgc's robots folder is missing (looked in {here / '_robots'} and "
+        f"{here.parent / 'robots'}); reinstall kdgc"
+    )
+
+
+def example_robot_data_share() -> Path:
+    """The ``share/`` folder of the installed example-robot-data package.
+
+    Mesh paths in its URDFs read ``package://example-robot-data/...``, so this
+    folder is the ``package_dirs`` entry that resolves them.
+    """
+    roots = list(sys.path)
+    try:
+        roots += site.getsitepackages() + [site.getusersitepackages()]
+    except AttributeError:  # virtualenv without site.getsitepackages
+        pass
+    for root in roots:
+        cand = Path(root) / "cmeel.prefix" / "share"
+        if (cand / "example-robot-data" / "robots").is_dir():
+            return cand
+    raise KdgcError(
+        "example-robot-data is not installed (no cmeel.prefix/share/example-robot-data "
+        "on sys.path); install it with: pip install example-robot-data"
+    )
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """How to load one robot of the registry.
+
+    Attributes:
+        name: registry key.
+        urdf: path of the URDF relative to its source ("kdgc" or "example-robot-data").
+        source: "kdgc" (this package's robots/ folder) or "example-robot-data".
+        tip_frame: task frame.
+        task: default task kind.
+        q0: start configuration [rad].
+        locked_joints: joints locked at zero (e.g. gripper fingers).
+        gravity: default gravity [m/s²] in the world frame, None for Pinocchio's.
+        doc: one line on what it is.
+    """
+
+    name: str
+    urdf: str
+    source: str
+    tip_frame: str
+    task: str
+    q0: tuple
+    locked_joints: tuple = ()
+    gravity: tuple | None = None
+    doc: str = ""
+    tasks: tuple = field(default=("xy", "position", "pose"))
+
+    def urdf_path(self) -> Path:
+        """Absolute path of the URDF file."""
+        if self.source == "kdgc":
+            return robots_dir() / self.urdf
+        return example_robot_data_share() / "example-robot-data" / "robots" / self.urdf
+
+    def package_dirs(self) -> list[str]:
+        """Directories resolving the URDF's ``package://`` mesh paths."""
+        if self.source == "kdgc":
+            return [str(robots_dir())]
+        return [str(example_robot_data_share())]
+
+    def load(self, task: str | None = None, gravity="default", **kwargs) -> Robot:
+        """Build the :class:`Robot` (see :func:`load_robot`)."""
+        task = task or self.task
+        if task not in self.tasks:
+            raise ConfigurationError(
+                f"robot '{self.name}' supports tasks {', '.join(self.tasks)}, not '{task}'"
+            )
+        g = self.gravity if isinstance(gravity, str) and gravity == "default" else gravity
+        return Robot.from_urdf(
+            self.urdf_path(), tip_frame=self.tip_frame, task=task,
+            package_dirs=self.package_dirs(), locked_joints=self.locked_joints,
+            gravity=g, q0=np.array(self.q0, dtype=float), name=self.name, **kwargs,
+        )
+
+
+_DESCRIPTIONS = [
+    RobotDescription(
+        name="panda",
+        urdf="panda_description/urdf/panda.urdf",
+        source="example-robot-data",
+        tip_frame="panda_hand_tcp",
+        task="position",
+        q0=(0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4),
+        locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+        gravity=None,
+        doc="Franka Emika Panda, 7 joints (fingers locked), tool pointing down",
+    ),
+    RobotDescription(
+        name="planar3",
+        urdf="planar3/planar3.urdf",
+        source="kdgc",
+        tip_frame="tip",
+        task="xy",
+        q0=tuple(np.deg2rad([-90.0, 54.9928, 47.5458])),
+        gravity=(0.0, 0.0, 0.0),
+        doc="the paper's planar 3-DOF arm (Table 1), horizontal plane, tip at (0.4, -0.4) m",
+        tasks=("xy",),
+    ),
+    RobotDescription(
+        name="xarm7",
+        urdf="xarm_description/urdf/xarm7.urdf",
+        source="example-robot-data",
+        tip_frame="link_eef",
+        task="position",
+        q0=(0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0),
+        gravity=None,
+        doc="UFactory xArm 7, 7 joints, a second redundant arm",
+    ),
+]
+
+#: name → :class:`RobotDescription`, sorted by name
+ROBOTS: Mapping[str, RobotDescription] = MappingProxyType(
+    {d.name: d for d in sorted(_DESCRIPTIONS, key=lambda d: d.name)}
+)
+
+
+def load_robot(name: str, task: str | None = None, gravity="default", **kwargs) -> Robot:
+    """Load a robot of the registry.
+
+    Args:
+        name: a key of :data:`ROBOTS` ("panda", "planar3", ...).
+        task: task kind; default the robot's own (planar3: "xy", panda: "position").
+        gravity: gravity vector (3,) [m/s²]; "default" keeps the registry's
+            choice (planar3: off, i.e. a horizontal plane), None Pinocchio's −z.
+        **kwargs: passed to :meth:`Robot.from_urdf` (e.g. ``load_visuals=False``).
+
+    Raises:
+        ConfigurationError: unknown name (the valid names are listed) or task.
+    """
+    if name not in ROBOTS:
+        raise ConfigurationError(
+            f"unknown robot '{name}'; valid robots are: {', '.join(ROBOTS)}"
+        )
+    return ROBOTS[name].load(task=task, gravity=gravity, **kwargs)
