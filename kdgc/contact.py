@@ -1,0 +1,73 @@
+"""Contact models for the simulator.
+
+Convention: a contact model returns the force the **robot applies on the
+environment** (position coordinates, world axes) [N]; the environment pushes
+the robot with the opposite force. This is the f of τ = M q̈ + h + Jᵀ f and
+what the controllers expect as measurement (SPEC §1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import as_scalar
+from .errors import ConfigurationError
+from .surfaces import Surface
+
+
+class SpringDamperContact:
+    """Unilateral spring-damper contact on any surface (the paper's eq. 34).
+
+    For each constraint a with penetration δ_a = φ_a/‖∇φ_a‖ > 0 [m] (exact
+    for a signed-distance φ) and unit normal n_a = ∇φ_a/‖∇φ_a‖ (into the
+    environment), the robot applies
+
+        f_a = (K δ_a + D δ̇_a) n_a,   δ̇_a = n_aᵀ ṗ,
+
+    and nothing where δ_a ≤ 0. Frictionless.
+
+    Args:
+        surface: the constraint surface.
+        stiffness: K [N/m] ≥ 0 (the paper: 1e5).
+        damping: D [N s/m] ≥ 0 (the paper: 100).
+        clamp_tension: if True, never pull (clip K δ + D δ̇ at 0). The paper's
+            model (default False) can pull briefly while the tip leaves fast.
+    """
+
+    def __init__(self, surface: Surface, stiffness: float = 1e5, damping: float = 100.0,
+                 clamp_tension: bool = False):
+        if not isinstance(surface, Surface):
+            raise ConfigurationError("SpringDamperContact needs a kdgc surface")
+        self.surface = surface
+        self.stiffness = as_scalar(stiffness, "stiffness")
+        self.damping = as_scalar(damping, "damping")
+        if self.stiffness < 0 or self.damping < 0:
+            raise ConfigurationError("stiffness and damping must be >= 0")
+        self.clamp_tension = bool(clamp_tension)
+
+    def force(self, p: np.ndarray, pdot: np.ndarray) -> np.ndarray:
+        """Force the robot applies (d,) [N] at tip position p (d,) [m], velocity ṗ (d,) [m/s]."""
+        surf = self.surface
+        phi = surf._phi(p)
+        f = np.zeros(p.shape[0])
+        if not np.any(phi > 0.0):
+            return f
+        G = surf._jacobian(p)
+        for a in np.flatnonzero(phi > 0.0):
+            ng = np.linalg.norm(G[a])
+            n = G[a] / ng
+            mag = self.stiffness * phi[a] / ng + self.damping * (n @ pdot)
+            if self.clamp_tension:
+                mag = max(mag, 0.0)
+            f += mag * n
+        return f
+
+    def penetration(self, p: np.ndarray) -> np.ndarray:
+        """Penetration depths δ (k,) [m] (positive inside the environment)."""
+        phi = self.surface._phi(p)
+        G = self.surface._jacobian(p)
+        return phi / np.linalg.norm(G, axis=1)
+
+    def __repr__(self):
+        return (f"SpringDamperContact({self.surface!r}, stiffness={self.stiffness}, "
+                f"damping={self.damping})")

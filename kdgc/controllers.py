@@ -1,0 +1,282 @@
+"""The hybrid position/force and impedance controllers (paper eqs. 22-23,
+36-38 and 31-33) for any robot, task kind and constraint surface.
+
+A controller is called once per control period as ``tau = ctrl(t, q, v, f)``
+with f the force the robot applies on the environment in task coordinates
+(m,) [N; N m]. It validates its input; a rejected call raises a
+:class:`kdgc.KdgcError` and leaves its state (integrators, null basis) as it was.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_array, as_scalar
+from .decomposition import NullBasisContinuation, decompose
+from .errors import ConfigurationError, NonFiniteError
+from .laws import hybrid_torque, impedance_torque
+from .model import task_split
+from .null_space import NullObjective, ZeroNullVelocity
+from .references import evaluate, evaluate_pose
+from .robot import require_robot
+from .surfaces import Surface
+
+
+def _gains(obj, positive=()):
+    for name, val in asdict(obj).items():
+        x = as_scalar(val, name)
+        if x < 0 or (name in positive and x <= 0):
+            raise ConfigurationError(
+                f"{type(obj).__name__}.{name} must be {'> 0' if name in positive else '>= 0'}, "
+                f"got {x}"
+            )
+        object.__setattr__(obj, name, x)
+
+
+@dataclass(frozen=True)
+class HybridGains:
+    """Outer-loop gains of eqs. (36)-(38) (the paper's values by default).
+
+    K_P [1/s²], D_P [1/s], I_P [1/s³] on the motion-controlled error;
+    K_F, I_F [1/s] on the force error (dimensionless and per second);
+    K_n [1/s], I_n [1/s²] on the null-velocity error.
+    """
+
+    K_P: float = 1000.0
+    D_P: float = 50.0
+    I_P: float = 5.0
+    K_F: float = 10.0
+    I_F: float = 10.0
+    K_n: float = 100.0
+    I_n: float = 0.0
+
+    def __post_init__(self):
+        _gains(self)
+
+
+@dataclass(frozen=True)
+class ImpedanceParams:
+    """Target impedances of eqs. (28)-(30) (the paper's values by default).
+
+    Motion-controlled: M_P [kg], D_P [N s/m], K_P [N/m]; force-controlled:
+    M_F [kg], D_F [N s/m], K_F [N/m]; null: D_n, K_n (q̇_null error decays
+    at the rate K_n/D_n [1/s]).
+    """
+
+    K_P: float = 1000.0
+    D_P: float = 22.0
+    M_P: float = 1.0
+    K_F: float = 1000.0
+    D_F: float = 100.0
+    M_F: float = 5.0
+    K_n: float = 100.0
+    D_n: float = 1.0
+
+    def __post_init__(self):
+        _gains(self, positive=("M_P", "M_F", "D_n"))
+
+
+class _KDGCController:
+    """What both laws share: input checks, the model pass, references, diagnostics."""
+
+    def __init__(self, robot, surface, position, null, dt, diagnostics=True):
+        self.robot = require_robot(robot)
+        if surface is not None:
+            if not isinstance(surface, Surface):
+                raise ConfigurationError(
+                    f"surface must be a kdgc surface (Plane, Sphere, ...) or None, got "
+                    f"{type(surface).__name__}"
+                )
+            surface.check_dim(robot.position_dim)
+        self.surface = surface
+        if not callable(position):
+            raise ConfigurationError("position must be a reference: t -> (value, d/dt, d2/dt2)")
+        self.position = position
+        self.null = (null if null is not None else ZeroNullVelocity())
+        if not isinstance(self.null, NullObjective):
+            raise ConfigurationError(
+                f"null must be a NullObjective (Manipulability, JointPosture) or None, got "
+                f"{type(null).__name__}"
+            )
+        self.null.bind(robot)
+        self.dt = as_scalar(dt, "dt")
+        if self.dt <= 0:
+            raise ConfigurationError(f"dt must be > 0 [s], got {self.dt}")
+        self.record_diagnostics = bool(diagnostics)
+        self.continuation = NullBasisContinuation()
+        self.reset()
+
+    # ----------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Clear integrators, the continued null basis and the held orientation."""
+        m, n = self.robot.task_dim, self.robot.nv
+        self.z_P = np.zeros(m)
+        self.z_F = np.zeros(m)
+        self.z_n = np.zeros(n)
+        self.R_hold = None
+        self.continuation.reset()
+        self.diagnostics: dict = {}
+
+    # ----------------------------------------------------------------- steps
+    def _check_inputs(self, t, q, v, f):
+        t = as_scalar(t, "t")
+        q, v = self.robot.check_state(q, v)
+        f = as_array(f, (self.robot.task_dim,), "f")
+        return t, q, v, f
+
+    def _prepare(self, t, q, v):
+        """Model pass, splits, reference errors and null field at one step."""
+        robot = self.robot
+        s = robot.compute(q, v)
+        js = decompose(s.J, s.Jdot, with_R=False)
+        ts = task_split(self.surface, s)
+        if robot.task == "pose":
+            R_hold = self.R_hold if self.R_hold is not None else s.R.copy()
+            p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
+            e = np.r_[p_d - s.p, pin.log3(R_d @ s.R.T)]
+            e_dot = twist_d - s.pdot
+            a_ff = acc_d
+        else:
+            R_hold = None
+            p_d, pd_d, a_ff = evaluate(self.position, t, (robot.task_dim,), "position reference")
+            e, e_dot = p_d - s.p, pd_d - s.pdot
+        g, g_dot = self.null.field(s, js)
+        return s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold
+
+    def _finish(self, tau, s, js, ts, e, f, g, R_hold, extra):
+        if not np.all(np.isfinite(tau)):
+            raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
+        N = self.continuation.align(js.N)
+        self.continuation.commit(N)
+        if self.robot.task == "pose" and self.R_hold is None:
+            self.R_hold = R_hold
+        if self.record_diagnostics:
+            d = self.robot.position_dim
+            eP_pos = ts.E_P[:d] @ (ts.E_P[:d].T @ e[:d])
+            qn, qn_d = N.T @ s.v, N.T @ g
+            self.diagnostics = {
+                "e_P": ts.E_P.T @ e,
+                "tangent_err": float(np.linalg.norm(eP_pos)),
+                "f_F": ts.E_F.T @ f,
+                "phi": ts.phi.copy(),
+                "qdot_null": qn,
+                "qdot_null_d": qn_d,
+                "null_err": float(np.linalg.norm(js.P_null @ (g - s.v))),
+                "sigma_min": float(js.singular_values[-1]),
+                "cond_J": js.condition,
+                **extra,
+            }
+        return tau
+
+    def __call__(self, t, q, v, f):
+        raise NotImplementedError
+
+
+class HybridController(_KDGCController):
+    """Hybrid position/force control on the KDGC model (eqs. 22-23, 36-38).
+
+    Closed loop (assumptions 19-21): r̈_P = u_P, f_F = u_F, q̈_null = u_null.
+
+    Args:
+        robot: the arm.
+        surface: the constraint surface (None: free space, all motion-controlled).
+        gains: :class:`HybridGains`.
+        position: position reference p_d(t) (m,) [m]; for "pose" a reference
+            returning (pin.SE3, twist (6,), acceleration (6,)), or a position
+            reference (3,) (the start orientation is then held).
+        force: desired force the robot applies, f_d(t): (m,) in task
+            coordinates or (k,) along E_F [N]; None = no force.
+        null: null objective (:class:`Manipulability`, :class:`JointPosture`) or
+            None for q̇_null,d = 0.
+        dt: control period [s]; the integrators sum at this rate.
+        diagnostics: record per-step diagnostics in ``self.diagnostics``.
+    """
+
+    def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,
+                 force=None, null=None, dt: float = 1e-3, diagnostics: bool = True):
+        self.gains = gains or HybridGains()
+        if not isinstance(self.gains, HybridGains):
+            raise ConfigurationError("gains must be a kdgc.HybridGains")
+        if position is None:
+            raise ConfigurationError("HybridController needs a position reference")
+        if force is not None and not callable(force):
+            raise ConfigurationError("force must be a reference t -> (value, d/dt, d2/dt2)")
+        self.force = force
+        super().__init__(robot, surface, position, null, dt, diagnostics)
+
+    def _force_ref(self, t, ts):
+        m = self.robot.task_dim
+        if self.force is None:
+            return np.zeros(m)
+        val = evaluate(self.force, t, None, "force reference")[0]
+        if val.shape == (m,):
+            return val
+        if val.shape == (ts.k,):
+            return ts.E_F @ val
+        raise ConfigurationError(
+            f"force reference has shape {val.shape}; expected ({m},) in task coordinates "
+            f"or ({ts.k},) along E_F"
+        )
+
+    def __call__(self, t, q, v, f):
+        """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
+        t, q, v, f = self._check_inputs(t, q, v, f)
+        s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
+        f_d = self._force_ref(t, ts)
+        dt = self.dt
+        z_P = self.z_P + dt * (ts.E_P @ (ts.E_P.T @ e))
+        z_F = self.z_F + dt * (ts.E_F @ (ts.E_F.T @ (f_d - f)))
+        z_n = self.z_n + dt * (js.P_null @ (g - s.v))
+        G = self.gains
+        tau = hybrid_torque(
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
+            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
+            z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
+        )
+        self._finish(tau, s, js, ts, e, f, g, R_hold,
+                     {"f_F_d": ts.E_F.T @ f_d, "p_d": np.array(p_d, dtype=float),
+                      "f_d": f_d})
+        self.z_P, self.z_F, self.z_n = z_P, z_F, z_n
+        return tau
+
+
+class ImpedanceController(_KDGCController):
+    """Impedance control on the KDGC model (eqs. 31-33).
+
+    Closed loop: the decoupled target impedances (28)-(30),
+    f_P = M_P ë_P + D_P ė_P + K_P e_P, f_F = M_F ë_F + D_F ė_F + K_F e_F,
+    0 = D_n ë_null + K_n ė_null.
+
+    Args:
+        robot, surface, null, dt, diagnostics: as for :class:`HybridController`.
+        params: :class:`ImpedanceParams`.
+        position: the *virtual* trajectory p_v(t) (m,) [m] (or a pose
+            reference), which sets both the motion- and force-controlled
+            directions; pushing it into the surface by δ gives a force of
+            about K_F·K_env/(K_F + K_env)·δ at rest.
+    """
+
+    def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
+                 position=None, null=None, dt: float = 1e-3, diagnostics: bool = True):
+        self.params = params or ImpedanceParams()
+        if not isinstance(self.params, ImpedanceParams):
+            raise ConfigurationError("params must be a kdgc.ImpedanceParams")
+        if position is None:
+            raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
+        super().__init__(robot, surface, position, null, dt, diagnostics)
+
+    def __call__(self, t, q, v, f):
+        """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
+        t, q, v, f = self._check_inputs(t, q, v, f)
+        s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
+        P = self.params
+        tau = impedance_torque(
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
+            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, g, g_dot,
+            P.K_P, P.D_P, P.M_P, P.K_F, P.D_F, P.M_F, P.K_n, P.D_n,
+        )
+        return self._finish(tau, s, js, ts, e, f, g, R_hold,
+                            {"e_F": ts.E_F.T @ e, "p_d": np.array(p_d, dtype=float)})

@@ -1,0 +1,146 @@
+"""The KDGC model: kinematically decomposed and geometrically compatible
+coordinates (paper eq. 15) and dynamic equations (eq. 18).
+
+With x̄̇ = (ṙ_P; ṙ_F; q̇_null), the transform of eq. (15) is
+
+    q̇ = T x̄̇,   T = [J⁺ | N] · blkdiag([E_P | E_F], I) = [J⁺E_P | J⁺E_F | N]
+
+(R(JR)⁻¹ = J⁺ for any orthonormal row basis R, SPEC §2), its inverse is
+T⁻¹ = [E_PᵀJ; E_FᵀJ; Nᵀ], and eq. (18) reads
+
+    τ = M T x̄̈ + h̃ + Jᵀ(E_P f_P + E_F f_F) + N τ_null,    h̃ = M Ṫ x̄̇ + h     (eq. 23)
+
+with Ṫ = [J̇⁺E + J⁺Ė | Ṅ]. The closed loops of the hybrid law decouple when
+Ã = [M J⁺E_P | Jᵀ E_F | M N] (eq. 27) is nonsingular.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ._checks import as_array
+from .decomposition import JointSplit, decompose
+from .robot import Robot, Snapshot
+from .task_split import TaskSplit, free_space_split
+
+
+def task_split(surface, snapshot: Snapshot) -> TaskSplit:
+    """E_P, E_F and Ė_P, Ė_F of ``surface`` at the snapshot, in task coordinates (m).
+
+    ``surface=None`` means free space (E_P = I, no force-controlled direction).
+    For the "pose" task the surface acts on the position rows only.
+    """
+    m = snapshot.J.shape[0]
+    d = snapshot.p.shape[0]
+    if surface is None:
+        return free_space_split(m, d)
+    surface.check_dim(d)
+    return surface.split(snapshot.p, snapshot.pdot[:d]).embed(m)
+
+
+@dataclass(eq=False)
+class KDGCModel:
+    """The KDGC model at one state; built by :func:`kdgc_model`.
+
+    Attributes:
+        snapshot: M, h, J, J̇, p, ṗ at (q, v).
+        joint: the joint-space split (J⁺, N, Ṅ, ...).
+        split: the task-space split (E_P, E_F, Ė_P, Ė_F), in task coordinates.
+    """
+
+    snapshot: Snapshot
+    joint: JointSplit
+    split: TaskSplit
+
+    @cached_property
+    def T(self) -> np.ndarray:
+        """The transform of eq. (15), (n, n): q̇ = T (ṙ_P; ṙ_F; q̇_null)."""
+        Jp = self.joint.J_pinv
+        return np.hstack([Jp @ self.split.E, self.joint.N])
+
+    @cached_property
+    def T_inv(self) -> np.ndarray:
+        """T⁻¹ = [EᵀJ; Nᵀ] (n, n)."""
+        return np.vstack([self.split.E.T @ self.snapshot.J, self.joint.N.T])
+
+    @cached_property
+    def T_dot(self) -> np.ndarray:
+        """Ṫ = [J̇⁺E + J⁺Ė | Ṅ] (n, n) [1/s]."""
+        js, ts = self.joint, self.split
+        return np.hstack([js.J_pinv_dot @ ts.E + js.J_pinv @ ts.E_dot, js.Ndot])
+
+    @cached_property
+    def velocities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ṙ_P (l,), ṙ_F (k,), q̇_null (r,)) = (E_Pᵀṗ, E_Fᵀṗ, Nᵀq̇)."""
+        s, ts = self.snapshot, self.split
+        return ts.E_P.T @ s.pdot, ts.E_F.T @ s.pdot, self.joint.N.T @ s.v
+
+    @cached_property
+    def h_tilde(self) -> np.ndarray:
+        """h̃ = M Ṫ x̄̇ + h (eq. 23) (n,) [N m]."""
+        s = self.snapshot
+        xdot = np.concatenate(self.velocities)
+        return s.M @ (self.T_dot @ xdot) + s.h
+
+    @cached_property
+    def A_tilde(self) -> np.ndarray:
+        """Ã = [M J⁺E_P | Jᵀ E_F | M N] (eq. 27), (n, n)."""
+        s, js, ts = self.snapshot, self.joint, self.split
+        return np.hstack([s.M @ (js.J_pinv @ ts.E_P), s.J.T @ ts.E_F, s.M @ js.N])
+
+    @property
+    def A_condition(self) -> float:
+        """2-norm condition number of Ã (basis independent; ∞ where Ã is singular)."""
+        sv = np.linalg.svd(self.A_tilde, compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+    def accelerations(self, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(r̈_P, r̈_F, q̈_null) for a joint acceleration q̈ (n,) [rad/s²].
+
+        r̈ = Eᵀp̈ + Ėᵀṗ with p̈ = J q̈ + J̇ q̇, and q̈_null = Nᵀq̈ + Ṅᵀq̇ (the
+        time derivatives of the velocities in this gauge).
+        """
+        s, js, ts = self.snapshot, self.joint, self.split
+        qdd = as_array(qdd, (s.v.shape[0],), "qdd")
+        pdd = s.J @ qdd + s.Jdot @ s.v
+        return (ts.E_P.T @ pdd + ts.E_P_dot.T @ s.pdot,
+                ts.E_F.T @ pdd + ts.E_F_dot.T @ s.pdot,
+                js.N.T @ qdd + js.Ndot.T @ s.v)
+
+    def torque(self, rdd_P, rdd_F, qdd_null, f_P=None, f_F=None, tau_null=None) -> np.ndarray:
+        """Right side of eq. (18): the joint torque (n,) [N m] that produces the
+        given accelerations under the given decomposed forces.
+
+        Args:
+            rdd_P, rdd_F, qdd_null: r̈_P (l,), r̈_F (k,), q̈_null (r,).
+            f_P, f_F: force the robot applies along E_P (l,) and E_F (k,) [N].
+            tau_null: null-space torque τ_null (r,) [N m].
+        """
+        s, ts, js = self.snapshot, self.split, self.joint
+        xdd = np.concatenate([rdd_P, rdd_F, qdd_null])
+        tau = s.M @ (self.T @ xdd) + self.h_tilde
+        if f_P is not None:
+            tau = tau + s.J.T @ (ts.E_P @ f_P)
+        if f_F is not None:
+            tau = tau + s.J.T @ (ts.E_F @ f_F)
+        if tau_null is not None:
+            tau = tau + js.N @ tau_null
+        return tau
+
+
+def kdgc_model(robot: Robot, q, v, surface=None, snapshot: Snapshot | None = None) -> KDGCModel:
+    """Build the KDGC model of ``robot`` at (q, v) for a constraint ``surface``.
+
+    One Pinocchio pass, one SVD of J and one split of J_φ.
+
+    Args:
+        robot: the arm.
+        q, v: state (nq,), (n,) [rad, rad/s].
+        surface: a :class:`kdgc.Surface` or None (free space).
+        snapshot: reuse an existing snapshot instead of recomputing it.
+    """
+    s = snapshot if snapshot is not None else robot.compute(q, v)
+    return KDGCModel(s, decompose(s.J, s.Jdot, with_R=False), task_split(surface, s))

@@ -1,0 +1,215 @@
+"""Reference trajectories: callables t ↦ (value, d/dt, d²/dt²).
+
+Any callable with that signature is accepted wherever a reference is asked
+for; the classes here cover the paper's experiment. Values are in SI units of
+whatever they describe ([m] for a position, [N] for a force).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_array, as_scalar
+from .errors import ConfigurationError, KdgcError, ShapeError
+
+
+def _vec(x, name):
+    return np.atleast_1d(as_array(x, np.shape(x), name)).astype(float)
+
+
+@dataclass(frozen=True)
+class Quintic:
+    """Straight line from ``start`` to ``goal`` in ``duration`` seconds with the
+    quintic time scaling s = 10τ³ − 15τ⁴ + 6τ⁵ (zero velocity and acceleration
+    at both ends); held at the ends outside [t0, t0 + duration].
+
+    Args:
+        start, goal: end points (same shape).
+        duration: T [s] > 0.
+        t0: start time [s].
+    """
+
+    start: np.ndarray
+    goal: np.ndarray
+    duration: float
+    t0: float = 0.0
+
+    def __post_init__(self):
+        _init_segment(self)
+
+    def scaling(self, t: float) -> tuple[float, float, float]:
+        """(s, ṡ, s̈) of the normalised time scaling at t."""
+        T = self.duration
+        tau = min(max((t - self.t0) / T, 0.0), 1.0)
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        sd = 30 * tau**2 * (1 - tau) ** 2 / T
+        sdd = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
+        return s, sd, sdd
+
+    def __call__(self, t):
+        s, sd, sdd = self.scaling(float(t))
+        d = self.goal - self.start
+        return self.start + s * d, sd * d, sdd * d
+
+
+@dataclass(frozen=True)
+class LSPB:
+    """Linear segment with parabolic blends from ``start`` to ``goal``.
+
+    Constant acceleration for ``blend`` seconds, constant velocity, constant
+    deceleration for the last ``blend`` seconds; held outside the interval.
+
+    Args:
+        start, goal: end values (same shape).
+        duration: T [s] > 0.
+        blend: blend time t_b [s], 0 < t_b ≤ T/2.
+        t0: start time [s].
+    """
+
+    start: np.ndarray
+    goal: np.ndarray
+    duration: float
+    blend: float = 0.2
+    t0: float = 0.0
+
+    def __post_init__(self):
+        _init_segment(self)
+        b = as_scalar(self.blend, "blend")
+        if not 0.0 < b <= self.duration / 2:
+            raise ConfigurationError(
+                f"LSPB blend must be in (0, duration/2] = (0, {self.duration / 2}] s, got {b}"
+            )
+        object.__setattr__(self, "blend", b)
+
+    def scaling(self, t: float) -> tuple[float, float, float]:
+        """(s, ṡ, s̈) of the normalised LSPB profile at t."""
+        T, tb = self.duration, self.blend
+        V = 1.0 / (T - tb)
+        a = V / tb
+        tau = min(max(t - self.t0, 0.0), T)
+        inside = self.t0 <= t <= self.t0 + T
+        if tau < tb:
+            return 0.5 * a * tau**2, a * tau if inside else 0.0, a if inside else 0.0
+        if tau <= T - tb:
+            return V * (tau - 0.5 * tb), V, 0.0
+        rest = T - tau
+        return 1.0 - 0.5 * a * rest**2, a * rest if inside else 0.0, -a if inside else 0.0
+
+    def __call__(self, t):
+        s, sd, sdd = self.scaling(float(t))
+        d = self.goal - self.start
+        return self.start + s * d, sd * d, sdd * d
+
+
+def _init_segment(obj):
+    start = _vec(obj.start, "start")
+    goal = _vec(obj.goal, "goal")
+    if start.shape != goal.shape:
+        raise ShapeError("goal", start.shape, goal.shape)
+    dur = as_scalar(obj.duration, "duration")
+    if dur <= 0:
+        raise ConfigurationError(f"duration must be > 0 [s], got {dur}")
+    object.__setattr__(obj, "start", start)
+    object.__setattr__(obj, "goal", goal)
+    object.__setattr__(obj, "duration", dur)
+    object.__setattr__(obj, "t0", as_scalar(obj.t0, "t0"))
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A constant reference (zero derivatives)."""
+
+    value: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "value", _vec(self.value, "value"))
+
+    def __call__(self, t):
+        z = np.zeros_like(self.value)
+        return self.value.copy(), z, z.copy()
+
+
+@dataclass(frozen=True)
+class Stack:
+    """Concatenate references coordinate-wise, e.g. an x profile and a y profile.
+
+    Example (the paper's impedance run, virtual x by LSPB and y by quintic):
+        ``Stack(LSPB(0.41, 0.46, 1.0, 0.2), Quintic(-0.4, 0.4, 1.0))``
+    """
+
+    parts: tuple = field(default=())
+
+    def __init__(self, *parts):
+        object.__setattr__(self, "parts", tuple(parts))
+
+    def __call__(self, t):
+        outs = [evaluate(r, t, None, f"Stack part {i}") for i, r in enumerate(self.parts)]
+        return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
+
+
+@dataclass(frozen=True)
+class HoldOrientation:
+    """A "pose" reference from a position reference and a fixed rotation.
+
+    Returns (pin.SE3(R, p_d), (ṗ_d; 0), (p̈_d; 0)).
+
+    Args:
+        position: a position reference (3,) [m].
+        rotation: the rotation to hold (3, 3), world from tip.
+    """
+
+    position: object
+    rotation: np.ndarray
+
+    def __call__(self, t):
+        p, pd, pdd = evaluate(self.position, t, (3,), "position reference")
+        z = np.zeros(3)
+        return pin.SE3(np.asarray(self.rotation), p), np.r_[pd, z], np.r_[pdd, z]
+
+
+def evaluate(ref, t, shape, name: str):
+    """Call a reference and validate its (value, d/dt, d²/dt²) output.
+
+    Raises:
+        KdgcError: not callable or wrong return structure.
+        ShapeError / NonFiniteError: bad values (``shape=None`` accepts any 1-D shape).
+    """
+    if not callable(ref):
+        raise KdgcError(f"{name} must be callable t -> (value, d/dt, d2/dt2), got {ref!r}")
+    out = ref(t)
+    if not (isinstance(out, tuple | list) and len(out) == 3):
+        raise KdgcError(f"{name} must return a tuple (value, d/dt, d2/dt2), got {type(out)}")
+    val, d1, d2 = out
+    if shape is None:
+        shape = np.shape(np.atleast_1d(val))
+        if len(shape) != 1:
+            raise ShapeError(f"{name} value", ("k",), shape)
+    return (as_array(np.atleast_1d(val), shape, f"{name} value"),
+            as_array(np.atleast_1d(d1), shape, f"{name} d/dt"),
+            as_array(np.atleast_1d(d2), shape, f"{name} d2/dt2"))
+
+
+def evaluate_pose(ref, t, R_hold):
+    """Evaluate a "pose" reference.
+
+    Accepts (pin.SE3, twist (6,), acceleration (6,)) or a position reference
+    (3,) whose orientation is held at ``R_hold``.
+
+    Returns:
+        (p_d (3,), R_d (3, 3), twist_d (6,), acc_d (6,)).
+    """
+    if not callable(ref):
+        raise KdgcError(f"pose reference must be callable, got {ref!r}")
+    out = ref(t)
+    if isinstance(out, tuple | list) and len(out) == 3 and isinstance(out[0], pin.SE3):
+        M, d1, d2 = out
+        return (as_array(M.translation, (3,), "pose reference translation"),
+                as_array(M.rotation, (3, 3), "pose reference rotation"),
+                as_array(d1, (6,), "pose reference twist"),
+                as_array(d2, (6,), "pose reference acceleration"))
+    p, pd, pdd = evaluate(ref, t, (3,), "pose reference (position only)")
+    z = np.zeros(3)
+    return p, R_hold, np.r_[pd, z], np.r_[pdd, z]

@@ -1,0 +1,219 @@
+"""Closed-loop simulation: Pinocchio forward dynamics (ABA) with the contact
+force at the tip, a zero-order-hold controller at ``dt`` and RK4 with
+``substeps`` steps per control period.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_array, as_scalar
+from .errors import ConfigurationError, KdgcError, SimulationDiverged
+from .robot import LWA, Robot, require_robot
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """Arrays sampled at the control rate, t = 0, dt, …, duration.
+
+    Attributes:
+        t: time (T,) [s].
+        q: configuration (T, nq) [rad]; v: joint velocity (T, n) [rad/s].
+        tau: commanded torque (T, n) [N m], held over the following period.
+        p: tip position (T, d) [m], world; pdot: task velocity (T, m).
+        f: force the robot applies, task coordinates (T, m) [N; N m].
+        R: tip rotation (T, 3, 3) for the "pose" task, else None.
+        energy: kinetic + potential energy (T,) [J].
+        diagnostics: name → (T, ...) array of the controller's per-step
+            diagnostics (errors, null velocities, conditioning, ...).
+        meta: run description and metrics (JSON-serialisable).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    p: np.ndarray
+    pdot: np.ndarray
+    f: np.ndarray
+    energy: np.ndarray
+    R: np.ndarray | None = None
+    diagnostics: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    _ARRAYS = ("t", "q", "v", "tau", "p", "pdot", "f", "energy", "R")
+
+    def save(self, path) -> Path:
+        """Write the result to an ``.npz`` file (diagnostics as ``diag_*``, meta as JSON)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
+        arrays.update({f"diag_{k}": v for k, v in self.diagnostics.items()})
+        arrays["meta"] = np.array(json.dumps(self.meta))
+        np.savez_compressed(path, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> SimulationResult:
+        """Read a result written by :meth:`save`."""
+        path = Path(path)
+        if not path.exists():
+            raise KdgcError(f"no simulation result at '{path}'")
+        with np.load(path, allow_pickle=False) as z:
+            kw = {k: z[k] for k in cls._ARRAYS if k in z.files}
+            diag = {k[5:]: z[k] for k in z.files if k.startswith("diag_")}
+            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+        return cls(**kw, diagnostics=diag, meta=meta)
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return float(self.t[1] - self.t[0])
+
+
+class _Plant:
+    """q̈ = ABA(q, v, τ − J_posᵀ f_contact) with the contact at the tip."""
+
+    def __init__(self, robot: Robot, contact):
+        self.robot, self.contact = robot, contact
+        self.model, self.data = robot.model, robot.model.createData()
+        self.d = robot.position_dim
+
+    def tip_force(self, q, v):
+        """(force the robot applies (d,), linear tip Jacobian (d, n))."""
+        model, data, rid = self.model, self.data, self.robot.tip_id
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacement(model, data, rid)
+        J = pin.getFrameJacobian(model, data, rid, LWA)[: self.d]
+        p = data.oMf[rid].translation[: self.d]
+        return self.contact.force(p, J @ v), J
+
+    def acceleration(self, q, v, tau):
+        if self.contact is not None:
+            f, J = self.tip_force(q, v)
+            tau = tau - J.T @ f
+        return pin.aba(self.model, self.data, q, v, tau)
+
+    def rk4(self, q, v, tau, h):
+        model = self.model
+        a1 = self.acceleration(q, v, tau)
+        v2 = v + 0.5 * h * a1
+        q2 = pin.integrate(model, q, 0.5 * h * v)
+        a2 = self.acceleration(q2, v2, tau)
+        v3 = v + 0.5 * h * a2
+        q3 = pin.integrate(model, q, 0.5 * h * v2)
+        a3 = self.acceleration(q3, v3, tau)
+        v4 = v + h * a3
+        q4 = pin.integrate(model, q, h * v3)
+        a4 = self.acceleration(q4, v4, tau)
+        q_new = pin.integrate(model, q, (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4))
+        v_new = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        return q_new, v_new
+
+
+def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration: float = 1.5,
+             dt: float | None = None, substeps: int = 10, progress: bool = False,
+             sensor=None) -> SimulationResult:
+    """Simulate ``controller`` driving ``robot`` against ``contact``.
+
+    At every control instant t_k = k·dt the state and the contact force are
+    sampled, τ_k = controller(t_k, q_k, v_k, f_k) is computed and held
+    (zero-order hold) while RK4 integrates ``substeps`` steps of dt/substeps.
+
+    Args:
+        robot: the arm (its Pinocchio model is the plant; gravity included).
+        controller: a kdgc controller or any callable (t, q, v, f) -> τ; its
+            ``reset()`` is called first if it has one.
+        contact: a contact model (e.g. :class:`SpringDamperContact`) or None.
+        q0, v0: initial state (default robot.q0 and zero) [rad, rad/s].
+        duration: simulated time [s]; the last sample is at ``duration``.
+        dt: control period [s] (default ``controller.dt``).
+        substeps: RK4 steps per control period (default 10).
+        progress: show a tqdm progress bar.
+        sensor: optional callable (t, f_true) -> f_measured applied to the
+            force given to the controller (noise, bias, delay models).
+
+    Raises:
+        SimulationDiverged: the state became non-finite (the time is reported).
+    """
+    robot = require_robot(robot)
+    if not callable(controller):
+        raise ConfigurationError("controller must be callable (t, q, v, f) -> tau")
+    if dt is None:
+        dt = getattr(controller, "dt", None)
+        if dt is None:
+            raise ConfigurationError("give dt: the controller has no 'dt' attribute")
+    dt = as_scalar(dt, "dt")
+    cdt = getattr(controller, "dt", dt)
+    if dt <= 0 or abs(cdt - dt) > 1e-12 * dt:
+        raise ConfigurationError(f"dt = {dt} s does not match the controller's dt = {cdt} s")
+    duration = as_scalar(duration, "duration")
+    substeps = int(substeps)
+    if duration <= 0 or substeps < 1:
+        raise ConfigurationError("duration must be > 0 [s] and substeps >= 1")
+    steps = int(round(duration / dt))
+    if abs(steps * dt - duration) > 1e-9:
+        raise ConfigurationError(f"duration {duration} s is not a multiple of dt = {dt} s")
+    q = as_array(robot.q0 if q0 is None else q0, (robot.nq,), "q0").copy()
+    v = as_array(np.zeros(robot.nv) if v0 is None else v0, (robot.nv,), "v0").copy()
+    if hasattr(controller, "reset"):
+        controller.reset()
+    plant = _Plant(robot, contact)
+    m, d = robot.task_dim, robot.position_dim
+    T = steps + 1
+    out = {
+        "t": np.arange(T) * dt, "q": np.empty((T, robot.nq)), "v": np.empty((T, robot.nv)),
+        "tau": np.empty((T, robot.nv)), "p": np.empty((T, d)), "pdot": np.empty((T, m)),
+        "f": np.zeros((T, m)), "energy": np.empty(T),
+    }
+    R = np.empty((T, 3, 3)) if robot.task == "pose" else None
+    diags: dict[str, list] = {}
+    h = dt / substeps
+    it = range(T)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"simulate {getattr(robot, 'name', '')}", unit="step",
+                  leave=False)
+    for k in it:
+        t = k * dt
+        if contact is not None:
+            f_pos, _ = plant.tip_force(q, v)
+            f = np.zeros(m)
+            f[:d] = f_pos
+        else:
+            f = np.zeros(m)
+        f_meas = f if sensor is None else np.asarray(sensor(t, f), dtype=float)
+        tau = np.asarray(controller(t, q, v, f_meas), dtype=float)
+        if tau.shape != (robot.nv,) or not np.all(np.isfinite(tau)):
+            raise SimulationDiverged(t, f"controller returned tau with shape {tau.shape} "
+                                        "or non-finite values")
+        pl = robot.tip_placement(q)
+        out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = q, v, tau, f
+        out["p"][k] = pl.translation[:d]
+        if R is not None:
+            R[k] = pl.rotation
+        pin.computeJointJacobians(robot.model, robot.data, q)
+        out["pdot"][k] = pin.getFrameJacobian(robot.model, robot.data, robot.tip_id,
+                                              LWA)[robot.rows] @ v
+        out["energy"][k] = robot.kinetic_energy(q, v) + robot.potential_energy(q)
+        for key, val in getattr(controller, "diagnostics", {}).items():
+            diags.setdefault(key, []).append(val)
+        if k == steps:
+            break
+        for _ in range(substeps):
+            q, v = plant.rk4(q, v, tau, h)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            raise SimulationDiverged(t)
+    diag = {}
+    for key, vals in diags.items():
+        if len(vals) == T:
+            diag[key] = np.asarray(vals, dtype=float)
+    return SimulationResult(**out, R=R, diagnostics=diag,
+                            meta={"robot": getattr(robot, "name", ""), "task": robot.task,
+                                  "dt": dt, "substeps": substeps, "duration": duration})

@@ -1,0 +1,315 @@
+"""Constraint surfaces φ(p) = 0 (paper eq. 11).
+
+Convention (written once, here): the environment occupies the side φ > 0, so
+the force direction E_F = +∇φ/‖∇φ‖ points **into** the environment. For the
+shipped surfaces φ is a signed distance [m] (positive = penetration depth).
+
+Every surface gives, at a position p (d,) [m] in the world frame (d = 2 for a
+planar "xy" task, 3 otherwise):
+
+* ``phi(p)`` (k,) [m], ``jacobian(p)`` J_φ (k, d), ``hessian(p)`` ∇²φ (k, d, d) [1/m],
+* ``jacobian_dot(p, pdot)`` J̇_φ (k, d) [1/s], rows (∇²φ_a ṗ)ᵀ,
+* ``split(p, pdot)`` the geometrically compatible split E_P, E_F (eqs. 12-14).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from ._checks import as_array, as_scalar
+from .errors import ConfigurationError, ShapeError, SurfaceMismatch
+from .task_split import TaskSplit, split_from_constraint
+
+
+class Surface(ABC):
+    """A set of k constraints φ(p) = 0 on the tip position (environment at φ > 0)."""
+
+    #: position dimension d (2 or 3); None if it adapts to the input
+    dim: int | None = None
+    #: number of constraints k
+    k: int = 1
+
+    @abstractmethod
+    def _phi(self, p: np.ndarray) -> np.ndarray: ...
+
+    @abstractmethod
+    def _jacobian(self, p: np.ndarray) -> np.ndarray: ...
+
+    @abstractmethod
+    def _hessian(self, p: np.ndarray) -> np.ndarray: ...
+
+    def _point(self, p, name: str = "p") -> np.ndarray:
+        if self.dim is None:
+            return as_array(p, (None,), name)
+        try:
+            return as_array(p, (self.dim,), name)
+        except ShapeError as exc:
+            raise SurfaceMismatch(
+                f"{type(self).__name__} is {self.dim}-D but '{name}' has shape "
+                f"{exc.got}; use a surface of the task's position dimension (2 for the "
+                "'xy' task, 3 for 'position' and 'pose')"
+            ) from exc
+
+    def check_dim(self, d: int) -> None:
+        """Raise :class:`SurfaceMismatch` unless the surface fits position dimension d."""
+        if self.dim is not None and self.dim != d:
+            raise SurfaceMismatch(
+                f"{type(self).__name__} is {self.dim}-D but the task has {d} position "
+                f"coordinates; build the surface with {d}-D points and vectors"
+            )
+        if self.k >= d:
+            raise SurfaceMismatch(
+                f"{self.k} constraints leave no motion-controlled direction in {d}-D; "
+                f"use at most {d - 1}"
+            )
+
+    def phi(self, p) -> np.ndarray:
+        """Constraint values φ(p) (k,) [m]; > 0 inside the environment."""
+        return self._phi(self._point(p))
+
+    def jacobian(self, p) -> np.ndarray:
+        """J_φ(p) = ∂φ/∂p (k, d), world frame."""
+        return self._jacobian(self._point(p))
+
+    def hessian(self, p) -> np.ndarray:
+        """∇²φ_a(p) for each constraint (k, d, d) [1/m]."""
+        return self._hessian(self._point(p))
+
+    def jacobian_dot(self, p, pdot) -> np.ndarray:
+        """Time variation of J_φ along ṗ (k, d) [1/s]: rows (∇²φ_a ṗ)ᵀ."""
+        p = self._point(p)
+        pdot = as_array(pdot, p.shape, "pdot")
+        return self._hessian(p) @ pdot
+
+    def split(self, p, pdot=None) -> TaskSplit:
+        """The geometrically compatible split at p (eqs. 12-14), with Ė if ṗ is given.
+
+        Args:
+            p: tip position (d,) [m].
+            pdot: tip velocity (d,) [m/s], or None.
+
+        Raises:
+            SurfaceMismatch: wrong dimension, or ∇φ = 0 / dependent constraints at p.
+        """
+        p = self._point(p)
+        self.check_dim(p.shape[0])
+        G = self._jacobian(p)
+        Gdot = None
+        if pdot is not None:
+            pdot = as_array(pdot, p.shape, "pdot")
+            Gdot = self._hessian(p) @ pdot
+        return split_from_constraint(G, Gdot, phi=self._phi(p), where=type(self).__name__)
+
+    def intersect(self, other: Surface) -> Intersection:
+        """The intersection of two surfaces (k = k₁ + k₂ constraints)."""
+        return Intersection(self, other)
+
+
+def _unit(v, name: str) -> np.ndarray:
+    v = as_array(v, (None,), name)
+    nv = np.linalg.norm(v)
+    if nv == 0.0:
+        raise ConfigurationError(f"'{name}' must be a non-zero vector")
+    return v / nv
+
+
+class Plane(Surface):
+    """A flat wall (a line for d = 2): φ = nᵀ(p − p₀) [m].
+
+    Args:
+        point: a point p₀ on the plane (d,) [m].
+        normal: normal pointing **into** the environment (d,); normalised here.
+
+    Example: the paper's wall, material at x > 0.4 m:
+        ``Plane(point=[0.4, 0.0], normal=[1.0, 0.0])``
+    """
+
+    def __init__(self, point, normal):
+        self.point = as_array(point, (None,), "point")
+        if self.point.shape[0] not in (2, 3):
+            raise ShapeError("point", ("2 or 3",), self.point.shape)
+        self.normal = _unit(as_array(normal, self.point.shape, "normal"), "normal")
+        self.dim = self.point.shape[0]
+
+    def _phi(self, p):
+        return np.array([self.normal @ (p - self.point)])
+
+    def _jacobian(self, p):
+        return self.normal[None, :].copy()
+
+    def _hessian(self, p):
+        return np.zeros((1, self.dim, self.dim))
+
+    def __repr__(self):
+        return f"Plane(point={self.point.tolist()}, normal={self.normal.tolist()})"
+
+
+class Sphere(Surface):
+    """A sphere (a circle for d = 2).
+
+    φ = R − ‖p − c‖ when the environment is inside (``inside=True``, a ball or
+    disc obstacle pressed from outside), φ = ‖p − c‖ − R when it is outside (a
+    bowl pressed from inside) [m].
+
+    Args:
+        center: c (d,) [m].
+        radius: R [m], > 0.
+        inside: whether the material is inside the sphere.
+    """
+
+    def __init__(self, center, radius, inside: bool = True):
+        self.center = as_array(center, (None,), "center")
+        if self.center.shape[0] not in (2, 3):
+            raise ShapeError("center", ("2 or 3",), self.center.shape)
+        self.radius = as_scalar(radius, "radius")
+        if self.radius <= 0:
+            raise ConfigurationError(f"radius must be > 0 [m], got {self.radius}")
+        self.inside = bool(inside)
+        self.sign = 1.0 if self.inside else -1.0
+        self.dim = self.center.shape[0]
+
+    def _radial(self, p):
+        x = p - self.center
+        rho = np.linalg.norm(x)
+        if rho < 1e-12:
+            raise SurfaceMismatch(
+                "the gradient of the sphere constraint vanishes at its center "
+                f"{self.center.tolist()}; the tip must not be at the center"
+            )
+        return x, rho
+
+    def _phi(self, p):
+        return np.array([self.sign * (self.radius - np.linalg.norm(p - self.center))])
+
+    def _jacobian(self, p):
+        x, rho = self._radial(p)
+        return (-self.sign * x / rho)[None, :]
+
+    def _hessian(self, p):
+        x, rho = self._radial(p)
+        u = x / rho
+        return (-self.sign * (np.eye(self.dim) - np.outer(u, u)) / rho)[None]
+
+    def __repr__(self):
+        return f"Sphere(center={self.center.tolist()}, radius={self.radius}, inside={self.inside})"
+
+
+class Cylinder(Surface):
+    """An infinite circular cylinder in 3-D.
+
+    With d = (I − aaᵀ)(p − c) the offset from the axis: φ = R − ‖d‖ (material
+    inside, ``inside=True``) or ‖d‖ − R (material outside) [m].
+
+    Args:
+        point: a point c on the axis (3,) [m].
+        axis: axis direction a (3,); normalised here.
+        radius: R [m], > 0.
+        inside: whether the material is inside the cylinder.
+    """
+
+    dim = 3
+
+    def __init__(self, point, axis, radius, inside: bool = True):
+        self.point = as_array(point, (3,), "point")
+        self.axis = _unit(as_array(axis, (3,), "axis"), "axis")
+        self.radius = as_scalar(radius, "radius")
+        if self.radius <= 0:
+            raise ConfigurationError(f"radius must be > 0 [m], got {self.radius}")
+        self.inside = bool(inside)
+        self.sign = 1.0 if self.inside else -1.0
+        self.P = np.eye(3) - np.outer(self.axis, self.axis)
+
+    def _offset(self, p):
+        d = self.P @ (p - self.point)
+        rho = np.linalg.norm(d)
+        if rho < 1e-12:
+            raise SurfaceMismatch(
+                "the gradient of the cylinder constraint vanishes on its axis; the tip "
+                "must not be on the axis"
+            )
+        return d, rho
+
+    def _phi(self, p):
+        return np.array([self.sign * (self.radius - np.linalg.norm(self.P @ (p - self.point)))])
+
+    def _jacobian(self, p):
+        d, rho = self._offset(p)
+        return (-self.sign * d / rho)[None, :]
+
+    def _hessian(self, p):
+        d, rho = self._offset(p)
+        u = d / rho
+        return (-self.sign * (self.P - np.outer(u, u)) / rho)[None]
+
+    def __repr__(self):
+        return (f"Cylinder(point={self.point.tolist()}, axis={self.axis.tolist()}, "
+                f"radius={self.radius}, inside={self.inside})")
+
+
+class ImplicitSurface(Surface):
+    """Any constraint φ(p) = 0 given as callables.
+
+    Args:
+        phi: p ↦ φ (k,) (a scalar is taken as k = 1).
+        grad: p ↦ J_φ (k, d) (a (d,) vector is taken as k = 1).
+        hess: p ↦ ∇²φ (k, d, d) (a (d, d) matrix is taken as k = 1).
+        dim: position dimension d (2 or 3); None infers it from the input.
+        k: number of constraints.
+
+    The environment must be on the side φ > 0. For :class:`SpringDamperContact`
+    the penetration is taken as φ/‖∇φ‖ (exact for a signed distance).
+    """
+
+    def __init__(self, phi, grad, hess, dim: int | None = None, k: int = 1):
+        for name, f in (("phi", phi), ("grad", grad), ("hess", hess)):
+            if not callable(f):
+                raise ConfigurationError(f"ImplicitSurface: '{name}' must be callable")
+        self._f, self._g, self._h = phi, grad, hess
+        self.dim = dim
+        self.k = int(k)
+
+    def _call(self, f, p, shape, name):
+        out = np.asarray(f(p), dtype=float)
+        if self.k == 1 and out.shape == shape[1:]:
+            out = out[None]
+        return as_array(out, shape, f"ImplicitSurface.{name}(p)")
+
+    def _phi(self, p):
+        return self._call(lambda x: np.atleast_1d(self._f(x)), p, (self.k,), "phi")
+
+    def _jacobian(self, p):
+        return self._call(self._g, p, (self.k, p.shape[0]), "grad")
+
+    def _hessian(self, p):
+        return self._call(self._h, p, (self.k, p.shape[0], p.shape[0]), "hess")
+
+
+class Intersection(Surface):
+    """Several constraints at once: φ = (φ₁; φ₂; …), k = Σ kᵢ.
+
+    Example: a tip constrained to a line where a plane cuts a cylinder.
+    """
+
+    def __init__(self, *surfaces: Surface):
+        if len(surfaces) < 2:
+            raise ConfigurationError("Intersection needs at least two surfaces")
+        dims = {s.dim for s in surfaces if s.dim is not None}
+        if len(dims) > 1:
+            raise SurfaceMismatch(f"surfaces of different dimensions {sorted(dims)} cannot meet")
+        self.surfaces = tuple(surfaces)
+        self.dim = dims.pop() if dims else None
+        self.k = sum(s.k for s in surfaces)
+
+    def _phi(self, p):
+        return np.concatenate([s._phi(p) for s in self.surfaces])
+
+    def _jacobian(self, p):
+        return np.vstack([s._jacobian(p) for s in self.surfaces])
+
+    def _hessian(self, p):
+        return np.concatenate([s._hessian(p) for s in self.surfaces])
+
+    def __repr__(self):
+        return "Intersection(" + ", ".join(map(repr, self.surfaces)) + ")"
