@@ -5,6 +5,7 @@ model of a redundant arm and, on top of it, a hybrid position/force controller
 and an impedance controller with explicit control of the null motion.
 """
 
+from . import experiments  # noqa: F401
 from .decomposition import JointSplit, NullBasisContinuation, decompose
 from .errors import (
     ConfigurationError,

@@ -20,7 +20,9 @@ def as_array(x, shape: tuple, name: str) -> np.ndarray:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ShapeError(name, shape, (type(x).__name__,)) from exc
-    if a.ndim != len(shape) or any(s is not None and s != g for s, g in zip(shape, a.shape)):
+    if a.ndim != len(shape) or any(
+        s is not None and s != g for s, g in zip(shape, a.shape, strict=True)
+    ):
         raise ShapeError(name, shape, a.shape)
     if not np.all(np.isfinite(a)):
         raise NonFiniteError(name, np.flatnonzero(~np.isfinite(a)).tolist())

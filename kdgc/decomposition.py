@@ -122,7 +122,8 @@ class JointSplit:
             sc = max(_nrm(self.Ndot), _nrm(self.J_pinv_dot) / _nrm(Jp), 1.0)
             res["d/dt(J N) = 0"] = _nrm(self.Jdot @ N + J @ self.Ndot) / (nJ * sc)
             res["N^T Ndot = 0"] = _nrm(N.T @ self.Ndot) / sc
-            res["d/dt(J J+) = 0"] = _nrm(self.Jdot @ Jp + J @ self.J_pinv_dot) / (nJ * _nrm(Jp) * sc)
+            res["d/dt(J J+) = 0"] = (_nrm(self.Jdot @ Jp + J @ self.J_pinv_dot)
+                                     / (nJ * _nrm(Jp) * sc))
             if self.Rdot is not None:
                 res["R^T Rdot = 0"] = _nrm(R.T @ self.Rdot) / sc
         res = {k: float(v) for k, v in res.items()}
@@ -158,7 +159,7 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -
     if m > n or m == 0:
         from .errors import ShapeError
 
-        raise ShapeError("J", (f"m <= n, m >= 1", n), J.shape)
+        raise ShapeError("J", ("m <= n, m >= 1", n), J.shape)
     U, S, Vt = np.linalg.svd(J, full_matrices=True)
     if not S[-1] >= tol * S[0] or S[0] == 0.0:
         raise SingularConfiguration(S[-1], S[0], "J")

@@ -18,8 +18,6 @@ as it returns the same τ.
 
 from __future__ import annotations
 
-import numpy as np
-
 
 def joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot, a,
                        Na_null):
@@ -71,7 +69,8 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
     # E_F u_F, eq. (37), plus the measured tangential force (zero under eq. 20)
     f_c = eF @ (f_d + K_F * (f_d - f) + I_F * z_F) + eP @ f
     Na = null_command(P_null, J_pinv, Jdot, v, g, g_dot, K_n, z_n, I_n)
-    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot, a, Na)
+    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot,
+                             a, Na)
     return M @ qdd + h + J.T @ f_c
 
 
@@ -97,5 +96,6 @@ def impedance_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
          + eP @ ((D_P * e_dot + K_P * e - f) / M_P)
          + eF @ ((D_F * e_dot + K_F * e - f) / M_F))
     Na = null_command(P_null, J_pinv, Jdot, v, g, g_dot, K_n / D_n)
-    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot, a, Na)
+    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot,
+                             a, Na)
     return M @ qdd + h + J.T @ f

@@ -16,7 +16,9 @@ Frames and conventions (written once, here):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
+
 import numpy as np
 import pinocchio as pin
 
@@ -162,9 +164,16 @@ class Robot:
         visual = collision = None
         if load_visuals:
             try:
-                visual = pin.buildGeomFromUrdf(model, str(p), pin.GeometryType.VISUAL, package_dirs=dirs)
-                collision = pin.buildGeomFromUrdf(model, str(p), pin.GeometryType.COLLISION, package_dirs=dirs)
-            except Exception:  # meshes not found: the model still works without display
+                visual = pin.buildGeomFromUrdf(model, str(p), pin.GeometryType.VISUAL,
+                                               package_dirs=dirs)
+                collision = pin.buildGeomFromUrdf(model, str(p), pin.GeometryType.COLLISION,
+                                                  package_dirs=dirs)
+            except Exception as exc:  # meshes not found: the model still works without display
+                warnings.warn(
+                    f"{p.name}: geometry not loaded ({exc}); the robot works but cannot be "
+                    "displayed; pass package_dirs= to resolve package:// mesh paths",
+                    stacklevel=2,
+                )
                 visual = collision = None
         if isinstance(locked_joints, dict):
             lock_pos = dict(locked_joints)

@@ -67,4 +67,14 @@ def validate_urdf(path) -> Path:
                 raise URDFError(
                     p, f"joint '{joint.name}' names {role} link '{link}', which is not defined"
                 )
+    children = [j.child for j in urdf.robot.joints]
+    dup = sorted({c for c in children if children.count(c) > 1})
+    if dup:
+        raise URDFError(p, f"links {dup} have more than one parent joint; a URDF must be a tree")
+    roots = sorted(links - set(children))
+    if len(roots) != 1:
+        raise URDFError(
+            p, f"the robot must have exactly one root link, found {len(roots)}: {roots}; "
+               "connect them with joints"
+        )
     return p.resolve()

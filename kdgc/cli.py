@@ -1,0 +1,96 @@
+"""The ``kdgc`` command line.
+
+    kdgc paper [hybrid|impedance|all] --out DIR   figures, metrics.json, npz
+    kdgc robots                                    the registry
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _write_runs(runs: dict, out: Path, title_of) -> bool:
+    from .experiments import format_table, plot_run
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics_path = out / "metrics.json"
+    allm = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    ok_all = True
+    for name, res in runs.items():
+        res.save(out / f"{name}.npz")
+        plot_run(res, out / f"{name}.png", title=title_of(name))
+        allm[name] = res.meta["metrics"]
+        rows = {k: (v["measured"], v["required"], v["passed"])
+                for k, v in res.meta["acceptance"].items()}
+        print(format_table(f"{name}  ({out / (name + '.png')})", rows))
+        ok_all &= all(r[2] for r in rows.values())
+    metrics_path.write_text(json.dumps(allm, indent=2))
+    print(f"metrics written to {metrics_path}")
+    return ok_all
+
+
+def cmd_paper(args) -> int:
+    from .experiments import paper_wall
+
+    kinds = ["hybrid", "impedance"] if args.kind == "all" else [args.kind]
+    runs = {k: paper_wall(k, progress=not args.no_progress) for k in kinds}
+    titles = {"hybrid": "Paper, Fig. 3: hybrid position/force control, planar 3-DOF arm, wall "
+                        "x = 0.4 m",
+              "impedance": "Paper, Fig. 4: impedance control, planar 3-DOF arm, wall x = 0.4 m"}
+    ok = _write_runs(runs, Path(args.out), titles.get)
+    return 0 if ok or not args.strict else 1
+
+
+def cmd_robots(args) -> int:
+    from .registry import ROBOTS
+
+    for name, d in ROBOTS.items():
+        print(f"{name:<10} task={d.task:<9} tip={d.tip_frame:<16} {d.doc}")
+    return 0
+
+
+def cmd_summary(args) -> int:
+    """Registry and a decomposition summary per robot."""
+    from . import decompose, load_robot
+    from .registry import ROBOTS
+
+    for name in ROBOTS:
+        r = load_robot(name, load_visuals=False)
+        js = decompose(r.compute(r.q0, np.zeros(r.nv)))
+        print(f"{name}: n={r.nv} m={r.task_dim} r={r.redundancy} "
+              f"sigma={np.array2string(js.singular_values, precision=4)} "
+              f"manipulability={js.manipulability:.4g}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="kdgc", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("paper", help="run the paper's wall experiment (Figs. 3 and 4)")
+    p.add_argument("kind", nargs="?", default="all", choices=["hybrid", "impedance", "all"])
+    p.add_argument("--out", default="results/paper", help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    p.set_defaults(func=cmd_paper)
+    p = sub.add_parser("robots", help="list the robot registry")
+    p.set_defaults(func=cmd_robots)
+    p = sub.add_parser("summary", help="decomposition summary of every registry robot")
+    p.set_defaults(func=cmd_summary)
+    args = parser.parse_args(argv)
+    from .errors import KdgcError
+
+    try:
+        return args.func(args)
+    except KdgcError as exc:
+        print(f"kdgc: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""The paper's numerical experiment: the planar 3-DOF arm slides along a
+frictionless wall at x = 0.4 m while pressing on it (SPEC §3).
+
+* position reference (0.4, −0.4) → (0.4, 0.4) m in 1 s, quintic time scaling;
+* hybrid: force reference 10 → 50 N (LSPB, blend 0.2 s), gains K_P = 1000,
+  D_P = 50, I_P = 5, K_F = 10, I_F = 10, K_n = 100, I_n = 0;
+* impedance: virtual x-reference 0.41 → 0.46 m (same LSPB timing), K_P = 1000,
+  D_P = 22, M_P = 1, K_F = 1000, D_F = 100, M_F = 5, K_n = 100, D_n = 1;
+* null motion maximising manipulability, κ = 100; wall K_env = 1e5 N/m,
+  D_env = 100 N s/m; 1 kHz control, RK4 with 10 substeps, 1.5 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..contact import SpringDamperContact
+from ..controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
+from ..errors import ConfigurationError
+from ..null_space import Manipulability
+from ..references import LSPB, Quintic, Stack
+from ..registry import load_robot
+from ..simulation import SimulationResult, simulate
+from ..surfaces import Plane
+from .metrics import check_acceptance, compute_metrics
+
+WALL_X = 0.4  # [m]
+K_ENV = 1e5  # [N/m]
+D_ENV = 100.0  # [N s/m]
+KINDS = ("hybrid", "impedance")
+
+#: thresholds of the project's acceptance criteria, checked by the tests and printed by the CLI
+ACCEPTANCE = {
+    "hybrid": {
+        "y_err_max": ("<=", 5e-5), "y_err_rms": ("<=", 2e-5),
+        "f_err_max": ("<=", 1.5), "f_err_rms": ("<=", 0.2), "f_err_end": ("<=", 0.01),
+        "null_err_max": ("<=", 0.05), "null_err_end": ("<=", 1e-4),
+    },
+    "impedance": {
+        "y_err_max": ("<=", 5e-5), "null_err_max": ("<=", 5e-3),
+        # f_end: filled in with K_F K_env / (K_F + K_env) (x_v,end − 0.4) ± 0.05 N
+    },
+}
+
+
+def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
+    """Rest force of the impedance loop against the wall [N]:
+    K_F K_env / (K_F + K_env) · (x_v − 0.4), zero where x_v ≤ 0.4 m."""
+    return K_F * K_ENV / (K_F + K_ENV) * np.clip(np.asarray(x_virtual) - WALL_X, 0.0, None)
+
+
+def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
+               progress: bool = False, substeps: int = 10) -> SimulationResult:
+    """Run the paper's wall experiment.
+
+    Args:
+        kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
+        duration: simulated time [s] (the references end at 1 s).
+        kappa: manipulability gain κ of eq. (35).
+        progress: show a progress bar.
+        substeps: RK4 steps per 1 ms control period.
+
+    Returns:
+        The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
+        ``meta["acceptance"]`` the comparison with the thresholds.
+    """
+    if kind not in KINDS:
+        raise ConfigurationError(f"unknown experiment '{kind}'; choose one of {', '.join(KINDS)}")
+    robot = load_robot("planar3")
+    wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
+    contact = SpringDamperContact(wall, stiffness=K_ENV, damping=D_ENV)
+    null = Manipulability(kappa=kappa)
+    y_ref = Quintic(start=[-0.4], goal=[0.4], duration=1.0)
+    if kind == "hybrid":
+        ctrl = HybridController(
+            robot, wall, gains=HybridGains(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10, K_n=100,
+                                           I_n=0),
+            position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
+            force=LSPB(start=[10.0, 0.0], goal=[50.0, 0.0], duration=1.0, blend=0.2),
+            null=null, dt=1e-3)
+    else:
+        x_virtual = LSPB(start=[0.41], goal=[0.46], duration=1.0, blend=0.2)
+        ctrl = ImpedanceController(
+            robot, wall, params=ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100,
+                                                M_F=5, K_n=100, D_n=1),
+            position=Stack(x_virtual, y_ref), null=null, dt=1e-3)
+    res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
+                   substeps=substeps, progress=progress)
+    acceptance = dict(ACCEPTANCE[kind])
+    f_desired = None
+    if kind == "impedance":
+        xv = res.diagnostics["p_d"][:, 0]
+        f_desired = wall_static_force(ctrl.params.K_F, xv)[:, None]
+        res.diagnostics["f_F_d"] = f_desired
+        acceptance["f_end"] = ("near", float(f_desired[-1, 0]), 0.05)
+    metrics = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit)
+    rows = check_acceptance(metrics, acceptance)
+    res.meta.update({
+        "experiment": f"paper_wall/{kind}", "kind": kind, "kappa": kappa,
+        "metrics": metrics,
+        "acceptance": {k: {"measured": v, "required": b, "passed": ok}
+                       for k, (v, b, ok) in rows.items()},
+    })
+    return res
