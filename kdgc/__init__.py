@@ -52,13 +52,13 @@ from .controllers import (  # noqa: E402
 )
 from .model import KDGCModel, kdgc_model, task_split  # noqa: E402
 from .null_space import JointPosture, Manipulability, NullObjective  # noqa: E402
-from .references import LSPB, Constant, HoldOrientation, Quintic, Stack  # noqa: E402
+from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack  # noqa: E402
 from .simulation import SimulationResult, simulate  # noqa: E402
 from .surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface  # noqa: E402
 from .task_split import TaskSplit  # noqa: E402
 
 __all__ += [
-    "LSPB", "Constant", "Cylinder", "HoldOrientation", "HybridController", "HybridGains",
+    "LSPB", "Arc", "Constant", "Cylinder", "HoldOrientation", "HybridController", "HybridGains",
     "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture",
     "KDGCModel", "Manipulability", "NullObjective", "Plane", "Quintic", "SimulationResult",
     "Sphere", "SpringDamperContact", "Stack", "Surface", "TaskSplit", "kdgc_model", "simulate",

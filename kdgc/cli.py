@@ -1,6 +1,8 @@
 """The ``kdgc`` command line.
 
     kdgc paper [hybrid|impedance|all] --out DIR   figures, metrics.json, npz
+    kdgc panda [position|pose|all] --out DIR       the Panda on a table
+    kdgc curved --out DIR                          curved surfaces, another arm
     kdgc robots                                    the registry
 """
 
@@ -46,6 +48,31 @@ def cmd_paper(args) -> int:
     return 0 if ok or not args.strict else 1
 
 
+def cmd_panda(args) -> int:
+    from .experiments.validation import panda_table
+
+    tasks = ["position", "pose"] if args.task == "all" else [args.task]
+    runs = {}
+    for task in tasks:
+        runs[f"{task}_hybrid"] = panda_table(task, "hybrid", progress=not args.no_progress)
+        runs[f"{task}_impedance"] = panda_table(task, "impedance",
+                                                progress=not args.no_progress)
+    ok = _write_runs(runs, Path(args.out),
+                     lambda n: f"Panda on a frictionless table, task {n.replace('_', ', ')}: "
+                               "slide 0.2 m along +y pressing 10 -> 30 N")
+    return 0 if ok or not args.strict else 1
+
+
+def cmd_curved(args) -> int:
+    from .experiments.validation import other_arm_table, panda_sphere, planar_arc
+
+    runs = {"planar_arc": planar_arc(True), "planar_arc_no_Edot": planar_arc(False),
+            "panda_sphere": panda_sphere(True), "panda_sphere_no_Edot": panda_sphere(False),
+            "xarm7_table": other_arm_table()}
+    ok = _write_runs(runs, Path(args.out), lambda n: n.replace("_", " "))
+    return 0 if ok or not args.strict else 1
+
+
 def cmd_robots(args) -> int:
     from .registry import ROBOTS
 
@@ -78,6 +105,16 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
     p.set_defaults(func=cmd_paper)
+    p = sub.add_parser("panda", help="the Panda on a table (hybrid and impedance)")
+    p.add_argument("task", nargs="?", default="all", choices=["position", "pose", "all"])
+    p.add_argument("--out", default="results/panda", help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    p.set_defaults(func=cmd_panda)
+    p = sub.add_parser("curved", help="curved surfaces (with and without the Ė terms) and xArm 7")
+    p.add_argument("--out", default="results/curved", help="output folder")
+    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    p.set_defaults(func=cmd_curved)
     p = sub.add_parser("robots", help="list the robot registry")
     p.set_defaults(func=cmd_robots)
     p = sub.add_parser("summary", help="decomposition summary of every registry robot")

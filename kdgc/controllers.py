@@ -9,7 +9,7 @@ with f the force the robot applies on the environment in task coordinates
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -82,7 +82,8 @@ class ImpedanceParams:
 class _KDGCController:
     """What both laws share: input checks, the model pass, references, diagnostics."""
 
-    def __init__(self, robot, surface, position, null, dt, diagnostics=True):
+    def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True):
+        self.use_Edot = bool(use_Edot)
         self.robot = require_robot(robot)
         if surface is not None:
             if not isinstance(surface, Surface):
@@ -133,6 +134,8 @@ class _KDGCController:
         s = robot.compute(q, v)
         js = decompose(s.J, s.Jdot, with_R=False)
         ts = task_split(self.surface, s)
+        if not self.use_Edot:  # ablation: pretend the surface is flat (Ė = 0)
+            ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
         if robot.task == "pose":
             R_hold = self.R_hold if self.R_hold is not None else s.R.copy()
             p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
@@ -193,10 +196,13 @@ class HybridController(_KDGCController):
             None for q̇_null,d = 0.
         dt: control period [s]; the integrators sum at this rate.
         diagnostics: record per-step diagnostics in ``self.diagnostics``.
+        use_Edot: keep the Ė_P, Ė_F terms (default). False drops them, as if the
+            surface were flat: an ablation that shows they matter on curved surfaces.
     """
 
     def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,
-                 force=None, null=None, dt: float = 1e-3, diagnostics: bool = True):
+                 force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
+                 use_Edot: bool = True):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -205,7 +211,7 @@ class HybridController(_KDGCController):
         if force is not None and not callable(force):
             raise ConfigurationError("force must be a reference t -> (value, d/dt, d2/dt2)")
         self.force = force
-        super().__init__(robot, surface, position, null, dt, diagnostics)
+        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot)
 
     def _force_ref(self, t, ts):
         m = self.robot.task_dim
@@ -251,7 +257,7 @@ class ImpedanceController(_KDGCController):
     0 = D_n ë_null + K_n ė_null.
 
     Args:
-        robot, surface, null, dt, diagnostics: as for :class:`HybridController`.
+        robot, surface, null, dt, diagnostics, use_Edot: as for :class:`HybridController`.
         params: :class:`ImpedanceParams`.
         position: the *virtual* trajectory p_v(t) (m,) [m] (or a pose
             reference), which sets both the motion- and force-controlled
@@ -260,13 +266,14 @@ class ImpedanceController(_KDGCController):
     """
 
     def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
-                 position=None, null=None, dt: float = 1e-3, diagnostics: bool = True):
+                 position=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
+                 use_Edot: bool = True):
         self.params = params or ImpedanceParams()
         if not isinstance(self.params, ImpedanceParams):
             raise ConfigurationError("params must be a kdgc.ImpedanceParams")
         if position is None:
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
-        super().__init__(robot, surface, position, null, dt, diagnostics)
+        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot)
 
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""

@@ -119,6 +119,57 @@ def _init_segment(obj):
 
 
 @dataclass(frozen=True)
+class Arc:
+    """A circular arc p = c + R (cos θ u + sin θ w), θ from ``start_angle`` to
+    ``goal_angle`` with the quintic time scaling (zero velocity and
+    acceleration at both ends).
+
+    Args:
+        center: c (2,) or (3,) [m].
+        radius: R [m] > 0.
+        start_angle, goal_angle: θ at t0 and t0 + duration [rad].
+        duration: [s] > 0.
+        u, w: orthonormal in-plane axes (3-D only; default x and y).
+        t0: start time [s].
+    """
+
+    center: np.ndarray
+    radius: float
+    start_angle: float
+    goal_angle: float
+    duration: float
+    u: np.ndarray | None = None
+    w: np.ndarray | None = None
+    t0: float = 0.0
+
+    def __post_init__(self):
+        c = _vec(self.center, "center")
+        d = c.shape[0]
+        u = np.eye(d)[0] if self.u is None else _vec(self.u, "u")
+        w = np.eye(d)[1] if self.w is None else _vec(self.w, "w")
+        if u.shape != c.shape or w.shape != c.shape:
+            raise ShapeError("u/w", c.shape, u.shape if u.shape != c.shape else w.shape)
+        if abs(u @ u - 1) > 1e-9 or abs(w @ w - 1) > 1e-9 or abs(u @ w) > 1e-9:
+            raise ConfigurationError("Arc axes u and w must be orthonormal")
+        if as_scalar(self.radius, "radius") <= 0:
+            raise ConfigurationError("Arc radius must be > 0 [m]")
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "u", u)
+        object.__setattr__(self, "w", w)
+        object.__setattr__(self, "_angle", Quintic([self.start_angle], [self.goal_angle],
+                                                   self.duration, self.t0))
+
+    def __call__(self, t):
+        th, thd, thdd = (x[0] for x in self._angle(t))
+        c, s = np.cos(th), np.sin(th)
+        R, u, w = self.radius, self.u, self.w
+        radial = c * u + s * w
+        tangent = -s * u + c * w
+        return (self.center + R * radial, R * thd * tangent,
+                R * thdd * tangent - R * thd**2 * radial)
+
+
+@dataclass(frozen=True)
 class Constant:
     """A constant reference (zero derivatives)."""
 

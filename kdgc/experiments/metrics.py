@@ -98,8 +98,8 @@ def check_acceptance(metrics: dict, acceptance: dict) -> dict:
 
 def format_table(name: str, rows: dict) -> str:
     """A plain-text table of measured values against thresholds."""
-    lines = [f"{name}", f"  {'metric':<16}{'measured':>14}  {'required':<22}ok"]
+    lines = [f"{name}", f"  {'metric':<28}{'measured':>14}  {'required':<22}ok"]
     for key, (val, bound, ok) in rows.items():
         sval = "n/a" if val is None else f"{val:.4g}"
-        lines.append(f"  {key:<16}{sval:>14}  {bound:<22}{'yes' if ok else 'NO'}")
+        lines.append(f"  {key:<28}{sval:>14}  {bound:<22}{'yes' if ok else 'NO'}")
     return "\n".join(lines)

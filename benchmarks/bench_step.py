@@ -1,0 +1,111 @@
+"""Per-step cost of the control laws against Pinocchio's own per-step terms.
+
+Run on demand (not part of the test suite):
+
+    python benchmarks/bench_step.py [--json out.json] [--repeat 2000]
+
+For each robot/task it measures, in the same run, the median/p90/p99 time of
+one control step (hybrid and impedance, manipulability null objective) and of
+the "Pinocchio floor" (crba, nonLinearEffects, frame Jacobian and its time
+variation called from Python), and prints the ratio law / floor. It also
+measures the simulator: simulated seconds per wall second for the paper's
+hybrid run (1.5 s, RK4, 10 substeps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import pinocchio as pin
+
+import kdgc
+
+
+def _stats(fn, repeat):
+    for _ in range(min(200, repeat)):
+        fn()
+    ts = np.empty(repeat)
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts[i] = time.perf_counter() - t0
+    ts *= 1e6
+    return {"median_us": float(np.median(ts)), "p90_us": float(np.percentile(ts, 90)),
+            "p99_us": float(np.percentile(ts, 99))}
+
+
+def _setup(name, task):
+    robot = kdgc.load_robot(name, task=task, load_visuals=False)
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    if robot.position_dim == 2:
+        surf = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+        pos = kdgc.Quintic(s.p, s.p + [0.0, 0.8], 1.0)
+        frc = kdgc.LSPB([10.0], [50.0], 1.0, 0.2)
+    else:
+        surf = kdgc.Plane(s.p, [0.0, 0.0, -1.0])
+        pos = kdgc.Quintic(s.p, s.p + [0.0, 0.2, 0.0], 1.0)
+        if task == "pose":
+            pos = kdgc.HoldOrientation(pos, s.R)
+        frc = kdgc.LSPB([10.0], [30.0], 1.0, 0.2)
+    null = kdgc.Manipulability(10.0)
+    hyb = kdgc.HybridController(robot, surf, position=pos, force=frc, null=null,
+                                diagnostics=False)
+    imp = kdgc.ImpedanceController(robot, surf, position=pos, null=null, diagnostics=False)
+    return robot, hyb, imp
+
+
+def floor_fn(robot, q, v):
+    model, data, fid = robot.model, robot.data, robot.tip_id
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def fn():
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        pin.crba(model, data, q)
+        pin.nonLinearEffects(model, data, q, v)
+        pin.updateFramePlacement(model, data, fid)
+        pin.getFrameJacobian(model, data, fid, lwa)
+        pin.getFrameJacobianTimeVariation(model, data, fid, lwa)
+
+    return fn
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--repeat", type=int, default=2000)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(0)
+    out = {"steps": {}, "simulation": {}}
+    print(f"{'case':<34}{'median us':>10}{'p90':>9}{'p99':>9}{'x floor':>9}")
+    for name, task in [("planar3", "xy"), ("panda", "position"), ("panda", "pose")]:
+        robot, hyb, imp = _setup(name, task)
+        q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
+        v = 0.1 * rng.standard_normal(robot.nv)
+        f = np.zeros(robot.task_dim)
+        floor = _stats(floor_fn(robot, q, v), args.repeat)
+        rows = {"pinocchio floor": floor,
+                "hybrid": _stats(lambda c=hyb, q=q, v=v, f=f: c(0.5, q, v, f), args.repeat),
+                "impedance": _stats(lambda c=imp, q=q, v=v, f=f: c(0.5, q, v, f),
+                                     args.repeat)}
+        for law, st in rows.items():
+            st["ratio_to_floor"] = st["median_us"] / floor["median_us"]
+            print(f"{name + '/' + task + ' ' + law:<34}{st['median_us']:>10.1f}"
+                  f"{st['p90_us']:>9.1f}{st['p99_us']:>9.1f}{st['ratio_to_floor']:>9.1f}")
+        out["steps"][f"{name}/{task}"] = rows
+    t0 = time.perf_counter()
+    kdgc.experiments.paper_wall("hybrid")
+    wall = time.perf_counter() - t0
+    out["simulation"]["paper_hybrid"] = {"simulated_s": 1.5, "wall_s": wall,
+                                         "realtime_factor": 1.5 / wall}
+    print(f"paper hybrid simulation: 1.5 s simulated in {wall:.2f} s wall "
+          f"({1.5 / wall:.2f}x real time)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

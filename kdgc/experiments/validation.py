@@ -1,0 +1,191 @@
+"""Validation beyond the paper (SPEC §4): the Panda on a table, curved
+surfaces in closed loop, and any other URDF arm through the same code.
+
+All runs press on a frictionless spring-damper surface (K_env = 1e5 N/m,
+D_env = 100 N s/m) while sliding along it, with the null motion maximising
+manipulability, 1 kHz control, RK4 with 10 substeps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..contact import SpringDamperContact
+from ..controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
+from ..errors import ConfigurationError
+from ..ik import solve_position
+from ..null_space import Manipulability
+from ..references import LSPB, Arc, HoldOrientation, Quintic
+from ..registry import load_robot
+from ..robot import Robot
+from ..simulation import SimulationResult, simulate
+from ..surfaces import Plane, Sphere
+from .metrics import check_acceptance, compute_metrics
+
+K_ENV, D_ENV = 1e5, 100.0
+#: κ for the Panda: with κ = 100 the initial null error times K_n exceeds joint 2's
+#: effort limit at t = 0 (SPEC §4)
+PANDA_KAPPA = 10.0
+
+ACCEPTANCE = {
+    "table": {
+        "y_err_max": ("<=", 3e-5), "f_err_max": ("<=", 0.02), "f_err_end": ("<=", 2e-3),
+        "null_err_max": ("<=", 5e-4), "tau_limit_ratio_after_max": ("<=", 1.0),
+    },
+    "table_pose": {"ori_err_deg_max": ("<=", 0.01)},
+    "table_impedance": {"y_err_max": ("<=", 5e-5), "null_err_max": ("<=", 5e-3),
+                        "tau_limit_ratio_after_max": ("<=", 1.0)},
+    "arc": {"y_err_max": ("<=", 2e-4), "tau_limit_ratio_after_max": ("<=", 1.0)},
+    "other_arm": {"f_err_end": ("<=", 0.05), "tau_limit_ratio_after_max": ("<=", 1.0)},
+}
+
+
+def _finish(res: SimulationResult, robot: Robot, name: str, acceptance: dict,
+            f_desired=None, **meta) -> SimulationResult:
+    m = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit,
+                        tau_from=0.01)
+    m["tau_limit_ratio_after_max"] = float(max(m["tau_limit_ratio_after"]))
+    if res.R is not None:
+        ang = np.degrees([np.linalg.norm(pin.log3(res.R[0].T @ R)) for R in res.R])
+        m["ori_err_deg_max"] = float(ang[res.t >= 0.05 - 1e-12].max())
+        m["ori_err_deg_max_all"] = float(ang.max())
+    rows = check_acceptance(m, acceptance)
+    res.meta.update({"experiment": name, "metrics": m, **meta,
+                     "acceptance": {k: {"measured": v, "required": b, "passed": ok}
+                                    for k, (v, b, ok) in rows.items()}})
+    return res
+
+
+def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
+                     q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
+                     duration: float = 1.5, progress: bool = False,
+                     name: str | None = None) -> SimulationResult:
+    """Any 3-D arm slides on a horizontal frictionless table while pressing on it.
+
+    The table is at the tool's initial height, material below (normal −z).
+    Position: quintic over ``slide`` [m] in 1 s; force: LSPB 10 → 30 N along
+    E_F (blend 0.2 s); the "pose" task holds the start orientation.
+
+    Args:
+        robot: a robot with task "position" or "pose".
+        controller: "hybrid" or "impedance" (virtual z below the table so the
+            rest force follows the same profile).
+        kappa: manipulability gain κ.
+        q0: start configuration (default robot.q0).
+    """
+    if robot.position_dim != 3:
+        raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
+    q0 = robot.q0 if q0 is None else np.asarray(q0, dtype=float)
+    s = robot.compute(q0, np.zeros(robot.nv))
+    p0 = s.p.copy()
+    table = Plane(point=p0, normal=[0.0, 0.0, -1.0])
+    contact = SpringDamperContact(table, K_ENV, D_ENV)
+    slide = np.asarray(slide, dtype=float)
+    null = Manipulability(kappa)
+    if controller == "hybrid":
+        pos = Quintic(p0, p0 + slide, 1.0)
+        ctrl = HybridController(robot, table, HybridGains(),
+                                position=HoldOrientation(pos, s.R) if robot.task == "pose"
+                                else pos,
+                                force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null)
+        f_desired = None
+        acc = dict(ACCEPTANCE["table"])
+    elif controller == "impedance":
+        params = ImpedanceParams()
+        k_eff = params.K_F * K_ENV / (params.K_F + K_ENV)
+        depth = LSPB([force[0] / k_eff], [force[1] / k_eff], 1.0, 0.2)
+        xy = Quintic(p0[:2], p0[:2] + slide[:2], 1.0)
+
+        def virtual(t):
+            (a, ad, add), (z, zd, zdd) = xy(t), depth(t)
+            return np.r_[a, p0[2] - z], np.r_[ad, -zd], np.r_[add, -zdd]
+
+        ctrl = ImpedanceController(robot, table, params,
+                                   position=HoldOrientation(virtual, s.R)
+                                   if robot.task == "pose" else virtual, null=null)
+        acc = dict(ACCEPTANCE["table_impedance"])
+        f_desired = np.array([[k_eff * depth(t)[0][0]] for t in np.arange(
+            int(round(duration / 1e-3)) + 1) * 1e-3])
+    else:
+        raise ConfigurationError(f"controller must be 'hybrid' or 'impedance', got {controller!r}")
+    if robot.task == "pose" and controller == "hybrid":
+        acc.update(ACCEPTANCE["table_pose"])
+    res = simulate(robot, ctrl, contact, q0=q0, duration=duration, progress=progress)
+    return _finish(res, robot, name or f"{robot.name}_table/{robot.task}/{controller}", acc,
+                   f_desired=f_desired, kappa=kappa, controller=controller)
+
+
+def panda_table(task: str = "position", controller: str = "hybrid",
+                kappa: float = PANDA_KAPPA, progress: bool = False) -> SimulationResult:
+    """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N (SPEC §4).
+
+    Args:
+        task: "position" (m = 3, r = 4) or "pose" (m = 6, r = 1, orientation held).
+        controller: "hybrid" or "impedance".
+        kappa: manipulability gain (10: see :data:`PANDA_KAPPA`).
+    """
+    if task not in ("position", "pose"):
+        raise ConfigurationError(f"task must be 'position' or 'pose', got {task!r}")
+    robot = load_robot("panda", task=task)
+    return table_experiment(robot, controller, kappa, progress=progress,
+                            name=f"panda_table/{task}/{controller}")
+
+
+def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
+               progress: bool = False) -> SimulationResult:
+    """The planar arm follows an arc of a circular obstacle while pressing on it.
+
+    Disc obstacle: center (0.7, 0) m, radius 0.3 m; the tip goes from the
+    angle π + 0.5 to π − 0.5 rad (through (0.4, 0) m) in 1 s (quintic), pressing
+    10 → 50 N. ``use_Edot=False`` drops the Ė terms (ablation).
+    """
+    robot = load_robot("planar3")
+    c, R = np.array([0.7, 0.0]), 0.3
+    disc = Sphere(center=c, radius=R)
+    arc = Arc(center=c, radius=R, start_angle=np.pi + 0.5, goal_angle=np.pi - 0.5, duration=1.0)
+    q0 = solve_position(robot, arc(0.0)[0], robot.q0)
+    ctrl = HybridController(robot, disc, HybridGains(), position=arc,
+                            force=LSPB([10.0], [50.0], 1.0, 0.2), null=Manipulability(kappa),
+                            use_Edot=use_Edot)
+    res = simulate(robot, ctrl, SpringDamperContact(disc, K_ENV, D_ENV), q0=q0, duration=1.5,
+                   progress=progress)
+    return _finish(res, robot, f"planar_arc/{'with' if use_Edot else 'without'}_Edot",
+                   ACCEPTANCE["arc"], use_Edot=use_Edot)
+
+
+def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
+                 progress: bool = False) -> SimulationResult:
+    """The Panda ("position") slides over the top of a ball of radius 0.3 m
+    along a great-circle arc (0.6 rad, ≈ 0.17 m along +y) pressing 10 → 30 N."""
+    robot = load_robot("panda", task="position")
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    R = 0.3
+    c = s.p - np.array([0.0, 0.0, R])
+    ball = Sphere(center=c, radius=R)
+    arc = Arc(center=c, radius=R, start_angle=np.pi / 2, goal_angle=np.pi / 2 - 0.6,
+              duration=1.0, u=[0.0, 1.0, 0.0], w=[0.0, 0.0, 1.0])
+    ctrl = HybridController(robot, ball, HybridGains(), position=arc,
+                            force=LSPB([10.0], [30.0], 1.0, 0.2), null=Manipulability(kappa),
+                            use_Edot=use_Edot)
+    res = simulate(robot, ctrl, SpringDamperContact(ball, K_ENV, D_ENV), duration=1.5,
+                   progress=progress)
+    return _finish(res, robot, f"panda_sphere/{'with' if use_Edot else 'without'}_Edot",
+                   ACCEPTANCE["arc"], use_Edot=use_Edot)
+
+
+def other_arm_table(progress: bool = False) -> SimulationResult:
+    """The UFactory xArm 7 from example-robot-data runs the table experiment,
+    loaded with :meth:`Robot.from_urdf` and nothing arm-specific."""
+    from ..registry import example_robot_data_share
+
+    share = example_robot_data_share()
+    robot = Robot.from_urdf(share / "example-robot-data/robots/xarm_description/urdf/xarm7.urdf",
+                            tip_frame="link_eef", task="position", package_dirs=[share],
+                            q0=[0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0], name="xarm7")
+    res = table_experiment(robot, "hybrid", PANDA_KAPPA, progress=progress,
+                           name="xarm7_table/position/hybrid")
+    acc = check_acceptance(res.meta["metrics"], ACCEPTANCE["other_arm"])
+    res.meta["acceptance"] = {k: {"measured": v, "required": b, "passed": ok}
+                              for k, (v, b, ok) in acc.items()}
+    return res
