@@ -32,6 +32,9 @@ class SimulationResult:
         diagnostics: name → (T, ...) array of the controller's per-step
             diagnostics (errors, null velocities, conditioning, ...).
         meta: run description and metrics (JSON-serialisable).
+        robot: the simulated :class:`Robot` (not saved to npz).
+        surface: the contact surface, or None (not saved to npz).
+        reference: the position reference of the controller, or None (not saved).
     """
 
     t: np.ndarray
@@ -45,6 +48,9 @@ class SimulationResult:
     R: np.ndarray | None = None
     diagnostics: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    robot: Robot | None = field(default=None, repr=False)
+    surface: object = field(default=None, repr=False)
+    reference: object = field(default=None, repr=False)
 
     _ARRAYS = ("t", "q", "v", "tau", "p", "pdot", "f", "energy", "R")
 
@@ -216,4 +222,6 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             diag[key] = np.asarray(vals, dtype=float)
     return SimulationResult(**out, R=R, diagnostics=diag,
                             meta={"robot": getattr(robot, "name", ""), "task": robot.task,
-                                  "dt": dt, "substeps": substeps, "duration": duration})
+                                  "dt": dt, "substeps": substeps, "duration": duration},
+                            robot=robot, surface=getattr(contact, "surface", None),
+                            reference=getattr(controller, "position", None))
