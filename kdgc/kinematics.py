@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ConfigurationError
-from .robot import Snapshot
+from .robot import TASK_ROWS, Snapshot
 
 
 def check_one_dof_joints(model) -> None:
@@ -72,21 +72,55 @@ def jacobian_hessian(s: Snapshot, rows=None, with_dot: bool = True):
     return H, Hd
 
 
+def _cross(a, b):
+    """Cross products along axis 0 of (3, ...) arrays (faster than np.cross for small n)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _trace_terms(U, A, Wl, Wa, Ud, Ad, Wld, Wad):
+    """tr(W ∂J/∂q_i) for all i and its time derivative, in O(n).
+
+    W is the (6, n) weight of the Jacobian entries (rows w: linear, ω: angular).
+    With the column formulas of the module docstring,
+
+        Σ_j W_jᵀ ∂J_j/∂q_i = a_i·Σ_{j≥i} u_j × w_j + u_i·Σ_{j<i} w_j × a_j
+                             + a_i·Σ_{j>i} a_j × ω_j.
+
+    The derivative follows by the product rule (U̇, Ȧ, Ẇ given).
+    """
+    X, Xd = _cross(U, Wl), _cross(Ud, Wl) + _cross(U, Wld)
+    Y, Yd = _cross(Wl, A), _cross(Wld, A) + _cross(Wl, Ad)
+    Z, Zd = _cross(A, Wa), _cross(Ad, Wa) + _cross(A, Wad)
+    S = np.cumsum((X + Z)[:, ::-1], axis=1)[:, ::-1] - Z  # Σ_{j≥i} X + Σ_{j>i} Z
+    Sd = np.cumsum((Xd + Zd)[:, ::-1], axis=1)[:, ::-1] - Zd
+    P = np.cumsum(Y, axis=1) - Y  # Σ_{j<i} Y
+    Pd = np.cumsum(Yd, axis=1) - Yd
+    tr = (A * S).sum(0) + (U * P).sum(0)
+    trd = (Ad * S).sum(0) + (A * Sd).sum(0) + (Ud * P).sum(0) + (U * Pd).sum(0)
+    return tr, trd
+
+
 def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndarray):
     """Yoshikawa's manipulability m = √det(J Jᵀ), ∇m and d/dt ∇m.
 
     ∂m/∂q_i = m·tr(J⁺ ∂J/∂q_i);  d/dt ∂m/∂q_i = ṁ·tr(J⁺∂_iJ) + m[tr(J̇⁺∂_iJ) + tr(J⁺ d/dt ∂_iJ)],
-    ṁ = m·tr(J⁺J̇) (SPEC §2).
+    ṁ = m·tr(J⁺J̇) (SPEC §2). The traces are computed in O(n) from the column
+    formulas of ∂J/∂q, without forming the (m, n, n) tensor
+    (:func:`jacobian_hessian` is the reference the tests compare with).
 
     Returns:
         (m, ∇m (n,), d/dt ∇m (n,)).
     """
-    H, Hd = jacobian_hessian(s)
+    rows = list(TASK_ROWS[s.task])
+    n = s.J6.shape[1]
+    W = np.zeros((6, n))
+    W[rows] = J_pinv.T
+    Wd = np.zeros((6, n))
+    Wd[rows] = J_pinv_dot.T
+    U, A, Ud, Ad = s.J6[:3], s.J6[3:], s.J6dot[:3], s.J6dot[3:]
     J = s.J
     mval = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-    tr = np.einsum("ba,abi->i", J_pinv, H)
-    grad = mval * tr
-    mdot = mval * float(np.trace(J_pinv @ s.Jdot))
-    gdot = mdot * tr + mval * (np.einsum("ba,abi->i", J_pinv_dot, H)
-                               + np.einsum("ba,abi->i", J_pinv, Hd))
-    return mval, grad, gdot
+    tr, trd = _trace_terms(U, A, W[:3], W[3:], Ud, Ad, Wd[:3], Wd[3:])
+    mdot = mval * float(np.einsum("ij,ji->", J_pinv, s.Jdot))
+    return mval, mval * tr, mdot * tr + mval * trd
