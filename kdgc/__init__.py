@@ -55,7 +55,7 @@ from .null_space import JointPosture, Manipulability, NullObjective  # noqa: E40
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack  # noqa: E402
 from .simulation import SimulationResult, simulate  # noqa: E402
 from .surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface  # noqa: E402
-from .task_split import TaskSplit  # noqa: E402
+from .task_space import TaskSplit  # noqa: E402
 
 __all__ += [
     "LSPB", "Arc", "Constant", "Cylinder", "HoldOrientation", "HybridController", "HybridGains",

@@ -24,7 +24,7 @@ import numpy as np
 from ._checks import as_array
 from .decomposition import JointSplit, decompose
 from .robot import Robot, Snapshot
-from .task_split import TaskSplit, free_space_split
+from .task_space import TaskSplit, free_space_split
 
 
 def task_split(surface, snapshot: Snapshot) -> TaskSplit:

@@ -215,6 +215,13 @@ class HoldOrientation:
     position: object
     rotation: np.ndarray
 
+    def __post_init__(self):
+        R = as_array(self.rotation, (3, 3), "rotation")
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
+            raise ConfigurationError("HoldOrientation: 'rotation' must be a rotation matrix "
+                                     "(orthonormal, det +1)")
+        object.__setattr__(self, "rotation", R)
+
     def __call__(self, t):
         p, pd, pdd = evaluate(self.position, t, (3,), "position reference")
         z = np.zeros(3)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ._checks import as_array, as_scalar
 from .errors import ConfigurationError, ShapeError, SurfaceMismatch
-from .task_split import TaskSplit, split_from_constraint
+from .task_space import TaskSplit, split_from_constraint
 
 
 class Surface(ABC):
