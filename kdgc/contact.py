@@ -32,10 +32,15 @@ class SpringDamperContact:
         damping: D [N s/m] ≥ 0 (the paper: 100).
         clamp_tension: if True, never pull (clip K δ + D δ̇ at 0). The paper's
             model (default False) can pull briefly while the tip leaves fast.
+        active: optional schedule t ↦ bool [s]: the surface exists only while
+            it returns True (e.g. a wall removed mid-run).
     """
 
     def __init__(self, surface: Surface, stiffness: float = 1e5, damping: float = 100.0,
-                 clamp_tension: bool = False):
+                 clamp_tension: bool = False, active=None):
+        if active is not None and not callable(active):
+            raise ConfigurationError("active must be a callable t -> bool or None")
+        self.active = active
         if not isinstance(surface, Surface):
             raise ConfigurationError("SpringDamperContact needs a kdgc surface")
         self.surface = surface
@@ -45,11 +50,14 @@ class SpringDamperContact:
             raise ConfigurationError("stiffness and damping must be >= 0")
         self.clamp_tension = bool(clamp_tension)
 
-    def force(self, p: np.ndarray, pdot: np.ndarray) -> np.ndarray:
-        """Force the robot applies (d,) [N] at tip position p (d,) [m], velocity ṗ (d,) [m/s]."""
+    def force(self, p: np.ndarray, pdot: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Force the robot applies (d,) [N] at tip position p (d,) [m], velocity ṗ (d,)
+        [m/s], time t [s]."""
         surf = self.surface
-        phi = surf._phi(p)
         f = np.zeros(p.shape[0])
+        if self.active is not None and not self.active(t):
+            return f
+        phi = surf._phi(p)
         if not np.any(phi > 0.0):
             return f
         G = surf._jacobian(p)
@@ -71,3 +79,20 @@ class SpringDamperContact:
     def __repr__(self):
         return (f"SpringDamperContact({self.surface!r}, stiffness={self.stiffness}, "
                 f"damping={self.damping})")
+
+
+class Contacts:
+    """Several contact models at once; their forces add up.
+
+    The first model's surface is reported as the scene's surface.
+    """
+
+    def __init__(self, *models):
+        if not models:
+            raise ConfigurationError("Contacts needs at least one contact model")
+        self.models = models
+        self.surface = models[0].surface
+
+    def force(self, p, pdot, t: float = 0.0):
+        """Sum of the models' forces (d,) [N]."""
+        return sum(m.force(p, pdot, t) for m in self.models)

@@ -16,10 +16,11 @@ import pinocchio as pin
 
 from ._checks import as_array, as_scalar
 from .decomposition import NullBasisContinuation, decompose
-from .errors import ConfigurationError, NonFiniteError
+from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
 from .laws import hybrid_torque, impedance_torque
 from .model import task_split
 from .null_space import NullObjective, ZeroNullVelocity
+from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
 from .references import evaluate, evaluate_pose
 from .robot import require_robot
 from .surfaces import Surface
@@ -42,7 +43,13 @@ class HybridGains:
 
     K_P [1/s²], D_P [1/s], I_P [1/s³] on the motion-controlled error;
     K_F, I_F [1/s] on the force error (dimensionless and per second);
-    K_n [1/s], I_n [1/s²] on the null-velocity error.
+    K_n [1/s], I_n [1/s²] on the null-velocity error;
+    D_v [N s/m]: optional damping along the force-controlled directions (the
+    force command gets −D_v ṙ_F; 0 in the paper). It vanishes under assumption
+    (19) and keeps the contact mode damped when the force measurement is
+    delayed: with a one-step delay the paper's gains are unstable against the
+    1e5 N/m wall (the delayed force feedback acts as a negative damping of
+    about K_env K_F 1.5 dt ≈ 1500 N s/m, more than the 1100 N s/m the loop has).
     """
 
     K_P: float = 1000.0
@@ -52,6 +59,7 @@ class HybridGains:
     I_F: float = 10.0
     K_n: float = 100.0
     I_n: float = 0.0
+    D_v: float = 0.0
 
     def __post_init__(self):
         _gains(self)
@@ -82,8 +90,17 @@ class ImpedanceParams:
 class _KDGCController:
     """What both laws share: input checks, the model pass, references, diagnostics."""
 
-    def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True):
+    def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
+                 singularity=None, torque_limit=None, force_filter=None):
         self.use_Edot = bool(use_Edot)
+        if singularity is None:
+            singularity = SingularityPolicy()
+        elif isinstance(singularity, str):
+            singularity = SingularityPolicy(mode=singularity)
+        if not isinstance(singularity, SingularityPolicy):
+            raise ConfigurationError("singularity must be 'raise', 'damped' or a "
+                                     "kdgc.SingularityPolicy")
+        self.singularity = singularity
         self.robot = require_robot(robot)
         if surface is not None:
             if not isinstance(surface, Surface):
@@ -107,6 +124,8 @@ class _KDGCController:
         if self.dt <= 0:
             raise ConfigurationError(f"dt must be > 0 [s], got {self.dt}")
         self.record_diagnostics = bool(diagnostics)
+        self.torque_limit = torque_limits(robot, torque_limit)
+        self.force_filter = None if force_filter is None else LowPass(force_filter, self.dt)
         self.continuation = NullBasisContinuation()
         self.reset()
 
@@ -118,6 +137,8 @@ class _KDGCController:
         self.z_F = np.zeros(m)
         self.z_n = np.zeros(n)
         self.R_hold = None
+        self.f_filtered = None
+        self.in_contact = None
         self.continuation.reset()
         self.diagnostics: dict = {}
 
@@ -128,11 +149,38 @@ class _KDGCController:
         f = as_array(f, (self.robot.task_dim,), "f")
         return t, q, v, f
 
+    def _filter(self, f):
+        """Measured force after the optional low-pass filter (state committed later)."""
+        if self.force_filter is None:
+            return f
+        return self.force_filter.step(self.f_filtered, f)
+
+    def _decompose(self, s):
+        pol = self.singularity
+        if pol.mode == "damped":
+            return decompose(s.J, s.Jdot, with_R=False, damping=pol.damping)
+        try:
+            return decompose(s.J, s.Jdot, with_R=False, tol=pol.threshold)
+        except SingularConfiguration as exc:
+            raise SingularConfiguration(
+                exc.sigma_min, exc.sigma_max, "J",
+                hint=f"sigma_min/sigma_max is below the controller's threshold "
+                     f"{pol.threshold:g}; move away from the singular configuration or build "
+                     "the controller with singularity='damped'") from exc
+
+    def _saturate(self, tau):
+        if self.torque_limit is None:
+            return tau, 0
+        sat = np.abs(tau) > self.torque_limit
+        if not sat.any():
+            return tau, 0
+        return np.clip(tau, -self.torque_limit, self.torque_limit), int(sat.sum())
+
     def _prepare(self, t, q, v):
         """Model pass, splits, reference errors and null field at one step."""
         robot = self.robot
         s = robot.compute(q, v)
-        js = decompose(s.J, s.Jdot, with_R=False)
+        js = self._decompose(s)
         ts = task_split(self.surface, s)
         if not self.use_Edot:  # ablation: pretend the surface is flat (Ė = 0)
             ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
@@ -150,13 +198,20 @@ class _KDGCController:
         return s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold
 
     def _finish(self, tau, s, js, ts, e, f, g, R_hold, extra):
+        """Check and saturate τ, commit the state shared by both laws, record diagnostics."""
         if not np.all(np.isfinite(tau)):
             raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
+        tau_cmd = tau
+        tau, n_sat = self._saturate(tau)
         N = self.continuation.align(js.N)
         self.continuation.commit(N)
+        if self.force_filter is not None:
+            self.f_filtered = f
         if self.robot.task == "pose" and self.R_hold is None:
             self.R_hold = R_hold
         if self.record_diagnostics:
+            A = np.hstack([s.M @ (js.J_pinv @ ts.E_P), s.J.T @ ts.E_F, s.M @ N])
+            svA = np.linalg.svd(A, compute_uv=False)
             d = self.robot.position_dim
             eP_pos = ts.E_P[:d] @ (ts.E_P[:d].T @ e[:d])
             qn, qn_d = N.T @ s.v, N.T @ g
@@ -170,6 +225,11 @@ class _KDGCController:
                 "null_err": float(np.linalg.norm(js.P_null @ (g - s.v))),
                 "sigma_min": float(js.singular_values[-1]),
                 "cond_J": js.condition,
+                "cond_A": float(svA[0] / svA[-1]) if svA[-1] > 0 else float("inf"),
+                "damping": js.damping,
+                "damped": float(js.damping > 0.0),
+                "saturated": float(n_sat),
+                "tau_cmd_max": float(np.abs(tau_cmd).max()),
                 **extra,
             }
         return tau
@@ -198,11 +258,20 @@ class HybridController(_KDGCController):
         diagnostics: record per-step diagnostics in ``self.diagnostics``.
         use_Edot: keep the Ė_P, Ė_F terms (default). False drops them, as if the
             surface were flat: an ablation that shows they matter on curved surfaces.
+        singularity: "raise" (default), "damped" or a :class:`SingularityPolicy`.
+        torque_limit: None (default), "urdf" (the URDF effort limits) or limits
+            (n,) [N m]: τ is clipped, ``diagnostics["saturated"]`` counts joints.
+        force_filter: cutoff [Hz] of a first-order low-pass on the measured
+            force, or None (default).
+        contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
+            approach velocity when the tip leaves the surface), or None
+            (default: the paper's law, unchanged).
     """
 
     def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
-                 use_Edot: bool = True):
+                 use_Edot: bool = True, singularity=None, torque_limit=None,
+                 force_filter=None, contact_loss: ContactLoss | None = None):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -211,7 +280,11 @@ class HybridController(_KDGCController):
         if force is not None and not callable(force):
             raise ConfigurationError("force must be a reference t -> (value, d/dt, d2/dt2)")
         self.force = force
-        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot)
+        if contact_loss is not None and not isinstance(contact_loss, ContactLoss):
+            raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
+        self.contact_loss = contact_loss
+        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
+                         singularity, torque_limit, force_filter)
 
     def _force_ref(self, t, ts):
         m = self.robot.task_dim
@@ -232,20 +305,35 @@ class HybridController(_KDGCController):
         t, q, v, f = self._check_inputs(t, q, v, f)
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
         f_d = self._force_ref(t, ts)
+        f = self._filter(f)
         dt = self.dt
+        f_F = ts.E_F.T @ f
+        E_Fa, z_F_prev = None, self.z_F
+        contact = np.ones(ts.k, dtype=bool)
+        cl = self.contact_loss
+        if cl is not None and ts.k:
+            contact = f_F > cl.threshold
+            if not contact.all():
+                E_Fa = ts.E_F[:, ~contact]
+                z_F_prev = np.zeros_like(self.z_F)  # anti-windup: no integral while free
+        eF_c = ts.E_F[:, contact]
         z_P = self.z_P + dt * (ts.E_P @ (ts.E_P.T @ e))
-        z_F = self.z_F + dt * (ts.E_F @ (ts.E_F.T @ (f_d - f)))
+        z_F = z_F_prev + dt * (eF_c @ (eF_c.T @ (f_d - f)))
         z_n = self.z_n + dt * (js.P_null @ (g - s.v))
         G = self.gains
         tau = hybrid_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
+            E_Fa=E_Fa, v_app=0.0 if cl is None else cl.approach_speed,
+            K_app=0.0 if cl is None else cl.gain, D_v=G.D_v,
         )
-        self._finish(tau, s, js, ts, e, f, g, R_hold,
-                     {"f_F_d": ts.E_F.T @ f_d, "p_d": np.array(p_d, dtype=float),
-                      "f_d": f_d})
+        tau = self._finish(tau, s, js, ts, e, f, g, R_hold,
+                           {"f_F_d": ts.E_F.T @ f_d, "p_d": np.array(p_d, dtype=float),
+                            "f_d": f_d, "in_contact": float(contact.all()),
+                            "rdot_F": ts.E_F.T @ s.pdot})
         self.z_P, self.z_F, self.z_n = z_P, z_F, z_n
+        self.in_contact = contact
         return tau
 
 
@@ -257,7 +345,8 @@ class ImpedanceController(_KDGCController):
     0 = D_n ë_null + K_n ė_null.
 
     Args:
-        robot, surface, null, dt, diagnostics, use_Edot: as for :class:`HybridController`.
+        robot, surface, null, dt, diagnostics, use_Edot, singularity, torque_limit,
+            force_filter: as for :class:`HybridController`.
         params: :class:`ImpedanceParams`.
         position: the *virtual* trajectory p_v(t) (m,) [m] (or a pose
             reference), which sets both the motion- and force-controlled
@@ -267,18 +356,21 @@ class ImpedanceController(_KDGCController):
 
     def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
                  position=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
-                 use_Edot: bool = True):
+                 use_Edot: bool = True, singularity=None, torque_limit=None,
+                 force_filter=None):
         self.params = params or ImpedanceParams()
         if not isinstance(self.params, ImpedanceParams):
             raise ConfigurationError("params must be a kdgc.ImpedanceParams")
         if position is None:
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
-        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot)
+        super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
+                         singularity, torque_limit, force_filter)
 
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
         t, q, v, f = self._check_inputs(t, q, v, f)
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
+        f = self._filter(f)
         P = self.params
         tau = impedance_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,

@@ -43,6 +43,7 @@ class JointSplit:
         J_pinv_dot: d/dt J⁺ (n, m), or None without Jdot.
         Ndot: Ṅ = −J⁺ J̇ N (n, r), or None.
         Rdot: Ṙ = P_null J̇ᵀ J⁺ᵀ R (n, m), or None.
+        damping: damping λ applied to J⁺ (0: exact pseudo-inverse).
     """
 
     J: np.ndarray
@@ -56,6 +57,7 @@ class JointSplit:
     J_pinv_dot: np.ndarray | None
     Ndot: np.ndarray | None
     Rdot: np.ndarray | None
+    damping: float = 0.0
 
     @property
     def m(self) -> int:
@@ -137,7 +139,45 @@ def _nrm(a: np.ndarray) -> float:
     return float(np.linalg.norm(a)) if a.size else 0.0
 
 
-def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -> JointSplit:
+@dataclass(frozen=True)
+class Damping:
+    """Damped least squares near singularities, blended in smoothly.
+
+    With ρ = σ_min/σ_max, below ``blend`` the pseudo-inverse becomes
+    J⁺_λ = R diag(σ_i/(σ_i² + λ²)) Uᵀ with
+
+        λ² = (max_factor · σ_max)² · (1 − (ρ/blend)²),
+
+    zero at ρ = blend and (max_factor·σ_max)² at ρ = 0, so the task-space
+    command stays bounded (‖J⁺_λ‖ ≤ 1/(2λ)) while J⁺ is exact away from
+    singularities. The null projector stays I − RRᵀ; J̇⁺ and Ṅ use J⁺_λ
+    (λ̇ is neglected), so the laws lose their exactness while damped: the
+    controllers flag it in their diagnostics.
+
+    Attributes:
+        blend: ρ below which damping starts (0 < blend < 1).
+        max_factor: λ at ρ = 0 relative to σ_max.
+    """
+
+    blend: float = 0.05
+    max_factor: float = 0.05
+
+    def __post_init__(self):
+        if not (0.0 < float(self.blend) < 1.0 and float(self.max_factor) > 0.0):
+            from .errors import ConfigurationError
+
+            raise ConfigurationError("Damping needs 0 < blend < 1 and max_factor > 0")
+
+    def lam2(self, S: np.ndarray) -> float:
+        """λ² [units of J²] for the singular values S (descending)."""
+        rho = S[-1] / S[0]
+        if rho >= self.blend:
+            return 0.0
+        return (self.max_factor * S[0]) ** 2 * (1.0 - (rho / self.blend) ** 2)
+
+
+def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
+              damping: Damping | None = None) -> JointSplit:
     """Split the joint space of a Jacobian (paper eqs. 1-9).
 
     Args:
@@ -146,7 +186,10 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -
             the split is that of the matrix.
         Jdot: its time derivative (m, n) [1/s], or None (no derivatives).
         with_R: also form R and Ṙ (not needed by the control laws).
-        tol: J counts as singular when σ_min < tol · σ_max.
+        tol: J counts as singular when σ_min < tol · σ_max (ignored with damping).
+        damping: a :class:`Damping` policy: near singularities J⁺ becomes the
+            damped least-squares inverse instead of raising; the applied λ is
+            ``JointSplit.damping``.
 
     Raises:
         ShapeError, NonFiniteError: bad input.
@@ -161,13 +204,16 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -
 
         raise ShapeError("J", ("m <= n, m >= 1", n), J.shape)
     U, S, Vt = np.linalg.svd(J, full_matrices=True)
-    if not S[-1] >= tol * S[0] or S[0] == 0.0:
+    lam2 = 0.0
+    if damping is not None and S[0] > 0.0:
+        lam2 = damping.lam2(S)
+    elif not S[-1] >= tol * S[0] or S[0] == 0.0:
         raise SingularConfiguration(S[-1], S[0], "J")
-    Sinv = 1.0 / S
+    Sinv = S / (S**2 + lam2)
     Rb = Vt[:m].T
     N = Vt[m:].T.copy()
     J_pinv = (Rb * Sinv) @ U.T
-    JJt_inv = (U * Sinv**2) @ U.T
+    JJt_inv = (U / (S**2 + lam2)) @ U.T
     P_null = N @ N.T
     J_pinv_dot = Ndot = Rdot = None
     if Jdot is not None:
@@ -180,7 +226,7 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL) -
     return JointSplit(
         J=J, Jdot=Jdot, J_pinv=J_pinv, N=N, R=Rb.copy(), P_null=P_null,
         singular_values=S, JJt_inv=JJt_inv, J_pinv_dot=J_pinv_dot, Ndot=Ndot,
-        Rdot=Rdot if with_R else None,
+        Rdot=Rdot if with_R else None, damping=float(np.sqrt(lam2)),
     )
 
 

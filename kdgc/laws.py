@@ -42,7 +42,8 @@ def null_command(P_null, J_pinv, Jdot, v, g, g_dot, K, z=None, I=0.0):
 
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
                   E_P, E_P_dot, E_F, E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
-                  z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n):
+                  z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n,
+                  E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0):
     """Hybrid position/force law, eqs. (22)-(23) with the outer loops (36)-(38).
 
     Args:
@@ -57,6 +58,13 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
         z_P, z_F, z_n: integrals of E_PE_Pᵀe (m,) [m s], E_FE_Fᵀ(f_d − f) (m,)
             [N s], P_null(g − q̇) (n,) [rad], kept in world/joint axes.
         K_P, D_P, I_P, K_F, I_F, K_n, I_n: the gains of (36)-(38).
+        E_Fa: force directions currently out of contact (m, ka), a subset of
+            E_F, or None: there the force loop is replaced by the approach
+            velocity loop r̈_F = K_app (v_app − E_Faᵀṗ) [m/s², with v_app in m/s].
+        D_v: damping along the force-controlled directions [N s/m]: the force
+            command gets −D_v ṙ_F. Zero under assumption (19) (ṙ_F = 0), so it
+            leaves eqs. (24)-(26) unchanged; it restores the damping of the
+            contact mode that a measurement delay removes (0 in the paper).
 
     Returns:
         τ (n,) [N m].
@@ -67,7 +75,10 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
     # E_P u_P, eq. (36): r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d, e_P = E_Pᵀ(p_d − p)
     a = eP @ (a_ff + K_P * e + D_P * e_dot + I_P * z_P) + E_P @ (E_P_dot.T @ pdot_d)
     # E_F u_F, eq. (37), plus the measured tangential force (zero under eq. 20)
-    f_c = eF @ (f_d + K_F * (f_d - f) + I_F * z_F) + eP @ f
+    if E_Fa is not None and E_Fa.shape[1]:
+        eF = eF - E_Fa @ E_Fa.T
+        a = a + E_Fa @ (K_app * (v_app - E_Fa.T @ pdot))
+    f_c = eF @ (f_d + K_F * (f_d - f) + I_F * z_F - D_v * pdot) + eP @ f
     Na = null_command(P_null, J_pinv, Jdot, v, g, g_dot, K_n, z_n, I_n)
     qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot,
                              a, Na)

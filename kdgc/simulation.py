@@ -90,33 +90,33 @@ class _Plant:
         self.model, self.data = robot.model, robot.model.createData()
         self.d = robot.position_dim
 
-    def tip_force(self, q, v):
-        """(force the robot applies (d,), linear tip Jacobian (d, n))."""
+    def tip_force(self, q, v, t):
+        """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""
         model, data, rid = self.model, self.data, self.robot.tip_id
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacement(model, data, rid)
         J = pin.getFrameJacobian(model, data, rid, LWA)[: self.d]
         p = data.oMf[rid].translation[: self.d]
-        return self.contact.force(p, J @ v), J
+        return self.contact.force(p, J @ v, t), J
 
-    def acceleration(self, q, v, tau):
+    def acceleration(self, q, v, tau, t):
         if self.contact is not None:
-            f, J = self.tip_force(q, v)
+            f, J = self.tip_force(q, v, t)
             tau = tau - J.T @ f
         return pin.aba(self.model, self.data, q, v, tau)
 
-    def rk4(self, q, v, tau, h):
+    def rk4(self, q, v, tau, h, t=0.0):
         model = self.model
-        a1 = self.acceleration(q, v, tau)
+        a1 = self.acceleration(q, v, tau, t)
         v2 = v + 0.5 * h * a1
         q2 = pin.integrate(model, q, 0.5 * h * v)
-        a2 = self.acceleration(q2, v2, tau)
+        a2 = self.acceleration(q2, v2, tau, t + 0.5 * h)
         v3 = v + 0.5 * h * a2
         q3 = pin.integrate(model, q, 0.5 * h * v2)
-        a3 = self.acceleration(q3, v3, tau)
+        a3 = self.acceleration(q3, v3, tau, t + 0.5 * h)
         v4 = v + h * a3
         q4 = pin.integrate(model, q, h * v3)
-        a4 = self.acceleration(q4, v4, tau)
+        a4 = self.acceleration(q4, v4, tau, t + h)
         q_new = pin.integrate(model, q, (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4))
         v_new = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
         return q_new, v_new
@@ -142,7 +142,9 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         substeps: RK4 steps per control period (default 10).
         progress: show a tqdm progress bar.
         sensor: optional callable (t, f_true) -> f_measured applied to the
-            force given to the controller (noise, bias, delay models).
+            force given to the controller (e.g. :class:`kdgc.ForceSensor` with
+            noise, bias, delay); ``res.f`` keeps the true force and
+            ``res.diagnostics["f_measured"]`` the measured one.
 
     Raises:
         SimulationDiverged: the state became non-finite (the time is reported).
@@ -169,6 +171,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     v = as_array(np.zeros(robot.nv) if v0 is None else v0, (robot.nv,), "v0").copy()
     if hasattr(controller, "reset"):
         controller.reset()
+    if sensor is not None and hasattr(sensor, "reset"):
+        sensor.reset()
     plant = _Plant(robot, contact)
     m, d = robot.task_dim, robot.position_dim
     T = steps + 1
@@ -189,12 +193,14 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     for k in it:
         t = k * dt
         if contact is not None:
-            f_pos, _ = plant.tip_force(q, v)
+            f_pos, _ = plant.tip_force(q, v, t)
             f = np.zeros(m)
             f[:d] = f_pos
         else:
             f = np.zeros(m)
         f_meas = f if sensor is None else np.asarray(sensor(t, f), dtype=float)
+        if sensor is not None:
+            diags.setdefault("f_measured", []).append(f_meas)
         tau = np.asarray(controller(t, q, v, f_meas), dtype=float)
         if tau.shape != (robot.nv,) or not np.all(np.isfinite(tau)):
             raise SimulationDiverged(t, f"controller returned tau with shape {tau.shape} "
@@ -212,8 +218,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             diags.setdefault(key, []).append(val)
         if k == steps:
             break
-        for _ in range(substeps):
-            q, v = plant.rk4(q, v, tau, h)
+        for i in range(substeps):
+            q, v = plant.rk4(q, v, tau, h, t + i * h)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             raise SimulationDiverged(t)
     diag = {}

@@ -414,12 +414,12 @@ def test_hybrid_step_by_step_matches_simulate(robots):
     plant = _Plant(robot, contact)
     q, v = robot.q0.copy(), np.zeros(robot.nv)
     for k in range(len(res.t)):
-        f = plant.tip_force(q, v)[0]
+        f = plant.tip_force(q, v, k * DT)[0]
         tau = ctrl(k * DT, q, v, f)
         assert np.array_equal(q, res.q[k]) and np.array_equal(v, res.v[k])
         assert np.array_equal(f, res.f[k]) and np.array_equal(tau, res.tau[k])
-        for _ in range(10):
-            q, v = plant.rk4(q, v, tau, DT / 10)
+        for i in range(10):
+            q, v = plant.rk4(q, v, tau, DT / 10, k * DT + i * DT / 10)
 
 
 # --------------------------------------------------- (d) gauge invariance

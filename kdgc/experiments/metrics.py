@@ -5,7 +5,8 @@
   the last sample;
 * ``null_err_*``: ‖q̇_null,d − q̇_null‖ [rad/s] (gauge invariant) for t ≥ 0.1 s and
   at the end;
-* ``tau_peak`` per joint [N m] and ``tau_limit_ratio`` = peak / URDF effort limit.
+* ``tau_peak`` per joint [N m] and ``tau_limit_ratio`` = peak / URDF effort limit;
+* ``saturated_fraction``: share of samples where the controller clipped τ.
 """
 
 from __future__ import annotations
@@ -69,6 +70,8 @@ def compute_metrics(res: SimulationResult, f_desired: np.ndarray | None = None,
         lim = np.asarray(effort_limit, dtype=float)
         out["tau_limit_ratio"] = (np.abs(res.tau).max(axis=0) / lim).tolist()
         out["tau_limit_ratio_after"] = (np.abs(res.tau[after]).max(axis=0) / lim).tolist()
+    if "saturated" in D:
+        out["saturated_fraction"] = float(np.mean(D["saturated"] > 0))
     if "sigma_min" in D:
         out["sigma_min_min"] = float(D["sigma_min"].min())
     return out

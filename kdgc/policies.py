@@ -1,0 +1,114 @@
+"""Safety policies of the controllers: singularities, contact loss, torque
+limits, force filtering. Each is a small frozen dataclass passed to a
+controller; ``None`` switches a policy off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_scalar
+from .decomposition import Damping
+from .errors import ConfigurationError
+
+SINGULARITY_MODES = ("raise", "damped")
+
+
+@dataclass(frozen=True)
+class SingularityPolicy:
+    """What a controller does as J approaches rank loss.
+
+    Attributes:
+        mode: "raise" (default, for analysis): raise
+            :class:`kdgc.SingularConfiguration` when σ_min/σ_max < ``threshold``;
+            "damped": damped least squares blended in below ``damping.blend``
+            (τ stays bounded, ``diagnostics["damped"]`` = 1 while active).
+        threshold: relative σ_min/σ_max below which "raise" raises.
+        damping: the :class:`kdgc.decomposition.Damping` of the "damped" mode.
+    """
+
+    mode: str = "raise"
+    threshold: float = 1e-2
+    damping: Damping = Damping(blend=0.05, max_factor=0.2)
+
+    def __post_init__(self):
+        if self.mode not in SINGULARITY_MODES:
+            raise ConfigurationError(
+                f"singularity mode must be one of {', '.join(SINGULARITY_MODES)}, "
+                f"got {self.mode!r}")
+        if not 0.0 < float(self.threshold) < 1.0:
+            raise ConfigurationError("singularity threshold must be in (0, 1)")
+
+
+@dataclass(frozen=True)
+class ContactLoss:
+    """Hybrid control when the tip loses contact (force along E_F below ``threshold``).
+
+    While out of contact along a force-controlled direction the force loop is
+    suspended there (no force command, its integrator is reset to zero: no
+    wind-up) and that direction is velocity-controlled toward the surface at
+    ``approach_speed``: r̈_F = K_v (v_app − ṙ_F). On re-contact (measured force
+    above the threshold) the force loop resumes from a zero integral, so the
+    force rises from the impact toward f_d without the overshoot a wound-up
+    integrator would give. The impact force is set by the approach speed
+    (≈ (D_env + √(K_env m_eff)) v_app for a spring-damper surface).
+
+    Attributes:
+        threshold: contact is declared when E_Fᵀ f > threshold [N].
+        approach_speed: v_app [m/s] > 0 along E_F (into the surface).
+        gain: K_v [1/s] of the approach-velocity loop.
+    """
+
+    threshold: float = 1.0
+    approach_speed: float = 0.05
+    gain: float = 50.0
+
+    def __post_init__(self):
+        for name in ("threshold", "approach_speed", "gain"):
+            x = as_scalar(getattr(self, name), name)
+            if x <= 0:
+                raise ConfigurationError(f"ContactLoss.{name} must be > 0, got {x}")
+
+
+def torque_limits(robot, torque_limit) -> np.ndarray | None:
+    """Resolve a torque-limit setting to a per-joint array [N m] or None.
+
+    ``"urdf"`` takes the URDF effort limits; a scalar or (n,) array is used as
+    given; None disables saturation.
+    """
+    if torque_limit is None:
+        return None
+    if isinstance(torque_limit, str):
+        if torque_limit != "urdf":
+            raise ConfigurationError(f"torque_limit must be 'urdf', an array or None, "
+                                     f"got {torque_limit!r}")
+        lim = robot.effort_limit
+    else:
+        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (robot.nv,)).copy()
+    if not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+        raise ConfigurationError(f"torque limits must be finite and > 0, got {lim}")
+    return lim
+
+
+class LowPass:
+    """First-order low-pass filter y ← α y + (1 − α) x, α = exp(−2π f_c dt).
+
+    Args:
+        cutoff: f_c [Hz] > 0.
+        dt: sample period [s].
+    """
+
+    def __init__(self, cutoff: float, dt: float):
+        cutoff = as_scalar(cutoff, "cutoff")
+        if cutoff <= 0:
+            raise ConfigurationError(f"filter cutoff must be > 0 [Hz], got {cutoff}")
+        self.cutoff = cutoff
+        self.alpha = float(np.exp(-2.0 * np.pi * cutoff * dt))
+
+    def step(self, y_prev: np.ndarray | None, x: np.ndarray) -> np.ndarray:
+        """The next output (no state is kept here; the caller commits it)."""
+        if y_prev is None:
+            return x.copy()
+        return self.alpha * y_prev + (1.0 - self.alpha) * x
