@@ -22,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 import kdgc
+from kdgc.fast import numba_available
 
 
 def _stats(fn, repeat):
@@ -37,7 +38,7 @@ def _stats(fn, repeat):
             "p99_us": float(np.percentile(ts, 99))}
 
 
-def _setup(name, task):
+def _setup(name, task, backend="auto"):
     robot = kdgc.load_robot(name, task=task, load_visuals=False)
     s = robot.compute(robot.q0, np.zeros(robot.nv))
     if robot.position_dim == 2:
@@ -52,8 +53,9 @@ def _setup(name, task):
         frc = kdgc.LSPB([10.0], [30.0], 1.0, 0.2)
     null = kdgc.Manipulability(10.0)
     hyb = kdgc.HybridController(robot, surf, position=pos, force=frc, null=null,
-                                diagnostics=False)
-    imp = kdgc.ImpedanceController(robot, surf, position=pos, null=null, diagnostics=False)
+                                diagnostics=False, backend=backend)
+    imp = kdgc.ImpedanceController(robot, surf, position=pos, null=null, diagnostics=False,
+                                   backend=backend)
     return robot, hyb, imp
 
 
@@ -79,29 +81,34 @@ def main(argv=None):
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     out = {"steps": {}, "simulation": {}}
-    print(f"{'case':<34}{'median us':>10}{'p90':>9}{'p99':>9}{'x floor':>9}")
+    print(f"{'case':<40}{'median us':>10}{'p90':>9}{'p99':>9}{'x floor':>9}")
+    backends = ["numpy"] + (["numba"] if numba_available() else [])
     for name, task in [("planar3", "xy"), ("panda", "position"), ("panda", "pose")]:
-        robot, hyb, imp = _setup(name, task)
+        robot = kdgc.load_robot(name, task=task, load_visuals=False)
         q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
         v = 0.1 * rng.standard_normal(robot.nv)
         f = np.zeros(robot.task_dim)
         floor = _stats(floor_fn(robot, q, v), args.repeat)
-        rows = {"pinocchio floor": floor,
-                "hybrid": _stats(lambda c=hyb, q=q, v=v, f=f: c(0.5, q, v, f), args.repeat),
-                "impedance": _stats(lambda c=imp, q=q, v=v, f=f: c(0.5, q, v, f),
-                                     args.repeat)}
+        rows = {"pinocchio floor": floor}
+        for backend in backends:
+            _, hyb, imp = _setup(name, task, backend)
+            for law, c in (("hybrid", hyb), ("impedance", imp)):
+                rows[f"{law} {backend}"] = _stats(lambda c=c, q=q, v=v, f=f: c(0.5, q, v, f),
+                                                  args.repeat)
         for law, st in rows.items():
             st["ratio_to_floor"] = st["median_us"] / floor["median_us"]
-            print(f"{name + '/' + task + ' ' + law:<34}{st['median_us']:>10.1f}"
+            print(f"{name + '/' + task + ' ' + law:<40}{st['median_us']:>10.1f}"
                   f"{st['p90_us']:>9.1f}{st['p99_us']:>9.1f}{st['ratio_to_floor']:>9.1f}")
         out["steps"][f"{name}/{task}"] = rows
+    kdgc.experiments.paper_wall("hybrid", duration=0.2)  # compile the kernels first
     t0 = time.perf_counter()
     kdgc.experiments.paper_wall("hybrid")
     wall = time.perf_counter() - t0
     out["simulation"]["paper_hybrid"] = {"simulated_s": 1.5, "wall_s": wall,
-                                         "realtime_factor": 1.5 / wall}
-    print(f"paper hybrid simulation: 1.5 s simulated in {wall:.2f} s wall "
-          f"({1.5 / wall:.2f}x real time)")
+                                         "realtime_factor": 1.5 / wall,
+                                         "backend": backends[-1]}
+    print(f"paper hybrid simulation ({backends[-1]}, diagnostics on): 1.5 s simulated in "
+          f"{wall:.2f} s wall ({1.5 / wall:.2f}x real time)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)

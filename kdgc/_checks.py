@@ -16,6 +16,13 @@ def as_array(x, shape: tuple, name: str) -> np.ndarray:
         ShapeError: wrong shape.
         NonFiniteError: NaN or inf inside.
     """
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == shape:
+        # fast path for well-formed arrays: x·x is finite iff every entry is
+        # (unless it overflows, then check entry by entry)
+        xx = x.ravel() @ x.ravel()
+        if xx < np.inf or np.all(np.isfinite(x)):
+            return x
+        raise NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:

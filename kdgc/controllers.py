@@ -15,15 +15,18 @@ import numpy as np
 import pinocchio as pin
 
 from ._checks import as_array, as_scalar
-from .decomposition import NullBasisContinuation, decompose
+from .decomposition import NullBasisContinuation, _split
 from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
+from .fast import kernels, resolve_backend
 from .laws import hybrid_torque, impedance_torque
-from .model import task_split
-from .null_space import NullObjective, ZeroNullVelocity
+from .model import task_split, task_split_at
+from .null_space import Manipulability, NullObjective, ZeroNullVelocity
 from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
 from .references import evaluate, evaluate_pose
-from .robot import require_robot
+from .robot import Snapshot, require_robot
 from .surfaces import Surface
+
+_EMPTY = np.zeros(0)
 
 
 def _gains(obj, positive=()):
@@ -91,7 +94,7 @@ class _KDGCController:
     """What both laws share: input checks, the model pass, references, diagnostics."""
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
-                 singularity=None, torque_limit=None, force_filter=None):
+                 singularity=None, torque_limit=None, force_filter=None, backend="auto"):
         self.use_Edot = bool(use_Edot)
         if singularity is None:
             singularity = SingularityPolicy()
@@ -127,6 +130,12 @@ class _KDGCController:
         self.torque_limit = torque_limits(robot, torque_limit)
         self.force_filter = None if force_filter is None else LowPass(force_filter, self.dt)
         self.continuation = NullBasisContinuation()
+        self._rows = np.asarray(robot.rows, dtype=np.int64)
+        self.backend = resolve_backend(backend)
+        self._null_mode = 1 if isinstance(self.null, Manipulability) else 0
+        if self.backend == "numba" and self._null_mode == 0 and \
+                self.null.state_field(robot.q0, np.zeros(robot.nv)) is None:
+            self.backend = "numpy"  # the objective needs the numpy kinematics
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -158,9 +167,9 @@ class _KDGCController:
     def _decompose(self, s):
         pol = self.singularity
         if pol.mode == "damped":
-            return decompose(s.J, s.Jdot, with_R=False, damping=pol.damping)
+            return _split(s.J, s.Jdot, False, 0.0, pol.damping)
         try:
-            return decompose(s.J, s.Jdot, with_R=False, tol=pol.threshold)
+            return _split(s.J, s.Jdot, False, pol.threshold, None)
         except SingularConfiguration as exc:
             raise SingularConfiguration(
                 exc.sigma_min, exc.sigma_max, "J",
@@ -179,23 +188,65 @@ class _KDGCController:
     def _prepare(self, t, q, v):
         """Model pass, splits, reference errors and null field at one step."""
         robot = self.robot
-        s = robot.compute(q, v)
+        s = robot._compute(q, v)
         js = self._decompose(s)
         ts = task_split(self.surface, s)
         if not self.use_Edot:  # ablation: pretend the surface is flat (Ė = 0)
             ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
-        if robot.task == "pose":
-            R_hold = self.R_hold if self.R_hold is not None else s.R.copy()
-            p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
-            e = np.r_[p_d - s.p, pin.log3(R_d @ s.R.T)]
-            e_dot = twist_d - s.pdot
-            a_ff = acc_d
-        else:
-            R_hold = None
-            p_d, pd_d, a_ff = evaluate(self.position, t, (robot.task_dim,), "position reference")
-            e, e_dot = p_d - s.p, pd_d - s.pdot
+        e, pd_ref, a_ff, p_d, R_hold = self._reference(t, s.p, s.R)
         g, g_dot = self.null.field(s, js)
-        return s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold
+        return s, js, ts, e, pd_ref - s.pdot, a_ff, p_d, g, g_dot, R_hold
+
+    def _reference(self, t, p, R):
+        """(e = p_d − p, ṗ_d, p̈_d, p_d, held rotation) in task coordinates."""
+        if self.robot.task == "pose":
+            R_hold = self.R_hold if self.R_hold is not None else R.copy()
+            p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
+            e = np.concatenate((p_d - p, pin.log3(R_d @ R.T)))
+            return e, twist_d, acc_d, p_d, R_hold
+        p_d, pd_d, a_ff = evaluate(self.position, t, (self.robot.task_dim,),
+                                   "position reference")
+        return p_d - p, pd_d, a_ff, p_d, None
+
+    def _fast_prepare(self, t, q, v):
+        """The fast path's model pass, split and references (no Snapshot, no SVD)."""
+        robot = self.robot
+        M, h, J6, J6dot, oMf = robot._kinematics(q, v)
+        d = robot.position_dim
+        p = oMf.translation[:d].copy()
+        R = oMf.rotation
+        surf = self.surface
+        pdot_pos = None if surf is None or surf.flat else J6[:d] @ v
+        ts = task_split_at(surf, robot.task_dim, p, pdot_pos)
+        if not self.use_Edot:
+            ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
+        e, pd_ref, a_ff, p_d, R_hold = self._reference(t, p, R)
+        if self._null_mode == 0:
+            g_in, gdot_in = self.null.state_field(q, v)
+        else:
+            g_in = gdot_in = _EMPTY
+        return M, h, J6, J6dot, p, R, ts, e, pd_ref, a_ff, p_d, R_hold, g_in, gdot_in
+
+    def _kernel_info(self, info):
+        if info[3] != 0.0:
+            raise SingularConfiguration(
+                info[0], info[1], "J",
+                hint=f"sigma_min/sigma_max is below the controller's threshold "
+                     f"{self.singularity.threshold:g}; move away from the singular configuration "
+                     "or build the controller with singularity='damped'")
+
+    def _fast_snapshot(self, q, v, M, h, J6, J6dot, p, R):
+        """A Snapshot from the fast path's arrays (only built for diagnostics)."""
+        rows = self._rows
+        J = J6[rows]
+        return Snapshot(q=q, v=v, M=M.copy(), h=h.copy(), J=J, Jdot=J6dot[rows], p=p,
+                        pdot=J @ v, R=R.copy(), J6=J6, J6dot=J6dot, task=self.robot.task,
+                        p3=self.robot.data.oMf[self.robot.tip_id].translation.copy())
+
+    def _sing_args(self):
+        pol = self.singularity
+        return (1 if pol.mode == "damped" else 0, pol.threshold, pol.damping.blend,
+                pol.damping.max_factor)
 
     def _finish(self, tau, s, js, ts, e, f, g, R_hold, extra):
         """Check and saturate τ, commit the state shared by both laws, record diagnostics."""
@@ -203,13 +254,13 @@ class _KDGCController:
             raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
         tau_cmd = tau
         tau, n_sat = self._saturate(tau)
-        N = self.continuation.align(js.N)
-        self.continuation.commit(N)
         if self.force_filter is not None:
             self.f_filtered = f
         if self.robot.task == "pose" and self.R_hold is None:
             self.R_hold = R_hold
         if self.record_diagnostics:
+            N = self.continuation.align(js.N)
+            self.continuation.commit(N)
             A = np.hstack([s.M @ (js.J_pinv @ ts.E_P), s.J.T @ ts.E_F, s.M @ N])
             svA = np.linalg.svd(A, compute_uv=False)
             d = self.robot.position_dim
@@ -266,12 +317,15 @@ class HybridController(_KDGCController):
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
+        backend: "auto" (compiled kernels when numba is installed), "numpy" (the
+            reference implementation of :mod:`kdgc.laws`) or "numba".
     """
 
     def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
-                 force_filter=None, contact_loss: ContactLoss | None = None):
+                 force_filter=None, contact_loss: ContactLoss | None = None,
+                 backend: str = "auto"):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -284,7 +338,22 @@ class HybridController(_KDGCController):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter)
+                         singularity, torque_limit, force_filter, backend)
+        G = self.gains
+        cl = contact_loss
+        self._gain_vec = np.array([G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n, G.D_v,
+                                   0.0 if cl is None else cl.approach_speed,
+                                   0.0 if cl is None else cl.gain])
+
+    def _contact_split(self, ts, f):
+        """(in-contact mask (k,), E_F of the approach directions, integral to start from)."""
+        cl = self.contact_loss
+        if cl is None or not ts.k:
+            return np.ones(ts.k, dtype=bool), None, self.z_F
+        contact = ts.E_F.T @ f > cl.threshold
+        if contact.all():
+            return contact, None, self.z_F
+        return contact, ts.E_F[:, ~contact], np.zeros_like(self.z_F)  # anti-windup
 
     def _force_ref(self, t, ts):
         m = self.robot.task_dim
@@ -303,38 +372,56 @@ class HybridController(_KDGCController):
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
         t, q, v, f = self._check_inputs(t, q, v, f)
+        if self.backend == "numba":
+            return self._call_fast(t, q, v, f)
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
         f_d = self._force_ref(t, ts)
         f = self._filter(f)
-        dt = self.dt
-        f_F = ts.E_F.T @ f
-        E_Fa, z_F_prev = None, self.z_F
-        contact = np.ones(ts.k, dtype=bool)
-        cl = self.contact_loss
-        if cl is not None and ts.k:
-            contact = f_F > cl.threshold
-            if not contact.all():
-                E_Fa = ts.E_F[:, ~contact]
-                z_F_prev = np.zeros_like(self.z_F)  # anti-windup: no integral while free
+        contact, E_Fa, z_F_prev = self._contact_split(ts, f)
         eF_c = ts.E_F[:, contact]
+        dt = self.dt
         z_P = self.z_P + dt * (ts.E_P @ (ts.E_P.T @ e))
         z_F = z_F_prev + dt * (eF_c @ (eF_c.T @ (f_d - f)))
         z_n = self.z_n + dt * (js.P_null @ (g - s.v))
-        G = self.gains
+        G, gv = self.gains, self._gain_vec
         tau = hybrid_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
-            E_Fa=E_Fa, v_app=0.0 if cl is None else cl.approach_speed,
-            K_app=0.0 if cl is None else cl.gain, D_v=G.D_v,
+            E_Fa=E_Fa, v_app=gv[8], K_app=gv[9], D_v=G.D_v,
         )
+        return self._commit(tau, s, js, ts, e, f, f_d, g, R_hold, p_d, contact, z_P, z_F, z_n)
+
+    def _commit(self, tau, s, js, ts, e, f, f_d, g, R_hold, p_d, contact, z_P, z_F, z_n):
         tau = self._finish(tau, s, js, ts, e, f, g, R_hold,
                            {"f_F_d": ts.E_F.T @ f_d, "p_d": np.array(p_d, dtype=float),
                             "f_d": f_d, "in_contact": float(contact.all()),
-                            "rdot_F": ts.E_F.T @ s.pdot})
+                            "rdot_F": ts.E_F.T @ s.pdot} if self.record_diagnostics else {})
         self.z_P, self.z_F, self.z_n = z_P, z_F, z_n
         self.in_contact = contact
         return tau
+
+    def _call_fast(self, t, q, v, f):
+        (M, h, J6, J6dot, p, R, ts, e, pd_ref, a_ff, p_d, R_hold, g_in,
+         gdot_in) = self._fast_prepare(t, q, v)
+        f_d = self._force_ref(t, ts)
+        f = self._filter(f)
+        contact, E_Fa, z_F_prev = self._contact_split(ts, f)
+        E_Fc = ts.E_F if contact.all() else ts.E_F[:, contact]
+        if E_Fa is None:
+            E_Fa = ts.E_F[:, :0]
+        sm, thr, blend, mf = self._sing_args()
+        tau, z_P, z_F, z_n, g, info = kernels().hybrid_step(
+            M, h, J6, J6dot, self._rows, v, f, ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, E_Fc,
+            E_Fa, e, pd_ref, a_ff, f_d, self.z_P, z_F_prev, self.z_n, self._gain_vec, self.dt,
+            self._null_mode, getattr(self.null, "kappa", 0.0), g_in, gdot_in, sm, thr, blend, mf)
+        self._kernel_info(info)
+        if self.record_diagnostics:
+            s = self._fast_snapshot(q, v, M, h, J6, J6dot, p, R)
+            js = self._decompose(s)
+        else:
+            s = js = None
+        return self._commit(tau, s, js, ts, e, f, f_d, g, R_hold, p_d, contact, z_P, z_F, z_n)
 
 
 class ImpedanceController(_KDGCController):
@@ -346,7 +433,7 @@ class ImpedanceController(_KDGCController):
 
     Args:
         robot, surface, null, dt, diagnostics, use_Edot, singularity, torque_limit,
-            force_filter: as for :class:`HybridController`.
+            force_filter, backend: as for :class:`HybridController`.
         params: :class:`ImpedanceParams`.
         position: the *virtual* trajectory p_v(t) (m,) [m] (or a pose
             reference), which sets both the motion- and force-controlled
@@ -357,18 +444,22 @@ class ImpedanceController(_KDGCController):
     def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
                  position=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
-                 force_filter=None):
+                 force_filter=None, backend: str = "auto"):
         self.params = params or ImpedanceParams()
         if not isinstance(self.params, ImpedanceParams):
             raise ConfigurationError("params must be a kdgc.ImpedanceParams")
         if position is None:
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter)
+                         singularity, torque_limit, force_filter, backend)
+        P = self.params
+        self._param_vec = np.array([P.K_P, P.D_P, P.M_P, P.K_F, P.D_F, P.M_F, P.K_n, P.D_n])
 
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
         t, q, v, f = self._check_inputs(t, q, v, f)
+        if self.backend == "numba":
+            return self._call_fast(t, q, v, f)
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
         f = self._filter(f)
         P = self.params
@@ -379,3 +470,22 @@ class ImpedanceController(_KDGCController):
         )
         return self._finish(tau, s, js, ts, e, f, g, R_hold,
                             {"e_F": ts.E_F.T @ e, "p_d": np.array(p_d, dtype=float)})
+
+    def _call_fast(self, t, q, v, f):
+        (M, h, J6, J6dot, p, R, ts, e, pd_ref, a_ff, p_d, R_hold, g_in,
+         gdot_in) = self._fast_prepare(t, q, v)
+        f = self._filter(f)
+        sm, thr, blend, mf = self._sing_args()
+        tau, g, info = kernels().impedance_step(
+            M, h, J6, J6dot, self._rows, v, f, ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e,
+            pd_ref, a_ff, self._param_vec, self._null_mode, getattr(self.null, "kappa", 0.0),
+            g_in, gdot_in, sm, thr, blend, mf)
+        self._kernel_info(info)
+        if self.record_diagnostics:
+            s = self._fast_snapshot(q, v, M, h, J6, J6dot, p, R)
+            js = self._decompose(s)
+        else:
+            s = js = None
+        return self._finish(tau, s, js, ts, e, f, g, R_hold,
+                            {"e_F": ts.E_F.T @ e, "p_d": np.array(p_d, dtype=float)}
+                            if self.record_diagnostics else {})

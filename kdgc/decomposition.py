@@ -203,6 +203,14 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
         from .errors import ShapeError
 
         raise ShapeError("J", ("m <= n, m >= 1", n), J.shape)
+    if Jdot is not None:
+        Jdot = as_array(Jdot, (m, n), "Jdot")
+    return _split(J, Jdot, with_R, tol, damping)
+
+
+def _split(J, Jdot, with_R, tol, damping) -> JointSplit:
+    """:func:`decompose` on validated arrays."""
+    m, n = J.shape
     U, S, Vt = np.linalg.svd(J, full_matrices=True)
     lam2 = 0.0
     if damping is not None and S[0] > 0.0:
@@ -217,7 +225,6 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
     P_null = N @ N.T
     J_pinv_dot = Ndot = Rdot = None
     if Jdot is not None:
-        Jdot = as_array(Jdot, (m, n), "Jdot")
         JpJd = J_pinv @ Jdot
         J_pinv_dot = -JpJd @ J_pinv + P_null @ (Jdot.T @ JJt_inv)
         Ndot = -JpJd @ N

@@ -33,12 +33,25 @@ def task_split(surface, snapshot: Snapshot) -> TaskSplit:
     ``surface=None`` means free space (E_P = I, no force-controlled direction).
     For the "pose" task the surface acts on the position rows only.
     """
-    m = snapshot.J.shape[0]
     d = snapshot.p.shape[0]
+    return task_split_at(surface, snapshot.J.shape[0], snapshot.p, snapshot.pdot[:d])
+
+
+def task_split_at(surface, m: int, p: np.ndarray, pdot: np.ndarray | None) -> TaskSplit:
+    """:func:`task_split` from the tip position p (d,) [m] and velocity ṗ (d,) [m/s]
+    (``pdot`` may be None for a flat surface)."""
+    d = p.shape[0]
     if surface is None:
         return free_space_split(m, d)
+    if surface.flat:  # E_P, E_F are constant and Ė = 0: build them once per task size
+        cache = surface.__dict__.setdefault("_split_cache", {})
+        ts = cache.get(m)
+        if ts is None:
+            surface.check_dim(d)
+            ts = cache[m] = surface.split(p, np.zeros(d)).embed(m)
+        return TaskSplit(ts.E_P, ts.E_F, ts.E_P_dot, ts.E_F_dot, surface._phi(p), ts.J_phi)
     surface.check_dim(d)
-    return surface.split(snapshot.p, snapshot.pdot[:d]).embed(m)
+    return surface.split(p, pdot).embed(m)
 
 
 @dataclass(eq=False)

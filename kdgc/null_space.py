@@ -30,6 +30,11 @@ class NullObjective(ABC):
     def field(self, s: Snapshot, js: JointSplit) -> tuple[np.ndarray, np.ndarray]:
         """(g (n,) [rad/s], ġ (n,) [rad/s²]) at the snapshot."""
 
+    def state_field(self, q: np.ndarray, v: np.ndarray):
+        """(g, ġ) from the state alone, or None when the objective needs the
+        kinematics (then the compiled fast path computes it, or falls back to numpy)."""
+        return None
+
 
 class Manipulability(NullObjective):
     """Maximise Yoshikawa's manipulability m(q) = √det(J Jᵀ) (paper eq. 35):
@@ -77,11 +82,14 @@ class JointPosture(NullObjective):
         return self
 
     def field(self, s, js):
+        return self.state_field(s.q, s.v)
+
+    def state_field(self, q, v):
         if self._robot is not None:
-            dq = self._robot.difference(s.q, self.q_ref)
+            dq = self._robot.difference(q, self.q_ref)
         else:
-            dq = self.q_ref - s.q
-        return self.gain * dq, -self.gain * s.v
+            dq = self.q_ref - q
+        return self.gain * dq, -self.gain * v
 
     def __repr__(self):
         return f"JointPosture(gain={self.gain})"
@@ -91,5 +99,8 @@ class ZeroNullVelocity(NullObjective):
     """q̇_null,d = 0: the null motion is damped to rest."""
 
     def field(self, s, js):
-        z = np.zeros_like(s.v)
+        return self.state_field(s.q, s.v)
+
+    def state_field(self, q, v):
+        z = np.zeros_like(v)
         return z, z.copy()

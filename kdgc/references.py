@@ -15,6 +15,9 @@ import pinocchio as pin
 from ._checks import as_array, as_scalar
 from .errors import ConfigurationError, KdgcError, ShapeError
 
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
 
 def _vec(x, name):
     return np.atleast_1d(as_array(x, np.shape(x), name)).astype(float)
@@ -224,8 +227,8 @@ class HoldOrientation:
 
     def __call__(self, t):
         p, pd, pdd = evaluate(self.position, t, (3,), "position reference")
-        z = np.zeros(3)
-        return pin.SE3(np.asarray(self.rotation), p), np.r_[pd, z], np.r_[pdd, z]
+        z = _ZERO3
+        return pin.SE3(self.rotation, p), np.concatenate((pd, z)), np.concatenate((pdd, z))
 
 
 def evaluate(ref, t, shape, name: str):
@@ -269,5 +272,4 @@ def evaluate_pose(ref, t, R_hold):
                 as_array(d1, (6,), "pose reference twist"),
                 as_array(d2, (6,), "pose reference acceleration"))
     p, pd, pdd = evaluate(ref, t, (3,), "pose reference (position only)")
-    z = np.zeros(3)
-    return p, R_hold, np.r_[pd, z], np.r_[pdd, z]
+    return p, R_hold, np.concatenate((pd, _ZERO3)), np.concatenate((pdd, _ZERO3))

@@ -277,6 +277,10 @@ class Robot:
             A :class:`Snapshot` with M, h, J, J̇, p, ṗ (LOCAL_WORLD_ALIGNED at the tip).
         """
         q, v = self.check_state(q, v)
+        return self._compute(q, v)
+
+    def _compute(self, q: np.ndarray, v: np.ndarray) -> Snapshot:
+        """:meth:`compute` without input validation (q, v already checked)."""
         model, data = self.model, self.data
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         M = pin.crba(model, data, q).copy()
@@ -291,6 +295,18 @@ class Robot:
             pdot=J @ v, R=oMf.rotation.copy(), J6=J6, J6dot=J6dot, task=self.task,
             p3=oMf.translation.copy(),
         )
+
+    def _kinematics(self, q: np.ndarray, v: np.ndarray):
+        """The Pinocchio pass of :meth:`compute` without copies or a Snapshot
+        (the fast path): (M, h, J6, J6dot, oMf); M and h are views of the data,
+        valid until the next call."""
+        model, data = self.model, self.data
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        M = pin.crba(model, data, q)
+        h = pin.nonLinearEffects(model, data, q, v)
+        oMf = pin.updateFramePlacement(model, data, self.tip_id)
+        return (M, h, pin.getFrameJacobian(model, data, self.tip_id, LWA),
+                pin.getFrameJacobianTimeVariation(model, data, self.tip_id, LWA), oMf)
 
     def tip_placement(self, q) -> pin.SE3:
         """Placement of the tip frame in the world (pin.SE3) at q."""

@@ -30,6 +30,8 @@ class Surface(ABC):
     dim: int | None = None
     #: number of constraints k
     k: int = 1
+    #: True when J_φ is constant (planes): E_P, E_F are then computed once
+    flat: bool = False
 
     @abstractmethod
     def _phi(self, p: np.ndarray) -> np.ndarray: ...
@@ -125,6 +127,8 @@ class Plane(Surface):
     Example: the paper's wall, material at x > 0.4 m:
         ``Plane(point=[0.4, 0.0], normal=[1.0, 0.0])``
     """
+
+    flat = True
 
     def __init__(self, point, normal):
         self.point = as_array(point, (None,), "point")
@@ -299,6 +303,7 @@ class Intersection(Surface):
         if len(dims) > 1:
             raise SurfaceMismatch(f"surfaces of different dimensions {sorted(dims)} cannot meet")
         self.surfaces = tuple(surfaces)
+        self.flat = all(s.flat for s in surfaces)
         self.dim = dims.pop() if dims else None
         self.k = sum(s.k for s in surfaces)
 

@@ -19,6 +19,7 @@ Bases and their time derivatives (SPEC §2, the same formulas as for R and N):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -89,10 +90,17 @@ class TaskSplit:
         return TaskSplit(E_P, E_F, E_P_dot, E_F_dot, self.phi, self.J_phi)
 
 
+@lru_cache(maxsize=16)
 def free_space_split(m: int, d: int | None = None) -> TaskSplit:
-    """No constraint: every task coordinate is motion-controlled (E_P = I, k = 0)."""
+    """No constraint: every task coordinate is motion-controlled (E_P = I, k = 0).
+
+    The arrays are shared and read-only.
+    """
     Z = np.zeros
-    return TaskSplit(np.eye(m), Z((m, 0)), Z((m, m)), Z((m, 0)), Z(0), Z((0, d or m)))
+    arrays = (np.eye(m), Z((m, 0)), Z((m, m)), Z((m, 0)), Z(0), Z((0, d or m)))
+    for a in arrays:
+        a.flags.writeable = False
+    return TaskSplit(*arrays)
 
 
 def _tangent_basis(E_F: np.ndarray) -> np.ndarray:

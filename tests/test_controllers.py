@@ -457,7 +457,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
     for i, (q, v, f) in enumerate(states):
         taus.append(plain(0.1 * i, q, v, f))
         null_errs.append(plain.diagnostics["null_err"])
-    orig = kdgc.controllers.decompose
+    orig = kdgc.controllers._split
     qrng = np.random.default_rng(SEED + 4)
 
     def rotated(*args, **kwargs):
@@ -466,7 +466,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         # the projector rebuilt from the new basis (equal up to rounding)
         return dataclasses.replace(js, P_null=js.N @ js.N.T)
 
-    monkeypatch.setattr(kdgc.controllers, "decompose", rotated)
+    monkeypatch.setattr(kdgc.controllers, "_split", rotated)
     patched = build()
     worst = 0.0
     for i, (q, v, f) in enumerate(states):

@@ -1,0 +1,47 @@
+"""Selection of the compiled fast path (``pip install kdgc[fast]``: numba).
+
+``backend="auto"`` (the controllers' default) uses the compiled kernels of
+:mod:`kdgc._kernels` when numba is installed and the numpy reference
+implementation (:mod:`kdgc.laws`) otherwise; ``"numpy"`` and ``"numba"`` force
+one. The kernels are compiled on first use and cached on disk by numba.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from .errors import ConfigurationError
+
+BACKENDS = ("auto", "numpy", "numba")
+
+
+@lru_cache(maxsize=1)
+def numba_available() -> bool:
+    """Whether numba can be imported (the kernels compile lazily)."""
+    try:
+        import numba  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+def resolve_backend(backend: str) -> str:
+    """"numpy" or "numba" for a backend setting.
+
+    Raises:
+        ConfigurationError: unknown name, or "numba" without numba installed.
+    """
+    if backend not in BACKENDS:
+        raise ConfigurationError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "numba" and not numba_available():
+        raise ConfigurationError("backend='numba' needs numba: pip install 'kdgc[fast]'")
+    if backend == "auto":
+        return "numba" if numba_available() else "numpy"
+    return backend
+
+
+def kernels():
+    """The compiled kernels module (imports numba)."""
+    from . import _kernels
+
+    return _kernels

@@ -1,0 +1,85 @@
+"""The compiled fast path gives the same τ as the numpy reference implementation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import kdgc
+from kdgc.fast import numba_available, resolve_backend
+
+pytestmark = pytest.mark.skipif(not numba_available(),
+                                reason="numba not installed: pip install 'kdgc[fast]'")
+
+CASES = [
+    ("planar3", "xy", lambda: kdgc.Plane([0.4, 0.0], [1.0, 0.0])),
+    ("planar3", "xy", lambda: kdgc.Sphere([0.7, 0.0], 0.3)),
+    ("planar3", "xy", lambda: None),
+    ("panda", "position", lambda: kdgc.Cylinder([0.5, 0, 0], [0, 0, 1], 0.3)),
+    ("panda", "position", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
+    ("panda", "pose", lambda: kdgc.Sphere([0.3, 0, 0.2], 0.3)),
+    ("panda", "pose", lambda: None),
+    ("xarm7", "position", lambda: kdgc.Intersection(kdgc.Plane([0, 0, 0.4], [0, 0, -1]),
+                                                    kdgc.Sphere([0.4, 0, 0.4], 0.3))),
+]
+NULLS = {"manipulability": lambda r: kdgc.Manipulability(10.0),
+         "posture": lambda r: kdgc.JointPosture(r.q0, 2.0), "none": lambda r: None}
+
+
+@pytest.mark.parametrize("law", ["hybrid", "impedance"])
+@pytest.mark.parametrize("null", list(NULLS))
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_same_tau_as_numpy(case, null, law):
+    name, task, surf_f = CASES[case]
+    robot = kdgc.load_robot(name, task=task, load_visuals=False)
+    surf = surf_f()
+    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
+    pos = kdgc.Quintic(s0.p, s0.p + 0.05, 1.0)
+    if task == "pose":
+        pos = kdgc.HoldOrientation(pos, s0.R)
+    rng = np.random.default_rng(case)
+
+    def build(backend, diagnostics):
+        kw = dict(position=pos, null=NULLS[null](robot), diagnostics=diagnostics,
+                  backend=backend)
+        if law == "hybrid":
+            k = 0 if surf is None else surf.k
+            force = kdgc.LSPB([5.0] * k, [15.0] * k, 1.0, 0.2) if k else None
+            return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
+                                         force=force, **kw)
+        return kdgc.ImpedanceController(robot, surf, **kw)
+
+    for diagnostics in (False, True):
+        ref, fast = build("numpy", diagnostics), build("numba", diagnostics)
+        assert ref.backend == "numpy" and fast.backend == "numba"
+        for k in range(6):
+            q = robot.q0 + 0.2 * rng.normal(size=robot.nq)
+            v = rng.normal(size=robot.nv)
+            f = 5.0 * rng.normal(size=robot.task_dim)
+            ta, tb = ref(0.1 * k, q, v, f), fast(0.1 * k, q, v, f)
+            assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta)
+        np.testing.assert_allclose(fast.z_n, ref.z_n, rtol=1e-10, atol=1e-14)
+
+
+def test_policies_match():
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    kw = dict(position=kdgc.Quintic([0.4, -0.4], [0.55, -0.55], 1.0),
+              force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2), null=kdgc.Manipulability(100.0),
+              singularity="damped", torque_limit=[40.0, 30.0, 20.0], force_filter=80.0,
+              contact_loss=kdgc.ContactLoss())
+    ref = kdgc.HybridController(robot, wall, backend="numpy", **kw)
+    fast = kdgc.HybridController(robot, wall, backend="numba", **kw)
+    rng = np.random.default_rng(7)
+    for k in range(20):
+        q = robot.q0 * (1 - 0.05 * k)  # toward the stretched arm: damping switches on
+        v, f = rng.normal(size=3), np.array([rng.choice([0.0, 20.0]), 0.0])
+        np.testing.assert_allclose(fast(0.01 * k, q, v, f), ref(0.01 * k, q, v, f),
+                                   rtol=1e-10, atol=1e-10)
+    assert ref.diagnostics["damped"] == fast.diagnostics["damped"]
+
+
+def test_backend_selection():
+    assert resolve_backend("auto") == "numba"
+    with pytest.raises(kdgc.ConfigurationError, match="auto, numpy, numba"):
+        resolve_backend("cuda")
