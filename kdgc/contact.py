@@ -8,6 +8,8 @@ what the controllers expect as measurement (SPEC §1).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._checks import as_scalar
@@ -54,9 +56,20 @@ class SpringDamperContact:
         """Force the robot applies (d,) [N] at tip position p (d,) [m], velocity ṗ (d,)
         [m/s], time t [s]."""
         surf = self.surface
-        f = np.zeros(p.shape[0])
         if self.active is not None and not self.active(t):
-            return f
+            return np.zeros(p.shape[0])
+        if surf.k == 1:  # one constraint: the common case, without loops
+            phi = surf._phi(p)[0]
+            if not phi > 0.0:
+                return np.zeros(p.shape[0])
+            g = surf._jacobian(p)[0]
+            ng = math.sqrt(g @ g)
+            n = g / ng
+            mag = self.stiffness * phi / ng + self.damping * (n @ pdot)
+            if self.clamp_tension and mag < 0.0:
+                mag = 0.0
+            return mag * n
+        f = np.zeros(p.shape[0])
         phi = surf._phi(p)
         if not np.any(phi > 0.0):
             return f

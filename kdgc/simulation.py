@@ -89,13 +89,13 @@ class _Plant:
         self.robot, self.contact = robot, contact
         self.model, self.data = robot.model, robot.model.createData()
         self.d = robot.position_dim
+        # vector-space configuration (revolute/prismatic joints): q ⊕ dq = q + dq
+        self.euclidean = robot.model.nq == robot.model.nv
 
     def tip_force(self, q, v, t):
         """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""
         model, data, rid = self.model, self.data, self.robot.tip_id
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacement(model, data, rid)
-        J = pin.getFrameJacobian(model, data, rid, LWA)[: self.d]
+        J = pin.computeFrameJacobian(model, data, q, rid, LWA)[: self.d]
         p = data.oMf[rid].translation[: self.d]
         return self.contact.force(p, J @ v, t), J
 
@@ -105,19 +105,21 @@ class _Plant:
             tau = tau - J.T @ f
         return pin.aba(self.model, self.data, q, v, tau)
 
+    def _integrate(self, q, dq):
+        return q + dq if self.euclidean else pin.integrate(self.model, q, dq)
+
     def rk4(self, q, v, tau, h, t=0.0):
-        model = self.model
         a1 = self.acceleration(q, v, tau, t)
         v2 = v + 0.5 * h * a1
-        q2 = pin.integrate(model, q, 0.5 * h * v)
+        q2 = self._integrate(q, 0.5 * h * v)
         a2 = self.acceleration(q2, v2, tau, t + 0.5 * h)
         v3 = v + 0.5 * h * a2
-        q3 = pin.integrate(model, q, 0.5 * h * v2)
+        q3 = self._integrate(q, 0.5 * h * v2)
         a3 = self.acceleration(q3, v3, tau, t + 0.5 * h)
         v4 = v + h * a3
-        q4 = pin.integrate(model, q, h * v3)
+        q4 = self._integrate(q, h * v3)
         a4 = self.acceleration(q4, v4, tau, t + h)
-        q_new = pin.integrate(model, q, (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4))
+        q_new = self._integrate(q, (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4))
         v_new = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
         return q_new, v_new
 
