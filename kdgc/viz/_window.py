@@ -1,4 +1,5 @@
-"""Meshcat windows without (or beside) a server, and the self-contained HTML.
+"""Meshcat windows without (or beside) a server, the self-contained HTML, and
+the server process of a live viewer (:func:`start_server`, :func:`stop_server`).
 
 meshcat's own ``Visualizer.static_html()`` asks the zmq server for the scene,
 so it needs a running server process. :class:`RecordingWindow` keeps the scene
@@ -129,8 +130,9 @@ class RecordingWindow:
         """
         calls = "\n".join(f'kdgcCommand("{base64.b64encode(c).decode("ascii")}");'
                           for c in self.commands())
+        div = f'<div id="kdgc-overlay">{overlay}</div>' if overlay else ""
         return _PAGE.format(title=_html.escape(title), viewer_js=_viewer_js(), commands=calls,
-                            overlay=overlay)
+                            overlay=div)
 
     def open(self):
         """Open the live viewer in the default web browser."""
@@ -148,8 +150,8 @@ _PAGE = """<!DOCTYPE html>
 <style>
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#kdgc-overlay {{ position: fixed; top: 8px; left: 10px; max-width: 45vw; padding: 6px 9px;
-  background: rgba(255, 255, 255, 0.78); border-radius: 4px; font: 13px sans-serif;
+#kdgc-overlay {{ position: fixed; bottom: 8px; left: 10px; max-width: 70vw; padding: 5px 8px;
+  background: rgba(255, 255, 255, 0.7); border-radius: 4px; font: 12px sans-serif;
   color: #222; pointer-events: none; }}
 #kdgc-overlay .sw {{ display: inline-block; width: 12px; height: 12px; margin-right: 5px;
   vertical-align: -1px; border: 1px solid #555; }}
@@ -157,7 +159,7 @@ body {{ margin: 0; }}
 </head>
 <body>
 <div id="meshcat-pane"></div>
-<div id="kdgc-overlay">{overlay}</div>
+{overlay}
 <script>
 {viewer_js}
 </script>
@@ -174,3 +176,45 @@ function kdgcCommand(b64) {{
 </body>
 </html>
 """
+
+
+def start_server():
+    """Start meshcat's zmq + web server as a subprocess; returns its ViewerWindow.
+
+    The caller owns the process: stop it with :func:`stop_server`.
+    """
+    import threading
+
+    from meshcat.visualizer import ViewerWindow
+
+    try:
+        window = ViewerWindow(zmq_url=None, start_server=True, server_args=[])
+    except Exception as exc:  # RuntimeError from meshcat, zmq errors
+        raise KdgcError(f"could not start the meshcat server: {exc}") from exc
+    # the server logs every browser connection to its pipes: drain them so that a
+    # long session never blocks on a full pipe
+    for stream in (window.server_proc.stdout, window.server_proc.stderr):
+        threading.Thread(target=_drain, args=(stream,), daemon=True).start()
+    return window
+
+
+def _drain(stream) -> None:
+    try:
+        for _ in iter(stream.readline, b""):
+            pass
+    except (OSError, ValueError):  # closed by stop_server
+        pass
+
+
+def stop_server(window) -> None:
+    """Stop a server started by :func:`start_server` and close its socket."""
+    proc = getattr(window, "server_proc", None)
+    sock = getattr(window, "zmq_socket", None)
+    if sock is not None:
+        sock.close(linger=0)
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+    for stream in (getattr(proc, "stdout", None), getattr(proc, "stderr", None)):
+        if stream is not None:
+            stream.close()

@@ -1,0 +1,166 @@
+"""meshcat visualisation of kdgc robots and runs, on Pinocchio's ``MeshcatVisualizer``.
+
+::
+
+    from kdgc import viz
+
+    scene = viz.show(robot, q)                  # robot at q (recorded, no server)
+    scene = viz.replay(res, speed=0.5)          # a run: surface, paths, force, animation
+    viz.export_html(res, "run.html")            # self-contained replay, plays from disk
+    scene.inline()                              # in a notebook cell (offline)
+    with viz.view(robot) as live:               # live viewer: a local meshcat server
+        print(live.url); live.play(res, speed=0.25)
+
+What a replay shows (world frame, SI units): the robot (its URDF meshes,
+``package://`` paths resolved when the robot was loaded), the constraint
+surface as a semi-transparent solid on its environment side (φ > 0), the
+desired path sampled from the controller's position reference (black), the
+tip trajectory (purple), the desired point p_d(t) (green ball) and the force
+the robot applies on the environment as a red arrow from the tip into the
+environment, its length proportional to |f|.
+
+Nothing here starts a process unless a live viewer is requested (``live=True``,
+:func:`view`); HTML export needs no server. Importing this module needs no
+display.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from . import _meshcat, shapes  # noqa: F401  (_meshcat first: imports meshcat quietly)
+from ._window import RecordingWindow, start_server, stop_server
+from .scene import Scene
+
+__all__ = ["RecordingWindow", "Scene", "desired_path", "export_html", "replay", "show",
+           "start_server", "stop_server", "tip_path", "view"]
+
+
+def show(robot, q=None, **kwargs) -> Scene:
+    """The robot at q (nq,) [rad] (default ``robot.q0``); kwargs go to :class:`Scene`."""
+    return Scene(robot, q=q, **kwargs)
+
+
+def view(robot, q=None, **kwargs) -> Scene:
+    """A live viewer (starts a local meshcat server; see ``Scene.url``, ``Scene.close``)."""
+    return Scene(robot, q=q, live=True, **kwargs)
+
+
+def desired_path(res, reference="auto", d: int | None = None) -> np.ndarray | None:
+    """Desired tip positions (T, d) [m] at the samples of a run.
+
+    Args:
+        res: a :class:`kdgc.SimulationResult`.
+        reference: a position reference t ↦ (value, d/dt, d²/dt²) (a pose
+            reference returns a ``pin.SE3``; its translation is used), "auto"
+            for ``res.reference`` falling back to the ``p_d`` diagnostic, or
+            None for no path.
+        d: position dimension (default ``res.p.shape[1]``).
+    """
+    d = int(res.p.shape[1]) if d is None else int(d)
+    if reference is None:
+        return None
+    if isinstance(reference, str):
+        if reference != "auto":
+            raise ConfigurationError(f"reference must be a callable, 'auto' or None, "
+                                     f"got {reference!r}")
+        reference = getattr(res, "reference", None)
+        if reference is None:
+            pd = res.diagnostics.get("p_d")
+            return None if pd is None else np.asarray(pd, dtype=float)[:, :d]
+    if not callable(reference):
+        raise ConfigurationError("reference must be callable t -> (value, d/dt, d2/dt2)")
+    out = []
+    for t in res.t:
+        val = reference(float(t))[0]
+        val = getattr(val, "translation", val)
+        val = np.asarray(val, dtype=float).ravel()
+        if val.shape[0] < d:
+            raise ConfigurationError(
+                f"the position reference returns {val.shape[0]} values at t = {t:g} s; "
+                f"expected at least {d} position coordinates")
+        out.append(val[:d])
+    return np.array(out)
+
+
+def tip_path(res, robot) -> np.ndarray:
+    """Tip positions (T, 3) [m] of a run, by forward kinematics of ``res.q``."""
+    return np.array([robot.tip_placement(q).translation for q in res.q])
+
+
+def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0,
+           fps: float = 30.0, force_scale: float | None = None, live: bool = False,
+           title: str | None = None, robot_visible: bool = True, loop: bool = True,
+           surface_extent: float | None = None, geometry: str = "visual") -> Scene:
+    """A scene replaying a run: robot, surface, desired path, tip trajectory, force arrow.
+
+    Args:
+        res: a :class:`kdgc.SimulationResult`.
+        robot: the robot (default ``res.robot``; needed for results loaded from npz).
+        surface: the constraint surface, "auto" for ``res.surface``, or None.
+        reference: see :func:`desired_path`.
+        speed: playback speed, 1 = real time, 0.5 = twice slower.
+        fps: animation frames per second of playback.
+        force_scale: arrow length per newton [m/N]; default 0.25 m for the largest force.
+        live: also mirror the scene to a live viewer (local server).
+        title: caption of the HTML page (default from ``res.meta["experiment"]``).
+        robot_visible: False draws everything but the robot.
+        loop: repeat the animation.
+        surface_extent: size of a drawn plane / cylinder [m]; default the span of
+            the tip trajectory plus 0.2 m (planar) or 0.25 m (3-D), at least 0.3 m.
+        geometry: "visual" or "collision" meshes.
+
+    Raises:
+        ConfigurationError: no robot, a result that does not match the robot, a
+            surface that cannot be drawn, or bad playback settings.
+    """
+    robot = robot if robot is not None else getattr(res, "robot", None)
+    if robot is None:
+        raise ConfigurationError(
+            "the result carries no robot (results loaded from npz do not); pass robot=, e.g. "
+            f"kdgc.load_robot({res.meta.get('robot', 'name')!r})")
+    scene = Scene(robot, q=np.asarray(res.q)[0], live=live, robot_visible=robot_visible,
+                  geometry=geometry)
+    try:
+        tips = tip_path(res, robot)
+        if isinstance(surface, str):
+            if surface != "auto":
+                raise ConfigurationError(f"surface must be a Surface, 'auto' or None, "
+                                         f"got {surface!r}")
+            surface = getattr(res, "surface", None)
+        if surface is not None:
+            span = float(np.max(tips.max(axis=0) - tips.min(axis=0)))
+            if surface_extent is None:
+                surface_extent = max(0.3, span + (0.2 if robot.position_dim == 2 else 0.25))
+            scene.draw_surface(surface, center=0.5 * (tips.min(axis=0) + tips.max(axis=0)),
+                               extent=surface_extent)
+        desired = desired_path(res, reference, d=robot.position_dim)
+        if desired is not None:
+            scene.draw_path(desired, name="desired", color=shapes.DESIRED_COLOR,
+                            label="desired path")
+        scene.draw_path(tips, name="trajectory", color=shapes.TRAJECTORY_COLOR,
+                        label="tip trajectory")
+        scene.animate(res, speed=speed, fps=fps, loop=loop, force_scale=force_scale,
+                      desired=desired)
+        scene.frame()
+        scene.title = title or str(res.meta.get("experiment", "kdgc run"))
+    except Exception:
+        scene.close()
+        raise
+    return scene
+
+
+def export_html(res, path, title: str | None = None, **kwargs) -> Path:
+    """Write a self-contained HTML replay of a run (see :func:`replay`); returns the path.
+
+    The page embeds meshcat's viewer and the whole animation: it plays when
+    opened from disk in any browser, with no server and no network.
+    """
+    scene = replay(res, title=title, **kwargs)
+    try:
+        return scene.save_html(path, title=scene.title)
+    finally:
+        scene.close()

@@ -1,0 +1,48 @@
+"""Every notebook in notebooks/ runs top to bottom (its cells assert the numbers
+they show) and is stored without outputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat", reason="pip install -e '.[test]' installs nbformat")
+nbclient = pytest.importorskip("nbclient", reason="pip install -e '.[test]' installs nbclient")
+
+NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
+EXPECTED = {"01_quickstart", "02_paper_hybrid", "03_paper_impedance",
+            "04_panda_table_and_curved"}
+
+
+def test_the_notebooks_are_there():
+    assert EXPECTED <= {p.stem for p in PATHS}
+
+
+@pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
+def test_stored_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    assert nb.cells[0].cell_type == "markdown"  # explains the symbols before the code
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None, cell.source[:60]
+    assert any("assert" in c.source for c in nb.cells if c.cell_type == "code")
+
+
+@pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
+def test_runs_top_to_bottom(path):
+    nb = nbformat.read(path, as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
+                                     resources={"metadata": {"path": str(NOTEBOOKS)}})
+    client.execute()  # raises CellExecutionError with the failing cell's traceback
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
+              if o.output_type == "error"]
+    assert not errors
+    shown = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
+             if o.output_type in ("display_data", "execute_result")]
+    kinds = {k for o in shown for k in o.get("data", {})}
+    assert "text/html" in kinds  # the inline meshcat viewer
+    if path.stem != "01_quickstart":
+        assert "image/png" in kinds  # the figures
