@@ -47,15 +47,142 @@ def _proj(E, x):
 
 
 @njit(cache=True)
+def _mm(A, B):
+    """A B with loops (no BLAS call: faster for the small matrices here)."""
+    m, kk = A.shape
+    n = B.shape[1]
+    out = np.zeros((m, n))
+    for i in range(m):
+        for p in range(kk):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(n):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@njit(cache=True)
+def _mtm(A, B):
+    """Aᵀ B with loops."""
+    kk, m = A.shape
+    n = B.shape[1]
+    out = np.zeros((m, n))
+    for p in range(kk):
+        for i in range(m):
+            a = A[p, i]
+            if a != 0.0:
+                for j in range(n):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@njit(cache=True)
+def _jacobi_eigh(A):
+    """Eigenvalues (ascending) and eigenvectors of a small symmetric matrix
+    (cyclic Jacobi rotations; accurate to rounding for the m ≤ 6 Gram matrices here)."""
+    m = A.shape[0]
+    a = A.copy()
+    V = np.eye(m)
+    for _sweep in range(30):
+        off = 0.0
+        scale = 0.0
+        for i in range(m):
+            scale += a[i, i] * a[i, i]
+            for j in range(i + 1, m):
+                off += a[i, j] * a[i, j]
+        if off <= 1e-34 * scale:
+            break
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(m):  # columns p, q
+                    akp, akq = a[k, p], a[k, q]
+                    a[k, p] = c * akp - sn * akq
+                    a[k, q] = sn * akp + c * akq
+                for k in range(m):  # rows p, q
+                    apk, aqk = a[p, k], a[q, k]
+                    a[p, k] = c * apk - sn * aqk
+                    a[q, k] = sn * apk + c * aqk
+                for k in range(m):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p] = c * vkp - sn * vkq
+                    V[k, q] = sn * vkp + c * vkq
+    lam = np.empty(m)
+    for i in range(m):
+        lam[i] = a[i, i]
+    order = np.argsort(lam)
+    return lam[order], V[:, order]
+
+
+@njit(cache=True)
+def _chol_inverse(A):
+    """(A⁻¹, √det A, ok) of a symmetric positive definite matrix by Cholesky."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    sqrt_det = 1.0
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, 0.0, False
+        L[j, j] = np.sqrt(s)
+        sqrt_det *= L[j, j]
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    Li = np.zeros((m, m))  # L⁻¹ (lower triangular)
+    for j in range(m):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, m):
+            s = 0.0
+            for k in range(j, i):
+                s -= L[i, k] * Li[k, j]
+            Li[i, j] = s / L[i, i]
+    return _mtm(Li, Li), sqrt_det, True
+
+
+@njit(cache=True)
 def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
-    """J⁺, (JJᵀ+λ²)⁻¹, P_null, J̇⁺, info = (σ_min, σ_max, λ, status, manipulability)."""
+    """J⁺, (JJᵀ+λ²)⁻¹, P_null, J̇⁺, info = (σ_min, σ_max, λ, status, manipulability).
+
+    Away from singularities: Cholesky inverses, and σ_min ≥ 1/√tr((JJᵀ)⁻¹),
+    σ_max ≤ √tr(JJᵀ) as bounds (their ratio is at most m times too small), so
+    the thresholds are certainly not crossed when the bound ratio exceeds them.
+    Otherwise (or if Cholesky fails): the exact eigen-decomposition (Jacobi);
+    info then holds the exact σ_min, σ_max, else the bounds.
+    """
     m, n = J.shape
-    A = J @ J.T
-    lam, W = np.linalg.eigh(A)
+    A = _mm(J, J.T)
     info = np.zeros(5)
-    smin = np.sqrt(max(lam[0], 0.0))
-    smax = np.sqrt(max(lam[m - 1], 0.0))
-    info[0], info[1] = smin, smax
+    A0inv, sqrt_det, ok = _chol_inverse(A)
+    exact = not ok
+    if ok:
+        trA = 0.0
+        trAi = 0.0
+        for i in range(m):
+            trA += A[i, i]
+            trAi += A0inv[i, i]
+        smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
+        limit = blend if sing_mode == 1 else threshold
+        exact = not (smin > limit * smax)
+    if exact:
+        lam, W = _jacobi_eigh(A)
+        smin = np.sqrt(max(lam[0], 0.0))
+        smax = np.sqrt(max(lam[m - 1], 0.0))
+        sqrt_det = 1.0
+        for i in range(m):
+            sqrt_det *= max(lam[i], 0.0)
+        sqrt_det = np.sqrt(sqrt_det)
+    info[0], info[1], info[4] = smin, smax, sqrt_det
     lam2 = 0.0
     if sing_mode == 1 and smax > 0.0:
         rho = smin / smax
@@ -65,26 +192,26 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
         info[3] = 1.0
         return np.zeros((n, m)), np.zeros((m, m)), np.zeros((n, n)), np.zeros((n, m)), info
     info[2] = np.sqrt(lam2)
-    mval = 1.0
-    for i in range(m):
-        mval *= max(lam[i], 0.0)
-    info[4] = np.sqrt(mval)
-    Ainv = np.zeros((m, m))  # (JJᵀ + λ²)⁻¹
-    Ainv0 = np.zeros((m, m))  # (JJᵀ)⁻¹
-    for i in range(m):
-        for j in range(m):
-            s = 0.0
-            s0 = 0.0
-            for k in range(m):
-                s += W[i, k] * W[j, k] / (lam[k] + lam2)
-                s0 += W[i, k] * W[j, k] / lam[k]
-            Ainv[i, j] = s
-            Ainv0[i, j] = s0
-    Jp = J.T @ Ainv
-    P = -(J.T @ (Ainv0 @ J))
+    if exact:
+        Ainv = np.zeros((m, m))  # (JJᵀ + λ²)⁻¹
+        A0inv = np.zeros((m, m))  # (JJᵀ)⁻¹
+        for i in range(m):
+            for j in range(i, m):
+                s = 0.0
+                s0 = 0.0
+                for k in range(m):
+                    w = W[i, k] * W[j, k]
+                    s += w / (lam[k] + lam2)
+                    s0 += w / lam[k]
+                Ainv[i, j] = Ainv[j, i] = s
+                A0inv[i, j] = A0inv[j, i] = s0
+    else:
+        Ainv = A0inv
+    Jp = _mtm(J, Ainv)
+    P = -_mtm(J, _mm(A0inv, J))
     for i in range(n):
         P[i, i] += 1.0
-    Jpdot = -(Jp @ (Jdot @ Jp)) + P @ (Jdot.T @ Ainv)
+    Jpdot = -_mm(Jp, _mm(Jdot, Jp)) + _mm(P, _mtm(Jdot, Ainv))
     return Jp, Ainv, P, Jpdot, info
 
 
@@ -249,3 +376,339 @@ def impedance_step(M, h, J6, J6dot, rows, v, f, E_P, E_P_dot, E_F, E_F_dot, e, p
            + _null(P, Jp, Jdot, v, g, gdot, K_n / D_n, v, 0.0))
     tau = _mv(M, qdd) + h + _mtv(J, f)
     return tau, g, info
+
+
+@njit(cache=True)
+def _outer(E):
+    """E Eᵀ (m, m)."""
+    m, k = E.shape
+    out = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            s = 0.0
+            for c in range(k):
+                s += E[i, c] * E[j, c]
+            out[i, j] = s
+    return out
+
+
+@njit(cache=True)
+def _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, Kn, In, zn):
+    """q̈_c of laws.joint_acceleration + null_command for a flat surface (Ė = 0):
+    J⁺(a − J̇q̇) + P (J̇ᵀ(JJᵀ)⁻¹ṗ + ġ − J̇ᵀJ⁺ᵀg + K_n(g − q̇) + I_n z_n)."""
+    m, n = J.shape
+    r = a - _mv(Jdot, v)
+    y = _mv(Ainv, pdot) - _mtv(Jp, g)  # (JJᵀ)⁻¹ṗ − J⁺ᵀg (m,)
+    w = _mtv(Jdot, y)
+    for i in range(n):
+        w[i] += gdot[i] + Kn * (g[i] - v[i]) + In * zn[i]
+    qdd = _mv(Jp, r)
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += P[i, j] * w[j]
+        qdd[i] += s
+    return qdd
+
+
+# ----------------------------------------------------------------------------
+# The whole control step after the Pinocchio pass, driven by a packed "plan"
+# (see kdgc/plan.py for the layout): references, errors, contact split, force
+# filter, law, saturation and the state update, in one call.
+# ----------------------------------------------------------------------------
+
+# status codes returned by plan_step
+OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU = 0, 1, 2, 3, 4, 5, 6, 7
+
+
+@njit(cache=True)
+def _quintic(t, T, t0):
+    tau = min(max((t - t0) / T, 0.0), 1.0)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    sd = 30 * tau**2 * (1 - tau) ** 2 / T
+    sdd = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
+    return s, sd, sdd
+
+
+@njit(cache=True)
+def _lspb(t, T, tb, t0):
+    V = 1.0 / (T - tb)
+    a = V / tb
+    tau = min(max(t - t0, 0.0), T)
+    inside = t0 <= t <= t0 + T
+    if tau < tb:
+        return 0.5 * a * tau**2, (a * tau if inside else 0.0), (a if inside else 0.0)
+    if tau <= T - tb:
+        return V * (tau - 0.5 * tb), V, 0.0
+    rest = T - tau
+    return 1.0 - 0.5 * a * rest**2, (a * rest if inside else 0.0), (-a if inside else 0.0)
+
+
+@njit(cache=True)
+def _eval_segments(I, F, first, nseg, t, val, d1, d2):
+    """Evaluate a reference encoded as segments (type, dim, offset) into val, d1, d2."""
+    pos = 0
+    for s in range(nseg):
+        typ = I[first + 3 * s]
+        dim = I[first + 3 * s + 1]
+        off = I[first + 3 * s + 2]
+        if typ == 0:  # constant
+            for i in range(dim):
+                val[pos + i] = F[off + i]
+                d1[pos + i] = 0.0
+                d2[pos + i] = 0.0
+        elif typ == 1 or typ == 2:  # quintic or LSPB segment from start to goal
+            if typ == 1:
+                sc, scd, scdd = _quintic(t, F[off + 2 * dim], F[off + 2 * dim + 1])
+            else:
+                sc, scd, scdd = _lspb(t, F[off + 2 * dim], F[off + 2 * dim + 1],
+                                      F[off + 2 * dim + 2])
+            for i in range(dim):
+                st = F[off + i]
+                delta = F[off + dim + i] - st
+                val[pos + i] = st + sc * delta
+                d1[pos + i] = scd * delta
+                d2[pos + i] = scdd * delta
+        else:  # arc: center, radius, th0, th1, T, t0, u, w
+            R = F[off + dim]
+            th0 = F[off + dim + 1]
+            dth = F[off + dim + 2] - th0
+            sc, scd, scdd = _quintic(t, F[off + dim + 3], F[off + dim + 4])
+            th, thd, thdd = th0 + sc * dth, scd * dth, scdd * dth
+            c, sn = np.cos(th), np.sin(th)
+            ou = off + dim + 5
+            ow = ou + dim
+            for i in range(dim):
+                radial = c * F[ou + i] + sn * F[ow + i]
+                tangent = -sn * F[ou + i] + c * F[ow + i]
+                val[pos + i] = F[off + i] + R * radial
+                d1[pos + i] = R * thd * tangent
+                d2[pos + i] = R * thdd * tangent - R * thd**2 * radial
+        pos += dim
+
+
+@njit(cache=True)
+def _log3(R):
+    """Rotation vector of R (3,) (the inverse of the exponential map)."""
+    w0 = 0.5 * (R[2, 1] - R[1, 2])
+    w1 = 0.5 * (R[0, 2] - R[2, 0])
+    w2 = 0.5 * (R[1, 0] - R[0, 1])
+    s = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # sin θ
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos θ
+    th = np.arctan2(s, c)
+    out = np.empty(3)
+    if c > -0.99:
+        f = 0.5 + th * th / 12.0 + 7.0 * th**4 / 720.0 if s < 1e-6 else th / s
+        out[0], out[1], out[2] = f * w0, f * w1, f * w2
+        return out
+    # near π: the axis from the symmetric part, the sign from the skew part
+    for i in range(3):
+        out[i] = np.sqrt(max((R[i, i] - c) / (1.0 - c), 0.0))
+    if w0 < 0:
+        out[0] = -out[0]
+    if w1 < 0:
+        out[1] = -out[1]
+    if w2 < 0:
+        out[2] = -out[2]
+    nrm = np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    for i in range(3):
+        out[i] *= th / nrm
+    return out
+
+
+@njit(cache=True)
+def _all_finite(x):
+    for i in range(x.size):
+        if not np.isfinite(x.flat[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
+    """One control step; returns a status code, writes τ to out[:n] and updates S."""
+    if not np.isfinite(t):
+        return BAD_T
+    if not _all_finite(q):
+        return BAD_Q
+    if not _all_finite(v):
+        return BAD_V
+    if not _all_finite(f_in):
+        return BAD_F
+    law, n, m, k, pose = I[0], I[1], I[2], I[4], I[6]
+    null_mode, sing_mode, cl_on, filt_on, sat_on = I[7], I[8], I[9], I[10], I[11]
+    fmode, npos, nfrc, hold = I[12], I[13], I[14], I[15]
+    rows = I[16:16 + m]
+    oEF, olim, oqref, oRfix, oeP, oeF = I[23], I[24], I[25], I[26], I[27], I[28]
+    seg0 = 29
+    E_F = F[oEF:oEF + m * k].copy().reshape((m, k))
+    # state layout
+    sz_F, sz_n, sff = m, 2 * m, 2 * m + n
+    sRh = 3 * m + n + 1
+    # references
+    pdim = 3 if pose else m
+    pv, pd1, pd2 = np.empty(pdim), np.empty(pdim), np.empty(pdim)
+    _eval_segments(I, F, seg0, npos, t, pv, pd1, pd2)
+    if not (_all_finite(pv) and _all_finite(pd1) and _all_finite(pd2)):
+        return BAD_REF
+    e = np.empty(m)
+    pd_ref = np.zeros(m)
+    a_ff = np.zeros(m)
+    for i in range(pdim):
+        e[i] = pv[i] - p3[i]
+        pd_ref[i] = pd1[i]
+        a_ff[i] = pd2[i]
+    Rhold = np.empty((3, 3))
+    if pose:
+        if hold:
+            for i in range(9):
+                Rhold.flat[i] = F[oRfix + i]
+        elif S[sRh + 9] > 0.5:
+            for i in range(9):
+                Rhold.flat[i] = S[sRh + i]
+        else:
+            Rhold[:, :] = Rtip
+        w = _log3(Rhold @ Rtip.T)
+        e[3], e[4], e[5] = w[0], w[1], w[2]
+    # measured force, optionally filtered
+    f = f_in.copy()
+    if filt_on and S[sff + m] > 0.5:
+        alpha = F[16]
+        for i in range(m):
+            f[i] = alpha * S[sff + i] + (1.0 - alpha) * f_in[i]
+    # null objective given by the state
+    g_in = np.zeros(n)
+    gdot_in = np.zeros(n)
+    if null_mode == 2:
+        gain = F[17]
+        for i in range(n):
+            g_in[i] = gain * (F[oqref + i] - q[i])
+            gdot_in[i] = -gain * v[i]
+    nm = 1 if null_mode == 1 else 0
+    if law == 0:
+        f_d = np.zeros(m)
+        if fmode != 0:
+            fdim = m if fmode == 1 else k
+            fv, fd1, fd2 = np.empty(fdim), np.empty(fdim), np.empty(fdim)
+            _eval_segments(I, F, seg0 + 3 * npos, nfrc, t, fv, fd1, fd2)
+            if not _all_finite(fv):
+                return BAD_REF
+            if fmode == 1:
+                f_d[:] = fv
+            else:
+                f_d = _mv(E_F, fv)
+        # contact split (anti-windup and approach velocity while free)
+        kc = k
+        contact = np.ones(k, dtype=np.bool_)
+        if cl_on:
+            fF = _mtv(E_F, f)
+            kc = 0
+            for j in range(k):
+                contact[j] = fF[j] > F[15]
+                if contact[j]:
+                    kc += 1
+        E_Fc = np.empty((m, kc))
+        E_Fa = np.empty((m, k - kc))
+        ic = 0
+        ia = 0
+        for j in range(k):
+            if contact[j]:
+                E_Fc[:, ic] = E_F[:, j]
+                ic += 1
+            else:
+                E_Fa[:, ia] = E_F[:, j]
+                ia += 1
+        z_F = S[sz_F:sz_F + m].copy() if kc == k else np.zeros(m)
+        J = _select(J6, rows) if m < 6 else J6
+        Jdot = _select(J6dot, rows) if m < 6 else J6dot
+        Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
+        if info[3] != 0.0:
+            out[n + 1], out[n + 2] = info[0], info[1]
+            return SINGULAR
+        if nm == 1:
+            g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
+                                            F[11])
+        else:
+            g, gdot = g_in, gdot_in
+        K_P, D_P, I_P, K_F, I_F = F[1], F[2], F[3], F[4], F[5]
+        K_n, I_n, D_v, v_app, K_app = F[6], F[7], F[8], F[9], F[10]
+        dt = F[0]
+        pdot = _mv(J, v)
+        eP = F[oeP:oeP + m * m].copy().reshape((m, m))
+        eFc = F[oeF:oeF + m * m].copy().reshape((m, m)) if kc == k else _outer(E_Fc)
+        zP = S[0:m] + dt * _mv(eP, e)
+        zF = z_F + dt * _mv(eFc, f_d - f)
+        zn = S[sz_n:sz_n + n] + dt * _mv(P, g - v)
+        w1 = np.empty(m)
+        c = np.empty(m)
+        for i in range(m):
+            w1[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
+            c[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
+        a = _mv(eP, w1)
+        if k - kc > 0:
+            a = a + _mv(E_Fa, K_app * (v_app - _mtv(E_Fa, pdot)))
+        f_c = _mv(eFc, c) + _mv(eP, f)
+        qdd = _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, K_n, I_n, zn)
+        tau = _mv(M, qdd) + h + _mtv(J, f_c)
+    else:
+        J = _select(J6, rows) if m < 6 else J6
+        Jdot = _select(J6dot, rows) if m < 6 else J6dot
+        Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
+        if info[3] != 0.0:
+            out[n + 1], out[n + 2] = info[0], info[1]
+            return SINGULAR
+        if nm == 1:
+            g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
+                                            F[11])
+        else:
+            g, gdot = g_in, gdot_in
+        K_P, D_P, M_P, K_F, D_F, M_F, K_n, D_n = (F[1], F[2], F[3], F[4], F[5], F[6], F[7],
+                                                  F[8])
+        pdot = _mv(J, v)
+        eP = F[oeP:oeP + m * m].copy().reshape((m, m))
+        eF = F[oeF:oeF + m * m].copy().reshape((m, m))
+        wP = np.empty(m)
+        wF = np.empty(m)
+        for i in range(m):
+            ed = pd_ref[i] - pdot[i]
+            wP[i] = (D_P * ed + K_P * e[i] - f[i]) / M_P
+            wF[i] = (D_F * ed + K_F * e[i] - f[i]) / M_F
+        a = a_ff + _mv(eP, wP) + _mv(eF, wF)
+        qdd = _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, K_n / D_n, 0.0, v)
+        tau = _mv(M, qdd) + h + _mtv(J, f)
+        zP = S[0:m].copy()
+        zF = S[sz_F:sz_F + m].copy()
+        zn = S[sz_n:sz_n + n].copy()
+    out[n + 1], out[n + 2], out[n + 3] = info[0], info[1], info[2]
+    if info[3] != 0.0:
+        return SINGULAR
+    if not _all_finite(tau):
+        return BAD_TAU
+    nsat = 0
+    tmax = 0.0
+    for i in range(n):
+        ti = tau[i]
+        tmax = max(tmax, abs(ti))
+        if sat_on:
+            lim = F[olim + i]
+            if ti > lim:
+                ti = lim
+                nsat += 1
+            elif ti < -lim:
+                ti = -lim
+                nsat += 1
+        out[i] = ti
+    out[n] = nsat
+    out[n + 4] = tmax
+    # commit the state only now that the step succeeded
+    S[0:m] = zP
+    S[sz_F:sz_F + m] = zF
+    S[sz_n:sz_n + n] = zn
+    if filt_on:
+        S[sff:sff + m] = f
+        S[sff + m] = 1.0
+    if pose and not hold and S[sRh + 9] < 0.5:
+        for i in range(9):
+            S[sRh + i] = Rhold.flat[i]
+        S[sRh + 9] = 1.0
+    return OK

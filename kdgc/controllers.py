@@ -21,12 +21,18 @@ from .fast import kernels, resolve_backend
 from .laws import hybrid_torque, impedance_torque
 from .model import task_split, task_split_at
 from .null_space import Manipulability, NullObjective, ZeroNullVelocity
+from .plan import build_plan
 from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
 from .references import evaluate, evaluate_pose
-from .robot import Snapshot, require_robot
+from .robot import LWA, Snapshot, require_robot
 from .surfaces import Surface
 
 _EMPTY = np.zeros(0)
+_F64 = np.dtype(np.float64)
+# Pinocchio's per-step calls, bound once for the compiled step
+_jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects
+_ufp, _gfj = pin.updateFramePlacement, pin.getFrameJacobian
+_gfjtv = pin.getFrameJacobianTimeVariation
 
 
 def _gains(obj, positive=()):
@@ -136,6 +142,11 @@ class _KDGCController:
         if self.backend == "numba" and self._null_mode == 0 and \
                 self.null.state_field(robot.q0, np.zeros(robot.nv)) is None:
             self.backend = "numpy"  # the objective needs the numpy kinematics
+        self._plan = None
+        if self.backend == "numba" and not self.record_diagnostics:
+            self._plan = build_plan(self)
+            self._plan_ctx = (robot.nq, robot.nv, robot.task_dim, robot.model, robot.data,
+                              robot.tip_id, self._plan, kernels().plan_step)
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -150,6 +161,54 @@ class _KDGCController:
         self.in_contact = None
         self.continuation.reset()
         self.diagnostics: dict = {}
+        pl = getattr(self, "_plan", None)
+        if pl is not None:  # the compiled step keeps its state in the plan: views of it
+            pl.reset()
+            self.z_P, self.z_F, self.z_n = pl.S[:m], pl.S[m:2 * m], pl.S[2 * m:2 * m + n]
+
+    @property
+    def compiled_step(self) -> bool:
+        """Whether the whole step after the Pinocchio pass is one compiled call."""
+        return self._plan is not None
+
+    def _call_plan(self, t, q, v, f):
+        """The compiled step (numba backend, no diagnostics, compiled references)."""
+        nq, nv, m, model, data, fid, pl, step = self._plan_ctx
+        if not (type(q) is np.ndarray and q.dtype == _F64 and q.shape == (nq,)):
+            q = as_array(q, (nq,), "q")
+        if not (type(v) is np.ndarray and v.dtype == _F64 and v.shape == (nv,)):
+            v = as_array(v, (nv,), "v")
+        if not (type(f) is np.ndarray and f.dtype == _F64 and f.shape == (m,)):
+            f = as_array(f, (m,), "f")
+        if type(t) is not float:
+            t = as_scalar(t, "t")
+        _jjtv(model, data, q, v)
+        M = _crba(model, data, q)
+        h = _nle(model, data, q, v)
+        oMf = _ufp(model, data, fid)
+        status = step(t, q, v, f, M, h, _gfj(model, data, fid, LWA),
+                      _gfjtv(model, data, fid, LWA), oMf.translation, oMf.rotation,
+                      pl.I, pl.F, pl.S, pl.out)
+        if status:
+            self._plan_error(status, t, q, v, f)
+        return pl.out[:nv].copy()
+
+    def _plan_error(self, status, t, q, v, f):
+        """Raise the error the numpy path raises for the same input."""
+        K = kernels()
+        for code, name, x in ((K.BAD_T, "t", np.array([t])), (K.BAD_Q, "q", q),
+                              (K.BAD_V, "v", v), (K.BAD_F, "f", f)):
+            if status == code:
+                raise NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
+        n = self.robot.nv
+        if status == K.SINGULAR:
+            self._kernel_info(np.array([self._plan.out[n + 1], self._plan.out[n + 2], 0.0, 1.0]))
+        if status == K.BAD_REF:
+            self._reference(t, np.zeros(self.robot.position_dim), np.eye(3))
+            if getattr(self, "force", None) is not None:
+                evaluate(self.force, t, None, "force reference")
+            raise NonFiniteError("reference", [])
+        raise NonFiniteError("tau (controller output)", [])
 
     # ----------------------------------------------------------------- steps
     def _check_inputs(self, t, q, v, f):
@@ -371,6 +430,8 @@ class HybridController(_KDGCController):
 
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
+        if self._plan is not None:
+            return self._call_plan(t, q, v, f)
         t, q, v, f = self._check_inputs(t, q, v, f)
         if self.backend == "numba":
             return self._call_fast(t, q, v, f)
@@ -457,6 +518,8 @@ class ImpedanceController(_KDGCController):
 
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
+        if self._plan is not None:
+            return self._call_plan(t, q, v, f)
         t, q, v, f = self._check_inputs(t, q, v, f)
         if self.backend == "numba":
             return self._call_fast(t, q, v, f)
