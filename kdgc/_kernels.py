@@ -208,29 +208,43 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
     else:
         Ainv = A0inv
     Jp = _mtm(J, Ainv)
-    P = -_mtm(J, _mm(A0inv, J))
+    G = _mm(A0inv, J)  # P = I − Jᵀ (JJᵀ)⁻¹ J
+    P = np.empty((n, n))
     for i in range(n):
-        P[i, i] += 1.0
-    Jpdot = -_mm(Jp, _mm(Jdot, Jp)) + _mm(P, _mtm(Jdot, Ainv))
+        for j in range(i, n):
+            s = 0.0
+            for k in range(m):
+                s += J[k, i] * G[k, j]
+            P[i, j] = P[j, i] = (1.0 if i == j else 0.0) - s
+    X = _mm(Jdot, Jp)  # J̇⁺ = −J⁺ (J̇ J⁺) + P (J̇ᵀ (JJᵀ+λ²)⁻¹)
+    Y = _mtm(Jdot, Ainv)
+    Jpdot = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            s = 0.0
+            for k in range(m):
+                s -= Jp[i, k] * X[k, j]
+            for k in range(n):
+                s += P[i, k] * Y[k, j]
+            Jpdot[i, j] = s
     return Jp, Ainv, P, Jpdot, info
 
 
 @njit(cache=True)
-def _cross_cols(a, b, out, sign):
-    """out[:, j] += sign · a[:, j] × b[:, j] for (3, n) arrays."""
-    n = a.shape[1]
-    for j in range(n):
-        out[0, j] += sign * (a[1, j] * b[2, j] - a[2, j] * b[1, j])
-        out[1, j] += sign * (a[2, j] * b[0, j] - a[0, j] * b[2, j])
-        out[2, j] += sign * (a[0, j] * b[1, j] - a[1, j] * b[0, j])
+def _cross_at(a, b, j, sign, out):
+    """out += sign · a[:, j] × b[:, j] (out (3,))."""
+    out[0] += sign * (a[1, j] * b[2, j] - a[2, j] * b[1, j])
+    out[1] += sign * (a[2, j] * b[0, j] - a[0, j] * b[2, j])
+    out[2] += sign * (a[0, j] * b[1, j] - a[1, j] * b[0, j])
 
 
 @njit(cache=True)
 def _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, mval, kappa):
-    """g = κ∇m and ġ = κ d/dt ∇m (see kinematics.manipulability_gradient)."""
+    """g = κ∇m and ġ = κ d/dt ∇m (see kinematics.manipulability_gradient), with the
+    cross products of the O(n) trace formula accumulated column by column."""
     n = J6.shape[1]
     m = rows.shape[0]
-    W = np.zeros((6, n))
+    W = np.zeros((6, n))  # W[rows] = J⁺ᵀ, Wd[rows] = J̇⁺ᵀ
     Wd = np.zeros((6, n))
     for a in range(m):
         for j in range(n):
@@ -238,50 +252,47 @@ def _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, mval, kappa):
             Wd[rows[a], j] = Jpdot[j, a]
     U, A, Ud, Ad = J6[:3], J6[3:], J6dot[:3], J6dot[3:]
     Wl, Wa, Wld, Wad = W[:3], W[3:], Wd[:3], Wd[3:]
-    X = np.zeros((3, n))
-    Xd = np.zeros((3, n))
-    Y = np.zeros((3, n))
-    Yd = np.zeros((3, n))
-    Z = np.zeros((3, n))
-    Zd = np.zeros((3, n))
-    _cross_cols(U, Wl, X, 1.0)
-    _cross_cols(Ud, Wl, Xd, 1.0)
-    _cross_cols(U, Wld, Xd, 1.0)
-    _cross_cols(Wl, A, Y, 1.0)
-    _cross_cols(Wld, A, Yd, 1.0)
-    _cross_cols(Wl, Ad, Yd, 1.0)
-    _cross_cols(A, Wa, Z, 1.0)
-    _cross_cols(Ad, Wa, Zd, 1.0)
-    _cross_cols(A, Wad, Zd, 1.0)
-    tr = np.zeros(n)
-    trd = np.zeros(n)
-    sx = np.zeros(3)
-    sxd = np.zeros(3)
-    for i in range(n - 1, -1, -1):  # suffix sums: S_i = Σ_{j≥i} X_j + Σ_{j>i} Z_j
+    out = np.zeros(2 * n + 12)  # tr, trd, then four (3,) accumulators
+    sx = out[2 * n:2 * n + 3]
+    sxd = out[2 * n + 3:2 * n + 6]
+    py = out[2 * n + 6:2 * n + 9]
+    pyd = out[2 * n + 9:2 * n + 12]
+    for i in range(n - 1, -1, -1):  # S_i = Σ_{j≥i} u_j × w_j + Σ_{j>i} a_j × ω_j
+        _cross_at(U, Wl, i, 1.0, sx)
+        _cross_at(Ud, Wl, i, 1.0, sxd)
+        _cross_at(U, Wld, i, 1.0, sxd)
+        t0 = 0.0
+        t1 = 0.0
         for k in range(3):
-            sx[k] += X[k, i]
-            sxd[k] += Xd[k, i]
+            t0 += A[k, i] * sx[k]
+            t1 += Ad[k, i] * sx[k] + A[k, i] * sxd[k]
+        out[i] = t0
+        out[n + i] = t1
+        _cross_at(A, Wa, i, 1.0, sx)
+        _cross_at(Ad, Wa, i, 1.0, sxd)
+        _cross_at(A, Wad, i, 1.0, sxd)
+    for i in range(n):  # P_i = Σ_{j<i} w_j × a_j
+        t0 = 0.0
+        t1 = 0.0
         for k in range(3):
-            tr[i] += A[k, i] * sx[k]
-            trd[i] += Ad[k, i] * sx[k] + A[k, i] * sxd[k]
-        for k in range(3):
-            sx[k] += Z[k, i]
-            sxd[k] += Zd[k, i]
-    py = np.zeros(3)
-    pyd = np.zeros(3)
-    for i in range(n):  # prefix sums: P_i = Σ_{j<i} Y_j
-        for k in range(3):
-            tr[i] += U[k, i] * py[k]
-            trd[i] += Ud[k, i] * py[k] + U[k, i] * pyd[k]
-        for k in range(3):
-            py[k] += Y[k, i]
-            pyd[k] += Yd[k, i]
+            t0 += U[k, i] * py[k]
+            t1 += Ud[k, i] * py[k] + U[k, i] * pyd[k]
+        out[i] += t0
+        out[n + i] += t1
+        _cross_at(Wl, A, i, 1.0, py)
+        _cross_at(Wld, A, i, 1.0, pyd)
+        _cross_at(Wl, Ad, i, 1.0, pyd)
     t = 0.0
     for j in range(n):
         for a in range(m):
             t += Jp[j, a] * Jdot[a, j]
     mdot = mval * t
-    return kappa * mval * tr, kappa * (mdot * tr + mval * trd)
+    g = np.empty(n)
+    gdot = np.empty(n)
+    for i in range(n):
+        g[i] = kappa * mval * out[i]
+        gdot[i] = kappa * (mdot * out[i] + mval * out[n + i])
+    return g, gdot
 
 
 @njit(cache=True)
@@ -525,8 +536,17 @@ def _all_finite(x):
 
 
 @njit(cache=True)
-def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
-    """One control step; returns a status code, writes τ to out[:n] and updates S."""
+def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
+    """One control step; returns a status code, writes τ to out[:n] and updates S.
+
+    H is the tip placement (4, 4) in the world; B = [F | S | out] (one buffer, so
+    that the call has few arguments to unbox).
+    """
+    nF, nS = I[29], I[30]
+    F = B[:nF]
+    S = B[nF:nF + nS]
+    out = B[nF + nS:]
+    p3 = H[:3, 3]
     if not np.isfinite(t):
         return BAD_T
     if not _all_finite(q):
@@ -540,8 +560,8 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
     fmode, npos, nfrc, hold = I[12], I[13], I[14], I[15]
     rows = I[16:16 + m]
     oEF, olim, oqref, oRfix, oeP, oeF = I[23], I[24], I[25], I[26], I[27], I[28]
-    seg0 = 29
-    E_F = F[oEF:oEF + m * k].copy().reshape((m, k))
+    seg0 = 31
+    E_F = F[oEF:oEF + m * k].reshape((m, k))
     # state layout
     sz_F, sz_n, sff = m, 2 * m, 2 * m + n
     sRh = 3 * m + n + 1
@@ -567,18 +587,25 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
             for i in range(9):
                 Rhold.flat[i] = S[sRh + i]
         else:
-            Rhold[:, :] = Rtip
-        w = _log3(Rhold @ Rtip.T)
+            for i in range(3):
+                for j in range(3):
+                    Rhold[i, j] = H[i, j]
+        Rerr = np.empty((3, 3))  # R_d R_tipᵀ
+        for i in range(3):
+            for j in range(3):
+                Rerr[i, j] = Rhold[i, 0] * H[j, 0] + Rhold[i, 1] * H[j, 1] + Rhold[i, 2] * H[j, 2]
+        w = _log3(Rerr)
         e[3], e[4], e[5] = w[0], w[1], w[2]
     # measured force, optionally filtered
-    f = f_in.copy()
+    f = f_in
     if filt_on and S[sff + m] > 0.5:
         alpha = F[16]
+        f = np.empty(m)
         for i in range(m):
             f[i] = alpha * S[sff + i] + (1.0 - alpha) * f_in[i]
     # null objective given by the state
-    g_in = np.zeros(n)
-    gdot_in = np.zeros(n)
+    g_in = np.zeros(n if null_mode != 1 else 0)  # unused by the manipulability objective
+    gdot_in = np.zeros(n if null_mode != 1 else 0)
     if null_mode == 2:
         gain = F[17]
         for i in range(n):
@@ -618,7 +645,7 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
             else:
                 E_Fa[:, ia] = E_F[:, j]
                 ia += 1
-        z_F = S[sz_F:sz_F + m].copy() if kc == k else np.zeros(m)
+        z_F = S[sz_F:sz_F + m] if kc == k else np.zeros(m)
         J = _select(J6, rows) if m < 6 else J6
         Jdot = _select(J6dot, rows) if m < 6 else J6dot
         Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
@@ -634,8 +661,8 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
         K_n, I_n, D_v, v_app, K_app = F[6], F[7], F[8], F[9], F[10]
         dt = F[0]
         pdot = _mv(J, v)
-        eP = F[oeP:oeP + m * m].copy().reshape((m, m))
-        eFc = F[oeF:oeF + m * m].copy().reshape((m, m)) if kc == k else _outer(E_Fc)
+        eP = F[oeP:oeP + m * m].reshape((m, m))
+        eFc = F[oeF:oeF + m * m].reshape((m, m)) if kc == k else _outer(E_Fc)
         zP = S[0:m] + dt * _mv(eP, e)
         zF = z_F + dt * _mv(eFc, f_d - f)
         zn = S[sz_n:sz_n + n] + dt * _mv(P, g - v)
@@ -665,8 +692,8 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, p3, Rtip, I, F, S, out):
         K_P, D_P, M_P, K_F, D_F, M_F, K_n, D_n = (F[1], F[2], F[3], F[4], F[5], F[6], F[7],
                                                   F[8])
         pdot = _mv(J, v)
-        eP = F[oeP:oeP + m * m].copy().reshape((m, m))
-        eF = F[oeF:oeF + m * m].copy().reshape((m, m))
+        eP = F[oeP:oeP + m * m].reshape((m, m))
+        eF = F[oeF:oeF + m * m].reshape((m, m))
         wP = np.empty(m)
         wF = np.empty(m)
         for i in range(m):

@@ -145,8 +145,10 @@ class _KDGCController:
         self._plan = None
         if self.backend == "numba" and not self.record_diagnostics:
             self._plan = build_plan(self)
-            self._plan_ctx = (robot.nq, robot.nv, robot.task_dim, robot.model, robot.data,
-                              robot.tip_id, self._plan, kernels().plan_step)
+            if self._plan is not None:
+                self._plan_ctx = ((robot.nq,), (robot.nv,), (robot.task_dim,), robot.model,
+                                  robot.data, robot.tip_id, self._plan.out[:robot.nv],
+                                  kernels().plan_step, self._plan.B, self._plan.I)
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -173,13 +175,13 @@ class _KDGCController:
 
     def _call_plan(self, t, q, v, f):
         """The compiled step (numba backend, no diagnostics, compiled references)."""
-        nq, nv, m, model, data, fid, pl, step = self._plan_ctx
-        if not (type(q) is np.ndarray and q.dtype == _F64 and q.shape == (nq,)):
-            q = as_array(q, (nq,), "q")
-        if not (type(v) is np.ndarray and v.dtype == _F64 and v.shape == (nv,)):
-            v = as_array(v, (nv,), "v")
-        if not (type(f) is np.ndarray and f.dtype == _F64 and f.shape == (m,)):
-            f = as_array(f, (m,), "f")
+        sq, sv, sf, model, data, fid, tau_view, step, B, Iv = self._plan_ctx
+        if not (type(q) is np.ndarray and q.shape == sq and q.dtype == _F64):
+            q = as_array(q, sq, "q")
+        if not (type(v) is np.ndarray and v.shape == sv and v.dtype == _F64):
+            v = as_array(v, sv, "v")
+        if not (type(f) is np.ndarray and f.shape == sf and f.dtype == _F64):
+            f = as_array(f, sf, "f")
         if type(t) is not float:
             t = as_scalar(t, "t")
         _jjtv(model, data, q, v)
@@ -187,11 +189,10 @@ class _KDGCController:
         h = _nle(model, data, q, v)
         oMf = _ufp(model, data, fid)
         status = step(t, q, v, f, M, h, _gfj(model, data, fid, LWA),
-                      _gfjtv(model, data, fid, LWA), oMf.translation, oMf.rotation,
-                      pl.I, pl.F, pl.S, pl.out)
+                      _gfjtv(model, data, fid, LWA), oMf.homogeneous, Iv, B)
         if status:
             self._plan_error(status, t, q, v, f)
-        return pl.out[:nv].copy()
+        return tau_view.copy()
 
     def _plan_error(self, status, t, q, v, f):
         """Raise the error the numpy path raises for the same input."""

@@ -21,7 +21,7 @@ import numpy as np
 from .null_space import JointPosture, Manipulability, ZeroNullVelocity
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
 
-SEG0 = 29  # first segment triple in I
+SEG0 = 31  # first segment triple in I
 
 
 def encode_reference(ref):
@@ -50,9 +50,11 @@ def encode_reference(ref):
 
 @dataclass
 class Plan:
-    """Packed controller for ``plan_step``: integer layout I, floats F, state S, output."""
+    """Packed controller for ``plan_step``: integer layout I and one float buffer
+    B = [F (parameters) | S (state) | out (τ and step info)]."""
 
     I: np.ndarray
+    B: np.ndarray
     F: np.ndarray
     S: np.ndarray
     out: np.ndarray
@@ -137,11 +139,14 @@ def build_plan(ctrl) -> Plan | None:
     for typ, dim, par in pos_segs + frc_segs:
         segs += [typ, dim, put(par)]
     rows = list(robot.rows) + [0] * (6 - m)
+    nS, nO = 3 * m + n + 11, n + 5
     Ivec = [0 if hybrid else 1, n, m, d, k, lcount, int(pose), null_mode,
             1 if pol.mode == "damped" else 0, int(cl is not None),
             int(ctrl.force_filter is not None), int(ctrl.torque_limit is not None), fmode,
             len(pos_segs), len(frc_segs), hold, *rows, oEP, oEF, olim, oqref, oRfix, oeP, oeF,
-            *segs]
+            len(F), nS, *segs]
     assert len(Ivec) == SEG0 + len(segs)
-    return Plan(I=np.array(Ivec, dtype=np.int64), F=np.array(F, dtype=float),
-                S=np.zeros(3 * m + n + 11), out=np.zeros(n + 5))
+    nF = len(F)
+    B = np.concatenate([np.array(F, dtype=float), np.zeros(nS + nO)])
+    return Plan(I=np.array(Ivec, dtype=np.int64), B=B, F=B[:nF], S=B[nF:nF + nS],
+                out=B[nF + nS:])
