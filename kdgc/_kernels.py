@@ -406,19 +406,35 @@ def _outer(E):
 @njit(cache=True)
 def _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, Kn, In, zn):
     """q̈_c of laws.joint_acceleration + null_command for a flat surface (Ė = 0):
-    J⁺(a − J̇q̇) + P (J̇ᵀ(JJᵀ)⁻¹ṗ + ġ − J̇ᵀJ⁺ᵀg + K_n(g − q̇) + I_n z_n)."""
+    J⁺(a − J̇q̇) + P (J̇ᵀ((JJᵀ)⁻¹ṗ − J⁺ᵀg) + ġ + K_n(g − q̇) + I_n z_n)."""
     m, n = J.shape
-    r = a - _mv(Jdot, v)
-    y = _mv(Ainv, pdot) - _mtv(Jp, g)  # (JJᵀ)⁻¹ṗ − J⁺ᵀg (m,)
-    w = _mtv(Jdot, y)
-    for i in range(n):
-        w[i] += gdot[i] + Kn * (g[i] - v[i]) + In * zn[i]
-    qdd = _mv(Jp, r)
+    r = np.empty(m)
+    y = np.empty(m)
+    for i in range(m):
+        s = a[i]
+        for j in range(n):
+            s -= Jdot[i, j] * v[j]
+        r[i] = s
+        s = 0.0
+        for j in range(m):
+            s += Ainv[i, j] * pdot[j]
+        for j in range(n):
+            s -= Jp[j, i] * g[j]
+        y[i] = s
+    w = np.empty(n)
+    for j in range(n):
+        s = gdot[j] + Kn * (g[j] - v[j]) + In * zn[j]
+        for i in range(m):
+            s += Jdot[i, j] * y[i]
+        w[j] = s
+    qdd = np.empty(n)
     for i in range(n):
         s = 0.0
+        for j in range(m):
+            s += Jp[i, j] * r[j]
         for j in range(n):
             s += P[i, j] * w[j]
-        qdd[i] += s
+        qdd[i] = s
     return qdd
 
 
@@ -663,20 +679,51 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
         pdot = _mv(J, v)
         eP = F[oeP:oeP + m * m].reshape((m, m))
         eFc = F[oeF:oeF + m * m].reshape((m, m)) if kc == k else _outer(E_Fc)
-        zP = S[0:m] + dt * _mv(eP, e)
-        zF = z_F + dt * _mv(eFc, f_d - f)
-        zn = S[sz_n:sz_n + n] + dt * _mv(P, g - v)
+        gv = np.empty(n)
+        for i in range(n):
+            gv[i] = g[i] - v[i]
+        zP = np.empty(m)
+        zF = np.empty(m)
+        zn = np.empty(n)
+        for i in range(m):
+            sP = 0.0
+            sF = 0.0
+            for j in range(m):
+                sP += eP[i, j] * e[j]
+                sF += eFc[i, j] * (f_d[j] - f[j])
+            zP[i] = S[i] + dt * sP
+            zF[i] = z_F[i] + dt * sF
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += P[i, j] * gv[j]
+            zn[i] = S[sz_n + i] + dt * s
         w1 = np.empty(m)
         c = np.empty(m)
         for i in range(m):
             w1[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
             c[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
-        a = _mv(eP, w1)
+        a = np.empty(m)
+        f_c = np.empty(m)
+        for i in range(m):
+            sa = 0.0
+            sc = 0.0
+            for j in range(m):
+                sa += eP[i, j] * w1[j]
+                sc += eFc[i, j] * c[j] + eP[i, j] * f[j]
+            a[i] = sa
+            f_c[i] = sc
         if k - kc > 0:
             a = a + _mv(E_Fa, K_app * (v_app - _mtv(E_Fa, pdot)))
-        f_c = _mv(eFc, c) + _mv(eP, f)
         qdd = _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, K_n, I_n, zn)
-        tau = _mv(M, qdd) + h + _mtv(J, f_c)
+        tau = np.empty(n)
+        for i in range(n):
+            s = h[i]
+            for j in range(n):
+                s += M[i, j] * qdd[j]
+            for r_ in range(m):
+                s += J[r_, i] * f_c[r_]
+            tau[i] = s
     else:
         J = _select(J6, rows) if m < 6 else J6
         Jdot = _select(J6dot, rows) if m < 6 else J6dot
