@@ -77,50 +77,6 @@ def _mtm(A, B):
 
 
 @njit(cache=True)
-def _jacobi_eigh(A):
-    """Eigenvalues (ascending) and eigenvectors of a small symmetric matrix
-    (cyclic Jacobi rotations; accurate to rounding for the m ≤ 6 Gram matrices here)."""
-    m = A.shape[0]
-    a = A.copy()
-    V = np.eye(m)
-    for _sweep in range(30):
-        off = 0.0
-        scale = 0.0
-        for i in range(m):
-            scale += a[i, i] * a[i, i]
-            for j in range(i + 1, m):
-                off += a[i, j] * a[i, j]
-        if off <= 1e-34 * scale:
-            break
-        for p in range(m - 1):
-            for q in range(p + 1, m):
-                apq = a[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
-                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * c
-                for k in range(m):  # columns p, q
-                    akp, akq = a[k, p], a[k, q]
-                    a[k, p] = c * akp - sn * akq
-                    a[k, q] = sn * akp + c * akq
-                for k in range(m):  # rows p, q
-                    apk, aqk = a[p, k], a[q, k]
-                    a[p, k] = c * apk - sn * aqk
-                    a[q, k] = sn * apk + c * aqk
-                for k in range(m):
-                    vkp, vkq = V[k, p], V[k, q]
-                    V[k, p] = c * vkp - sn * vkq
-                    V[k, q] = sn * vkp + c * vkq
-    lam = np.empty(m)
-    for i in range(m):
-        lam[i] = a[i, i]
-    order = np.argsort(lam)
-    return lam[order], V[:, order]
-
-
-@njit(cache=True)
 def _chol_inverse(A):
     """(A⁻¹, √det A, ok) of a symmetric positive definite matrix by Cholesky."""
     m = A.shape[0]
@@ -157,8 +113,9 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
     Away from singularities: Cholesky inverses, and σ_min ≥ 1/√tr((JJᵀ)⁻¹),
     σ_max ≤ √tr(JJᵀ) as bounds (their ratio is at most m times too small), so
     the thresholds are certainly not crossed when the bound ratio exceeds them.
-    Otherwise (or if Cholesky fails): the exact eigen-decomposition (Jacobi);
-    info then holds the exact σ_min, σ_max, else the bounds.
+    Otherwise (or if Cholesky fails): the SVD and the formulas of the numpy path
+    (N Nᵀ for the projector, well defined at the singularity itself); info then
+    holds the exact σ_min, σ_max, else the bounds.
     """
     m, n = J.shape
     A = _mm(J, J.T)
@@ -175,13 +132,12 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
         limit = blend if sing_mode == 1 else threshold
         exact = not (smin > limit * smax)
     if exact:
-        lam, W = _jacobi_eigh(A)
-        smin = np.sqrt(max(lam[0], 0.0))
-        smax = np.sqrt(max(lam[m - 1], 0.0))
+        # near a singularity: the SVD, exactly as the numpy path (decomposition._split)
+        U, Sv, Vt = np.linalg.svd(J)
+        smin, smax = Sv[m - 1], Sv[0]
         sqrt_det = 1.0
         for i in range(m):
-            sqrt_det *= max(lam[i], 0.0)
-        sqrt_det = np.sqrt(sqrt_det)
+            sqrt_det *= Sv[i]
     info[0], info[1], info[4] = smin, smax, sqrt_det
     lam2 = 0.0
     if sing_mode == 1 and smax > 0.0:
@@ -193,29 +149,33 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
         return np.zeros((n, m)), np.zeros((m, m)), np.zeros((n, n)), np.zeros((n, m)), info
     info[2] = np.sqrt(lam2)
     if exact:
-        Ainv = np.zeros((m, m))  # (JJᵀ + λ²)⁻¹
-        A0inv = np.zeros((m, m))  # (JJᵀ)⁻¹
-        for i in range(m):
-            for j in range(i, m):
-                s = 0.0
-                s0 = 0.0
-                for k in range(m):
-                    w = W[i, k] * W[j, k]
-                    s += w / (lam[k] + lam2)
-                    s0 += w / lam[k]
-                Ainv[i, j] = Ainv[j, i] = s
-                A0inv[i, j] = A0inv[j, i] = s0
+        # J⁺ = R diag(σ/(σ²+λ²)) Uᵀ, (JJᵀ+λ²)⁻¹ = U diag(1/(σ²+λ²)) Uᵀ, P = N Nᵀ
+        Ainv = np.zeros((m, m))
+        Jp = np.zeros((n, m))
+        for k in range(m):
+            d2 = Sv[k] ** 2 + lam2
+            for i in range(m):
+                for j in range(m):
+                    Ainv[i, j] += U[i, k] * U[j, k] / d2
+            for i in range(n):
+                for j in range(m):
+                    Jp[i, j] += Vt[k, i] * (Sv[k] / d2) * U[j, k]
+        P = np.zeros((n, n))
+        for k in range(m, n):
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] += Vt[k, i] * Vt[k, j]
     else:
         Ainv = A0inv
-    Jp = _mtm(J, Ainv)
-    G = _mm(A0inv, J)  # P = I − Jᵀ (JJᵀ)⁻¹ J
-    P = np.empty((n, n))
-    for i in range(n):
-        for j in range(i, n):
-            s = 0.0
-            for k in range(m):
-                s += J[k, i] * G[k, j]
-            P[i, j] = P[j, i] = (1.0 if i == j else 0.0) - s
+        Jp = _mtm(J, Ainv)
+        G = _mm(A0inv, J)  # P = I − Jᵀ (JJᵀ)⁻¹ J
+        P = np.empty((n, n))
+        for i in range(n):
+            for j in range(i, n):
+                s = 0.0
+                for k in range(m):
+                    s += J[k, i] * G[k, j]
+                P[i, j] = P[j, i] = (1.0 if i == j else 0.0) - s
     X = _mm(Jdot, Jp)  # J̇⁺ = −J⁺ (J̇ J⁺) + P (J̇ᵀ (JJᵀ+λ²)⁻¹)
     Y = _mtm(Jdot, Ainv)
     Jpdot = np.empty((n, m))

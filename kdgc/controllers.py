@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from ._checks import as_array, as_scalar
 from .decomposition import NullBasisContinuation, _split
-from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
+from .errors import ConfigurationError, KdgcError, NonFiniteError, SingularConfiguration
 from .fast import kernels, resolve_backend
 from .laws import hybrid_torque, impedance_torque
 from .model import task_split, task_split_at
@@ -96,8 +96,73 @@ class ImpedanceParams:
         _gains(self, positive=("M_P", "M_F", "D_n"))
 
 
+_FIXED = ("robot", "surface", "position", "force", "null", "dt", "contact_loss", "singularity",
+          "torque_limit", "force_filter", "backend", "use_Edot", "record_diagnostics")
+
+
 class _KDGCController:
     """What both laws share: input checks, the model pass, references, diagnostics."""
+
+    #: attribute that may be replaced on a built controller (the gains), with its type
+    _TUNABLE: tuple = ()
+
+    def __setattr__(self, name, value):
+        if self.__dict__.get("_ready", False):
+            if name in _FIXED:
+                raise ConfigurationError(
+                    f"{type(self).__name__}.{name} is fixed at construction (the compiled step "
+                    f"and caches are built from it); build a new controller")
+            if self._TUNABLE and name == self._TUNABLE[0]:
+                if not isinstance(value, self._TUNABLE[1]):
+                    raise ConfigurationError(f"{name} must be a kdgc.{self._TUNABLE[1].__name__}")
+                super().__setattr__(name, value)
+                self._retune()
+                return
+        super().__setattr__(name, value)
+
+    def _retune(self) -> None:
+        """Rebuild what is derived from the gains, keeping the controller's state."""
+        self._pack_gains()
+        if self._plan is not None:
+            state = self._plan.S.copy()
+            self._build_plan()
+            self._plan.S[:] = state
+            m, n = self.robot.task_dim, self.robot.nv
+            self.z_P, self.z_F, self.z_n = (self._plan.S[:m], self._plan.S[m:2 * m],
+                                            self._plan.S[2 * m:2 * m + n])
+
+    def _pack_gains(self) -> None:
+        """Gains as the flat vector the kernels read."""
+
+    def _check_references(self) -> None:
+        """Evaluate the references once at t = 0 so a wrong shape fails at construction."""
+        robot = self.robot
+        try:
+            if robot.task == "pose":
+                evaluate_pose(self.position, 0.0, np.eye(3))
+            else:
+                evaluate(self.position, 0.0, (robot.task_dim,), "position reference")
+            force = getattr(self, "force", None)
+            if force is not None:
+                val = evaluate(force, 0.0, None, "force reference")[0]
+                k = self.surface.k
+                if val.shape not in ((robot.task_dim,), (k,)):
+                    raise ConfigurationError(
+                        f"force reference has shape {val.shape}; expected ({robot.task_dim},) "
+                        f"in task coordinates or ({k},) along E_F")
+        except KdgcError:
+            raise
+        except Exception as exc:  # a user callable failing in its own way
+            raise ConfigurationError(f"a reference raised {type(exc).__name__}: {exc} "
+                                     "when evaluated at t = 0 s") from exc
+
+    def _build_plan(self) -> None:
+        robot = self.robot
+        self._plan = build_plan(self)
+        if self._plan is not None:
+            self._plan_ctx = ((robot.nq,), (robot.nv,), (robot.task_dim,), robot.model,
+                              robot.data, robot.tip_id, self._plan.out[:robot.nv],
+                              kernels().plan_step, self._plan.B, self._plan.I)
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
                  singularity=None, torque_limit=None, force_filter=None, backend="auto"):
@@ -142,13 +207,10 @@ class _KDGCController:
         if self.backend == "numba" and self._null_mode == 0 and \
                 self.null.state_field(robot.q0, np.zeros(robot.nv)) is None:
             self.backend = "numpy"  # the objective needs the numpy kinematics
+        self._check_references()
         self._plan = None
         if self.backend == "numba" and not self.record_diagnostics:
-            self._plan = build_plan(self)
-            if self._plan is not None:
-                self._plan_ctx = ((robot.nq,), (robot.nv,), (robot.task_dim,), robot.model,
-                                  robot.data, robot.tip_id, self._plan.out[:robot.nv],
-                                  kernels().plan_step, self._plan.B, self._plan.I)
+            self._build_plan()
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -393,14 +455,22 @@ class HybridController(_KDGCController):
             raise ConfigurationError("HybridController needs a position reference")
         if force is not None and not callable(force):
             raise ConfigurationError("force must be a reference t -> (value, d/dt, d2/dt2)")
+        if force is not None and surface is None:
+            raise ConfigurationError("a force reference needs a constraint surface: without one "
+                                     "there is no force-controlled direction")
         self.force = force
         if contact_loss is not None and not isinstance(contact_loss, ContactLoss):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend)
-        G = self.gains
-        cl = contact_loss
+        self._pack_gains()
+        self._ready = True
+
+    _TUNABLE = ("gains", HybridGains)
+
+    def _pack_gains(self):
+        G, cl = self.gains, self.contact_loss
         self._gain_vec = np.array([G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n, G.D_v,
                                    0.0 if cl is None else cl.approach_speed,
                                    0.0 if cl is None else cl.gain])
@@ -514,6 +584,12 @@ class ImpedanceController(_KDGCController):
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend)
+        self._pack_gains()
+        self._ready = True
+
+    _TUNABLE = ("params", ImpedanceParams)
+
+    def _pack_gains(self):
         P = self.params
         self._param_vec = np.array([P.K_P, P.D_P, P.M_P, P.K_F, P.D_F, P.M_F, P.K_n, P.D_n])
 

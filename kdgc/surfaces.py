@@ -33,6 +33,21 @@ class Surface(ABC):
     #: True when J_φ is constant (planes): E_P, E_F are then computed once
     flat: bool = False
 
+    def __setattr__(self, name, value):
+        if self.__dict__.get("_frozen", False):
+            raise ConfigurationError(
+                f"{type(self).__name__}.{name} cannot be changed after construction "
+                "(controllers cache what they derive from it); build a new surface"
+            )
+        super().__setattr__(name, value)
+
+    def _freeze(self) -> None:
+        """Make the surface immutable (arrays read-only, attributes fixed)."""
+        for value in self.__dict__.values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+        object.__setattr__(self, "_frozen", True)
+
     @abstractmethod
     def _phi(self, p: np.ndarray) -> np.ndarray: ...
 
@@ -136,6 +151,7 @@ class Plane(Surface):
             raise ShapeError("point", ("2 or 3",), self.point.shape)
         self.normal = _unit(as_array(normal, self.point.shape, "normal"), "normal")
         self.dim = self.point.shape[0]
+        self._freeze()
 
     def _phi(self, p):
         return np.array([self.normal @ (p - self.point)])
@@ -173,6 +189,7 @@ class Sphere(Surface):
         self.inside = bool(inside)
         self.sign = 1.0 if self.inside else -1.0
         self.dim = self.center.shape[0]
+        self._freeze()
 
     def _radial(self, p):
         x = p - self.center
@@ -224,6 +241,7 @@ class Cylinder(Surface):
         self.inside = bool(inside)
         self.sign = 1.0 if self.inside else -1.0
         self.P = np.eye(3) - np.outer(self.axis, self.axis)
+        self._freeze()
 
     def _offset(self, p):
         d = self.P @ (p - self.point)
@@ -273,6 +291,7 @@ class ImplicitSurface(Surface):
         self._f, self._g, self._h = phi, grad, hess
         self.dim = dim
         self.k = int(k)
+        self._freeze()
 
     def _call(self, f, p, shape, name):
         out = np.asarray(f(p), dtype=float)
@@ -306,6 +325,7 @@ class Intersection(Surface):
         self.flat = all(s.flat for s in surfaces)
         self.dim = dims.pop() if dims else None
         self.k = sum(s.k for s in surfaces)
+        self._freeze()
 
     def _phi(self, p):
         return np.concatenate([s._phi(p) for s in self.surfaces])

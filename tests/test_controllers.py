@@ -585,12 +585,13 @@ def test_rejected_calls_leave_the_state_unchanged(robots, name, kind):
             ctrl(*args)
         assert isinstance(exc.value, kdgc.KdgcError)
         _assert_same_state(_state_of(ctrl), before)
-    # a reference that fails mid-step also leaves the state as it was
-    ctrl.position = lambda t: (np.full(robot.task_dim, np.nan),) * 3
+    # a reference that fails mid-step also leaves the state as it was (swapped in behind the
+    # controller's back: references are fixed at construction)
+    object.__setattr__(ctrl, "position", lambda t: (np.full(robot.task_dim, np.nan),) * 3)
     with pytest.raises(kdgc.KdgcError):
         ctrl(0.001, q, v, f)
     _assert_same_state(_state_of(ctrl), before)
-    ctrl.position = ref
+    object.__setattr__(ctrl, "position", ref)
     # the next valid call gives exactly what a controller that never saw them gives
     q1, v1 = q + 1e-3 * v, v
     assert np.array_equal(ctrl(0.001, q1, v1, f), twin(0.001, q1, v1, f))
@@ -658,9 +659,8 @@ def test_bad_controller_settings(robots):
         kdgc.HybridController(robot, wall, position=ref, force=10.0)
     with pytest.raises(kdgc.ShapeError, match="q_ref"):
         kdgc.HybridController(robot, wall, position=ref, null=kdgc.JointPosture(np.zeros(7)))
-    ctrl = kdgc.HybridController(robot, wall, position=ref, force=kdgc.Constant([1.0, 2.0, 3.0]))
     with pytest.raises(kdgc.ConfigurationError, match="force reference has shape"):
-        ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))
+        kdgc.HybridController(robot, wall, position=ref, force=kdgc.Constant([1.0, 2.0, 3.0]))
     with pytest.raises(kdgc.ConfigurationError, match="does not match"):
         kdgc.simulate(robot, kdgc.HybridController(robot, wall, position=ref), None,
                       duration=0.01, dt=2e-3)

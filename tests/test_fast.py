@@ -181,3 +181,53 @@ def test_custom_reference_falls_back_to_glue():
                                  diagnostics=False)
     assert ctrl.backend == "numba" and not ctrl.compiled_step
     assert np.all(np.isfinite(ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))))
+
+
+@pytest.mark.parametrize("diagnostics", [False, True])
+def test_damped_mode_matches_numpy_at_and_near_the_singularity(diagnostics):
+    """The compiled path switches to the SVD near singularities, as the numpy path."""
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity="damped",
+              diagnostics=diagnostics)
+    ref = kdgc.HybridController(robot, None, backend="numpy", **kw)
+    fast = kdgc.HybridController(robot, None, backend="numba", **kw)
+    rng = np.random.default_rng(11)
+    for scale in (0.0, 1e-12, 1e-8, 1e-4, 1e-2):
+        for _ in range(20):
+            q, v = scale * rng.normal(size=3), rng.normal(size=3)
+            ta, tb = ref(0.1, q, v, np.zeros(2)), fast(0.1, q, v, np.zeros(2))
+            assert np.all(np.isfinite(tb)) and np.abs(tb).max() < 1e4
+            assert np.linalg.norm(ta - tb) <= 1e-9 * max(np.linalg.norm(ta), 1.0)
+
+
+@pytest.mark.parametrize("diagnostics", [False, True])
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_retuning_gains_acts_on_every_backend(backend, diagnostics):
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    q, v, f = robot.q0, np.full(3, 0.1), np.array([5.0, 0.0])
+
+    def run(backend):
+        ctrl = kdgc.HybridController(robot, wall, position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4],
+                                                                        1.0),
+                                     force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2), backend=backend,
+                                     diagnostics=diagnostics)
+        ctrl(0.0, q, v, f)
+        z = ctrl.z_F.copy()
+        ctrl.gains = kdgc.HybridGains(K_F=30.0)
+        np.testing.assert_array_equal(ctrl.z_F, z)  # the state survives the retune
+        return ctrl, ctrl(0.001, q, v, f)
+
+    ctrl, tau = run(backend)
+    _, tau_ref = run("numpy")
+    untuned = kdgc.HybridController(robot, wall, position=ctrl.position, force=ctrl.force,
+                                    backend="numpy")
+    untuned(0.0, q, v, f)
+    assert not np.allclose(untuned(0.001, q, v, f), tau)  # the new gains act
+    np.testing.assert_allclose(tau, tau_ref, rtol=1e-10)  # as on the reference path
+    with pytest.raises(kdgc.ConfigurationError, match="fixed at construction"):
+        ctrl.position = kdgc.Constant([0.4, 0.0])
+    with pytest.raises(kdgc.ConfigurationError, match="HybridGains"):
+        ctrl.gains = {"K_F": 3.0}
+    with pytest.raises(kdgc.ConfigurationError, match="cannot be changed"):
+        wall.normal = np.array([0.0, 1.0])
