@@ -10,6 +10,7 @@ from .contact import Contacts, SpringDamperContact
 from .controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
 from .decomposition import Damping, JointSplit, NullBasisContinuation, decompose
 from .errors import (
+    CheckFailed,
     ConfigurationError,
     KdgcError,
     NonFiniteError,
@@ -34,10 +35,10 @@ from .task_space import TaskSplit
 __version__ = "0.1.0"
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "ConfigurationError", "Constant", "ContactLoss", "Contacts",
-    "Cylinder", "Damping", "ForceSensor", "HoldOrientation", "HybridController", "HybridGains",
-    "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture",
-    "JointSplit", "KDGCModel", "KdgcError", "Manipulability", "NonFiniteError",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "Constant", "ContactLoss",
+    "Contacts", "Cylinder", "Damping", "ForceSensor", "HoldOrientation", "HybridController",
+    "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
+    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "Manipulability", "NonFiniteError",
     "NullBasisContinuation", "NullObjective", "Plane", "Quintic", "Robot", "RobotDescription",
     "ShapeError", "SimulationDiverged", "SimulationResult", "SingularConfiguration",
     "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact", "Stack", "Surface",

@@ -60,6 +60,24 @@ def _write_replay(res, path: Path, title: str, speed: float) -> None:
     print(f"  replay: {path} (open it in a browser; plays at {speed:g}x real time)")
 
 
+def _output_dir(out) -> Path:
+    """Create the --out folder (and check it is writable) before any simulation runs."""
+    import tempfile
+
+    from .errors import ConfigurationError
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ConfigurationError(
+            f"cannot write the results to --out '{out}': {exc.strerror or exc}; choose a folder "
+            "you can write to (it is created if missing)") from exc
+    return out
+
+
 def _html_opts(args) -> dict:
     from .errors import ConfigurationError
 
@@ -72,12 +90,13 @@ def cmd_paper(args) -> int:
     from .experiments import paper_wall
 
     opts = _html_opts(args)
+    out = _output_dir(args.out)
     kinds = ["hybrid", "impedance"] if args.kind == "all" else [args.kind]
     runs = {k: paper_wall(k, progress=not args.no_progress) for k in kinds}
     titles = {"hybrid": "Paper, Fig. 3: hybrid position/force control, planar 3-DOF arm, wall "
                         "x = 0.4 m",
               "impedance": "Paper, Fig. 4: impedance control, planar 3-DOF arm, wall x = 0.4 m"}
-    ok = _write_runs(runs, Path(args.out), titles.get, **opts)
+    ok = _write_runs(runs, out, titles.get, **opts)
     return 0 if ok or not args.strict else 1
 
 
@@ -85,26 +104,39 @@ def cmd_panda(args) -> int:
     from .experiments.validation import panda_table
 
     opts = _html_opts(args)
+    out = _output_dir(args.out)
     tasks = ["position", "pose"] if args.task == "all" else [args.task]
     runs = {}
     for task in tasks:
         runs[f"{task}_hybrid"] = panda_table(task, "hybrid", progress=not args.no_progress)
         runs[f"{task}_impedance"] = panda_table(task, "impedance",
                                                 progress=not args.no_progress)
-    ok = _write_runs(runs, Path(args.out),
+    ok = _write_runs(runs, out,
                      lambda n: f"Panda on a frictionless table, task {n.replace('_', ', ')}: "
                                "slide 0.2 m along +y pressing 10 -> 30 N", **opts)
     return 0 if ok or not args.strict else 1
 
 
 def cmd_curved(args) -> int:
-    from .experiments.validation import other_arm_table, panda_sphere, planar_arc
+    from .experiments.validation import (
+        ablation_acceptance,
+        other_arm_table,
+        panda_sphere,
+        planar_arc,
+    )
 
     opts = _html_opts(args)
-    runs = {"planar_arc": planar_arc(True), "planar_arc_no_Edot": planar_arc(False),
-            "panda_sphere": panda_sphere(True), "panda_sphere_no_Edot": panda_sphere(False),
-            "xarm7_table": other_arm_table()}
-    ok = _write_runs(runs, Path(args.out), lambda n: n.replace("_", " "), **opts)
+    out = _output_dir(args.out)
+    progress = not args.no_progress
+    runs = {"planar_arc": planar_arc(True, progress=progress),
+            "planar_arc_no_Edot": planar_arc(False, progress=progress),
+            "panda_sphere": panda_sphere(True, progress=progress),
+            "panda_sphere_no_Edot": panda_sphere(False, progress=progress),
+            "xarm7_table": other_arm_table(progress=progress)}
+    # the runs without Ė are expected to be worse: they pass when they show the degradation
+    for name in ("planar_arc", "panda_sphere"):
+        ablation_acceptance(runs[f"{name}_no_Edot"], runs[name])
+    ok = _write_runs(runs, out, lambda n: n.replace("_", " "), **opts)
     return 0 if ok or not args.strict else 1
 
 
@@ -185,7 +217,10 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_panda)
     p = sub.add_parser("curved", help="curved surfaces (with and without the Ė terms) and xArm 7")
     p.add_argument("--out", default="results/curved", help="output folder")
-    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 if a threshold is missed (the runs without Ė must show a "
+                        "y_err_max at least 5x that of the runs with Ė)")
     _add_html_args(p)
     p.set_defaults(func=cmd_curved)
     p = sub.add_parser("view", help="show a registry robot at its start configuration in meshcat")

@@ -94,6 +94,26 @@ class SpringDamperContact:
                 f"damping={self.damping})")
 
 
+def require_contact_model(model, where: str = "contact"):
+    """Raise a clear error unless ``model`` is a contact model (has ``force(p, ṗ, t)``).
+
+    Raises:
+        ConfigurationError: a surface was given instead of a contact model, or an
+            object without a callable ``force``.
+    """
+    if isinstance(model, Surface):
+        raise ConfigurationError(
+            f"{where} must be a contact model, got the surface {model!r}; wrap it in a "
+            f"contact model: kdgc.SpringDamperContact(surface, stiffness=..., damping=...)"
+        )
+    if not callable(getattr(model, "force", None)):
+        raise ConfigurationError(
+            f"{where} must be a contact model with a method force(p, pdot, t) -> f [N] "
+            f"(e.g. kdgc.SpringDamperContact(surface, ...)), got {type(model).__name__}"
+        )
+    return model
+
+
 class Contacts:
     """Several contact models at once; their forces add up.
 
@@ -103,8 +123,10 @@ class Contacts:
     def __init__(self, *models):
         if not models:
             raise ConfigurationError("Contacts needs at least one contact model")
+        for i, model in enumerate(models):
+            require_contact_model(model, f"Contacts argument {i}")
         self.models = models
-        self.surface = models[0].surface
+        self.surface = getattr(models[0], "surface", None)
 
     def force(self, p, pdot, t: float = 0.0):
         """Sum of the models' forces (d,) [N]."""

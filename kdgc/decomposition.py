@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._checks import as_array
-from .errors import CheckFailed, SingularConfiguration
+from .errors import CheckFailed, ConfigurationError, ShapeError, SingularConfiguration
 
 #: default relative rank threshold σ_min/σ_max below which J counts as singular
 SINGULAR_TOL = 1e-8
@@ -76,8 +76,11 @@ class JointSplit:
 
     @property
     def condition(self) -> float:
-        """Condition number σ_max / σ_min of J."""
-        return float(self.singular_values[0] / self.singular_values[-1])
+        """Condition number σ_max / σ_min of J (inf at an exact singularity)."""
+        s_min = self.singular_values[-1]
+        if s_min == 0.0:
+            return float("inf")
+        return float(self.singular_values[0] / s_min)
 
     @property
     def manipulability(self) -> float:
@@ -164,8 +167,6 @@ class Damping:
 
     def __post_init__(self):
         if not (0.0 < float(self.blend) < 1.0 and float(self.max_factor) > 0.0):
-            from .errors import ConfigurationError
-
             raise ConfigurationError("Damping needs 0 < blend < 1 and max_factor > 0")
 
     def lam2(self, S: np.ndarray) -> float:
@@ -196,13 +197,21 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
         SingularConfiguration: J has (numerically) lost rank; σ_min in the message.
     """
     if hasattr(J, "J") and hasattr(J, "Jdot"):
+        if Jdot is not None:
+            raise ConfigurationError(
+                "decompose got a Snapshot and a Jdot: the Snapshot already carries J and "
+                "Jdot; give either a snapshot, decompose(snapshot), or J and Jdot, "
+                "decompose(J, Jdot)")
         J, Jdot = J.J, J.Jdot
     J = as_array(J, (None, None), "J")
     m, n = J.shape
     if m > n or m == 0:
-        from .errors import ShapeError
-
-        raise ShapeError("J", ("m <= n, m >= 1", n), J.shape)
+        raise ShapeError(
+            "J", ("m <= n, m >= 1", n), J.shape,
+            message=f"J must have at least one row and at most as many rows (task "
+                    f"coordinates) as columns (joints); got {m} x {n}",
+            hint="choose a task with at most as many coordinates as the arm has joints, or "
+                 "pass the Jacobian untransposed (m x n)")
     if Jdot is not None:
         Jdot = as_array(Jdot, (m, n), "Jdot")
     return _split(J, Jdot, with_R, tol, damping)

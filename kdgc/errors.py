@@ -44,21 +44,25 @@ class UnknownFrameError(KdgcError):
 
 
 class ShapeError(KdgcError, ValueError):
-    """An array argument has the wrong shape.
+    """An array argument has the wrong shape (or is None).
 
     Attributes:
         name: the argument.
         expected: the expected shape.
-        got: the shape received.
+        got: the shape received, or None when the argument was None.
     """
 
-    def __init__(self, name: str, expected: tuple, got: tuple):
+    def __init__(self, name: str, expected: tuple, got: tuple | None, hint: str = "",
+                 message: str | None = None):
         self.name = name
         self.expected = tuple(expected)
-        self.got = tuple(got)
-        super().__init__(
-            f"'{name}' has shape {self.got}, expected shape {self.expected}"
-        )
+        self.got = None if got is None else tuple(got)
+        if message is None:
+            if self.got is None:
+                message = f"'{name}' is None (got None), expected an array of shape {self.expected}"
+            else:
+                message = f"'{name}' has shape {self.got}, expected shape {self.expected}"
+        super().__init__(message + (f"; {hint}" if hint else ""))
 
 
 class NonFiniteError(KdgcError, ValueError):
@@ -74,7 +78,8 @@ class NonFiniteError(KdgcError, ValueError):
         self.indices = list(indices)
         super().__init__(
             f"'{name}' contains NaN or inf at index {self.indices}; "
-            "check the sensor or state estimate feeding it"
+            "check where this value comes from (sensor, state estimate, reference, "
+            "parameters)"
         )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._checks import as_scalar
 from .decomposition import Damping
-from .errors import ConfigurationError
+from .errors import ConfigurationError, ShapeError
 
 SINGULARITY_MODES = ("raise", "damped")
 
@@ -86,7 +86,21 @@ def torque_limits(robot, torque_limit) -> np.ndarray | None:
                                      f"got {torque_limit!r}")
         lim = robot.effort_limit
     else:
-        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (robot.nv,)).copy()
+        try:
+            lim = np.asarray(torque_limit, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(
+                f"torque_limit must be 'urdf', a number or {robot.nv} numbers (one per joint) "
+                f"[N m], or None; got {torque_limit!r}") from exc
+        if lim.ndim == 0:
+            lim = np.full(robot.nv, float(lim))
+        elif lim.shape != (robot.nv,):
+            raise ShapeError(
+                "torque_limit", (robot.nv,), lim.shape,
+                hint=f"give one limit per joint ({robot.nv} values [N m]), a single number for "
+                     "all joints, 'urdf' or None")
+        else:
+            lim = lim.copy()
     if not np.all(np.isfinite(lim)) or np.any(lim <= 0):
         raise ConfigurationError(f"torque limits must be finite and > 0, got {lim}")
     return lim

@@ -3,6 +3,9 @@
 Any callable with that signature is accepted wherever a reference is asked
 for; the classes here cover the paper's experiment. Values are in SI units of
 whatever they describe ([m] for a position, [N] for a force).
+
+The reference classes hold arrays, so they compare by identity (``eq=False``):
+``a == b`` is True only for the same object, and they are hashable.
 """
 
 from __future__ import annotations
@@ -23,16 +26,19 @@ def _vec(x, name):
     return np.atleast_1d(as_array(x, np.shape(x), name)).astype(float)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Quintic:
     """Straight line from ``start`` to ``goal`` in ``duration`` seconds with the
     quintic time scaling s = 10τ³ − 15τ⁴ + 6τ⁵ (zero velocity and acceleration
     at both ends); held at the ends outside [t0, t0 + duration].
 
     Args:
-        start, goal: end points (same shape).
+        start, goal: end points (same shape), in the units of the quantity
+            described ([m] for positions, [N] for forces, [rad] for angles).
         duration: T [s] > 0.
         t0: start time [s].
+
+    Compared by identity (``a == b`` only for the same object), hashable.
     """
 
     start: np.ndarray
@@ -58,7 +64,7 @@ class Quintic:
         return self.start + s * d, sd * d, sdd * d
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LSPB:
     """Linear segment with parabolic blends from ``start`` to ``goal``.
 
@@ -66,10 +72,13 @@ class LSPB:
     deceleration for the last ``blend`` seconds; held outside the interval.
 
     Args:
-        start, goal: end values (same shape).
+        start, goal: end values (same shape), in the units of the quantity
+            described ([m] for positions, [N] for forces, [rad] for angles).
         duration: T [s] > 0.
         blend: blend time t_b [s], 0 < t_b ≤ T/2.
         t0: start time [s].
+
+    Compared by identity (``a == b`` only for the same object), hashable.
     """
 
     start: np.ndarray
@@ -121,7 +130,7 @@ def _init_segment(obj):
     object.__setattr__(obj, "t0", as_scalar(obj.t0, "t0"))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Arc:
     """A circular arc p = c + R (cos θ u + sin θ w), θ from ``start_angle`` to
     ``goal_angle`` with the quintic time scaling (zero velocity and
@@ -172,7 +181,7 @@ class Arc:
                 R * thdd * tangent - R * thd**2 * radial)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Constant:
     """A constant reference (zero derivatives)."""
 
@@ -186,7 +195,7 @@ class Constant:
         return self.value.copy(), z, z.copy()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Stack:
     """Concatenate references coordinate-wise, e.g. an x profile and a y profile.
 
@@ -204,7 +213,7 @@ class Stack:
         return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HoldOrientation:
     """A "pose" reference from a position reference and a fixed rotation.
 
@@ -242,7 +251,13 @@ def evaluate(ref, t, shape, name: str):
         raise KdgcError(f"{name} must be callable t -> (value, d/dt, d2/dt2), got {ref!r}")
     out = ref(t)
     if not (isinstance(out, tuple | list) and len(out) == 3):
-        raise KdgcError(f"{name} must return a tuple (value, d/dt, d2/dt2), got {type(out)}")
+        if isinstance(out, tuple | list):
+            got = f"a {type(out).__name__} of length {len(out)}"
+        else:
+            got = f"a {type(out).__name__}"
+        raise KdgcError(f"{name} must return a tuple of 3 (value, d/dt, d2/dt2), "
+                        f"it returned {got}; return the value and its first two time "
+                        "derivatives")
     val, d1, d2 = out
     if shape is None:
         shape = np.shape(np.atleast_1d(val))

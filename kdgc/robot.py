@@ -318,8 +318,9 @@ class Robot:
         """Joint acceleration q̈ (n,) [rad/s²] under torque τ and tip force f.
 
         Args:
-            q, v: state.
-            tau: joint torques (n,) [N m].
+            q: configuration (nq,) [rad] (m for prismatic joints).
+            v: joint velocity (n,) [rad/s] (m/s for prismatic joints).
+            tau: joint torques (n,) [N m] (N for prismatic joints).
             f: force the robot applies on the environment in task coordinates
                 (m,) [N; N m], or None.
         """
@@ -333,19 +334,34 @@ class Robot:
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def kinetic_energy(self, q, v) -> float:
-        """Kinetic energy ½ vᵀ M v [J]."""
+        """Kinetic energy ½ vᵀ M v [J] at q (nq,) [rad], v (n,) [rad/s]."""
+        q, v = self.check_state(q, v)
         return float(pin.computeKineticEnergy(self.model, self.data, q, v))
 
     def potential_energy(self, q) -> float:
-        """Gravitational potential energy [J] (zero when gravity is off)."""
+        """Gravitational potential energy [J] at q (nq,) [rad] (zero when gravity is off)."""
+        q = as_array(q, (self.nq,), "q")
         return float(pin.computePotentialEnergy(self.model, self.data, q))
 
     def difference(self, q0, q1) -> np.ndarray:
-        """Tangent vector (n,) taking q0 to q1 (pin.difference)."""
+        """Tangent vector (n,) [rad] taking q0 to q1 (pin.difference).
+
+        Args:
+            q0, q1: configurations (nq,) [rad] (m for prismatic joints).
+        """
+        q0 = as_array(q0, (self.nq,), "q0")
+        q1 = as_array(q1, (self.nq,), "q1")
         return pin.difference(self.model, q0, q1)
 
     def integrate(self, q, dq) -> np.ndarray:
-        """Configuration reached from q along the tangent vector dq (pin.integrate)."""
+        """Configuration (nq,) [rad] reached from q along the tangent vector dq (pin.integrate).
+
+        Args:
+            q: configuration (nq,) [rad] (m for prismatic joints).
+            dq: tangent vector (n,) [rad] (a velocity times a time step, e.g. v·dt).
+        """
+        q = as_array(q, (self.nq,), "q")
+        dq = as_array(dq, (self.nv,), "dq")
         return pin.integrate(self.model, q, dq)
 
 

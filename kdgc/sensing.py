@@ -12,8 +12,8 @@ from collections import deque
 
 import numpy as np
 
-from ._checks import as_scalar
-from .errors import ConfigurationError
+from ._checks import as_array, as_int, as_scalar
+from .errors import ConfigurationError, ShapeError
 
 
 class ForceSensor:
@@ -33,12 +33,19 @@ class ForceSensor:
         self.noise_std = as_scalar(noise_std, "noise_std")
         if self.noise_std < 0:
             raise ConfigurationError("noise_std must be >= 0 [N]")
-        self.bias = np.asarray(bias, dtype=float)
+        try:
+            self.bias = np.array(bias, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(
+                f"bias must be a number or one number per force coordinate [N], got {bias!r}"
+            ) from exc
+        if self.bias.ndim > 1:
+            raise ConfigurationError(
+                f"bias must be a number or a 1-D array (one value per force coordinate) [N], "
+                f"got shape {self.bias.shape}")
         if not np.all(np.isfinite(self.bias)):
-            raise ConfigurationError("bias must be finite")
-        self.delay_steps = int(delay_steps)
-        if self.delay_steps < 0:
-            raise ConfigurationError("delay_steps must be >= 0")
+            raise ConfigurationError(f"bias must be finite, got {self.bias.tolist()}")
+        self.delay_steps = as_int(delay_steps, "delay_steps", minimum=0)
         self.seed = seed
         self.reset()
 
@@ -48,7 +55,27 @@ class ForceSensor:
         self.buffer: deque = deque()
 
     def __call__(self, t: float, f: np.ndarray) -> np.ndarray:
-        self.buffer.append(np.array(f, dtype=float))
+        """The measured force at the control instant t.
+
+        Args:
+            t: time [s] (unused: one call per control sample is assumed).
+            f: true force (k,) [N] (and [N m] for moments), in the controller's
+                convention (the force the robot applies).
+
+        Returns:
+            f_meas (k,) [N]: the force ``delay_steps`` calls ago plus bias and noise.
+
+        Raises:
+            ShapeError: ``f`` is not 1-D, or the per-coordinate bias has another length.
+            NonFiniteError: ``f`` contains NaN or inf.
+        """
+        f = as_array(f, (None,), "f").copy()
+        if self.bias.ndim == 1 and self.bias.shape != f.shape:
+            raise ShapeError(
+                "bias", f.shape, self.bias.shape,
+                hint=f"the force has {f.shape[0]} coordinates: give the ForceSensor a scalar "
+                     f"bias or one value per coordinate")
+        self.buffer.append(f)
         while len(self.buffer) > self.delay_steps + 1:
             self.buffer.popleft()
         delayed = self.buffer[0]

@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array, as_scalar
-from .errors import ConfigurationError, KdgcError, SimulationDiverged
+from ._checks import as_array, as_int, as_scalar
+from .contact import Contacts, require_contact_model
+from .errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
 from .robot import LWA, Robot, require_robot
+from .surfaces import Surface
 
 
 @dataclass(eq=False)
@@ -66,20 +68,87 @@ class SimulationResult:
 
     @classmethod
     def load(cls, path) -> SimulationResult:
-        """Read a result written by :meth:`save`."""
+        """Read a result written by :meth:`save`.
+
+        Raises:
+            KdgcError: no file at ``path``, or not an ``.npz`` written by :meth:`save`.
+        """
         path = Path(path)
         if not path.exists():
             raise KdgcError(f"no simulation result at '{path}'")
-        with np.load(path, allow_pickle=False) as z:
-            kw = {k: z[k] for k in cls._ARRAYS if k in z.files}
-            diag = {k[5:]: z[k] for k in z.files if k.startswith("diag_")}
-            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+        fix = "give the path of an .npz file written by SimulationResult.save"
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as exc:
+            raise KdgcError(f"'{path}' is not a simulation result: numpy cannot read it as an "
+                            f".npz archive ({exc}); {fix}") from exc
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise KdgcError(f"'{path}' holds a single {type(z).__name__}, not a simulation "
+                            f"result (an .npz written by SimulationResult.save); {fix}")
+        with z:
+            missing = [k for k in cls._ARRAYS if k != "R" and k not in z.files]
+            if missing:
+                raise KdgcError(f"'{path}' is not a simulation result: the arrays "
+                                f"{', '.join(missing)} are missing; {fix}")
+            try:
+                kw = {k: z[k] for k in cls._ARRAYS if k in z.files}
+                diag = {k[5:]: z[k] for k in z.files if k.startswith("diag_")}
+                meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+            except (OSError, ValueError, EOFError) as exc:  # corrupt member, bad JSON
+                raise KdgcError(f"'{path}' is damaged or not a simulation result: {exc}; "
+                                f"{fix}") from exc
+        if not isinstance(meta, dict):
+            raise KdgcError(f"'{path}' is not a simulation result: its 'meta' is not a JSON "
+                            f"object; {fix}")
         return cls(**kw, diagnostics=diag, meta=meta)
 
     @property
     def dt(self) -> float:
         """Control period [s]."""
         return float(self.t[1] - self.t[0])
+
+
+def _check_controller_robot(robot: Robot, controller) -> None:
+    """A controller built for another arm or task cannot drive ``robot``."""
+    crobot = getattr(controller, "robot", None)
+    if not isinstance(crobot, Robot) or crobot is robot:
+        return
+    mine = (robot.nq, robot.nv, robot.task_dim)
+    theirs = (crobot.nq, crobot.nv, crobot.task_dim)
+    if mine != theirs:
+        raise ConfigurationError(
+            f"the controller was built for '{crobot.name}' (nq = {theirs[0]}, n = {theirs[1]} "
+            f"joints, task '{crobot.task}' with m = {theirs[2]}) but the simulated robot "
+            f"'{robot.name}' has nq = {mine[0]}, n = {mine[1]}, task '{robot.task}' with "
+            f"m = {mine[2]}; build the controller with the robot you simulate")
+
+
+def _check_contact(robot: Robot, contact) -> None:
+    """``contact`` is a contact model whose surfaces fit the robot's task."""
+    require_contact_model(contact, "simulate's contact")
+    models = contact.models if isinstance(contact, Contacts) else (contact,)
+    d = robot.position_dim
+    for model in models:
+        surf = getattr(model, "surface", None)
+        # only the dimension matters to the plant (a corner, k = d, is a valid obstacle)
+        if isinstance(surf, Surface) and surf.dim is not None and surf.dim != d:
+            surf.check_dim(d)
+
+
+def _controller_output(tau, n: int, t: float) -> np.ndarray:
+    """τ (n,) from the controller, or ShapeError / SimulationDiverged."""
+    try:
+        tau = np.asarray(tau, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError("tau (controller output)", (n,), (type(tau).__name__,),
+                         hint="the controller must return n joint torques [N m]") from exc
+    if tau.shape != (n,):
+        raise ShapeError("tau (controller output)", (n,), tau.shape,
+                         hint=f"the controller must return one torque per joint ({n} values "
+                              "[N m])")
+    if not np.all(np.isfinite(tau)):
+        raise SimulationDiverged(t, "the controller returned non-finite tau")
+    return tau
 
 
 class _Plant:
@@ -141,7 +210,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         q0, v0: initial state (default robot.q0 and zero) [rad, rad/s].
         duration: simulated time [s]; the last sample is at ``duration``.
         dt: control period [s] (default ``controller.dt``).
-        substeps: RK4 steps per control period (default 10).
+        substeps: RK4 steps per control period, an integer >= 1 (default 10).
         progress: show a tqdm progress bar.
         sensor: optional callable (t, f_true) -> f_measured applied to the
             force given to the controller (e.g. :class:`kdgc.ForceSensor` with
@@ -149,11 +218,25 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             ``res.diagnostics["f_measured"]`` the measured one.
 
     Raises:
-        SimulationDiverged: the state became non-finite (the time is reported).
+        ConfigurationError: a bad setting (a surface instead of a contact model, a
+            controller built for another robot, a non-integer ``substeps``, ...).
+        SurfaceMismatch: the contact's surface has another dimension than the task.
+        ShapeError: the controller returned τ of the wrong shape.
+        SimulationDiverged: the state or τ became non-finite (the time is reported).
+
+    A :class:`KdgcError` raised by the controller or the sensor propagates
+    unchanged, with a note giving the simulated time it was raised at.
     """
     robot = require_robot(robot)
     if not callable(controller):
         raise ConfigurationError("controller must be callable (t, q, v, f) -> tau")
+    _check_controller_robot(robot, controller)
+    if contact is not None:
+        _check_contact(robot, contact)
+    if sensor is not None and not callable(sensor):
+        raise ConfigurationError(
+            f"sensor must be a callable (t, f_true) -> f_measured (e.g. kdgc.ForceSensor), "
+            f"got {type(sensor).__name__}")
     if dt is None:
         dt = getattr(controller, "dt", None)
         if dt is None:
@@ -163,9 +246,9 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     if dt <= 0 or abs(cdt - dt) > 1e-12 * dt:
         raise ConfigurationError(f"dt = {dt} s does not match the controller's dt = {cdt} s")
     duration = as_scalar(duration, "duration")
-    substeps = int(substeps)
-    if duration <= 0 or substeps < 1:
-        raise ConfigurationError("duration must be > 0 [s] and substeps >= 1")
+    substeps = as_int(substeps, "substeps", minimum=1)
+    if duration <= 0:
+        raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
     steps = int(round(duration / dt))
     if abs(steps * dt - duration) > 1e-9:
         raise ConfigurationError(f"duration {duration} s is not a multiple of dt = {dt} s")
@@ -197,16 +280,21 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         if contact is not None:
             f_pos, _ = plant.tip_force(q, v, t)
             f = np.zeros(m)
-            f[:d] = f_pos
+            f[:d] = as_array(f_pos, (d,), "contact force")
         else:
             f = np.zeros(m)
-        f_meas = f if sensor is None else np.asarray(sensor(t, f), dtype=float)
-        if sensor is not None:
-            diags.setdefault("f_measured", []).append(f_meas)
-        tau = np.asarray(controller(t, q, v, f_meas), dtype=float)
-        if tau.shape != (robot.nv,) or not np.all(np.isfinite(tau)):
-            raise SimulationDiverged(t, f"controller returned tau with shape {tau.shape} "
-                                        "or non-finite values")
+        try:
+            if sensor is None:
+                f_meas = f
+            else:
+                f_meas = as_array(sensor(t, f), (m,), "sensor output (measured force)")
+                diags.setdefault("f_measured", []).append(f_meas)
+            tau = _controller_output(controller(t, q, v, f_meas), robot.nv, t)
+        except KdgcError as exc:
+            # SimulationDiverged already reports the time in its message
+            if hasattr(exc, "add_note") and not isinstance(exc, SimulationDiverged):
+                exc.add_note(f"raised at t = {t:.4f} s of the simulation")
+            raise
         pl = robot.tip_placement(q)
         out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = q, v, tau, f
         out["p"][k] = pl.translation[:d]

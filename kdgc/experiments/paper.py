@@ -22,7 +22,7 @@ from ..references import LSPB, Quintic, Stack
 from ..registry import load_robot
 from ..simulation import SimulationResult, simulate
 from ..surfaces import Plane
-from .metrics import check_acceptance, compute_metrics
+from .metrics import acceptance_meta, check_acceptance, compute_metrics
 
 WALL_X = 0.4  # [m]
 K_ENV = 1e5  # [N/m]
@@ -98,7 +98,6 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
     res.meta.update({
         "experiment": f"paper_wall/{kind}", "kind": kind, "kappa": kappa,
         "metrics": metrics,
-        "acceptance": {k: {"measured": v, "required": b, "passed": ok}
-                       for k, (v, b, ok) in rows.items()},
+        "acceptance": acceptance_meta(rows),
     })
     return res

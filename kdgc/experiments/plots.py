@@ -7,6 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from ..simulation import SimulationResult
+from .metrics import require_diagnostics
+
+#: the diagnostics the six panels read
+PLOT_DIAGNOSTICS = ("f_F", "tangent_err", "phi", "qdot_null", "qdot_null_d")
 
 
 def plot_run(res: SimulationResult, path=None, title: str | None = None):
@@ -15,20 +19,30 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
 
     Args:
         res: a run with the controller's diagnostics.
-        path: write the figure there (PNG) if given.
+        path: write the figure there (PNG) if given. The figure is then built
+            without pyplot (a bare ``matplotlib.figure.Figure``): the process's
+            backend is left alone (inline plots in notebooks keep working) and
+            no pyplot figure is left open.
         title: figure title (default from ``res.meta``).
 
     Returns:
         The matplotlib figure.
+
+    Raises:
+        ConfigurationError: the run has no controller diagnostics (its controller
+            was built with ``diagnostics=False``).
     """
-    import matplotlib
-
+    D = require_diagnostics(res, PLOT_DIAGNOSTICS, "plot_run's panels")
+    t = res.t
     if path is not None:
-        matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
-    t, D = res.t, res.diagnostics
-    fig, axs = plt.subplots(3, 2, figsize=(11, 9.5), sharex=True)
+        fig = Figure(figsize=(11, 9.5))
+        axs = fig.subplots(3, 2, sharex=True)
+    else:
+        import matplotlib.pyplot as plt
+
+        fig, axs = plt.subplots(3, 2, figsize=(11, 9.5), sharex=True)
     ax = axs[0, 0]
     f_F = D["f_F"].reshape(len(t), -1)
     fd = D.get("f_F_d")
@@ -96,5 +110,4 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
-        plt.close(fig)
     return fig

@@ -21,7 +21,7 @@ from ..registry import load_robot
 from ..robot import Robot
 from ..simulation import SimulationResult, simulate
 from ..surfaces import Plane, Sphere
-from .metrics import check_acceptance, compute_metrics
+from .metrics import acceptance_meta, check_acceptance, compute_metrics
 
 K_ENV, D_ENV = 1e5, 100.0
 #: κ for the Panda: with κ = 100 the initial null error times K_n exceeds joint 2's
@@ -40,21 +40,47 @@ ACCEPTANCE = {
     "other_arm": {"f_err_end": ("<=", 0.05), "tau_limit_ratio_after_max": ("<=", 1.0)},
 }
 
+#: an ablation run without the Ė terms passes when its y_err_max is at least this many
+#: times that of the same run with them (the expected degradation, measured ~9x and ~14x)
+ABLATION_FACTOR = 5.0
+
 
 def _finish(res: SimulationResult, robot: Robot, name: str, acceptance: dict,
             f_desired=None, **meta) -> SimulationResult:
     m = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit,
                         tau_from=0.01)
-    m["tau_limit_ratio_after_max"] = float(max(m["tau_limit_ratio_after"]))
+    m["tau_limit_ratio_after_max"] = float(np.max(m["tau_limit_ratio_after"]))
     if res.R is not None:
         ang = np.degrees([np.linalg.norm(pin.log3(res.R[0].T @ R)) for R in res.R])
-        m["ori_err_deg_max"] = float(ang[res.t >= 0.05 - 1e-12].max())
+        late = ang[res.t >= 0.05 - 1e-12]
+        m["ori_err_deg_max"] = float(late.max()) if late.size else float("nan")
         m["ori_err_deg_max_all"] = float(ang.max())
     rows = check_acceptance(m, acceptance)
     res.meta.update({"experiment": name, "metrics": m, **meta,
-                     "acceptance": {k: {"measured": v, "required": b, "passed": ok}
-                                    for k, (v, b, ok) in rows.items()}})
+                     "acceptance": acceptance_meta(rows)})
     return res
+
+
+def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
+                        factor: float = ABLATION_FACTOR) -> SimulationResult:
+    """Judge a run without the Ė terms against the same run with them.
+
+    The ablation is expected to be worse: its ``y_err_max`` must be at least
+    ``factor`` times the reference's (instead of below the absolute bound of
+    the curved runs); its other thresholds are kept. Replaces
+    ``ablation.meta["acceptance"]`` and records ``meta["ablation_of"]``.
+
+    Returns:
+        ``ablation``, updated.
+    """
+    ref_y = reference.meta["metrics"]["y_err_max"]
+    acc = {k: v for k, v in ACCEPTANCE["arc"].items() if k != "y_err_max"}
+    acc = {"y_err_max": (">=", factor * ref_y), **acc}
+    rows = check_acceptance(ablation.meta["metrics"], acc)
+    ablation.meta["acceptance"] = acceptance_meta(rows)
+    ablation.meta["ablation_of"] = {"experiment": reference.meta.get("experiment"),
+                                    "y_err_max": ref_y, "factor": factor}
+    return ablation
 
 
 def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
@@ -186,6 +212,5 @@ def other_arm_table(progress: bool = False) -> SimulationResult:
     res = table_experiment(robot, "hybrid", PANDA_KAPPA, progress=progress,
                            name="xarm7_table/position/hybrid")
     acc = check_acceptance(res.meta["metrics"], ACCEPTANCE["other_arm"])
-    res.meta["acceptance"] = {k: {"measured": v, "required": b, "passed": ok}
-                              for k, (v, b, ok) in acc.items()}
+    res.meta["acceptance"] = acceptance_meta(acc)
     return res
