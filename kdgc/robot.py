@@ -281,17 +281,12 @@ class Robot:
 
     def _compute(self, q: np.ndarray, v: np.ndarray) -> Snapshot:
         """:meth:`compute` without input validation (q, v already checked)."""
-        model, data = self.model, self.data
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        M = pin.crba(model, data, q).copy()
-        h = pin.nonLinearEffects(model, data, q, v).copy()
-        oMf = pin.updateFramePlacement(model, data, self.tip_id)
-        J6 = pin.getFrameJacobian(model, data, self.tip_id, LWA)
-        J6dot = pin.getFrameJacobianTimeVariation(model, data, self.tip_id, LWA)
+        M, h, J6, J6dot, oMf = self._kinematics(q, v)
         J = J6[self.rows]
         pdim = self.position_dim
         return Snapshot(
-            q=q, v=v, M=M, h=h, J=J, Jdot=J6dot[self.rows], p=oMf.translation[:pdim].copy(),
+            q=q, v=v, M=M.copy(), h=h.copy(), J=J, Jdot=J6dot[self.rows],
+            p=oMf.translation[:pdim].copy(),
             pdot=J @ v, R=oMf.rotation.copy(), J6=J6, J6dot=J6dot, task=self.task,
             p3=oMf.translation.copy(),
         )
