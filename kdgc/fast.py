@@ -40,8 +40,18 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
+@lru_cache(maxsize=1)
 def kernels():
-    """The compiled kernels module (imports numba)."""
-    from . import _kernels
+    """The compiled kernels (imports numba): the per-law kernels of
+    :mod:`kdgc._kernels` and the whole step of :mod:`kdgc._plan_kernel`."""
+    from . import _kernels, _plan_kernel
 
-    return _kernels
+    class _K:
+        pass
+
+    ns = _K()
+    for mod in (_kernels, _plan_kernel):
+        for name in dir(mod):
+            if not name.startswith("__"):
+                setattr(ns, name, getattr(mod, name))
+    return ns

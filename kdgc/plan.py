@@ -1,4 +1,4 @@
-"""Packing a controller into a "plan" for the compiled step (``_kernels.plan_step``).
+"""Packing a controller into a "plan" for the compiled step (``_plan_kernel.plan_step``).
 
 When a controller runs on the numba backend without per-step diagnostics, and
 everything it uses has a compiled counterpart — a flat surface (or none), the
