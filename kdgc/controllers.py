@@ -348,6 +348,18 @@ class _KDGCController:
         return tau
 
     def __call__(self, t, q, v, f):
+        """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
+        if self._plan is not None:
+            return self._call_plan(t, q, v, f)
+        t, q, v, f = self._check_inputs(t, q, v, f)
+        if self.backend == "numba":
+            return self._call_fast(t, q, v, f)
+        return self._call_numpy(t, q, v, f)
+
+    def _call_numpy(self, t, q, v, f):
+        raise NotImplementedError
+
+    def _call_fast(self, t, q, v, f):
         raise NotImplementedError
 
 
@@ -439,13 +451,8 @@ class HybridController(_KDGCController):
             f"or ({ts.k},) along E_F"
         )
 
-    def __call__(self, t, q, v, f):
-        """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
-        if self._plan is not None:
-            return self._call_plan(t, q, v, f)
-        t, q, v, f = self._check_inputs(t, q, v, f)
-        if self.backend == "numba":
-            return self._call_fast(t, q, v, f)
+    def _call_numpy(self, t, q, v, f):
+        """The reference step (:mod:`kdgc.laws`) on validated input."""
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
         f_d = self._force_ref(t, ts)
         f = self._filter(f)
@@ -533,13 +540,8 @@ class ImpedanceController(_KDGCController):
         P = self.params
         self._param_vec = np.array([P.K_P, P.D_P, P.M_P, P.K_F, P.D_F, P.M_F, P.K_n, P.D_n])
 
-    def __call__(self, t, q, v, f):
-        """Joint torque τ (n,) [N m] at time t [s], state (q, v), measured force f (m,) [N]."""
-        if self._plan is not None:
-            return self._call_plan(t, q, v, f)
-        t, q, v, f = self._check_inputs(t, q, v, f)
-        if self.backend == "numba":
-            return self._call_fast(t, q, v, f)
+    def _call_numpy(self, t, q, v, f):
+        """The reference step (:mod:`kdgc.laws`) on validated input."""
         s, js, ts, e, e_dot, a_ff, p_d, g, g_dot, R_hold = self._prepare(t, q, v)
         f = self._filter(f)
         P = self.params
