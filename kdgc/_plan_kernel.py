@@ -210,6 +210,18 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
             g_in[i] = gain * (F[oqref + i] - q[i])
             gdot_in[i] = -gain * v[i]
     nm = 1 if null_mode == 1 else 0
+    # the joint-space split and the null field, shared by both laws
+    J = _select(J6, rows) if m < 6 else J6
+    Jdot = _select(J6dot, rows) if m < 6 else J6dot
+    Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
+    if info[3] != 0.0:
+        out[n + 1], out[n + 2] = info[0], info[1]
+        return SINGULAR
+    if nm == 1:
+        g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
+                                        F[11])
+    else:
+        g, gdot = g_in, gdot_in
     if law == 0:
         f_d = np.zeros(m)
         if fmode != 0:
@@ -244,17 +256,6 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
                 E_Fa[:, ia] = E_F[:, j]
                 ia += 1
         z_F = S[sz_F:sz_F + m] if kc == k else np.zeros(m)
-        J = _select(J6, rows) if m < 6 else J6
-        Jdot = _select(J6dot, rows) if m < 6 else J6dot
-        Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
-        if info[3] != 0.0:
-            out[n + 1], out[n + 2] = info[0], info[1]
-            return SINGULAR
-        if nm == 1:
-            g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
-                                            F[11])
-        else:
-            g, gdot = g_in, gdot_in
         K_P, D_P, I_P, K_F, I_F = F[1], F[2], F[3], F[4], F[5]
         K_n, I_n, D_v, v_app, K_app = F[6], F[7], F[8], F[9], F[10]
         dt = F[0]
@@ -307,17 +308,6 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
                 s += J[r_, i] * f_c[r_]
             tau[i] = s
     else:
-        J = _select(J6, rows) if m < 6 else J6
-        Jdot = _select(J6dot, rows) if m < 6 else J6dot
-        Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, sing_mode, F[12], F[13], F[14])
-        if info[3] != 0.0:
-            out[n + 1], out[n + 2] = info[0], info[1]
-            return SINGULAR
-        if nm == 1:
-            g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
-                                            F[11])
-        else:
-            g, gdot = g_in, gdot_in
         K_P, D_P, M_P, K_F, D_F, M_F, K_n, D_n = (F[1], F[2], F[3], F[4], F[5], F[6], F[7],
                                                   F[8])
         pdot = _mv(J, v)

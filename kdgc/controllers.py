@@ -148,10 +148,12 @@ class _KDGCController:
                 self.null.state_field(robot.q0, np.zeros(robot.nv)) is None:
             self.backend = "numpy"  # the objective needs the numpy kinematics
         self._check_references()
+        self._pack_gains()
         self._plan = None
         if self.backend == "numba" and not self.record_diagnostics:
             self._build_plan()
         self.reset()
+        self._ready = True
 
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
@@ -416,8 +418,6 @@ class HybridController(_KDGCController):
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend)
-        self._pack_gains()
-        self._ready = True
 
     _TUNABLE = ("gains", HybridGains)
 
@@ -531,8 +531,6 @@ class ImpedanceController(_KDGCController):
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend)
-        self._pack_gains()
-        self._ready = True
 
     _TUNABLE = ("params", ImpedanceParams)
 

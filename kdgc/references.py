@@ -249,7 +249,11 @@ def evaluate(ref, t, shape, name: str):
     """
     if not callable(ref):
         raise KdgcError(f"{name} must be callable t -> (value, d/dt, d2/dt2), got {ref!r}")
-    out = ref(t)
+    return _check_output(ref(t), shape, name)
+
+
+def _check_output(out, shape, name: str):
+    """Validate a reference's (value, d/dt, d²/dt²) output (see :func:`evaluate`)."""
     if not (isinstance(out, tuple | list) and len(out) == 3):
         if isinstance(out, tuple | list):
             got = f"a {type(out).__name__} of length {len(out)}"
@@ -286,5 +290,5 @@ def evaluate_pose(ref, t, R_hold):
                 as_array(M.rotation, (3, 3), "pose reference rotation"),
                 as_array(d1, (6,), "pose reference twist"),
                 as_array(d2, (6,), "pose reference acceleration"))
-    p, pd, pdd = evaluate(ref, t, (3,), "pose reference (position only)")
+    p, pd, pdd = _check_output(out, (3,), "pose reference (position only)")
     return p, R_hold, np.concatenate((pd, _ZERO3)), np.concatenate((pdd, _ZERO3))
