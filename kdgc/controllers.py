@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 
+from . import _np_kernels
 from ._checks import as_array, as_scalar
 from .decomposition import NullBasisContinuation, _split
 from .errors import ConfigurationError, KdgcError, NonFiniteError, SingularConfiguration
@@ -30,14 +31,17 @@ from .surfaces import Surface
 
 _EMPTY = np.zeros(0)
 _F64 = np.dtype(np.float64)
+_INF = float("inf")
 # Pinocchio's per-step calls, bound once for the compiled step
 _jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects
 _ufp, _gfj = pin.updateFramePlacement, pin.getFrameJacobian
 _gfjtv = pin.getFrameJacobianTimeVariation
+_log3 = pin.log3
 
 
-_FIXED = ("robot", "surface", "position", "force", "null", "dt", "contact_loss", "singularity",
-          "torque_limit", "force_filter", "backend", "use_Edot", "record_diagnostics")
+_FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
+                    "singularity", "torque_limit", "force_filter", "backend", "use_Edot",
+                    "record_diagnostics"))
 
 
 class _KDGCController:
@@ -142,11 +146,34 @@ class _KDGCController:
         self.force_filter = None if force_filter is None else LowPass(force_filter, self.dt)
         self.continuation = NullBasisContinuation()
         self._rows = np.asarray(robot.rows, dtype=np.int64)
+        self._shapes = ((robot.nq,), (robot.nv,), (robot.task_dim,))
         self.backend = resolve_backend(backend)
         self._null_mode = 1 if isinstance(self.null, Manipulability) else 0
-        if self.backend == "numba" and self._null_mode == 0 and \
-                self.null.state_field(robot.q0, np.zeros(robot.nv)) is None:
+        kernel_ok = (self._null_mode == 1
+                     or self.null.state_field(robot.q0, np.zeros(robot.nv)) is not None)
+        if self.backend == "numba" and not kernel_ok:
             self.backend = "numpy"  # the objective needs the numpy kinematics
+        # the per-step kernels: compiled, or their numpy counterparts when no per-step
+        # diagnostics are recorded (with diagnostics the reference step is as fast)
+        if self.backend == "numba":
+            self._K = kernels()
+        else:
+            self._K = _np_kernels if kernel_ok and not self.record_diagnostics else None
+        # numpy kernels take None for Ė = 0 (flat surface, free space, or the ablation)
+        self._no_Edot = self.backend == "numpy" and (surface is None or surface.flat
+                                                     or not self.use_Edot)
+        # without diagnostics a flat surface's split is built once (its φ is not needed)
+        self._split_const = None
+        if not self.record_diagnostics and (surface is None or surface.flat):
+            d, m = robot.position_dim, robot.task_dim
+            ts = task_split_at(surface, m, np.zeros(d), None)
+            self._split_const = replace(
+                ts, phi=np.full(ts.k, np.nan),
+                E_P_dot=None if self._no_Edot else ts.E_P_dot,
+                E_F_dot=None if self._no_Edot else ts.E_F_dot)
+        self._sing = self._sing_args()
+        self._no_contact_split = (np.ones(0 if surface is None else surface.k, dtype=bool),
+                                  None)
         self._check_references()
         self._pack_gains()
         self._plan = None
@@ -176,6 +203,17 @@ class _KDGCController:
     def compiled_step(self) -> bool:
         """Whether the whole step after the Pinocchio pass is one compiled call."""
         return self._plan is not None
+
+    @property
+    def step_path(self) -> str:
+        """How a step runs: ``"compiled"`` (one numba call after the Pinocchio pass),
+        ``"kernels"`` (per-step kernels, compiled or numpy, with Python glue) or
+        ``"reference"`` (the numpy reference on a Snapshot and a JointSplit: the numpy
+        backend with diagnostics, or a null objective that needs the full kinematics).
+        All give the same τ (to 1e-10)."""
+        if self._plan is not None:
+            return "compiled"
+        return "kernels" if self._K is not None else "reference"
 
     def _call_plan(self, t, q, v, f):
         """The compiled step (numba backend, no diagnostics, compiled references)."""
@@ -217,9 +255,15 @@ class _KDGCController:
 
     # ----------------------------------------------------------------- steps
     def _check_inputs(self, t, q, v, f):
+        sq, sv, sf = self._shapes
+        if (type(q) is np.ndarray and type(v) is np.ndarray and type(f) is np.ndarray
+                and q.shape == sq and v.shape == sv and f.shape == sf and q.dtype == _F64
+                and v.dtype == _F64 and f.dtype == _F64 and type(t) is float
+                and q.dot(q) + v.dot(v) + f.dot(f) + t * t < _INF):
+            return t, q, v, f  # well-formed and finite (x·x is NaN or inf otherwise)
         t = as_scalar(t, "t")
         q, v = self.robot.check_state(q, v)
-        f = as_array(f, (self.robot.task_dim,), "f")
+        f = as_array(f, sf, "f")
         return t, q, v, f
 
     def _filter(self, f):
@@ -266,7 +310,7 @@ class _KDGCController:
         if self.robot.task == "pose":
             R_hold = self.R_hold if self.R_hold is not None else R.copy()
             p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
-            e = np.concatenate((p_d - p, pin.log3(R_d @ R.T)))
+            e = np.concatenate((p_d - p, _log3(R_d.dot(R.T))))
             return e, twist_d, acc_d, p_d, R_hold
         p_d, pd_d, a_ff = evaluate(self.position, t, (self.robot.task_dim,),
                                    "position reference")
@@ -280,9 +324,14 @@ class _KDGCController:
         p = oMf.translation[:d].copy()
         R = oMf.rotation
         surf = self.surface
-        pdot_pos = None if surf is None or surf.flat else J6[:d] @ v
-        ts = task_split_at(surf, robot.task_dim, p, pdot_pos)
-        if not self.use_Edot:
+        if self._split_const is not None:  # E_P, E_F constant, Ė = 0, φ not needed
+            ts = self._split_const
+        else:
+            pdot_pos = None if surf is None or surf.flat else J6[:d].dot(v)
+            ts = task_split_at(surf, robot.task_dim, p, pdot_pos)
+        if self._no_Edot and ts.E_P_dot is not None:
+            ts = replace(ts, E_P_dot=None, E_F_dot=None)
+        elif not self.use_Edot and not self._no_Edot:
             ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
         e, pd_ref, a_ff, p_d, R_hold = self._reference(t, p, R)
         if self._null_mode == 0:
@@ -314,7 +363,7 @@ class _KDGCController:
 
     def _finish(self, tau, s, js, ts, e, f, g, R_hold, extra):
         """Check and saturate τ, commit the state shared by both laws, record diagnostics."""
-        if not np.all(np.isfinite(tau)):
+        if not (tau.dot(tau) < _INF or np.all(np.isfinite(tau))):
             raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
         tau_cmd = tau
         tau, n_sat = self._saturate(tau)
@@ -354,7 +403,7 @@ class _KDGCController:
         if self._plan is not None:
             return self._call_plan(t, q, v, f)
         t, q, v, f = self._check_inputs(t, q, v, f)
-        if self.backend == "numba":
+        if self._K is not None:
             return self._call_fast(t, q, v, f)
         return self._call_numpy(t, q, v, f)
 
@@ -431,7 +480,7 @@ class HybridController(_KDGCController):
         """(in-contact mask (k,), E_F of the approach directions, integral to start from)."""
         cl = self.contact_loss
         if cl is None or not ts.k:
-            return np.ones(ts.k, dtype=bool), None, self.z_F
+            return self._no_contact_split + (self.z_F,)
         contact = ts.E_F.T @ f > cl.threshold
         if contact.all():
             return contact, None, self.z_F
@@ -445,7 +494,7 @@ class HybridController(_KDGCController):
         if val.shape == (m,):
             return val
         if val.shape == (ts.k,):
-            return ts.E_F @ val
+            return ts.E_F.dot(val)
         raise ConfigurationError(
             f"force reference has shape {val.shape}; expected ({m},) in task coordinates "
             f"or ({ts.k},) along E_F"
@@ -464,7 +513,7 @@ class HybridController(_KDGCController):
         z_n = self.z_n + dt * (js.P_null @ (g - s.v))
         G, gv = self.gains, self._gain_vec
         tau = hybrid_torque(
-            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
             E_Fa=E_Fa, v_app=gv[8], K_app=gv[9], D_v=G.D_v,
@@ -476,8 +525,8 @@ class HybridController(_KDGCController):
                            {"f_F_d": ts.E_F.T @ f_d, "p_d": np.array(p_d, dtype=float),
                             "f_d": f_d, "in_contact": float(contact.all()),
                             "rdot_F": ts.E_F.T @ s.pdot} if self.record_diagnostics else {})
-        self.z_P, self.z_F, self.z_n = z_P, z_F, z_n
-        self.in_contact = contact
+        # the state (not a fixed attribute): set without the guard of __setattr__
+        self.__dict__.update(z_P=z_P, z_F=z_F, z_n=z_n, in_contact=contact)
         return tau
 
     def _call_fast(self, t, q, v, f):
@@ -486,11 +535,12 @@ class HybridController(_KDGCController):
         f_d = self._force_ref(t, ts)
         f = self._filter(f)
         contact, E_Fa, z_F_prev = self._contact_split(ts, f)
-        E_Fc = ts.E_F if contact.all() else ts.E_F[:, contact]
         if E_Fa is None:
-            E_Fa = ts.E_F[:, :0]
-        sm, thr, blend, mf = self._sing_args()
-        tau, z_P, z_F, z_n, g, info = kernels().hybrid_step(
+            E_Fc, E_Fa = ts.E_F, ts.E_F[:, :0]
+        else:
+            E_Fc = ts.E_F[:, contact]
+        sm, thr, blend, mf = self._sing
+        tau, z_P, z_F, z_n, g, info = self._K.hybrid_step(
             M, h, J6, J6dot, self._rows, v, f, ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, E_Fc,
             E_Fa, e, pd_ref, a_ff, f_d, self.z_P, z_F_prev, self.z_n, self._gain_vec, self.dt,
             self._null_mode, getattr(self.null, "kappa", 0.0), g_in, gdot_in, sm, thr, blend, mf)
@@ -544,7 +594,7 @@ class ImpedanceController(_KDGCController):
         f = self._filter(f)
         P = self.params
         tau = impedance_torque(
-            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.JJt_inv, js.P_null,
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, g, g_dot,
             P.K_P, P.D_P, P.M_P, P.K_F, P.D_F, P.M_F, P.K_n, P.D_n,
         )
@@ -555,8 +605,8 @@ class ImpedanceController(_KDGCController):
         (M, h, J6, J6dot, p, R, ts, e, pd_ref, a_ff, p_d, R_hold, g_in,
          gdot_in) = self._fast_prepare(t, q, v)
         f = self._filter(f)
-        sm, thr, blend, mf = self._sing_args()
-        tau, g, info = kernels().impedance_step(
+        sm, thr, blend, mf = self._sing
+        tau, g, info = self._K.impedance_step(
             M, h, J6, J6dot, self._rows, v, f, ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e,
             pd_ref, a_ff, self._param_vec, self._null_mode, getattr(self.null, "kappa", 0.0),
             g_in, gdot_in, sm, thr, blend, mf)

@@ -15,10 +15,12 @@ derivatives follow by the product rule with J̇. (SPEC §2: Pinocchio's
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 
 from .errors import ConfigurationError
-from .robot import TASK_ROWS, Snapshot
+from .robot import Snapshot
 
 
 def check_one_dof_joints(model) -> None:
@@ -72,33 +74,78 @@ def jacobian_hessian(s: Snapshot, rows=None, with_dot: bool = True):
     return H, Hd
 
 
-def _cross(a, b):
-    """Cross products along axis 0 of (3, ...) arrays (faster than np.cross for small n)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+# --- the O(n) traces tr(W ∂J/∂q_i), batched into a few matrix products ---------------
+# Rows of the stacked Jacobian X = [J6; J̇6] (12, n) are u, a, u̇, ȧ (3 each) and those of
+# the stacked weight Y = [W; Ẇ] the same for w, ω, ẇ, ω̇. Every cross product the trace
+# formula needs is a fixed linear combination of the per-column outer products
+# X[p, j] Y[q, j], so one (19, 144) constant matrix gives them all at once.
+_U, _A, _UD, _AD = 0, 3, 6, 9  # row offsets in X (and w, ω, ẇ, ω̇ in Y)
 
 
-def _trace_terms(U, A, Wl, Wa, Ud, Ad, Wld, Wad):
-    """tr(W ∂J/∂q_i) for all i and its time derivative, in O(n).
+def _cross_rows(p0: int, q0: int) -> np.ndarray:
+    """(3, 144) map from the flattened outer products to x × y, with x the rows
+    p0..p0+2 of X and y the rows q0..q0+2 of Y."""
+    C = np.zeros((3, 144))
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        C[k, (p0 + i) * 12 + q0 + j] += 1.0
+        C[k, (p0 + j) * 12 + q0 + i] -= 1.0
+    return C
 
-    W is the (6, n) weight of the Jacobian entries (rows w: linear, ω: angular).
-    With the column formulas of the module docstring,
+
+# rows: x_j = u_j × w_j, z_j = a_j × ω_j, y_j = w_j × a_j, then their time derivatives,
+# then a zero row (index 18) used as padding
+_CROSS = np.vstack([
+    _cross_rows(_U, _U), _cross_rows(_A, _A), -_cross_rows(_A, _U),
+    _cross_rows(_UD, _U) + _cross_rows(_U, _UD), _cross_rows(_AD, _A) + _cross_rows(_A, _AD),
+    -(_cross_rows(_AD, _U) + _cross_rows(_A, _UD)), np.zeros((1, 144)),
+])
+_CROSS.flags.writeable = False
+
+
+@cache
+def _trace_constants(n: int):
+    """Index and matrices of :func:`_traces` for n joints (read-only)."""
+    ge = np.tril(np.ones((n, n)))      # [j, i] = 1 for j ≥ i
+    gt = np.tril(np.ones((n, n)), -1)  # j > i
+    lt = np.triu(np.ones((n, n)), 1)   # j < i
+    z = 18
+    # G rows = [P; S; Ṗ; Ṡ; P; S] (18): S = Σ_{j≥i} x + Σ_{j>i} z, P = Σ_{j<i} y, from
+    # the rows of Q picked for each of the three masks (z: the zero row)
+    by_ge = [z] * 3 + [0, 1, 2] + [z] * 3 + [9, 10, 11] + [z] * 3 + [0, 1, 2]
+    by_gt = [z] * 3 + [3, 4, 5] + [z] * 3 + [12, 13, 14] + [z] * 3 + [3, 4, 5]
+    by_lt = [6, 7, 8] + [z] * 3 + [15, 16, 17] + [z] * 3 + [6, 7, 8] + [z] * 3
+    sel = np.array([by_ge, by_gt, by_lt]).T  # (18, 3)
+    idx = (sel[:, :, None] * n + np.arange(n)).reshape(18, 3 * n)
+    masks = np.vstack([ge, gt, lt])  # (3n, n)
+    # tr = Σ rows 0-5 of X·G with X rows [u; a]; ṫr = Σ rows 6-17 with [u; a; u̇; ȧ]
+    rows = np.r_[0:6, 0:12]
+    ones = np.zeros((2, 18))
+    ones[0, :6] = 1.0
+    ones[1, 6:] = 1.0
+    for a in (idx, masks, ones):
+        a.flags.writeable = False
+    return idx, masks, rows, ones
+
+
+def _traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """(2, n): tr(W ∂J/∂q_i) and its time derivative for all i, in O(n).
+
+    X = [J6; J̇6] (12, n) (LOCAL_WORLD_ALIGNED at the tip, rows u, a, u̇, ȧ);
+    Y = [W; Ẇ] (12, n), W the weight of the Jacobian entries (rows w: linear,
+    ω: angular). With the column formulas of the module docstring,
 
         Σ_j W_jᵀ ∂J_j/∂q_i = a_i·Σ_{j≥i} u_j × w_j + u_i·Σ_{j<i} w_j × a_j
-                             + a_i·Σ_{j>i} a_j × ω_j.
+                             + a_i·Σ_{j>i} a_j × ω_j;
 
-    The derivative follows by the product rule (U̇, Ȧ, Ẇ given).
+    the derivative follows by the product rule. The partial sums are products
+    with triangular masks; everything is a handful of small matrix products.
     """
-    X, Xd = _cross(U, Wl), _cross(Ud, Wl) + _cross(U, Wld)
-    Y, Yd = _cross(Wl, A), _cross(Wld, A) + _cross(Wl, Ad)
-    Z, Zd = _cross(A, Wa), _cross(Ad, Wa) + _cross(A, Wad)
-    S = np.cumsum((X + Z)[:, ::-1], axis=1)[:, ::-1] - Z  # Σ_{j≥i} X + Σ_{j>i} Z
-    Sd = np.cumsum((Xd + Zd)[:, ::-1], axis=1)[:, ::-1] - Zd
-    P = np.cumsum(Y, axis=1) - Y  # Σ_{j<i} Y
-    Pd = np.cumsum(Yd, axis=1) - Yd
-    tr = (A * S).sum(0) + (U * P).sum(0)
-    trd = (Ad * S).sum(0) + (A * Sd).sum(0) + (Ud * P).sum(0) + (U * Pd).sum(0)
-    return tr, trd
+    n = X.shape[1]
+    idx, masks, rows, ones = _trace_constants(n)
+    outer = (X[:, None, :] * Y[None, :, :]).reshape(144, n)
+    G = _CROSS.dot(outer).take(idx).dot(masks)  # (18, n)
+    return ones.dot(X[rows] * G)
 
 
 def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndarray):
@@ -112,15 +159,13 @@ def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndar
     Returns:
         (m, ∇m (n,), d/dt ∇m (n,)).
     """
-    rows = list(TASK_ROWS[s.task])
+    m = s.J.shape[0]  # the task rows are the first m of the 6-D Jacobian
     n = s.J6.shape[1]
-    W = np.zeros((6, n))
-    W[rows] = J_pinv.T
-    Wd = np.zeros((6, n))
-    Wd[rows] = J_pinv_dot.T
-    U, A, Ud, Ad = s.J6[:3], s.J6[3:], s.J6dot[:3], s.J6dot[3:]
+    Y = np.zeros((12, n))
+    Y[:m] = J_pinv.T
+    Y[6:6 + m] = J_pinv_dot.T
     J = s.J
     mval = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-    tr, trd = _trace_terms(U, A, W[:3], W[3:], Ud, Ad, Wd[:3], Wd[3:])
-    mdot = mval * float(np.einsum("ij,ji->", J_pinv, s.Jdot))
+    tr, trd = _traces(np.concatenate((s.J6, s.J6dot)), Y)
+    mdot = mval * float(np.vdot(J_pinv.T, s.Jdot))
     return mval, mval * tr, mdot * tr + mval * trd

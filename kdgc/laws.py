@@ -7,40 +7,52 @@ independent of the null basis N that LAPACK returns. Both reduce to
     τ = M q̈_c + h + Jᵀ f_c,
     q̈_c = J⁺ (a − J̇ q̇ + Ė Eᵀ ṗ) + P_null J̇ᵀ (J Jᵀ)⁻¹ ṗ + N a_null,
 
-where J⁺(… − J̇q̇ …) + P_null J̇ᵀ(JJᵀ)⁻¹ṗ is M⁻¹(h̃ − h) of eq. (23) written out.
+where J⁺(… − J̇q̇ …) + P_null J̇ᵀ(JJᵀ)⁻¹ṗ is M⁻¹(h̃ − h) of eq. (23) written out;
+:func:`null_rate` folds the last two terms into one projection.
 Shapes: n joints, m task coordinates; all task vectors are (m,) in task
 coordinates (world axes, LOCAL_WORLD_ALIGNED at the tip).
 
 These functions do no validation: the controllers in :mod:`kdgc.controllers`
 check their input and call them. A compiled kernel may replace them as long
-as it returns the same τ.
+as it returns the same τ. Products are written ``A.dot(x)`` rather than ``A @ x``:
+on arrays this small the method call costs half as much.
 """
 
 from __future__ import annotations
 
 
-def joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot, a,
-                       Na_null):
-    """q̈_c (n,) [rad/s²] that realises the task acceleration command ``a`` (m,)
-    and the null acceleration N a_null (n,) under eq. (15)."""
-    EdEt_pdot = E_P_dot @ (E_P.T @ pdot) + E_F_dot @ (E_F.T @ pdot)
-    return (J_pinv @ (a - Jdot @ v + EdEt_pdot) + P_null @ (Jdot.T @ (JJt_inv @ pdot))
-            + Na_null)
+def joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w):
+    """q̈_c (n,) [rad/s²] of eq. (15): J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w.
 
-
-def null_command(P_null, J_pinv, Jdot, v, g, g_dot, K, z=None, I=0.0):
-    """N a_null = P_null (ġ − J̇ᵀJ⁺ᵀg + K (g − q̇) + I z) (n,) [rad/s²].
-
-    With q̇_null,d = Nᵀg this is N(q̈_null,d + K ė_null + I ∫ė_null), eq. (38),
-    and N(q̈_null,d + D_n⁻¹K_n ė_null) of eq. (32) with K = K_n/D_n.
+    ``a`` (m,) is the task acceleration command and ``w`` (n,) the null rate of
+    :func:`null_rate`. ``E_P_dot = E_F_dot = None`` stands for Ė = 0 (a flat
+    surface, or free space).
     """
-    w = g_dot - Jdot.T @ (J_pinv.T @ g) + K * (g - v)
+    r = a - Jdot.dot(v)
+    if E_P_dot is not None:
+        r = r + E_P_dot.dot(E_P.T.dot(pdot)) + E_F_dot.dot(E_F.T.dot(pdot))
+    return J_pinv.dot(r) + P_null.dot(w)
+
+
+def null_rate(J_pinv, Jdot, g, g_dot, gv, K, z=None, I=0.0):
+    """w (n,) with P_null w = M⁻¹(h̃ − h)|null + N a_null, the null part of q̈_c.
+
+    With gv = g − q̇ and q̇_null,d = Nᵀg,
+
+        P_null w = P_null(ġ − J̇ᵀJ⁺ᵀg + K gv + I z) + P_null J̇ᵀ(JJᵀ)⁻¹ṗ
+                 = P_null(ġ − J̇ᵀJ⁺ᵀ gv + K gv + I z)
+
+    ((JJᵀ)⁻¹ṗ = J⁺ᵀq̇): N(q̈_null,d + K ė_null + I ∫ė_null) of eq. (38) plus the
+    drift term of eq. (23), and N(q̈_null,d + D_n⁻¹K_n ė_null) of eq. (32) with
+    K = K_n/D_n. The same holds with the damped J⁺ = Jᵀ(JJᵀ + λ²)⁻¹.
+    """
+    w = g_dot + K * gv - Jdot.T.dot(J_pinv.T.dot(gv))
     if z is not None and I != 0.0:
         w = w + I * z
-    return P_null @ w
+    return w
 
 
-def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
+def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
                   E_P, E_P_dot, E_F, E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
                   z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n,
                   E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0):
@@ -50,8 +62,9 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
         M, h, J, Jdot, v, pdot: model terms (n,n), (n,), (m,n), (m,n), (n,), (m,).
         f: force the robot applies (m,) [N]; its E_P part (0 on a frictionless
             surface, eq. 20) is fed back so that (24) holds even when it is not.
-        J_pinv, JJt_inv, P_null: J⁺ (n,m), (JJᵀ)⁻¹ (m,m), I − J⁺J (n,n).
-        E_P, E_P_dot, E_F, E_F_dot: the task split (m,l), (m,l), (m,k), (m,k).
+        J_pinv, P_null: J⁺ = Jᵀ(JJᵀ)⁻¹ (n,m) and I − J⁺J (n,n).
+        E_P, E_P_dot, E_F, E_F_dot: the task split (m,l), (m,l), (m,k), (m,k);
+            E_P_dot = E_F_dot = None for Ė = 0 (flat surface, free space).
         e, e_dot, a_ff: p_d − p, ṗ_d − ṗ, p̈_d (m,) in task coordinates.
         f_d: desired force (m,) [N] (only its E_F part is used).
         g, g_dot: null field, q̇_null,d = Nᵀg (n,).
@@ -69,23 +82,24 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
     Returns:
         τ (n,) [N m].
     """
-    eP = E_P @ E_P.T
-    eF = E_F @ E_F.T
-    pdot_d = pdot + e_dot
     # E_P u_P, eq. (36): r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d, e_P = E_Pᵀ(p_d − p)
-    a = eP @ (a_ff + K_P * e + D_P * e_dot + I_P * z_P) + E_P @ (E_P_dot.T @ pdot_d)
+    a = E_P.dot(E_P.T.dot(a_ff + K_P * e + D_P * e_dot + I_P * z_P))
+    if E_P_dot is not None:
+        a = a + E_P.dot(E_P_dot.T.dot(pdot + e_dot))
     # E_F u_F, eq. (37), plus the measured tangential force (zero under eq. 20)
+    u_F = f_d + K_F * (f_d - f) + I_F * z_F
+    if D_v != 0.0:
+        u_F = u_F - D_v * pdot
+    f_c = E_F.dot(E_F.T.dot(u_F)) + E_P.dot(E_P.T.dot(f))
     if E_Fa is not None and E_Fa.shape[1]:
-        eF = eF - E_Fa @ E_Fa.T
-        a = a + E_Fa @ (K_app * (v_app - E_Fa.T @ pdot))
-    f_c = eF @ (f_d + K_F * (f_d - f) + I_F * z_F - D_v * pdot) + eP @ f
-    Na = null_command(P_null, J_pinv, Jdot, v, g, g_dot, K_n, z_n, I_n)
-    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot,
-                             a, Na)
-    return M @ qdd + h + J.T @ f_c
+        f_c = f_c - E_Fa.dot(E_Fa.T.dot(u_F))
+        a = a + E_Fa.dot(K_app * (v_app - E_Fa.T.dot(pdot)))
+    w = null_rate(J_pinv, Jdot, g, g_dot, g - v, K_n, z_n, I_n)
+    qdd = joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w)
+    return M.dot(qdd) + h + J.T.dot(f_c)
 
 
-def impedance_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
+def impedance_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
                      E_P, E_P_dot, E_F, E_F_dot, e, e_dot, a_ff, g, g_dot,
                      K_P, D_P, M_P, K_F, D_F, M_F, K_n, D_n):
     """Impedance law, eqs. (31)-(33), with the external null torque τ_null = 0.
@@ -100,13 +114,11 @@ def impedance_torque(M, h, J, Jdot, v, pdot, f, J_pinv, JJt_inv, P_null,
     Returns:
         τ (n,) [N m].
     """
-    eP = E_P @ E_P.T
-    eF = E_F @ E_F.T
-    pdot_d = pdot + e_dot
-    a = (a_ff + E_P @ (E_P_dot.T @ pdot_d) + E_F @ (E_F_dot.T @ pdot_d)
-         + eP @ ((D_P * e_dot + K_P * e - f) / M_P)
-         + eF @ ((D_F * e_dot + K_F * e - f) / M_F))
-    Na = null_command(P_null, J_pinv, Jdot, v, g, g_dot, K_n / D_n)
-    qdd = joint_acceleration(J_pinv, JJt_inv, P_null, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot,
-                             a, Na)
-    return M @ qdd + h + J.T @ f
+    a = (a_ff + E_P.dot(E_P.T.dot((D_P * e_dot + K_P * e - f) / M_P))
+         + E_F.dot(E_F.T.dot((D_F * e_dot + K_F * e - f) / M_F)))
+    if E_P_dot is not None:
+        pdot_d = pdot + e_dot
+        a = a + E_P.dot(E_P_dot.T.dot(pdot_d)) + E_F.dot(E_F_dot.T.dot(pdot_d))
+    w = null_rate(J_pinv, Jdot, g, g_dot, g - v, K_n / D_n)
+    qdd = joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w)
+    return M.dot(qdd) + h + J.T.dot(f)

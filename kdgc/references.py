@@ -252,8 +252,19 @@ def evaluate(ref, t, shape, name: str):
     return _check_output(ref(t), shape, name)
 
 
+_F64 = np.dtype(np.float64)
+_INF = float("inf")
+
+
 def _check_output(out, shape, name: str):
     """Validate a reference's (value, d/dt, d²/dt²) output (see :func:`evaluate`)."""
+    if type(out) is tuple and len(out) == 3:  # fast path: three finite 1-D float arrays
+        a, b, c = out
+        if (type(a) is np.ndarray and type(b) is np.ndarray and type(c) is np.ndarray
+                and a.ndim == 1 and a.dtype == _F64 and b.dtype == _F64 and c.dtype == _F64
+                and a.shape == b.shape == c.shape and (shape is None or a.shape == shape)
+                and a.dot(a) + b.dot(b) + c.dot(c) < _INF):
+            return out
     if not (isinstance(out, tuple | list) and len(out) == 3):
         if isinstance(out, tuple | list):
             got = f"a {type(out).__name__} of length {len(out)}"
@@ -283,6 +294,9 @@ def evaluate_pose(ref, t, R_hold):
     """
     if not callable(ref):
         raise KdgcError(f"pose reference must be callable, got {ref!r}")
+    if type(ref) is HoldOrientation:  # what its __call__ returns, without building an SE3
+        p, pd, pdd = evaluate(ref.position, t, (3,), "position reference")
+        return p, ref.rotation, np.concatenate((pd, _ZERO3)), np.concatenate((pdd, _ZERO3))
     out = ref(t)
     if isinstance(out, tuple | list) and len(out) == 3 and isinstance(out[0], pin.SE3):
         M, d1, d2 = out

@@ -1,0 +1,196 @@
+"""The numpy backend's per-step kernels (used without diagnostics) against the
+numpy reference step (used with diagnostics): same τ, same state, same errors.
+
+These run without numba: they bind the default path of a plain install to the
+reference laws of kdgc/laws.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import kdgc
+from kdgc import _np_kernels
+from kdgc.decomposition import decompose
+
+CASES = [
+    ("planar3", "xy", lambda: kdgc.Plane([0.4, 0.0], [1.0, 0.0])),
+    ("planar3", "xy", lambda: kdgc.Sphere([0.7, 0.0], 0.3)),
+    ("planar3", "xy", lambda: None),
+    ("panda", "position", lambda: kdgc.Cylinder([0.5, 0, 0], [0, 0, 1], 0.3)),
+    ("panda", "position", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
+    ("panda", "pose", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
+    ("panda", "pose", lambda: kdgc.Sphere([0.3, 0, 0.2], 0.3)),
+    ("xarm7", "position", lambda: kdgc.Intersection(kdgc.Plane([0, 0, 0.4], [0, 0, -1]),
+                                                    kdgc.Sphere([0.4, 0, 0.4], 0.3))),
+]
+NULLS = {"manipulability": lambda r: kdgc.Manipulability(10.0),
+         "posture": lambda r: kdgc.JointPosture(r.q0, 2.0), "none": lambda r: None}
+
+
+def _pair(name, task, surf, null, law, use_Edot=True, **extra):
+    robot = kdgc.load_robot(name, task=task, load_visuals=False)
+    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
+    pos = kdgc.Quintic(s0.p, s0.p + 0.05, 1.0)
+    if task == "pose":
+        pos = kdgc.HoldOrientation(pos, s0.R)
+
+    def build(diagnostics):
+        kw = dict(position=pos, null=NULLS[null](robot), diagnostics=diagnostics,
+                  backend="numpy", use_Edot=use_Edot, **extra)
+        if law == "hybrid":
+            k = 0 if surf is None else surf.k
+            force = kdgc.LSPB([5.0] * k, [15.0] * k, 1.0, 0.2) if k else None
+            return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
+                                         force=force, **kw)
+        return kdgc.ImpedanceController(robot, surf, **kw)
+
+    ref, lean = build(True), build(False)
+    assert ref.step_path == "reference" and lean.step_path == "kernels"
+    return robot, ref, lean
+
+
+def _compare(robot, ref, lean, seed, steps=6, scale=0.2):
+    rng = np.random.default_rng(seed)
+    for k in range(steps):
+        q = robot.q0 + scale * rng.normal(size=robot.nq)
+        v = rng.normal(size=robot.nv)
+        f = 5.0 * rng.normal(size=robot.task_dim)
+        ta, tb = ref(0.1 * k, q, v, f), lean(0.1 * k, q, v, f)
+        assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta)
+    for z in ("z_P", "z_F", "z_n"):
+        np.testing.assert_allclose(getattr(lean, z), getattr(ref, z), rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("law", ["hybrid", "impedance"])
+@pytest.mark.parametrize("null", list(NULLS))
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_same_tau_as_reference(case, null, law):
+    name, task, surf_f = CASES[case]
+    robot, ref, lean = _pair(name, task, surf_f(), null, law)
+    _compare(robot, ref, lean, case)
+
+
+@pytest.mark.parametrize("case", [1, 3, 6])
+def test_ablation_without_Edot(case):
+    name, task, surf_f = CASES[case]
+    robot, ref, lean = _pair(name, task, surf_f(), "manipulability", "hybrid", use_Edot=False)
+    _compare(robot, ref, lean, case)
+
+
+def test_policies_match_reference():
+    """Damping switching on, contact loss, torque limits and the force filter."""
+    robot, ref, lean = _pair("planar3", "xy", kdgc.Plane([0.4, 0.0], [1.0, 0.0]),
+                             "manipulability", "hybrid", singularity="damped",
+                             torque_limit=[40.0, 30.0, 20.0], force_filter=80.0,
+                             contact_loss=kdgc.ContactLoss())
+    rng = np.random.default_rng(7)
+    for k in range(20):
+        q = robot.q0 * (1 - 0.05 * k)  # toward the stretched arm: damping switches on
+        v, f = rng.normal(size=3), np.array([rng.choice([0.0, 20.0]), 0.0])
+        np.testing.assert_allclose(lean(0.01 * k, q, v, f), ref(0.01 * k, q, v, f),
+                                   rtol=1e-10, atol=1e-10)
+    assert ref.diagnostics["damped"] == 1.0  # the run reached the damped region
+    np.testing.assert_allclose(lean.z_F, ref.z_F, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(lean.f_filtered, ref.f_filtered, rtol=1e-12)
+
+
+def test_damped_at_and_near_the_singularity():
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity="damped",
+              backend="numpy")
+    ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
+    lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
+    rng = np.random.default_rng(11)
+    for scale in (0.0, 1e-12, 1e-8, 1e-4, 1e-2):
+        for _ in range(10):
+            q, v = scale * rng.normal(size=3), rng.normal(size=3)
+            ta, tb = ref(0.1, q, v, np.zeros(2)), lean(0.1, q, v, np.zeros(2))
+            assert np.all(np.isfinite(tb)) and np.abs(tb).max() < 1e4
+            assert np.linalg.norm(ta - tb) <= 1e-9 * max(np.linalg.norm(ta), 1.0)
+
+
+def _lean_planar():
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    ctrl = kdgc.HybridController(robot, kdgc.Plane([0.4, 0.0], [1.0, 0.0]),
+                                 position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0),
+                                 force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2),
+                                 null=kdgc.Manipulability(100.0), diagnostics=False,
+                                 backend="numpy")
+    assert ctrl.step_path == "kernels"
+    return robot, ctrl
+
+
+def test_raises_at_singularity_and_keeps_state():
+    robot, ctrl = _lean_planar()
+    ctrl(0.0, robot.q0, np.full(3, 0.1), np.array([5.0, 0.0]))
+    z = ctrl.z_P.copy(), ctrl.z_F.copy(), ctrl.z_n.copy()
+    with pytest.raises(kdgc.SingularConfiguration, match="sigma_min"):
+        ctrl(0.001, np.zeros(3), np.zeros(3), np.zeros(2))
+    for a, b in zip(z, (ctrl.z_P, ctrl.z_F, ctrl.z_n), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("bad", ["t", "q", "v", "f", "shape", "list"])
+def test_rejects_bad_input_and_keeps_state(bad):
+    robot, ctrl = _lean_planar()
+    q, v, f = robot.q0.copy(), np.zeros(3), np.array([5.0, 0.0])
+    ctrl(0.0, q, v, f)
+    before = ctrl.z_P.copy(), ctrl.z_F.copy(), ctrl.z_n.copy()
+    args = {"t": 0.001, "q": q.copy(), "v": v.copy(), "f": f.copy()}
+    if bad == "t":
+        args["t"] = float("nan")
+    elif bad == "shape":
+        args["f"] = np.zeros(3)
+    elif bad == "list":  # lists are accepted and converted
+        args["q"] = q.tolist()
+    else:
+        args[bad][1] = np.inf
+    if bad == "list":
+        assert np.all(np.isfinite(ctrl(args["t"], args["q"], args["v"], args["f"])))
+        return
+    err = kdgc.ShapeError if bad == "shape" else kdgc.NonFiniteError
+    with pytest.raises(err, match=r"'f'" if bad == "shape" else f"'{bad}'"):
+        ctrl(args["t"], args["q"], args["v"], args["f"])
+    for a, b in zip(before, (ctrl.z_P, ctrl.z_F, ctrl.z_n), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+def test_overflowing_input_is_not_mistaken_for_nan():
+    """x·x overflows for |x| ~ 1e200: the fast finiteness test then checks entry by entry."""
+    robot, ctrl = _lean_planar()
+    tau = ctrl(0.0, robot.q0, np.zeros(3), np.array([1e200, 0.0]))
+    assert np.all(np.isfinite(tau)) and np.abs(tau).max() > 1e199
+
+
+@pytest.mark.parametrize("name,task", [("planar3", "xy"), ("panda", "position"),
+                                       ("panda", "pose"), ("xarm7", "position")])
+def test_pinv_parts_equal_the_svd_split(name, task):
+    robot = kdgc.load_robot(name, task=task, load_visuals=False)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        s = robot.compute(robot.q0 + 0.3 * rng.normal(size=robot.nq), rng.normal(size=robot.nv))
+        js = decompose(s)
+        Jp, P, Jpd, info = _np_kernels.pinv_parts(s.J, s.Jdot, 0, 1e-2, 0.05, 0.2)
+        assert info[3] == 0.0
+        np.testing.assert_allclose(Jp, js.J_pinv, atol=1e-12 * np.abs(js.J_pinv).max())
+        np.testing.assert_allclose(P, js.P_null, atol=1e-12)
+        np.testing.assert_allclose(Jpd, js.J_pinv_dot, atol=1e-10 * np.abs(js.J_pinv_dot).max())
+        S = js.singular_values
+        assert info[0] <= S[-1] * (1 + 1e-12) and info[1] >= S[0] * (1 - 1e-12)  # bounds
+        assert info[4] == pytest.approx(np.prod(S), rel=1e-10)
+
+
+def test_pinv_parts_exact_branch_near_the_limit():
+    """Where the bounds cannot decide, the exact singular values decide (SVD)."""
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    for q2 in np.linspace(0.05, 0.002, 25):  # the elbow straightens: σ_min/σ_max → 0
+        s = robot.compute(np.array([0.3, q2, 0.0]), np.ones(3))
+        S = decompose(s, tol=0.0).singular_values
+        rho = S[-1] / S[0]
+        Jp, P, Jpd, info = _np_kernels.pinv_parts(s.J, s.Jdot, 0, 1e-2, 0.05, 0.2)
+        assert bool(info[3]) == (rho < 1e-2)
+        if not info[3]:
+            np.testing.assert_allclose(Jp, decompose(s).J_pinv, rtol=1e-9, atol=1e-12)
