@@ -5,9 +5,10 @@ Run on demand (not part of the test suite):
     python benchmarks/bench_step.py [--json out.json] [--repeat 2000]
 
 For each robot/task it measures, in the same run, the median/p90/p99 time of
-one control step (hybrid and impedance, manipulability null objective) and of
-the "Pinocchio floor" (crba, nonLinearEffects, frame Jacobian and its time
-variation called from Python), and prints the ratio law / floor. It also
+one control step (hybrid and impedance, manipulability null objective, no
+per-step diagnostics) and of the "Pinocchio floor" (crba, nonLinearEffects,
+frame Jacobian and its time variation called from Python), in interleaved
+blocks, and prints the ratio law / floor. It also
 measures the simulator: simulated seconds per wall second for the paper's
 hybrid run (1.5 s, RK4, 10 substeps).
 """
@@ -25,17 +26,31 @@ import kdgc
 from kdgc.fast import numba_available
 
 
-def _stats(fn, repeat):
-    for _ in range(min(200, repeat)):
-        fn()
-    ts = np.empty(repeat)
-    for i in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts[i] = time.perf_counter() - t0
-    ts *= 1e6
-    return {"median_us": float(np.median(ts)), "p90_us": float(np.percentile(ts, 90)),
-            "p99_us": float(np.percentile(ts, 99))}
+def _stats(fns, repeat, block=200, warmup=20):
+    """Per-call times of several callables, measured in interleaved blocks.
+
+    Each round runs every callable for ``block`` timed calls (after ``warmup``
+    untimed ones, so its code and data are warm), until each has ``repeat``
+    samples. Interleaving shares the machine's slow and fast phases between the
+    law and the floor, so their ratio is stable even when absolute times drift.
+    """
+    samples = {k: [] for k in fns}
+    pc = time.perf_counter
+    while len(next(iter(samples.values()))) < repeat:
+        for k, fn in fns.items():
+            for _ in range(warmup):
+                fn()
+            ts = samples[k]
+            for _ in range(block):
+                t0 = pc()
+                fn()
+                ts.append(pc() - t0)
+    out = {}
+    for k, ts in samples.items():
+        ts = np.asarray(ts) * 1e6
+        out[k] = {"median_us": float(np.median(ts)), "p90_us": float(np.percentile(ts, 90)),
+                  "p99_us": float(np.percentile(ts, 99))}
+    return out
 
 
 def _setup(name, task, backend="auto"):
@@ -88,13 +103,14 @@ def main(argv=None):
         q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
         v = 0.1 * rng.standard_normal(robot.nv)
         f = np.zeros(robot.task_dim)
-        floor = _stats(floor_fn(robot, q, v), args.repeat)
-        rows = {"pinocchio floor": floor}
+        fns = {"pinocchio floor": floor_fn(robot, q, v)}
         for backend in backends:
             _, hyb, imp = _setup(name, task, backend)
             for law, c in (("hybrid", hyb), ("impedance", imp)):
-                rows[f"{law} {backend}"] = _stats(lambda c=c, q=q, v=v, f=f: c(0.5, q, v, f),
-                                                  args.repeat)
+                c(0.5, q, v, f)  # compile (numba) before timing
+                fns[f"{law} {backend}"] = lambda c=c, q=q, v=v, f=f: c(0.5, q, v, f)
+        rows = _stats(fns, args.repeat)
+        floor = rows["pinocchio floor"]
         for law, st in rows.items():
             st["ratio_to_floor"] = st["median_us"] / floor["median_us"]
             print(f"{name + '/' + task + ' ' + law:<40}{st['median_us']:>10.1f}"

@@ -14,7 +14,7 @@ import numpy as np
 
 from ._checks import as_scalar
 from .errors import ConfigurationError
-from .surfaces import Surface
+from .surfaces import Plane, Surface
 
 
 class SpringDamperContact:
@@ -58,6 +58,15 @@ class SpringDamperContact:
         surf = self.surface
         if self.active is not None and not self.active(t):
             return np.zeros(p.shape[0])
+        if type(surf) is Plane:  # the unit normal is the gradient: φ = nᵀp − offset
+            n = surf.normal
+            phi = n.dot(p) - surf.offset
+            if not phi > 0.0:
+                return np.zeros(p.shape[0])
+            mag = self.stiffness * phi + self.damping * n.dot(pdot)
+            if self.clamp_tension and mag < 0.0:
+                mag = 0.0
+            return mag * n
         if surf.k == 1:  # one constraint: the common case, without loops
             phi = surf._phi(p)[0]
             if not phi > 0.0:

@@ -5,7 +5,9 @@ force at the tip, a zero-order-hold controller at ``dt`` and RK4 with
 
 from __future__ import annotations
 
+import functools
 import json
+import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,36 +162,39 @@ class _Plant:
         self.d = robot.position_dim
         # vector-space configuration (revolute/prismatic joints): q ⊕ dq = q + dq
         self.euclidean = robot.model.nq == robot.model.nv
+        self._integrate = (operator.add if self.euclidean
+                           else functools.partial(pin.integrate, self.model))
 
     def tip_force(self, q, v, t):
         """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""
         model, data, rid = self.model, self.data, self.robot.tip_id
         J = pin.computeFrameJacobian(model, data, q, rid, LWA)[: self.d]
         p = data.oMf[rid].translation[: self.d]
-        return self.contact.force(p, J @ v, t), J
+        return self.contact.force(p, J.dot(v), t), J
 
     def acceleration(self, q, v, tau, t):
+        model, data = self.model, self.data
         if self.contact is not None:
-            f, J = self.tip_force(q, v, t)
-            tau = tau - J.T @ f
-        return pin.aba(self.model, self.data, q, v, tau)
-
-    def _integrate(self, q, dq):
-        return q + dq if self.euclidean else pin.integrate(self.model, q, dq)
+            rid, d = self.robot.tip_id, self.d
+            J = pin.computeFrameJacobian(model, data, q, rid, LWA)[:d]
+            f = self.contact.force(data.oMf[rid].translation[:d], J.dot(v), t)
+            tau = tau - J.T.dot(f)
+        return pin.aba(model, data, q, v, tau)
 
     def rk4(self, q, v, tau, h, t=0.0):
+        """One classical RK4 step of (q̇, v̇) = (v, a(q, v)), written for this
+        second-order system: the stage velocities are v + c·a, so the position
+        update h/6 (v + 2v₂ + 2v₃ + v₄) is h v + h²/6 (a₁ + a₂ + a₃)."""
+        hh, h2 = 0.5 * h, h * h
         a1 = self.acceleration(q, v, tau, t)
-        v2 = v + 0.5 * h * a1
-        q2 = self._integrate(q, 0.5 * h * v)
-        a2 = self.acceleration(q2, v2, tau, t + 0.5 * h)
-        v3 = v + 0.5 * h * a2
-        q3 = self._integrate(q, 0.5 * h * v2)
-        a3 = self.acceleration(q3, v3, tau, t + 0.5 * h)
-        v4 = v + h * a3
-        q4 = self._integrate(q, h * v3)
-        a4 = self.acceleration(q4, v4, tau, t + h)
-        q_new = self._integrate(q, (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4))
-        v_new = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        q2 = self._integrate(q, hh * v)
+        a2 = self.acceleration(q2, v + hh * a1, tau, t + hh)
+        a3 = self.acceleration(self._integrate(q, hh * v + (0.25 * h2) * a1), v + hh * a2,
+                               tau, t + hh)
+        hv = h * v
+        a4 = self.acceleration(self._integrate(q, hv + (0.5 * h2) * a2), v + h * a3, tau, t + h)
+        q_new = self._integrate(q, hv + (h2 / 6.0) * (a1 + a2 + a3))
+        v_new = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
         return q_new, v_new
 
 

@@ -151,10 +151,11 @@ class Plane(Surface):
             raise ShapeError("point", ("2 or 3",), self.point.shape)
         self.normal = _unit(as_array(normal, self.point.shape, "normal"), "normal")
         self.dim = self.point.shape[0]
+        self.offset = float(self.normal @ self.point)  # φ = nᵀp − offset
         self._freeze()
 
     def _phi(self, p):
-        return np.array([self.normal @ (p - self.point)])
+        return np.array([self.normal.dot(p) - self.offset])
 
     def _jacobian(self, p):
         return self.normal[None, :].copy()
