@@ -89,6 +89,13 @@ def floor_fn(robot, q, v):
     return fn
 
 
+def _numpy_copy(robot, ctrl, contact):
+    """The paper's controller rebuilt on the numpy backend."""
+    c = kdgc.HybridController(robot, ctrl.surface, ctrl.gains, position=ctrl.position,
+                              force=ctrl.force, null=ctrl.null, dt=ctrl.dt, backend="numpy")
+    return robot, c, contact
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results to this file")
@@ -116,15 +123,25 @@ def main(argv=None):
             print(f"{name + '/' + task + ' ' + law:<40}{st['median_us']:>10.1f}"
                   f"{st['p90_us']:>9.1f}{st['p99_us']:>9.1f}{st['ratio_to_floor']:>9.1f}")
         out["steps"][f"{name}/{task}"] = rows
-    kdgc.experiments.paper_wall("hybrid", duration=0.2)  # compile the kernels first
-    t0 = time.perf_counter()
-    kdgc.experiments.paper_wall("hybrid")
-    wall = time.perf_counter() - t0
-    out["simulation"]["paper_hybrid"] = {"simulated_s": 1.5, "wall_s": wall,
-                                         "realtime_factor": 1.5 / wall,
-                                         "backend": backends[-1]}
-    print(f"paper hybrid simulation ({backends[-1]}, diagnostics on): 1.5 s simulated in "
-          f"{wall:.2f} s wall ({1.5 / wall:.2f}x real time)")
+    # the simulator: the paper's hybrid run (diagnostics on, as for its figures), timed
+    # around simulate() only; best of three (the machine's speed drifts between phases)
+    for backend in backends[::-1]:
+        robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid")
+        if backend == "numpy":
+            robot, ctrl, contact = _numpy_copy(robot, ctrl, contact)
+        kdgc.simulate(robot, ctrl, contact, duration=0.05)  # compile the kernels first
+        walls = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)
+            walls.append(time.perf_counter() - t0)
+        wall = min(walls)
+        out["simulation"][f"paper_hybrid {backend}"] = {
+            "simulated_s": 1.5, "wall_s": wall, "wall_s_all": walls,
+            "realtime_factor": 1.5 / wall}
+        print(f"paper hybrid simulation ({backend}, diagnostics on): 1.5 s simulated in "
+              f"{wall:.2f} s wall, best of 3 ({1.5 / wall:.2f}x real time; all: "
+              f"{', '.join(f'{w:.2f}' for w in walls)} s)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)

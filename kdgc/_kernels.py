@@ -268,7 +268,7 @@ def _select(J6, rows):
 
 @njit(cache=True)
 def _drift(Jp, Ainv, P, Jdot, v, pdot, E_P, E_P_dot, E_F, E_F_dot, a):
-    """J⁺(a − J̇v + ĖEᵀṗ) + P J̇ᵀ(JJᵀ)⁻¹ṗ (laws.joint_acceleration without N a_null)."""
+    """J⁺(a − J̇v + ĖEᵀṗ) + P J̇ᵀ(JJᵀ)⁻¹ṗ (the task and drift terms of laws.joint_acceleration)."""
     w = a - _mv(Jdot, v) + _mv(E_P_dot, _mtv(E_P, pdot)) + _mv(E_F_dot, _mtv(E_F, pdot))
     return _mv(Jp, w) + _mv(P, _mtv(Jdot, _mv(Ainv, pdot)))
 
@@ -365,7 +365,7 @@ def _outer(E):
 
 @njit(cache=True)
 def _flat_qdd(J, Jdot, Jp, Ainv, P, v, pdot, a, g, gdot, Kn, In, zn):
-    """q̈_c of laws.joint_acceleration + null_command for a flat surface (Ė = 0):
+    """q̈_c of laws.joint_acceleration with laws.null_rate for a flat surface (Ė = 0):
     J⁺(a − J̇q̇) + P (J̇ᵀ((JJᵀ)⁻¹ṗ − J⁺ᵀg) + ġ + K_n(g − q̇) + I_n z_n)."""
     m, n = J.shape
     r = np.empty(m)

@@ -84,10 +84,13 @@ def manipulability_field(J6, J6dot, J, Jdot, J_pinv, J_pinv_dot, mval, kappa):
     """(g, ġ) = κ(∇m, d/dt ∇m) of Yoshikawa's manipulability m = ``mval``
     (see :func:`kdgc.kinematics.manipulability_gradient`)."""
     m, n = J.shape
-    Y = np.zeros((12, n))
-    Y[:m] = J_pinv.T
-    Y[6:6 + m] = J_pinv_dot.T
-    tr = _traces(np.concatenate((J6, J6dot)), Y)
+    if m == 6:
+        Y = np.concatenate((J_pinv.T, J_pinv_dot.T))
+    else:  # the weights of the rows outside the task are zero
+        Y = np.zeros((12, n))
+        Y[:m] = J_pinv.T
+        Y[6:6 + m] = J_pinv_dot.T
+    tr = _traces(J6, J6dot, Y)
     km = kappa * mval
     g = km * tr[0]
     return g, g * np.vdot(J_pinv.T, Jdot) + km * tr[1]

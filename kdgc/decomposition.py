@@ -252,6 +252,8 @@ def procrustes_align(B: np.ndarray, B_prev: np.ndarray) -> np.ndarray:
     Returns B W Zᵀ where W S Zᵀ = svd(Bᵀ B_prev) (orthogonal Procrustes):
     the basis of the same subspace closest to B_prev in the Frobenius norm.
     """
+    if B.shape[1] == 1:  # one null direction: the rotation is a sign
+        return -B if float(B[:, 0].dot(B_prev[:, 0])) < 0.0 else B
     W, _, Zt = np.linalg.svd(B.T @ B_prev)
     return B @ (W @ Zt)
 

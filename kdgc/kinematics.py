@@ -118,22 +118,21 @@ def _trace_constants(n: int):
     sel = np.array([by_ge, by_gt, by_lt]).T  # (18, 3)
     idx = (sel[:, :, None] * n + np.arange(n)).reshape(18, 3 * n)
     masks = np.vstack([ge, gt, lt])  # (3n, n)
-    # tr = Σ rows 0-5 of X·G with X rows [u; a]; ṫr = Σ rows 6-17 with [u; a; u̇; ȧ]
-    rows = np.r_[0:6, 0:12]
+    # tr = Σ rows 0-5 of [J6; J6; J̇6]·G, ṫr = Σ rows 6-17
     ones = np.zeros((2, 18))
     ones[0, :6] = 1.0
     ones[1, 6:] = 1.0
     for a in (idx, masks, ones):
         a.flags.writeable = False
-    return idx, masks, rows, ones
+    return idx, masks, ones
 
 
-def _traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+def _traces(J6: np.ndarray, J6dot: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """(2, n): tr(W ∂J/∂q_i) and its time derivative for all i, in O(n).
 
-    X = [J6; J̇6] (12, n) (LOCAL_WORLD_ALIGNED at the tip, rows u, a, u̇, ȧ);
-    Y = [W; Ẇ] (12, n), W the weight of the Jacobian entries (rows w: linear,
-    ω: angular). With the column formulas of the module docstring,
+    J6, J6dot: the tip Jacobian and its derivative (6, n) (LOCAL_WORLD_ALIGNED,
+    rows u, a); Y = [W; Ẇ] (12, n), W the weight of the Jacobian entries (rows
+    w: linear, ω: angular). With the column formulas of the module docstring,
 
         Σ_j W_jᵀ ∂J_j/∂q_i = a_i·Σ_{j≥i} u_j × w_j + u_i·Σ_{j<i} w_j × a_j
                              + a_i·Σ_{j>i} a_j × ω_j;
@@ -141,11 +140,13 @@ def _traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     the derivative follows by the product rule. The partial sums are products
     with triangular masks; everything is a handful of small matrix products.
     """
-    n = X.shape[1]
-    idx, masks, rows, ones = _trace_constants(n)
+    n = J6.shape[1]
+    idx, masks, ones = _trace_constants(n)
+    XX = np.concatenate((J6, J6, J6dot))  # rows of the final products; X = XX[6:]
+    X = XX[6:]
     outer = (X[:, None, :] * Y[None, :, :]).reshape(144, n)
     G = _CROSS.dot(outer).take(idx).dot(masks)  # (18, n)
-    return ones.dot(X[rows] * G)
+    return ones.dot(XX * G)
 
 
 def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndarray):
@@ -166,6 +167,6 @@ def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndar
     Y[6:6 + m] = J_pinv_dot.T
     J = s.J
     mval = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-    tr, trd = _traces(np.concatenate((s.J6, s.J6dot)), Y)
+    tr, trd = _traces(s.J6, s.J6dot, Y)
     mdot = mval * float(np.vdot(J_pinv.T, s.Jdot))
     return mval, mval * tr, mdot * tr + mval * trd

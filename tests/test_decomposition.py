@@ -363,3 +363,14 @@ def test_nearly_stretched_arm_is_not_singular(planar3):
     js = kdgc.decompose(planar3.compute(np.array([0.0, 1e-3, 1e-3]), np.zeros(3)).J)
     assert js.singular_values[-1] > 0
     js.check(tol=1e-9)
+
+
+def test_procrustes_one_direction_is_the_svd_rotation():
+    """For r = 1 the orthogonal Procrustes rotation is a sign: the shortcut equals the SVD."""
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        B = rng.normal(size=(7, 1))
+        B /= np.linalg.norm(B)
+        B_prev = rng.normal(size=(7, 1))
+        W, _, Zt = np.linalg.svd(B.T @ B_prev)
+        np.testing.assert_allclose(procrustes_align(B, B_prev), B @ (W @ Zt), atol=1e-15)

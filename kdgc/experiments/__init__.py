@@ -1,10 +1,10 @@
 """Experiments: the paper's wall runs, the validation runs, their metrics and figures."""
 
 from .metrics import check_acceptance, compute_metrics, format_table
-from .paper import ACCEPTANCE, paper_wall
+from .paper import ACCEPTANCE, paper_setup, paper_wall
 from .plots import plot_run
 from .validation import other_arm_table, panda_sphere, panda_table, planar_arc, table_experiment
 
 __all__ = ["ACCEPTANCE", "check_acceptance", "compute_metrics", "format_table",
-           "other_arm_table", "panda_sphere", "panda_table", "paper_wall", "planar_arc",
-           "plot_run", "table_experiment"]
+           "other_arm_table", "panda_sphere", "panda_table", "paper_setup", "paper_wall",
+           "planar_arc", "plot_run", "table_experiment"]

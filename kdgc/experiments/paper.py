@@ -49,20 +49,15 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
     return K_F * K_ENV / (K_F + K_ENV) * np.clip(np.asarray(x_virtual) - WALL_X, 0.0, None)
 
 
-def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
-               progress: bool = False, substeps: int = 10) -> SimulationResult:
-    """Run the paper's wall experiment.
+def paper_setup(kind: str = "hybrid", kappa: float = 100.0):
+    """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
         kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
-        duration: simulated time [s] (the references end at 1 s).
         kappa: manipulability gain κ of eq. (35).
-        progress: show a progress bar.
-        substeps: RK4 steps per 1 ms control period.
 
-    Returns:
-        The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
-        ``meta["acceptance"]`` the comparison with the thresholds.
+    The controller records diagnostics (the figures need them); simulate it with
+    ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
     """
     if kind not in KINDS:
         raise ConfigurationError(f"unknown experiment '{kind}'; choose one of {', '.join(KINDS)}")
@@ -84,6 +79,25 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
             robot, wall, params=ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100,
                                                 M_F=5, K_n=100, D_n=1),
             position=Stack(x_virtual, y_ref), null=null, dt=1e-3)
+    return robot, ctrl, contact
+
+
+def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
+               progress: bool = False, substeps: int = 10) -> SimulationResult:
+    """Run the paper's wall experiment.
+
+    Args:
+        kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
+        duration: simulated time [s] (the references end at 1 s).
+        kappa: manipulability gain κ of eq. (35).
+        progress: show a progress bar.
+        substeps: RK4 steps per 1 ms control period.
+
+    Returns:
+        The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
+        ``meta["acceptance"]`` the comparison with the thresholds.
+    """
+    robot, ctrl, contact = paper_setup(kind, kappa)
     res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
                    substeps=substeps, progress=progress)
     acceptance = dict(ACCEPTANCE[kind])
