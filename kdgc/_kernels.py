@@ -16,6 +16,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: the inverse of JJᵀ is used only where σ_min/σ_max is certainly above this (cond JJᵀ
+#: ≤ 1e4: J⁺ exact to about 1e-12); below it the SVD, whatever the singularity policy
+FAST_RHO = 1e-2
+
 
 @njit(cache=True)
 def _mv(A, x):
@@ -112,7 +116,8 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
 
     Away from singularities: Cholesky inverses, and σ_min ≥ 1/√tr((JJᵀ)⁻¹),
     σ_max ≤ √tr(JJᵀ) as bounds (their ratio is at most m times too small), so
-    the thresholds are certainly not crossed when the bound ratio exceeds them.
+    the thresholds (and FAST_RHO) are certainly not crossed when the bound ratio
+    exceeds them.
     Otherwise (or if Cholesky fails): the SVD and the formulas of the numpy path
     (N Nᵀ for the projector, well defined at the singularity itself); info then
     holds the exact σ_min, σ_max, else the bounds.
@@ -129,7 +134,7 @@ def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
             trA += A[i, i]
             trAi += A0inv[i, i]
         smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
-        limit = blend if sing_mode == 1 else threshold
+        limit = max(blend if sing_mode == 1 else threshold, FAST_RHO)
         exact = not (smin > limit * smax)
     if exact:
         # near a singularity: the SVD, exactly as the numpy path (decomposition._split)

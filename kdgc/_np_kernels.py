@@ -7,9 +7,10 @@ arrays this small numpy costs about a microsecond per call whatever the size,
 so the step is written to make few calls:
 
 * J⁺ = Jᵀ(JJᵀ)⁻¹ from one inverse, with the cheap bounds σ_min ≥ 1/√tr((JJᵀ)⁻¹),
-  σ_max ≤ √tr(JJᵀ) deciding whether the singularity policy can be in play; only
-  then the SVD of :func:`kdgc.decomposition._split` (the same formulas as the
-  compiled kernels and the same errors);
+  σ_max ≤ √tr(JJᵀ) deciding whether the singularity policy can be in play (or
+  σ_min/σ_max < FAST_RHO, where the inverse would lose accuracy); only then the
+  SVD of :func:`kdgc.decomposition._split` (the same formulas as the compiled
+  kernels and the same errors);
 * ∇m and d/dt ∇m from :func:`kdgc.kinematics._traces` (a few matrix products).
 
 Private; the controllers pick it for ``backend="numpy"``.
@@ -24,6 +25,9 @@ from .errors import SingularConfiguration
 from .kinematics import _traces
 from .laws import hybrid_torque, impedance_torque
 
+#: as in the compiled kernels: the inverse of JJᵀ only where σ_min/σ_max is
+#: certainly above this (J⁺ exact to about 1e-12), else the SVD
+FAST_RHO = 1e-2
 _inv = np.linalg.inv
 _det = np.linalg.det
 _LinAlgError = np.linalg.LinAlgError
@@ -56,9 +60,9 @@ def pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor, with_dot=True):
     if Ainv is not None:
         X = Ainv.dot(J)  # J⁺ᵀ
         trAi = X.ravel().dot(X.ravel())  # ‖(JJᵀ)⁻¹J‖² = tr (JJᵀ)⁻¹
-        limit = blend if sing_mode == 1 else threshold
-        # σ_min/σ_max ≥ 1/√(tr JJᵀ · tr (JJᵀ)⁻¹): the policy is not in play when the
-        # bound clears its limit (written so that NaN takes the exact branch)
+        limit = max(blend if sing_mode == 1 else threshold, FAST_RHO)
+        # σ_min/σ_max ≥ 1/√(tr JJᵀ · tr (JJᵀ)⁻¹): the policy is not in play, and the
+        # inverse is accurate, when the bound clears the limit (NaN takes the SVD)
         if trA * trAi * limit * limit < 1.0:
             J_pinv = X.T
             P = _eye(n) - J_pinv.dot(J)

@@ -22,7 +22,7 @@ from .fast import kernels, resolve_backend
 from .gains import HybridGains, ImpedanceParams
 from .laws import hybrid_torque, impedance_torque
 from .model import task_split, task_split_at
-from .null_space import Manipulability, NullObjective, ZeroNullVelocity
+from .null_space import NullObjective, ZeroNullVelocity, kernel_null_mode
 from .plan import build_plan
 from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
 from .references import evaluate, evaluate_pose
@@ -148,9 +148,9 @@ class _KDGCController:
         self._rows = np.asarray(robot.rows, dtype=np.int64)
         self._shapes = ((robot.nq,), (robot.nv,), (robot.task_dim,))
         self.backend = resolve_backend(backend)
-        self._null_mode = 1 if isinstance(self.null, Manipulability) else 0
-        kernel_ok = (self._null_mode == 1
-                     or self.null.state_field(robot.q0, np.zeros(robot.nv)) is not None)
+        mode = kernel_null_mode(self.null, robot.q0, robot.nv)
+        kernel_ok = mode is not None
+        self._null_mode = 0 if mode is None else mode
         if self.backend == "numba" and not kernel_ok:
             self.backend = "numpy"  # the objective needs the numpy kinematics
         # the per-step kernels: compiled, or their numpy counterparts when no per-step
@@ -172,8 +172,9 @@ class _KDGCController:
                 E_P_dot=None if self._no_Edot else ts.E_P_dot,
                 E_F_dot=None if self._no_Edot else ts.E_F_dot)
         self._sing = self._sing_args()
-        self._no_contact_split = (np.ones(0 if surface is None else surface.k, dtype=bool),
-                                  None)
+        all_in = np.ones(0 if surface is None else surface.k, dtype=bool)
+        all_in.flags.writeable = False  # shared by every step (it becomes self.in_contact)
+        self._no_contact_split = (all_in, None)
         self._check_references()
         self._pack_gains()
         self._plan = None
@@ -331,7 +332,7 @@ class _KDGCController:
             ts = task_split_at(surf, robot.task_dim, p, pdot_pos)
         if self._no_Edot and ts.E_P_dot is not None:
             ts = replace(ts, E_P_dot=None, E_F_dot=None)
-        elif not self.use_Edot and not self._no_Edot:
+        elif not self.use_Edot and not self._no_Edot and ts is not self._split_const:
             ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
         e, pd_ref, a_ff, p_d, R_hold = self._reference(t, p, R)
         if self._null_mode == 0:
@@ -342,6 +343,8 @@ class _KDGCController:
 
     def _kernel_info(self, info):
         if info[3] != 0.0:
+            if self.singularity.mode == "damped":  # only J = 0 is singular when damped
+                raise SingularConfiguration(info[0], info[1], "J")
             raise SingularConfiguration(
                 info[0], info[1], "J",
                 hint=f"sigma_min/sigma_max is below the controller's threshold "

@@ -104,3 +104,21 @@ class ZeroNullVelocity(NullObjective):
     def state_field(self, q, v):
         z = np.zeros_like(v)
         return z, z.copy()
+
+
+def kernel_null_mode(null: NullObjective, q0: np.ndarray, nv: int) -> int | None:
+    """How the per-step kernels evaluate ``null``: 1 for the manipulability
+    gradient they compute themselves, 0 for a field given by ``state_field``, None
+    when only :meth:`NullObjective.field` is authoritative (the reference path).
+
+    The kernels trust ``state_field`` only where ``field`` is the shipped one that
+    delegates to it: a subclass that overrides ``field`` runs on the reference path.
+    """
+    f = type(null).field
+    if f is Manipulability.field:
+        return 1
+    if f in (JointPosture.field, ZeroNullVelocity.field) and \
+            null.state_field(q0, np.zeros(nv)) is not None:
+        return 0
+    return None
+

@@ -75,11 +75,12 @@ def build_plan(ctrl) -> Plan | None:
     n, m, d = robot.nv, robot.task_dim, robot.position_dim
     pose = robot.task == "pose"
     null = ctrl.null
-    if isinstance(null, Manipulability):
+    # exact types: the plan restates these objectives, a subclass may change them
+    if type(null) is Manipulability:
         null_mode = 1
-    elif isinstance(null, ZeroNullVelocity):
+    elif type(null) is ZeroNullVelocity:
         null_mode = 0
-    elif isinstance(null, JointPosture) and robot.nq == robot.nv:
+    elif type(null) is JointPosture and robot.nq == robot.nv:
         null_mode = 2
     else:
         return None

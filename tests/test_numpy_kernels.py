@@ -194,3 +194,74 @@ def test_pinv_parts_exact_branch_near_the_limit():
         assert bool(info[3]) == (rho < 1e-2)
         if not info[3]:
             np.testing.assert_allclose(Jp, decompose(s).J_pinv, rtol=1e-9, atol=1e-12)
+
+
+class _PostureWithOwnField(kdgc.JointPosture):
+    """Overrides field only: its inherited state_field no longer describes it."""
+
+    def field(self, s, js):
+        g, gdot = super().field(s, js)
+        return 2.0 * g, 2.0 * gdot
+
+
+class _ScaledManipulability(kdgc.Manipulability):
+    def field(self, s, js):
+        g, gdot = super().field(s, js)
+        return 0.5 * g, 0.5 * gdot
+
+
+@pytest.mark.parametrize("backend", ["numpy", "auto"])
+@pytest.mark.parametrize("cls", [_PostureWithOwnField, _ScaledManipulability])
+def test_an_overridden_field_is_honoured_on_every_path(cls, backend):
+    robot = kdgc.load_robot("panda", task="position", load_visuals=False)
+    null = cls(robot.q0, 2.0) if cls is _PostureWithOwnField else cls(10.0)
+    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
+    kw = dict(position=kdgc.Quintic(s0.p, s0.p + 0.05, 1.0), null=null)
+    ref = kdgc.HybridController(robot, None, diagnostics=True, backend="numpy", **kw)
+    other = kdgc.HybridController(robot, None, diagnostics=False, backend=backend, **kw)
+    assert other.step_path == "reference" and other.backend == "numpy"
+    rng = np.random.default_rng(2)
+    for k in range(4):
+        q, v = robot.q0 + 0.2 * rng.normal(size=7), rng.normal(size=7)
+        np.testing.assert_allclose(other(0.1 * k, q, v, np.zeros(3)),
+                                   ref(0.1 * k, q, v, np.zeros(3)), rtol=1e-12)
+
+
+def test_a_subclass_that_only_changes_state_field_keeps_the_kernels():
+    class Half(kdgc.JointPosture):
+        def state_field(self, q, v):
+            g, gdot = super().state_field(q, v)
+            return 0.5 * g, 0.5 * gdot
+
+    robot, ref, lean = _pair("panda", "position", None, "none", "hybrid")
+    null = Half(robot.q0, 2.0)
+    kw = dict(position=ref.position, null=null, backend="numpy")
+    ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
+    lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
+    assert lean.step_path == "kernels"
+    _compare(robot, ref, lean, 4)
+
+
+@pytest.mark.parametrize("mode", ["raise", "damped"])
+def test_small_threshold_keeps_the_kernels_exact_near_the_singularity(mode):
+    """With a threshold far below 1e-2 the inverse of JJᵀ would lose digits: the
+    kernels take the SVD below σ_min/σ_max = 1e-2 whatever the policy."""
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    pol = kdgc.SingularityPolicy(mode=mode, threshold=1e-7)
+    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity=pol,
+              backend="numpy")
+    ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
+    lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
+    rng = np.random.default_rng(4)
+    for q2 in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
+        q, v = np.array([0.2, q2, 0.0]), rng.normal(size=3)
+        ta, tb = ref(0.1, q, v, np.zeros(2)), lean(0.1, q, v, np.zeros(2))
+        assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta), q2
+
+
+def test_the_shared_contact_mask_is_read_only():
+    robot, ctrl = _lean_planar()
+    ctrl(0.0, robot.q0, np.zeros(3), np.array([5.0, 0.0]))
+    assert ctrl.in_contact.all()
+    with pytest.raises(ValueError):
+        ctrl.in_contact[:] = False
