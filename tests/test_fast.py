@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cases import NULLS, STEP_CASES, assert_same_steps, step_controllers
 
 import kdgc
 from kdgc.fast import numba_available, resolve_backend
@@ -11,19 +12,7 @@ from kdgc.fast import numba_available, resolve_backend
 pytestmark = pytest.mark.skipif(not numba_available(),
                                 reason="numba not installed: pip install 'kdgc[fast]'")
 
-CASES = [
-    ("planar3", "xy", lambda: kdgc.Plane([0.4, 0.0], [1.0, 0.0])),
-    ("planar3", "xy", lambda: kdgc.Sphere([0.7, 0.0], 0.3)),
-    ("planar3", "xy", lambda: None),
-    ("panda", "position", lambda: kdgc.Cylinder([0.5, 0, 0], [0, 0, 1], 0.3)),
-    ("panda", "position", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
-    ("panda", "pose", lambda: kdgc.Sphere([0.3, 0, 0.2], 0.3)),
-    ("panda", "pose", lambda: None),
-    ("xarm7", "position", lambda: kdgc.Intersection(kdgc.Plane([0, 0, 0.4], [0, 0, -1]),
-                                                    kdgc.Sphere([0.4, 0, 0.4], 0.3))),
-]
-NULLS = {"manipulability": lambda r: kdgc.Manipulability(10.0),
-         "posture": lambda r: kdgc.JointPosture(r.q0, 2.0), "none": lambda r: None}
+CASES = STEP_CASES
 
 
 @pytest.mark.parametrize("law", ["hybrid", "impedance"])
@@ -31,52 +20,11 @@ NULLS = {"manipulability": lambda r: kdgc.Manipulability(10.0),
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_same_tau_as_numpy(case, null, law):
     name, task, surf_f = CASES[case]
-    robot = kdgc.load_robot(name, task=task, load_visuals=False)
-    surf = surf_f()
-    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
-    pos = kdgc.Quintic(s0.p, s0.p + 0.05, 1.0)
-    if task == "pose":
-        pos = kdgc.HoldOrientation(pos, s0.R)
-    rng = np.random.default_rng(case)
-
-    def build(backend, diagnostics):
-        kw = dict(position=pos, null=NULLS[null](robot), diagnostics=diagnostics,
-                  backend=backend)
-        if law == "hybrid":
-            k = 0 if surf is None else surf.k
-            force = kdgc.LSPB([5.0] * k, [15.0] * k, 1.0, 0.2) if k else None
-            return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
-                                         force=force, **kw)
-        return kdgc.ImpedanceController(robot, surf, **kw)
-
     for diagnostics in (False, True):
-        ref, fast = build("numpy", diagnostics), build("numba", diagnostics)
+        robot, (ref, fast) = step_controllers(name, task, surf_f(), null, law,
+                                              [("numpy", diagnostics), ("numba", diagnostics)])
         assert ref.backend == "numpy" and fast.backend == "numba"
-        for k in range(6):
-            q = robot.q0 + 0.2 * rng.normal(size=robot.nq)
-            v = rng.normal(size=robot.nv)
-            f = 5.0 * rng.normal(size=robot.task_dim)
-            ta, tb = ref(0.1 * k, q, v, f), fast(0.1 * k, q, v, f)
-            assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta)
-        np.testing.assert_allclose(fast.z_n, ref.z_n, rtol=1e-10, atol=1e-14)
-
-
-def test_policies_match():
-    robot = kdgc.load_robot("planar3", load_visuals=False)
-    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
-    kw = dict(position=kdgc.Quintic([0.4, -0.4], [0.55, -0.55], 1.0),
-              force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2), null=kdgc.Manipulability(100.0),
-              singularity="damped", torque_limit=[40.0, 30.0, 20.0], force_filter=80.0,
-              contact_loss=kdgc.ContactLoss())
-    ref = kdgc.HybridController(robot, wall, backend="numpy", **kw)
-    fast = kdgc.HybridController(robot, wall, backend="numba", **kw)
-    rng = np.random.default_rng(7)
-    for k in range(20):
-        q = robot.q0 * (1 - 0.05 * k)  # toward the stretched arm: damping switches on
-        v, f = rng.normal(size=3), np.array([rng.choice([0.0, 20.0]), 0.0])
-        np.testing.assert_allclose(fast(0.01 * k, q, v, f), ref(0.01 * k, q, v, f),
-                                   rtol=1e-10, atol=1e-10)
-    assert ref.diagnostics["damped"] == fast.diagnostics["damped"]
+        assert_same_steps(robot, ref, fast, case)
 
 
 def test_backend_selection():
@@ -181,23 +129,6 @@ def test_custom_reference_falls_back_to_glue():
                                  diagnostics=False)
     assert ctrl.backend == "numba" and not ctrl.compiled_step
     assert np.all(np.isfinite(ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))))
-
-
-@pytest.mark.parametrize("diagnostics", [False, True])
-def test_damped_mode_matches_numpy_at_and_near_the_singularity(diagnostics):
-    """The compiled path switches to the SVD near singularities, as the numpy path."""
-    robot = kdgc.load_robot("planar3", load_visuals=False)
-    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity="damped",
-              diagnostics=diagnostics)
-    ref = kdgc.HybridController(robot, None, backend="numpy", **kw)
-    fast = kdgc.HybridController(robot, None, backend="numba", **kw)
-    rng = np.random.default_rng(11)
-    for scale in (0.0, 1e-12, 1e-8, 1e-4, 1e-2):
-        for _ in range(20):
-            q, v = scale * rng.normal(size=3), rng.normal(size=3)
-            ta, tb = ref(0.1, q, v, np.zeros(2)), fast(0.1, q, v, np.zeros(2))
-            assert np.all(np.isfinite(tb)) and np.abs(tb).max() < 1e4
-            assert np.linalg.norm(ta - tb) <= 1e-9 * max(np.linalg.norm(ta), 1.0)
 
 
 @pytest.mark.parametrize("diagnostics", [False, True])

@@ -9,104 +9,77 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cases import NULLS, STEP_CASES, assert_same_steps, step_controllers
 
 import kdgc
 from kdgc import _np_kernels
 from kdgc.decomposition import decompose
-
-CASES = [
-    ("planar3", "xy", lambda: kdgc.Plane([0.4, 0.0], [1.0, 0.0])),
-    ("planar3", "xy", lambda: kdgc.Sphere([0.7, 0.0], 0.3)),
-    ("planar3", "xy", lambda: None),
-    ("panda", "position", lambda: kdgc.Cylinder([0.5, 0, 0], [0, 0, 1], 0.3)),
-    ("panda", "position", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
-    ("panda", "pose", lambda: kdgc.Plane([0, 0, 0.3], [0, 0, -1])),
-    ("panda", "pose", lambda: kdgc.Sphere([0.3, 0, 0.2], 0.3)),
-    ("xarm7", "position", lambda: kdgc.Intersection(kdgc.Plane([0, 0, 0.4], [0, 0, -1]),
-                                                    kdgc.Sphere([0.4, 0, 0.4], 0.3))),
-]
-NULLS = {"manipulability": lambda r: kdgc.Manipulability(10.0),
-         "posture": lambda r: kdgc.JointPosture(r.q0, 2.0), "none": lambda r: None}
+from kdgc.fast import numba_available
 
 
-def _pair(name, task, surf, null, law, use_Edot=True, **extra):
-    robot = kdgc.load_robot(name, task=task, load_visuals=False)
-    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
-    pos = kdgc.Quintic(s0.p, s0.p + 0.05, 1.0)
-    if task == "pose":
-        pos = kdgc.HoldOrientation(pos, s0.R)
-
-    def build(diagnostics):
-        kw = dict(position=pos, null=NULLS[null](robot), diagnostics=diagnostics,
-                  backend="numpy", use_Edot=use_Edot, **extra)
-        if law == "hybrid":
-            k = 0 if surf is None else surf.k
-            force = kdgc.LSPB([5.0] * k, [15.0] * k, 1.0, 0.2) if k else None
-            return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
-                                         force=force, **kw)
-        return kdgc.ImpedanceController(robot, surf, **kw)
-
-    ref, lean = build(True), build(False)
+def _pair(name, task, surf, null, law, **extra):
+    robot, (ref, lean) = step_controllers(name, task, surf, null, law,
+                                          [("numpy", True), ("numpy", False)], **extra)
     assert ref.step_path == "reference" and lean.step_path == "kernels"
     return robot, ref, lean
 
 
-def _compare(robot, ref, lean, seed, steps=6, scale=0.2):
-    rng = np.random.default_rng(seed)
-    for k in range(steps):
-        q = robot.q0 + scale * rng.normal(size=robot.nq)
-        v = rng.normal(size=robot.nv)
-        f = 5.0 * rng.normal(size=robot.task_dim)
-        ta, tb = ref(0.1 * k, q, v, f), lean(0.1 * k, q, v, f)
-        assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta)
-    for z in ("z_P", "z_F", "z_n"):
-        np.testing.assert_allclose(getattr(lean, z), getattr(ref, z), rtol=1e-10, atol=1e-14)
-
-
 @pytest.mark.parametrize("law", ["hybrid", "impedance"])
 @pytest.mark.parametrize("null", list(NULLS))
-@pytest.mark.parametrize("case", range(len(CASES)))
+@pytest.mark.parametrize("case", range(len(STEP_CASES)))
 def test_same_tau_as_reference(case, null, law):
-    name, task, surf_f = CASES[case]
+    name, task, surf_f = STEP_CASES[case]
     robot, ref, lean = _pair(name, task, surf_f(), null, law)
-    _compare(robot, ref, lean, case)
+    assert_same_steps(robot, ref, lean, case)
 
 
 @pytest.mark.parametrize("case", [1, 3, 6])
 def test_ablation_without_Edot(case):
-    name, task, surf_f = CASES[case]
+    name, task, surf_f = STEP_CASES[case]
     robot, ref, lean = _pair(name, task, surf_f(), "manipulability", "hybrid", use_Edot=False)
-    _compare(robot, ref, lean, case)
+    assert_same_steps(robot, ref, lean, case)
 
 
-def test_policies_match_reference():
+# every other path against the reference (numba ones only when numba is installed)
+_PATHS = [("numpy", False)] + ([("numba", False), ("numba", True)] if numba_available() else [])
+
+
+@pytest.mark.parametrize(("backend", "diagnostics"), _PATHS)
+def test_policies_match_reference(backend, diagnostics):
     """Damping switching on, contact loss, torque limits and the force filter."""
-    robot, ref, lean = _pair("planar3", "xy", kdgc.Plane([0.4, 0.0], [1.0, 0.0]),
-                             "manipulability", "hybrid", singularity="damped",
-                             torque_limit=[40.0, 30.0, 20.0], force_filter=80.0,
-                             contact_loss=kdgc.ContactLoss())
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    kw = dict(position=kdgc.Quintic([0.4, -0.4], [0.55, -0.55], 1.0),
+              force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2), null=kdgc.Manipulability(100.0),
+              singularity="damped", torque_limit=[40.0, 30.0, 20.0], force_filter=80.0,
+              contact_loss=kdgc.ContactLoss())
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    ref = kdgc.HybridController(robot, wall, backend="numpy", diagnostics=True, **kw)
+    other = kdgc.HybridController(robot, wall, backend=backend, diagnostics=diagnostics, **kw)
     rng = np.random.default_rng(7)
     for k in range(20):
         q = robot.q0 * (1 - 0.05 * k)  # toward the stretched arm: damping switches on
         v, f = rng.normal(size=3), np.array([rng.choice([0.0, 20.0]), 0.0])
-        np.testing.assert_allclose(lean(0.01 * k, q, v, f), ref(0.01 * k, q, v, f),
+        np.testing.assert_allclose(other(0.01 * k, q, v, f), ref(0.01 * k, q, v, f),
                                    rtol=1e-10, atol=1e-10)
     assert ref.diagnostics["damped"] == 1.0  # the run reached the damped region
-    np.testing.assert_allclose(lean.z_F, ref.z_F, rtol=1e-10, atol=1e-14)
-    np.testing.assert_allclose(lean.f_filtered, ref.f_filtered, rtol=1e-12)
+    np.testing.assert_allclose(other.z_F, ref.z_F, rtol=1e-10, atol=1e-14)
+    if other.step_path != "compiled":  # the compiled step keeps the filter state packed
+        np.testing.assert_allclose(other.f_filtered, ref.f_filtered, rtol=1e-12)
 
 
-def test_damped_at_and_near_the_singularity():
+@pytest.mark.parametrize(("backend", "diagnostics"), _PATHS)
+def test_damped_at_and_near_the_singularity(backend, diagnostics):
+    """Every path switches to the SVD near singularities, as the reference does."""
     robot = kdgc.load_robot("planar3", load_visuals=False)
-    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity="damped",
-              backend="numpy")
-    ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
-    lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
+    kw = dict(position=kdgc.Quintic([0.7, 0.0], [0.75, 0.0], 1.0), singularity="damped")
+    ref = kdgc.HybridController(robot, None, diagnostics=True, backend="numpy", **kw)
+    other = kdgc.HybridController(robot, None, diagnostics=diagnostics, backend=backend, **kw)
+    assert ref.step_path == "reference" and other.step_path != "reference"
     rng = np.random.default_rng(11)
     for scale in (0.0, 1e-12, 1e-8, 1e-4, 1e-2):
         for _ in range(10):
             q, v = scale * rng.normal(size=3), rng.normal(size=3)
-            ta, tb = ref(0.1, q, v, np.zeros(2)), lean(0.1, q, v, np.zeros(2))
+            ta, tb = ref(0.1, q, v, np.zeros(2)), other(0.1, q, v, np.zeros(2))
             assert np.all(np.isfinite(tb)) and np.abs(tb).max() < 1e4
             assert np.linalg.norm(ta - tb) <= 1e-9 * max(np.linalg.norm(ta), 1.0)
 
@@ -239,7 +212,7 @@ def test_a_subclass_that_only_changes_state_field_keeps_the_kernels():
     ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
     lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
     assert lean.step_path == "kernels"
-    _compare(robot, ref, lean, 4)
+    assert_same_steps(robot, ref, lean, 4)
 
 
 @pytest.mark.parametrize("mode", ["raise", "damped"])
