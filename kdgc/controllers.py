@@ -446,7 +446,8 @@ class HybridController(_KDGCController):
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
         backend: "auto" (compiled kernels when numba is installed), "numpy" (the
-            reference implementation of :mod:`kdgc.laws`) or "numba".
+            laws of :mod:`kdgc.laws`: the reference step with diagnostics, the numpy
+            kernels without) or "numba"; ``step_path`` tells which one runs.
     """
 
     def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,

@@ -1,8 +1,9 @@
 """Selection of the compiled fast path (``pip install kdgc[fast]``: numba).
 
 ``backend="auto"`` (the controllers' default) uses the compiled kernels of
-:mod:`kdgc._kernels` when numba is installed and the numpy reference
-implementation (:mod:`kdgc.laws`) otherwise; ``"numpy"`` and ``"numba"`` force
+:mod:`kdgc._kernels` when numba is installed and numpy otherwise (the laws of
+:mod:`kdgc.laws`, run by the reference step or, without diagnostics, by the
+numpy kernels of :mod:`kdgc._np_kernels`); ``"numpy"`` and ``"numba"`` force
 one. The kernels are compiled on first use and cached on disk by numba.
 """
 
