@@ -222,6 +222,7 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
                                         F[11])
     else:
         g, gdot = g_in, gdot_in
+    contact = np.ones(k, dtype=np.bool_)
     if law == 0:
         f_d = np.zeros(m)
         if fmode != 0:
@@ -236,7 +237,6 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
                 f_d = _mv(E_F, fv)
         # contact split (anti-windup and approach velocity while free)
         kc = k
-        contact = np.ones(k, dtype=np.bool_)
         if cl_on:
             fF = _mtv(E_F, f)
             kc = 0
@@ -357,4 +357,8 @@ def plan_step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
         for i in range(9):
             S[sRh + i] = Rhold.flat[i]
         S[sRh + 9] = 1.0
+    if law == 0:  # the contact mask of this step (ctrl.in_contact)
+        out[n + 5] = 1.0
+        for j in range(k):
+            out[n + 6 + j] = 1.0 if contact[j] else 0.0
     return OK

@@ -68,9 +68,9 @@ class _KDGCController:
         """Rebuild what is derived from the gains, keeping the controller's state."""
         self._pack_gains()
         if self._plan is not None:
-            state = self._plan.S.copy()
+            state, out = self._plan.S.copy(), self._plan.out.copy()
             self._build_plan()
-            self._plan.S[:] = state
+            self._plan.S[:], self._plan.out[:] = state, out
             m, n = self.robot.task_dim, self.robot.nv
             self.z_P, self.z_F, self.z_n = (self._plan.S[:m], self._plan.S[m:2 * m],
                                             self._plan.S[2 * m:2 * m + n])
@@ -200,6 +200,53 @@ class _KDGCController:
             pl.reset()
             self.z_P, self.z_F, self.z_n = pl.S[:m], pl.S[m:2 * m], pl.S[2 * m:2 * m + n]
 
+    # ------------------------------------------------- state kept by the compiled step
+    @property
+    def R_hold(self) -> np.ndarray | None:
+        """The orientation (3, 3) held for a position-only reference on the "pose"
+        task: the tip's at the first accepted step (None before, and for references
+        that give the orientation)."""
+        pl = self._plan
+        if pl is None:
+            return self.__dict__.get("_R_hold")
+        I, S = pl.I, pl.S
+        o = 3 * I[2] + I[1] + 1
+        return S[o:o + 9].reshape(3, 3).copy() if I[6] and not I[15] and S[o + 9] > 0.5 \
+            else None
+
+    @R_hold.setter
+    def R_hold(self, value):
+        self.__dict__["_R_hold"] = value
+
+    @property
+    def f_filtered(self) -> np.ndarray | None:
+        """The low-pass filtered force (m,) [N] of the last accepted step (None
+        without a force filter or before the first step)."""
+        pl = self._plan
+        if pl is None:
+            return self.__dict__.get("_f_filtered")
+        m, o = pl.I[2], 2 * pl.I[2] + pl.I[1]
+        return pl.S[o:o + m].copy() if pl.I[10] and pl.S[o + m] > 0.5 else None
+
+    @f_filtered.setter
+    def f_filtered(self, value):
+        self.__dict__["_f_filtered"] = value
+
+    @property
+    def in_contact(self) -> np.ndarray | None:
+        """Hybrid law: which force directions (k,) the last accepted step treated as in
+        contact (all of them without a :class:`ContactLoss` policy); None before the
+        first step and for the impedance law."""
+        pl = self._plan
+        if pl is None:
+            return self.__dict__.get("_in_contact")
+        n, k = pl.I[1], pl.I[4]
+        return pl.out[n + 6:n + 6 + k] > 0.5 if pl.out[n + 5] > 0.5 else None
+
+    @in_contact.setter
+    def in_contact(self, value):
+        self.__dict__["_in_contact"] = value
+
     @property
     def compiled_step(self) -> bool:
         """Whether the whole step after the Pinocchio pass is one compiled call."""
@@ -312,7 +359,8 @@ class _KDGCController:
             R_hold = self.R_hold if self.R_hold is not None else R.copy()
             p_d, R_d, twist_d, acc_d = evaluate_pose(self.position, t, R_hold)
             e = np.concatenate((p_d - p, _log3(R_d.dot(R.T))))
-            return e, twist_d, acc_d, p_d, R_hold
+            # held only if the reference gave no orientation (evaluate_pose used R_hold)
+            return e, twist_d, acc_d, p_d, R_hold if R_d is R_hold else None
         p_d, pd_d, a_ff = evaluate(self.position, t, (self.robot.task_dim,),
                                    "position reference")
         return p_d - p, pd_d, a_ff, p_d, None
@@ -372,7 +420,7 @@ class _KDGCController:
         tau, n_sat = self._saturate(tau)
         if self.force_filter is not None:
             self.f_filtered = f
-        if self.robot.task == "pose" and self.R_hold is None:
+        if R_hold is not None and self.R_hold is None:
             self.R_hold = R_hold
         if self.record_diagnostics:
             N = self.continuation.align(js.N)
@@ -530,7 +578,7 @@ class HybridController(_KDGCController):
                             "f_d": f_d, "in_contact": float(contact.all()),
                             "rdot_F": ts.E_F.T @ s.pdot} if self.record_diagnostics else {})
         # the state (not a fixed attribute): set without the guard of __setattr__
-        self.__dict__.update(z_P=z_P, z_F=z_F, z_n=z_n, in_contact=contact)
+        self.__dict__.update(z_P=z_P, z_F=z_F, z_n=z_n, _in_contact=contact)
         return tau
 
     def _call_fast(self, t, q, v, f):

@@ -60,8 +60,9 @@ class Plan:
     out: np.ndarray
 
     def reset(self) -> None:
-        """Zero the state (integrators, filter, held orientation)."""
+        """Zero the state (integrators, filter, held orientation, contact flags)."""
         self.S[:] = 0.0
+        self.out[:] = 0.0
 
 
 def build_plan(ctrl) -> Plan | None:
@@ -140,7 +141,9 @@ def build_plan(ctrl) -> Plan | None:
     for typ, dim, par in pos_segs + frc_segs:
         segs += [typ, dim, put(par)]
     rows = list(robot.rows) + [0] * (6 - m)
-    nS, nO = 3 * m + n + 11, n + 5
+    # out: τ (n), saturated count, σ_min, σ_max, λ, max |τ|, a committed-hybrid-step flag,
+    # the contact mask (k)
+    nS, nO = 3 * m + n + 11, n + 6 + k
     Ivec = [0 if hybrid else 1, n, m, d, k, lcount, int(pose), null_mode,
             1 if pol.mode == "damped" else 0, int(cl is not None),
             int(ctrl.force_filter is not None), int(ctrl.torque_limit is not None), fmode,

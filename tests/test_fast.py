@@ -162,3 +162,40 @@ def test_retuning_gains_acts_on_every_backend(backend, diagnostics):
         ctrl.gains = {"K_F": 3.0}
     with pytest.raises(kdgc.ConfigurationError, match="cannot be changed"):
         wall.normal = np.array([0.0, 1.0])
+
+
+def test_compiled_step_reports_the_state_of_the_reference_path():
+    """R_hold, f_filtered and in_contact read the same on the compiled step."""
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    kw = dict(position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0),
+              force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2), force_filter=50.0,
+              contact_loss=kdgc.ContactLoss())
+    ref = kdgc.HybridController(robot, wall, backend="numpy", **kw)
+    fast = kdgc.HybridController(robot, wall, diagnostics=False, **kw)
+    assert fast.step_path == "compiled"
+    assert fast.in_contact is None and fast.f_filtered is None and fast.R_hold is None
+    rng = np.random.default_rng(3)
+    for k in range(8):
+        q, v = robot.q0 + 0.05 * rng.normal(size=3), rng.normal(size=3)
+        f = np.array([0.0 if k % 3 == 0 else 20.0, 0.0])  # in and out of contact
+        fast(0.01 * k, q, v, f), ref(0.01 * k, q, v, f)
+        np.testing.assert_array_equal(fast.in_contact, ref.in_contact)
+        np.testing.assert_allclose(fast.f_filtered, ref.f_filtered, rtol=1e-12)
+    fast.reset()
+    assert fast.in_contact is None and fast.f_filtered is None
+
+    panda = kdgc.load_robot("panda", task="pose", load_visuals=False)
+    s0 = panda.compute(panda.q0, np.zeros(7))
+    for pos in (kdgc.Quintic(s0.p, s0.p + 0.05, 1.0),  # position only: the start is held
+                kdgc.HoldOrientation(kdgc.Quintic(s0.p, s0.p + 0.05, 1.0), s0.R)):
+        ref = kdgc.HybridController(panda, None, position=pos, backend="numpy")
+        fast = kdgc.HybridController(panda, None, position=pos, diagnostics=False)
+        assert fast.step_path == "compiled"
+        for c in (ref, fast):
+            c(0.0, panda.q0 + 0.01, np.zeros(7), np.zeros(6))
+        if isinstance(pos, kdgc.HoldOrientation):
+            assert ref.R_hold is None and fast.R_hold is None
+        else:
+            np.testing.assert_array_equal(fast.R_hold, ref.R_hold)
+            assert fast.R_hold is not None
