@@ -106,19 +106,25 @@ class ZeroNullVelocity(NullObjective):
         return z, z.copy()
 
 
+def _defined_in(cls: type, name: str) -> type:
+    """The class of ``cls``'s MRO whose body defines ``name``."""
+    return next(c for c in cls.__mro__ if name in c.__dict__)
+
+
 def kernel_null_mode(null: NullObjective, q0: np.ndarray, nv: int) -> int | None:
     """How the per-step kernels evaluate ``null``: 1 for the manipulability
     gradient they compute themselves, 0 for a field given by ``state_field``, None
-    when only :meth:`NullObjective.field` is authoritative (the reference path).
+    when only :meth:`NullObjective.field` describes it (the reference path).
 
-    The kernels trust ``state_field`` only where ``field`` is the shipped one that
-    delegates to it: a subclass that overrides ``field`` runs on the reference path.
+    ``state_field`` is trusted unless ``field`` was overridden further down the
+    class hierarchy than ``state_field`` (a subclass that changes only ``field``).
     """
-    f = type(null).field
-    if f is Manipulability.field:
+    cls = type(null)
+    if cls.field is Manipulability.field:
         return 1
-    if f in (JointPosture.field, ZeroNullVelocity.field) and \
-            null.state_field(q0, np.zeros(nv)) is not None:
-        return 0
-    return None
-
+    f_cls, s_cls = _defined_in(cls, "field"), _defined_in(cls, "state_field")
+    if f_cls is not s_cls and issubclass(f_cls, s_cls):
+        return None
+    if null.state_field(q0, np.zeros(nv)) is None:
+        return None
+    return 0

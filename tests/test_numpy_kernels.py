@@ -238,3 +238,24 @@ def test_the_shared_contact_mask_is_read_only():
     assert ctrl.in_contact.all()
     with pytest.raises(ValueError):
         ctrl.in_contact[:] = False
+
+
+def test_a_custom_objective_with_a_state_field_keeps_the_kernels():
+    class Spin(kdgc.NullObjective):
+        """Spin the first joint at 0.3 rad/s (both methods agree)."""
+
+        def field(self, s, js):
+            return self.state_field(s.q, s.v)
+
+        def state_field(self, q, v):
+            g = np.zeros_like(v)
+            g[0] = 0.3
+            return g, np.zeros_like(v)
+
+    robot = kdgc.load_robot("panda", task="position", load_visuals=False)
+    s0 = robot.compute(robot.q0, np.zeros(7))
+    kw = dict(position=kdgc.Quintic(s0.p, s0.p + 0.05, 1.0), null=Spin(), backend="numpy")
+    ref = kdgc.HybridController(robot, None, diagnostics=True, **kw)
+    lean = kdgc.HybridController(robot, None, diagnostics=False, **kw)
+    assert lean.step_path == "kernels"
+    assert_same_steps(robot, ref, lean, 6)
