@@ -32,7 +32,9 @@ class NullObjective(ABC):
 
     def state_field(self, q: np.ndarray, v: np.ndarray):
         """(g, ġ) from the state alone, or None when the objective needs the
-        kinematics (then the compiled fast path computes it, or falls back to numpy)."""
+        kinematics. When it returns a field, the per-step kernels (compiled or
+        numpy) use it instead of :meth:`field`, so the two must agree; a subclass
+        that overrides only :meth:`field` runs on the reference path."""
         return None
 
 
