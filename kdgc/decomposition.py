@@ -21,7 +21,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._checks import as_array
-from .errors import CheckFailed, ConfigurationError, ShapeError, SingularConfiguration
+from .errors import (
+    CheckFailed,
+    ConfigurationError,
+    NonFiniteError,
+    ShapeError,
+    SingularConfiguration,
+)
 
 #: default relative rank threshold σ_min/σ_max below which J counts as singular
 SINGULAR_TOL = 1e-8
@@ -253,7 +259,12 @@ def procrustes_align(B: np.ndarray, B_prev: np.ndarray) -> np.ndarray:
     the basis of the same subspace closest to B_prev in the Frobenius norm.
     """
     if B.shape[1] == 1:  # one null direction: the rotation is a sign
-        return -B if float(B[:, 0].dot(B_prev[:, 0])) < 0.0 else B
+        d = float(B[:, 0].dot(B_prev[:, 0]))
+        if d != d:  # NaN (the SVD below would raise too)
+            bad = B if not np.isfinite(B).all() else B_prev
+            raise NonFiniteError("B" if bad is B else "B_prev",
+                                 np.flatnonzero(~np.isfinite(bad)).tolist())
+        return -B if d < 0.0 else B
     W, _, Zt = np.linalg.svd(B.T @ B_prev)
     return B @ (W @ Zt)
 

@@ -374,3 +374,11 @@ def test_procrustes_one_direction_is_the_svd_rotation():
         B_prev = rng.normal(size=(7, 1))
         W, _, Zt = np.linalg.svd(B.T @ B_prev)
         np.testing.assert_allclose(procrustes_align(B, B_prev), B @ (W @ Zt), atol=1e-15)
+
+
+def test_procrustes_one_direction_rejects_nan():
+    B = np.ones((3, 1)) / np.sqrt(3.0)
+    bad = B.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(kdgc.NonFiniteError, match="'B_prev'.*index \\[1\\]"):
+        procrustes_align(B, bad)
