@@ -111,7 +111,8 @@ def _trace_constants(n: int):
     lt = np.triu(np.ones((n, n)), 1)   # j < i
     z = 18
     # G rows = [P; S; Ṗ; Ṡ; P; S] (18): S = Σ_{j≥i} x + Σ_{j>i} z, P = Σ_{j<i} y, from
-    # the rows of Q picked for each of the three masks (z: the zero row)
+    # the rows of Q = _CROSS · outer (19, n) picked for each of the three triangular
+    # masks (index z: the zero row)
     by_ge = [z] * 3 + [0, 1, 2] + [z] * 3 + [9, 10, 11] + [z] * 3 + [0, 1, 2]
     by_gt = [z] * 3 + [3, 4, 5] + [z] * 3 + [12, 13, 14] + [z] * 3 + [3, 4, 5]
     by_lt = [6, 7, 8] + [z] * 3 + [15, 16, 17] + [z] * 3 + [6, 7, 8] + [z] * 3
