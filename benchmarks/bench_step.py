@@ -89,13 +89,6 @@ def floor_fn(robot, q, v):
     return fn
 
 
-def _numpy_copy(robot, ctrl, contact):
-    """The paper's controller rebuilt on the numpy backend."""
-    c = kdgc.HybridController(robot, ctrl.surface, ctrl.gains, position=ctrl.position,
-                              force=ctrl.force, null=ctrl.null, dt=ctrl.dt, backend="numpy")
-    return robot, c, contact
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results to this file")
@@ -126,9 +119,7 @@ def main(argv=None):
     # the simulator: the paper's hybrid run (diagnostics on, as for its figures), timed
     # around simulate() only; best of three (the machine's speed drifts between phases)
     for backend in backends[::-1]:
-        robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid")
-        if backend == "numpy":
-            robot, ctrl, contact = _numpy_copy(robot, ctrl, contact)
+        robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid", backend=backend)
         kdgc.simulate(robot, ctrl, contact, duration=0.05)  # compile the kernels first
         walls = []
         for _ in range(3):

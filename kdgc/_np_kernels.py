@@ -11,7 +11,7 @@ so the step is written to make few calls:
   σ_min/σ_max < FAST_RHO, where the inverse would lose accuracy); only then the
   SVD of :func:`kdgc.decomposition._split` (the same formulas as the compiled
   kernels and the same errors);
-* ∇m and d/dt ∇m from :func:`kdgc.kinematics._traces` (a few matrix products).
+* ∇m and d/dt ∇m from :func:`kdgc.kinematics._pinv_traces` (a few matrix products).
 
 Private; the controllers pick it for ``backend="numpy"``.
 """
@@ -22,7 +22,7 @@ import numpy as np
 
 from .decomposition import Damping, _split
 from .errors import SingularConfiguration
-from .kinematics import _traces
+from .kinematics import _pinv_traces
 from .laws import hybrid_torque, impedance_torque
 
 #: as in the compiled kernels: the inverse of JJᵀ only where σ_min/σ_max is
@@ -84,25 +84,18 @@ def pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor, with_dot=True):
     return js.J_pinv, js.P_null, js.J_pinv_dot, info
 
 
-def manipulability_field(J6, J6dot, J, Jdot, J_pinv, J_pinv_dot, mval, kappa):
+def manipulability_field(J6, J6dot, Jdot, J_pinv, J_pinv_dot, mval, kappa):
     """(g, ġ) = κ(∇m, d/dt ∇m) of Yoshikawa's manipulability m = ``mval``
     (see :func:`kdgc.kinematics.manipulability_gradient`)."""
-    m, n = J.shape
-    if m == 6:
-        Y = np.concatenate((J_pinv.T, J_pinv_dot.T))
-    else:  # the weights of the rows outside the task are zero
-        Y = np.zeros((12, n))
-        Y[:m] = J_pinv.T
-        Y[6:6 + m] = J_pinv_dot.T
-    tr = _traces(J6, J6dot, Y)
+    tr = _pinv_traces(J6, J6dot, J_pinv, J_pinv_dot)
     km = kappa * mval
     g = km * tr[0]
     return g, g * np.vdot(J_pinv.T, Jdot) + km * tr[1]
 
 
-def _field(null_mode, J6, J6dot, J, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in):
+def _field(null_mode, J6, J6dot, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in):
     if null_mode == 1:
-        return manipulability_field(J6, J6dot, J, Jdot, Jp, Jpdot, info[4], kappa)
+        return manipulability_field(J6, J6dot, Jdot, Jp, Jpdot, info[4], kappa)
     return g_in, gdot_in
 
 
@@ -118,7 +111,7 @@ def hybrid_step(M, h, J6, J6dot, rows, v, f, E_P, E_P_dot, E_F, E_F_dot, E_Fc, E
     if info[3]:
         return None, z_P, z_F, z_n, g_in, info
     pdot = J.dot(v)
-    g, gdot = _field(null_mode, J6, J6dot, J, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in)
+    g, gdot = _field(null_mode, J6, J6dot, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in)
     K_P, D_P, I_P, K_F, I_F, K_n, I_n, D_v, v_app, K_app = gains.tolist()
     zP = z_P + dt * E_P.dot(E_P.T.dot(e))
     zF = z_F + dt * E_Fc.dot(E_Fc.T.dot(f_d - f))
@@ -140,7 +133,7 @@ def impedance_step(M, h, J6, J6dot, rows, v, f, E_P, E_P_dot, E_F, E_F_dot, e, p
     if info[3]:
         return None, g_in, info
     pdot = J.dot(v)
-    g, gdot = _field(null_mode, J6, J6dot, J, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in)
+    g, gdot = _field(null_mode, J6, J6dot, Jdot, Jp, Jpdot, info, kappa, g_in, gdot_in)
     tau = impedance_torque(M, h, J, Jdot, v, pdot, f, Jp, P, E_P, E_P_dot, E_F, E_F_dot, e,
                            pdot_d - pdot, a_ff, g, gdot, *params.tolist())
     return tau, g, info

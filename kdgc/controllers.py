@@ -71,9 +71,7 @@ class _KDGCController:
             state, out = self._plan.S.copy(), self._plan.out.copy()
             self._build_plan()
             self._plan.S[:], self._plan.out[:] = state, out
-            m, n = self.robot.task_dim, self.robot.nv
-            self.z_P, self.z_F, self.z_n = (self._plan.S[:m], self._plan.S[m:2 * m],
-                                            self._plan.S[2 * m:2 * m + n])
+            self.z_P, self.z_F, self.z_n = self._plan.integrators()
 
     def _pack_gains(self) -> None:
         """Gains as the flat vector the kernels read."""
@@ -171,7 +169,9 @@ class _KDGCController:
                 ts, phi=np.full(ts.k, np.nan),
                 E_P_dot=None if self._no_Edot else ts.E_P_dot,
                 E_F_dot=None if self._no_Edot else ts.E_F_dot)
-        self._sing = self._sing_args()
+        pol = singularity  # (mode, threshold, blend, max_factor) as the kernels take them
+        self._sing = (1 if pol.mode == "damped" else 0, pol.threshold, pol.damping.blend,
+                      pol.damping.max_factor)
         all_in = np.ones(0 if surface is None else surface.k, dtype=bool)
         all_in.flags.writeable = False  # shared by every step (it becomes self.in_contact)
         self._no_contact_split = (all_in, None)
@@ -198,7 +198,7 @@ class _KDGCController:
         pl = getattr(self, "_plan", None)
         if pl is not None:  # the compiled step keeps its state in the plan: views of it
             pl.reset()
-            self.z_P, self.z_F, self.z_n = pl.S[:m], pl.S[m:2 * m], pl.S[2 * m:2 * m + n]
+            self.z_P, self.z_F, self.z_n = pl.integrators()
 
     # ------------------------------------------------- state kept by the compiled step
     @property
@@ -207,12 +207,7 @@ class _KDGCController:
         task: the tip's at the first accepted step (None before, and for references
         that give the orientation)."""
         pl = self._plan
-        if pl is None:
-            return self.__dict__.get("_R_hold")
-        I, S = pl.I, pl.S
-        o = 3 * I[2] + I[1] + 1
-        return S[o:o + 9].reshape(3, 3).copy() if I[6] and not I[15] and S[o + 9] > 0.5 \
-            else None
+        return self.__dict__.get("_R_hold") if pl is None else pl.held_rotation()
 
     @R_hold.setter
     def R_hold(self, value):
@@ -223,10 +218,7 @@ class _KDGCController:
         """The low-pass filtered force (m,) [N] of the last accepted step (None
         without a force filter or before the first step)."""
         pl = self._plan
-        if pl is None:
-            return self.__dict__.get("_f_filtered")
-        m, o = pl.I[2], 2 * pl.I[2] + pl.I[1]
-        return pl.S[o:o + m].copy() if pl.I[10] and pl.S[o + m] > 0.5 else None
+        return self.__dict__.get("_f_filtered") if pl is None else pl.filtered_force()
 
     @f_filtered.setter
     def f_filtered(self, value):
@@ -238,10 +230,7 @@ class _KDGCController:
         contact (all of them without a :class:`ContactLoss` policy); None before the
         first step and for the impedance law."""
         pl = self._plan
-        if pl is None:
-            return self.__dict__.get("_in_contact")
-        n, k = pl.I[1], pl.I[4]
-        return pl.out[n + 6:n + 6 + k] > 0.5 if pl.out[n + 5] > 0.5 else None
+        return self.__dict__.get("_in_contact") if pl is None else pl.contact_mask()
 
     @in_contact.setter
     def in_contact(self, value):
@@ -378,10 +367,10 @@ class _KDGCController:
         else:
             pdot_pos = None if surf is None or surf.flat else J6[:d].dot(v)
             ts = task_split_at(surf, robot.task_dim, p, pdot_pos)
-        if self._no_Edot and ts.E_P_dot is not None:
-            ts = replace(ts, E_P_dot=None, E_F_dot=None)
-        elif not self.use_Edot and not self._no_Edot and ts is not self._split_const:
-            ts = replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot), E_F_dot=np.zeros_like(ts.E_F_dot))
+            if not self.use_Edot:  # ablation: pretend the surface is flat (Ė = 0)
+                ts = (replace(ts, E_P_dot=None, E_F_dot=None) if self._no_Edot else
+                      replace(ts, E_P_dot=np.zeros_like(ts.E_P_dot),
+                              E_F_dot=np.zeros_like(ts.E_F_dot)))
         e, pd_ref, a_ff, p_d, R_hold = self._reference(t, p, R)
         if self._null_mode == 0:
             g_in, gdot_in = self.null.state_field(q, v)
@@ -406,11 +395,6 @@ class _KDGCController:
         return Snapshot(q=q, v=v, M=M.copy(), h=h.copy(), J=J, Jdot=J6dot[rows], p=p,
                         pdot=J @ v, R=R.copy(), J6=J6, J6dot=J6dot, task=self.robot.task,
                         p3=self.robot.data.oMf[self.robot.tip_id].translation.copy())
-
-    def _sing_args(self):
-        pol = self.singularity
-        return (1 if pol.mode == "damped" else 0, pol.threshold, pol.damping.blend,
-                pol.damping.max_factor)
 
     def _finish(self, tau, s, js, ts, e, f, g, R_hold, extra):
         """Check and saturate τ, commit the state shared by both laws, record diagnostics."""

@@ -150,6 +150,20 @@ def _traces(J6: np.ndarray, J6dot: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return ones.dot(XX * G)
 
 
+def _pinv_traces(J6: np.ndarray, J6dot: np.ndarray, J_pinv: np.ndarray,
+                 J_pinv_dot: np.ndarray) -> np.ndarray:
+    """(2, n): tr(J⁺ ∂J/∂q_i) and its time derivative, for the task rows (the first
+    m of the 6-D Jacobian) weighted by J⁺ᵀ and J̇⁺ᵀ."""
+    m, n = J_pinv.shape[1], J6.shape[1]
+    if m == 6:
+        Y = np.concatenate((J_pinv.T, J_pinv_dot.T))
+    else:  # the weights of the rows outside the task are zero
+        Y = np.zeros((12, n))
+        Y[:m] = J_pinv.T
+        Y[6:6 + m] = J_pinv_dot.T
+    return _traces(J6, J6dot, Y)
+
+
 def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndarray):
     """Yoshikawa's manipulability m = √det(J Jᵀ), ∇m and d/dt ∇m.
 
@@ -161,13 +175,8 @@ def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndar
     Returns:
         (m, ∇m (n,), d/dt ∇m (n,)).
     """
-    m = s.J.shape[0]  # the task rows are the first m of the 6-D Jacobian
-    n = s.J6.shape[1]
-    Y = np.zeros((12, n))
-    Y[:m] = J_pinv.T
-    Y[6:6 + m] = J_pinv_dot.T
     J = s.J
     mval = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-    tr, trd = _traces(s.J6, s.J6dot, Y)
+    tr, trd = _pinv_traces(s.J6, s.J6dot, J_pinv, J_pinv_dot)
     mdot = mval * float(np.vdot(J_pinv.T, s.Jdot))
     return mval, mval * tr, mdot * tr + mval * trd

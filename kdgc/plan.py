@@ -64,6 +64,30 @@ class Plan:
         self.S[:] = 0.0
         self.out[:] = 0.0
 
+    # readers of the state layout (written by plan_step; see the comments in build_plan)
+    def integrators(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views of z_P (m,), z_F (m,), z_n (n,) in S."""
+        n, m = self.I[1], self.I[2]
+        return self.S[:m], self.S[m:2 * m], self.S[2 * m:2 * m + n]
+
+    def filtered_force(self) -> np.ndarray | None:
+        """The filtered force (m,) of the last committed step, or None (no filter yet)."""
+        n, m = self.I[1], self.I[2]
+        o = 2 * m + n
+        return self.S[o:o + m].copy() if self.I[10] and self.S[o + m] > 0.5 else None
+
+    def held_rotation(self) -> np.ndarray | None:
+        """The held tip orientation (3, 3) of a position-only pose reference, or None."""
+        n, m = self.I[1], self.I[2]
+        o = 3 * m + n + 1
+        held = self.I[6] and not self.I[15] and self.S[o + 9] > 0.5
+        return self.S[o:o + 9].reshape(3, 3).copy() if held else None
+
+    def contact_mask(self) -> np.ndarray | None:
+        """The hybrid law's in-contact mask (k,) of the last committed step, or None."""
+        n, k = self.I[1], self.I[4]
+        return self.out[n + 6:n + 6 + k] > 0.5 if self.out[n + 5] > 0.5 else None
+
 
 def build_plan(ctrl) -> Plan | None:
     """The plan of a controller, or None when some part has no compiled counterpart."""

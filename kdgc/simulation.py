@@ -173,13 +173,10 @@ class _Plant:
         return self.contact.force(p, J.dot(v), t), J
 
     def acceleration(self, q, v, tau, t):
-        model, data = self.model, self.data
         if self.contact is not None:
-            rid, d = self.robot.tip_id, self.d
-            J = pin.computeFrameJacobian(model, data, q, rid, LWA)[:d]
-            f = self.contact.force(data.oMf[rid].translation[:d], J.dot(v), t)
+            f, J = self.tip_force(q, v, t)
             tau = tau - J.T.dot(f)
-        return pin.aba(model, data, q, v, tau)
+        return pin.aba(self.model, self.data, q, v, tau)
 
     def rk4(self, q, v, tau, h, t=0.0):
         """One classical RK4 step of (q̇, v̇) = (v, a(q, v)), written for this

@@ -49,12 +49,13 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
     return K_F * K_ENV / (K_F + K_ENV) * np.clip(np.asarray(x_virtual) - WALL_X, 0.0, None)
 
 
-def paper_setup(kind: str = "hybrid", kappa: float = 100.0):
+def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto"):
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
         kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
         kappa: manipulability gain κ of eq. (35).
+        backend: the controller's backend ("auto", "numpy" or "numba").
 
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
@@ -72,13 +73,13 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0):
                                            I_n=0),
             position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
             force=LSPB(start=[10.0, 0.0], goal=[50.0, 0.0], duration=1.0, blend=0.2),
-            null=null, dt=1e-3)
+            null=null, dt=1e-3, backend=backend)
     else:
         x_virtual = LSPB(start=[0.41], goal=[0.46], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(
             robot, wall, params=ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100,
                                                 M_F=5, K_n=100, D_n=1),
-            position=Stack(x_virtual, y_ref), null=null, dt=1e-3)
+            position=Stack(x_virtual, y_ref), null=null, dt=1e-3, backend=backend)
     return robot, ctrl, contact
 
 
