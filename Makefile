@@ -1,6 +1,6 @@
 # Two commands on a fresh machine (Python >= 3.10 and make):
 #   make demo   set up .venv, install kdgc, run the paper's experiment (plots in results/paper)
-#   make test   set up .venv with the test and fast (numba) extras, run ruff and the test suite
+#   make test   set up .venv with the test extra, run ruff and the test suite
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q -e '.[test,fast]'
+	$(PY) -m pip install -q -e '.[test]'
 	touch $@ $(VENV)/.installed
 
 install: $(VENV)/.installed
