@@ -3,7 +3,7 @@
 Convention: a contact model returns the force the **robot applies on the
 environment** (position coordinates, world axes) [N]; the environment pushes
 the robot with the opposite force. This is the f of τ = M q̈ + h + Jᵀ f and
-what the controllers expect as measurement (SPEC §1).
+what the controllers expect as measurement (docs/conventions.md §1).
 """
 
 from __future__ import annotations

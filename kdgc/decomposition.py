@@ -7,7 +7,8 @@ which do not depend on which orthonormal basis LAPACK returns; N itself is
 needed only for quantities stored in null coordinates, and those use a basis
 continued from step to step (:class:`NullBasisContinuation`).
 
-Time derivatives are analytic (SPEC §2), never finite differences of an SVD basis:
+Time derivatives are analytic (docs/conventions.md §2), never finite differences
+of an SVD basis:
 
 * J̇⁺ = −J⁺ J̇ J⁺ + P_null J̇ᵀ (J Jᵀ)⁻¹
 * Ṅ = −J⁺ J̇ N            (gauge Nᵀ Ṅ = 0)

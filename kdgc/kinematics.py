@@ -9,8 +9,9 @@ angular velocity per unit joint rate, world axes):
 
 Columns of joints outside the tip's support are zero, so the index order of
 Pinocchio (parents before children) is all the formula needs. Time
-derivatives follow by the product rule with J̇. (SPEC §2: Pinocchio's
-``getFrameKinematicHessian`` does not give this for LOCAL_WORLD_ALIGNED.)
+derivatives follow by the product rule with J̇. (docs/conventions.md §2.10:
+Pinocchio's ``getFrameKinematicHessian`` does not give this for
+LOCAL_WORLD_ALIGNED.)
 """
 
 from __future__ import annotations
@@ -168,7 +169,7 @@ def manipulability_gradient(s: Snapshot, J_pinv: np.ndarray, J_pinv_dot: np.ndar
     """Yoshikawa's manipulability m = √det(J Jᵀ), ∇m and d/dt ∇m.
 
     ∂m/∂q_i = m·tr(J⁺ ∂J/∂q_i);  d/dt ∂m/∂q_i = ṁ·tr(J⁺∂_iJ) + m[tr(J̇⁺∂_iJ) + tr(J⁺ d/dt ∂_iJ)],
-    ṁ = m·tr(J⁺J̇) (SPEC §2). The traces are computed in O(n) from the column
+    ṁ = m·tr(J⁺J̇) (docs/conventions.md §2.9). The traces are computed in O(n) from the column
     formulas of ∂J/∂q, without forming the (m, n, n) tensor
     (:func:`jacobian_hessian` is the reference the tests compare with).
 

@@ -1,6 +1,6 @@
 """The two control laws as functions of the per-step arrays only.
 
-Both laws are written in the projector form of SPEC §2 (J⁺ = R(JR)⁻¹,
+Both laws are written in the projector form of docs/conventions.md §2 (J⁺ = R(JR)⁻¹,
 P_null = N Nᵀ, transport-gauge Ṅ and Ė_P), so they never need R and are
 independent of the null basis N that LAPACK returns. Both reduce to
 

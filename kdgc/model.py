@@ -5,7 +5,7 @@ With x̄̇ = (ṙ_P; ṙ_F; q̇_null), the transform of eq. (15) is
 
     q̇ = T x̄̇,   T = [J⁺ | N] · blkdiag([E_P | E_F], I) = [J⁺E_P | J⁺E_F | N]
 
-(R(JR)⁻¹ = J⁺ for any orthonormal row basis R, SPEC §2), its inverse is
+(R(JR)⁻¹ = J⁺ for any orthonormal row basis R, docs/conventions.md §2.1), its inverse is
 T⁻¹ = [E_PᵀJ; E_FᵀJ; Nᵀ], and eq. (18) reads
 
     τ = M T x̄̈ + h̃ + Jᵀ(E_P f_P + E_F f_F) + N τ_null,    h̃ = M Ṫ x̄̇ + h     (eq. 23)

@@ -1,7 +1,8 @@
 """Objectives for the null motion: a joint-space field g(q) and its rate ġ.
 
 The desired null velocity is q̇_null,d = Nᵀ g and its rate (needed by eqs. 32
-and 38, which the paper leaves undefined) q̈_null,d = Ṅᵀ g + Nᵀ ġ (SPEC §2).
+and 38, which the paper leaves undefined) q̈_null,d = Ṅᵀ g + Nᵀ ġ
+(docs/conventions.md §2.9).
 Projected on the joint space, N q̇_null,d = P_null g and
 N q̈_null,d = P_null (ġ − J̇ᵀ J⁺ᵀ g), both independent of the basis N.
 """

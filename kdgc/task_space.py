@@ -4,7 +4,8 @@ From the constraint Jacobian J_φ (k×d) the task velocity splits into the
 force-controlled directions E_F (d×k, the row space of J_φ) and the
 motion-controlled directions E_P (d×l, its null space), ṗ = E_P ṙ_P + E_F ṙ_F.
 
-Bases and their time derivatives (SPEC §2, the same formulas as for R and N):
+Bases and their time derivatives (docs/conventions.md §2.6, the same formulas
+as for R and N):
 
 * E_F = J_φᵀ (J_φ J_φᵀ)^(-1/2): the orthonormal basis of the row space closest
   to the constraint gradients; for k = 1 the unit normal ∇φ/‖∇φ‖, pointing into

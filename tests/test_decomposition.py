@@ -196,7 +196,7 @@ def test_split_against_numpy(arm, rng, sample_state):
                                    atol=1e-12 * np.linalg.norm(js.JJt_inv))
         assert js.manipulability == pytest.approx(np.sqrt(np.linalg.det(s.J @ s.J.T)),
                                                   rel=1e-10)
-        # J̇⁺ closed form of SPEC §2, written independently
+        # J̇⁺ closed form of docs/conventions.md §2, written independently
         JJt_inv = np.linalg.inv(s.J @ s.J.T)
         Jpd = -Jp @ s.Jdot @ Jp + (np.eye(robot.nv) - Jp @ s.J) @ s.Jdot.T @ JJt_inv
         assert np.linalg.norm(js.J_pinv_dot - Jpd) <= 1e-10 * np.linalg.norm(Jpd)

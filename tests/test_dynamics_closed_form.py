@@ -210,7 +210,7 @@ def test_tip_kinematics(planar3, rng, record_property):
 
 
 def test_start_configuration_touches_the_wall(planar3):
-    """SPEC §3: q0 puts the tip at (0.4, −0.4) m (1.6e-8 m outside the wall)."""
+    """docs/conventions.md §3: q0 puts the tip at (0.4, −0.4) m (1.6e-8 m outside the wall)."""
     q0 = np.deg2rad([-90.0, 54.9928, 47.5458])
     np.testing.assert_allclose(planar3.q0, q0, rtol=0, atol=1e-15)
     p, _, _ = tip_kinematics(q0, np.zeros(3))

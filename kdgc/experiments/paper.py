@@ -1,5 +1,5 @@
 """The paper's numerical experiment: the planar 3-DOF arm slides along a
-frictionless wall at x = 0.4 m while pressing on it (SPEC §3).
+frictionless wall at x = 0.4 m while pressing on it (docs/conventions.md §3).
 
 * position reference (0.4, −0.4) → (0.4, 0.4) m in 1 s, quintic time scaling;
 * hybrid: force reference 10 → 50 N (LSPB, blend 0.2 s), gains K_P = 1000,

@@ -1,4 +1,4 @@
-"""Validation beyond the paper (SPEC §4): the Panda on a table, curved
+"""Validation beyond the paper (docs/conventions.md §4): the Panda on a table, curved
 surfaces in closed loop, and any other URDF arm through the same code.
 
 All runs press on a frictionless spring-damper surface (K_env = 1e5 N/m,
@@ -25,7 +25,7 @@ from .metrics import acceptance_meta, check_acceptance, compute_metrics
 
 K_ENV, D_ENV = 1e5, 100.0
 #: κ for the Panda: with κ = 100 the initial null error times K_n exceeds joint 2's
-#: effort limit at t = 0 (SPEC §4)
+#: effort limit at t = 0 (docs/conventions.md §4)
 PANDA_KAPPA = 10.0
 
 ACCEPTANCE = {
@@ -144,7 +144,8 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
 
 def panda_table(task: str = "position", controller: str = "hybrid",
                 kappa: float = PANDA_KAPPA, progress: bool = False) -> SimulationResult:
-    """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N (SPEC §4).
+    """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N
+    (docs/conventions.md §4).
 
     Args:
         task: "position" (m = 3, r = 4) or "pose" (m = 6, r = 1, orientation held).
