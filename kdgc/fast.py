@@ -1,14 +1,15 @@
-"""Selection of the compiled fast path (``pip install kdgc[fast]``: numba).
+"""Backend selection and the compiled step.
 
-``backend="auto"`` (the controllers' default) uses the compiled kernels of
-:mod:`kdgc._kernels` when numba is installed and numpy otherwise (the laws of
-:mod:`kdgc.laws`, run by the reference step or, without diagnostics, by the
-numpy kernels of :mod:`kdgc._np_kernels`); ``"numpy"`` and ``"numba"`` force
-one. The kernels are compiled on first use and cached on disk by numba.
+``backend="auto"`` (the controllers' default) and ``"numba"`` run the compiled
+step of :mod:`kdgc._compiled` (numba is a dependency of kdgc); ``"numpy"`` runs
+the numpy reference of :mod:`kdgc.numpy_step`, which is also the fallback where
+numba cannot be imported. The compiled step is compiled once per environment
+on first use (a message says so) and cached on disk by numba.
 """
 
 from __future__ import annotations
 
+import sys
 from functools import lru_cache
 
 from .errors import ConfigurationError
@@ -18,7 +19,7 @@ BACKENDS = ("auto", "numpy", "numba")
 
 @lru_cache(maxsize=1)
 def numba_available() -> bool:
-    """Whether numba can be imported (the kernels compile lazily)."""
+    """Whether numba can be imported."""
     try:
         import numba  # noqa: F401
     except Exception:
@@ -30,29 +31,46 @@ def resolve_backend(backend: str) -> str:
     """"numpy" or "numba" for a backend setting.
 
     Raises:
-        ConfigurationError: unknown name, or "numba" without numba installed.
+        ConfigurationError: unknown name, or "numba" where numba cannot be imported.
     """
     if backend not in BACKENDS:
         raise ConfigurationError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if backend == "numba" and not numba_available():
-        raise ConfigurationError("backend='numba' needs numba: pip install 'kdgc[fast]'")
+        raise ConfigurationError("backend='numba' needs numba, which kdgc depends on but "
+                                 "which cannot be imported here: pip install numba")
     if backend == "auto":
         return "numba" if numba_available() else "numpy"
     return backend
 
 
+_announced = False
+
+
+def _cached(dispatcher) -> bool:
+    try:  # numba's on-disk cache index for this function
+        import os
+
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except Exception:
+        return True
+
+
 @lru_cache(maxsize=1)
-def kernels():
-    """The compiled kernels (imports numba): the per-law kernels of
-    :mod:`kdgc._kernels` and the whole step of :mod:`kdgc._plan_kernel`."""
-    from . import _kernels, _plan_kernel
+def compiled_step():
+    """The compiled step function (imports numba; compiled on its first call)."""
+    global _announced
+    from . import _compiled
 
-    class _K:
-        pass
+    if not _announced and not _cached(_compiled.step):
+        _announced = True
+        print("kdgc: compiling the control step (once per environment, about a minute; "
+              "numba caches it on disk)", file=sys.stderr, flush=True)
+    return _compiled.step
 
-    ns = _K()
-    for mod in (_kernels, _plan_kernel):
-        for name in dir(mod):
-            if not name.startswith("__"):
-                setattr(ns, name, getattr(mod, name))
-    return ns
+
+def recompile_stale() -> None:
+    """Recompile the compiled step after a cached copy built from another layout."""
+    step = compiled_step()
+    print("kdgc: the cached compiled step is out of date; recompiling it",
+          file=sys.stderr, flush=True)
+    step.recompile()

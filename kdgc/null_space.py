@@ -33,9 +33,10 @@ class NullObjective(ABC):
 
     def state_field(self, q: np.ndarray, v: np.ndarray):
         """(g, ġ) from the state alone, or None when the objective needs the
-        kinematics. When it returns a field, the per-step kernels (compiled or
-        numpy) use it instead of :meth:`field`, so the two must agree; a subclass
-        that overrides only :meth:`field` runs on the reference path."""
+        kinematics. A user's objective that defines it is evaluated by it before the
+        compiled step (cheaper than :meth:`field`, which needs the SVD split), so the
+        two must agree; a subclass that overrides only :meth:`field` is evaluated by
+        :meth:`field`."""
         return None
 
 
@@ -107,27 +108,3 @@ class ZeroNullVelocity(NullObjective):
     def state_field(self, q, v):
         z = np.zeros_like(v)
         return z, z.copy()
-
-
-def _defined_in(cls: type, name: str) -> type:
-    """The class of ``cls``'s MRO whose body defines ``name``."""
-    return next(c for c in cls.__mro__ if name in c.__dict__)
-
-
-def kernel_null_mode(null: NullObjective, q0: np.ndarray, nv: int) -> int | None:
-    """How the per-step kernels evaluate ``null``: 1 for the manipulability
-    gradient they compute themselves, 0 for a field given by ``state_field``, None
-    when only :meth:`NullObjective.field` describes it (the reference path).
-
-    ``state_field`` is trusted unless ``field`` was overridden further down the
-    class hierarchy than ``state_field`` (a subclass that changes only ``field``).
-    """
-    cls = type(null)
-    if cls.field is Manipulability.field:
-        return 1
-    f_cls, s_cls = _defined_in(cls, "field"), _defined_in(cls, "state_field")
-    if f_cls is not s_cls and issubclass(f_cls, s_cls):
-        return None
-    if null.state_field(q0, np.zeros(nv)) is None:
-        return None
-    return 0

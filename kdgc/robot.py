@@ -281,21 +281,25 @@ class Robot:
 
     def _compute(self, q: np.ndarray, v: np.ndarray) -> Snapshot:
         """:meth:`compute` without input validation (q, v already checked)."""
-        M, h, J6, J6dot, oMf = self._kinematics(q, v)
+        return self._snapshot(q, v, *self._kinematics(q, v))
+
+    def _snapshot(self, q, v, M, h, J6, J6dot, oMf) -> Snapshot:
+        """A Snapshot (owning copies) from the arrays of one Pinocchio pass."""
+        J6, J6dot = J6.copy(), J6dot.copy()
         J = J6[self.rows]
-        pdim = self.position_dim
         return Snapshot(
             q=q, v=v, M=M.copy(), h=h.copy(), J=J, Jdot=J6dot[self.rows],
-            p=oMf.translation[:pdim].copy(),
+            p=oMf.translation[:self.position_dim].copy(),
             pdot=J @ v, R=oMf.rotation.copy(), J6=J6, J6dot=J6dot, task=self.task,
             p3=oMf.translation.copy(),
         )
 
-    def _kinematics(self, q: np.ndarray, v: np.ndarray):
-        """The Pinocchio pass of :meth:`compute` without copies or a Snapshot
-        (the fast path): (M, h, J6, J6dot, oMf); M and h are views of the data,
-        valid until the next call."""
-        model, data = self.model, self.data
+    def _kinematics(self, q: np.ndarray, v: np.ndarray, data: pin.Data | None = None):
+        """The Pinocchio pass of :meth:`compute` into ``data`` (default: the robot's):
+        (M, h, J6, J6dot, oMf); M and h are views of the data, valid until the next
+        call on it."""
+        model = self.model
+        data = self.data if data is None else data
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, v)

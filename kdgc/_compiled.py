@@ -1,0 +1,998 @@
+"""The compiled control step (numba): one function for both laws.
+
+``step(t, q, v, f, M, h, J6, J6dot, H, I, B)`` runs everything after the
+Pinocchio pass — references, the task-space split of the surface, the
+joint-space split, the null field, the law, saturation, the diagnostics record
+and the state update — reading the packed description of :mod:`kdgc.step`
+through the named slots of :mod:`kdgc._layout`. It returns a status code
+(``_layout.OK`` or the reason the step was rejected; the state is then
+unchanged) and writes τ to the output part of ``B``.
+
+The mathematics is that of the numpy reference, :mod:`kdgc.numpy_step` with
+:mod:`kdgc.laws` (the tests hold the two to 1e-10), written as loops for
+numba. The pseudo-inverse comes from a Cholesky inverse of J Jᵀ away from
+singularities (J⁺ = Jᵀ(JJᵀ)⁻¹, P_null = I − J⁺J) and from the SVD near them
+(the formulas of :func:`kdgc.decomposition._split`). Private.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._layout import (
+    BAD_F,
+    BAD_Q,
+    BAD_REF,
+    BAD_SURFACE,
+    BAD_T,
+    BAD_TAU,
+    BAD_V,
+    CON_PLANE,
+    CON_SPHERE,
+    F_CL_GAIN,
+    F_CL_SPEED,
+    F_CL_THRESHOLD,
+    F_D_F,
+    F_D_P,
+    F_DT,
+    F_FILTER_ALPHA,
+    F_I_F,
+    F_I_P,
+    F_K_F,
+    F_K_P,
+    F_KAPPA,
+    F_M_F,
+    F_M_P,
+    F_POSTURE_GAIN,
+    F_SING_BLEND,
+    F_SING_MAX_FACTOR,
+    F_SING_THRESHOLD,
+    FRC_NONE,
+    FRC_TASK,
+    HOLD_FIRST,
+    HOLD_FIXED,
+    I_CL,
+    I_CONS,
+    I_D,
+    I_DIAG,
+    I_EDOT,
+    I_FILT,
+    I_FRC,
+    I_FSEG,
+    I_HOLD,
+    I_K,
+    I_L,
+    I_LAW,
+    I_M,
+    I_N,
+    I_NFSEG,
+    I_NPSEG,
+    I_NULL,
+    I_OEF,
+    I_OEP,
+    I_OINFO,
+    I_OLIM,
+    I_OMASK,
+    I_OQREF,
+    I_ORFIX,
+    I_OTAU,
+    I_PDIM,
+    I_POS,
+    I_POSE,
+    I_PSEG,
+    I_REC,
+    I_ROW0,
+    I_SAT,
+    I_SFF,
+    I_SING,
+    I_SRH,
+    I_STAMP,
+    I_SURF,
+    I_SZF,
+    I_SZN,
+    I_SZP,
+    I_XFRC,
+    I_XNULL,
+    I_XPOS,
+    I_XSURF,
+    LAW_HYBRID,
+    LAYOUT_STAMP,
+    NULL_MANIP,
+    NULL_POSTURE,
+    NULL_PYTHON,
+    O_DETAIL,
+    O_HYBRID_DONE,
+    O_LAMBDA,
+    O_NSAT,
+    O_RECORDED,
+    O_SMAX,
+    O_SMIN,
+    O_TMAX,
+    OK,
+    R_DAMPED,
+    R_DAMPING,
+    R_E_F,
+    R_E_P,
+    R_EFM,
+    R_EPM,
+    R_F_D,
+    R_F_F,
+    R_F_F_D,
+    R_G,
+    R_IN_CONTACT,
+    R_J,
+    R_M,
+    R_NULL_ERR,
+    R_P_D,
+    R_PHI,
+    R_RDOT_F,
+    R_SATURATED,
+    R_TANGENT_ERR,
+    R_TAU_CMD_MAX,
+    R_V,
+    REF_NATIVE,
+    SEG_CONSTANT,
+    SEG_QUINTIC,
+    SINGULAR,
+    STALE,
+    SURF_FLAT,
+    SURF_NATIVE,
+    SURF_NONE,
+    F_D_n,
+    F_D_v,
+    F_I_n,
+    F_K_n,
+)
+from .task_space import GRAD_TOL
+
+#: the inverse of JJᵀ is used only where σ_min/σ_max is certainly above this (cond JJᵀ
+#: ≤ 1e4: J⁺ exact to about 1e-12); below it the SVD, whatever the singularity policy
+FAST_RHO = 1e-2
+
+
+# ------------------------------------------------------------------ small linear algebra
+@njit(cache=True)
+def _mv(A, x):
+    """A x."""
+    m, n = A.shape
+    out = np.zeros(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(n):
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def _mtv(A, x):
+    """Aᵀ x."""
+    m, n = A.shape
+    out = np.zeros(n)
+    for i in range(m):
+        xi = x[i]
+        for j in range(n):
+            out[j] += A[i, j] * xi
+    return out
+
+
+@njit(cache=True)
+def _proj(E, x):
+    """E Eᵀ x."""
+    return _mv(E, _mtv(E, x))
+
+
+@njit(cache=True)
+def _mm(A, B):
+    """A B with loops (no BLAS call: faster for the small matrices here)."""
+    m, kk = A.shape
+    n = B.shape[1]
+    out = np.zeros((m, n))
+    for i in range(m):
+        for p in range(kk):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(n):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@njit(cache=True)
+def _mtm(A, B):
+    """Aᵀ B with loops."""
+    kk, m = A.shape
+    n = B.shape[1]
+    out = np.zeros((m, n))
+    for p in range(kk):
+        for i in range(m):
+            a = A[p, i]
+            if a != 0.0:
+                for j in range(n):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@njit(cache=True)
+def _norm(x):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * x[i]
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def _cross(a, b):
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit(cache=True)
+def _all_finite(x):
+    for i in range(x.size):
+        if not np.isfinite(x.flat[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _chol_inverse(A):
+    """(A⁻¹, √det A, ok) of a symmetric positive definite matrix by Cholesky."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    sqrt_det = 1.0
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, 0.0, False
+        L[j, j] = np.sqrt(s)
+        sqrt_det *= L[j, j]
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    Li = np.zeros((m, m))  # L⁻¹ (lower triangular)
+    for j in range(m):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, m):
+            s = 0.0
+            for k in range(j, i):
+                s -= L[i, k] * Li[k, j]
+            Li[i, j] = s / L[i, i]
+    return _mtm(Li, Li), sqrt_det, True
+
+
+# ------------------------------------------------------------------ joint-space split
+@njit(cache=True)
+def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
+    """J⁺, (JJᵀ+λ²)⁻¹, P_null, J̇⁺, info = (σ_min, σ_max, λ, status, manipulability).
+
+    Away from singularities: Cholesky inverses, and σ_min ≥ 1/√tr((JJᵀ)⁻¹),
+    σ_max ≤ √tr(JJᵀ) as bounds (their ratio is at most m times too small), so
+    the thresholds (and FAST_RHO) are certainly not crossed when the bound ratio
+    exceeds them. Otherwise (or if Cholesky fails): the SVD and the formulas of
+    the numpy reference (N Nᵀ for the projector, defined at the singularity
+    itself); info then holds the exact σ_min, σ_max, else the bounds.
+    """
+    m, n = J.shape
+    A = _mm(J, J.T)
+    info = np.zeros(5)
+    A0inv, sqrt_det, ok = _chol_inverse(A)
+    exact = not ok
+    if ok:
+        trA = 0.0
+        trAi = 0.0
+        for i in range(m):
+            trA += A[i, i]
+            trAi += A0inv[i, i]
+        smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
+        limit = max(blend if sing_mode == 1 else threshold, FAST_RHO)
+        exact = not (smin > limit * smax)
+    if exact:
+        # near a singularity: the SVD, exactly as the reference (decomposition._split)
+        U, Sv, Vt = np.linalg.svd(J)
+        smin, smax = Sv[m - 1], Sv[0]
+        sqrt_det = 1.0
+        for i in range(m):
+            sqrt_det *= Sv[i]
+    info[0], info[1], info[4] = smin, smax, sqrt_det
+    lam2 = 0.0
+    if sing_mode == 1 and smax > 0.0:
+        rho = smin / smax
+        if rho < blend:
+            lam2 = (max_factor * smax) ** 2 * (1.0 - (rho / blend) ** 2)
+    elif not (smin >= threshold * smax) or smax == 0.0:
+        info[3] = 1.0
+        return np.zeros((n, m)), np.zeros((m, m)), np.zeros((n, n)), np.zeros((n, m)), info
+    info[2] = np.sqrt(lam2)
+    if exact:
+        # J⁺ = R diag(σ/(σ²+λ²)) Uᵀ, (JJᵀ+λ²)⁻¹ = U diag(1/(σ²+λ²)) Uᵀ, P = N Nᵀ
+        Ainv = np.zeros((m, m))
+        Jp = np.zeros((n, m))
+        for k in range(m):
+            d2 = Sv[k] ** 2 + lam2
+            for i in range(m):
+                for j in range(m):
+                    Ainv[i, j] += U[i, k] * U[j, k] / d2
+            for i in range(n):
+                for j in range(m):
+                    Jp[i, j] += Vt[k, i] * (Sv[k] / d2) * U[j, k]
+        P = np.zeros((n, n))
+        for k in range(m, n):
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] += Vt[k, i] * Vt[k, j]
+    else:
+        Ainv = A0inv
+        Jp = _mtm(J, Ainv)
+        G = _mm(A0inv, J)  # P = I − Jᵀ (JJᵀ)⁻¹ J
+        P = np.empty((n, n))
+        for i in range(n):
+            for j in range(i, n):
+                s = 0.0
+                for k in range(m):
+                    s += J[k, i] * G[k, j]
+                P[i, j] = P[j, i] = (1.0 if i == j else 0.0) - s
+    X = _mm(Jdot, Jp)  # J̇⁺ = −J⁺ (J̇ J⁺) + P (J̇ᵀ (JJᵀ+λ²)⁻¹)
+    Y = _mtm(Jdot, Ainv)
+    Jpdot = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            s = 0.0
+            for k in range(m):
+                s -= Jp[i, k] * X[k, j]
+            for k in range(n):
+                s += P[i, k] * Y[k, j]
+            Jpdot[i, j] = s
+    return Jp, Ainv, P, Jpdot, info
+
+
+# ------------------------------------------------------------------ null field
+@njit(cache=True)
+def _cross_at(a, b, j, out):
+    """out += a[:, j] × b[:, j] (out (3,))."""
+    out[0] += a[1, j] * b[2, j] - a[2, j] * b[1, j]
+    out[1] += a[2, j] * b[0, j] - a[0, j] * b[2, j]
+    out[2] += a[0, j] * b[1, j] - a[1, j] * b[0, j]
+
+
+@njit(cache=True)
+def _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, mval, kappa):
+    """g = κ∇m and ġ = κ d/dt ∇m (see kinematics.manipulability_gradient), with the
+    cross products of the O(n) trace formula accumulated column by column."""
+    n = J6.shape[1]
+    m = rows.shape[0]
+    W = np.zeros((6, n))  # W[rows] = J⁺ᵀ, Wd[rows] = J̇⁺ᵀ
+    Wd = np.zeros((6, n))
+    for a in range(m):
+        for j in range(n):
+            W[rows[a], j] = Jp[j, a]
+            Wd[rows[a], j] = Jpdot[j, a]
+    U, A, Ud, Ad = J6[:3], J6[3:], J6dot[:3], J6dot[3:]
+    Wl, Wa, Wld, Wad = W[:3], W[3:], Wd[:3], Wd[3:]
+    out = np.zeros(2 * n + 12)  # tr, trd, then four (3,) accumulators
+    sx = out[2 * n:2 * n + 3]
+    sxd = out[2 * n + 3:2 * n + 6]
+    py = out[2 * n + 6:2 * n + 9]
+    pyd = out[2 * n + 9:2 * n + 12]
+    for i in range(n - 1, -1, -1):  # S_i = Σ_{j≥i} u_j × w_j + Σ_{j>i} a_j × ω_j
+        _cross_at(U, Wl, i, sx)
+        _cross_at(Ud, Wl, i, sxd)
+        _cross_at(U, Wld, i, sxd)
+        t0 = 0.0
+        t1 = 0.0
+        for k in range(3):
+            t0 += A[k, i] * sx[k]
+            t1 += Ad[k, i] * sx[k] + A[k, i] * sxd[k]
+        out[i] = t0
+        out[n + i] = t1
+        _cross_at(A, Wa, i, sx)
+        _cross_at(Ad, Wa, i, sxd)
+        _cross_at(A, Wad, i, sxd)
+    for i in range(n):  # P_i = Σ_{j<i} w_j × a_j
+        t0 = 0.0
+        t1 = 0.0
+        for k in range(3):
+            t0 += U[k, i] * py[k]
+            t1 += Ud[k, i] * py[k] + U[k, i] * pyd[k]
+        out[i] += t0
+        out[n + i] += t1
+        _cross_at(Wl, A, i, py)
+        _cross_at(Wld, A, i, pyd)
+        _cross_at(Wl, Ad, i, pyd)
+    t = 0.0
+    for j in range(n):
+        for a in range(m):
+            t += Jp[j, a] * Jdot[a, j]
+    mdot = mval * t
+    g = np.empty(n)
+    gdot = np.empty(n)
+    for i in range(n):
+        g[i] = kappa * mval * out[i]
+        gdot[i] = kappa * (mdot * out[i] + mval * out[n + i])
+    return g, gdot
+
+
+# ------------------------------------------------------------------ references
+@njit(cache=True)
+def _quintic(t, T, t0):
+    tau = min(max((t - t0) / T, 0.0), 1.0)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    sd = 30 * tau**2 * (1 - tau) ** 2 / T
+    sdd = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
+    return s, sd, sdd
+
+
+@njit(cache=True)
+def _lspb(t, T, tb, t0):
+    V = 1.0 / (T - tb)
+    a = V / tb
+    tau = min(max(t - t0, 0.0), T)
+    inside = t0 <= t <= t0 + T
+    if tau < tb:
+        return 0.5 * a * tau**2, (a * tau if inside else 0.0), (a if inside else 0.0)
+    if tau <= T - tb:
+        return V * (tau - 0.5 * tb), V, 0.0
+    rest = T - tau
+    return 1.0 - 0.5 * a * rest**2, (a * rest if inside else 0.0), (-a if inside else 0.0)
+
+
+@njit(cache=True)
+def _eval_segments(I, B, first, nseg, t, val, d1, d2):
+    """A reference encoded as segments (type, dim, offset in B) into val, d1, d2."""
+    pos = 0
+    for s in range(nseg):
+        typ = I[first + 3 * s]
+        dim = I[first + 3 * s + 1]
+        off = I[first + 3 * s + 2]
+        if typ == SEG_CONSTANT:
+            for i in range(dim):
+                val[pos + i] = B[off + i]
+                d1[pos + i] = 0.0
+                d2[pos + i] = 0.0
+        elif typ <= 2:  # quintic or LSPB segment from start to goal
+            if typ == SEG_QUINTIC:
+                sc, scd, scdd = _quintic(t, B[off + 2 * dim], B[off + 2 * dim + 1])
+            else:
+                sc, scd, scdd = _lspb(t, B[off + 2 * dim], B[off + 2 * dim + 1],
+                                      B[off + 2 * dim + 2])
+            for i in range(dim):
+                st = B[off + i]
+                delta = B[off + dim + i] - st
+                val[pos + i] = st + sc * delta
+                d1[pos + i] = scd * delta
+                d2[pos + i] = scdd * delta
+        else:  # arc: center (dim), radius, θ0, θ1, T, t0, u (dim), w (dim)
+            R = B[off + dim]
+            th0 = B[off + dim + 1]
+            dth = B[off + dim + 2] - th0
+            sc, scd, scdd = _quintic(t, B[off + dim + 3], B[off + dim + 4])
+            th, thd, thdd = th0 + sc * dth, scd * dth, scdd * dth
+            c, sn = np.cos(th), np.sin(th)
+            ou = off + dim + 5
+            ow = ou + dim
+            for i in range(dim):
+                radial = c * B[ou + i] + sn * B[ow + i]
+                tangent = -sn * B[ou + i] + c * B[ow + i]
+                val[pos + i] = B[off + i] + R * radial
+                d1[pos + i] = R * thd * tangent
+                d2[pos + i] = R * thdd * tangent - R * thd**2 * radial
+        pos += dim
+
+
+@njit(cache=True)
+def _log3(R):
+    """Rotation vector of R (3,) (the inverse of the exponential map)."""
+    w0 = 0.5 * (R[2, 1] - R[1, 2])
+    w1 = 0.5 * (R[0, 2] - R[2, 0])
+    w2 = 0.5 * (R[1, 0] - R[0, 1])
+    s = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # sin θ
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos θ
+    th = np.arctan2(s, c)
+    out = np.empty(3)
+    if c > -0.99:
+        f = 0.5 + th * th / 12.0 + 7.0 * th**4 / 720.0 if s < 1e-6 else th / s
+        out[0], out[1], out[2] = f * w0, f * w1, f * w2
+        return out
+    # near π: the axis from the symmetric part, the sign from the skew part
+    for i in range(3):
+        out[i] = np.sqrt(max((R[i, i] - c) / (1.0 - c), 0.0))
+    if w0 < 0:
+        out[0] = -out[0]
+    if w1 < 0:
+        out[1] = -out[1]
+    if w2 < 0:
+        out[2] = -out[2]
+    nrm = np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    for i in range(3):
+        out[i] *= th / nrm
+    return out
+
+
+# ------------------------------------------------------------------ task-space split
+@njit(cache=True)
+def _constraints(I, B, p, pdot, k, d, phi, G, Gd):
+    """φ (k,), J_φ (k, d) and J̇_φ = ∇²φ ṗ (k, d) of the native constraints; False where
+    a gradient is undefined (the centre of a sphere, the axis of a cylinder)."""
+    for c in range(k):
+        typ = I[I[I_CONS] + 2 * c]
+        off = I[I[I_CONS] + 2 * c + 1]
+        if typ == CON_PLANE:  # normal (d), offset: φ = nᵀp − offset
+            s = -B[off + d]
+            for i in range(d):
+                s += B[off + i] * p[i]
+                G[c, i] = B[off + i]
+                Gd[c, i] = 0.0
+            phi[c] = s
+            continue
+        x = np.empty(d)  # radial offset from the centre (sphere) or the axis (cylinder)
+        if typ == CON_SPHERE:  # centre (d), radius, sign
+            for i in range(d):
+                x[i] = p[i] - B[off + i]
+            R, sign = B[off + d], B[off + d + 1]
+            xd = pdot[:d].copy()
+        else:  # cylinder: point (3), axis (3), radius, sign, P = I − aaᵀ (9)
+            R, sign = B[off + 6], B[off + 7]
+            P = B[off + 8:off + 17].reshape((3, 3))
+            y = np.empty(3)
+            for i in range(3):
+                y[i] = p[i] - B[off + i]
+            x = _mv(P, y)
+            xd = _mv(P, pdot[:3].copy())
+        rho = _norm(x)
+        if rho < 1e-12:
+            return False
+        phi[c] = sign * (R - rho)
+        uxd = 0.0
+        for i in range(d):
+            uxd += x[i] / rho * xd[i]
+        for i in range(d):
+            u = x[i] / rho
+            G[c, i] = -sign * u
+            Gd[c, i] = -sign * (xd[i] - u * uxd) / rho  # −s (P − uuᵀ) ṗ / ρ
+    return True
+
+
+@njit(cache=True)
+def _tangent_basis(E_F):
+    """E_P (d, d − k) from E_F (d, k), as task_space._tangent_basis."""
+    d, k = E_F.shape
+    out = np.empty((d, d - k))
+    if d == 2:
+        out[0, 0] = -E_F[1, 0]
+        out[1, 0] = E_F[0, 0]
+        return out
+    if k == 2:
+        t = _cross(E_F[:, 0].copy(), E_F[:, 1].copy())
+        nt = _norm(t)
+        for i in range(3):
+            out[i, 0] = t[i] / nt
+        return out
+    n = E_F[:, 0].copy()
+    i0 = 0
+    for i in range(1, 3):
+        if abs(n[i]) < abs(n[i0]):
+            i0 = i
+    t1 = -n * n[i0]
+    t1[i0] += 1.0
+    nt = _norm(t1)
+    for i in range(3):
+        t1[i] /= nt
+    t2 = _cross(n, t1)
+    for i in range(3):
+        out[i, 0] = t1[i]
+        out[i, 1] = t2[i]
+    return out
+
+
+@njit(cache=True)
+def _split(G, Gd, with_dot):
+    """(ok, E_P, E_F, Ė_P, Ė_F) of J_φ = G (k, d), J̇_φ = Gd, as
+    task_space.split_from_constraint."""
+    k, d = G.shape
+    l = d - k
+    E_Pd = np.zeros((d, l))
+    E_Fd = np.zeros((d, k))
+    if k == 1:
+        g = G[0].copy()
+        ng = _norm(g)
+        if not ng > GRAD_TOL:
+            return False, np.zeros((d, l)), np.zeros((d, k)), E_Pd, E_Fd
+        E_F = np.empty((d, 1))
+        for i in range(d):
+            E_F[i, 0] = g[i] / ng
+        E_P = _tangent_basis(E_F)
+        if with_dot:
+            nG = 0.0
+            for i in range(d):
+                nG += E_F[i, 0] * Gd[0, i]
+            for i in range(d):
+                E_Fd[i, 0] = (Gd[0, i] - E_F[i, 0] * nG) / ng
+            GdE = _mm(Gd, E_P)  # (1, l)
+            for i in range(d):
+                for j in range(l):
+                    E_Pd[i, j] = -(g[i] / ng**2) * GdE[0, j]
+        return True, E_P, E_F, E_Pd, E_Fd
+    S = _mm(G, G.T)
+    lam, W = np.linalg.eigh(S)
+    if not lam[0] > (GRAD_TOL**2) * max(lam[k - 1], 1.0):
+        return False, np.zeros((d, l)), np.zeros((d, k)), E_Pd, E_Fd
+    sq = np.sqrt(lam)
+    S_isqrt = _mm(W / sq, W.T)
+    E_F = _mtm(G, S_isqrt)
+    E_P = _tangent_basis(E_F)
+    if with_dot:
+        Sdot = _mm(Gd, G.T) + _mm(G, Gd.T)
+        Bm = _mm(_mtm(W, Sdot), W)
+        for i in range(k):
+            for j in range(k):
+                Bm[i, j] /= sq[i] + sq[j]
+        Xdot = _mm(_mm(W, Bm), W.T)  # d/dt S^(1/2)
+        E_Fd = _mtm(Gd, S_isqrt) - _mtm(G, _mm(_mm(S_isqrt, Xdot), S_isqrt))
+        G_pinv = _mtm(G, _mm(S_isqrt, S_isqrt))
+        E_Pd = -_mm(G_pinv, _mm(Gd, E_P))
+    return True, E_P, E_F, E_Pd, E_Fd
+
+
+@njit(cache=True)
+def _embed(X, m, cols, identity):
+    """X (d, c) in the first d rows of an (m, cols) array; the extra rows and columns
+    hold an identity block when ``identity`` (the orientation rows of E_P)."""
+    d, c = X.shape
+    out = np.zeros((m, cols))
+    for i in range(d):
+        for j in range(c):
+            out[i, j] = X[i, j]
+    if identity:
+        for i in range(m - d):
+            out[d + i, c + i] = 1.0
+    return out
+
+
+# ------------------------------------------------------------------ the step
+@njit(cache=True)
+def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
+    """One control step (see the module docstring); returns a status code."""
+    if I[I_STAMP] != LAYOUT_STAMP:
+        return STALE
+    if not np.isfinite(t):
+        return BAD_T
+    if not _all_finite(q):
+        return BAD_Q
+    if not _all_finite(v):
+        return BAD_V
+    if not _all_finite(f_in):
+        return BAD_F
+    law, n, m, d, k, l = I[I_LAW], I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
+    pose, pdim = I[I_POSE], I[I_PDIM]
+    rows = I[I_ROW0:I_ROW0 + m]
+    oi = I[I_OINFO]
+    # ---- kinematics of the tip
+    J = np.empty((m, n))
+    Jdot = np.empty((m, n))
+    for a in range(m):
+        for j in range(n):
+            J[a, j] = J6[rows[a], j]
+            Jdot[a, j] = J6dot[rows[a], j]
+    pdot = _mv(J, v)
+    p = H[:3, 3]
+    # ---- task-space split E_P (m, l), E_F (m, k), Ė (zero unless curved), φ (k)
+    surf = I[I_SURF]
+    curved = False
+    phi = np.zeros(k)
+    if surf == SURF_NONE:
+        E_P = np.eye(m)
+        E_F = np.zeros((m, 0))
+        E_Pd = np.zeros((m, m))
+        E_Fd = np.zeros((m, 0))
+    elif surf == SURF_FLAT:
+        E_P = B[I[I_OEP]:I[I_OEP] + m * l].reshape((m, l))
+        E_F = B[I[I_OEF]:I[I_OEF] + m * k].reshape((m, k))
+        E_Pd = np.zeros((m, l))
+        E_Fd = np.zeros((m, k))
+        G = np.empty((k, d))
+        Gd = np.empty((k, d))
+        _constraints(I, B, p, pdot, k, d, phi, G, Gd)
+    else:
+        G = np.empty((k, d))
+        Gd = np.empty((k, d))
+        if surf == SURF_NATIVE:
+            if not _constraints(I, B, p, pdot, k, d, phi, G, Gd):
+                return BAD_SURFACE
+        else:  # SURF_PYTHON: φ, J_φ, ∇²φ evaluated in Python at this p
+            xs = I[I_XSURF]
+            for c in range(k):
+                phi[c] = B[xs + c]
+                for i in range(d):
+                    G[c, i] = B[xs + k + c * d + i]
+                    s = 0.0
+                    for j in range(d):
+                        s += B[xs + k + k * d + (c * d + i) * d + j] * pdot[j]
+                    Gd[c, i] = s
+        curved = I[I_EDOT] != 0
+        ok, E_P3, E_F3, E_Pd3, E_Fd3 = _split(G, Gd, curved)
+        if not ok:
+            return BAD_SURFACE
+        E_P = _embed(E_P3, m, l, True)
+        E_F = _embed(E_F3, m, k, False)
+        E_Pd = _embed(E_Pd3, m, l, False)
+        E_Fd = _embed(E_Fd3, m, k, False)
+    # ---- position reference: e = p_d − p, ṗ_d, p̈_d in task coordinates
+    e = np.zeros(m)
+    pd_ref = np.zeros(m)
+    a_ff = np.zeros(m)
+    p_d = np.empty(pdim)
+    Rd = np.empty((3, 3))
+    if I[I_POS] == REF_NATIVE:
+        pd1 = np.empty(pdim)
+        pd2 = np.empty(pdim)
+        _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd1, pd2)
+        if not (_all_finite(p_d) and _all_finite(pd1) and _all_finite(pd2)):
+            return BAD_REF
+        for i in range(pdim):
+            pd_ref[i] = pd1[i]
+            a_ff[i] = pd2[i]
+        if pose:
+            hold = I[I_HOLD]
+            srh = I[I_SRH]
+            for i in range(9):
+                if hold == HOLD_FIXED:
+                    Rd.flat[i] = B[I[I_ORFIX] + i]
+                elif B[srh + 9] > 0.5:  # HOLD_FIRST, held since the first step
+                    Rd.flat[i] = B[srh + i]
+            if hold == HOLD_FIRST and not B[srh + 9] > 0.5:
+                for i in range(3):
+                    for j in range(3):
+                        Rd[i, j] = H[i, j]
+    else:  # evaluated in Python: value, d/dt, d²/dt² (pose: p, twist, acc, R_d, held)
+        xp = I[I_XPOS]
+        for i in range(pdim):
+            p_d[i] = B[xp + i]
+        for i in range(m):
+            pd_ref[i] = B[xp + pdim + i]
+            a_ff[i] = B[xp + pdim + m + i]
+        if pose:
+            for i in range(9):
+                Rd.flat[i] = B[xp + pdim + 2 * m + i]
+    for i in range(pdim):
+        e[i] = p_d[i] - p[i]
+    if pose:
+        Rerr = np.empty((3, 3))  # R_d R_tipᵀ
+        for i in range(3):
+            for j in range(3):
+                Rerr[i, j] = Rd[i, 0] * H[j, 0] + Rd[i, 1] * H[j, 1] + Rd[i, 2] * H[j, 2]
+        w = _log3(Rerr)
+        e[3], e[4], e[5] = w[0], w[1], w[2]
+    # ---- measured force, optionally low-pass filtered
+    f = f_in
+    sff = I[I_SFF]
+    if I[I_FILT] != 0 and B[sff + m] > 0.5:
+        alpha = B[F_FILTER_ALPHA]
+        f = np.empty(m)
+        for i in range(m):
+            f[i] = alpha * B[sff + i] + (1.0 - alpha) * f_in[i]
+    # ---- joint-space split and the null field g (q̇_null,d = Nᵀg), ġ
+    Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, I[I_SING], B[F_SING_THRESHOLD],
+                                           B[F_SING_BLEND], B[F_SING_MAX_FACTOR])
+    if info[3] != 0.0:
+        B[oi + O_SMIN], B[oi + O_SMAX] = info[0], info[1]
+        return SINGULAR
+    null = I[I_NULL]
+    if null == NULL_MANIP:
+        g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
+                                        B[F_KAPPA])
+    elif null == NULL_POSTURE:
+        g = np.empty(n)
+        gdot = np.empty(n)
+        gain, oq = B[F_POSTURE_GAIN], I[I_OQREF]
+        for i in range(n):
+            g[i] = gain * (B[oq + i] - q[i])
+            gdot[i] = -gain * v[i]
+    elif null == NULL_PYTHON:
+        xn = I[I_XNULL]
+        g = B[xn:xn + n].copy()
+        gdot = B[xn + n:xn + 2 * n].copy()
+    else:
+        g = np.zeros(n)
+        gdot = np.zeros(n)
+    gv = g - v
+    # ---- the law: task acceleration command a (m,), force command f_c (m,), null rate w
+    contact = np.ones(k, dtype=np.bool_)
+    f_d = np.zeros(m)
+    zP = B[I[I_SZP]:I[I_SZP] + m].copy()
+    zF = B[I[I_SZF]:I[I_SZF] + m].copy()
+    zn = B[I[I_SZN]:I[I_SZN] + n].copy()
+    dt = B[F_DT]
+    if law == LAW_HYBRID:
+        frc = I[I_FRC]
+        if frc != FRC_NONE:
+            fdim = m if frc == FRC_TASK else k
+            fv = np.empty(fdim)
+            if I[I_NFSEG] > 0:  # native segments
+                fd1 = np.empty(fdim)
+                fd2 = np.empty(fdim)
+                _eval_segments(I, B, I[I_FSEG], I[I_NFSEG], t, fv, fd1, fd2)
+                if not _all_finite(fv):
+                    return BAD_REF
+            else:  # evaluated in Python
+                for i in range(fdim):
+                    fv[i] = B[I[I_XFRC] + i]
+            if frc == FRC_TASK:
+                f_d[:] = fv
+            else:
+                f_d = _mv(E_F, fv)
+        fF = _mtv(E_F, f)
+        if I[I_CL] != 0:
+            for j in range(k):
+                contact[j] = fF[j] > B[F_CL_THRESHOLD]
+        all_in = True
+        for j in range(k):
+            all_in = all_in and contact[j]
+        if not all_in:
+            zF[:] = 0.0  # anti-windup: the force integral restarts from zero
+        # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
+        eP = _proj(E_P, e)
+        df = f_d - f
+        dfc = np.zeros(m)
+        for j in range(k):
+            if contact[j]:
+                s = 0.0
+                for i in range(m):
+                    s += E_F[i, j] * df[i]
+                for i in range(m):
+                    dfc[i] += E_F[i, j] * s
+        Pgv = _mv(P, gv)
+        for i in range(m):
+            zP[i] += dt * eP[i]
+            zF[i] += dt * dfc[i]
+        for i in range(n):
+            zn[i] += dt * Pgv[i]
+        K_P, D_P, I_P = B[F_K_P], B[F_D_P], B[F_I_P]
+        K_F, I_F, D_v = B[F_K_F], B[F_I_F], B[F_D_v]
+        u_P = np.empty(m)
+        u_F = np.empty(m)
+        for i in range(m):
+            u_P[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
+            u_F[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
+        a = _proj(E_P, u_P)  # eq. (36) along E_P, with r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d
+        if curved:
+            a += _mv(E_P, _mtv(E_Pd, pd_ref))
+        f_c = _proj(E_P, f)  # eq. (37) along the in-contact E_F, the measured E_P force
+        v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
+        for j in range(k):
+            s = 0.0
+            for i in range(m):
+                s += E_F[i, j] * u_F[i]
+            if contact[j]:
+                for i in range(m):
+                    f_c[i] += E_F[i, j] * s
+            else:  # approach velocity loop r̈_F = K_app (v_app − ṙ_F)
+                rd = 0.0
+                for i in range(m):
+                    rd += E_F[i, j] * pdot[i]
+                for i in range(m):
+                    a[i] += E_F[i, j] * K_app * (v_app - rd)
+        K, In = B[F_K_n], B[F_I_n]
+    else:
+        K_P, D_P, M_P = B[F_K_P], B[F_D_P], B[F_M_P]
+        K_F, D_F, M_F = B[F_K_F], B[F_D_F], B[F_M_F]
+        wP = np.empty(m)
+        wF = np.empty(m)
+        for i in range(m):
+            ed = pd_ref[i] - pdot[i]
+            wP[i] = (D_P * ed + K_P * e[i] - f[i]) / M_P
+            wF[i] = (D_F * ed + K_F * e[i] - f[i]) / M_F
+        a = a_ff + _proj(E_P, wP) + _proj(E_F, wF)  # eq. (32), the target impedances
+        if curved:
+            a += _mv(E_P, _mtv(E_Pd, pd_ref)) + _mv(E_F, _mtv(E_Fd, pd_ref))
+        f_c = f.copy()
+        K, In = B[F_K_n] / B[F_D_n], 0.0
+    # ---- q̈_c = J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w, w = ġ + K gv − J̇ᵀJ⁺ᵀgv + I z_n (laws)
+    r = a - _mv(Jdot, v)
+    if curved:
+        r += _mv(E_Pd, _mtv(E_P, pdot)) + _mv(E_Fd, _mtv(E_F, pdot))
+    w = gdot + K * gv - _mtv(Jdot, _mtv(Jp, gv))
+    if In != 0.0:
+        w += In * zn
+    qdd = _mv(Jp, r) + _mv(P, w)
+    tau = _mv(M, qdd) + h + _mtv(J, f_c)
+    B[oi + O_SMIN], B[oi + O_SMAX], B[oi + O_LAMBDA] = info[0], info[1], info[2]
+    if not _all_finite(tau):
+        return BAD_TAU
+    # ---- saturation, output, record, state
+    ot = I[I_OTAU]
+    nsat = 0
+    tmax = 0.0
+    sat = I[I_SAT] != 0
+    for i in range(n):
+        ti = tau[i]
+        tmax = max(tmax, abs(ti))
+        if sat:
+            lim = B[I[I_OLIM] + i]
+            if ti > lim:
+                ti = lim
+                nsat += 1
+            elif ti < -lim:
+                ti = -lim
+                nsat += 1
+        B[ot + i] = ti
+    B[oi + O_NSAT] = nsat
+    B[oi + O_TMAX] = tmax
+    B[oi + O_DETAIL] = 0.0
+    if I[I_DIAG] != 0:
+        rec = I[I_REC]
+        eP_ = _mtv(E_P, e)
+        for i in range(l):
+            B[I[rec + R_E_P] + i] = eP_[i]
+        tan = 0.0  # ‖E_P E_Pᵀ e‖ over the position rows
+        for i in range(d):
+            s = 0.0
+            for j in range(l):
+                s += E_P[i, j] * eP_[j]
+            tan += s * s
+        B[I[rec + R_TANGENT_ERR]] = np.sqrt(tan)
+        fF = _mtv(E_F, f)
+        for j in range(k):
+            B[I[rec + R_F_F] + j] = fF[j]
+            B[I[rec + R_PHI] + j] = phi[j]
+        B[I[rec + R_NULL_ERR]] = _norm(_mv(P, gv))
+        B[I[rec + R_DAMPING]] = info[2]
+        B[I[rec + R_DAMPED]] = 1.0 if info[2] > 0.0 else 0.0
+        B[I[rec + R_SATURATED]] = nsat
+        B[I[rec + R_TAU_CMD_MAX]] = tmax
+        for i in range(pdim):
+            B[I[rec + R_P_D] + i] = p_d[i]
+        if law == LAW_HYBRID:
+            fFd = _mtv(E_F, f_d)
+            rdF = _mtv(E_F, pdot)
+            all_in = 1.0
+            for j in range(k):
+                B[I[rec + R_F_F_D] + j] = fFd[j]
+                B[I[rec + R_RDOT_F] + j] = rdF[j]
+                if not contact[j]:
+                    all_in = 0.0
+            for i in range(m):
+                B[I[rec + R_F_D] + i] = f_d[i]
+            B[I[rec + R_IN_CONTACT]] = all_in
+        else:
+            eF_ = _mtv(E_F, e)
+            for j in range(k):
+                B[I[rec + R_E_F] + j] = eF_[j]
+        oJ, oM, oEP, oEF = I[rec + R_J], I[rec + R_M], I[rec + R_EPM], I[rec + R_EFM]
+        for i in range(m):
+            for j in range(n):
+                B[oJ + i * n + j] = J[i, j]
+            for j in range(l):
+                B[oEP + i * l + j] = E_P[i, j]
+            for j in range(k):
+                B[oEF + i * k + j] = E_F[i, j]
+        for i in range(n):
+            for j in range(n):
+                B[oM + i * n + j] = M[i, j]
+            B[I[rec + R_G] + i] = g[i]
+            B[I[rec + R_V] + i] = v[i]
+        B[oi + O_RECORDED] = 1.0
+    # commit the state only now that the step succeeded
+    B[I[I_SZP]:I[I_SZP] + m] = zP
+    B[I[I_SZF]:I[I_SZF] + m] = zF
+    B[I[I_SZN]:I[I_SZN] + n] = zn
+    if I[I_FILT] != 0:
+        B[sff:sff + m] = f
+        B[sff + m] = 1.0
+    srh = I[I_SRH]
+    if pose and I[I_HOLD] == HOLD_FIRST and not B[srh + 9] > 0.5:
+        for i in range(9):
+            B[srh + i] = Rd.flat[i]
+        B[srh + 9] = 1.0
+    if law == LAW_HYBRID:  # the contact mask of this step (ctrl.in_contact)
+        B[oi + O_HYBRID_DONE] = 1.0
+        om = I[I_OMASK]
+        for j in range(k):
+            B[om + j] = 1.0 if contact[j] else 0.0
+    return OK

@@ -1,0 +1,103 @@
+"""Named slots of a packed control step, read by both implementations.
+
+A controller describes its step once (:class:`kdgc.step.StepSpec`) and packs it
+into two arrays (:func:`kdgc.step.pack`):
+
+* ``I`` (int64): settings and offsets, read through the ``I_*`` names below;
+* ``B`` (float64), one buffer ``[parameters | inputs | state | output | record]``:
+  parameters at the ``F_*`` names (then constant arrays), *inputs* written by
+  Python before a compiled call for the parts evaluated in Python (a user's
+  reference, an ``ImplicitSurface``, a user null objective), the controller's
+  *state* (integrators, filtered force, held orientation), the step's *output*
+  (τ, singular values, saturation, contact mask) and the diagnostics *record*.
+
+The numpy reference (:mod:`kdgc.numpy_step`) and the compiled step
+(:mod:`kdgc._compiled`) read the same slots, so a setting is added in one
+place. Private: only kdgc's own modules use these names.
+
+The compiled step is cached on disk by numba, which freezes these integers into
+the machine code; :data:`LAYOUT_STAMP` is packed into ``I[I_STAMP]`` and checked
+by the compiled step, which is recompiled when a cached copy was built from
+another layout (see :func:`kdgc.fast.compiled_step`).
+"""
+
+from __future__ import annotations
+
+import zlib
+
+# --- integer settings I[...] ------------------------------------------------------------
+(I_STAMP, I_LAW, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
+ I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
+ I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
+ I_SING, I_CL, I_FILT, I_SAT, I_DIAG,
+ I_NPSEG, I_NFSEG, I_PSEG, I_FSEG, I_CONS,   # counts and offsets (in I) of encoded parts
+ I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX,     # offsets (in B) of constant arrays
+ I_X0, I_S0, I_O0, I_R0, I_NB,               # offsets (in B) of the buffer's parts, size
+ I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
+ I_SZP, I_SZF, I_SZN, I_SFF, I_SRH,          # offsets (in B) of the state
+ I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
+ I_REC,                                      # offset (in I) of the record's offsets
+ NI_FIXED) = range(55)
+
+# laws, and how each part of the step is given to the compiled step
+LAW_HYBRID, LAW_IMPEDANCE = 0, 1
+SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
+CON_PLANE, CON_SPHERE, CON_CYLINDER = 0, 1, 2          # native constraint primitives
+REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
+HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
+FRC_NONE, FRC_TASK, FRC_NORMAL = 0, 1, 2               # force reference (m,) or (k,)
+NULL_ZERO, NULL_MANIP, NULL_POSTURE, NULL_PYTHON = 0, 1, 2, 3
+SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
+
+# --- scalar parameters B[F_*] --------------------------------------------------------------
+#: gains of both laws by field name (HybridGains, ImpedanceParams), packed by name
+GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_F", "M_F",
+              "D_n")
+(F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
+ F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
+ F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA,
+ NF_SCALAR) = range(23)
+
+# --- output B[I_OINFO + O_*] ---------------------------------------------------------------
+(O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
+ NO_INFO) = range(9)
+
+# --- status codes of a step ------------------------------------------------------------------
+OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_INPUT, STALE = \
+    range(11)
+
+# --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
+#: eager keys, written by both implementations at every step (see kdgc.diagnostics for
+#: their meaning and units); keys starting with "_" are raw blocks for the lazy keys
+RECORD = (
+    ("e_P", "l", "both"), ("tangent_err", "1", "both"), ("f_F", "k", "both"),
+    ("phi", "k", "both"), ("null_err", "1", "both"), ("damping", "1", "both"),
+    ("damped", "1", "both"), ("saturated", "1", "both"), ("tau_cmd_max", "1", "both"),
+    ("p_d", "pdim", "both"),
+    ("f_F_d", "k", "hybrid"), ("f_d", "m", "hybrid"), ("in_contact", "1", "hybrid"),
+    ("rdot_F", "k", "hybrid"), ("e_F", "k", "impedance"),
+    ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
+    ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
+)
+#: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
+(R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
+ R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F,
+ R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(22)
+
+assert NR == len(RECORD)
+
+
+def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
+    """Size of each record entry for n joints, m task coordinates, k constraints."""
+    env = {"n": n, "m": m, "k": k, "l": m - k, "pdim": pdim}
+    return {key: eval(size, {}, env) for key, size, _ in RECORD}  # noqa: S307 (own table)
+
+
+def _stamp() -> int:
+    names = [name for name in globals() if name.isupper() and isinstance(globals()[name], int)]
+    text = ";".join(f"{n}={globals()[n]}" for n in sorted(names)) + repr(RECORD)
+    return zlib.crc32(text.encode()) & 0x7FFFFFFF
+
+
+#: fingerprint of this layout (numbers above), checked by the compiled step
+LAYOUT_STAMP = _stamp()

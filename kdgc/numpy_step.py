@@ -1,0 +1,203 @@
+"""The reference control step in numpy, in the paper's notation.
+
+This is what ``backend="numpy"`` runs and what the tests hold the compiled
+step (:mod:`kdgc._compiled`) to. It reads the same description
+(:class:`kdgc.step.StepSpec`) and writes the same buffer
+(:class:`kdgc.step.Packed`: state, output, diagnostics record). One step:
+
+1. the joint-space split of J (eqs. 1-9): J⁺, P_null = N Nᵀ, J̇⁺ (SVD);
+2. the task-space split of the surface at the tip (eqs. 10-14): E_P, E_F, Ė;
+3. the references: e = p_d − p (and log₃(R_d Rᵀ) for "pose"), ṗ_d, p̈_d, f_d;
+4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
+5. the law, :func:`kdgc.laws.hybrid_torque` (eqs. 22-23, 36-38) or
+   :func:`kdgc.laws.impedance_torque` (eqs. 31-33);
+6. saturation, the record, and the state update (only after the step succeeded,
+   so a rejected call leaves the state unchanged).
+
+The helpers that evaluate a user's reference in Python are shared with the
+compiled path, which calls them for the parts it has no compiled counterpart of.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from . import _layout as L
+from .decomposition import JointSplit, _split
+from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
+from .laws import hybrid_torque, impedance_torque
+from .model import task_split
+from .references import evaluate, evaluate_pose
+from .robot import Snapshot
+from .task_space import TaskSplit
+
+_log3 = pin.log3
+
+
+def joint_split(policy, s: Snapshot) -> JointSplit:
+    """J⁺, N, P_null, J̇⁺ at the snapshot under the singularity policy (eqs. 1-9).
+
+    Raises:
+        SingularConfiguration: σ_min/σ_max below the policy's threshold ("raise").
+    """
+    if policy.mode == "damped":
+        return _split(s.J, s.Jdot, False, 0.0, policy.damping)
+    try:
+        return _split(s.J, s.Jdot, False, policy.threshold, None)
+    except SingularConfiguration as exc:
+        raise singular_error(policy, exc.sigma_min, exc.sigma_max) from exc
+
+
+def singular_error(policy, sigma_min: float, sigma_max: float) -> SingularConfiguration:
+    """The error of a step rejected at a singular configuration."""
+    if policy.mode == "damped":  # only J = 0 is singular when damped
+        return SingularConfiguration(sigma_min, sigma_max, "J")
+    return SingularConfiguration(
+        sigma_min, sigma_max, "J",
+        hint=f"sigma_min/sigma_max is below the controller's threshold {policy.threshold:g}; "
+             "move away from the singular configuration or build the controller with "
+             "singularity='damped'")
+
+
+def surface_split(spec, s: Snapshot) -> TaskSplit:
+    """E_P, E_F, Ė_P, Ė_F in task coordinates at the snapshot (eqs. 10-14)."""
+    ts = task_split(spec.surface, s)
+    if not spec.use_Edot or spec.surface is None or spec.surface.flat:
+        # Ė = 0: a flat surface, free space, or the ablation that pretends the surface is flat
+        ts = TaskSplit(ts.E_P, ts.E_F, None, None, ts.phi, ts.J_phi)
+    return ts
+
+
+def position_reference(spec, t: float, R_hold):
+    """(p_d (pdim,), ṗ_d (m,), p̈_d (m,), R_d (3, 3) or None, held) at t.
+
+    For "pose", ṗ_d and p̈_d are the twist and its rate [m/s, rad/s; m/s², rad/s²];
+    a position-only reference holds the orientation ``R_hold`` (``held`` is then True).
+    """
+    if spec.pose:
+        p_d, R_d, twist, acc = evaluate_pose(spec.position, t, R_hold)
+        return p_d, twist, acc, R_d, R_d is R_hold
+    p_d, pd, pdd = evaluate(spec.position, t, (spec.m,), "position reference")
+    return p_d, pd, pdd, None, False
+
+
+def force_reference(spec, t: float) -> np.ndarray:
+    """The hybrid force reference's value at t: (m,) in task coordinates or (k,) along
+    E_F [N], as the controller was built with."""
+    val = evaluate(spec.force, t, None, "force reference")[0]
+    if val.shape != (spec.force_dim,):
+        raise ConfigurationError(
+            f"force reference has shape {val.shape} at t = {t} s, but {(spec.force_dim,)} "
+            "when the controller was built; a reference must keep its shape")
+    return val
+
+
+def held_rotation(buf, R: np.ndarray) -> np.ndarray:
+    """The held orientation of a position-only "pose" reference (the tip's at the first
+    accepted step)."""
+    if buf.R_held[9] > 0.5:
+        return buf.R_held[:9].reshape(3, 3).copy()
+    return R.copy()
+
+
+def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
+    """One control step on validated input; returns τ (n,) [N m] (saturated).
+
+    Args:
+        spec: the step description; buf: its packed buffer (state, output, record).
+        t: time [s]; s: the Pinocchio pass at (q, v); f_meas: the force the robot
+            applies, measured, task coordinates (m,) [N; N m].
+    """
+    m, d, hybrid = spec.m, spec.d, spec.hybrid
+    js = joint_split(spec.singularity, s)
+    ts = surface_split(spec, s)
+    R_hold = held_rotation(buf, s.R) if spec.pose else None
+    p_d, pd_ref, a_ff, R_d, held = position_reference(spec, t, R_hold)
+    e = np.zeros(m)
+    e[:spec.pdim] = p_d - s.p[:spec.pdim]
+    if spec.pose:
+        e[3:] = _log3(R_d.dot(s.R.T))
+    e_dot = pd_ref - s.pdot
+    f = f_meas
+    if spec.filter_alpha is not None and buf.f_filt[m] > 0.5:
+        f = spec.filter_alpha * buf.f_filt[:m] + (1.0 - spec.filter_alpha) * f_meas
+    g, g_dot = spec.null.field(s, js)
+    G = spec.gains
+    if hybrid:
+        f_d = np.zeros(m)
+        if spec.force is not None:
+            val = force_reference(spec, t)
+            f_d = val if spec.force_dim == m else ts.E_F.dot(val)
+        contact = np.ones(ts.k, dtype=bool)
+        if spec.contact_loss is not None and ts.k:
+            contact = ts.E_F.T.dot(f) > spec.contact_loss.threshold
+        E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
+        z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
+        dt = spec.dt
+        z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
+        z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f))
+        z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
+        cl = spec.contact_loss
+        tau = hybrid_torque(
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
+            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
+            z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
+            E_Fa=E_Fa if E_Fa.shape[1] else None,
+            v_app=0.0 if cl is None else cl.approach_speed, K_app=0.0 if cl is None else cl.gain,
+            D_v=G.D_v)
+    else:
+        tau = impedance_torque(
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
+            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, g, g_dot,
+            G.K_P, G.D_P, G.M_P, G.K_F, G.D_F, G.M_F, G.K_n, G.D_n)
+    if not np.all(np.isfinite(tau)):
+        raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
+    tau_cmd, lim = tau, spec.torque_limit
+    n_sat = 0
+    if lim is not None:
+        n_sat = int(np.count_nonzero(np.abs(tau) > lim))
+        tau = np.clip(tau, -lim, lim)
+    # ---- output and record
+    S = js.singular_values
+    info = buf.info
+    info[L.O_SMIN], info[L.O_SMAX], info[L.O_LAMBDA] = S[-1], S[0], js.damping
+    info[L.O_NSAT], info[L.O_TMAX] = n_sat, np.abs(tau_cmd).max()
+    buf.tau[:] = tau
+    if spec.diagnostics:
+        rec = buf.rec
+        e_P = ts.E_P.T.dot(e)
+        rec["e_P"][:] = e_P
+        rec["tangent_err"][0] = np.linalg.norm(ts.E_P[:d].dot(e_P))
+        rec["f_F"][:] = ts.E_F.T.dot(f)
+        rec["phi"][:] = ts.phi
+        rec["null_err"][0] = np.linalg.norm(js.P_null.dot(g - s.v))
+        rec["damping"][0] = js.damping
+        rec["damped"][0] = float(js.damping > 0.0)
+        rec["saturated"][0] = n_sat
+        rec["tau_cmd_max"][0] = info[L.O_TMAX]
+        rec["p_d"][:] = p_d
+        if hybrid:
+            rec["f_F_d"][:] = ts.E_F.T.dot(f_d)
+            rec["f_d"][:] = f_d
+            rec["in_contact"][0] = float(contact.all())
+            rec["rdot_F"][:] = ts.E_F.T.dot(s.pdot)
+        else:
+            rec["e_F"][:] = ts.E_F.T.dot(e)
+        rec["_J"][:] = s.J.ravel()
+        rec["_M"][:] = s.M.ravel()
+        rec["_E_P"][:] = ts.E_P.ravel()
+        rec["_E_F"][:] = ts.E_F.ravel()
+        rec["_g"][:] = g
+        rec["_v"][:] = s.v
+        info[L.O_RECORDED] = 1.0
+    # ---- state, committed only now that the step succeeded
+    if hybrid:
+        buf.z_P[:], buf.z_F[:], buf.z_n[:] = z_P, z_F, z_n
+        buf.mask[:] = contact
+        info[L.O_HYBRID_DONE] = 1.0
+    if spec.filter_alpha is not None:
+        buf.f_filt[:m], buf.f_filt[m] = f, 1.0
+    if held and not buf.R_held[9] > 0.5:
+        buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
+    return tau

@@ -1,0 +1,387 @@
+"""The one description of a controller's step, and its packing.
+
+A controller builds a :class:`StepSpec` at construction: the law, its gains,
+the policies, the surface, the references, the null objective and the
+dimensions, as named fields. Two implementations read it:
+
+* :func:`kdgc.numpy_step.step`, the readable numpy reference in the paper's
+  notation (``backend="numpy"``);
+* :func:`kdgc._compiled.step`, one compiled (numba) step for both laws (the
+  default), which reads the spec packed by :func:`pack` into named slots
+  (:mod:`kdgc._layout`).
+
+Every part has a compiled counterpart or is evaluated in Python each step and
+handed to the compiled step as input (``*_mode`` fields below):
+
+* surfaces: :class:`Plane` (and intersections of planes) with E_P, E_F built
+  once; :class:`Sphere`, :class:`Cylinder` and intersections of these natively;
+  any other surface (an :class:`ImplicitSurface`, a subclass) gives φ, J_φ and
+  ∇²φ from Python;
+* references: the shipped :class:`Quintic`, :class:`LSPB`, :class:`Constant`,
+  :class:`Arc`, :class:`Stack` of these and :class:`HoldOrientation` of these
+  natively (exact types: a subclass may change ``__call__``); any other callable
+  is called in Python and its (value, d/dt, d²/dt²) handed in;
+* null objectives: :class:`Manipulability`, :class:`JointPosture` (vector-space
+  joints) and none natively; any other objective's field from Python.
+
+Both implementations keep the controller's state (integrators, filtered force,
+held orientation) and write their output and diagnostics record in the same
+buffer, :class:`Packed`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from . import _layout as L
+from .gains import HybridGains, ImpedanceParams
+from .null_space import JointPosture, Manipulability, NullObjective, ZeroNullVelocity
+from .policies import ContactLoss, SingularityPolicy
+from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
+from .surfaces import Cylinder, Intersection, Plane, Sphere, Surface
+from .task_space import TaskSplit
+
+
+@dataclass(frozen=True, eq=False)
+class StepSpec:
+    """Everything a control step depends on besides its input and state.
+
+    Dimensions: n joints, m task coordinates (rows ``rows`` of the 6-D tip
+    Jacobian), d position coordinates the surface acts on, k force-controlled
+    and l = m − k motion-controlled directions, pdim coordinates of a position
+    reference (3 for "pose", else m).
+    """
+
+    law: str                      #: "hybrid" or "impedance"
+    n: int
+    m: int
+    d: int
+    k: int
+    pdim: int
+    pose: bool
+    rows: tuple
+    dt: float                     #: control period [s]
+    gains: HybridGains | ImpedanceParams
+    surface: Surface | None
+    use_Edot: bool                #: keep the Ė_P, Ė_F terms (False: the ablation)
+    position: object              #: position (or virtual) reference, t -> (p, ṗ, p̈)
+    force: object | None          #: hybrid force reference, or None
+    force_dim: int                #: size of the force reference: m (task) or k (along E_F)
+    null: NullObjective
+    singularity: SingularityPolicy
+    contact_loss: ContactLoss | None
+    torque_limit: np.ndarray | None  #: per-joint limits [N m], or None
+    filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
+    diagnostics: bool             #: write the diagnostics record at every step
+    # how the compiled step gets each part (kdgc._layout codes)
+    surface_mode: int
+    constraints: tuple            #: native constraints ((type, parameters), ...)
+    flat_split: TaskSplit | None  #: constant E_P, E_F of a flat surface (task coordinates)
+    position_mode: int
+    position_segments: tuple      #: native segments ((type, dim, parameters), ...)
+    hold: int                     #: orientation of a "pose" reference (HOLD_*)
+    hold_rotation: np.ndarray | None
+    force_mode: int
+    force_segments: tuple
+    null_mode: int
+    null_from_state: bool         #: a Python null objective given by state_field(q, v)
+
+    @property
+    def l(self) -> int:
+        """Number of motion-controlled directions."""
+        return self.m - self.k
+
+    @property
+    def hybrid(self) -> bool:
+        return self.law == "hybrid"
+
+    @property
+    def python_parts(self) -> bool:
+        """Whether some part is evaluated in Python before the compiled call."""
+        return (self.surface_mode == L.SURF_PYTHON or self.position_mode == L.REF_PYTHON
+                or self.force_mode == L.REF_PYTHON or self.null_mode == L.NULL_PYTHON)
+
+
+# ------------------------------------------------------------------ encoding of the parts
+def encode_reference(ref) -> list | None:
+    """Native segments [(type, dim, parameters)] of a reference, or None (Python).
+
+    Exact types only: a subclass may override ``__call__``, so it runs in Python.
+    """
+    cls = type(ref)
+    if cls is Constant:
+        return [(L.SEG_CONSTANT, ref.value.size, ref.value.ravel())]
+    if cls is Quintic:
+        return [(L.SEG_QUINTIC, ref.start.size, np.r_[ref.start, ref.goal, ref.duration, ref.t0])]
+    if cls is LSPB:
+        return [(L.SEG_LSPB, ref.start.size,
+                 np.r_[ref.start, ref.goal, ref.duration, ref.blend, ref.t0])]
+    if cls is Arc:
+        return [(L.SEG_ARC, ref.center.size,
+                 np.r_[ref.center, ref.radius, ref.start_angle, ref.goal_angle, ref.duration,
+                       ref.t0, ref.u, ref.w])]
+    if cls is Stack:
+        segs = []
+        for part in ref.parts:
+            sub = encode_reference(part)
+            if sub is None:
+                return None
+            segs += sub
+        return segs
+    return None
+
+
+def encode_surface(surface) -> tuple[int, tuple]:
+    """(SURF_* mode, native constraints) of a surface (exact types, as references)."""
+    if surface is None:
+        return L.SURF_NONE, ()
+    parts = _primitives(surface)
+    if parts is None:
+        return L.SURF_PYTHON, ()
+    cons = []
+    for s in parts:
+        if type(s) is Plane:
+            cons.append((L.CON_PLANE, np.r_[s.normal, s.offset]))
+        elif type(s) is Sphere:
+            cons.append((L.CON_SPHERE, np.r_[s.center, s.radius, s.sign]))
+        else:
+            cons.append((L.CON_CYLINDER, np.r_[s.point, s.axis, s.radius, s.sign, s.P.ravel()]))
+    flat = all(c[0] == L.CON_PLANE for c in cons)
+    return (L.SURF_FLAT if flat else L.SURF_NATIVE), tuple(cons)
+
+
+def _primitives(surface) -> list | None:
+    if type(surface) in (Plane, Sphere, Cylinder):
+        return [surface]
+    if type(surface) is Intersection:
+        out = []
+        for s in surface.surfaces:
+            sub = _primitives(s)
+            if sub is None:
+                return None
+            out += sub
+        return out
+    return None
+
+
+def null_mode(null: NullObjective, nq: int, nv: int) -> tuple[int, bool]:
+    """(NULL_* mode, from_state) of a null objective; from_state tells a Python objective
+    evaluated by ``state_field(q, v)`` (else ``field(snapshot, split)``)."""
+    cls = type(null)
+    if cls is ZeroNullVelocity:
+        return L.NULL_ZERO, False
+    if cls is Manipulability:
+        return L.NULL_MANIP, False
+    if cls is JointPosture and nq == nv:
+        return L.NULL_POSTURE, False
+    return L.NULL_PYTHON, _trusts_state_field(null, nv, nq)
+
+
+def _trusts_state_field(null, nv, nq) -> bool:
+    """``state_field`` describes the objective unless ``field`` was overridden further
+    down the class hierarchy (a subclass that changes only ``field``) or it returns None."""
+    cls = type(null)
+    f_cls = next(c for c in cls.__mro__ if "field" in c.__dict__)
+    s_cls = next(c for c in cls.__mro__ if "state_field" in c.__dict__)
+    if f_cls is not s_cls and issubclass(f_cls, s_cls):
+        return False
+    return getattr(null, "_robot", None) is not None or s_cls is not NullObjective
+
+
+def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpec:
+    """The step description of a validated controller."""
+    from .model import task_split_at
+
+    robot = ctrl.robot
+    n, m, d = robot.nv, robot.task_dim, robot.position_dim
+    pose = robot.task == "pose"
+    surf = ctrl.surface
+    k = 0 if surf is None else surf.k
+    smode, cons = encode_surface(surf)
+    flat_split = None
+    if smode == L.SURF_FLAT:
+        flat_split = task_split_at(surf, m, np.zeros(d), None)
+    ref = ctrl.position
+    hold, R_fix = L.HOLD_NONE, None
+    if pose:
+        hold = L.HOLD_FIRST
+        if type(ref) is HoldOrientation:
+            hold, R_fix, ref = L.HOLD_FIXED, ref.rotation, ref.position
+    pdim = 3 if pose else m
+    segs = encode_reference(ref)
+    if segs is None or sum(s[1] for s in segs) != pdim:
+        pmode, segs, hold, R_fix = L.REF_PYTHON, (), L.HOLD_NONE, None
+    else:
+        pmode = L.REF_NATIVE
+    fmode_ref, fsegs = L.REF_NATIVE, ()
+    if force is not None:
+        fsegs = encode_reference(force)
+        if fsegs is None or sum(s[1] for s in fsegs) != force_dim:
+            fmode_ref, fsegs = L.REF_PYTHON, ()
+    nmode, from_state = null_mode(ctrl.null, robot.nq, n)
+    return StepSpec(
+        law=law, n=n, m=m, d=d, k=k, pdim=pdim, pose=pose, rows=tuple(robot.rows.tolist()),
+        dt=ctrl.dt, gains=gains, surface=surf, use_Edot=ctrl.use_Edot, position=ctrl.position,
+        force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
+        contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
+        filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
+        diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
+        flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
+        hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
+        null_mode=nmode, null_from_state=from_state)
+
+
+# ------------------------------------------------------------------ packing
+class Packed:
+    """The packed step: integer settings ``I`` and the float buffer ``B`` with named
+    views of its state, output and record (shared by both implementations)."""
+
+    def __init__(self, spec: StepSpec):
+        I, B = _pack(spec)
+        self.spec = spec
+        self.I, self.B = I, B
+        self._views()
+
+    def _views(self):
+        I, B, spec = self.I, self.B, self.spec
+        m, n, k = spec.m, spec.n, spec.k
+        self.z_P = B[I[L.I_SZP]:I[L.I_SZP] + m]
+        self.z_F = B[I[L.I_SZF]:I[L.I_SZF] + m]
+        self.z_n = B[I[L.I_SZN]:I[L.I_SZN] + n]
+        self.f_filt = B[I[L.I_SFF]:I[L.I_SFF] + m + 1]    # value, then a "set" flag
+        self.R_held = B[I[L.I_SRH]:I[L.I_SRH] + 10]       # R row-major, then a "set" flag
+        self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
+        self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
+        self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
+        self.state = B[I[L.I_S0]:I[L.I_O0]]
+        self.record = B[I[L.I_R0]:I[L.I_NB]]
+        self.record_at = {}  # key -> (offset in the record, size)
+        r0 = I[L.I_R0]
+        for i, (key, _, _) in enumerate(L.RECORD):
+            off = I[I[L.I_REC] + i]
+            if off >= 0:
+                self.record_at[key] = (off - r0, self.sizes[key])
+        self.rec = {key: self.record[o:o + s] for key, (o, s) in self.record_at.items()}
+        x = I[L.I_XPOS]
+        self.x_pos = B[x:x + 3 * spec.pdim + 2 * (spec.m - spec.pdim) + 9]
+        self.x_frc = B[I[L.I_XFRC]:I[L.I_XFRC] + spec.force_dim]
+        ks, d = spec.k, spec.d
+        self.x_surf = B[I[L.I_XSURF]:I[L.I_XSURF] + ks + ks * d + ks * d * d]
+        self.x_null = B[I[L.I_XNULL]:I[L.I_XNULL] + 2 * n]
+
+    @property
+    def sizes(self) -> dict:
+        s = self.spec
+        return L.record_sizes(s.n, s.m, s.k, s.pdim)
+
+    def reset(self) -> None:
+        """Zero the state, the output and the record."""
+        self.B[self.I[L.I_S0]:] = 0.0
+
+    def set_gains(self, gains) -> None:
+        """Write new gains (same law) into the parameters, keeping the state."""
+        self.spec = replace(self.spec, gains=gains)
+        for name, val in asdict(gains).items():
+            self.B[L.GAIN_SLOTS.index(name)] = val
+
+    # pickling: the views are rebuilt from the arrays
+    def __getstate__(self):
+        return {"spec": self.spec, "I": self.I, "B": self.B}
+
+    def __setstate__(self, st):
+        self.spec, self.I, self.B = st["spec"], st["I"], st["B"]
+        self._views()
+
+
+def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
+    n, m, d, k, pdim = spec.n, spec.m, spec.d, spec.k, spec.pdim
+    F = [0.0] * L.NF_SCALAR
+    for name, val in asdict(spec.gains).items():
+        F[L.GAIN_SLOTS.index(name)] = float(val)
+    pol, cl, null = spec.singularity, spec.contact_loss, spec.null
+    F[L.F_DT] = spec.dt
+    F[L.F_KAPPA] = float(getattr(null, "kappa", 0.0)) if spec.null_mode == L.NULL_MANIP else 0.0
+    F[L.F_POSTURE_GAIN] = null.gain if spec.null_mode == L.NULL_POSTURE else 0.0
+    F[L.F_SING_THRESHOLD] = pol.threshold
+    F[L.F_SING_BLEND] = pol.damping.blend
+    F[L.F_SING_MAX_FACTOR] = pol.damping.max_factor
+    if cl is not None:
+        F[L.F_CL_THRESHOLD], F[L.F_CL_SPEED], F[L.F_CL_GAIN] = (
+            cl.threshold, cl.approach_speed, cl.gain)
+    F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
+
+    def put(arr) -> int:
+        off = len(F)
+        F.extend(np.asarray(arr, dtype=float).ravel().tolist())
+        return off
+
+    I = [0] * L.NI_FIXED
+    fs = spec.flat_split
+    I[L.I_OEP] = put(fs.E_P if fs is not None else np.zeros(0))
+    I[L.I_OEF] = put(fs.E_F if fs is not None else np.zeros(0))
+    I[L.I_OLIM] = put(spec.torque_limit if spec.torque_limit is not None else np.zeros(n))
+    I[L.I_OQREF] = put(null.q_ref if spec.null_mode == L.NULL_POSTURE else np.zeros(n))
+    I[L.I_ORFIX] = put(spec.hold_rotation if spec.hold_rotation is not None else np.eye(3))
+    cons, psegs, fsegs = [], [], []
+    for typ, par in spec.constraints:
+        cons += [typ, put(par)]
+    for typ, dim, par in spec.position_segments:
+        psegs += [typ, dim, put(par)]
+    for typ, dim, par in spec.force_segments:
+        fsegs += [typ, dim, put(par)]
+    # the Python inputs, the state, the output, the record
+    o = len(F)
+    lay = {}
+    for name, size in (("X0", 0), ("XPOS", 3 * pdim + 2 * (m - pdim) + 9),
+                       ("XFRC", max(spec.force_dim, 1)), ("XSURF", k + k * d + k * d * d),
+                       ("XNULL", 2 * n), ("S0", 0), ("SZP", m), ("SZF", m), ("SZN", n),
+                       ("SFF", m + 1), ("SRH", 10), ("O0", 0), ("OTAU", n),
+                       ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
+        lay[name] = o
+        o += size
+    rec_offsets = []
+    sizes = L.record_sizes(n, m, k, pdim)
+    for key, _, laws in L.RECORD:
+        if laws in ("both", spec.law):
+            rec_offsets.append(o)
+            o += sizes[key]
+        else:
+            rec_offsets.append(-1)
+    nb = o
+    I[L.I_STAMP] = L.LAYOUT_STAMP
+    I[L.I_LAW] = L.LAW_HYBRID if spec.hybrid else L.LAW_IMPEDANCE
+    I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
+    I[L.I_POSE], I[L.I_PDIM] = int(spec.pose), pdim
+    for i, r in enumerate(spec.rows):
+        I[L.I_ROW0 + i] = r
+    I[L.I_SURF], I[L.I_EDOT] = spec.surface_mode, int(spec.use_Edot)
+    I[L.I_POS], I[L.I_HOLD] = spec.position_mode, spec.hold
+    if spec.force is None:
+        I[L.I_FRC] = L.FRC_NONE
+    else:
+        I[L.I_FRC] = L.FRC_TASK if spec.force_dim == m else L.FRC_NORMAL
+    I[L.I_NULL] = spec.null_mode
+    I[L.I_SING] = int(spec.singularity.mode == "damped")
+    I[L.I_CL] = int(spec.contact_loss is not None)
+    I[L.I_FILT] = int(spec.filter_alpha is not None)
+    I[L.I_SAT] = int(spec.torque_limit is not None)
+    I[L.I_DIAG] = int(spec.diagnostics)
+    I[L.I_NPSEG] = len(psegs) // 3
+    I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
+    for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
+                 "SRH", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+        I[getattr(L, "I_" + name)] = lay[name]
+    I[L.I_NB] = nb
+    I[L.I_CONS] = len(I)
+    I += cons
+    I[L.I_PSEG] = len(I)
+    I += psegs
+    I[L.I_FSEG] = len(I)
+    I += fsegs
+    I[L.I_REC] = len(I)
+    I += rec_offsets
+    B = np.zeros(nb)
+    B[:len(F)] = F
+    return np.array(I, dtype=np.int64), B
