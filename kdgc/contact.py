@@ -36,6 +36,11 @@ class SpringDamperContact:
             model (default False) can pull briefly while the tip leaves fast.
         active: optional schedule t ↦ bool [s]: the surface exists only while
             it returns True (e.g. a wall removed mid-run).
+
+    :func:`kdgc.simulate` evaluates this force compiled (:mod:`kdgc.plant`, the same
+    operations) on the shipped surfaces without a schedule, and calls :meth:`force`
+    otherwise (a subclass, an ImplicitSurface, ``active``); the parameters are read
+    when the simulation starts.
     """
 
     def __init__(self, surface: Surface, stiffness: float = 1e5, damping: float = 100.0,

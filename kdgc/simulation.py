@@ -5,9 +5,7 @@ force at the tip, a zero-order-hold controller at ``dt`` and RK4 with
 
 from __future__ import annotations
 
-import functools
 import json
-import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,8 +15,11 @@ import pinocchio as pin
 from ._checks import as_array, as_int, as_scalar
 from .contact import Contacts, require_contact_model
 from .errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
-from .robot import LWA, Robot, require_robot
+from .plant import Plant
+from .robot import Robot, require_robot
 from .surfaces import Surface
+
+_Plant = Plant  # the plant's former name (it moved to kdgc.plant)
 
 
 @dataclass(eq=False)
@@ -153,48 +154,6 @@ def _controller_output(tau, n: int, t: float) -> np.ndarray:
     return tau
 
 
-class _Plant:
-    """q̈ = ABA(q, v, τ − J_posᵀ f_contact) with the contact at the tip."""
-
-    def __init__(self, robot: Robot, contact):
-        self.robot, self.contact = robot, contact
-        self.model, self.data = robot.model, robot.model.createData()
-        self.d = robot.position_dim
-        # vector-space configuration (revolute/prismatic joints): q ⊕ dq = q + dq
-        self.euclidean = robot.model.nq == robot.model.nv
-        self._integrate = (operator.add if self.euclidean
-                           else functools.partial(pin.integrate, self.model))
-
-    def tip_force(self, q, v, t):
-        """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""
-        model, data, rid = self.model, self.data, self.robot.tip_id
-        J = pin.computeFrameJacobian(model, data, q, rid, LWA)[: self.d]
-        p = data.oMf[rid].translation[: self.d]
-        return self.contact.force(p, J.dot(v), t), J
-
-    def acceleration(self, q, v, tau, t):
-        if self.contact is not None:
-            f, J = self.tip_force(q, v, t)
-            tau = tau - J.T.dot(f)
-        return pin.aba(self.model, self.data, q, v, tau)
-
-    def rk4(self, q, v, tau, h, t=0.0):
-        """One classical RK4 step of (q̇, v̇) = (v, a(q, v)), written for this
-        second-order system: the stage velocities are v + c·a, so the position
-        update h/6 (v + 2v₂ + 2v₃ + v₄) is h v + h²/6 (a₁ + a₂ + a₃)."""
-        hh, h2 = 0.5 * h, h * h
-        a1 = self.acceleration(q, v, tau, t)
-        q2 = self._integrate(q, hh * v)
-        a2 = self.acceleration(q2, v + hh * a1, tau, t + hh)
-        a3 = self.acceleration(self._integrate(q, hh * v + (0.25 * h2) * a1), v + hh * a2,
-                               tau, t + hh)
-        hv = h * v
-        a4 = self.acceleration(self._integrate(q, hv + (0.5 * h2) * a2), v + h * a3, tau, t + h)
-        q_new = self._integrate(q, hv + (h2 / 6.0) * (a1 + a2 + a3))
-        v_new = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
-        return q_new, v_new
-
-
 def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration: float = 1.5,
              dt: float | None = None, substeps: int = 10, progress: bool = False,
              sensor=None) -> SimulationResult:
@@ -260,7 +219,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         controller.reset()
     if sensor is not None and hasattr(sensor, "reset"):
         sensor.reset()
-    plant = _Plant(robot, contact)
+    plant = Plant(robot, contact)
     m, d = robot.task_dim, robot.position_dim
     T = steps + 1
     out = {
@@ -279,12 +238,11 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
                   leave=False)
     for k in it:
         t = k * dt
-        if contact is not None:
-            f_pos, _ = plant.tip_force(q, v, t)
-            f = np.zeros(m)
-            f[:d] = as_array(f_pos, (d,), "contact force")
-        else:
-            f = np.zeros(m)
+        # one Pinocchio pass: the contact force, the tip placement and Jacobian at q_k
+        f_pos, J6 = plant.observe(q, v, t)
+        f = np.zeros(m)
+        if contact is not None:  # (the compiled contact force needs no check)
+            f[:d] = f_pos if plant.spec is not None else as_array(f_pos, (d,), "contact force")
         try:
             if sensor is None:
                 f_meas = f
@@ -297,23 +255,22 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             if hasattr(exc, "add_note") and not isinstance(exc, SimulationDiverged):
                 exc.add_note(f"raised at t = {t:.4f} s of the simulation")
             raise
-        pl = robot.tip_placement(q)
         out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = q, v, tau, f
-        out["p"][k] = pl.translation[:d]
+        out["p"][k] = plant.tip_translation[:d]
         if R is not None:
-            R[k] = pl.rotation
-        pin.computeJointJacobians(robot.model, robot.data, q)
-        out["pdot"][k] = pin.getFrameJacobian(robot.model, robot.data, robot.tip_id,
-                                              LWA)[robot.rows] @ v
-        out["energy"][k] = robot.kinetic_energy(q, v) + robot.potential_energy(q)
+            R[k] = plant.tip_rotation
+        out["pdot"][k] = J6[robot.rows] @ v
         for key, val in getattr(controller, "diagnostics", {}).items():
             diags.setdefault(key, []).append(val)
         if k == steps:
             break
-        for i in range(substeps):
-            q, v = plant.rk4(q, v, tau, h, t + i * h)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        q, v = plant.advance(q, v, tau, h, t, substeps)
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise SimulationDiverged(t)
+    model, data = robot.model, plant.data
+    out["energy"][:] = [pin.computeKineticEnergy(model, data, qk, vk)
+                        + pin.computePotentialEnergy(model, data, qk)
+                        for qk, vk in zip(out["q"], out["v"], strict=True)]
     diag = {}
     for key, vals in diags.items():
         if len(vals) == T:

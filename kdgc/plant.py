@@ -1,0 +1,429 @@
+"""The simulated plant: q̈ = ABA(q, v, τ − J_posᵀ f_contact), the contact force
+evaluated at the tip at every RK4 stage.
+
+A stage costs two Pinocchio calls (``computeFrameJacobian``, which also
+places the tip frame, and ``aba``) and, between them, one compiled call that
+forms the stage state, the contact force and τ − J_posᵀ f: the RK4 arithmetic
+is fused into that call, so a stage allocates nothing but the Jacobian and the
+acceleration Pinocchio returns. This compiled path is taken for a
+:class:`~kdgc.SpringDamperContact` on the shipped surfaces (:class:`~kdgc.Plane`,
+:class:`~kdgc.Sphere`, :class:`~kdgc.Cylinder`, an :class:`~kdgc.Intersection`
+of those) without an ``active`` schedule, or without contact, and a vector-space
+configuration (nq = n). Any other contact model (:class:`~kdgc.Contacts`, an
+:class:`~kdgc.ImplicitSurface`, a schedule, a user model with ``force(p, ṗ, t)``)
+is called from Python at every stage, as is ``pin.integrate`` for other joints.
+
+The contact model is read once, when the plant is built (the compiled path keeps
+its stiffness, damping and surface as an array).
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+
+import numpy as np
+import pinocchio as pin
+
+from .contact import SpringDamperContact
+from .errors import KdgcError
+from .robot import LWA, Robot
+from .surfaces import Cylinder, Intersection, Plane, Sphere
+
+# ------------------------------------------------------------------ contact encoding
+# The array a SpringDamperContact is compiled to ("spec"): a header, then one block
+# per constraint of the surface (an Intersection flattened, in the order of its φ).
+_K, _STIFF, _DAMP, _CLAMP, _LONE_PLANE, _DIM = range(6)  # header entries
+_HEAD = 6
+_BLOCK = 15  # kind, sign, scalar (plane offset or radius), vector (3,), P (3, 3)
+_PLANE, _SPHERE, _CYLINDER = 0.0, 1.0, 2.0
+_RHO_MIN = 1e-12  # the surfaces' threshold below which ∇φ does not exist (center, axis)
+
+
+def _constraints(surface) -> list | None:
+    """The shipped surfaces behind ``surface`` in the order of its φ, or None."""
+    kind = type(surface)
+    if kind in (Plane, Sphere, Cylinder):
+        return [surface]
+    if kind is Intersection:
+        out = []
+        for s in surface.surfaces:
+            sub = _constraints(s)
+            if sub is None:
+                return None
+            out += sub
+        return out
+    return None
+
+
+def encode_contact(contact, d: int) -> np.ndarray | None:
+    """The array the compiled contact force reads, or None when ``contact`` is not a
+    :class:`SpringDamperContact` (exactly) on shipped surfaces without an ``active``
+    schedule (it is then called from Python).
+
+    Args:
+        contact: the contact model.
+        d: position dimension of the task (2 or 3).
+    """
+    if type(contact) is not SpringDamperContact or contact.active is not None:
+        return None
+    surfaces = _constraints(contact.surface)
+    if surfaces is None or any(s.dim != d for s in surfaces):
+        return None
+    spec = np.zeros(_HEAD + _BLOCK * len(surfaces))
+    spec[_K] = len(surfaces)
+    spec[_STIFF], spec[_DAMP] = contact.stiffness, contact.damping
+    spec[_CLAMP] = float(contact.clamp_tension)
+    spec[_LONE_PLANE] = float(type(contact.surface) is Plane)
+    spec[_DIM] = d
+    for a, s in enumerate(surfaces):
+        b = spec[_HEAD + _BLOCK * a:][:_BLOCK]
+        if type(s) is Plane:
+            b[0], b[2], b[3:3 + d] = _PLANE, s.offset, s.normal
+        elif type(s) is Sphere:
+            b[0], b[1], b[2], b[3:3 + d] = _SPHERE, s.sign, s.radius, s.center
+        else:
+            b[0], b[1], b[2], b[3:6] = _CYLINDER, s.sign, s.radius, s.point
+            b[6:15] = s.P.ravel()
+    return spec
+
+
+# ------------------------------------------------------------------ compiled kernels
+# Plain functions here, compiled by _kernels() (numba is imported there, so that
+# `import kdgc` does not load it). They repeat SpringDamperContact.force, the
+# surfaces' φ, ∇φ and Plant.rk4 operation for operation, except that the dot
+# products (numpy's go to BLAS) are sums in index order: the force agrees to
+# rounding, the RK4 arithmetic bit for bit.
+
+def _constraint(spec, a, p, d):
+    """(φ_a, ∇φ_a as three components (0 beyond d), whether ∇φ_a exists) at p."""
+    b = _HEAD + _BLOCK * a
+    kind, sign, r = spec[b], spec[b + 1], spec[b + 2]
+    if kind == _PLANE:  # φ = nᵀp − offset, ∇φ = n
+        s = 0.0
+        for i in range(d):
+            s += spec[b + 3 + i] * p[i]
+        return s - r, spec[b + 3], spec[b + 4], spec[b + 5], True
+    x0 = p[0] - spec[b + 3]
+    x1 = p[1] - spec[b + 4]
+    x2 = p[2] - spec[b + 5] if d == 3 else 0.0
+    if kind == _CYLINDER:  # offset from the axis P (p − c)
+        P = b + 6
+        y0 = spec[P] * x0 + spec[P + 1] * x1 + spec[P + 2] * x2
+        y1 = spec[P + 3] * x0 + spec[P + 4] * x1 + spec[P + 5] * x2
+        x2 = spec[P + 6] * x0 + spec[P + 7] * x1 + spec[P + 8] * x2
+        x0, x1 = y0, y1
+    rho = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2) if d == 3 else np.sqrt(x0 * x0 + x1 * x1)
+    phi = sign * (r - rho)  # R − ‖x‖ (material inside) or ‖x‖ − R
+    if rho < _RHO_MIN:
+        return phi, 0.0, 0.0, 0.0, False
+    ms = -sign
+    return phi, ms * x0 / rho, ms * x1 / rho, ms * x2 / rho, True
+
+
+# rows of the work array W of the kernels (width max(n, 3)); indexed, not sliced, in
+# the kernels (a view costs reference counting)
+_Q, _V, _TAU, _A1, _A2, _A3, _QA, _QB, _VS, _TS, _PD, _F = range(12)
+_ROWS = 12
+# stages: 0 first (state in W), 1..3 the others, 4 first after finishing the previous
+# step (a = its a₄), 5 finish only
+_FIRST, _FINISH_FIRST, _FINISH = 0, 4, 5
+
+
+def _force(spec, p, W):
+    """SpringDamperContact.force of the encoded contact at p, ṗ = W[_PD] into W[_F]
+    (first d entries); returns 1 where the force needs a ∇φ that does not exist (the
+    Python model raises there), else 0."""
+    k, d = int(spec[_K]), int(spec[_DIM])
+    stiff, damp, clamp = spec[_STIFF], spec[_DAMP], spec[_CLAMP] != 0.0
+    for i in range(d):
+        W[_F, i] = 0.0
+    if spec[_LONE_PLANE] != 0.0:  # the unit normal is the gradient
+        n = _HEAD + 3
+        phi = 0.0
+        vn = 0.0
+        for i in range(d):
+            phi += spec[n + i] * p[i]
+            vn += spec[n + i] * W[_PD, i]
+        phi -= spec[_HEAD + 2]
+        if not phi > 0.0:
+            return 0
+        mag = stiff * phi + damp * vn
+        if clamp and mag < 0.0:
+            mag = 0.0
+        for i in range(d):
+            W[_F, i] = mag * spec[n + i]
+        return 0
+    touching = False
+    for a in range(k):
+        if _constraint(spec, a, p, d)[0] > 0.0:
+            touching = True
+    if not touching:
+        return 0
+    for a in range(k):
+        phi, g0, g1, g2, ok = _constraint(spec, a, p, d)
+        if not ok:
+            return 1
+        if not phi > 0.0:
+            continue
+        ng = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2) if d == 3 else np.sqrt(g0 * g0 + g1 * g1)
+        n0, n1, n2 = g0 / ng, g1 / ng, g2 / ng
+        vn = n0 * W[_PD, 0] + n1 * W[_PD, 1]
+        if d == 3:
+            vn += n2 * W[_PD, 2]
+        mag = stiff * phi / ng + damp * vn
+        if clamp and mag < 0.0:
+            mag = 0.0
+        W[_F, 0] += mag * n0
+        W[_F, 1] += mag * n1
+        if d == 3:
+            W[_F, 2] += mag * n2
+    return 0
+
+
+def _tip_force(spec, J, p, W, n):
+    """ṗ = J_pos v (v = W[_VS], n entries) into W[_PD] and the contact force into
+    W[_F] (the status of _force)."""
+    d = int(spec[_DIM])
+    for i in range(d):
+        s = 0.0
+        for j in range(n):
+            s += J[i, j] * W[_VS, j]
+        W[_PD, i] = s
+    return _force(spec, p, W)
+
+
+def _stage(W, a, J, p, spec, stage, h):
+    """One RK4 stage between the Pinocchio calls.
+
+    ``a`` is the acceleration ABA returned for the previous stage and J, p the tip
+    Jacobian and position at this stage's configuration (W[_Q] for the first,
+    W[_QA], W[_QB], W[_QA] for the others). Writes this stage's velocity W[_VS] and
+    torque W[_TS] (τ − J_posᵀ f, f the contact force at J, p, W[_VS]) for ABA, and
+    the next stage's configuration (the new q after the fourth stage, into W[_Q]);
+    the new v is formed when the next step starts (or at stage _FINISH). The RK4
+    step is the one of Plant.rk4 (same operations in the same order). Returns the
+    status of the contact force (1: ∇φ does not exist at p).
+    """
+    n = a.shape[0]
+    hh, h2 = 0.5 * h, h * h
+    if stage >= _FINISH_FIRST:  # v ← v + h/6 (a₁ + 2(a₂ + a₃) + a₄)
+        c = h / 6.0
+        for j in range(n):
+            W[_V, j] = W[_V, j] + c * (W[_A1, j] + 2.0 * (W[_A2, j] + W[_A3, j]) + a[j])
+        if stage == _FINISH:
+            return 0
+    if stage == _FIRST or stage == _FINISH_FIRST:  # q₂ = q + h/2 v
+        for j in range(n):
+            W[_VS, j] = W[_V, j]
+            W[_QA, j] = W[_Q, j] + hh * W[_V, j]
+    elif stage == 1:  # a₁; v₂ = v + h/2 a₁; q₃ = q + (h/2 v + h²/4 a₁)
+        c = 0.25 * h2
+        for j in range(n):
+            W[_A1, j] = a[j]
+            W[_VS, j] = W[_V, j] + hh * a[j]
+            W[_QB, j] = W[_Q, j] + (hh * W[_V, j] + c * a[j])
+    elif stage == 2:  # a₂; v₃ = v + h/2 a₂; q₄ = q + (h v + h²/2 a₂)
+        c = 0.5 * h2
+        for j in range(n):
+            W[_A2, j] = a[j]
+            W[_VS, j] = W[_V, j] + hh * a[j]
+            W[_QA, j] = W[_Q, j] + (h * W[_V, j] + c * a[j])
+    else:  # a₃; v₄ = v + h a₃; q ← q + (h v + h²/6 (a₁ + a₂ + a₃))
+        c = h2 / 6.0
+        for j in range(n):
+            W[_A3, j] = a[j]
+            W[_VS, j] = W[_V, j] + h * a[j]
+            W[_Q, j] = W[_Q, j] + (h * W[_V, j] + c * (W[_A1, j] + W[_A2, j] + a[j]))
+    if spec[_K] == 0.0:
+        for j in range(n):
+            W[_TS, j] = W[_TAU, j]
+        return 0
+    status = _tip_force(spec, J, p, W, n)
+    d = int(spec[_DIM])
+    for j in range(n):
+        s = 0.0
+        for i in range(d):
+            s += J[i, j] * W[_F, i]
+        W[_TS, j] = W[_TAU, j] - s
+    return status
+
+
+@functools.lru_cache(maxsize=1)
+def _kernels():
+    """Compile the kernels above (numba caches them on disk) and rebind the module's
+    names to them, callees first: a kernel finds its callees among this module's
+    globals when it is compiled. The callees are inlined into _stage (a call would
+    cost reference counting of the arrays it passes)."""
+    from numba import njit
+
+    g = globals()
+    for name in ("_constraint", "_force", "_tip_force"):
+        g[name] = njit(cache=True, inline="always")(g[name])
+    g["_stage"] = njit(cache=True)(g["_stage"])
+    return g["_tip_force"], g["_stage"]
+
+
+def fast_contact_force(spec: np.ndarray, p, pdot) -> np.ndarray | None:
+    """The compiled contact force (d,) [N] of an encoded contact (see
+    :func:`encode_contact`) at p (d,) [m], ṗ (d,) [m/s]; None where it needs a ∇φ
+    that does not exist (SpringDamperContact.force raises there)."""
+    _kernels()
+    d = int(spec[_DIM])
+    W, p3 = np.zeros((_ROWS, 3)), np.zeros(3)
+    p3[:d], W[_PD, :d] = p, pdot
+    return None if _force(spec, p3, W) else W[_F, :d].copy()
+
+
+# ------------------------------------------------------------------------- plant
+class Plant:
+    """q̈ = ABA(q, v, τ − J_posᵀ f_contact) with the contact at the tip.
+
+    Args:
+        robot: the arm (its own Pinocchio data is used, not ``robot.data``).
+        contact: a contact model with ``force(p, ṗ, t)``, or None.
+
+    Attributes:
+        fast: whether the compiled stage runs (see the module doc).
+        tip_translation, tip_rotation: the tip placement (3,), (3, 3) in the world
+            at the configuration of the last call (views of the Pinocchio data).
+    """
+
+    def __init__(self, robot: Robot, contact):
+        self.robot, self.contact = robot, contact
+        self.model, self.data = robot.model, robot.model.createData()
+        self.d = robot.position_dim
+        self.nv = robot.nv
+        # vector-space configuration (revolute/prismatic joints): q ⊕ dq = q + dq
+        self.euclidean = robot.model.nq == robot.model.nv
+        self._integrate = (operator.add if self.euclidean
+                           else functools.partial(pin.integrate, self.model))
+        # views of the tip placement in self.data, taken once (data.oMf[i].translation
+        # costs about 0.7 µs a call; Pinocchio returns the vector's entries by reference)
+        self._tip = self.data.oMf[robot.tip_id]
+        self.tip_translation, self.tip_rotation = self._tip.translation, self._tip.rotation
+        pin.framesForwardKinematics(self.model, self.data, robot.q0)
+        if not np.array_equal(self.tip_translation, self.data.oMf[robot.tip_id].translation):
+            raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
+                            "its entries by reference (as Pinocchio 3 and 4 do)")
+        self.spec = None if contact is None else encode_contact(contact, self.d)
+        self.fast = self.euclidean and (contact is None or self.spec is not None)
+        if self.spec is not None or self.fast:
+            self._tip_force_k, self._stage_k = _kernels()
+            self._W = np.zeros((_ROWS, max(self.nv, 3)))  # the kernels' work array
+            self._rows = [self._W[r, :self.nv] for r in range(_ROWS)]
+            self._a0 = np.zeros(self.nv)
+            self._J0 = np.zeros((6, self.nv))
+            self._none = np.zeros(_HEAD)  # the encoding of "no contact"
+
+    def observe(self, q, v, t):
+        """(force the robot applies (d,), 6-row LOCAL_WORLD_ALIGNED tip Jacobian (6, n))
+        at the state (q, v), time t [s]; also places the tip (``tip_translation``,
+        ``tip_rotation``)."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)
+        d = self.d
+        if self.contact is None:
+            return np.zeros(d), J
+        if self.spec is not None:
+            W = self._W
+            self._rows[_VS][:] = v
+            if self._tip_force_k(self.spec, J, self.tip_translation, W, self.nv):
+                self._raise_no_gradient()
+            return W[_F, :d].copy(), J
+        p = self.tip_translation[:d].copy()
+        return self.contact.force(p, J[:d].dot(v), t), J
+
+    def tip_force(self, q, v, t):
+        """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""
+        f, J = self.observe(q, v, t)
+        return f, J[: self.d]
+
+    def acceleration(self, q, v, tau, t):
+        """q̈ (n,) [rad/s²] at (q, v) under the torque τ and the contact at time t [s]."""
+        if self.contact is not None:
+            f, J = self.tip_force(q, v, t)
+            tau = tau - J.T.dot(f)
+        return pin.aba(self.model, self.data, q, v, tau)
+
+    def rk4(self, q, v, tau, h, t=0.0):
+        """One classical RK4 step of (q̇, v̇) = (v, a(q, v)), written for this
+        second-order system: the stage velocities are v + c·a, so the position
+        update h/6 (v + 2v₂ + 2v₃ + v₄) is h v + h²/6 (a₁ + a₂ + a₃)."""
+        if self.fast:
+            return self._advance_fast(q, v, tau, h, 1)
+        return self._rk4_python(q, v, tau, h, t)
+
+    def advance(self, q, v, tau, h, t, steps: int):
+        """``steps`` RK4 steps of h [s] from (q, v) at time t [s] under the held τ:
+        the same as ``steps`` calls of :meth:`rk4` at t, t + h, …"""
+        if steps < 1:
+            return np.array(q, dtype=float), np.array(v, dtype=float)
+        if self.fast:
+            return self._advance_fast(q, v, tau, h, steps)
+        for i in range(steps):
+            q, v = self._rk4_python(q, v, tau, h, t + i * h)
+        return q, v
+
+    def _rk4_python(self, q, v, tau, h, t):
+        integrate = self._integrate
+        hh, h2 = 0.5 * h, h * h
+        a1 = self.acceleration(q, v, tau, t)
+        q2 = integrate(q, hh * v)
+        a2 = self.acceleration(q2, v + hh * a1, tau, t + hh)
+        a3 = self.acceleration(integrate(q, hh * v + (0.25 * h2) * a1), v + hh * a2,
+                               tau, t + hh)
+        hv = h * v
+        a4 = self.acceleration(integrate(q, hv + (0.5 * h2) * a2), v + h * a3, tau, t + h)
+        q_new = integrate(q, hv + (h2 / 6.0) * (a1 + a2 + a3))
+        v_new = v + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
+        return q_new, v_new
+
+    def _advance_fast(self, q, v, tau, h, steps):
+        """The RK4 steps with the compiled stage (see :func:`_stage`)."""
+        model, data, rid = self.model, self.data, self.robot.tip_id
+        W, rows, p = self._W, self._rows, self.tip_translation
+        rq, rqa, rqb, rvs, rts = rows[_Q], rows[_QA], rows[_QB], rows[_VS], rows[_TS]
+        rq[:], rows[_V][:], rows[_TAU][:] = q, v, tau
+        stage, aba, a = self._stage_k, pin.aba, self._a0
+        first = _FIRST
+        if self.spec is None:  # no contact: no kinematics
+            J, spec = self._J0, self._none
+            for _ in range(steps):
+                stage(W, a, J, p, spec, first, h)
+                a = aba(model, data, rq, rvs, rts)
+                stage(W, a, J, p, spec, 1, h)
+                a = aba(model, data, rqa, rvs, rts)
+                stage(W, a, J, p, spec, 2, h)
+                a = aba(model, data, rqb, rvs, rts)
+                stage(W, a, J, p, spec, 3, h)
+                a = aba(model, data, rqa, rvs, rts)
+                first = _FINISH_FIRST
+        else:
+            jac, spec = pin.computeFrameJacobian, self.spec
+            for _ in range(steps):
+                J = jac(model, data, rq, rid, LWA)
+                if stage(W, a, J, p, spec, first, h):
+                    self._raise_no_gradient()
+                a = aba(model, data, rq, rvs, rts)
+                J = jac(model, data, rqa, rid, LWA)
+                if stage(W, a, J, p, spec, 1, h):
+                    self._raise_no_gradient()
+                a = aba(model, data, rqa, rvs, rts)
+                J = jac(model, data, rqb, rid, LWA)
+                if stage(W, a, J, p, spec, 2, h):
+                    self._raise_no_gradient()
+                a = aba(model, data, rqb, rvs, rts)
+                J = jac(model, data, rqa, rid, LWA)
+                if stage(W, a, J, p, spec, 3, h):
+                    self._raise_no_gradient()
+                a = aba(model, data, rqa, rvs, rts)
+                first = _FINISH_FIRST
+        stage(W, a, self._J0, p, self._none, _FINISH, h)
+        return rq.copy(), rows[_V].copy()
+
+    def _raise_no_gradient(self):
+        """The compiled force met a ∇φ that does not exist: raise the Python model's error."""
+        d = self.d
+        self.contact.force(self.tip_translation[:d].copy(), self._W[_PD, :d].copy(), 0.0)
+        raise KdgcError(  # not reached: the model raises SurfaceMismatch there
+            f"the contact surface has no gradient at the tip {self.tip_translation[:d]}")
