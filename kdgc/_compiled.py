@@ -1,6 +1,6 @@
 """The compiled control step (numba): one function for both laws.
 
-``step(t, q, v, f, M, h, J6, J6dot, H, I, B)`` runs everything after the
+``step(t, q, v, f, J6, J6dot, I, B)`` runs everything after the
 Pinocchio pass — references, the task-space split of the surface, the
 joint-space split, the null field, the law, saturation, the diagnostics record
 and the state update — reading the packed description of :mod:`kdgc.step`
@@ -18,12 +18,14 @@ singularities (J⁺ = Jᵀ(JJᵀ)⁻¹, P_null = I − J⁺J) and from the SVD n
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import carray, farray, njit, types
+from numba.extending import intrinsic
 
 from ._layout import (
     BAD_F,
     BAD_Q,
     BAD_REF,
+    BAD_SHAPE,
     BAD_SURFACE,
     BAD_T,
     BAD_TAU,
@@ -68,7 +70,9 @@ from ._layout import (
     I_N,
     I_NFSEG,
     I_NPSEG,
+    I_NQ,
     I_NULL,
+    I_NW,
     I_OEF,
     I_OEP,
     I_OINFO,
@@ -78,8 +82,12 @@ from ._layout import (
     I_ORFIX,
     I_OTAU,
     I_PDIM,
+    I_PH,
+    I_PM,
     I_POS,
     I_POSE,
+    I_PP,
+    I_PR,
     I_PSEG,
     I_REC,
     I_ROW0,
@@ -92,6 +100,7 @@ from ._layout import (
     I_SZF,
     I_SZN,
     I_SZP,
+    I_W0,
     I_XFRC,
     I_XNULL,
     I_XPOS,
@@ -146,6 +155,40 @@ from ._layout import (
 )
 from .task_space import GRAD_TOL
 
+
+@intrinsic
+def _as_pointer(typingctx, address):
+    """The float64 pointer at an integer address (for :func:`_unowned`)."""
+    sig = types.CPointer(types.float64)(types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _data_views(I, n):
+    """M (n, n), h (n,), the tip rotation R (3, 3) and position p (3,) read in place from
+    the controller's own ``pin.Data`` (data.M, data.nle, data.oMf[tip]), whose addresses
+    the controller writes into I when it creates the data. Pinocchio's crba returns
+    M symmetric and keeps it so in data.M; data.M and R are column-major."""
+    M = carray(_as_pointer(I[I_PM]), (n, n))  # symmetric: its transpose is itself
+    h = carray(_as_pointer(I[I_PH]), (n,))
+    R = farray(_as_pointer(I[I_PR]), (3, 3))
+    p = carray(_as_pointer(I[I_PP]), (3,))
+    return M, h, R, p
+
+
+@njit(cache=True, inline="always")
+def _unowned(B):
+    """The contiguous vector B without numba's reference counting: views of it (the
+    workspace, the state) and calls with it then cost a pointer computation instead of
+    two atomic operations each. Valid while B is alive, i.e. during the call that B
+    was passed to."""
+    return carray(_as_pointer(B.ctypes.data), (B.shape[0],))
+
+
 #: the inverse of JJᵀ is used only where σ_min/σ_max is certainly above this (cond JJᵀ
 #: ≤ 1e4: J⁺ exact to about 1e-12); below it the SVD, whatever the singularity policy
 FAST_RHO = 1e-2
@@ -175,12 +218,6 @@ def _mtv(A, x):
         for j in range(n):
             out[j] += A[i, j] * xi
     return out
-
-
-@njit(cache=True)
-def _proj(E, x):
-    """E Eᵀ x."""
-    return _mv(E, _mtv(E, x))
 
 
 @njit(cache=True)
@@ -232,8 +269,9 @@ def _cross(a, b):
 
 @njit(cache=True)
 def _all_finite(x):
-    for i in range(x.size):
-        if not np.isfinite(x.flat[i]):
+    """Whether every entry of the vector x is finite."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
             return False
     return True
 
@@ -362,63 +400,6 @@ def _cross_at(a, b, j, out):
     out[2] += a[0, j] * b[1, j] - a[1, j] * b[0, j]
 
 
-@njit(cache=True)
-def _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, mval, kappa):
-    """g = κ∇m and ġ = κ d/dt ∇m (see kinematics.manipulability_gradient), with the
-    cross products of the O(n) trace formula accumulated column by column."""
-    n = J6.shape[1]
-    m = rows.shape[0]
-    W = np.zeros((6, n))  # W[rows] = J⁺ᵀ, Wd[rows] = J̇⁺ᵀ
-    Wd = np.zeros((6, n))
-    for a in range(m):
-        for j in range(n):
-            W[rows[a], j] = Jp[j, a]
-            Wd[rows[a], j] = Jpdot[j, a]
-    U, A, Ud, Ad = J6[:3], J6[3:], J6dot[:3], J6dot[3:]
-    Wl, Wa, Wld, Wad = W[:3], W[3:], Wd[:3], Wd[3:]
-    out = np.zeros(2 * n + 12)  # tr, trd, then four (3,) accumulators
-    sx = out[2 * n:2 * n + 3]
-    sxd = out[2 * n + 3:2 * n + 6]
-    py = out[2 * n + 6:2 * n + 9]
-    pyd = out[2 * n + 9:2 * n + 12]
-    for i in range(n - 1, -1, -1):  # S_i = Σ_{j≥i} u_j × w_j + Σ_{j>i} a_j × ω_j
-        _cross_at(U, Wl, i, sx)
-        _cross_at(Ud, Wl, i, sxd)
-        _cross_at(U, Wld, i, sxd)
-        t0 = 0.0
-        t1 = 0.0
-        for k in range(3):
-            t0 += A[k, i] * sx[k]
-            t1 += Ad[k, i] * sx[k] + A[k, i] * sxd[k]
-        out[i] = t0
-        out[n + i] = t1
-        _cross_at(A, Wa, i, sx)
-        _cross_at(Ad, Wa, i, sxd)
-        _cross_at(A, Wad, i, sxd)
-    for i in range(n):  # P_i = Σ_{j<i} w_j × a_j
-        t0 = 0.0
-        t1 = 0.0
-        for k in range(3):
-            t0 += U[k, i] * py[k]
-            t1 += Ud[k, i] * py[k] + U[k, i] * pyd[k]
-        out[i] += t0
-        out[n + i] += t1
-        _cross_at(Wl, A, i, py)
-        _cross_at(Wld, A, i, pyd)
-        _cross_at(Wl, Ad, i, pyd)
-    t = 0.0
-    for j in range(n):
-        for a in range(m):
-            t += Jp[j, a] * Jdot[a, j]
-    mdot = mval * t
-    g = np.empty(n)
-    gdot = np.empty(n)
-    for i in range(n):
-        g[i] = kappa * mval * out[i]
-        gdot[i] = kappa * (mdot * out[i] + mval * out[n + i])
-    return g, gdot
-
-
 # ------------------------------------------------------------------ references
 @njit(cache=True)
 def _quintic(t, T, t0):
@@ -487,19 +468,18 @@ def _eval_segments(I, B, first, nseg, t, val, d1, d2):
 
 
 @njit(cache=True)
-def _log3(R):
-    """Rotation vector of R (3,) (the inverse of the exponential map)."""
+def _log3(R, out):
+    """out = the rotation vector of R (3,) (the inverse of the exponential map)."""
     w0 = 0.5 * (R[2, 1] - R[1, 2])
     w1 = 0.5 * (R[0, 2] - R[2, 0])
     w2 = 0.5 * (R[1, 0] - R[0, 1])
     s = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # sin θ
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos θ
     th = np.arctan2(s, c)
-    out = np.empty(3)
     if c > -0.99:
         f = 0.5 + th * th / 12.0 + 7.0 * th**4 / 720.0 if s < 1e-6 else th / s
         out[0], out[1], out[2] = f * w0, f * w1, f * w2
-        return out
+        return
     # near π: the axis from the symmetric part, the sign from the skew part
     for i in range(3):
         out[i] = np.sqrt(max((R[i, i] - c) / (1.0 - c), 0.0))
@@ -512,7 +492,6 @@ def _log3(R):
     nrm = np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
     for i in range(3):
         out[i] *= th / nrm
-    return out
 
 
 # ------------------------------------------------------------------ task-space split
@@ -655,12 +634,280 @@ def _embed(X, m, cols, identity):
     return out
 
 
-# ------------------------------------------------------------------ the step
+# ------------------------------------------------------------------ workspace
+@njit(cache=True, inline="always")
+def _take(W, o, size):
+    """A vector view of ``size`` floats of the workspace at o, and the next offset."""
+    return W[o:o + size], o + size
+
+
+@njit(cache=True, inline="always")
+def _take2(W, o, rows, cols):
+    """A C-contiguous (rows, cols) view of the workspace at o, and the next offset (a
+    view of known layout: the compiler can vectorize the loops over it)."""
+    return carray(_as_pointer(W.ctypes.data + 8 * o), (rows, cols)), o + rows * cols
+
+
 @njit(cache=True)
-def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
-    """One control step (see the module docstring); returns a status code."""
+def _mv_to(A, x, out):
+    """out = A x."""
+    m, n = A.shape
+    for i in range(m):
+        s = 0.0
+        for j in range(n):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
+@njit(cache=True)
+def _mtv_to(A, x, out):
+    """out = Aᵀ x."""
+    m, n = A.shape
+    for j in range(n):
+        s = 0.0
+        for i in range(m):
+            s += A[i, j] * x[i]
+        out[j] = s
+
+
+@njit(cache=True)
+def _proj_to(E, x, tmp, out):
+    """out = E Eᵀ x (tmp: E.shape[1] floats)."""
+    _mtv_to(E, x, tmp)
+    _mv_to(E, tmp, out)
+
+
+@njit(cache=True)
+def _pinv_fast(J, Jdot, limit, with_dot, A, L, Li, Ainv, Jp, P, X, Y, Jpdot):
+    """The Cholesky path of :func:`_pinv_parts` into the given arrays, allocating
+    nothing: (ok, σ_min bound, σ_max bound, √det JJᵀ). ``ok`` is False where the bounds
+    do not clear ``limit`` (or JJᵀ is not numerically positive definite): the caller
+    then takes the SVD path."""
+    m, n = J.shape
+    trA = 0.0
+    for i in range(m):
+        for j in range(i, m):
+            s = 0.0
+            for c in range(n):
+                s += J[i, c] * J[j, c]
+            A[i, j] = s
+            A[j, i] = s
+        trA += A[i, i]
+    sqrt_det = 1.0
+    for j in range(m):
+        s = A[j, j]
+        for c in range(j):
+            s -= L[j, c] * L[j, c]
+        if not s > 0.0:
+            return False, 0.0, 0.0, 0.0
+        L[j, j] = np.sqrt(s)
+        sqrt_det *= L[j, j]
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for c in range(j):
+                s -= L[i, c] * L[j, c]
+            L[i, j] = s / L[j, j]
+    for j in range(m):  # Li = L⁻¹ (lower triangular)
+        for i in range(j):
+            Li[i, j] = 0.0
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, m):
+            s = 0.0
+            for c in range(j, i):
+                s -= L[i, c] * Li[c, j]
+            Li[i, j] = s / L[i, i]
+    trAi = 0.0
+    for i in range(m):  # (JJᵀ)⁻¹ = Liᵀ Li
+        for j in range(i, m):
+            s = 0.0
+            for c in range(j, m):
+                s += Li[c, i] * Li[c, j]
+            Ainv[i, j] = s
+            Ainv[j, i] = s
+        trAi += Ainv[i, i]
+    smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
+    if not smin > limit * smax:
+        return False, smin, smax, sqrt_det
+    for i in range(n):  # J⁺ = Jᵀ (JJᵀ)⁻¹
+        for j in range(m):
+            s = 0.0
+            for c in range(m):
+                s += J[c, i] * Ainv[c, j]
+            Jp[i, j] = s
+    for i in range(n):  # P_null = I − J⁺J
+        for j in range(i, n):
+            s = 0.0
+            for c in range(m):
+                s += Jp[i, c] * J[c, j]
+            P[i, j] = (1.0 if i == j else 0.0) - s
+            P[j, i] = P[i, j]
+    if with_dot:  # J̇⁺ = −J⁺(J̇J⁺) + P_null(J̇ᵀ(JJᵀ)⁻¹)
+        for i in range(m):
+            for j in range(m):
+                s = 0.0
+                for c in range(n):
+                    s += Jdot[i, c] * Jp[c, j]
+                X[i, j] = s
+        for i in range(n):
+            for j in range(m):
+                s = 0.0
+                for c in range(m):
+                    s += Jdot[c, i] * Ainv[c, j]
+                Y[i, j] = s
+        for i in range(n):
+            for j in range(m):
+                s = 0.0
+                for c in range(m):
+                    s -= Jp[i, c] * X[c, j]
+                for c in range(n):
+                    s += P[i, c] * Y[c, j]
+                Jpdot[i, j] = s
+    return True, smin, smax, sqrt_det
+
+
+@njit(cache=True)
+def _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, mval, kappa, W, Wd, acc, g, gdot):
+    """g = κ∇m and ġ = κ d/dt ∇m into g, gdot (as :func:`_manipulability_field`), with
+    W, Wd (6, n) and acc (2n + 12) from the workspace."""
+    n = J6.shape[1]
+    m = rows.shape[0]
+    W[:, :] = 0.0
+    Wd[:, :] = 0.0
+    acc[:] = 0.0
+    for a in range(m):
+        for j in range(n):
+            W[rows[a], j] = Jp[j, a]
+            Wd[rows[a], j] = Jpdot[j, a]
+    U, A, Ud, Ad = J6[:3], J6[3:], J6dot[:3], J6dot[3:]
+    Wl, Wa, Wld, Wad = W[:3], W[3:], Wd[:3], Wd[3:]
+    sx = acc[2 * n:2 * n + 3]
+    sxd = acc[2 * n + 3:2 * n + 6]
+    py = acc[2 * n + 6:2 * n + 9]
+    pyd = acc[2 * n + 9:2 * n + 12]
+    for i in range(n - 1, -1, -1):  # S_i = Σ_{j≥i} u_j × w_j + Σ_{j>i} a_j × ω_j
+        _cross_at(U, Wl, i, sx)
+        _cross_at(Ud, Wl, i, sxd)
+        _cross_at(U, Wld, i, sxd)
+        t0 = 0.0
+        t1 = 0.0
+        for k in range(3):
+            t0 += A[k, i] * sx[k]
+            t1 += Ad[k, i] * sx[k] + A[k, i] * sxd[k]
+        acc[i] = t0
+        acc[n + i] = t1
+        _cross_at(A, Wa, i, sx)
+        _cross_at(Ad, Wa, i, sxd)
+        _cross_at(A, Wad, i, sxd)
+    for i in range(n):  # P_i = Σ_{j<i} w_j × a_j
+        t0 = 0.0
+        t1 = 0.0
+        for k in range(3):
+            t0 += U[k, i] * py[k]
+            t1 += Ud[k, i] * py[k] + U[k, i] * pyd[k]
+        acc[i] += t0
+        acc[n + i] += t1
+        _cross_at(Wl, A, i, py)
+        _cross_at(Wld, A, i, pyd)
+        _cross_at(Wl, Ad, i, pyd)
+    t = 0.0
+    for j in range(n):
+        for a in range(m):
+            t += Jp[j, a] * Jdot[a, j]
+    mdot = mval * t
+    for i in range(n):
+        g[i] = kappa * mval * acc[i]
+        gdot[i] = kappa * (mdot * acc[i] + mval * acc[n + i])
+
+
+@njit(cache=True)
+def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
+            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm):
+    """Write the diagnostics record (kdgc.diagnostics) of a successful step."""
+    rec = I[I_REC]
+    _mtv_to(E_P, e, tl)
+    for i in range(l):
+        B[I[rec + R_E_P] + i] = tl[i]
+    tan = 0.0  # ‖E_P E_Pᵀ e‖ over the position rows
+    for i in range(d):
+        s = 0.0
+        for j in range(l):
+            s += E_P[i, j] * tl[j]
+        tan += s * s
+    B[I[rec + R_TANGENT_ERR]] = np.sqrt(tan)
+    _mtv_to(E_F, f, tk)
+    for j in range(k):
+        B[I[rec + R_F_F] + j] = tk[j]
+        B[I[rec + R_PHI] + j] = phi[j]
+    ne = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += P[i, j] * gv[j]
+        ne += s * s
+    B[I[rec + R_NULL_ERR]] = np.sqrt(ne)
+    B[I[rec + R_DAMPING]] = lam
+    B[I[rec + R_DAMPED]] = 1.0 if lam > 0.0 else 0.0
+    B[I[rec + R_SATURATED]] = nsat
+    B[I[rec + R_TAU_CMD_MAX]] = tmax
+    for i in range(pdim):
+        B[I[rec + R_P_D] + i] = p_d[i]
+    if law == LAW_HYBRID:
+        all_in = 1.0
+        _mtv_to(E_F, f_d, tk)
+        for j in range(k):
+            B[I[rec + R_F_F_D] + j] = tk[j]
+            if incontact[j] < 0.5:
+                all_in = 0.0
+        _mtv_to(E_F, pdot, tk)
+        for j in range(k):
+            B[I[rec + R_RDOT_F] + j] = tk[j]
+        for i in range(m):
+            B[I[rec + R_F_D] + i] = f_d[i]
+        B[I[rec + R_IN_CONTACT]] = all_in
+    else:
+        _mtv_to(E_F, e, tk)
+        for j in range(k):
+            B[I[rec + R_E_F] + j] = tk[j]
+    oJ, oM, oEP, oEF = I[rec + R_J], I[rec + R_M], I[rec + R_EPM], I[rec + R_EFM]
+    for i in range(m):
+        for j in range(n):
+            B[oJ + i * n + j] = J[i, j]
+        for j in range(l):
+            B[oEP + i * l + j] = E_P[i, j]
+        for j in range(k):
+            B[oEF + i * k + j] = E_F[i, j]
+    for i in range(n):
+        for j in range(n):
+            B[oM + i * n + j] = M[i, j]
+        B[I[rec + R_G] + i] = g[i]
+        B[I[rec + R_V] + i] = v[i]
+
+
+# ------------------------------------------------------------------ the step
+_VEC = types.Array(types.float64, 1, "A", readonly=True)
+_MAT = types.Array(types.float64, 2, "A", readonly=True)
+#: one signature for inputs of any layout and writeability (never compiled again for
+#: a read-only buffer or a column slice); B is the controller's own buffer
+STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
+                             types.Array(types.int64, 1, "A", readonly=True),
+                             types.Array(types.float64, 1, "C"))
+
+
+@njit([STEP_SIGNATURE], cache=True)
+def step(t, q, v, f_in, J6, J6dot, I, B):
+    """One control step (see the module docstring); returns a status code.
+
+    Temporaries live in the workspace part of B (nothing is allocated on the common
+    paths: flat surfaces, the compiled references and null objectives)."""
     if I[I_STAMP] != LAYOUT_STAMP:
         return STALE
+    n_, m_ = I[I_N], I[I_M]
+    if (q.shape[0] != I[I_NQ] or v.shape[0] != n_ or f_in.shape[0] != m_
+            or J6.shape[0] != 6 or J6.shape[1] != n_ or J6dot.shape[0] != 6
+            or J6dot.shape[1] != n_):
+        return BAD_SHAPE
+    M, h, Rtip, p = _data_views(I, n_)
+    B = _unowned(B)
     if not np.isfinite(t):
         return BAD_T
     if not _all_finite(q):
@@ -673,35 +920,36 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
     pose, pdim = I[I_POSE], I[I_PDIM]
     rows = I[I_ROW0:I_ROW0 + m]
     oi = I[I_OINFO]
+    W = B[I[I_W0]:I[I_W0] + I[I_NW]]  # the workspace
+    o = 0
     # ---- kinematics of the tip
-    J = np.empty((m, n))
-    Jdot = np.empty((m, n))
+    J, o = _take2(W, o, m, n)
+    Jdot, o = _take2(W, o, m, n)
     for a in range(m):
         for j in range(n):
             J[a, j] = J6[rows[a], j]
             Jdot[a, j] = J6dot[rows[a], j]
-    pdot = _mv(J, v)
-    p = H[:3, 3]
-    # ---- task-space split E_P (m, l), E_F (m, k), Ė (zero unless curved), φ (k)
+    pdot, o = _take(W, o, m)
+    _mv_to(J, v, pdot)
+    # ---- task-space split E_P (m, l), E_F (m, k), Ė (only when curved), φ (k)
     surf = I[I_SURF]
     curved = False
-    phi = np.zeros(k)
+    phi, o = _take(W, o, k)
+    G, o = _take2(W, o, k, d)
+    Gd, o = _take2(W, o, k, d)
     if surf == SURF_NONE:
-        E_P = np.eye(m)
-        E_F = np.zeros((m, 0))
-        E_Pd = np.zeros((m, m))
-        E_Fd = np.zeros((m, 0))
+        E_P, o = _take2(W, o, m, m)
+        E_P[:, :] = 0.0
+        for i in range(m):
+            E_P[i, i] = 1.0
+        E_F, o = _take2(W, o, m, 0)
+        E_Pd, E_Fd = E_P, E_F  # unused (not curved)
     elif surf == SURF_FLAT:
         E_P = B[I[I_OEP]:I[I_OEP] + m * l].reshape((m, l))
         E_F = B[I[I_OEF]:I[I_OEF] + m * k].reshape((m, k))
-        E_Pd = np.zeros((m, l))
-        E_Fd = np.zeros((m, k))
-        G = np.empty((k, d))
-        Gd = np.empty((k, d))
+        E_Pd, E_Fd = E_P, E_F  # unused (not curved)
         _constraints(I, B, p, pdot, k, d, phi, G, Gd)
     else:
-        G = np.empty((k, d))
-        Gd = np.empty((k, d))
         if surf == SURF_NATIVE:
             if not _constraints(I, B, p, pdot, k, d, phi, G, Gd):
                 return BAD_SURFACE
@@ -724,33 +972,31 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
         E_Pd = _embed(E_Pd3, m, l, False)
         E_Fd = _embed(E_Fd3, m, k, False)
     # ---- position reference: e = p_d − p, ṗ_d, p̈_d in task coordinates
-    e = np.zeros(m)
-    pd_ref = np.zeros(m)
-    a_ff = np.zeros(m)
-    p_d = np.empty(pdim)
-    Rd = np.empty((3, 3))
+    e, o = _take(W, o, m)
+    pd_ref, o = _take(W, o, m)
+    a_ff, o = _take(W, o, m)
+    p_d, o = _take(W, o, pdim)
+    Rd, o = _take2(W, o, 3, 3)
+    e[:] = 0.0
+    pd_ref[:] = 0.0
+    a_ff[:] = 0.0
     if I[I_POS] == REF_NATIVE:
-        pd1 = np.empty(pdim)
-        pd2 = np.empty(pdim)
-        _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd1, pd2)
-        if not (_all_finite(p_d) and _all_finite(pd1) and _all_finite(pd2)):
+        _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd_ref, a_ff)
+        if not (_all_finite(p_d) and _all_finite(pd_ref) and _all_finite(a_ff)):
             return BAD_REF
-        for i in range(pdim):
-            pd_ref[i] = pd1[i]
-            a_ff[i] = pd2[i]
         if pose:
             hold = I[I_HOLD]
             srh = I[I_SRH]
-            for i in range(9):
-                if hold == HOLD_FIXED:
-                    Rd.flat[i] = B[I[I_ORFIX] + i]
-                elif B[srh + 9] > 0.5:  # HOLD_FIRST, held since the first step
-                    Rd.flat[i] = B[srh + i]
-            if hold == HOLD_FIRST and not B[srh + 9] > 0.5:
-                for i in range(3):
-                    for j in range(3):
-                        Rd[i, j] = H[i, j]
-    else:  # evaluated in Python: value, d/dt, d²/dt² (pose: p, twist, acc, R_d, held)
+            if hold == HOLD_FIXED:
+                src = I[I_ORFIX]
+            elif B[srh + 9] > 0.5:  # HOLD_FIRST, held since the first step
+                src = srh
+            else:
+                src = -1
+            for i in range(3):
+                for j in range(3):
+                    Rd[i, j] = Rtip[i, j] if src < 0 else B[src + 3 * i + j]
+    else:  # evaluated in Python: value, d/dt, d²/dt² (pose: p, twist, acc, then R_d)
         xp = I[I_XPOS]
         for i in range(pdim):
             p_d[i] = B[xp + i]
@@ -758,65 +1004,105 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
             pd_ref[i] = B[xp + pdim + i]
             a_ff[i] = B[xp + pdim + m + i]
         if pose:
-            for i in range(9):
-                Rd.flat[i] = B[xp + pdim + 2 * m + i]
+            for i in range(3):
+                for j in range(3):
+                    Rd[i, j] = B[xp + pdim + 2 * m + 3 * i + j]
+        if not (_all_finite(p_d) and _all_finite(pd_ref) and _all_finite(a_ff)):
+            return BAD_REF
     for i in range(pdim):
         e[i] = p_d[i] - p[i]
     if pose:
-        Rerr = np.empty((3, 3))  # R_d R_tipᵀ
+        Rerr, o = _take2(W, o, 3, 3)  # R_d R_tipᵀ
         for i in range(3):
             for j in range(3):
-                Rerr[i, j] = Rd[i, 0] * H[j, 0] + Rd[i, 1] * H[j, 1] + Rd[i, 2] * H[j, 2]
-        w = _log3(Rerr)
-        e[3], e[4], e[5] = w[0], w[1], w[2]
+                Rerr[i, j] = (Rd[i, 0] * Rtip[j, 0] + Rd[i, 1] * Rtip[j, 1]
+                              + Rd[i, 2] * Rtip[j, 2])
+        _log3(Rerr, e[3:6])
     # ---- measured force, optionally low-pass filtered
-    f = f_in
+    f, o = _take(W, o, m)
     sff = I[I_SFF]
     if I[I_FILT] != 0 and B[sff + m] > 0.5:
         alpha = B[F_FILTER_ALPHA]
-        f = np.empty(m)
         for i in range(m):
             f[i] = alpha * B[sff + i] + (1.0 - alpha) * f_in[i]
-    # ---- joint-space split and the null field g (q̇_null,d = Nᵀg), ġ
-    Jp, Ainv, P, Jpdot, info = _pinv_parts(J, Jdot, I[I_SING], B[F_SING_THRESHOLD],
-                                           B[F_SING_BLEND], B[F_SING_MAX_FACTOR])
-    if info[3] != 0.0:
-        B[oi + O_SMIN], B[oi + O_SMAX] = info[0], info[1]
-        return SINGULAR
+    else:
+        f[:] = f_in
+    # ---- joint-space split: J⁺, P_null (and J̇⁺ for the manipulability field)
     null = I[I_NULL]
+    sing = I[I_SING]
+    limit = max(B[F_SING_BLEND] if sing == 1 else B[F_SING_THRESHOLD], FAST_RHO)
+    A_, o = _take2(W, o, m, m)
+    L_, o = _take2(W, o, m, m)
+    Li_, o = _take2(W, o, m, m)
+    Ainv, o = _take2(W, o, m, m)
+    Jp, o = _take2(W, o, n, m)
+    P, o = _take2(W, o, n, n)
+    X_, o = _take2(W, o, m, m)
+    Y_, o = _take2(W, o, n, m)
+    Jpdot, o = _take2(W, o, n, m)
+    fast, smin, smax, sqrt_det = _pinv_fast(J, Jdot, limit, null == NULL_MANIP, A_, L_, Li_,
+                                            Ainv, Jp, P, X_, Y_, Jpdot)
+    lam = 0.0
+    if not fast:  # near the policy's limit: the SVD, as the reference
+        Jp_, Ainv_, P_, Jpdot_, info = _pinv_parts(J, Jdot, sing, B[F_SING_THRESHOLD],
+                                                   B[F_SING_BLEND], B[F_SING_MAX_FACTOR])
+        smin, smax, lam, sqrt_det = info[0], info[1], info[2], info[4]
+        if info[3] != 0.0:
+            B[oi + O_SMIN], B[oi + O_SMAX] = smin, smax
+            return SINGULAR
+        Jp[:, :] = Jp_
+        P[:, :] = P_
+        Jpdot[:, :] = Jpdot_
+    # ---- the null field g (q̇_null,d = Nᵀg) and ġ
+    g, o = _take(W, o, n)
+    gdot, o = _take(W, o, n)
     if null == NULL_MANIP:
-        g, gdot = _manipulability_field(J6, J6dot, rows, J, Jdot, Jp, Jpdot, info[4],
-                                        B[F_KAPPA])
+        W6, o = _take2(W, o, 6, n)
+        W6d, o = _take2(W, o, 6, n)
+        acc, o = _take(W, o, 2 * n + 12)
+        _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, sqrt_det, B[F_KAPPA], W6, W6d,
+                           acc, g, gdot)
     elif null == NULL_POSTURE:
-        g = np.empty(n)
-        gdot = np.empty(n)
         gain, oq = B[F_POSTURE_GAIN], I[I_OQREF]
         for i in range(n):
             g[i] = gain * (B[oq + i] - q[i])
             gdot[i] = -gain * v[i]
     elif null == NULL_PYTHON:
         xn = I[I_XNULL]
-        g = B[xn:xn + n].copy()
-        gdot = B[xn + n:xn + 2 * n].copy()
+        for i in range(n):
+            g[i] = B[xn + i]
+            gdot[i] = B[xn + n + i]
     else:
-        g = np.zeros(n)
-        gdot = np.zeros(n)
-    gv = g - v
-    # ---- the law: task acceleration command a (m,), force command f_c (m,), null rate w
-    contact = np.ones(k, dtype=np.bool_)
-    f_d = np.zeros(m)
-    zP = B[I[I_SZP]:I[I_SZP] + m].copy()
-    zF = B[I[I_SZF]:I[I_SZF] + m].copy()
-    zn = B[I[I_SZN]:I[I_SZN] + n].copy()
+        g[:] = 0.0
+        gdot[:] = 0.0
+    gv, o = _take(W, o, n)
+    for i in range(n):
+        gv[i] = g[i] - v[i]
+    # ---- the law: task acceleration command a (m,), force command f_c (m,), null rate
+    a, o = _take(W, o, m)
+    f_c, o = _take(W, o, m)
+    f_d, o = _take(W, o, m)
+    tk, o = _take(W, o, max(k, 1))
+    tl, o = _take(W, o, max(l, 1))
+    tm, o = _take(W, o, m)
+    contact = B[I[I_OMASK]:I[I_OMASK] + k]  # written (as 0/1) only if the step succeeds
+    incontact, o = _take(W, o, k)
+    zP, o = _take(W, o, m)
+    zF, o = _take(W, o, m)
+    zn, o = _take(W, o, n)
+    zP[:] = B[I[I_SZP]:I[I_SZP] + m]
+    zF[:] = B[I[I_SZF]:I[I_SZF] + m]
+    zn[:] = B[I[I_SZN]:I[I_SZN] + n]
+    f_d[:] = 0.0
     dt = B[F_DT]
     if law == LAW_HYBRID:
         frc = I[I_FRC]
         if frc != FRC_NONE:
             fdim = m if frc == FRC_TASK else k
-            fv = np.empty(fdim)
+            fv, o = _take(W, o, fdim)
             if I[I_NFSEG] > 0:  # native segments
-                fd1 = np.empty(fdim)
-                fd2 = np.empty(fdim)
+                fd1, o = _take(W, o, fdim)
+                fd2, o = _take(W, o, fdim)
                 _eval_segments(I, B, I[I_FSEG], I[I_NFSEG], t, fv, fd1, fd2)
                 if not _all_finite(fv):
                     return BAD_REF
@@ -826,50 +1112,51 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
             if frc == FRC_TASK:
                 f_d[:] = fv
             else:
-                f_d = _mv(E_F, fv)
-        fF = _mtv(E_F, f)
-        if I[I_CL] != 0:
-            for j in range(k):
-                contact[j] = fF[j] > B[F_CL_THRESHOLD]
+                _mv_to(E_F, fv, f_d)
         all_in = True
+        _mtv_to(E_F, f, tk)  # E_Fᵀ f
         for j in range(k):
-            all_in = all_in and contact[j]
+            incontact[j] = 1.0
+            if I[I_CL] != 0 and not tk[j] > B[F_CL_THRESHOLD]:
+                incontact[j] = 0.0
+                all_in = False
         if not all_in:
             zF[:] = 0.0  # anti-windup: the force integral restarts from zero
         # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
-        eP = _proj(E_P, e)
-        df = f_d - f
-        dfc = np.zeros(m)
+        _proj_to(E_P, e, tl, tm)
+        for i in range(m):
+            zP[i] += dt * tm[i]
         for j in range(k):
-            if contact[j]:
+            if incontact[j] > 0.5:
                 s = 0.0
                 for i in range(m):
-                    s += E_F[i, j] * df[i]
+                    s += E_F[i, j] * (f_d[i] - f[i])
                 for i in range(m):
-                    dfc[i] += E_F[i, j] * s
-        Pgv = _mv(P, gv)
-        for i in range(m):
-            zP[i] += dt * eP[i]
-            zF[i] += dt * dfc[i]
+                    zF[i] += dt * E_F[i, j] * s
         for i in range(n):
-            zn[i] += dt * Pgv[i]
+            s = 0.0
+            for j in range(n):
+                s += P[i, j] * gv[j]
+            zn[i] += dt * s
         K_P, D_P, I_P = B[F_K_P], B[F_D_P], B[F_I_P]
         K_F, I_F, D_v = B[F_K_F], B[F_I_F], B[F_D_v]
-        u_P = np.empty(m)
-        u_F = np.empty(m)
-        for i in range(m):
-            u_P[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
-            u_F[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
-        a = _proj(E_P, u_P)  # eq. (36) along E_P, with r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d
+        for i in range(m):  # u_P of eq. (36), in task coordinates
+            tm[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
+        _proj_to(E_P, tm, tl, a)  # along E_P, with r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d
         if curved:
-            a += _mv(E_P, _mtv(E_Pd, pd_ref))
-        f_c = _proj(E_P, f)  # eq. (37) along the in-contact E_F, the measured E_P force
+            _mtv_to(E_Pd, pd_ref, tl)
+            for i in range(m):
+                for j in range(l):
+                    a[i] += E_P[i, j] * tl[j]
+        _proj_to(E_P, f, tl, f_c)  # the measured force along E_P (zero on eq. 20)
+        for i in range(m):  # u_F of eq. (37)
+            tm[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
         v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
         for j in range(k):
-            s = 0.0
-            for i in range(m):
-                s += E_F[i, j] * u_F[i]
-            if contact[j]:
+            if incontact[j] > 0.5:
+                s = 0.0
+                for i in range(m):
+                    s += E_F[i, j] * tm[i]
                 for i in range(m):
                     f_c[i] += E_F[i, j] * s
             else:  # approach velocity loop r̈_F = K_app (v_app − ṙ_F)
@@ -882,36 +1169,78 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
     else:
         K_P, D_P, M_P = B[F_K_P], B[F_D_P], B[F_M_P]
         K_F, D_F, M_F = B[F_K_F], B[F_D_F], B[F_M_F]
-        wP = np.empty(m)
-        wF = np.empty(m)
+        for i in range(m):  # the target impedances (28)-(29) through eq. (32)
+            tm[i] = (D_P * (pd_ref[i] - pdot[i]) + K_P * e[i] - f[i]) / M_P
+        _proj_to(E_P, tm, tl, a)
         for i in range(m):
-            ed = pd_ref[i] - pdot[i]
-            wP[i] = (D_P * ed + K_P * e[i] - f[i]) / M_P
-            wF[i] = (D_F * ed + K_F * e[i] - f[i]) / M_F
-        a = a_ff + _proj(E_P, wP) + _proj(E_F, wF)  # eq. (32), the target impedances
+            tm[i] = (D_F * (pd_ref[i] - pdot[i]) + K_F * e[i] - f[i]) / M_F
+        _mtv_to(E_F, tm, tk)
+        for i in range(m):
+            s = a_ff[i]
+            for j in range(k):
+                s += E_F[i, j] * tk[j]
+            a[i] += s
         if curved:
-            a += _mv(E_P, _mtv(E_Pd, pd_ref)) + _mv(E_F, _mtv(E_Fd, pd_ref))
-        f_c = f.copy()
+            _mtv_to(E_Pd, pd_ref, tl)
+            _mtv_to(E_Fd, pd_ref, tk)
+            for i in range(m):
+                for j in range(l):
+                    a[i] += E_P[i, j] * tl[j]
+                for j in range(k):
+                    a[i] += E_F[i, j] * tk[j]
+        f_c[:] = f
         K, In = B[F_K_n] / B[F_D_n], 0.0
     # ---- q̈_c = J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w, w = ġ + K gv − J̇ᵀJ⁺ᵀgv + I z_n (laws)
-    r = a - _mv(Jdot, v)
+    r, o = _take(W, o, m)
+    for i in range(m):
+        s = a[i]
+        for j in range(n):
+            s -= Jdot[i, j] * v[j]
+        r[i] = s
     if curved:
-        r += _mv(E_Pd, _mtv(E_P, pdot)) + _mv(E_Fd, _mtv(E_F, pdot))
-    w = gdot + K * gv - _mtv(Jdot, _mtv(Jp, gv))
-    if In != 0.0:
-        w += In * zn
-    qdd = _mv(Jp, r) + _mv(P, w)
-    tau = _mv(M, qdd) + h + _mtv(J, f_c)
-    B[oi + O_SMIN], B[oi + O_SMAX], B[oi + O_LAMBDA] = info[0], info[1], info[2]
-    if not _all_finite(tau):
+        _mtv_to(E_P, pdot, tl)
+        _mtv_to(E_F, pdot, tk)
+        for i in range(m):
+            s = 0.0
+            for j in range(l):
+                s += E_Pd[i, j] * tl[j]
+            for j in range(k):
+                s += E_Fd[i, j] * tk[j]
+            r[i] += s
+    _mtv_to(Jp, gv, tm)  # J⁺ᵀ gv
+    w, o = _take(W, o, n)
+    for j in range(n):
+        s = gdot[j] + K * gv[j] + In * zn[j]
+        for i in range(m):
+            s -= Jdot[i, j] * tm[i]
+        w[j] = s
+    qdd, o = _take(W, o, n)
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += Jp[i, j] * r[j]
+        for j in range(n):
+            s += P[i, j] * w[j]
+        qdd[i] = s
+    ot = I[I_OTAU]
+    tau = B[ot:ot + n]  # written only below, after the finiteness check
+    tmp_tau, o = _take(W, o, n)
+    for i in range(n):
+        s = h[i]
+        for j in range(n):
+            s += M[i, j] * qdd[j]
+        for c in range(m):
+            s += J[c, i] * f_c[c]
+        tmp_tau[i] = s
+    B[oi + O_SMIN], B[oi + O_SMAX], B[oi + O_LAMBDA] = smin, smax, lam
+    if not _all_finite(tmp_tau):
         return BAD_TAU
     # ---- saturation, output, record, state
-    ot = I[I_OTAU]
     nsat = 0
     tmax = 0.0
     sat = I[I_SAT] != 0
     for i in range(n):
-        ti = tau[i]
+        ti = tmp_tau[i]
         tmax = max(tmax, abs(ti))
         if sat:
             lim = B[I[I_OLIM] + i]
@@ -921,62 +1250,13 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
             elif ti < -lim:
                 ti = -lim
                 nsat += 1
-        B[ot + i] = ti
+        tau[i] = ti
     B[oi + O_NSAT] = nsat
     B[oi + O_TMAX] = tmax
     B[oi + O_DETAIL] = 0.0
     if I[I_DIAG] != 0:
-        rec = I[I_REC]
-        eP_ = _mtv(E_P, e)
-        for i in range(l):
-            B[I[rec + R_E_P] + i] = eP_[i]
-        tan = 0.0  # ‖E_P E_Pᵀ e‖ over the position rows
-        for i in range(d):
-            s = 0.0
-            for j in range(l):
-                s += E_P[i, j] * eP_[j]
-            tan += s * s
-        B[I[rec + R_TANGENT_ERR]] = np.sqrt(tan)
-        fF = _mtv(E_F, f)
-        for j in range(k):
-            B[I[rec + R_F_F] + j] = fF[j]
-            B[I[rec + R_PHI] + j] = phi[j]
-        B[I[rec + R_NULL_ERR]] = _norm(_mv(P, gv))
-        B[I[rec + R_DAMPING]] = info[2]
-        B[I[rec + R_DAMPED]] = 1.0 if info[2] > 0.0 else 0.0
-        B[I[rec + R_SATURATED]] = nsat
-        B[I[rec + R_TAU_CMD_MAX]] = tmax
-        for i in range(pdim):
-            B[I[rec + R_P_D] + i] = p_d[i]
-        if law == LAW_HYBRID:
-            fFd = _mtv(E_F, f_d)
-            rdF = _mtv(E_F, pdot)
-            all_in = 1.0
-            for j in range(k):
-                B[I[rec + R_F_F_D] + j] = fFd[j]
-                B[I[rec + R_RDOT_F] + j] = rdF[j]
-                if not contact[j]:
-                    all_in = 0.0
-            for i in range(m):
-                B[I[rec + R_F_D] + i] = f_d[i]
-            B[I[rec + R_IN_CONTACT]] = all_in
-        else:
-            eF_ = _mtv(E_F, e)
-            for j in range(k):
-                B[I[rec + R_E_F] + j] = eF_[j]
-        oJ, oM, oEP, oEF = I[rec + R_J], I[rec + R_M], I[rec + R_EPM], I[rec + R_EFM]
-        for i in range(m):
-            for j in range(n):
-                B[oJ + i * n + j] = J[i, j]
-            for j in range(l):
-                B[oEP + i * l + j] = E_P[i, j]
-            for j in range(k):
-                B[oEF + i * k + j] = E_F[i, j]
-        for i in range(n):
-            for j in range(n):
-                B[oM + i * n + j] = M[i, j]
-            B[I[rec + R_G] + i] = g[i]
-            B[I[rec + R_V] + i] = v[i]
+        _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
+                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -987,12 +1267,11 @@ def step(t, q, v, f_in, M, h, J6, J6dot, H, I, B):
         B[sff + m] = 1.0
     srh = I[I_SRH]
     if pose and I[I_HOLD] == HOLD_FIRST and not B[srh + 9] > 0.5:
-        for i in range(9):
-            B[srh + i] = Rd.flat[i]
+        for i in range(3):
+            for j in range(3):
+                B[srh + 3 * i + j] = Rd[i, j]
         B[srh + 9] = 1.0
     if law == LAW_HYBRID:  # the contact mask of this step (ctrl.in_contact)
         B[oi + O_HYBRID_DONE] = 1.0
-        om = I[I_OMASK]
-        for j in range(k):
-            B[om + j] = 1.0 if contact[j] else 0.0
+        contact[:] = incontact
     return OK

@@ -4,12 +4,13 @@ A controller describes its step once (:class:`kdgc.step.StepSpec`) and packs it
 into two arrays (:func:`kdgc.step.pack`):
 
 * ``I`` (int64): settings and offsets, read through the ``I_*`` names below;
-* ``B`` (float64), one buffer ``[parameters | inputs | state | output | record]``:
+* ``B`` (float64), one buffer ``[parameters | inputs | state | output | record | workspace]``:
   parameters at the ``F_*`` names (then constant arrays), *inputs* written by
   Python before a compiled call for the parts evaluated in Python (a user's
   reference, an ``ImplicitSurface``, a user null objective), the controller's
   *state* (integrators, filtered force, held orientation), the step's *output*
-  (τ, singular values, saturation, contact mask) and the diagnostics *record*.
+  (τ, singular values, saturation, contact mask), the diagnostics *record* and a
+  *workspace* for the compiled step's temporaries (no allocation per step).
 
 The numpy reference (:mod:`kdgc.numpy_step`) and the compiled step
 (:mod:`kdgc._compiled`) read the same slots, so a setting is added in one
@@ -26,7 +27,7 @@ from __future__ import annotations
 import zlib
 
 # --- integer settings I[...] ------------------------------------------------------------
-(I_STAMP, I_LAW, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
+(I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
  I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
  I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
  I_SING, I_CL, I_FILT, I_SAT, I_DIAG,
@@ -37,7 +38,9 @@ import zlib
  I_SZP, I_SZF, I_SZN, I_SFF, I_SRH,          # offsets (in B) of the state
  I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
  I_REC,                                      # offset (in I) of the record's offsets
- NI_FIXED) = range(55)
+ I_W0, I_NW,                                 # offset (in B) and size of the workspace
+ I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
+ NI_FIXED) = range(62)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
@@ -63,7 +66,7 @@ GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_
  NO_INFO) = range(9)
 
 # --- status codes of a step ------------------------------------------------------------------
-OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_INPUT, STALE = \
+OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHAPE, STALE = \
     range(11)
 
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
@@ -91,6 +94,11 @@ def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
     """Size of each record entry for n joints, m task coordinates, k constraints."""
     env = {"n": n, "m": m, "k": k, "l": m - k, "pdim": pdim}
     return {key: eval(size, {}, env) for key, size, _ in RECORD}  # noqa: S307 (own table)
+
+
+def workspace_size(n: int, m: int) -> int:
+    """Floats of the compiled step's workspace for n joints and m task coordinates."""
+    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + 64
 
 
 def _stamp() -> int:

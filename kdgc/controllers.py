@@ -32,13 +32,13 @@ from .gains import HybridGains, ImpedanceParams
 from .model import task_split_at
 from .null_space import NullObjective, ZeroNullVelocity
 from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
-from .references import evaluate, evaluate_pose
+from .references import _check_output, evaluate, evaluate_pose
 from .robot import LWA, require_robot
 from .step import Packed, build
 from .surfaces import Surface
 
-_F64 = np.dtype(np.float64)
-_ndarray = np.ndarray
+_INF = float("inf")
+_nd = np.ndarray
 # Pinocchio's per-step calls, bound once
 _jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects
 _ufp, _gfj = pin.updateFramePlacement, pin.getFrameJacobian
@@ -134,19 +134,36 @@ class _KDGCController:
         self._ready = True
 
     def _bind(self) -> None:
-        """What is not copied or pickled: the Pinocchio data and the compiled function."""
+        """What is not copied or pickled: the Pinocchio data and the compiled function.
+
+        The compiled step reads M, h and the tip placement in place from this data
+        (data.M, data.nle, data.oMf[tip]); their addresses go into the packed settings.
+        """
         robot = self.robot
         d = self.__dict__
-        d["_model"], d["_data"], d["_fid"] = robot.model, robot.model.createData(), robot.tip_id
-        d["_step"] = compiled_step() if self.backend == "numba" else None
+        model, data, fid = robot.model, robot.model.createData(), robot.tip_id
+        d["_model"], d["_data"], d["_fid"] = model, data, fid
         b = self._buf
+        step = compiled_step() if self.backend == "numba" else None
+        if step is not None:
+            views = _data_views(model, data, fid)
+            if views is None:  # this Pinocchio does not keep its terms in place
+                step = None
+            else:
+                d["_views"] = views
+                for slot, x in zip((L.I_PM, L.I_PH, L.I_PR, L.I_PP), views, strict=True):
+                    b.I[slot] = x.ctypes.data
+        d["_step"] = step
         d["_I"], d["_B"], d["_tau"], d["_spec"] = b.I, b.B, b.tau, b.spec
         d["_shapes"] = ((robot.nq,), (robot.nv,), (robot.task_dim,))
         d["_python_parts"] = b.spec.python_parts
+        d["_x3"] = b.x_pos[:3 * b.spec.m].reshape(3, b.spec.m)
+        d["_hot"] = (model, data, fid, step, b.I, b.B, b.tau, b.spec.python_parts)
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items()
-                if k not in ("_model", "_data", "_step", "_I", "_B", "_tau", "_spec")}
+                if k not in ("_model", "_data", "_step", "_I", "_B", "_tau", "_spec", "_hot",
+                             "_views", "_x3")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -247,17 +264,46 @@ class _KDGCController:
     # ----------------------------------------------------------------- steps
     def __call__(self, t, q, v, f):
         """Joint torque τ (n,) [N m] at time t [s], state q (nq,) [rad], v (n,) [rad/s]
-        and the measured force the robot applies f (m,) [N; N m], task coordinates."""
-        sq, sv, sf = self._shapes
-        if not (type(q) is _ndarray and type(v) is _ndarray and type(f) is _ndarray
-                and q.dtype is _F64 and v.dtype is _F64 and f.dtype is _F64
-                and q.shape == sq and v.shape == sv and f.shape == sf
-                and q.flags.c_contiguous and v.flags.c_contiguous and f.flags.c_contiguous
-                and q.flags.writeable and v.flags.writeable and f.flags.writeable):
-            q, v = self.robot.check_state(q, v)
-            q, v, f = _plain(q), _plain(v), _plain(as_array(f, sf, "f"))
-        if type(t) is not float:
-            t = as_scalar(t, "t")
+        and the measured force the robot applies f (m,) [N; N m], task coordinates.
+
+        Raises:
+            ShapeError, NonFiniteError: bad input (the state is then unchanged).
+            SingularConfiguration: σ_min/σ_max of J below the singularity policy's
+                threshold (with ``singularity="raise"``).
+            SurfaceMismatch: the surface's split is undefined at the tip.
+        """
+        # the hot path: Pinocchio and the compiled step check shapes, dtypes and
+        # finiteness themselves; anything unusual goes to the checked path below
+        model, data, fid, step, I, B, tau, python_parts = self._hot
+        if step is not None and type(t) is float:
+            try:
+                _jjtv(model, data, q, v)
+                M = _crba(model, data, q)
+                h = _nle(model, data, q, v)
+                oMf = _ufp(model, data, fid)
+                J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
+            except Exception:  # not arrays of the robot's sizes: say what is wrong below
+                return self._checked_call(t, q, v, f)
+            if python_parts:
+                if not -_INF < t < _INF:
+                    return self._checked_call(t, q, v, f)
+                self._python_inputs(t, q, v, M, h, J6, J6dot, oMf)
+            try:
+                status = step(t, q, v, f, J6, J6dot, I, B)
+            except TypeError:  # not float64 arrays
+                status = -1
+            if not status:
+                if python_parts:
+                    self._commit_held()
+                return tau.copy()
+        return self._checked_call(t, q, v, f)
+
+    def _checked_call(self, t, q, v, f):
+        """The step with every input checked first (and the errors of a rejected step)."""
+        t = as_scalar(t, "t")
+        q, v = self.robot.check_state(q, v)
+        f = as_array(f, self._shapes[2], "f")
+        q, v, f = _plain(q), _plain(v), _plain(f)
         model, data, fid = self._model, self._data, self._fid
         _jjtv(model, data, q, v)
         M = _crba(model, data, q)
@@ -265,29 +311,29 @@ class _KDGCController:
         oMf = _ufp(model, data, fid)
         J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
         step = self._step
-        if step is None or self._python_parts:
-            for name, x in (("t", np.array([t])), ("q", q), ("v", v), ("f", f)):
-                if not np.all(np.isfinite(x)):
-                    raise NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
-            if step is None:
-                s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
-                return numpy_step.step(self._spec, self._buf, t, s, f).copy()
+        if step is None:
+            s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
+            return numpy_step.step(self._spec, self._buf, t, s, f).copy()
+        if self._python_parts:
             self._python_inputs(t, q, v, M, h, J6, J6dot, oMf)
-        H = oMf.homogeneous
-        status = step(t, q, v, f, M, h, J6, J6dot, H, self._I, self._B)
+        status = step(t, q, v, f, J6, J6dot, self._I, self._B)
+        if status == L.STALE:
+            recompile_stale()
+            status = step(t, q, v, f, J6, J6dot, self._I, self._B)
         if status:
-            if status == L.STALE:
-                recompile_stale()
-                status = step(t, q, v, f, M, h, J6, J6dot, H, self._I, self._B)
-            if status:
-                self._held_pending = False
-                raise self._rejection(status, t, q, v, f, J6, oMf)
-        if self._held_pending:  # a position-only Python reference on "pose": hold R
+            self._held_pending = False
+            raise self._rejection(status, t, q, v, f, J6, oMf)
+        self._commit_held()
+        return self._tau.copy()
+
+    def _commit_held(self) -> None:
+        """After an accepted step with a position-only Python reference on "pose": hold
+        the orientation it was given from now on."""
+        if self._held_pending:
             self._held_pending = False
             R = self._buf.R_held
             if not R[9] > 0.5:
                 R[:9], R[9] = self._buf.x_pos[self._spec.pdim + 2 * self._spec.m:], 1.0
-        return self._tau.copy()
 
     def _python_inputs(self, t, q, v, M, h, J6, J6dot, oMf) -> None:
         """Evaluate the parts without a compiled counterpart and write them as inputs."""
@@ -299,8 +345,21 @@ class _KDGCController:
             x[:k] = as_array(surf._phi(p), (k,), "surface phi(p)")
             x[k:k + k * d] = as_array(surf._jacobian(p), (k, d), "surface gradient").ravel()
             x[k + k * d:] = as_array(surf._hessian(p), (k, d, d), "surface Hessian").ravel()
-        if spec.position_mode == L.REF_PYTHON:
-            R_hold = numpy_step.held_rotation(buf, oMf.rotation) if spec.pose else None
+        if spec.position_mode == L.REF_PYTHON and not spec.pose:
+            # a user's position reference: its (value, d/dt, d²/dt²) rows of the input
+            # (the compiled step checks that they are finite)
+            out = spec.position(t)
+            x3, sm = self._x3, self._shapes[2]
+            if type(out) is tuple and len(out) == 3:
+                a, b, c = out
+                if (type(a) is _nd and type(b) is _nd and type(c) is _nd and a.shape == sm
+                        and b.shape == sm and c.shape == sm):
+                    x3[0], x3[1], x3[2] = a, b, c
+                    out = None
+            if out is not None:  # anything else: checked, with the error it deserves
+                x3[0], x3[1], x3[2] = _check_output(out, sm, "position reference")
+        elif spec.position_mode == L.REF_PYTHON:
+            R_hold = numpy_step.held_rotation(buf, oMf.rotation)
             p_d, pd, pdd, R_d, held = numpy_step.position_reference(spec, t, R_hold)
             x = buf.x_pos
             x[:pdim], x[pdim:pdim + m], x[pdim + m:pdim + 2 * m] = p_d, pd, pdd
@@ -349,6 +408,24 @@ class _KDGCController:
         """(spec, record view, record layout) for the simulator, or None."""
         b = self._buf
         return (b.spec, b.record, b.record_at) if b.spec.diagnostics else None
+
+
+def _data_views(model, data, fid):
+    """(data.M, data.nle, R_tip, p_tip) as arrays over the data's own memory, or None if
+    this Pinocchio does not keep crba's M, nonLinearEffects' h and the tip placement
+    there (checked on one pass, so the compiled step never reads stale terms)."""
+    views = (data.M, data.nle, data.oMf[fid].rotation, data.oMf[fid].translation)
+    q = pin.randomConfiguration(model) if np.all(np.isfinite(model.upperPositionLimit)) \
+        else pin.neutral(model)
+    v = np.linspace(0.1, 0.4, model.nv)
+    _jjtv(model, data, q, v)
+    M, h = _crba(model, data, q), _nle(model, data, q, v)
+    oMf = _ufp(model, data, fid)
+    ok = (all(not x.flags.owndata for x in views) and views[0].flags.f_contiguous
+          and views[2].flags.f_contiguous and np.array_equal(views[0], M)
+          and np.array_equal(views[0], views[0].T) and np.array_equal(views[1], h)
+          and np.array_equal(views[2], oMf.rotation) and np.array_equal(views[3], oMf.translation))
+    return views if ok else None
 
 
 def _flag(x, name: str) -> bool:

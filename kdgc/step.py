@@ -55,6 +55,7 @@ class StepSpec:
     """
 
     law: str                      #: "hybrid" or "impedance"
+    nq: int                       #: size of the configuration vector
     n: int
     m: int
     d: int
@@ -222,7 +223,8 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
             fmode_ref, fsegs = L.REF_PYTHON, ()
     nmode, from_state = null_mode(ctrl.null, robot.nq, n)
     return StepSpec(
-        law=law, n=n, m=m, d=d, k=k, pdim=pdim, pose=pose, rows=tuple(robot.rows.tolist()),
+        law=law, nq=robot.nq, n=n, m=m, d=d, k=k, pdim=pdim, pose=pose,
+        rows=tuple(robot.rows.tolist()),
         dt=ctrl.dt, gains=gains, surface=surf, use_Edot=ctrl.use_Edot, position=ctrl.position,
         force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
@@ -256,7 +258,7 @@ class Packed:
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
         self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
         self.state = B[I[L.I_S0]:I[L.I_O0]]
-        self.record = B[I[L.I_R0]:I[L.I_NB]]
+        self.record = B[I[L.I_R0]:I[L.I_W0]]
         self.record_at = {}  # key -> (offset in the record, size)
         r0 = I[L.I_R0]
         for i, (key, _, _) in enumerate(L.RECORD):
@@ -278,7 +280,7 @@ class Packed:
 
     def reset(self) -> None:
         """Zero the state, the output and the record."""
-        self.B[self.I[L.I_S0]:] = 0.0
+        self.B[self.I[L.I_S0]:self.I[L.I_W0]] = 0.0
 
     def set_gains(self, gains) -> None:
         """Write new gains (same law) into the parameters, keeping the state."""
@@ -349,10 +351,12 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
             o += sizes[key]
         else:
             rec_offsets.append(-1)
-    nb = o
+    I[L.I_W0], I[L.I_NW] = o, L.workspace_size(n, m)
+    nb = o + I[L.I_NW]
     I[L.I_STAMP] = L.LAYOUT_STAMP
     I[L.I_LAW] = L.LAW_HYBRID if spec.hybrid else L.LAW_IMPEDANCE
     I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
+    I[L.I_NQ] = spec.nq
     I[L.I_POSE], I[L.I_PDIM] = int(spec.pose), pdim
     for i, r in enumerate(spec.rows):
         I[L.I_ROW0 + i] = r
