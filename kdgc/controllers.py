@@ -76,6 +76,7 @@ class _KDGCController:
                     raise ConfigurationError(f"{name} must be a kdgc.{self._TUNABLE[1].__name__}")
                 super().__setattr__(name, value)
                 self._buf.set_gains(value)
+                self.__dict__["_spec"] = self._buf.spec
                 return
             if name not in self.__dict__ and not hasattr(type(self), name):
                 known = sorted(k for k in self.__dict__ if not k.startswith("_"))

@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from ._checks import as_array, as_int, as_scalar
 from .contact import Contacts, require_contact_model
+from .diagnostics import from_records
 from .errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
 from .plant import Plant
 from .robot import Robot, require_robot
@@ -229,6 +230,13 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     }
     R = np.empty((T, 3, 3)) if robot.task == "pose" else None
     diags: dict[str, list] = {}
+    # a kdgc controller writes one record per step (kdgc.diagnostics): kept row by row
+    # in a preallocated array, its lazy keys computed once after the run
+    records = getattr(controller, "_records", None)
+    records = records() if callable(records) else None
+    if records is not None:
+        rec_spec, rec_view, rec_at = records
+        rec_rows = np.empty((T, rec_view.shape[0]))
     h = dt / substeps
     it = range(T)
     if progress:
@@ -260,8 +268,11 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         if R is not None:
             R[k] = plant.tip_rotation
         out["pdot"][k] = J6[robot.rows] @ v
-        for key, val in getattr(controller, "diagnostics", {}).items():
-            diags.setdefault(key, []).append(val)
+        if records is not None:
+            rec_rows[k] = rec_view
+        else:
+            for key, val in getattr(controller, "diagnostics", {}).items():
+                diags.setdefault(key, []).append(val)
         if k == steps:
             break
         q, v = plant.advance(q, v, tau, h, t, substeps)
@@ -275,6 +286,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     for key, vals in diags.items():
         if len(vals) == T:
             diag[key] = np.asarray(vals, dtype=float)
+    if records is not None:
+        diag.update(from_records(rec_spec, rec_rows, rec_at))
     return SimulationResult(**out, R=R, diagnostics=diag,
                             meta={"robot": getattr(robot, "name", ""), "task": robot.task,
                                   "dt": dt, "substeps": substeps, "duration": duration},

@@ -32,7 +32,7 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-import kdgc.controllers
+import kdgc.numpy_step
 from kdgc.decomposition import decompose
 from kdgc.simulation import _Plant
 
@@ -438,14 +438,15 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         surf = kdgc.Cylinder(point=s0.p + [0.2, 0.0, 0.0], axis=[0.1, 1.0, 0.3], radius=0.15)
     ref = free_reference(robot, offset=0.05)
 
-    def build():
+    def build(backend="auto"):
         null = kdgc.Manipulability(kappa=10.0)
         if kind == "hybrid":
             force = kdgc.LSPB([5.0], [15.0], 1.0, 0.2)
             gains = kdgc.HybridGains(I_n=4.0)
             return kdgc.HybridController(robot, surf, gains=gains, position=ref, force=force,
-                                         null=null, dt=DT)
-        return kdgc.ImpedanceController(robot, surf, position=ref, null=null, dt=DT)
+                                         null=null, dt=DT, backend=backend)
+        return kdgc.ImpedanceController(robot, surf, position=ref, null=null, dt=DT,
+                                        backend=backend)
 
     rng = np.random.default_rng(SEED + 3)
     states = []
@@ -457,7 +458,9 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
     for i, (q, v, f) in enumerate(states):
         taus.append(plain(0.1 * i, q, v, f))
         null_errs.append(plain.diagnostics["null_err"])
-    orig = kdgc.controllers._split
+    # the numpy reference with LAPACK's null basis rotated at random, against the
+    # compiled step (which never forms N)
+    orig = kdgc.numpy_step._split
     qrng = np.random.default_rng(SEED + 4)
 
     def rotated(*args, **kwargs):
@@ -466,8 +469,8 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         # the projector rebuilt from the new basis (equal up to rounding)
         return dataclasses.replace(js, P_null=js.N @ js.N.T)
 
-    monkeypatch.setattr(kdgc.controllers, "_split", rotated)
-    patched = build()
+    monkeypatch.setattr(kdgc.numpy_step, "_split", rotated)
+    patched = build(backend="numpy")
     worst = 0.0
     for i, (q, v, f) in enumerate(states):
         tau = patched(0.1 * i, q, v, f)
@@ -505,21 +508,27 @@ def test_passive_arm_conserves_energy(name, record_property):
 
 # --------------------------------------------------- (f) input validation
 def _state_of(ctrl):
+    diagnostics = dict(ctrl.diagnostics)  # reading qdot_null continues the null basis
     N_prev = ctrl.continuation.N_prev
     return (ctrl.z_P.copy(), ctrl.z_F.copy(), ctrl.z_n.copy(),
             None if N_prev is None else N_prev.copy(),
-            None if ctrl.R_hold is None else ctrl.R_hold.copy(), dict(ctrl.diagnostics))
+            None if ctrl.R_hold is None else ctrl.R_hold.copy(), diagnostics)
 
 
 def _assert_same_state(a, b):
-    for x, y in zip(a[:5], b[:5], strict=True):
+    for i, (x, y) in enumerate(zip(a[:5], b[:5], strict=True)):
         if x is None or y is None:
             assert x is None and y is None
+        elif i == 3:  # the continued basis, re-aligned to itself on each read
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)
         else:
             assert np.array_equal(x, y)
     assert a[5].keys() == b[5].keys()
     for key in a[5]:
-        assert np.array_equal(a[5][key], b[5][key])
+        if key in ("qdot_null", "qdot_null_d"):
+            np.testing.assert_allclose(a[5][key], b[5][key], rtol=0, atol=1e-12)
+        else:
+            assert np.array_equal(a[5][key], b[5][key])
 
 
 def _bad_calls(robot, q, v, f):
@@ -585,13 +594,7 @@ def test_rejected_calls_leave_the_state_unchanged(robots, name, kind):
             ctrl(*args)
         assert isinstance(exc.value, kdgc.KdgcError)
         _assert_same_state(_state_of(ctrl), before)
-    # a reference that fails mid-step also leaves the state as it was (swapped in behind the
-    # controller's back: references are fixed at construction)
-    object.__setattr__(ctrl, "position", lambda t: (np.full(robot.task_dim, np.nan),) * 3)
-    with pytest.raises(kdgc.KdgcError):
-        ctrl(0.001, q, v, f)
-    _assert_same_state(_state_of(ctrl), before)
-    object.__setattr__(ctrl, "position", ref)
+    # (a reference that fails mid-step: tests/test_compiled_step.py)
     # the next valid call gives exactly what a controller that never saw them gives
     q1, v1 = q + 1e-3 * v, v
     assert np.array_equal(ctrl(0.001, q1, v1, f), twin(0.001, q1, v1, f))

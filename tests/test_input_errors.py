@@ -36,10 +36,10 @@ def planar3():
 
 
 def _hybrid(robot, **kw):
+    kw.setdefault("position", kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0))
     return kdgc.HybridController(
-        robot, WALL, position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0),
-        force=kdgc.LSPB([10.0, 0.0], [50.0, 0.0], 1.0, 0.2), null=kdgc.Manipulability(100.0),
-        **kw)
+        robot, WALL, force=kdgc.LSPB([10.0, 0.0], [50.0, 0.0], 1.0, 0.2),
+        null=kdgc.Manipulability(100.0), **kw)
 
 
 @pytest.fixture(scope="module")
@@ -161,11 +161,11 @@ def test_controller_error_notes_the_simulated_time(planar3):
 
 
 def test_kdgc_controller_error_notes_the_simulated_time(planar3):
-    ctrl = _hybrid(planar3)
-    # a reference that turns bad after construction (references are fixed, so go around it)
-    object.__setattr__(ctrl, "position", lambda t: (np.full(2, np.nan),) * 3)
+    # a reference that turns bad during the run
+    ctrl = _hybrid(planar3, position=lambda t: (np.full(2, np.nan if t > 0.004 else 0.4),
+                                                np.zeros(2), np.zeros(2)))
     err, _ = raises(kdgc.NonFiniteError, kdgc.simulate, planar3, ctrl, duration=0.01)
-    assert any("raised at t = 0.0000 s" in n for n in err.__notes__)
+    assert any("raised at t = 0.0050 s" in n for n in err.__notes__)
 
 
 def test_sensor_output_of_the_wrong_shape(planar3):

@@ -56,7 +56,8 @@ def test_samples_and_initial_state(runs):
 
 
 def test_force_ringing_decays(runs):
-    """The initial force step rings at about 47-50 Hz and decays within ~0.2 s (docs/conventions.md §3)."""
+    """The initial force step rings at about 47-50 Hz and decays within ~0.2 s
+    (docs/conventions.md §3)."""
     res = runs["hybrid"]
     t = res.t
     err = np.abs(res.diagnostics["f_F"][:, 0] - res.diagnostics["f_F_d"][:, 0])

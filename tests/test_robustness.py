@@ -141,7 +141,8 @@ def test_torque_saturation_reported():
     robot = kdgc.load_robot("panda", load_visuals=False)
     s = robot.compute(robot.q0, np.zeros(7))
     table = kdgc.Plane(s.p, [0.0, 0.0, -1.0])
-    # kappa = 100: the initial null error times K_n exceeds joint 2's effort limit (docs/conventions.md §4)
+    # kappa = 100: the initial null error times K_n exceeds joint 2's effort limit
+    # (docs/conventions.md §4)
     ctrl = kdgc.HybridController(robot, table, position=kdgc.Quintic(s.p, s.p + [0, 0.2, 0], 1),
                                  force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
                                  null=kdgc.Manipulability(100.0), torque_limit="urdf")
