@@ -1,16 +1,27 @@
-"""Per-step cost of the control laws against Pinocchio's own per-step terms.
+"""Per-step cost of the controllers against Pinocchio's own per-step terms.
 
 Run on demand (not part of the test suite):
 
-    python benchmarks/bench_step.py [--json out.json] [--repeat 2000]
+    python benchmarks/bench_step.py [--json out.json] [--repeat 3000]
 
-For each robot/task it measures, in the same run, the median/p90/p99 time of
-one control step (hybrid and impedance, manipulability null objective, no
-per-step diagnostics) and of the "Pinocchio floor" (crba, nonLinearEffects,
-frame Jacobian and its time variation called from Python), in interleaved
-blocks, and prints the ratio law / floor. It also
-measures the simulator: simulated seconds per wall second for the paper's
-hybrid run (1.5 s, RK4, 10 substeps).
+Every controller is built with its default arguments (diagnostics on, the
+compiled step, singularity "raise", no policies) and the manipulability null
+objective of the paper (κ = 10 on the Panda). In one run, in interleaved warm
+blocks, it measures the median/p90/p99 time of one call ``ctrl(t, q, v, f)``
+and of the "Pinocchio floor" — crba, nonLinearEffects, the frame Jacobian and
+its time variation called from Python, the terms any controller needs — and
+prints the ratio step / floor:
+
+* Panda hybrid "pose" (shipped references: HoldOrientation of a Quintic, LSPB force);
+* Panda hybrid "position" with a user-written Python reference (a closure), with
+  the callable's own time printed beside it and subtracted;
+* Panda hybrid "position" on a Sphere (curved: Ė terms);
+* Panda impedance "pose";
+* the numpy reference (``backend="numpy"``) on the same Panda "pose" case, and the
+  paper's planar arm, for scale.
+
+It then times the simulator: the paper's hybrid run (1.5 s, RK4 with 10
+substeps, diagnostics on), best of three, as a real-time factor.
 """
 
 from __future__ import annotations
@@ -23,7 +34,6 @@ import numpy as np
 import pinocchio as pin
 
 import kdgc
-from kdgc.fast import numba_available
 
 
 def _stats(fns, repeat, block=200, warmup=20):
@@ -32,7 +42,7 @@ def _stats(fns, repeat, block=200, warmup=20):
     Each round runs every callable for ``block`` timed calls (after ``warmup``
     untimed ones, so its code and data are warm), until each has ``repeat``
     samples. Interleaving shares the machine's slow and fast phases between the
-    law and the floor, so their ratio is stable even when absolute times drift.
+    steps and the floor, so their ratio is stable even when absolute times drift.
     """
     samples = {k: [] for k in fns}
     pc = time.perf_counter
@@ -53,29 +63,9 @@ def _stats(fns, repeat, block=200, warmup=20):
     return out
 
 
-def _setup(name, task, backend="auto"):
-    robot = kdgc.load_robot(name, task=task, load_visuals=False)
-    s = robot.compute(robot.q0, np.zeros(robot.nv))
-    if robot.position_dim == 2:
-        surf = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
-        pos = kdgc.Quintic(s.p, s.p + [0.0, 0.8], 1.0)
-        frc = kdgc.LSPB([10.0], [50.0], 1.0, 0.2)
-    else:
-        surf = kdgc.Plane(s.p, [0.0, 0.0, -1.0])
-        pos = kdgc.Quintic(s.p, s.p + [0.0, 0.2, 0.0], 1.0)
-        if task == "pose":
-            pos = kdgc.HoldOrientation(pos, s.R)
-        frc = kdgc.LSPB([10.0], [30.0], 1.0, 0.2)
-    null = kdgc.Manipulability(10.0)
-    hyb = kdgc.HybridController(robot, surf, position=pos, force=frc, null=null,
-                                diagnostics=False, backend=backend)
-    imp = kdgc.ImpedanceController(robot, surf, position=pos, null=null, diagnostics=False,
-                                   backend=backend)
-    return robot, hyb, imp
-
-
 def floor_fn(robot, q, v):
-    model, data, fid = robot.model, robot.data, robot.tip_id
+    """The Pinocchio terms of one step, called from Python (the floor)."""
+    model, data, fid = robot.model, robot.model.createData(), robot.tip_id
     lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
     def fn():
@@ -89,50 +79,96 @@ def floor_fn(robot, q, v):
     return fn
 
 
+def panda_cases():
+    """name -> (controller, f, own time of a user callable or None)."""
+    pose = kdgc.load_robot("panda", task="pose", load_visuals=False)
+    position = pose.with_task("position")
+    s = pose.compute(pose.q0, np.zeros(pose.nv))
+    table = kdgc.Plane(s.p, [0.0, 0.0, -1.0])
+    slide = kdgc.Quintic(s.p, s.p + [0.0, 0.2, 0.0], 1.0)
+    press = kdgc.LSPB([10.0], [30.0], 1.0, 0.2)
+    null = kdgc.Manipulability(10.0)
+
+    def user_reference(t):  # a user's own trajectory: a closure returning three arrays
+        return slide(t)
+
+    ball = kdgc.Sphere(s.p + [0.0, 0.0, -0.3], 0.3)
+    held = kdgc.HoldOrientation(slide, s.R)
+    return {
+        "hybrid pose": (kdgc.HybridController(pose, table, position=held, force=press,
+                                              null=null), np.zeros(6), None),
+        "hybrid position, user reference": (
+            kdgc.HybridController(position, table, position=user_reference, force=press,
+                                  null=null), np.zeros(3), lambda: user_reference(0.5)),
+        "hybrid position, Sphere": (kdgc.HybridController(position, ball, position=slide,
+                                                          force=press, null=null),
+                                    np.zeros(3), None),
+        "impedance pose": (kdgc.ImpedanceController(pose, table, position=held, null=null),
+                           np.zeros(6), None),
+        "hybrid pose, numpy reference": (
+            kdgc.HybridController(pose, table, position=held, force=press, null=null,
+                                  backend="numpy"), np.zeros(6), None),
+    }, pose
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results to this file")
-    ap.add_argument("--repeat", type=int, default=2000)
+    ap.add_argument("--repeat", type=int, default=3000)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     out = {"steps": {}, "simulation": {}}
-    print(f"{'case':<40}{'median us':>10}{'p90':>9}{'p99':>9}{'x floor':>9}")
-    backends = ["numpy"] + (["numba"] if numba_available() else [])
-    for name, task in [("planar3", "xy"), ("panda", "position"), ("panda", "pose")]:
-        robot = kdgc.load_robot(name, task=task, load_visuals=False)
-        q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
-        v = 0.1 * rng.standard_normal(robot.nv)
-        f = np.zeros(robot.task_dim)
-        fns = {"pinocchio floor": floor_fn(robot, q, v)}
-        for backend in backends:
-            _, hyb, imp = _setup(name, task, backend)
-            for law, c in (("hybrid", hyb), ("impedance", imp)):
-                c(0.5, q, v, f)  # compile (numba) before timing
-                fns[f"{law} {backend}"] = lambda c=c, q=q, v=v, f=f: c(0.5, q, v, f)
-        rows = _stats(fns, args.repeat)
-        floor = rows["pinocchio floor"]
-        for law, st in rows.items():
-            st["ratio_to_floor"] = st["median_us"] / floor["median_us"]
-            print(f"{name + '/' + task + ' ' + law:<40}{st['median_us']:>10.1f}"
-                  f"{st['p90_us']:>9.1f}{st['p99_us']:>9.1f}{st['ratio_to_floor']:>9.1f}")
-        out["steps"][f"{name}/{task}"] = rows
+    cases, robot = panda_cases()
+    q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
+    v = 0.1 * rng.standard_normal(robot.nv)
+    fns = {"pinocchio floor": floor_fn(robot, q, v)}
+    own = {}
+    for name, (ctrl, f, callable_time) in cases.items():
+        ctrl(0.5, q, v, f)  # compile (or load the cache) before timing
+        fns[name] = lambda c=ctrl, f=f: c(0.5, q, v, f)
+        if callable_time is not None:
+            fns[name + " (the callable alone)"] = callable_time
+            own[name] = name + " (the callable alone)"
+    planar = kdgc.load_robot("planar3", load_visuals=False)
+    pc = kdgc.HybridController(planar, kdgc.Plane([0.4, 0.0], [1.0, 0.0]),
+                               position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0),
+                               force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2),
+                               null=kdgc.Manipulability(100.0))
+    qp, vp = planar.q0, np.array([0.1, -0.2, 0.3])
+    pc(0.5, qp, vp, np.zeros(2))
+    fns["planar3 floor"] = floor_fn(planar, qp, vp)
+    fns["planar3 hybrid xy (paper)"] = lambda: pc(0.5, qp, vp, np.zeros(2))
+    rows = _stats(fns, args.repeat)
+    print(f"{'case':<50}{'median us':>10}{'p90':>8}{'p99':>8}{'x floor':>9}")
+    for name, st in rows.items():
+        floor = rows["planar3 floor" if name.startswith("planar3") else "pinocchio floor"]
+        med = st["median_us"]
+        if name in own:
+            med -= rows[own[name]]["median_us"]
+            st["median_minus_callable_us"] = med
+        st["ratio_to_floor"] = med / floor["median_us"]
+        label = name + (" − callable" if name in own else "")
+        print(f"{label:<50}{st['median_us']:>10.2f}{st['p90_us']:>8.1f}{st['p99_us']:>8.1f}"
+              f"{st['ratio_to_floor']:>9.2f}")
+    out["steps"] = rows
     # the simulator: the paper's hybrid run (diagnostics on, as for its figures), timed
     # around simulate() only; best of three (the machine's speed drifts between phases)
-    for backend in backends[::-1]:
+    for backend in ("auto", "numpy"):
         robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid", backend=backend)
-        kdgc.simulate(robot, ctrl, contact, duration=0.05)  # compile the kernels first
+        kdgc.simulate(robot, ctrl, contact, duration=0.05)  # compile first
         walls = []
         for _ in range(3):
             t0 = time.perf_counter()
             kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)
             walls.append(time.perf_counter() - t0)
         wall = min(walls)
-        out["simulation"][f"paper_hybrid {backend}"] = {
+        label = "compiled" if backend == "auto" else "numpy reference"
+        out["simulation"][f"paper_hybrid {label}"] = {
             "simulated_s": 1.5, "wall_s": wall, "wall_s_all": walls,
             "realtime_factor": 1.5 / wall}
-        print(f"paper hybrid simulation ({backend}, diagnostics on): 1.5 s simulated in "
-              f"{wall:.2f} s wall, best of 3 ({1.5 / wall:.2f}x real time; all: "
-              f"{', '.join(f'{w:.2f}' for w in walls)} s)")
+        print(f"paper hybrid simulation ({label}, diagnostics on): 1.5 s simulated in "
+              f"{wall:.3f} s wall, best of 3 ({1.5 / wall:.1f}x real time; all: "
+              f"{', '.join(f'{w:.3f}' for w in walls)} s)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)

@@ -43,28 +43,22 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
-_announced = False
-
-
-def _cached(dispatcher) -> bool:
-    try:  # numba's on-disk cache index for this function
-        import os
-
-        return os.path.exists(dispatcher._cache._cache_file._index_path)
-    except Exception:
-        return True
-
-
 @lru_cache(maxsize=1)
 def compiled_step():
-    """The compiled step function (imports numba; compiled on its first call)."""
-    global _announced
-    from . import _compiled
+    """The compiled step function: imports numba and compiles the step, or loads it from
+    numba's on-disk cache. A message says so if that takes more than a second (the
+    first time in an environment it takes about half a minute)."""
+    import threading
 
-    if not _announced and not _cached(_compiled.step):
-        _announced = True
-        print("kdgc: compiling the control step (once per environment, about a minute; "
-              "numba caches it on disk)", file=sys.stderr, flush=True)
+    timer = threading.Timer(1.0, lambda: print(
+        "kdgc: compiling the control step (once per environment, about half a minute; "
+        "numba caches it on disk)", file=sys.stderr, flush=True))
+    timer.daemon = True
+    timer.start()
+    try:
+        from . import _compiled
+    finally:
+        timer.cancel()
     return _compiled.step
 
 
