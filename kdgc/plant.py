@@ -28,7 +28,7 @@ import pinocchio as pin
 from .contact import SpringDamperContact
 from .errors import KdgcError
 from .robot import LWA, Robot
-from .surfaces import Cylinder, Intersection, Plane, Sphere
+from .surfaces import Plane, Sphere, primitives
 
 # ------------------------------------------------------------------ contact encoding
 # The array a SpringDamperContact is compiled to ("spec"): a header, then one block
@@ -38,22 +38,6 @@ _HEAD = 6
 _BLOCK = 15  # kind, sign, scalar (plane offset or radius), vector (3,), P (3, 3)
 _PLANE, _SPHERE, _CYLINDER = 0.0, 1.0, 2.0
 _RHO_MIN = 1e-12  # the surfaces' threshold below which ∇φ does not exist (center, axis)
-
-
-def _constraints(surface) -> list | None:
-    """The shipped surfaces behind ``surface`` in the order of its φ, or None."""
-    kind = type(surface)
-    if kind in (Plane, Sphere, Cylinder):
-        return [surface]
-    if kind is Intersection:
-        out = []
-        for s in surface.surfaces:
-            sub = _constraints(s)
-            if sub is None:
-                return None
-            out += sub
-        return out
-    return None
 
 
 def encode_contact(contact, d: int) -> np.ndarray | None:
@@ -67,7 +51,7 @@ def encode_contact(contact, d: int) -> np.ndarray | None:
     """
     if type(contact) is not SpringDamperContact or contact.active is not None:
         return None
-    surfaces = _constraints(contact.surface)
+    surfaces = primitives(contact.surface)
     if surfaces is None or any(s.dim != d for s in surfaces):
         return None
     spec = np.zeros(_HEAD + _BLOCK * len(surfaces))

@@ -40,7 +40,7 @@ from .gains import HybridGains, ImpedanceParams
 from .null_space import JointPosture, Manipulability, NullObjective, ZeroNullVelocity
 from .policies import ContactLoss, SingularityPolicy
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
-from .surfaces import Cylinder, Intersection, Plane, Sphere, Surface
+from .surfaces import Plane, Sphere, Surface, primitives
 from .task_space import TaskSplit
 
 
@@ -138,7 +138,7 @@ def encode_surface(surface) -> tuple[int, tuple]:
     """(SURF_* mode, native constraints) of a surface (exact types, as references)."""
     if surface is None:
         return L.SURF_NONE, ()
-    parts = _primitives(surface)
+    parts = primitives(surface)
     if parts is None:
         return L.SURF_PYTHON, ()
     cons = []
@@ -151,20 +151,6 @@ def encode_surface(surface) -> tuple[int, tuple]:
             cons.append((L.CON_CYLINDER, np.r_[s.point, s.axis, s.radius, s.sign, s.P.ravel()]))
     flat = all(c[0] == L.CON_PLANE for c in cons)
     return (L.SURF_FLAT if flat else L.SURF_NATIVE), tuple(cons)
-
-
-def _primitives(surface) -> list | None:
-    if type(surface) in (Plane, Sphere, Cylinder):
-        return [surface]
-    if type(surface) is Intersection:
-        out = []
-        for s in surface.surfaces:
-            sub = _primitives(s)
-            if sub is None:
-                return None
-            out += sub
-        return out
-    return None
 
 
 def null_mode(null: NullObjective, nq: int, nv: int) -> tuple[int, bool]:

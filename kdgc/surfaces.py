@@ -339,3 +339,22 @@ class Intersection(Surface):
 
     def __repr__(self):
         return "Intersection(" + ", ".join(map(repr, self.surfaces)) + ")"
+
+
+def primitives(surface) -> list | None:
+    """The shipped surfaces (exact :class:`Plane`, :class:`Sphere`, :class:`Cylinder`)
+    whose constraints make up ``surface``, in the order of its φ (an
+    :class:`Intersection` flattened), or None when any part is another kind of surface
+    (an :class:`ImplicitSurface`, a subclass): what the compiled code can evaluate."""
+    if type(surface) in (Plane, Sphere, Cylinder):
+        return [surface]
+    if type(surface) is Intersection:
+        out = []
+        for s in surface.surfaces:
+            sub = primitives(s)
+            if sub is None:
+                return None
+            out += sub
+        return out
+    return None
+
