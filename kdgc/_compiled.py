@@ -30,8 +30,6 @@ from ._layout import (
     BAD_T,
     BAD_TAU,
     BAD_V,
-    CON_PLANE,
-    CON_SPHERE,
     F_CL_GAIN,
     F_CL_SPEED,
     F_CL_THRESHOLD,
@@ -153,7 +151,10 @@ from ._layout import (
     F_I_n,
     F_K_n,
 )
+from ._surface_kernel import compiled as _compiled_constraint
 from .task_space import GRAD_TOL
+
+_constraint = _compiled_constraint()
 
 
 @intrinsic
@@ -497,44 +498,16 @@ def _log3(R, out):
 # ------------------------------------------------------------------ task-space split
 @njit(cache=True)
 def _constraints(I, B, p, pdot, k, d, phi, G, Gd):
-    """φ (k,), J_φ (k, d) and J̇_φ = ∇²φ ṗ (k, d) of the native constraints; False where
-    a gradient is undefined (the centre of a sphere, the axis of a cylinder)."""
+    """φ (k,), J_φ (k, d) and J̇_φ = ∇²φ ṗ (k, d) of the native constraints (blocks of
+    kdgc._surface_kernel at the offsets I[I[I_CONS] + c]); False where a gradient is
+    undefined (the centre of a sphere, the axis of a cylinder)."""
     for c in range(k):
-        typ = I[I[I_CONS] + 2 * c]
-        off = I[I[I_CONS] + 2 * c + 1]
-        if typ == CON_PLANE:  # normal (d), offset: φ = nᵀp − offset
-            s = -B[off + d]
-            for i in range(d):
-                s += B[off + i] * p[i]
-                G[c, i] = B[off + i]
-                Gd[c, i] = 0.0
-            phi[c] = s
-            continue
-        x = np.empty(d)  # radial offset from the centre (sphere) or the axis (cylinder)
-        if typ == CON_SPHERE:  # centre (d), radius, sign
-            for i in range(d):
-                x[i] = p[i] - B[off + i]
-            R, sign = B[off + d], B[off + d + 1]
-            xd = pdot[:d].copy()
-        else:  # cylinder: point (3), axis (3), radius, sign, P = I − aaᵀ (9)
-            R, sign = B[off + 6], B[off + 7]
-            P = B[off + 8:off + 17].reshape((3, 3))
-            y = np.empty(3)
-            for i in range(3):
-                y[i] = p[i] - B[off + i]
-            x = _mv(P, y)
-            xd = _mv(P, pdot[:3].copy())
-        rho = _norm(x)
-        if rho < 1e-12:
+        phi[c], g0, g1, g2, h0, h1, h2, ok = _constraint(B, I[I[I_CONS] + c], p, pdot, d)
+        if not ok:
             return False
-        phi[c] = sign * (R - rho)
-        uxd = 0.0
-        for i in range(d):
-            uxd += x[i] / rho * xd[i]
-        for i in range(d):
-            u = x[i] / rho
-            G[c, i] = -sign * u
-            Gd[c, i] = -sign * (xd[i] - u * uxd) / rho  # −s (P − uuᵀ) ṗ / ρ
+        G[c, 0], G[c, 1], Gd[c, 0], Gd[c, 1] = g0, g1, h0, h1
+        if d == 3:
+            G[c, 2], Gd[c, 2] = g2, h2
     return True
 
 

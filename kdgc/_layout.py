@@ -45,7 +45,6 @@ import zlib
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
-CON_PLANE, CON_SPHERE, CON_CYLINDER = 0, 1, 2          # native constraint primitives
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
 HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
 FRC_NONE, FRC_TASK, FRC_NORMAL = 0, 1, 2               # force reference (m,) or (k,)

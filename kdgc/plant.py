@@ -25,19 +25,18 @@ import operator
 import numpy as np
 import pinocchio as pin
 
+from ._surface_kernel import BLOCK, compiled, constraint, encode
 from .contact import SpringDamperContact
 from .errors import KdgcError
 from .robot import LWA, Robot
-from .surfaces import Plane, Sphere, primitives
+from .surfaces import Plane, primitives
 
 # ------------------------------------------------------------------ contact encoding
 # The array a SpringDamperContact is compiled to ("spec"): a header, then one block
 # per constraint of the surface (an Intersection flattened, in the order of its φ).
 _K, _STIFF, _DAMP, _CLAMP, _LONE_PLANE, _DIM = range(6)  # header entries
-_HEAD = 6
-_BLOCK = 15  # kind, sign, scalar (plane offset or radius), vector (3,), P (3, 3)
-_PLANE, _SPHERE, _CYLINDER = 0.0, 1.0, 2.0
-_RHO_MIN = 1e-12  # the surfaces' threshold below which ∇φ does not exist (center, axis)
+_HEAD = 6  # then one block per constraint, as kdgc._surface_kernel encodes them
+_constraint = constraint  # compiled (kdgc._surface_kernel.compiled) by _kernels()
 
 
 def encode_contact(contact, d: int) -> np.ndarray | None:
@@ -54,21 +53,13 @@ def encode_contact(contact, d: int) -> np.ndarray | None:
     surfaces = primitives(contact.surface)
     if surfaces is None or any(s.dim != d for s in surfaces):
         return None
-    spec = np.zeros(_HEAD + _BLOCK * len(surfaces))
+    spec = np.zeros(_HEAD + BLOCK * len(surfaces))
     spec[_K] = len(surfaces)
     spec[_STIFF], spec[_DAMP] = contact.stiffness, contact.damping
     spec[_CLAMP] = float(contact.clamp_tension)
     spec[_LONE_PLANE] = float(type(contact.surface) is Plane)
     spec[_DIM] = d
-    for a, s in enumerate(surfaces):
-        b = spec[_HEAD + _BLOCK * a:][:_BLOCK]
-        if type(s) is Plane:
-            b[0], b[2], b[3:3 + d] = _PLANE, s.offset, s.normal
-        elif type(s) is Sphere:
-            b[0], b[1], b[2], b[3:3 + d] = _SPHERE, s.sign, s.radius, s.center
-        else:
-            b[0], b[1], b[2], b[3:6] = _CYLINDER, s.sign, s.radius, s.point
-            b[6:15] = s.P.ravel()
+    spec[_HEAD:] = encode(surfaces, d)
     return spec
 
 
@@ -78,32 +69,6 @@ def encode_contact(contact, d: int) -> np.ndarray | None:
 # surfaces' φ, ∇φ and Plant.rk4 operation for operation, except that the dot
 # products (numpy's go to BLAS) are sums in index order: the force agrees to
 # rounding, the RK4 arithmetic bit for bit.
-
-def _constraint(spec, a, p, d):
-    """(φ_a, ∇φ_a as three components (0 beyond d), whether ∇φ_a exists) at p."""
-    b = _HEAD + _BLOCK * a
-    kind, sign, r = spec[b], spec[b + 1], spec[b + 2]
-    if kind == _PLANE:  # φ = nᵀp − offset, ∇φ = n
-        s = 0.0
-        for i in range(d):
-            s += spec[b + 3 + i] * p[i]
-        return s - r, spec[b + 3], spec[b + 4], spec[b + 5], True
-    x0 = p[0] - spec[b + 3]
-    x1 = p[1] - spec[b + 4]
-    x2 = p[2] - spec[b + 5] if d == 3 else 0.0
-    if kind == _CYLINDER:  # offset from the axis P (p − c)
-        P = b + 6
-        y0 = spec[P] * x0 + spec[P + 1] * x1 + spec[P + 2] * x2
-        y1 = spec[P + 3] * x0 + spec[P + 4] * x1 + spec[P + 5] * x2
-        x2 = spec[P + 6] * x0 + spec[P + 7] * x1 + spec[P + 8] * x2
-        x0, x1 = y0, y1
-    rho = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2) if d == 3 else np.sqrt(x0 * x0 + x1 * x1)
-    phi = sign * (r - rho)  # R − ‖x‖ (material inside) or ‖x‖ − R
-    if rho < _RHO_MIN:
-        return phi, 0.0, 0.0, 0.0, False
-    ms = -sign
-    return phi, ms * x0 / rho, ms * x1 / rho, ms * x2 / rho, True
-
 
 # rows of the work array W of the kernels (width max(n, 3)); indexed, not sliced, in
 # the kernels (a view costs reference counting)
@@ -140,12 +105,12 @@ def _force(spec, p, W):
         return 0
     touching = False
     for a in range(k):
-        if _constraint(spec, a, p, d)[0] > 0.0:
+        if _constraint(spec, _HEAD + BLOCK * a, p, p, d)[0] > 0.0:
             touching = True
     if not touching:
         return 0
     for a in range(k):
-        phi, g0, g1, g2, ok = _constraint(spec, a, p, d)
+        phi, g0, g1, g2, _, _, _, ok = _constraint(spec, _HEAD + BLOCK * a, p, p, d)
         if not ok:
             return 1
         if not phi > 0.0:
@@ -242,7 +207,8 @@ def _kernels():
     from numba import njit
 
     g = globals()
-    for name in ("_constraint", "_force", "_tip_force"):
+    g["_constraint"] = compiled()
+    for name in ("_force", "_tip_force"):
         g[name] = njit(cache=True, inline="always")(g[name])
     g["_stage"] = njit(cache=True)(g["_stage"])
     return g["_tip_force"], g["_stage"]

@@ -36,11 +36,12 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from . import _layout as L
+from ._surface_kernel import BLOCK, encode
 from .gains import HybridGains, ImpedanceParams
 from .null_space import JointPosture, Manipulability, NullObjective, ZeroNullVelocity
 from .policies import ContactLoss, SingularityPolicy
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
-from .surfaces import Plane, Sphere, Surface, primitives
+from .surfaces import Plane, Surface, primitives
 from .task_space import TaskSplit
 
 
@@ -78,7 +79,7 @@ class StepSpec:
     diagnostics: bool             #: write the diagnostics record at every step
     # how the compiled step gets each part (kdgc._layout codes)
     surface_mode: int
-    constraints: tuple            #: native constraints ((type, parameters), ...)
+    constraints: tuple            #: native constraints (kdgc._surface_kernel blocks)
     flat_split: TaskSplit | None  #: constant E_P, E_F of a flat surface (task coordinates)
     position_mode: int
     position_segments: tuple      #: native segments ((type, dim, parameters), ...)
@@ -135,22 +136,17 @@ def encode_reference(ref) -> list | None:
 
 
 def encode_surface(surface) -> tuple[int, tuple]:
-    """(SURF_* mode, native constraints) of a surface (exact types, as references)."""
+    """(SURF_* mode, native constraints as kdgc._surface_kernel blocks) of a surface
+    (exact types, as references)."""
     if surface is None:
         return L.SURF_NONE, ()
     parts = primitives(surface)
     if parts is None:
         return L.SURF_PYTHON, ()
-    cons = []
-    for s in parts:
-        if type(s) is Plane:
-            cons.append((L.CON_PLANE, np.r_[s.normal, s.offset]))
-        elif type(s) is Sphere:
-            cons.append((L.CON_SPHERE, np.r_[s.center, s.radius, s.sign]))
-        else:
-            cons.append((L.CON_CYLINDER, np.r_[s.point, s.axis, s.radius, s.sign, s.P.ravel()]))
-    flat = all(c[0] == L.CON_PLANE for c in cons)
-    return (L.SURF_FLAT if flat else L.SURF_NATIVE), tuple(cons)
+    cons = tuple(encode(parts, surface.dim or 3)[BLOCK * a:BLOCK * (a + 1)]
+                 for a in range(len(parts)))
+    flat = all(type(s) is Plane for s in parts)
+    return (L.SURF_FLAT if flat else L.SURF_NATIVE), cons
 
 
 def null_mode(null: NullObjective, nq: int, nv: int) -> tuple[int, bool]:
@@ -313,8 +309,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_OQREF] = put(null.q_ref if spec.null_mode == L.NULL_POSTURE else np.zeros(n))
     I[L.I_ORFIX] = put(spec.hold_rotation if spec.hold_rotation is not None else np.eye(3))
     cons, psegs, fsegs = [], [], []
-    for typ, par in spec.constraints:
-        cons += [typ, put(par)]
+    for block in spec.constraints:
+        cons.append(put(block))
     for typ, dim, par in spec.position_segments:
         psegs += [typ, dim, put(par)]
     for typ, dim, par in spec.force_segments:
