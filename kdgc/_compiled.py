@@ -237,21 +237,6 @@ def _mm(A, B):
 
 
 @njit(cache=True)
-def _mtm(A, B):
-    """Aᵀ B with loops."""
-    kk, m = A.shape
-    n = B.shape[1]
-    out = np.zeros((m, n))
-    for p in range(kk):
-        for i in range(m):
-            a = A[p, i]
-            if a != 0.0:
-                for j in range(n):
-                    out[i, j] += a * B[p, j]
-    return out
-
-
-@njit(cache=True)
 def _norm(x):
     s = 0.0
     for i in range(x.shape[0]):
@@ -277,119 +262,58 @@ def _all_finite(x):
     return True
 
 
-@njit(cache=True)
-def _chol_inverse(A):
-    """(A⁻¹, √det A, ok) of a symmetric positive definite matrix by Cholesky."""
-    m = A.shape[0]
-    L = np.zeros((m, m))
-    sqrt_det = 1.0
-    for j in range(m):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return L, 0.0, False
-        L[j, j] = np.sqrt(s)
-        sqrt_det *= L[j, j]
-        for i in range(j + 1, m):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    Li = np.zeros((m, m))  # L⁻¹ (lower triangular)
-    for j in range(m):
-        Li[j, j] = 1.0 / L[j, j]
-        for i in range(j + 1, m):
-            s = 0.0
-            for k in range(j, i):
-                s -= L[i, k] * Li[k, j]
-            Li[i, j] = s / L[i, i]
-    return _mtm(Li, Li), sqrt_det, True
-
-
 # ------------------------------------------------------------------ joint-space split
 @njit(cache=True)
-def _pinv_parts(J, Jdot, sing_mode, threshold, blend, max_factor):
-    """J⁺, (JJᵀ+λ²)⁻¹, P_null, J̇⁺, info = (σ_min, σ_max, λ, status, manipulability).
-
-    Away from singularities: Cholesky inverses, and σ_min ≥ 1/√tr((JJᵀ)⁻¹),
-    σ_max ≤ √tr(JJᵀ) as bounds (their ratio is at most m times too small), so
-    the thresholds (and FAST_RHO) are certainly not crossed when the bound ratio
-    exceeds them. Otherwise (or if Cholesky fails): the SVD and the formulas of
-    the numpy reference (N Nᵀ for the projector, defined at the singularity
-    itself); info then holds the exact σ_min, σ_max, else the bounds.
-    """
+def _pinv_svd(J, sing_mode, threshold, blend, max_factor, Jp, Ainv, P):
+    """The exact path near singularities, as the numpy reference (decomposition._split):
+    J⁺ = R diag(σ/(σ²+λ²)) Uᵀ, (JJᵀ+λ²)⁻¹ = U diag(1/(σ²+λ²)) Uᵀ and P_null = N Nᵀ
+    (defined at the singularity itself) into Jp, Ainv, P; returns (σ_min, σ_max, λ,
+    √det JJᵀ, singular), singular True where the policy "raise" rejects J."""
     m, n = J.shape
-    A = _mm(J, J.T)
-    info = np.zeros(5)
-    A0inv, sqrt_det, ok = _chol_inverse(A)
-    exact = not ok
-    if ok:
-        trA = 0.0
-        trAi = 0.0
-        for i in range(m):
-            trA += A[i, i]
-            trAi += A0inv[i, i]
-        smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
-        limit = max(blend if sing_mode == 1 else threshold, FAST_RHO)
-        exact = not (smin > limit * smax)
-    if exact:
-        # near a singularity: the SVD, exactly as the reference (decomposition._split)
-        U, Sv, Vt = np.linalg.svd(J)
-        smin, smax = Sv[m - 1], Sv[0]
-        sqrt_det = 1.0
-        for i in range(m):
-            sqrt_det *= Sv[i]
-    info[0], info[1], info[4] = smin, smax, sqrt_det
+    U, Sv, Vt = np.linalg.svd(J)
+    smin, smax = Sv[m - 1], Sv[0]
+    sqrt_det = 1.0
+    for i in range(m):
+        sqrt_det *= Sv[i]
     lam2 = 0.0
     if sing_mode == 1 and smax > 0.0:
         rho = smin / smax
         if rho < blend:
             lam2 = (max_factor * smax) ** 2 * (1.0 - (rho / blend) ** 2)
     elif not (smin >= threshold * smax) or smax == 0.0:
-        info[3] = 1.0
-        return np.zeros((n, m)), np.zeros((m, m)), np.zeros((n, n)), np.zeros((n, m)), info
-    info[2] = np.sqrt(lam2)
-    if exact:
-        # J⁺ = R diag(σ/(σ²+λ²)) Uᵀ, (JJᵀ+λ²)⁻¹ = U diag(1/(σ²+λ²)) Uᵀ, P = N Nᵀ
-        Ainv = np.zeros((m, m))
-        Jp = np.zeros((n, m))
-        for k in range(m):
-            d2 = Sv[k] ** 2 + lam2
-            for i in range(m):
-                for j in range(m):
-                    Ainv[i, j] += U[i, k] * U[j, k] / d2
-            for i in range(n):
-                for j in range(m):
-                    Jp[i, j] += Vt[k, i] * (Sv[k] / d2) * U[j, k]
-        P = np.zeros((n, n))
-        for k in range(m, n):
-            for i in range(n):
-                for j in range(n):
-                    P[i, j] += Vt[k, i] * Vt[k, j]
-    else:
-        Ainv = A0inv
-        Jp = _mtm(J, Ainv)
-        G = _mm(A0inv, J)  # P = I − Jᵀ (JJᵀ)⁻¹ J
-        P = np.empty((n, n))
+        return smin, smax, 0.0, sqrt_det, True
+    Ainv[:, :] = 0.0
+    Jp[:, :] = 0.0
+    P[:, :] = 0.0
+    for k in range(m):
+        d2 = Sv[k] ** 2 + lam2
+        for i in range(m):
+            for j in range(m):
+                Ainv[i, j] += U[i, k] * U[j, k] / d2
         for i in range(n):
-            for j in range(i, n):
-                s = 0.0
-                for k in range(m):
-                    s += J[k, i] * G[k, j]
-                P[i, j] = P[j, i] = (1.0 if i == j else 0.0) - s
-    X = _mm(Jdot, Jp)  # J̇⁺ = −J⁺ (J̇ J⁺) + P (J̇ᵀ (JJᵀ+λ²)⁻¹)
-    Y = _mtm(Jdot, Ainv)
-    Jpdot = np.empty((n, m))
+            for j in range(m):
+                Jp[i, j] += Vt[k, i] * (Sv[k] / d2) * U[j, k]
+    for k in range(m, n):
+        for i in range(n):
+            for j in range(n):
+                P[i, j] += Vt[k, i] * Vt[k, j]
+    return smin, smax, np.sqrt(lam2), sqrt_det, False
+
+
+@njit(cache=True)
+def _pinv_dot_to(Jdot, Jp, Ainv, P, X, Y, Jpdot):
+    """J̇⁺ = −J⁺(J̇J⁺) + P_null(J̇ᵀ(JJᵀ + λ²)⁻¹) into Jpdot (X, Y: workspace)."""
+    n, m = Jp.shape
+    _mm_to(Jdot, Jp, X)
+    _mm_to(Jdot.T, Ainv, Y)
     for i in range(n):
         for j in range(m):
             s = 0.0
-            for k in range(m):
-                s -= Jp[i, k] * X[k, j]
-            for k in range(n):
-                s += P[i, k] * Y[k, j]
+            for c in range(m):
+                s -= Jp[i, c] * X[c, j]
+            for c in range(n):
+                s += P[i, c] * Y[c, j]
             Jpdot[i, j] = s
-    return Jp, Ainv, P, Jpdot, info
 
 
 # ------------------------------------------------------------------ null field
@@ -577,17 +501,17 @@ def _split(G, Gd, with_dot):
         return False, np.zeros((d, l)), np.zeros((d, k)), E_Pd, E_Fd
     sq = np.sqrt(lam)
     S_isqrt = _mm(W / sq, W.T)
-    E_F = _mtm(G, S_isqrt)
+    E_F = _mm(G.T, S_isqrt)
     E_P = _tangent_basis(E_F)
     if with_dot:
         Sdot = _mm(Gd, G.T) + _mm(G, Gd.T)
-        Bm = _mm(_mtm(W, Sdot), W)
+        Bm = _mm(_mm(W.T, Sdot), W)
         for i in range(k):
             for j in range(k):
                 Bm[i, j] /= sq[i] + sq[j]
         Xdot = _mm(_mm(W, Bm), W.T)  # d/dt S^(1/2)
-        E_Fd = _mtm(Gd, S_isqrt) - _mtm(G, _mm(_mm(S_isqrt, Xdot), S_isqrt))
-        G_pinv = _mtm(G, _mm(S_isqrt, S_isqrt))
+        E_Fd = _mm(Gd.T, S_isqrt) - _mm(G.T, _mm(_mm(S_isqrt, Xdot), S_isqrt))
+        G_pinv = _mm(G.T, _mm(S_isqrt, S_isqrt))
         E_Pd = -_mm(G_pinv, _mm(Gd, E_P))
     return True, E_P, E_F, E_Pd, E_Fd
 
@@ -633,29 +557,58 @@ def _mv_to(A, x, out):
 
 
 @njit(cache=True)
-def _mtv_to(A, x, out):
-    """out = Aᵀ x."""
-    m, n = A.shape
-    for j in range(n):
+def _mv2_to(A, x, C, y, out):
+    """out = A x + C y."""
+    for i in range(A.shape[0]):
         s = 0.0
-        for i in range(m):
-            s += A[i, j] * x[i]
-        out[j] = s
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        for j in range(C.shape[1]):
+            s += C[i, j] * y[j]
+        out[i] = s
+
+
+@njit(cache=True)
+def _norm_mv(A, x, rows):
+    """‖(A x)[:rows]‖."""
+    ss = 0.0
+    for i in range(rows):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        ss += s * s
+    return np.sqrt(ss)
+
+
+@njit(cache=True)
+def _mm_to(A, B, out):
+    """out = A B."""
+    m, kk = A.shape
+    n = B.shape[1]
+    for i in range(m):
+        for j in range(n):
+            s = 0.0
+            for c in range(kk):
+                s += A[i, c] * B[c, j]
+            out[i, j] = s
 
 
 @njit(cache=True)
 def _proj_to(E, x, tmp, out):
     """out = E Eᵀ x (tmp: E.shape[1] floats)."""
-    _mtv_to(E, x, tmp)
+    _mv_to(E.T, x, tmp)
     _mv_to(E, tmp, out)
 
 
 @njit(cache=True)
-def _pinv_fast(J, Jdot, limit, with_dot, A, L, Li, Ainv, Jp, P, X, Y, Jpdot):
-    """The Cholesky path of :func:`_pinv_parts` into the given arrays, allocating
-    nothing: (ok, σ_min bound, σ_max bound, √det JJᵀ). ``ok`` is False where the bounds
-    do not clear ``limit`` (or JJᵀ is not numerically positive definite): the caller
-    then takes the SVD path."""
+def _pinv_fast(J, limit, A, L, Li, Ainv, Jp, P):
+    """J⁺ = Jᵀ(JJᵀ)⁻¹, (JJᵀ)⁻¹ and P_null = I − J⁺J away from singularities, from a
+    Cholesky factor of JJᵀ, into the given arrays: (ok, σ_min bound, σ_max bound,
+    √det JJᵀ). σ_min ≥ 1/√tr((JJᵀ)⁻¹) and σ_max ≤ √tr(JJᵀ) are bounds (their ratio is
+    at most m times too small), so the policy's threshold (and FAST_RHO) is certainly
+    not crossed where the bound ratio clears ``limit``; ``ok`` is False otherwise (or
+    where JJᵀ is not numerically positive definite): the caller then takes the SVD
+    path, :func:`_pinv_svd`."""
     m, n = J.shape
     trA = 0.0
     for i in range(m):
@@ -701,12 +654,7 @@ def _pinv_fast(J, Jdot, limit, with_dot, A, L, Li, Ainv, Jp, P, X, Y, Jpdot):
     smin, smax = 1.0 / np.sqrt(trAi), np.sqrt(trA)
     if not smin > limit * smax:
         return False, smin, smax, sqrt_det
-    for i in range(n):  # J⁺ = Jᵀ (JJᵀ)⁻¹
-        for j in range(m):
-            s = 0.0
-            for c in range(m):
-                s += J[c, i] * Ainv[c, j]
-            Jp[i, j] = s
+    _mm_to(J.T, Ainv, Jp)  # J⁺ = Jᵀ (JJᵀ)⁻¹
     for i in range(n):  # P_null = I − J⁺J
         for j in range(i, n):
             s = 0.0
@@ -714,27 +662,6 @@ def _pinv_fast(J, Jdot, limit, with_dot, A, L, Li, Ainv, Jp, P, X, Y, Jpdot):
                 s += Jp[i, c] * J[c, j]
             P[i, j] = (1.0 if i == j else 0.0) - s
             P[j, i] = P[i, j]
-    if with_dot:  # J̇⁺ = −J⁺(J̇J⁺) + P_null(J̇ᵀ(JJᵀ)⁻¹)
-        for i in range(m):
-            for j in range(m):
-                s = 0.0
-                for c in range(n):
-                    s += Jdot[i, c] * Jp[c, j]
-                X[i, j] = s
-        for i in range(n):
-            for j in range(m):
-                s = 0.0
-                for c in range(m):
-                    s += Jdot[c, i] * Ainv[c, j]
-                Y[i, j] = s
-        for i in range(n):
-            for j in range(m):
-                s = 0.0
-                for c in range(m):
-                    s -= Jp[i, c] * X[c, j]
-                for c in range(n):
-                    s += P[i, c] * Y[c, j]
-                Jpdot[i, j] = s
     return True, smin, smax, sqrt_det
 
 
@@ -797,27 +724,15 @@ def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tm
             E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm):
     """Write the diagnostics record (kdgc.diagnostics) of a successful step."""
     rec = I[I_REC]
-    _mtv_to(E_P, e, tl)
+    _mv_to(E_P.T, e, tl)
     for i in range(l):
         B[I[rec + R_E_P] + i] = tl[i]
-    tan = 0.0  # ‖E_P E_Pᵀ e‖ over the position rows
-    for i in range(d):
-        s = 0.0
-        for j in range(l):
-            s += E_P[i, j] * tl[j]
-        tan += s * s
-    B[I[rec + R_TANGENT_ERR]] = np.sqrt(tan)
-    _mtv_to(E_F, f, tk)
+    B[I[rec + R_TANGENT_ERR]] = _norm_mv(E_P, tl, d)  # ‖E_P E_Pᵀ e‖, position rows
+    _mv_to(E_F.T, f, tk)
     for j in range(k):
         B[I[rec + R_F_F] + j] = tk[j]
         B[I[rec + R_PHI] + j] = phi[j]
-    ne = 0.0
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += P[i, j] * gv[j]
-        ne += s * s
-    B[I[rec + R_NULL_ERR]] = np.sqrt(ne)
+    B[I[rec + R_NULL_ERR]] = _norm_mv(P, gv, n)  # ‖P_null (g − q̇)‖
     B[I[rec + R_DAMPING]] = lam
     B[I[rec + R_DAMPED]] = 1.0 if lam > 0.0 else 0.0
     B[I[rec + R_SATURATED]] = nsat
@@ -826,19 +741,19 @@ def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tm
         B[I[rec + R_P_D] + i] = p_d[i]
     if law == LAW_HYBRID:
         all_in = 1.0
-        _mtv_to(E_F, f_d, tk)
+        _mv_to(E_F.T, f_d, tk)
         for j in range(k):
             B[I[rec + R_F_F_D] + j] = tk[j]
             if incontact[j] < 0.5:
                 all_in = 0.0
-        _mtv_to(E_F, pdot, tk)
+        _mv_to(E_F.T, pdot, tk)
         for j in range(k):
             B[I[rec + R_RDOT_F] + j] = tk[j]
         for i in range(m):
             B[I[rec + R_F_D] + i] = f_d[i]
         B[I[rec + R_IN_CONTACT]] = all_in
     else:
-        _mtv_to(E_F, e, tk)
+        _mv_to(E_F.T, e, tk)
         for j in range(k):
             B[I[rec + R_E_F] + j] = tk[j]
     oJ, oM, oEP, oEF = I[rec + R_J], I[rec + R_M], I[rec + R_EPM], I[rec + R_EFM]
@@ -1013,19 +928,16 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     X_, o = _take2(W, o, m, m)
     Y_, o = _take2(W, o, n, m)
     Jpdot, o = _take2(W, o, n, m)
-    fast, smin, smax, sqrt_det = _pinv_fast(J, Jdot, limit, null == NULL_MANIP, A_, L_, Li_,
-                                            Ainv, Jp, P, X_, Y_, Jpdot)
+    fast, smin, smax, sqrt_det = _pinv_fast(J, limit, A_, L_, Li_, Ainv, Jp, P)
     lam = 0.0
     if not fast:  # near the policy's limit: the SVD, as the reference
-        Jp_, Ainv_, P_, Jpdot_, info = _pinv_parts(J, Jdot, sing, B[F_SING_THRESHOLD],
-                                                   B[F_SING_BLEND], B[F_SING_MAX_FACTOR])
-        smin, smax, lam, sqrt_det = info[0], info[1], info[2], info[4]
-        if info[3] != 0.0:
+        smin, smax, lam, sqrt_det, singular = _pinv_svd(
+            J, sing, B[F_SING_THRESHOLD], B[F_SING_BLEND], B[F_SING_MAX_FACTOR], Jp, Ainv, P)
+        if singular:
             B[oi + O_SMIN], B[oi + O_SMAX] = smin, smax
             return SINGULAR
-        Jp[:, :] = Jp_
-        P[:, :] = P_
-        Jpdot[:, :] = Jpdot_
+    if null == NULL_MANIP:
+        _pinv_dot_to(Jdot, Jp, Ainv, P, X_, Y_, Jpdot)
     # ---- the null field g (q̇_null,d = Nᵀg) and ġ
     g, o = _take(W, o, n)
     gdot, o = _take(W, o, n)
@@ -1087,7 +999,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             else:
                 _mv_to(E_F, fv, f_d)
         all_in = True
-        _mtv_to(E_F, f, tk)  # E_Fᵀ f
+        _mv_to(E_F.T, f, tk)  # E_Fᵀ f
         for j in range(k):
             incontact[j] = 1.0
             if I[I_CL] != 0 and not tk[j] > B[F_CL_THRESHOLD]:
@@ -1117,7 +1029,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             tm[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
         _proj_to(E_P, tm, tl, a)  # along E_P, with r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d
         if curved:
-            _mtv_to(E_Pd, pd_ref, tl)
+            _mv_to(E_Pd.T, pd_ref, tl)
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
@@ -1147,15 +1059,15 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         _proj_to(E_P, tm, tl, a)
         for i in range(m):
             tm[i] = (D_F * (pd_ref[i] - pdot[i]) + K_F * e[i] - f[i]) / M_F
-        _mtv_to(E_F, tm, tk)
+        _mv_to(E_F.T, tm, tk)
         for i in range(m):
             s = a_ff[i]
             for j in range(k):
                 s += E_F[i, j] * tk[j]
             a[i] += s
         if curved:
-            _mtv_to(E_Pd, pd_ref, tl)
-            _mtv_to(E_Fd, pd_ref, tk)
+            _mv_to(E_Pd.T, pd_ref, tl)
+            _mv_to(E_Fd.T, pd_ref, tk)
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
@@ -1171,16 +1083,12 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             s -= Jdot[i, j] * v[j]
         r[i] = s
     if curved:
-        _mtv_to(E_P, pdot, tl)
-        _mtv_to(E_F, pdot, tk)
+        _mv_to(E_P.T, pdot, tl)
+        _mv_to(E_F.T, pdot, tk)
+        _mv2_to(E_Pd, tl, E_Fd, tk, tm)  # Ė_P E_Pᵀṗ + Ė_F E_Fᵀṗ
         for i in range(m):
-            s = 0.0
-            for j in range(l):
-                s += E_Pd[i, j] * tl[j]
-            for j in range(k):
-                s += E_Fd[i, j] * tk[j]
-            r[i] += s
-    _mtv_to(Jp, gv, tm)  # J⁺ᵀ gv
+            r[i] += tm[i]
+    _mv_to(Jp.T, gv, tm)  # J⁺ᵀ gv
     w, o = _take(W, o, n)
     for j in range(n):
         s = gdot[j] + K * gv[j] + In * zn[j]
@@ -1188,13 +1096,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             s -= Jdot[i, j] * tm[i]
         w[j] = s
     qdd, o = _take(W, o, n)
-    for i in range(n):
-        s = 0.0
-        for j in range(m):
-            s += Jp[i, j] * r[j]
-        for j in range(n):
-            s += P[i, j] * w[j]
-        qdd[i] = s
+    _mv2_to(Jp, r, P, w, qdd)
     ot = I[I_OTAU]
     tau = B[ot:ot + n]  # written only below, after the finiteness check
     tmp_tau, o = _take(W, o, n)

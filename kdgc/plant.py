@@ -335,39 +335,20 @@ class Plant:
         rq, rqa, rqb, rvs, rts = rows[_Q], rows[_QA], rows[_QB], rows[_VS], rows[_TS]
         rq[:], rows[_V][:], rows[_TAU][:] = q, v, tau
         stage, aba, a = self._stage_k, pin.aba, self._a0
-        first = _FIRST
-        if self.spec is None:  # no contact: no kinematics
-            J, spec = self._J0, self._none
-            for _ in range(steps):
-                stage(W, a, J, p, spec, first, h)
-                a = aba(model, data, rq, rvs, rts)
-                stage(W, a, J, p, spec, 1, h)
-                a = aba(model, data, rqa, rvs, rts)
-                stage(W, a, J, p, spec, 2, h)
-                a = aba(model, data, rqb, rvs, rts)
-                stage(W, a, J, p, spec, 3, h)
-                a = aba(model, data, rqa, rvs, rts)
-                first = _FINISH_FIRST
-        else:
-            jac, spec = pin.computeFrameJacobian, self.spec
-            for _ in range(steps):
-                J = jac(model, data, rq, rid, LWA)
-                if stage(W, a, J, p, spec, first, h):
+        # each stage: the tip Jacobian at its configuration (for the contact), the
+        # compiled stage, ABA at that configuration
+        jac = None if self.spec is None else pin.computeFrameJacobian
+        spec = self._none if jac is None else self.spec
+        J = self._J0
+        order = ((_FIRST, rq), (1, rqa), (2, rqb), (3, rqa))
+        later = ((_FINISH_FIRST, rq),) + order[1:]
+        for k in range(steps):
+            for which, cfg in (later if k else order):
+                if jac is not None:
+                    J = jac(model, data, cfg, rid, LWA)
+                if stage(W, a, J, p, spec, which, h):
                     self._raise_no_gradient()
-                a = aba(model, data, rq, rvs, rts)
-                J = jac(model, data, rqa, rid, LWA)
-                if stage(W, a, J, p, spec, 1, h):
-                    self._raise_no_gradient()
-                a = aba(model, data, rqa, rvs, rts)
-                J = jac(model, data, rqb, rid, LWA)
-                if stage(W, a, J, p, spec, 2, h):
-                    self._raise_no_gradient()
-                a = aba(model, data, rqb, rvs, rts)
-                J = jac(model, data, rqa, rid, LWA)
-                if stage(W, a, J, p, spec, 3, h):
-                    self._raise_no_gradient()
-                a = aba(model, data, rqa, rvs, rts)
-                first = _FINISH_FIRST
+                a = aba(model, data, cfg, rvs, rts)
         stage(W, a, self._J0, p, self._none, _FINISH, h)
         return rq.copy(), rows[_V].copy()
 

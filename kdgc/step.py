@@ -124,14 +124,9 @@ def encode_reference(ref) -> list | None:
         return [(L.SEG_ARC, ref.center.size,
                  np.r_[ref.center, ref.radius, ref.start_angle, ref.goal_angle, ref.duration,
                        ref.t0, ref.u, ref.w])]
-    if cls is Stack:
-        segs = []
-        for part in ref.parts:
-            sub = encode_reference(part)
-            if sub is None:
-                return None
-            segs += sub
-        return segs
+    if cls is Stack:  # the parts' segments one after the other, if all are native
+        parts = [encode_reference(part) for part in ref.parts]
+        return None if None in parts else [seg for segs in parts for seg in segs]
     return None
 
 

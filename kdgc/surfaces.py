@@ -18,7 +18,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._checks import as_array, as_scalar
+from ._checks import _real_array, as_array, as_int, as_scalar
 from .errors import ConfigurationError, ShapeError, SurfaceMismatch
 from .task_space import TaskSplit, split_from_constraint
 
@@ -63,6 +63,9 @@ class Surface(ABC):
         try:
             return as_array(p, (self.dim,), name)
         except ShapeError as exc:
+            got = exc.got
+            if got is None or len(got) != 1 or not isinstance(got[0], int) or got[0] == self.dim:
+                raise  # not a position of another dimension (None, complex, a matrix, ...)
             raise SurfaceMismatch(
                 f"{type(self).__name__} is {self.dim}-D but '{name}' has shape "
                 f"{exc.got}; use a surface of the task's position dimension (2 for the "
@@ -126,10 +129,25 @@ class Surface(ABC):
 
 def _unit(v, name: str) -> np.ndarray:
     v = as_array(v, (None,), name)
-    nv = np.linalg.norm(v)
-    if nv == 0.0:
-        raise ConfigurationError(f"'{name}' must be a non-zero vector")
+    with np.errstate(over="ignore", under="ignore"):
+        nv = np.linalg.norm(v)
+    if not 1e-150 < nv < 1e150:  # vᵀv would under- or overflow: scale by max |v_i| first
+        vmax = float(np.max(np.abs(v))) if v.size else 0.0
+        if vmax == 0.0:
+            raise ConfigurationError(
+                f"'{name}' must be a non-zero vector, got {v.tolist()}; give a direction "
+                "(any length, it is normalised)")
+        v = v / vmax
+        nv = np.linalg.norm(v)
     return v / nv
+
+
+def _flag(x, cls: str, name: str) -> bool:
+    if not isinstance(x, bool | np.bool_):
+        raise ConfigurationError(
+            f"{cls}: '{name}' must be True or False, got {x!r}; True when the material is "
+            f"inside the surface")
+    return bool(x)
 
 
 class Plane(Surface):
@@ -148,10 +166,15 @@ class Plane(Surface):
     def __init__(self, point, normal):
         self.point = as_array(point, (None,), "point")
         if self.point.shape[0] not in (2, 3):
-            raise ShapeError("point", ("2 or 3",), self.point.shape)
+            raise ShapeError("point", ("2 or 3",), self.point.shape,
+                             hint="give a point (x, y) for the 'xy' task or (x, y, z) [m]")
         self.normal = _unit(as_array(normal, self.point.shape, "normal"), "normal")
         self.dim = self.point.shape[0]
         self.offset = float(self.normal @ self.point)  # φ = nᵀp − offset
+        if not np.isfinite(self.offset):
+            raise ConfigurationError(
+                f"Plane: n·point overflows for point {self.point.tolist()}; give a point on "
+                "the plane of a reasonable size [m]")
         self._freeze()
 
     def _phi(self, p):
@@ -183,11 +206,12 @@ class Sphere(Surface):
     def __init__(self, center, radius, inside: bool = True):
         self.center = as_array(center, (None,), "center")
         if self.center.shape[0] not in (2, 3):
-            raise ShapeError("center", ("2 or 3",), self.center.shape)
+            raise ShapeError("center", ("2 or 3",), self.center.shape,
+                             hint="give a center (x, y) for the 'xy' task or (x, y, z) [m]")
         self.radius = as_scalar(radius, "radius")
         if self.radius <= 0:
             raise ConfigurationError(f"radius must be > 0 [m], got {self.radius}")
-        self.inside = bool(inside)
+        self.inside = _flag(inside, "Sphere", "inside")
         self.sign = 1.0 if self.inside else -1.0
         self.dim = self.center.shape[0]
         self._freeze()
@@ -239,7 +263,7 @@ class Cylinder(Surface):
         self.radius = as_scalar(radius, "radius")
         if self.radius <= 0:
             raise ConfigurationError(f"radius must be > 0 [m], got {self.radius}")
-        self.inside = bool(inside)
+        self.inside = _flag(inside, "Cylinder", "inside")
         self.sign = 1.0 if self.inside else -1.0
         self.P = np.eye(3) - np.outer(self.axis, self.axis)
         self._freeze()
@@ -290,12 +314,22 @@ class ImplicitSurface(Surface):
             if not callable(f):
                 raise ConfigurationError(f"ImplicitSurface: '{name}' must be callable")
         self._f, self._g, self._h = phi, grad, hess
+        if dim is not None:
+            try:
+                d = as_int(dim, "dim")
+            except ConfigurationError:
+                d = 0
+            if d not in (2, 3):
+                raise ConfigurationError(
+                    f"ImplicitSurface: dim must be None (any), 2 (the 'xy' task) or 3 "
+                    f"('position' and 'pose'), got {dim!r}")
+            dim = d
         self.dim = dim
-        self.k = int(k)
+        self.k = as_int(k, "ImplicitSurface: k (the number of constraints)", minimum=1)
         self._freeze()
 
     def _call(self, f, p, shape, name):
-        out = np.asarray(f(p), dtype=float)
+        out = _real_array(f(p), shape, f"ImplicitSurface.{name}(p)")
         if self.k == 1 and out.shape == shape[1:]:
             out = out[None]
         return as_array(out, shape, f"ImplicitSurface.{name}(p)")
@@ -319,6 +353,11 @@ class Intersection(Surface):
     def __init__(self, *surfaces: Surface):
         if len(surfaces) < 2:
             raise ConfigurationError("Intersection needs at least two surfaces")
+        for i, s in enumerate(surfaces):
+            if not isinstance(s, Surface):
+                raise ConfigurationError(
+                    f"Intersection argument {i} must be a kdgc surface (Plane, Sphere, "
+                    f"Cylinder, ImplicitSurface, ...), got {type(s).__name__}")
         dims = {s.dim for s in surfaces if s.dim is not None}
         if len(dims) > 1:
             raise SurfaceMismatch(f"surfaces of different dimensions {sorted(dims)} cannot meet")
@@ -349,12 +388,7 @@ def primitives(surface) -> list | None:
     if type(surface) in (Plane, Sphere, Cylinder):
         return [surface]
     if type(surface) is Intersection:
-        out = []
-        for s in surface.surfaces:
-            sub = primitives(s)
-            if sub is None:
-                return None
-            out += sub
-        return out
+        parts = [primitives(s) for s in surface.surfaces]
+        return None if None in parts else [s for part in parts for s in part]
     return None
 
