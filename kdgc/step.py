@@ -38,6 +38,7 @@ import numpy as np
 from . import _layout as L
 from ._surface_kernel import BLOCK, encode
 from .gains import HybridGains, ImpedanceParams
+from .model import task_split_at
 from .null_space import JointPosture, Manipulability, NullObjective, ZeroNullVelocity
 from .policies import ContactLoss, SingularityPolicy
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
@@ -170,8 +171,6 @@ def _trusts_state_field(null, nv, nq) -> bool:
 
 def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpec:
     """The step description of a validated controller."""
-    from .model import task_split_at
-
     robot = ctrl.robot
     n, m, d = robot.nv, robot.task_dim, robot.position_dim
     pose = robot.task == "pose"
