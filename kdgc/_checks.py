@@ -19,7 +19,8 @@ def as_array(x, shape: tuple, name: str) -> np.ndarray:
         NonFiniteError: NaN or inf inside.
     """
     if x is None:  # np.asarray(None, dtype=float) would be a NaN scalar
-        raise ShapeError(name, shape, None, hint=f"pass a value for '{name}'")
+        raise ShapeError(name, shape, None, hint=f"pass a value for '{name}'",
+                         message=f"'{name}' is None, expected a number" if shape == () else None)
     if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == shape:
         # fast path for well-formed arrays: x·x is finite iff every entry is
         # (unless it overflows, then check entry by entry)
@@ -27,21 +28,74 @@ def as_array(x, shape: tuple, name: str) -> np.ndarray:
         if xx < np.inf or np.all(np.isfinite(x)):
             return x
         raise NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(name, shape, (type(x).__name__,)) from exc
+    a = _real_array(x, shape, name)
     if a.ndim != len(shape) or any(
         s is not None and s != g for s, g in zip(shape, a.shape, strict=True)
     ):
-        raise ShapeError(name, shape, a.shape)
+        raise ShapeError(name, shape, a.shape, message=(
+            f"'{name}' must be a single number, got an array of shape {a.shape}"
+            if shape == () else None))
     if not np.all(np.isfinite(a)):
         raise NonFiniteError(name, np.flatnonzero(~np.isfinite(a)).tolist())
     return a
 
 
+def _expected(shape: tuple) -> str:
+    """What ``shape`` asks for, in words."""
+    return "a real number" if tuple(shape) == () else f"real numbers of shape {tuple(shape)}"
+
+
+def _a(word: str) -> str:
+    """``word`` with its indefinite article ("a list", "an object")."""
+    return ("an " if word[:1].lower() in "aeiou" else "a ") + word
+
+
+def _real_array(x, shape: tuple, name: str) -> np.ndarray:
+    """``x`` as a float array (any shape), or a ShapeError saying what it is instead:
+    complex numbers and text are refused rather than converted (NumPy would drop the
+    imaginary part, or parse the text)."""
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError) as exc:  # ragged nesting, ...
+        raise ShapeError(
+            name, shape, (type(x).__name__,),
+            message=f"'{name}' is {_a(type(x).__name__)} that is not an array of numbers "
+                    f"({exc}), expected {_expected(shape)}",
+            hint="give real numbers, nested evenly") from exc
+    kind = a.dtype.kind
+    if kind == "c":
+        raise ShapeError(
+            name, shape, a.shape,
+            message=f"'{name}' is complex (dtype {a.dtype}, shape {a.shape}), expected "
+                    f"{_expected(shape)}",
+            hint="pass real values (np.real(x) if the imaginary part is meant to be zero)")
+    if kind in "USa":
+        raise ShapeError(
+            name, shape, a.shape,
+            message=f"'{name}' is text ({x!r:.60}), expected {_expected(shape)}",
+            hint="pass numbers, not strings")
+    if kind == "O" and any(e is None for e in a.flat):
+        raise ShapeError(
+            name, shape, a.shape,
+            message=f"'{name}' contains None (shape {a.shape}), expected {_expected(shape)}",
+            hint="give a number for every entry")
+    try:
+        return a.astype(float, copy=False)
+    except (TypeError, ValueError, OverflowError) as exc:
+        what = _a(type(x).__name__) + ("" if a.ndim == 0 else f" of shape {a.shape}")
+        raise ShapeError(
+            name, shape, (type(x).__name__,),
+            message=f"'{name}' is {what} that does not convert to real numbers ({exc}), "
+                    f"expected {_expected(shape)}",
+            hint="give real numbers (floats, ints or a float array)") from exc
+
+
 def as_scalar(x, name: str) -> float:
     """Return ``x`` as a finite float."""
+    if type(x) is float:  # fast path: a Python float is its own value
+        if x - x == 0.0:  # finite (inf - inf and NaN - NaN are NaN)
+            return x
+        raise NonFiniteError(name, [0])
     return float(as_array(x, (), name))
 
 

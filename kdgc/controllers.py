@@ -159,7 +159,10 @@ class _KDGCController:
         d["_shapes"] = ((robot.nq,), (robot.nv,), (robot.task_dim,))
         d["_python_parts"] = b.spec.python_parts
         d["_x3"] = b.x_pos[:3 * b.spec.m].reshape(3, b.spec.m)
-        d["_hot"] = (model, data, fid, step, b.I, b.B, b.tau, b.spec.python_parts)
+        # the hot path leaves q to Pinocchio's checks, which do not see a non-unit (cos, sin)
+        # pair of a continuous joint: such robots take the checked path
+        hot_step = step if robot.nq == robot.nv else None
+        d["_hot"] = (model, data, fid, hot_step, b.I, b.B, b.tau, b.spec.python_parts)
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items()

@@ -21,10 +21,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ._checks import as_array
+from ._checks import as_array, as_scalar
 from .errors import (
     CheckFailed,
     ConfigurationError,
+    KdgcError,
     NonFiniteError,
     ShapeError,
     SingularConfiguration,
@@ -99,6 +100,7 @@ class JointSplit:
 
         Ṅ is recomputed in the same gauge (Ṅ' = −J⁺J̇N' = Ṅ Q).
         """
+        N = as_array(N, self.N.shape, "N")
         Ndot = None if self.Jdot is None else -self.J_pinv @ (self.Jdot @ N)
         return replace(self, N=N, Ndot=Ndot)
 
@@ -113,6 +115,7 @@ class JointSplit:
         Raises:
             CheckFailed: if any residual exceeds ``tol``.
         """
+        tol = as_scalar(tol, "tol")
         J, Jp, N, R = self.J, self.J_pinv, self.N, self.R
         n, m = self.n, self.m
         I_n = np.eye(n)
@@ -173,8 +176,14 @@ class Damping:
     max_factor: float = 0.05
 
     def __post_init__(self):
-        if not (0.0 < float(self.blend) < 1.0 and float(self.max_factor) > 0.0):
-            raise ConfigurationError("Damping needs 0 < blend < 1 and max_factor > 0")
+        blend = as_scalar(self.blend, "Damping.blend")
+        max_factor = as_scalar(self.max_factor, "Damping.max_factor")
+        if not (0.0 < blend < 1.0 and max_factor > 0.0):
+            raise ConfigurationError(
+                f"Damping needs 0 < blend < 1 and max_factor > 0, got blend = {blend}, "
+                f"max_factor = {max_factor}; e.g. Damping(blend=0.05, max_factor=0.05)")
+        object.__setattr__(self, "blend", blend)
+        object.__setattr__(self, "max_factor", max_factor)
 
     def lam2(self, S: np.ndarray) -> float:
         """λ² [units of J²] for the singular values S (descending)."""
@@ -211,6 +220,17 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
                 "decompose(J, Jdot)")
         J, Jdot = J.J, J.Jdot
     J = as_array(J, (None, None), "J")
+    if not isinstance(with_R, bool | np.bool_):
+        raise ConfigurationError(f"with_R must be True or False, got {with_R!r}")
+    if damping is not None and not isinstance(damping, Damping):
+        raise ConfigurationError(
+            f"damping must be a kdgc.Damping (e.g. Damping(blend=0.05)) or None, got "
+            f"{type(damping).__name__}")
+    tol = as_scalar(tol, "tol")
+    if not 0.0 <= tol <= 1.0:
+        raise ConfigurationError(
+            f"tol must be in [0, 1] (a ratio sigma_min/sigma_max), got {tol}; the default "
+            f"is {SINGULAR_TOL:g}")
     m, n = J.shape
     if m > n or m == 0:
         raise ShapeError(
@@ -227,17 +247,27 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
 def _split(J, Jdot, with_R, tol, damping) -> JointSplit:
     """:func:`decompose` on validated arrays."""
     m, n = J.shape
-    U, S, Vt = np.linalg.svd(J, full_matrices=True)
+    try:
+        U, S, Vt = np.linalg.svd(J, full_matrices=True)
+    except np.linalg.LinAlgError as exc:  # LAPACK did not converge (finite J: very rare)
+        raise ConfigurationError(
+            f"the SVD of J ({m} x {n}) did not converge ({exc}); check the Jacobian "
+            "(its scale, its entries)") from exc
+    if not S[0] <= 1e150:  # σ² would overflow
+        raise _unrepresentable(S)
     lam2 = 0.0
     if damping is not None and S[0] > 0.0:
         lam2 = damping.lam2(S)
     elif not S[-1] >= tol * S[0] or S[0] == 0.0:
         raise SingularConfiguration(S[-1], S[0], "J")
-    Sinv = S / (S**2 + lam2)
+    den = S**2 + lam2
+    if not (den[0] <= 1e300 and den[-1] >= 1e-300):  # J+ or (J J^T)^-1 would over/underflow
+        raise _unrepresentable(S)
+    Sinv = S / den
     Rb = Vt[:m].T
     N = Vt[m:].T.copy()
     J_pinv = (Rb * Sinv) @ U.T
-    JJt_inv = (U / (S**2 + lam2)) @ U.T
+    JJt_inv = (U / den) @ U.T
     P_null = N @ N.T
     J_pinv_dot = Ndot = Rdot = None
     if Jdot is not None:
@@ -253,6 +283,21 @@ def _split(J, Jdot, with_R, tol, damping) -> JointSplit:
     )
 
 
+def _unrepresentable(S: np.ndarray) -> KdgcError:
+    """The error for a J whose σ² leave the floating-point range."""
+    if S[0] == 0.0 or 1e-150 <= S[0] <= 1e150:  # a sensible scale: J is (nearly) singular
+        return SingularConfiguration(
+            S[-1], S[0], "J",
+            hint="(J J^T)^-1 is not representable in floating point here; move away from the "
+                 "singular configuration, raise 'tol' or pass damping=Damping()")
+    size = "small" if S[0] < 1e-150 else "large"
+    return ConfigurationError(
+        f"J is too {size} to decompose: sigma_max = {S[0]:.3e}, sigma_min = {S[-1]:.3e}, so "
+        f"sigma^2 and J+ / (J J^T)^-1 leave the floating-point range (|sigma| must be within "
+        f"[1e-150, 1e150]); express J in SI units (m, rad) or decompose J / c for a scale c "
+        f"(the split of c J has the same N, R and P_null, and J+ / c)")
+
+
 def procrustes_align(B: np.ndarray, B_prev: np.ndarray) -> np.ndarray:
     """Rotate the orthonormal basis B (n, r) to the best fit of B_prev.
 
@@ -266,7 +311,12 @@ def procrustes_align(B: np.ndarray, B_prev: np.ndarray) -> np.ndarray:
             raise NonFiniteError("B" if bad is B else "B_prev",
                                  np.flatnonzero(~np.isfinite(bad)).tolist())
         return -B if d < 0.0 else B
-    W, _, Zt = np.linalg.svd(B.T @ B_prev)
+    try:
+        W, _, Zt = np.linalg.svd(B.T @ B_prev)
+    except np.linalg.LinAlgError as exc:  # NaN in a basis
+        bad = B if not np.isfinite(B).all() else B_prev
+        raise NonFiniteError("B" if bad is B else "B_prev",
+                             np.flatnonzero(~np.isfinite(bad)).tolist()) from exc
     return B @ (W @ Zt)
 
 
@@ -295,16 +345,24 @@ class NullBasisContinuation:
 
     def align(self, N: np.ndarray) -> np.ndarray:
         """Return N rotated to the best fit of the previous basis (no state change)."""
+        if type(N) is not np.ndarray or N.ndim != 2 or N.dtype != np.float64:
+            N = as_array(N, (None, None), "N")
         if self.N_prev is None or self.N_prev.shape != N.shape or N.shape[1] == 0:
             return N
         return procrustes_align(N, self.N_prev)
 
     def commit(self, N: np.ndarray) -> None:
         """Store N as the previous basis."""
+        if type(N) is not np.ndarray or N.ndim != 2 or N.dtype != np.float64:
+            N = as_array(N, (None, None), "N")
         self.N_prev = N
 
     def __call__(self, js: JointSplit) -> JointSplit:
         """Align ``js`` to the previous basis, store it and return the aligned split."""
+        if not isinstance(js, JointSplit):
+            raise ConfigurationError(
+                f"NullBasisContinuation is called with a kdgc.JointSplit (from "
+                f"kdgc.decompose(J, Jdot)), got {type(js).__name__}")
         N = self.align(js.N)
         self.commit(N)
         return js if N is js.N else js.with_null_basis(N)

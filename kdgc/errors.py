@@ -13,6 +13,12 @@ class KdgcError(Exception):
     """Base class of every error kdgc raises."""
 
 
+class KdgcWarning(UserWarning):
+    """Base class of kdgc's warnings: a run or a setting that works but is likely to go
+    wrong (gains outside the stable region for the arm and contact, a force reference
+    the law cannot follow, a run that exceeded the effort limits)."""
+
+
 class URDFError(KdgcError):
     """A URDF file is missing, unreadable or malformed.
 
@@ -115,18 +121,41 @@ class ConfigurationError(KdgcError, ValueError):
     """An invalid setting (task kind, gain, robot name, reference, ...)."""
 
 
+class UnnormalizedConfiguration(ConfigurationError):
+    """A configuration q is not on the joints' manifolds: the (cos θ, sin θ) pair of a
+    continuous joint (or the quaternion of a spherical/floating joint) is not a unit vector.
+
+    Attributes:
+        name: the argument.
+        joints: joint name → squared norm of its unit-vector part.
+    """
+
+    def __init__(self, name: str, joints: dict, hint: str = ""):
+        self.name = name
+        self.joints = dict(joints)
+        items = ", ".join(f"'{j}' (squared norm {n2:.6g})" for j, n2 in self.joints.items())
+        super().__init__(
+            f"'{name}' is not a valid configuration: the unit-vector coordinates of joint(s) "
+            f"{items} must have a squared norm of 1 (a continuous joint at angle θ is stored "
+            "as (cos θ, sin θ))" + (f"; {hint}" if hint else "")
+        )
+
+
 class SimulationDiverged(KdgcError):
     """The simulated state became non-finite.
 
     Attributes:
         t: time of the last finite sample [s].
+        result: the :class:`kdgc.SimulationResult` of the run up to t (for plotting),
+            where :func:`kdgc.simulate` could build it, else None.
     """
 
-    def __init__(self, t: float, detail: str = ""):
+    def __init__(self, t: float, detail: str = "", cause: str = ""):
         self.t = float(t)
+        self.result = None  # the run up to t, set by kdgc.simulate
+        fix = cause or "reduce the gains or the contact stiffness, or increase 'substeps'"
         super().__init__(
-            f"simulation diverged at t = {self.t:.4f} s{': ' + detail if detail else ''}; "
-            "reduce the gains or the contact stiffness, or increase 'substeps'"
+            f"simulation diverged at t = {self.t:.4f} s{': ' + detail if detail else ''}; {fix}"
         )
 
 

@@ -47,6 +47,15 @@ class HybridGains:
     def __post_init__(self):
         _gains(self)
 
+    @classmethod
+    def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0, **kw) -> HybridGains:
+        """Gains for this arm and contact with a stated margin; see
+        :func:`kdgc.stability.fit_hybrid` (keywords: configurations, margin,
+        force_bandwidth, motion_bandwidth, force_filter)."""
+        from .stability import fit_hybrid
+
+        return fit_hybrid(robot, surface, contact, dt=dt, delay=delay, **kw)
+
 
 @dataclass(frozen=True)
 class ImpedanceParams:
@@ -68,3 +77,12 @@ class ImpedanceParams:
 
     def __post_init__(self):
         _gains(self, positive=("M_P", "M_F", "D_n"))
+
+    @classmethod
+    def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
+            **kw) -> ImpedanceParams:
+        """Parameters for this arm and contact with a stated margin; see
+        :func:`kdgc.stability.fit_impedance`."""
+        from .stability import fit_impedance
+
+        return fit_impedance(robot, surface, contact, dt=dt, delay=delay, **kw)

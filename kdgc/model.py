@@ -23,8 +23,24 @@ import numpy as np
 
 from ._checks import as_array
 from .decomposition import JointSplit, decompose
-from .robot import Robot, Snapshot
+from .errors import ConfigurationError, ShapeError
+from .robot import Robot, Snapshot, require_robot
+from .surfaces import Surface
 from .task_space import TaskSplit, free_space_split
+
+
+def _require_surface(surface) -> None:
+    if surface is not None and not isinstance(surface, Surface):
+        raise ConfigurationError(
+            f"surface must be a kdgc surface (Plane, Sphere, Cylinder, ImplicitSurface, "
+            f"Intersection) or None for free space, got {type(surface).__name__}")
+
+
+def _require_snapshot(snapshot) -> None:
+    if not isinstance(snapshot, Snapshot):
+        raise ConfigurationError(
+            f"snapshot must be a kdgc.Snapshot, got {type(snapshot).__name__}; build one "
+            "with robot.compute(q, v)")
 
 
 def task_split(surface, snapshot: Snapshot) -> TaskSplit:
@@ -32,7 +48,14 @@ def task_split(surface, snapshot: Snapshot) -> TaskSplit:
 
     ``surface=None`` means free space (E_P = I, no force-controlled direction).
     For the "pose" task the surface acts on the position rows only.
+
+    Raises:
+        ConfigurationError: ``surface`` is not a surface, or ``snapshot`` not a Snapshot.
+        SurfaceMismatch: the surface does not fit the task (dimension, k) or its split is
+            undefined at the tip.
     """
+    _require_surface(surface)
+    _require_snapshot(snapshot)
     d = snapshot.p.shape[0]
     return task_split_at(surface, snapshot.J.shape[0], snapshot.p, snapshot.pdot[:d])
 
@@ -131,8 +154,22 @@ class KDGCModel:
             rdd_P, rdd_F, qdd_null: r̈_P (l,), r̈_F (k,), q̈_null (r,).
             f_P, f_F: force the robot applies along E_P (l,) and E_F (k,) [N].
             tau_null: null-space torque τ_null (r,) [N m].
+
+        Raises:
+            ShapeError, NonFiniteError: an argument of the wrong size (l + k = m task
+                coordinates, r = n − m null coordinates) or not finite.
         """
         s, ts, js = self.snapshot, self.split, self.joint
+        sizes = {"P": ts.l, "F": ts.k, "null": js.r}
+        rdd_P = _sized(rdd_P, "rdd_P", "P", sizes)
+        rdd_F = _sized(rdd_F, "rdd_F", "F", sizes)
+        qdd_null = _sized(qdd_null, "qdd_null", "null", sizes)
+        if f_P is not None:
+            f_P = _sized(f_P, "f_P", "P", sizes)
+        if f_F is not None:
+            f_F = _sized(f_F, "f_F", "F", sizes)
+        if tau_null is not None:
+            tau_null = _sized(tau_null, "tau_null", "null", sizes)
         xdd = np.concatenate([rdd_P, rdd_F, qdd_null])
         tau = s.M @ (self.T @ xdd) + self.h_tilde
         if f_P is not None:
@@ -142,6 +179,18 @@ class KDGCModel:
         if tau_null is not None:
             tau = tau + js.N @ tau_null
         return tau
+
+
+def _sized(x, name: str, part: str, sizes: dict) -> np.ndarray:
+    """``x`` as a finite (sizes[part],) array, with a hint on the sizes of the parts."""
+    try:
+        return as_array(x, (sizes[part],), name)
+    except ShapeError as exc:
+        raise ShapeError(
+            name, exc.expected, exc.got, message=str(exc),
+            hint=f"this model has l = {sizes['P']} motion-controlled directions (rdd_P, f_P), "
+                 f"k = {sizes['F']} force-controlled directions (rdd_F, f_F) and r = "
+                 f"{sizes['null']} null coordinates (qdd_null, tau_null)") from exc
 
 
 def kdgc_model(robot: Robot, q, v, surface=None, snapshot: Snapshot | None = None) -> KDGCModel:
@@ -154,6 +203,18 @@ def kdgc_model(robot: Robot, q, v, surface=None, snapshot: Snapshot | None = Non
         q, v: state (nq,), (n,) [rad, rad/s].
         surface: a :class:`kdgc.Surface` or None (free space).
         snapshot: reuse an existing snapshot instead of recomputing it.
+
+    Raises:
+        KdgcError: ``robot`` is not a Robot.
+        ConfigurationError: ``surface`` is not a surface or None, ``snapshot`` not a
+            Snapshot.
+        ShapeError, NonFiniteError: bad q or v.
+        SingularConfiguration: J has lost rank at q.
+        SurfaceMismatch: the surface does not fit the task or its split is undefined.
     """
+    require_robot(robot)
+    _require_surface(surface)
+    if snapshot is not None:
+        _require_snapshot(snapshot)
     s = snapshot if snapshot is not None else robot.compute(q, v)
     return KDGCModel(s, decompose(s.J, s.Jdot, with_R=False), task_split(surface, s))

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import as_scalar
+from ._checks import _real_array, as_scalar
 from .decomposition import Damping
-from .errors import ConfigurationError, ShapeError
+from .errors import ConfigurationError, KdgcError, ShapeError
 
 SINGULARITY_MODES = ("raise", "damped")
 
@@ -34,12 +34,20 @@ class SingularityPolicy:
     damping: Damping = Damping(blend=0.05, max_factor=0.2)
 
     def __post_init__(self):
-        if self.mode not in SINGULARITY_MODES:
+        if not isinstance(self.mode, str) or self.mode not in SINGULARITY_MODES:
             raise ConfigurationError(
                 f"singularity mode must be one of {', '.join(SINGULARITY_MODES)}, "
                 f"got {self.mode!r}")
-        if not 0.0 < float(self.threshold) < 1.0:
-            raise ConfigurationError("singularity threshold must be in (0, 1)")
+        threshold = as_scalar(self.threshold, "SingularityPolicy.threshold")
+        if not 0.0 < threshold < 1.0:
+            raise ConfigurationError(
+                f"singularity threshold must be in (0, 1) (a ratio sigma_min/sigma_max), got "
+                f"{threshold}; e.g. 1e-2")
+        object.__setattr__(self, "threshold", threshold)
+        if not isinstance(self.damping, Damping):
+            raise ConfigurationError(
+                f"SingularityPolicy.damping must be a kdgc.Damping (e.g. Damping(blend=0.05, "
+                f"max_factor=0.2)), got {type(self.damping).__name__}")
 
 
 @dataclass(frozen=True)
@@ -85,10 +93,23 @@ def torque_limits(robot, torque_limit) -> np.ndarray | None:
             raise ConfigurationError(f"torque_limit must be 'urdf', an array or None, "
                                      f"got {torque_limit!r}")
         lim = robot.effort_limit
+        names = robot.joint_names
+        if len(names) != lim.shape[0]:  # joints of several degrees of freedom
+            names = [f"v[{i}]" for i in range(lim.shape[0])]
+        missing = [name for name, x in zip(names, lim, strict=True)
+                   if not (np.isfinite(x) and x > 0)]
+        if missing:
+            raise ConfigurationError(
+                f"torque_limit='urdf' but the URDF gives no (finite, positive) effort limit "
+                f"for the joints {', '.join(missing)} (effort limits {lim.tolist()}): add "
+                f"<limit effort=...> to those joints, or give torque_limit=[...] in N m, one "
+                f"value per joint ({robot.nv} values)")
     else:
         try:
-            lim = np.asarray(torque_limit, dtype=float)
-        except (TypeError, ValueError) as exc:
+            if isinstance(torque_limit, bool | np.bool_):
+                raise TypeError("a bool is not a torque limit")
+            lim = _real_array(torque_limit, (robot.nv,), "torque_limit")
+        except (TypeError, KdgcError) as exc:
             raise ConfigurationError(
                 f"torque_limit must be 'urdf', a number or {robot.nv} numbers (one per joint) "
                 f"[N m], or None; got {torque_limit!r}") from exc
@@ -102,7 +123,8 @@ def torque_limits(robot, torque_limit) -> np.ndarray | None:
         else:
             lim = lim.copy()
     if not np.all(np.isfinite(lim)) or np.any(lim <= 0):
-        raise ConfigurationError(f"torque limits must be finite and > 0, got {lim}")
+        raise ConfigurationError(f"torque limits must be finite and > 0, got {lim}; give "
+                                 f"positive limits [N m]")
     return lim
 
 

@@ -15,15 +15,21 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array, as_scalar
+from ._checks import _real_array, as_array, as_scalar
 from .errors import ConfigurationError, KdgcError, ShapeError
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
+#: shortest duration (and LSPB blend) [s]: T² stays a normal float and 1/T² finite
+MIN_DURATION = 1e-150
+
 
 def _vec(x, name):
-    return np.atleast_1d(as_array(x, np.shape(x), name)).astype(float)
+    if x is None:
+        raise ShapeError(name, ("k",), None, hint=f"pass a number or an array for '{name}'")
+    a = _real_array(x, ("k",), name)  # (np.shape of a ragged list would raise)
+    return np.atleast_1d(as_array(a, a.shape, name)).astype(float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,7 +65,7 @@ class Quintic:
         return s, sd, sdd
 
     def __call__(self, t):
-        s, sd, sdd = self.scaling(float(t))
+        s, sd, sdd = self.scaling(as_scalar(t, "t"))
         d = self.goal - self.start
         return self.start + s * d, sd * d, sdd * d
 
@@ -94,6 +100,10 @@ class LSPB:
             raise ConfigurationError(
                 f"LSPB blend must be in (0, duration/2] = (0, {self.duration / 2}] s, got {b}"
             )
+        if b < MIN_DURATION:  # the acceleration 1/((T − t_b) t_b) would overflow
+            raise ConfigurationError(
+                f"LSPB blend = {b!r} s is too short: the blend acceleration 1/((T - t_b) t_b) "
+                f"overflows; give a blend >= {MIN_DURATION:g} s")
         object.__setattr__(self, "blend", b)
 
     def scaling(self, t: float) -> tuple[float, float, float]:
@@ -111,7 +121,7 @@ class LSPB:
         return 1.0 - 0.5 * a * rest**2, a * rest if inside else 0.0, -a if inside else 0.0
 
     def __call__(self, t):
-        s, sd, sdd = self.scaling(float(t))
+        s, sd, sdd = self.scaling(as_scalar(t, "t"))
         d = self.goal - self.start
         return self.start + s * d, sd * d, sdd * d
 
@@ -124,6 +134,10 @@ def _init_segment(obj):
     dur = as_scalar(obj.duration, "duration")
     if dur <= 0:
         raise ConfigurationError(f"duration must be > 0 [s], got {dur}")
+    if dur < MIN_DURATION:  # T² would underflow and the acceleration 1/T² overflow
+        raise ConfigurationError(
+            f"duration = {dur!r} s is too short: its square underflows and the acceleration "
+            f"(~1/T^2) is not representable; give a duration >= {MIN_DURATION:g} s")
     object.__setattr__(obj, "start", start)
     object.__setattr__(obj, "goal", goal)
     object.__setattr__(obj, "duration", dur)
@@ -156,6 +170,9 @@ class Arc:
 
     def __post_init__(self):
         c = _vec(self.center, "center")
+        if c.shape not in ((2,), (3,)):
+            raise ShapeError("center", ("2 or 3",), c.shape,
+                             hint="give the arc's center as (x, y) or (x, y, z) [m]")
         d = c.shape[0]
         u = np.eye(d)[0] if self.u is None else _vec(self.u, "u")
         w = np.eye(d)[1] if self.w is None else _vec(self.w, "w")
@@ -163,8 +180,12 @@ class Arc:
             raise ShapeError("u/w", c.shape, u.shape if u.shape != c.shape else w.shape)
         if abs(u @ u - 1) > 1e-9 or abs(w @ w - 1) > 1e-9 or abs(u @ w) > 1e-9:
             raise ConfigurationError("Arc axes u and w must be orthonormal")
-        if as_scalar(self.radius, "radius") <= 0:
-            raise ConfigurationError("Arc radius must be > 0 [m]")
+        radius = as_scalar(self.radius, "radius")
+        if radius <= 0:
+            raise ConfigurationError(f"Arc radius must be > 0 [m], got {radius}")
+        object.__setattr__(self, "radius", radius)
+        for name in ("start_angle", "goal_angle"):
+            object.__setattr__(self, name, as_scalar(getattr(self, name), name))
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "w", w)
@@ -191,6 +212,7 @@ class Constant:
         object.__setattr__(self, "value", _vec(self.value, "value"))
 
     def __call__(self, t):
+        as_scalar(t, "t")  # (unused, but a bad time is refused as by the other references)
         z = np.zeros_like(self.value)
         return self.value.copy(), z, z.copy()
 
@@ -206,6 +228,15 @@ class Stack:
     parts: tuple = field(default=())
 
     def __init__(self, *parts):
+        if not parts:
+            raise ConfigurationError(
+                "Stack needs at least one reference, e.g. Stack(LSPB(0.41, 0.46, 1.0, 0.2), "
+                "Quintic(-0.4, 0.4, 1.0))")
+        for i, r in enumerate(parts):
+            if not callable(r):
+                raise ConfigurationError(
+                    f"Stack part {i} must be a reference t -> (value, d/dt, d2/dt2), got "
+                    f"{type(r).__name__}")
         object.__setattr__(self, "parts", tuple(parts))
 
     def __call__(self, t):
@@ -228,6 +259,10 @@ class HoldOrientation:
     rotation: np.ndarray
 
     def __post_init__(self):
+        if not callable(self.position):
+            raise ConfigurationError(
+                f"HoldOrientation: 'position' must be a position reference t -> (p (3,), "
+                f"dp/dt, d2p/dt2), got {type(self.position).__name__}")
         R = as_array(self.rotation, (3, 3), "rotation")
         if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
             raise ConfigurationError("HoldOrientation: 'rotation' must be a rotation matrix "
@@ -273,14 +308,16 @@ def _check_output(out, shape, name: str):
         raise KdgcError(f"{name} must return a tuple of 3 (value, d/dt, d2/dt2), "
                         f"it returned {got}; return the value and its first two time "
                         "derivatives")
-    val, d1, d2 = out
+    names = (f"{name} value", f"{name} d/dt", f"{name} d2/dt2")
+    # (a ragged list or text is refused with its own message, not by np.atleast_1d)
+    val, d1, d2 = (np.atleast_1d(_real_array(x, shape or ("k",), nm))
+                   for x, nm in zip(out, names, strict=True))
     if shape is None:
-        shape = np.shape(np.atleast_1d(val))
+        shape = val.shape
         if len(shape) != 1:
             raise ShapeError(f"{name} value", ("k",), shape)
-    return (as_array(np.atleast_1d(val), shape, f"{name} value"),
-            as_array(np.atleast_1d(d1), shape, f"{name} d/dt"),
-            as_array(np.atleast_1d(d2), shape, f"{name} d2/dt2"))
+    return (as_array(val, shape, names[0]), as_array(d1, shape, names[1]),
+            as_array(d2, shape, names[2]))
 
 
 def evaluate_pose(ref, t, R_hold):

@@ -16,9 +16,14 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
+import pinocchio as pin
 
 from .errors import ConfigurationError, KdgcError
-from .robot import Robot
+from .robot import Robot, _lock_spec
+
+#: keyword arguments of :meth:`Robot.from_urdf` that :func:`load_robot` passes on
+#: (``task`` and ``gravity`` are arguments of load_robot itself)
+OVERRIDABLE = ("tip_frame", "q0", "locked_joints", "package_dirs", "name", "load_visuals")
 
 
 def robots_dir() -> Path:
@@ -64,7 +69,8 @@ class RobotDescription:
         source: "kdgc" (this package's robots/ folder) or "example-robot-data".
         tip_frame: task frame.
         task: default task kind.
-        q0: start configuration [rad].
+        q0: start configuration [rad], in the joint order of the model with
+            ``locked_joints`` locked.
         locked_joints: joints locked at zero (e.g. gripper fingers).
         gravity: default gravity [m/s²] in the world frame, None for Pinocchio's.
         doc: one line on what it is.
@@ -98,14 +104,44 @@ class RobotDescription:
         task = task or self.task
         if task not in self.tasks:
             raise ConfigurationError(
-                f"robot '{self.name}' supports tasks {', '.join(self.tasks)}, not '{task}'"
+                f"robot '{self.name}' supports tasks {', '.join(self.tasks)}, not {task!r}"
+            )
+        unknown = [k for k in kwargs if k not in OVERRIDABLE]
+        if unknown:
+            fix = ("; to load another URDF use kdgc.Robot.from_urdf(path, tip_frame=...)"
+                   if "path" in unknown else "")
+            raise ConfigurationError(
+                f"load_robot('{self.name}') got unexpected keyword argument(s) "
+                f"{', '.join(repr(k) for k in unknown)}; it accepts task, gravity and "
+                f"{', '.join(OVERRIDABLE)}{fix}"
             )
         g = self.gravity if isinstance(gravity, str) and gravity == "default" else gravity
-        return Robot.from_urdf(
-            self.urdf_path(), tip_frame=self.tip_frame, task=task,
-            package_dirs=self.package_dirs(), locked_joints=self.locked_joints,
-            gravity=g, q0=np.array(self.q0, dtype=float), name=self.name, **kwargs,
-        )
+        args = {"tip_frame": self.tip_frame, "package_dirs": self.package_dirs(),
+                "locked_joints": self.locked_joints, "q0": np.array(self.q0, dtype=float),
+                "name": self.name}
+        relock = "locked_joints" in kwargs and "q0" not in kwargs
+        if relock:  # the registry's q0 is for its own locks: re-place it by joint name
+            start = self._start_positions()
+            locks = _lock_spec(kwargs["locked_joints"])
+            kwargs["locked_joints"] = {j: start.get(j) if v is None else v
+                                       for j, v in locks.items()}
+            kwargs["q0"] = None
+        args.update(kwargs)
+        robot = Robot.from_urdf(self.urdf_path(), task=task, gravity=g, **args)
+        if relock:
+            dq = np.zeros(robot.nv)
+            for jid in range(1, robot.model.njoints):
+                joint, jn = robot.model.joints[jid], robot.model.names[jid]
+                if jn in start and joint.nv == 1:
+                    dq[joint.idx_v] = start[jn]
+            robot.q0 = robot.configuration(dq)
+        return robot
+
+    def _start_positions(self) -> dict[str, float]:
+        """Joint name → start position of :attr:`q0` [rad] (the registry's own locks)."""
+        model = pin.buildModelFromUrdf(str(self.urdf_path()))
+        free = [n for n in list(model.names)[1:] if n not in self.locked_joints]
+        return dict(zip(free, self.q0, strict=True))
 
 
 _DESCRIPTIONS = [
@@ -149,21 +185,37 @@ ROBOTS: Mapping[str, RobotDescription] = MappingProxyType(
 )
 
 
-def load_robot(name: str, task: str | None = None, gravity="default", **kwargs) -> Robot:
+def load_robot(name: str | None = None, /, task: str | None = None, gravity="default",
+               **kwargs) -> Robot:
     """Load a robot of the registry.
 
     Args:
-        name: a key of :data:`ROBOTS` ("panda", "planar3", ...).
+        name: a key of :data:`ROBOTS` ("panda", "planar3", ...), given first
+            (``load_robot(name="panda")`` also works when no other ``name`` is given;
+            a ``name=`` keyword next to the robot sets the Robot's short name).
         task: task kind; default the robot's own (planar3: "xy", panda: "position").
         gravity: gravity vector (3,) [m/s²]; "default" keeps the registry's
             choice (planar3: off, i.e. a horizontal plane), None Pinocchio's −z.
-        **kwargs: passed to :meth:`Robot.from_urdf` (e.g. ``load_visuals=False``).
+        **kwargs: passed to :meth:`Robot.from_urdf`, overriding the registry's
+            choice: ``tip_frame``, ``q0`` (nq,), ``locked_joints``, ``package_dirs``,
+            ``name`` and ``load_visuals`` (e.g. ``load_visuals=False``). When
+            ``locked_joints`` is given without ``q0``, the registry's start angles are
+            kept for the joints that remain, and the newly locked joints are held at
+            their start angle (unless a dict gives their position).
 
     Raises:
-        ConfigurationError: unknown name (the valid names are listed) or task.
+        ConfigurationError: unknown name (the valid names are listed), task or keyword
+            argument.
     """
-    if name not in ROBOTS:
+    if name is None:
+        if "name" not in kwargs:
+            raise ConfigurationError(
+                f"load_robot needs the name of a robot; valid robots are: {', '.join(ROBOTS)}"
+            )
+        name = kwargs.pop("name")
+    if not isinstance(name, str) or name not in ROBOTS:
         raise ConfigurationError(
-            f"unknown robot '{name}'; valid robots are: {', '.join(ROBOTS)}"
+            f"unknown robot {name!r}; valid robots are: {', '.join(ROBOTS)} "
+            "(pass one name as a str, e.g. load_robot('panda'))"
         )
     return ROBOTS[name].load(task=task, gravity=gravity, **kwargs)

@@ -16,21 +16,38 @@ Frames and conventions (written once, here):
 
 from __future__ import annotations
 
+import os
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array
-from .errors import ConfigurationError, KdgcError, UnknownFrameError, URDFError
-from .urdf import validate_urdf
+from ._checks import as_array, as_scalar
+from .errors import (
+    ConfigurationError,
+    KdgcError,
+    ShapeError,
+    UnknownFrameError,
+    UnnormalizedConfiguration,
+    URDFError,
+)
+from .urdf import mimic_joints, validate_urdf
 
 #: rows of the 6-D LOCAL_WORLD_ALIGNED frame Jacobian used by each task kind
 TASK_ROWS = {"xy": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
 #: number of position coordinates (the part a constraint surface acts on)
 POSITION_DIM = {"xy": 2, "position": 3, "pose": 3}
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: tolerance on |‖u‖² − 1| of the unit-vector part of a configuration (cos θ, sin θ)
+UNIT_TOL = 1e-6
+#: where the unit vector sits in the configuration of joints with nq ≠ nv: (start, size)
+_UNIT_PART = {
+    "JointModelRUBX": (0, 2), "JointModelRUBY": (0, 2), "JointModelRUBZ": (0, 2),
+    "JointModelRevoluteUnboundedUnaligned": (0, 2), "JointModelPlanar": (2, 2),
+    "JointModelSpherical": (0, 4), "JointModelFreeFlyer": (3, 4),
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +103,8 @@ class Robot:
         model: the Pinocchio model (after locking joints).
         tip_frame: name of the frame whose motion is the task.
         task: "xy", "position" or "pose".
-        q0: a sensible start configuration (nq,).
+        q0: a sensible start configuration (nq,) (see :meth:`configuration` for
+            robots with continuous joints, whose nq > n).
         visual_model: Pinocchio geometry model for display, or None.
         name: a short name.
     """
@@ -103,23 +121,109 @@ class Robot:
     data: pin.Data = field(init=False, repr=False)
 
     def __post_init__(self):
-        if self.task not in TASK_ROWS:
+        if not isinstance(self.task, str) or self.task not in TASK_ROWS:
             raise ConfigurationError(
-                f"unknown task '{self.task}'; valid tasks are: {', '.join(TASK_ROWS)}"
+                f"unknown task {self.task!r}; valid tasks are: {', '.join(TASK_ROWS)}"
+            )
+        frames = [f.name for f in self.model.frames]
+        if not isinstance(self.tip_frame, str):
+            raise ConfigurationError(
+                f"tip_frame must be the name (str) of a frame, got {self.tip_frame!r}; "
+                f"valid frames are: {', '.join(frames)}"
             )
         if not self.model.existFrame(self.tip_frame):
-            raise UnknownFrameError(self.tip_frame, [f.name for f in self.model.frames])
+            raise UnknownFrameError(self.tip_frame, frames)
         self.tip_id = self.model.getFrameId(self.tip_frame)
         self.rows = np.array(TASK_ROWS[self.task])
         self.data = self.model.createData()
+        # (joint name, q slice) of the unit-vector coordinates (continuous joints: cos, sin)
+        self._unit_parts = []
+        for jid in range(1, self.model.njoints):
+            joint = self.model.joints[jid]
+            if joint.nq != joint.nv:
+                start, size = _UNIT_PART.get(joint.shortname(), (0, joint.nq))
+                self._unit_parts.append(
+                    (self.model.names[jid], slice(joint.idx_q + start, joint.idx_q + start + size)))
         if self.q0 is None:
             self.q0 = pin.neutral(self.model)
-        self.q0 = as_array(self.q0, (self.model.nq,), "q0")
+        self.q0 = self._check_q(self.q0, "q0").copy()
         if self.task_dim > self.nv:
             raise ConfigurationError(
                 f"task '{self.task}' has {self.task_dim} coordinates but the robot has only "
                 f"{self.nv} joints; choose a smaller task (e.g. 'position' or 'xy')"
             )
+        self._check_tip_moves()
+
+    def _support_dofs(self, frame_id: int) -> int:
+        """Number of joint velocities that move frame ``frame_id``."""
+        parent = self.model.frames[frame_id].parentJoint
+        return sum(self.model.joints[j].nv for j in self.model.supports[parent] if j > 0)
+
+    def _check_tip_moves(self) -> None:
+        """The tip frame must be moved by at least as many joints as the task has
+        coordinates (a frame on the fixed base has J ≡ 0)."""
+        k = self._support_dofs(self.tip_id)
+        if k >= self.task_dim:
+            return
+        movers = [f.name for i, f in enumerate(self.model.frames)
+                  if f.type == pin.FrameType.BODY and self._support_dofs(i) >= self.task_dim]
+        if not movers:
+            movers = [f.name for i, f in enumerate(self.model.frames)
+                      if self._support_dofs(i) >= self.task_dim]
+        moved = ("is attached to the fixed base (no joint moves it, its Jacobian is zero)"
+                 if k == 0 else f"is moved by only {k} joint velocit{'y' if k == 1 else 'ies'}")
+        raise ConfigurationError(
+            f"tip frame '{self.tip_frame}' {moved}, but task '{self.task}' has "
+            f"{self.task_dim} coordinates, so J would be singular in every configuration; "
+            "the tip frame must move with the joints: choose a frame at the end of the arm, "
+            f"e.g. {', '.join(repr(n) for n in movers[-5:][::-1])}"
+            + ("" if k == 0 else ", or a task with fewer coordinates")
+        )
+
+    def _angles_hint(self, layout_only: bool = False) -> str:
+        """How to build a configuration (nq,) from joint angles (n,)."""
+        layout = []
+        parts = dict(self._unit_parts)
+        for jid in range(1, self.model.njoints):
+            jn, nq = self.model.names[jid], self.model.joints[jid].nq
+            if jn not in parts:
+                layout.append(f"{jn}: θ")
+            elif nq == 2:
+                layout.append(f"{jn}: cos θ, sin θ")
+            else:
+                layout.append(f"{jn}: {nq} coordinates")
+        build = (
+            f"q has nq = {self.nq} entries for n = {self.nv} joints, laid out as "
+            f"({'; '.join(layout)}); build q from the joint angles θ (n,) [rad] with "
+            "robot.configuration(θ) (the same as robot.integrate(robot.neutral, θ)); for q0 "
+            "when loading, leave it out and set robot.q0 = robot.configuration(θ) afterwards"
+        )
+        if layout_only:
+            return build
+        return (
+            f"joint(s) {', '.join(repr(n) for n in parts)} have more configuration "
+            "coordinates than degrees of freedom (a continuous joint at angle θ is stored as "
+            f"(cos θ, sin θ)), so {build}"
+        )
+
+    def _check_q(self, q, name: str) -> np.ndarray:
+        """``q`` as a float configuration (nq,) whose unit-vector parts are unit vectors."""
+        try:
+            q = as_array(q, (self.nq,), name)
+        except ShapeError as exc:
+            if self.nq != self.nv and exc.got == (self.nv,):
+                raise ShapeError(name, (self.nq,), exc.got, hint=self._angles_hint()) from None
+            raise
+        if self._unit_parts:
+            bad = {}
+            for jn, sl in self._unit_parts:
+                u = q[sl]
+                n2 = float(u @ u)
+                if not abs(n2 - 1.0) <= UNIT_TOL:
+                    bad[jn] = n2
+            if bad:
+                raise UnnormalizedConfiguration(name, bad, hint=self._angles_hint(True))
+        return q
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -138,29 +242,67 @@ class Robot:
         """Load any URDF arm.
 
         Args:
-            path: the URDF file.
-            tip_frame: frame (link or joint frame) whose motion is the task.
+            path: the URDF file (str or pathlib.Path).
+            tip_frame: frame (link or joint frame) whose motion is the task; it must be
+                moved by at least as many joints as the task has coordinates.
             task: "xy" (planar tip position, m = 2), "position" (m = 3) or "pose" (m = 6).
             package_dirs: directories that resolve ``package://`` mesh paths
-                (only needed for display).
+                (only needed for display); one directory may be given as a str.
             locked_joints: names of joints to lock at their neutral position
-                (e.g. gripper fingers), or a dict name → position [rad or m].
+                (e.g. gripper fingers; one name may be given as a str), or a dict
+                name → position [rad or m] (None: neutral). A continuous joint's
+                position is its angle θ [rad].
             gravity: gravity vector (3,) [m/s²] in the world frame; None keeps
                 Pinocchio's default (0, 0, −9.81).
-            q0: start configuration (nq,) of the reduced model; default neutral.
+            q0: start configuration (nq,) of the reduced model; default neutral. A
+                robot with continuous joints has nq > n (each is stored as
+                (cos θ, sin θ)); joint angles (n,) are refused with a ShapeError, build
+                the configuration with :meth:`configuration` instead.
             name: a short name (default: the file's stem).
             load_visuals: also load the visual geometry (needs the meshes).
 
         Raises:
-            URDFError: missing or malformed file (the reason is in the message).
+            URDFError: not a path, missing or malformed file, mimic joints that are
+                not locked, a movable joint that moves no mass, a zero joint axis, a
+                negative mass, or a joint-space inertia matrix that is not positive
+                definite (the reason is in the message).
             UnknownFrameError: ``tip_frame`` or a locked joint does not exist.
+            ConfigurationError: bad ``task``, ``locked_joints``, ``name``, or a tip frame
+                that the joints do not move (e.g. on the fixed base).
+            ShapeError, UnnormalizedConfiguration: bad ``q0``.
         """
         p = validate_urdf(path)
+        if name is not None and not isinstance(name, str):
+            raise ConfigurationError(f"name must be a str, got {name!r}")
+        lock_pos = _lock_spec(locked_joints)
         try:
             model = pin.buildModelFromUrdf(str(p))
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError
             raise URDFError(p, f"Pinocchio could not build the model: {exc}") from exc
-        dirs = [str(d) for d in (package_dirs or [])]
+        names = list(model.names)[1:]
+        for jn in lock_pos:
+            if jn not in names:
+                raise UnknownFrameError(jn, names, kind="joint")
+        mimics = {j: m for j, m in mimic_joints(p).items() if j not in lock_pos}
+        if mimics:
+            items = ", ".join(f"'{j}' (mimics '{m}')" for j, m in mimics.items())
+            raise URDFError(
+                p, f"joint(s) {items} carry a <mimic> tag, which kdgc does not support "
+                   "(Pinocchio's mimic joints lack forward dynamics and energies); lock them "
+                   f"with locked_joints={sorted(mimics)!r} or remove the <mimic> tag to make "
+                   "them independent joints"
+            )
+        if package_dirs is None:
+            package_dirs = []
+        elif isinstance(package_dirs, str | bytes | os.PathLike):
+            package_dirs = [package_dirs]
+        try:
+            dirs = [os.fsdecode(d) for d in package_dirs]
+        except TypeError as exc:
+            raise ConfigurationError(
+                f"package_dirs must be a directory or a list of directories (str or "
+                f"pathlib.Path), got {package_dirs!r}"
+            ) from exc
         visual = collision = None
         if load_visuals:
             try:
@@ -175,21 +317,23 @@ class Robot:
                     stacklevel=2,
                 )
                 visual = collision = None
-        if isinstance(locked_joints, dict):
-            lock_pos = dict(locked_joints)
-        else:
-            lock_pos = {j: None for j in locked_joints}
         if lock_pos:
-            names = list(model.names)[1:]
             ids = []
-            qref = pin.neutral(model)
+            dq = np.zeros(model.nv)
             for jn, val in lock_pos.items():
-                if not model.existJointName(jn):
-                    raise UnknownFrameError(jn, names, kind="joint")
                 jid = model.getJointId(jn)
                 ids.append(jid)
-                if val is not None:
-                    qref[model.joints[jid].idx_q] = float(val)
+                joint = model.joints[jid]
+                if val is None:
+                    continue
+                if joint.nv != 1:
+                    raise ConfigurationError(
+                        f"locked joint '{jn}' has {joint.nv} degrees of freedom; give its "
+                        "position as None to lock it at its neutral configuration"
+                    )
+                dq[joint.idx_v] = val
+            # from neutral: revolute/prismatic take the value, continuous (cos θ, sin θ)
+            qref = pin.integrate(model, pin.neutral(model), dq)
             if visual is not None:
                 model, (visual, collision) = pin.buildReducedModel(
                     model, [visual, collision], ids, qref
@@ -198,6 +342,7 @@ class Robot:
                 model = pin.buildReducedModel(model, ids, qref)
         if gravity is not None:
             model.gravity.linear = as_array(gravity, (3,), "gravity")
+        _check_inertia(model, p)
         return cls(
             model=model,
             tip_frame=tip_frame,
@@ -261,16 +406,51 @@ class Robot:
         """Gravity (3,) [m/s²] in the world frame."""
         return np.asarray(self.model.gravity.linear).copy()
 
+    @property
+    def neutral(self) -> np.ndarray:
+        """The neutral configuration (nq,): every joint angle zero (pin.neutral)."""
+        return pin.neutral(self.model)
+
+    def configuration(self, angles) -> np.ndarray:
+        """Configuration q (nq,) from the joint angles θ (n,) [rad] (m for prismatic joints).
+
+        Revolute and prismatic joints keep their value; a continuous joint, stored as
+        (cos θ, sin θ), gets that pair. This is
+        ``robot.integrate(robot.neutral, angles)`` (``pin.integrate`` from the neutral
+        configuration); the inverse is ``robot.difference(robot.neutral, q)``. For a
+        robot without continuous joints (nq = n) it returns a copy of ``angles``.
+
+        Args:
+            angles: joint angles θ (n,) [rad or m], in velocity order (:attr:`joint_names`).
+        """
+        angles = as_array(angles, (self.nv,), "angles")
+        return pin.integrate(self.model, pin.neutral(self.model), angles)
+
     # ------------------------------------------------------------- compute
     def check_state(self, q, v) -> tuple[np.ndarray, np.ndarray]:
-        """Validate a state and return it as float arrays (nq,), (n,)."""
-        return as_array(q, (self.nq,), "q"), as_array(v, (self.nv,), "v")
+        """Validate a state and return it as float arrays (nq,), (n,).
+
+        Args:
+            q: configuration (nq,) [rad or m]. For a robot with continuous joints
+                (nq > n), each of them is the pair (cos θ, sin θ), which must be a unit
+                vector (within 1e-6 on cos² + sin²); joint angles (n,) are refused,
+                convert them with :meth:`configuration`.
+            v: joint velocity (n,) [rad/s or m/s].
+
+        Raises:
+            ShapeError: wrong size (joint angles of size n instead of nq get a hint).
+            NonFiniteError: NaN or inf inside.
+            UnnormalizedConfiguration: a (cos θ, sin θ) pair (or quaternion) is not
+                a unit vector.
+        """
+        return self._check_q(q, "q"), as_array(v, (self.nv,), "v")
 
     def compute(self, q, v) -> Snapshot:
         """Everything the KDGC model needs at (q, v), in one Pinocchio pass.
 
         Args:
-            q: configuration (nq,) [rad].
+            q: configuration (nq,) [rad], checked as in :meth:`check_state` (build it
+                from joint angles with :meth:`configuration` when nq > n).
             v: joint velocity (n,) [rad/s].
 
         Returns:
@@ -309,7 +489,7 @@ class Robot:
 
     def tip_placement(self, q) -> pin.SE3:
         """Placement of the tip frame in the world (pin.SE3) at q."""
-        q = as_array(q, (self.nq,), "q")
+        q = self._check_q(q, "q")
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.tip_id].copy()
 
@@ -339,7 +519,7 @@ class Robot:
 
     def potential_energy(self, q) -> float:
         """Gravitational potential energy [J] at q (nq,) [rad] (zero when gravity is off)."""
-        q = as_array(q, (self.nq,), "q")
+        q = self._check_q(q, "q")
         return float(pin.computePotentialEnergy(self.model, self.data, q))
 
     def difference(self, q0, q1) -> np.ndarray:
@@ -348,8 +528,8 @@ class Robot:
         Args:
             q0, q1: configurations (nq,) [rad] (m for prismatic joints).
         """
-        q0 = as_array(q0, (self.nq,), "q0")
-        q1 = as_array(q1, (self.nq,), "q1")
+        q0 = self._check_q(q0, "q0")
+        q1 = self._check_q(q1, "q1")
         return pin.difference(self.model, q0, q1)
 
     def integrate(self, q, dq) -> np.ndarray:
@@ -359,9 +539,92 @@ class Robot:
             q: configuration (nq,) [rad] (m for prismatic joints).
             dq: tangent vector (n,) [rad] (a velocity times a time step, e.g. v·dt).
         """
-        q = as_array(q, (self.nq,), "q")
+        q = self._check_q(q, "q")
         dq = as_array(dq, (self.nv,), "dq")
         return pin.integrate(self.model, q, dq)
+
+
+def _lock_spec(locked_joints) -> dict:
+    """``locked_joints`` (None, a name, names, or a dict name → position) as a dict
+    name → finite position [rad or m] or None."""
+    if locked_joints is None:
+        return {}
+    if isinstance(locked_joints, str):
+        locked_joints = (locked_joints,)
+    if isinstance(locked_joints, Mapping):
+        items = list(locked_joints.items())
+    else:
+        try:
+            items = [(j, None) for j in locked_joints]
+        except TypeError:
+            raise ConfigurationError(
+                f"locked_joints must be a joint name, a list of joint names or a dict "
+                f"name -> position [rad or m], got {locked_joints!r}"
+            ) from None
+    out = {}
+    for jn, val in items:
+        if not isinstance(jn, str):
+            raise ConfigurationError(
+                f"locked_joints: joint names must be str, got {jn!r}; pass e.g. "
+                "locked_joints=['finger_joint'] or {'finger_joint': 0.0}"
+            )
+        if val is not None:
+            if isinstance(val, str | bytes):
+                ok = False
+            else:
+                try:
+                    val = as_scalar(val, f"locked_joints['{jn}']")
+                    ok = True
+                except KdgcError:
+                    ok = False
+            if not ok:
+                raise ConfigurationError(
+                    f"locked_joints['{jn}'] = {val!r}: the position of a locked joint must be "
+                    "a finite number [rad or m] (or None for its neutral position)"
+                )
+        out[jn] = val
+    return out
+
+
+def _check_inertia(model: pin.Model, path) -> None:
+    """Every movable joint moves some mass and M is positive definite (at neutral)."""
+    bodies = {}
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY:
+            bodies.setdefault(f.parentJoint, []).append(f.name)
+    for jid in range(1, model.njoints):
+        if model.joints[jid].nv == 0:
+            continue
+        sub = list(model.subtrees[jid])
+        mass = sum(model.inertias[k].mass for k in sub)
+        if not mass > 0.0:
+            jn = model.names[jid]
+            links = [b for k in sub for b in bodies.get(k, [])]
+            raise URDFError(
+                path, f"joint '{jn}' moves no mass (links {links} have no <inertial> or "
+                      "zero mass), so the joint-space inertia M is singular; give these "
+                      f"links an <inertial> with a positive mass, or lock the joint with "
+                      f"locked_joints=['{jn}']"
+            )
+    if model.nv == 0:
+        return
+    data = model.createData()
+    M = pin.crba(model, data, pin.neutral(model))
+    M = np.triu(M) + np.triu(M, 1).T
+    eig, vec = np.linalg.eigh(M)
+    if not eig[0] > 1e-12 * max(abs(eig[-1]), 1e-300):
+        vmax = int(np.argmax(np.abs(vec[:, 0])))
+        jid = next(j for j in range(1, model.njoints)
+                   if model.joints[j].idx_v <= vmax < model.joints[j].idx_v + model.joints[j].nv)
+        jn = model.names[jid]
+        links = [b for k in model.subtrees[jid] for b in bodies.get(k, [])]
+        raise URDFError(
+            path, f"the joint-space inertia matrix M is not positive definite at the "
+                  f"neutral configuration (smallest eigenvalue {eig[0]:.3g}, largest "
+                  f"{eig[-1]:.3g}), mostly along joint '{jn}'; check the <inertial> (mass "
+                  f">= 0, principal moments >= 0, not all mass on the joint axis) of the links "
+                  f"it moves: {links}"
+        )
 
 
 def require_robot(robot) -> Robot:

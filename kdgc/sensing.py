@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from ._checks import as_array, as_int, as_scalar
+from ._checks import _real_array, as_array, as_int, as_scalar
 from .errors import ConfigurationError, ShapeError
 
 
@@ -26,7 +26,8 @@ class ForceSensor:
         noise_std: σ [N] ≥ 0.
         bias: constant offset [N], scalar or per coordinate.
         delay_steps: d ≥ 0 control samples.
-        seed: seed of the noise generator (the run is reproducible).
+        seed: seed of the noise generator, an integer >= 0 (the run is reproducible),
+            or None for a fresh random one.
     """
 
     def __init__(self, noise_std: float = 0.0, bias=0.0, delay_steps: int = 0, seed: int = 0):
@@ -34,11 +35,11 @@ class ForceSensor:
         if self.noise_std < 0:
             raise ConfigurationError("noise_std must be >= 0 [N]")
         try:
-            self.bias = np.array(bias, dtype=float)
-        except (TypeError, ValueError) as exc:
+            self.bias = np.array(_real_array(bias, ("k",), "bias"), dtype=float)
+        except ShapeError as exc:  # None, text, complex, ragged, ...
             raise ConfigurationError(
                 f"bias must be a number or one number per force coordinate [N], got {bias!r}"
-            ) from exc
+                f" ({exc})") from exc
         if self.bias.ndim > 1:
             raise ConfigurationError(
                 f"bias must be a number or a 1-D array (one value per force coordinate) [N], "
@@ -46,6 +47,8 @@ class ForceSensor:
         if not np.all(np.isfinite(self.bias)):
             raise ConfigurationError(f"bias must be finite, got {self.bias.tolist()}")
         self.delay_steps = as_int(delay_steps, "delay_steps", minimum=0)
+        if seed is not None and not isinstance(seed, np.random.SeedSequence):
+            seed = as_int(seed, "ForceSensor seed (or None for a fresh random one)", minimum=0)
         self.seed = seed
         self.reset()
 
@@ -69,6 +72,7 @@ class ForceSensor:
             ShapeError: ``f`` is not 1-D, or the per-coordinate bias has another length.
             NonFiniteError: ``f`` contains NaN or inf.
         """
+        as_scalar(t, "t")
         f = as_array(f, (None,), "f").copy()
         if self.bias.ndim == 1 and self.bias.shape != f.shape:
             raise ShapeError(

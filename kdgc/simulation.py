@@ -6,12 +6,16 @@ force at the tip, a zero-order-hold controller at ``dt`` and RK4 with
 from __future__ import annotations
 
 import json
+import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from . import preflight
 from ._checks import as_array, as_int, as_scalar
 from .contact import Contacts, require_contact_model
 from .diagnostics import from_records
@@ -77,15 +81,21 @@ class SimulationResult:
         Raises:
             KdgcError: no file at ``path``, or not an ``.npz`` written by :meth:`save`.
         """
+        if not isinstance(path, str | os.PathLike):
+            raise KdgcError(f"SimulationResult.load needs a path (str or pathlib.Path) of an "
+                            f".npz file written by SimulationResult.save, got "
+                            f"{type(path).__name__}")
         path = Path(path)
-        if not path.exists():
-            raise KdgcError(f"no simulation result at '{path}'")
         fix = "give the path of an .npz file written by SimulationResult.save"
+        if not path.exists():
+            raise KdgcError(f"no simulation result at '{path}' (no such file); {fix}")
         try:
             z = np.load(path, allow_pickle=False)
-        except (OSError, ValueError, EOFError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            # (numpy's advice to load a non-array file with allow_pickle=True is not ours)
+            why = "it is neither an .npz nor an .npy file" if "pickle" in str(exc) else exc
             raise KdgcError(f"'{path}' is not a simulation result: numpy cannot read it as an "
-                            f".npz archive ({exc}); {fix}") from exc
+                            f".npz archive ({why}); {fix}") from exc
         if not isinstance(z, np.lib.npyio.NpzFile):
             raise KdgcError(f"'{path}' holds a single {type(z).__name__}, not a simulation "
                             f"result (an .npz written by SimulationResult.save); {fix}")
@@ -98,7 +108,8 @@ class SimulationResult:
                 kw = {k: z[k] for k in cls._ARRAYS if k in z.files}
                 diag = {k[5:]: z[k] for k in z.files if k.startswith("diag_")}
                 meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
-            except (OSError, ValueError, EOFError) as exc:  # corrupt member, bad JSON
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile,
+                    zlib.error) as exc:  # truncated or corrupt member, bad JSON
                 raise KdgcError(f"'{path}' is damaged or not a simulation result: {exc}; "
                                 f"{fix}") from exc
         if not isinstance(meta, dict):
@@ -137,6 +148,32 @@ def _check_contact(robot: Robot, contact) -> None:
         # only the dimension matters to the plant (a corner, k = d, is a valid obstacle)
         if isinstance(surf, Surface) and surf.dim is not None and surf.dim != d:
             surf.check_dim(d)
+
+
+#: largest run :func:`simulate` accepts: samples, and bytes of the result's arrays
+MAX_SAMPLES = 10**8
+MAX_RESULT_BYTES = 4 * 2**30
+
+
+def _check_run_size(robot: Robot, controller, sensor, duration: float, dt: float) -> None:
+    """Refuse a run whose result would not fit in memory (before allocating it)."""
+    samples = duration / dt + 1.0  # a float: may be huge (or inf) for absurd input
+    m, n, d = robot.task_dim, robot.nv, robot.position_dim
+    per_sample = 2 + robot.nq + 3 * n + d + 2 * m + (9 if robot.task == "pose" else 0)
+    records = getattr(controller, "_records", None)
+    records = records() if callable(records) else None
+    if records is not None:
+        per_sample += records[1].shape[0]
+    if sensor is not None:
+        per_sample += m
+    nbytes = 8.0 * per_sample * samples
+    if samples > MAX_SAMPLES or nbytes > MAX_RESULT_BYTES:
+        raise ConfigurationError(
+            f"duration = {duration:g} s at dt = {dt:g} s is {samples:.4g} samples; their result "
+            f"would take about {nbytes / 2**30:.3g} GiB of memory ({per_sample} values of 8 "
+            f"bytes per sample), more than simulate accepts ({MAX_SAMPLES:.0e} samples, "
+            f"{MAX_RESULT_BYTES / 2**30:g} GiB); simulate a shorter duration or use a larger dt "
+            f"(or diagnostics=False on the controller)")
 
 
 def _controller_output(tau, n: int, t: float) -> np.ndarray:
@@ -204,22 +241,32 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         if dt is None:
             raise ConfigurationError("give dt: the controller has no 'dt' attribute")
     dt = as_scalar(dt, "dt")
-    cdt = getattr(controller, "dt", dt)
+    cdt = as_scalar(getattr(controller, "dt", dt), "controller.dt")
     if dt <= 0 or abs(cdt - dt) > 1e-12 * dt:
         raise ConfigurationError(f"dt = {dt} s does not match the controller's dt = {cdt} s")
     duration = as_scalar(duration, "duration")
     substeps = as_int(substeps, "substeps", minimum=1)
+    if not isinstance(progress, bool | np.bool_):
+        raise ConfigurationError(f"progress must be True or False, got {progress!r}")
     if duration <= 0:
         raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
+    _check_run_size(robot, controller, sensor, duration, dt)
     steps = int(round(duration / dt))
     if abs(steps * dt - duration) > 1e-9:
         raise ConfigurationError(f"duration {duration} s is not a multiple of dt = {dt} s")
+    if steps < 1:
+        raise ConfigurationError(
+            f"duration {duration} s is shorter than one control period dt = {dt} s; simulate "
+            f"at least one period")
     q = as_array(robot.q0 if q0 is None else q0, (robot.nq,), "q0").copy()
     v = as_array(np.zeros(robot.nv) if v0 is None else v0, (robot.nv,), "v0").copy()
     if hasattr(controller, "reset"):
         controller.reset()
     if sensor is not None and hasattr(sensor, "reset"):
         sensor.reset()
+    # what would make the run go wrong: a flipped surface, a pulling force reference
+    # (errors), a tangential force reference, gains outside the stable region (warnings)
+    preflight.check(robot, controller, contact, q, sensor)
     plant = Plant(robot, contact)
     m, d = robot.task_dim, robot.position_dim
     T = steps + 1
@@ -238,6 +285,25 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         rec_spec, rec_view, rec_at = records
         rec_rows = np.empty((T, rec_view.shape[0]))
     h = dt / substeps
+
+    def finish(n: int) -> SimulationResult:
+        """The result of the first n samples (all of them, or a run that stopped)."""
+        o = {key: val[:n] for key, val in out.items()}
+        model, data = robot.model, plant.data
+        o["energy"] = np.array([pin.computeKineticEnergy(model, data, qk, vk)
+                                + pin.computePotentialEnergy(model, data, qk)
+                                for qk, vk in zip(o["q"], o["v"], strict=True)])
+        diag = {key: np.asarray(vals[:n], dtype=float) for key, vals in diags.items()
+                if len(vals) >= n}
+        if records is not None:
+            diag.update(from_records(rec_spec, rec_rows[:n], rec_at))
+        return SimulationResult(**o, R=None if R is None else R[:n], diagnostics=diag,
+                                meta={"robot": getattr(robot, "name", ""), "task": robot.task,
+                                      "dt": dt, "substeps": substeps, "duration": duration,
+                                      "complete": n == T},
+                                robot=robot, surface=getattr(contact, "surface", None),
+                                reference=getattr(controller, "position", None))
+
     it = range(T)
     if progress:
         from tqdm import tqdm
@@ -260,7 +326,9 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             tau = _controller_output(controller(t, q, v, f_meas), robot.nv, t)
         except KdgcError as exc:
             # SimulationDiverged already reports the time in its message
-            if hasattr(exc, "add_note") and not isinstance(exc, SimulationDiverged):
+            if isinstance(exc, SimulationDiverged):
+                exc.result = finish(k)
+            elif hasattr(exc, "add_note"):
                 exc.add_note(f"raised at t = {t:.4f} s of the simulation")
             raise
         out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = q, v, tau, f
@@ -277,19 +345,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             break
         q, v = plant.advance(q, v, tau, h, t, substeps)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            raise SimulationDiverged(t)
-    model, data = robot.model, plant.data
-    out["energy"][:] = [pin.computeKineticEnergy(model, data, qk, vk)
-                        + pin.computePotentialEnergy(model, data, qk)
-                        for qk, vk in zip(out["q"], out["v"], strict=True)]
-    diag = {}
-    for key, vals in diags.items():
-        if len(vals) == T:
-            diag[key] = np.asarray(vals, dtype=float)
-    if records is not None:
-        diag.update(from_records(rec_spec, rec_rows, rec_at))
-    return SimulationResult(**out, R=R, diagnostics=diag,
-                            meta={"robot": getattr(robot, "name", ""), "task": robot.task,
-                                  "dt": dt, "substeps": substeps, "duration": duration},
-                            robot=robot, surface=getattr(contact, "surface", None),
-                            reference=getattr(controller, "position", None))
+            exc = SimulationDiverged(t, cause=preflight.divergence_cause(controller, contact,
+                                                                          sensor))
+            exc.result = finish(k + 1)
+            raise exc
+    return finish(T)

@@ -74,6 +74,8 @@ class Surface(ABC):
 
     def check_dim(self, d: int) -> None:
         """Raise :class:`SurfaceMismatch` unless the surface fits position dimension d."""
+        if type(d) is not int:
+            d = as_int(d, "the position dimension d (2 or 3)", minimum=1)
         if self.dim is not None and self.dim != d:
             raise SurfaceMismatch(
                 f"{type(self).__name__} is {self.dim}-D but the task has {d} position "

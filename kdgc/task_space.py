@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._checks import as_int
 from .errors import SurfaceMismatch
 
 #: smallest admissible ‖∇φ‖ (and singular value of J_φ for k > 1)
@@ -80,6 +81,8 @@ class TaskSplit:
         d = self.E_P.shape[0]
         if m == d:
             return self
+        if type(m) is not int or m < d:
+            m = as_int(m, f"the task size m (>= the {d} position coordinates)", minimum=d)
         extra = m - d
         Z = np.zeros
         E_P = np.block([[self.E_P, Z((d, extra))], [Z((extra, self.l)), np.eye(extra)]])

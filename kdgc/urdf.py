@@ -8,10 +8,46 @@ robot description, so a bad file gets a readable reason.
 from __future__ import annotations
 
 import logging
+import os
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import numpy as np
+
 from .errors import URDFError
+
+#: joint types that move (and so need a non-zero <axis>)
+MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
+
+
+def as_path(path) -> Path:
+    """``path`` (str, bytes or os.PathLike) as a Path; anything else is a URDFError."""
+    if isinstance(path, bytes):
+        try:
+            path = os.fsdecode(path)
+        except UnicodeDecodeError as exc:
+            raise URDFError(path, f"the file name is not valid text ({exc}); pass a str "
+                                  "or a pathlib.Path") from exc
+    if not isinstance(path, str | os.PathLike):
+        raise URDFError(path, f"the path must be a file name (str or pathlib.Path), got "
+                              f"{type(path).__name__}; pass the path of the .urdf file")
+    try:
+        return Path(path).expanduser()
+    except (TypeError, ValueError, RuntimeError) as exc:  # e.g. os.PathLike returning None
+        raise URDFError(path, f"is not a usable file name ({exc}); pass the path of the "
+                              ".urdf file as a str or pathlib.Path") from exc
+
+
+def mimic_joints(path) -> dict[str, str]:
+    """The joints of a (validated) URDF that carry a ``<mimic>`` tag: name → mimicked joint."""
+    root = ET.parse(as_path(path)).getroot()
+    out = {}
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None:
+            out[joint.get("name")] = mimic.get("joint")
+    return out
 
 
 def validate_urdf(path) -> Path:
@@ -24,12 +60,19 @@ def validate_urdf(path) -> Path:
         The resolved path.
 
     Raises:
-        URDFError: missing file, XML syntax error (with line and column), or a
-            description that ``yourdfpy`` rejects (missing ``<limit>``, a joint
-            naming an unknown link, ...).
+        URDFError: not a file name, missing file, XML syntax error (with line and
+            column), a description that ``yourdfpy`` rejects (missing ``<limit>``, a
+            joint naming an unknown link, ...), a ``<mimic>`` naming a joint that does
+            not exist, a moving joint with a zero ``<axis>``, or a link with a negative
+            or non-finite mass or inertia (an inertia matrix that is not positive
+            semi-definite only gives a warning).
     """
-    p = Path(path).expanduser()
-    if not p.exists():
+    p = as_path(path)
+    try:
+        exists = p.exists()
+    except (OSError, ValueError) as exc:  # e.g. a NUL character in the name
+        raise URDFError(p, f"cannot be accessed ({exc}); check the path") from exc
+    if not exists:
         raise URDFError(p, "file does not exist; check the path (relative paths are "
                            f"taken from the working directory {Path.cwd()})")
     if not p.is_file():
@@ -77,4 +120,64 @@ def validate_urdf(path) -> Path:
             p, f"the robot must have exactly one root link, found {len(roots)}: {roots}; "
                "connect them with joints"
         )
+    _check_joints(p, urdf.robot.joints)
+    _check_inertials(p, urdf.robot.links)
     return p.resolve()
+
+
+def _check_joints(p: Path, joints) -> None:
+    """Mimic tags name existing joints; moving joints have a finite, non-zero axis."""
+    names = [j.name for j in joints]
+    for joint in joints:
+        mimic = getattr(joint, "mimic", None)
+        if mimic is not None:
+            if mimic.joint not in names or mimic.joint == joint.name:
+                raise URDFError(
+                    p, f"joint '{joint.name}' mimics joint '{mimic.joint}', which "
+                       f"{'is itself' if mimic.joint == joint.name else 'is not defined'}; "
+                       f"fix <mimic joint=...> (joints: {', '.join(names)}) or remove the tag"
+                )
+            for attr in ("multiplier", "offset"):
+                val = getattr(mimic, attr, None)
+                if val is not None and not np.isfinite(val):
+                    raise URDFError(p, f"joint '{joint.name}': <mimic {attr}=...> is {val}; "
+                                       "give a finite number")
+        if joint.type in MOVABLE_TYPES:
+            axis = np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0),
+                              dtype=float)
+            if not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 1e-12:
+                raise URDFError(
+                    p, f"{joint.type} joint '{joint.name}' has the axis "
+                       f"xyz=\"{' '.join(f'{a:g}' for a in axis)}\", which does not define a "
+                       "direction; give a non-zero <axis xyz=...> (e.g. \"0 0 1\")"
+                )
+
+
+def _check_inertials(p: Path, links) -> None:
+    """Every <inertial> has a finite mass >= 0 and a finite inertia (warn if it is not
+    positive semi-definite)."""
+    for link in links:
+        inertial = link.inertial
+        if inertial is None:
+            continue
+        mass = float(inertial.mass) if inertial.mass is not None else 0.0
+        if not np.isfinite(mass) or mass < 0.0:
+            raise URDFError(
+                p, f"link '{link.name}' has the mass {mass:g} kg; a mass must be a finite "
+                   "number >= 0 [kg]: fix <mass value=...> in its <inertial>"
+            )
+        if inertial.inertia is None:
+            continue
+        inertia = np.asarray(inertial.inertia, dtype=float)
+        if not np.all(np.isfinite(inertia)):
+            raise URDFError(p, f"link '{link.name}' has a non-finite <inertia>; give finite "
+                               "ixx ... izz [kg m²]")
+        eig = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+        if eig[0] < -1e-9 * max(1e-12, abs(eig[-1])):
+            # published URDFs carry such rounding artefacts on tiny links; the robot
+            # checks that the joint-space inertia M stays positive definite
+            warnings.warn(
+                f"{p.name}: link '{link.name}' has an inertia matrix with a negative "
+                f"eigenvalue ({eig[0]:.3g} kg m²), which no body has; fix its <inertia> "
+                "(the principal moments must be >= 0)", stacklevel=3,
+            )

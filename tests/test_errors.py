@@ -59,9 +59,12 @@ def test_every_error_derives_from_kdgc_error(cls):
 
 def test_exported_error_classes_derive_from_kdgc_error():
     exported = [getattr(kdgc, n) for n in kdgc.__all__]
-    errors = [c for c in exported if isinstance(c, type) and issubclass(c, BaseException)]
+    errors = [c for c in exported if isinstance(c, type) and issubclass(c, BaseException)
+              and not issubclass(c, Warning)]
     assert len(errors) >= 8
     assert all(issubclass(c, kdgc.KdgcError) for c in errors)
+    warns = [c for c in exported if isinstance(c, type) and issubclass(c, Warning)]
+    assert warns == [kdgc.KdgcWarning] and issubclass(kdgc.KdgcWarning, UserWarning)
 
 
 # ------------------------------------------------------------------ URDF

@@ -1,0 +1,426 @@
+"""Stability of the sampled control loops against a spring-damper contact.
+
+The laws decouple the closed loop into the motion-controlled, force-controlled
+and null spaces (paper eqs. 24-26, 28-30), but the controller runs at a period
+dt with zero-order hold, and the force-controlled direction meets the
+environment's stiffness through the arm's effective mass along E_F,
+
+    m_F = (E_Fᵀ J M⁻¹ Jᵀ E_F)⁻¹   [kg],
+
+which depends on the arm and its configuration (16 kg on the paper's arm at its
+start, a fraction of a kilogram on a light wrist). Each loop is a linear
+sampled-data system; this module discretises it exactly (matrix exponential of
+the continuous contact dynamics over one period, the controller's difference
+equations, a measurement delay of whole samples and the optional low-pass
+filter), and its eigenvalues λ give the verdict: the loop is stable iff the
+spectral radius ρ = max |λ| < 1, and the margin is the damping ratio ζ of its least
+damped mode (s = ln λ / dt). The derivation is in docs/stability.md.
+
+* :func:`effective_mass`: m_F at configurations (its range along a reference);
+* :func:`force_loop`, :func:`motion_loop`, :func:`null_loop`: ρ of one loop;
+* :func:`analyse`: the verdict of a controller against a contact model
+  (:class:`StabilityReport`);
+* :func:`fit_hybrid`, :func:`fit_impedance` (``HybridGains.fit``,
+  ``ImpedanceParams.fit``): gains for stated bandwidths with a stated margin.
+
+The contact is assumed to stay closed (a linearisation about the pressed
+state): a loop found unstable here makes the contact ring with a growing
+amplitude until the tip bounces off or the run diverges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from ._checks import as_array, as_int, as_scalar
+from .errors import ConfigurationError
+from .gains import HybridGains, ImpedanceParams
+
+#: loops reported, in this order
+LOOPS = ("force", "motion", "null")
+
+
+def effective_mass(robot, surface, configurations) -> np.ndarray:
+    """m_F [kg] along each force-controlled direction at each configuration (N, k).
+
+    m_F = eigenvalues of (E_Fᵀ J M⁻¹ Jᵀ E_F)⁻¹, with J the task Jacobian
+    (LOCAL_WORLD_ALIGNED at the tip) and E_F the surface's force directions at
+    the tip (world axes).
+
+    Args:
+        robot: the arm.
+        surface: the constraint surface (k ≥ 1 constraints).
+        configurations: (N, nq) or one (nq,) configuration [rad].
+    """
+    from .model import task_split
+
+    Q = np.atleast_2d(as_array(configurations, (None,) * np.ndim(configurations),
+                               "configurations"))
+    out = []
+    for q in Q:
+        s = robot.compute(q, np.zeros(robot.nv))
+        E_F = task_split(surface, s).E_F
+        G = E_F.T @ s.J @ np.linalg.solve(s.M, s.J.T @ E_F)
+        out.append(1.0 / np.linalg.eigvalsh(G)[::-1])
+    return np.array(out)
+
+
+def _span(ref) -> float:
+    """How long a reference moves [s] (its t0 + duration where it has them, else 1 s)."""
+    parts = getattr(ref, "parts", None)
+    if parts:
+        return max(_span(p) for p in parts)
+    inner = getattr(ref, "position", None)
+    if inner is not None and callable(inner):
+        return _span(inner)
+    return float(getattr(ref, "t0", 0.0)) + float(getattr(ref, "duration", 1.0))
+
+
+def configurations_along(robot, reference, samples: int = 8, q_start=None) -> np.ndarray:
+    """Configurations (N, nq) [rad] that put the tip on a position reference at ``samples``
+    times over its motion (inverse kinematics warm-started from ``q_start``, default
+    robot.q0; points out of reach are skipped): the range of the effective mass the arm
+    meets along a task. For the "pose" task only the position is followed."""
+    from .ik import solve_position
+    from .references import evaluate_pose
+
+    q = robot.q0.copy() if q_start is None else as_array(q_start, (robot.nq,), "q_start")
+    out = [q]
+    for t in np.linspace(0.0, _span(reference), samples)[1:]:
+        try:
+            if robot.task == "pose":
+                p = evaluate_pose(reference, t, np.eye(3))[0]
+            else:
+                p = reference(t)[0][:robot.position_dim]
+            q = solve_position(robot, p, q_init=q, tol=1e-9)
+        except Exception:  # noqa: BLE001 (a point out of reach, or a reference erring)
+            continue
+        out.append(q)
+    return np.array(out)
+
+
+def _contact_plant(m: float, stiffness: float, damping: float, dt: float):
+    """(Φ, Γ) of ẍ = (u − K x − D ẋ)/m over one period with u held: s = (x, ẋ)."""
+    A = np.array([[0.0, 1.0], [-stiffness / m, -damping / m]])
+    Ab = np.zeros((3, 3))
+    Ab[:2, :2] = A
+    Ab[1, 2] = 1.0 / m
+    E = expm(Ab * dt)
+    return E[:2, :2], E[:2, 2]
+
+
+def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: float,
+               delay: int = 0, filter_alpha: float | None = None) -> np.ndarray:
+    """Eigenvalues of the sampled force-controlled loop, one direction, in contact.
+
+    Hybrid law (eq. 37): m ẍ = u − f, f = K x + D ẋ the force the robot applies,
+    u_k = f_d + K_F(f_d − y_k) + I_F z_k − D_v ẋ_k held over the period, with
+    z_k = z_{k−1} + dt (f_d − y_k) and y_k the measured force: f_{k−delay},
+    low-pass filtered (y_k = α y_{k−1} + (1 − α) f_{k−delay}) when α is given.
+    Impedance law (eq. 32): ẍ = a_k + (y_k − f)/m with a_k = −(D_F ẋ_k + K_F x_k +
+    y_k)/M_F (the error measured from the virtual trajectory).
+
+    Args:
+        law: "hybrid" or "impedance"; gains: its HybridGains / ImpedanceParams.
+        m: effective mass along E_F [kg]; stiffness [N/m], damping [N s/m]: contact.
+        dt: control period [s]; delay: measurement delay [samples];
+        filter_alpha: coefficient of the controller's force filter, or None.
+    """
+    Phi, Gam = _contact_plant(m, stiffness, damping, dt)
+    C = np.array([stiffness, damping])  # f = C s
+    d = int(delay)
+    alpha = 0.0 if filter_alpha is None else float(filter_alpha)
+    # state X_k = (x_k, ẋ_k, z_{k−1}, f_{k−1}, …, f_{k−d}, y_{k−1}); the map X_k -> X_{k+1}
+    nz = 3 + d + 1
+    iz, iy = 2, 3 + d
+    rows = np.zeros((nz, nz))
+    # f_meas,k: C s_k when d = 0, else the stored f_{k−d}
+    fm = np.zeros(nz)
+    if d == 0:
+        fm[:2] = C
+    else:
+        fm[3 + d - 1] = 1.0
+    y = alpha * np.eye(nz)[iy] + (1.0 - alpha) * fm  # y_k as a row over X_k
+    if law == "hybrid":
+        G = gains
+        z = np.eye(nz)[iz] - dt * y                          # z_k
+        u = -G.K_F * y + G.I_F * z - G.D_v * np.eye(nz)[1]  # u_k (f_d = 0)
+        inp = u
+    else:
+        P = gains
+        a = -(P.D_F * np.eye(nz)[1] + P.K_F * np.eye(nz)[0] + y) / P.M_F
+        inp = m * a + y  # m ẍ = m a_k + y_k − f: the held "force" m a_k + y_k
+        z = np.eye(nz)[iz]
+    rows[:2] = Phi @ np.eye(nz)[:2] + np.outer(Gam, inp)
+    rows[iz] = z
+    if d > 0:  # shift the delay line: f_k becomes f_{(k+1)−1}
+        rows[3] = np.r_[C, np.zeros(nz - 2)]
+        for j in range(1, d):
+            rows[3 + j] = np.eye(nz)[3 + j - 1]
+    rows[iy] = y
+    if law != "hybrid" or gains.I_F == 0.0:  # no integral: drop the unused z state
+        keep = [i for i in range(nz) if i != iz]
+        rows = rows[np.ix_(keep, keep)]
+    return np.linalg.eigvals(rows)
+
+
+def motion_loop(law: str, gains, dt: float) -> np.ndarray:
+    """Eigenvalues of the sampled loop of one motion-controlled coordinate: r̈ = u held
+    over the period, u_k = −K_P e_k − D_P ė_k − I_P z_k (hybrid, z_k = z_{k−1} + dt e_k) or
+    −(K_P e_k + D_P ė_k)/M_P (impedance, free motion)."""
+    if law == "hybrid":
+        KP, DP, IP = gains.K_P, gains.D_P, gains.I_P
+    else:
+        KP, DP, IP = gains.K_P / gains.M_P, gains.D_P / gains.M_P, 0.0
+    # state (e_k, ė_k, z_{k−1}); z_k = z_{k−1} + dt e_k
+    u = np.array([-KP - IP * dt, -DP, -IP])
+    Phi = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    Gam = np.array([0.5 * dt * dt, dt, 0.0])
+    rows = Phi + np.outer(Gam, u)
+    rows[2] = [dt, 0.0, 1.0]
+    return np.linalg.eigvals(rows if IP != 0.0 else rows[:2, :2])
+
+
+def null_loop(law: str, gains, dt: float) -> np.ndarray:
+    """Eigenvalues of the sampled null-velocity loop: q̈_null = u held, u_k = −K ė_k − I z_k
+    with K = K_n (hybrid) or K_n/D_n (impedance)."""
+    if law == "hybrid":
+        K, I = gains.K_n, gains.I_n
+    else:
+        K, I = gains.K_n / gains.D_n, 0.0
+    rows = np.array([[1.0 - dt * (K + I * dt), -dt * I], [dt, 1.0]])  # (ė_k, z_{k−1})
+    return np.linalg.eigvals(rows if I != 0.0 else rows[:1, :1])
+
+
+def damping_ratio(eigenvalues, dt: float) -> float:
+    """The smallest damping ratio ζ of the modes s = ln(λ)/dt of a discrete loop (1 for
+    real decaying modes, < 0 for growing ones): the stability margin reported."""
+    lam = np.asarray(eigenvalues, dtype=complex)
+    out = 1.0
+    for z in lam:
+        if abs(z) == 0.0:
+            continue
+        sz = np.log(z) / dt
+        mag = abs(sz)
+        zeta = 1.0 if mag == 0.0 else -sz.real / mag
+        out = min(out, zeta)
+    return float(out)
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """The verdict of :func:`analyse`.
+
+    Attributes:
+        law: "hybrid" or "impedance".
+        spectral_radius: ρ per loop ("force", "motion", "null"); a loop is stable iff
+            ρ < 1. The force loop's is the worst over the effective masses.
+        damping_ratio: ζ of each loop's least damped mode (its margin: < 0 unstable,
+            the paper's gains ring with ζ ≈ 0.09 against its wall).
+        effective_mass: (min, max) of m_F over the configurations [kg] (None in free
+            space).
+        stiffness, damping: of the contact [N/m, N s/m]; dt [s]; delay [samples].
+    """
+
+    law: str
+    spectral_radius: dict
+    damping_ratio: dict
+    effective_mass: tuple | None
+    stiffness: float
+    damping: float
+    dt: float
+    delay: int
+    notes: tuple = field(default=())
+
+    @property
+    def margin(self) -> float:
+        """The smallest damping ratio over the loops (negative: unstable)."""
+        return min(self.damping_ratio.values())
+
+    @property
+    def stable(self) -> bool:
+        """Whether every loop has ρ < 1."""
+        return all(r < 1.0 for r in self.spectral_radius.values())
+
+    @property
+    def limiting(self) -> str:
+        """The loop with the smallest margin."""
+        return min(self.damping_ratio, key=self.damping_ratio.get)
+
+    def __str__(self):
+        lines = [f"{self.law} law, dt = {self.dt * 1e3:g} ms, delay = {self.delay} samples, "
+                 f"contact {self.stiffness:g} N/m, {self.damping:g} N s/m"]
+        if self.effective_mass is not None:
+            lines.append(f"effective mass along E_F: {self.effective_mass[0]:.3g} to "
+                         f"{self.effective_mass[1]:.3g} kg")
+        for loop, r in self.spectral_radius.items():
+            lines.append(f"  {loop:<7} spectral radius {r:.5f}, least damping ratio "
+                         f"{self.damping_ratio[loop]:+.3f}: {'stable' if r < 1 else 'UNSTABLE'}")
+        lines += list(self.notes)
+        return "\n".join(lines)
+
+
+def _law_of(gains) -> str:
+    if isinstance(gains, HybridGains):
+        return "hybrid"
+    if isinstance(gains, ImpedanceParams):
+        return "impedance"
+    raise ConfigurationError("gains must be a kdgc.HybridGains or a kdgc.ImpedanceParams")
+
+
+def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float = 0.0,
+            dt: float = 1e-3, delay: int = 0, configurations=None,
+            filter_alpha: float | None = None) -> StabilityReport:
+    """The stability verdict of a law's gains on an arm against a contact.
+
+    Args:
+        robot: the arm; gains: HybridGains or ImpedanceParams (the law follows).
+        surface: the constraint surface (None: free space, no force loop).
+        stiffness [N/m], damping [N s/m]: the contact (a real robot's: as measured).
+        dt: control period [s]; delay: force-measurement delay [samples].
+        configurations: (N, nq) configurations the arm passes through [rad] (default
+            its q0); the force loop is judged at the smallest and largest m_F.
+        filter_alpha: the force filter's α (``LowPass.alpha``), or None.
+    """
+    law = _law_of(gains)
+    dt = as_scalar(dt, "dt")
+    delay = as_int(delay, "delay", minimum=0)
+    K, D = as_scalar(stiffness, "stiffness"), as_scalar(damping, "damping")
+    radius, zeta = {}, {}
+    mass = None
+
+    def judge(name, eig_sets):
+        radius[name] = max(float(np.max(np.abs(e))) for e in eig_sets)
+        zeta[name] = min(damping_ratio(e, dt) for e in eig_sets)
+
+    if surface is not None and K > 0.0:
+        q = robot.q0 if configurations is None else configurations
+        m = effective_mass(robot, surface, q)
+        mass = (float(m.min()), float(m.max()))
+        judge("force", [force_loop(law, gains, mm, K, D, dt, delay, filter_alpha)
+                        for mm in mass])
+    judge("motion", [motion_loop(law, gains, dt)])
+    judge("null", [null_loop(law, gains, dt)])
+    return StabilityReport(law, radius, zeta, mass, K, D, dt, delay)
+
+
+def analyse_controller(controller, contact, delay: int = 0, configurations=None):
+    """:func:`analyse` for a built controller and a :class:`SpringDamperContact`, along
+    the controller's position reference (:func:`configurations_along`) unless
+    ``configurations`` are given."""
+    gains = getattr(controller, "gains", None) or getattr(controller, "params", None)
+    ff = controller.force_filter
+    if configurations is None and controller.surface is not None:
+        configurations = configurations_along(controller.robot, controller.position)
+    return analyse(controller.robot, gains, controller.surface,
+                   getattr(contact, "stiffness", 0.0), getattr(contact, "damping", 0.0),
+                   controller.dt, delay, configurations,
+                   None if ff is None else ff.alpha)
+
+
+# ------------------------------------------------------------------ fitting gains
+_K_F_GRID = np.geomspace(0.05, 200.0, 60)
+
+
+def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwidth):
+    """The largest force gain (≤ ``bandwidth``) whose loop keeps a damping ratio of at
+    least ``margin`` at every mass, with the least damping D_v (hybrid) that gives it;
+    None if none does."""
+    target = np.inf if bandwidth is None else bandwidth
+    dvs = (0.0,) if law == "impedance" else (0.0, *np.geomspace(10.0, 1e4, 13))
+    for kf in _K_F_GRID[::-1]:
+        if kf > target:
+            continue
+        for dv in dvs:  # the least added damping that gives the margin
+            if law == "hybrid":
+                g = HybridGains(**{**base.__dict__, "K_F": kf, "I_F": kf, "D_v": dv})
+            else:
+                g = ImpedanceParams(**{**base.__dict__, "K_F": kf * 100.0,
+                                       "D_F": 2.0 * np.sqrt(kf * 100.0 * base.M_F)})
+            eigs = [force_loop(law, g, m, K, D, dt, delay, alpha) for m in masses]
+            if (max(float(np.max(np.abs(e))) for e in eigs) < 1.0
+                    and min(damping_ratio(e, dt) for e in eigs) >= margin):
+                return g
+    return None
+
+
+#: the largest force gain K_F that fit picks unless asked for another (twice the paper's)
+DEFAULT_FORCE_GAIN = 20.0
+
+
+def _fit(law, robot, surface, contact, dt, delay, configurations, margin,
+         force_bandwidth, motion_bandwidth, force_filter, reference):
+    dt = as_scalar(dt, "dt")
+    if dt <= 0:
+        raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
+    delay = as_int(delay, "delay", minimum=0)
+    margin = as_scalar(margin, "margin")
+    if not 0.0 < margin < 1.0:
+        raise ConfigurationError(f"margin (a damping ratio) must be in (0, 1), got {margin}")
+    K = as_scalar(getattr(contact, "stiffness", 0.0), "contact stiffness")
+    D = as_scalar(getattr(contact, "damping", 0.0), "contact damping")
+    # the motion loop: ω², 2ζω with ζ = 0.8 (the paper's K_P, D_P for ω = 31.6 rad/s),
+    # ω capped by the period; the null loop: K_n = min(100, 0.3/dt)
+    w = min(31.6, 0.03 / dt) if motion_bandwidth is None else \
+        min(as_scalar(motion_bandwidth, "motion_bandwidth"), 0.15 / dt)
+    w_null = min(100.0, 0.3 / dt)
+    if law == "hybrid":
+        base = HybridGains(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null)
+    else:
+        base = ImpedanceParams(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
+    if surface is None or K <= 0.0:
+        return base
+    if configurations is None:
+        configurations = (robot.q0 if reference is None
+                          else configurations_along(robot, reference))
+    m = effective_mass(robot, surface, configurations)
+    masses = (float(m.min()), float(m.max()))
+    if force_bandwidth is None:
+        force_bandwidth = DEFAULT_FORCE_GAIN
+    alpha = None if force_filter is None else float(np.exp(-2 * np.pi * force_filter * dt))
+    g = _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, force_bandwidth)
+    if g is None:
+        raise ConfigurationError(
+            f"no force gain keeps a damping ratio of {margin:g} for an effective mass of "
+            f"{masses[0]:.3g}-{masses[1]:.3g} kg against {K:g} N/m at dt = {dt:g} s with a "
+            f"delay of {delay} samples: the contact is too stiff for this period; lower the "
+            "stiffness (a compliant tool), the period or the delay, or ask for a smaller margin")
+    return g
+
+
+def fit_hybrid(robot, surface, contact, dt: float = 1e-3, delay: int = 0,
+               configurations=None, margin: float = 0.1, force_bandwidth=None,
+               motion_bandwidth=None, force_filter=None, reference=None) -> HybridGains:
+    """Hybrid gains for this arm and contact (``HybridGains.fit``).
+
+    Motion loop: K_P = ω², D_P = 1.6ω (ζ = 0.8), ω = ``motion_bandwidth`` [rad/s]
+    (default min(31.6, 0.03/dt): the paper's 1000 and 50) capped at 0.15/dt; null loop
+    K_n = min(100, 0.3/dt) [1/s]. Force loop:
+    the largest K_F = I_F (at most ``force_bandwidth``, a dimensionless gain, default
+    ``DEFAULT_FORCE_GAIN`` = 20) whose sampled loop, at the smallest and largest
+    effective mass along E_F over ``configurations`` (default: along ``reference``,
+    the position reference of the task, by :func:`configurations_along`, else q0), is
+    stable with its least damped mode at a damping ratio of at least ``margin``, with
+    the least damping D_v [N s/m] that gives it (it offsets the negative damping of a
+    delayed measurement).
+
+    Raises:
+        ConfigurationError: no force gain keeps the margin (the message says what limits
+            it: the contact's stiffness against the period and the delay).
+    """
+    return _fit("hybrid", robot, surface, contact, dt, delay, configurations, margin,
+                force_bandwidth, motion_bandwidth, force_filter, reference)
+
+
+def fit_impedance(robot, surface, contact, dt: float = 1e-3, delay: int = 0,
+                  configurations=None, margin: float = 0.1, force_bandwidth=None,
+                  motion_bandwidth=None, force_filter=None,
+                  reference=None) -> ImpedanceParams:
+    """Impedance parameters for this arm and contact (``ImpedanceParams.fit``): as
+    :func:`fit_hybrid`, with the target stiffness along E_F K_F = 100·k [N/m] for the
+    largest admissible k, critically damped with M_F = 1 kg."""
+    return _fit("impedance", robot, surface, contact, dt, delay, configurations, margin,
+                force_bandwidth, motion_bandwidth, force_filter, reference)

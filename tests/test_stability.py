@@ -1,0 +1,185 @@
+"""The stability model of the sampled loops (kdgc.stability, docs/stability.md), fitted
+gains on arms outside the paper, and the checks simulate runs before a run starts."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import kdgc
+from kdgc import stability as S
+from kdgc.experiments.arms import light_planar
+
+WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def paper():
+    robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid")
+    Q = S.configurations_along(robot, ctrl.position)
+    return robot, ctrl, contact, Q
+
+
+def test_effective_mass_is_the_inverse_of_the_task_space_compliance(paper):
+    robot, ctrl, _, _ = paper
+    s = robot.compute(robot.q0, np.zeros(3))
+    m = S.effective_mass(robot, WALL, robot.q0)[0, 0]
+    # push the arm along the wall normal with 1 N: the tip accelerates at 1/m_F
+    qdd = robot.forward_dynamics(robot.q0, np.zeros(3), np.zeros(3), f=np.array([-1.0, 0.0]))
+    assert (s.J @ qdd)[0] == pytest.approx(1.0 / m, rel=1e-10)
+    assert 10.0 < m < 20.0
+
+
+def test_the_model_reproduces_the_paper_arms_force_loop(paper):
+    """K_F = 55 stable, 70 unstable at the lightest mass along the run; one sample of
+    delay makes the paper's gains unstable, D_v = 2000 N s/m restores them."""
+    robot, ctrl, contact, Q = paper
+
+    def rep(**kw):
+        return S.analyse(robot, kdgc.HybridGains(**kw), WALL, 1e5, 100.0, 1e-3,
+                         configurations=Q)
+
+    base = S.analyse(robot, kdgc.HybridGains(), WALL, 1e5, 100.0, 1e-3, configurations=Q)
+    assert base.stable and 0.05 < base.damping_ratio["force"] < 0.12
+    assert rep(K_F=55.0).stable and not rep(K_F=70.0).stable
+    assert rep(K_F=70.0).limiting == "force"
+    delayed = S.analyse(robot, kdgc.HybridGains(), WALL, 1e5, 100.0, 1e-3, delay=1,
+                        configurations=Q)
+    damped = S.analyse(robot, kdgc.HybridGains(D_v=2000.0), WALL, 1e5, 100.0, 1e-3,
+                       delay=1, configurations=Q)
+    assert not delayed.stable and damped.stable
+    m_min = min(S.effective_mass(robot, WALL, Q).ravel())
+    assert base.effective_mass[0] == pytest.approx(m_min)
+    assert "force" in str(base) and "kg" in str(base)
+
+
+def test_the_least_damped_mode_is_the_contact_ringing_of_the_simulation(paper):
+    """The model's force mode has the frequency of the simulated ringing after the
+    initial force step (about 48 Hz)."""
+    robot, ctrl, contact, Q = paper
+    m = S.effective_mass(robot, WALL, robot.q0)[0, 0]
+    eig = S.force_loop("hybrid", ctrl.gains, m, 1e5, 100.0, 1e-3)
+    lam = eig[np.argmax(np.abs(np.angle(eig)))]
+    f_model = abs(np.angle(lam)) / (2 * np.pi * 1e-3)
+    res = kdgc.simulate(robot, ctrl, contact, duration=0.15)
+    f = res.diagnostics["f_F"][:, 0] - res.diagnostics["f_F_d"][:, 0]
+    w = (res.t > 0.02) & (res.t < 0.15)
+    spec = np.abs(np.fft.rfft(f[w] - f[w].mean(), n=4096))
+    f_sim = np.fft.rfftfreq(4096, 1e-3)[np.argmax(spec)]
+    assert 40.0 < f_model < 60.0
+    assert f_sim == pytest.approx(f_model, rel=0.1)
+
+
+def test_loops_limited_by_the_period():
+    g = kdgc.HybridGains(K_n=1999.0)
+    assert np.abs(S.null_loop("hybrid", g, 1e-3)).max() < 1.0
+    assert np.abs(S.null_loop("hybrid", kdgc.HybridGains(K_n=2001.0), 1e-3)).max() > 1.0
+    assert np.abs(S.motion_loop("hybrid", kdgc.HybridGains(), 1e-3)).max() < 1.0
+    assert np.abs(S.motion_loop("hybrid", kdgc.HybridGains(K_P=5e6, D_P=10.0),
+                                1e-3)).max() > 1.0
+    assert S.damping_ratio([0.5], 1e-3) == 1.0 and S.damping_ratio([1.01], 1e-3) < 0
+
+
+@pytest.mark.parametrize("law", ["hybrid", "impedance"])
+def test_fit_gains_on_the_light_arm_are_stable_and_track(law):
+    """The light 4-DOF arm diverges with the paper's gains; with fit's it presses and
+    slides: force error ≤ 0.05 N at the end, tangential ≤ 1e-4 m, within the limits."""
+    robot = light_planar()
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    wall = kdgc.Plane(s.p, [1.0, 0.0])
+    contact = kdgc.SpringDamperContact(wall, 1e5, 100.0)
+    ref = kdgc.Quintic(s.p, s.p + [0.0, 0.1], 1.0)
+    if law == "hybrid":
+        gains = kdgc.HybridGains.fit(robot, wall, contact, reference=ref)
+        assert S.analyse(robot, gains, wall, 1e5, 100.0, configurations=[robot.q0]).stable
+        assert not S.analyse(robot, kdgc.HybridGains(), wall, 1e5, 100.0).stable
+        ctrl = kdgc.HybridController(robot, wall, gains, position=ref,
+                                     force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                     null=kdgc.Manipulability(10.0))
+    else:
+        params = kdgc.ImpedanceParams.fit(robot, wall, contact, reference=ref)
+        assert S.analyse(robot, params, wall, 1e5, 100.0).stable
+        virtual = kdgc.Quintic(s.p + [0.002, 0.0], s.p + [0.002, 0.1], 1.0)
+        ctrl = kdgc.ImpedanceController(robot, wall, params, position=virtual,
+                                        null=kdgc.Manipulability(10.0))
+    res = kdgc.simulate(robot, ctrl, contact, duration=1.5)
+    D = res.diagnostics
+    assert D["tangent_err"][res.t >= 0.1].max() <= 1e-4
+    assert np.abs(res.tau[res.t >= 0.01]).max() <= robot.effort_limit.min()
+    if law == "hybrid":
+        assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.05
+
+
+def test_fit_says_what_limits_it():
+    robot = light_planar()
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    wall = kdgc.Plane(s.p, [1.0, 0.0])
+    with pytest.raises(kdgc.ConfigurationError, match="too stiff for this period"):
+        kdgc.HybridGains.fit(robot, wall, kdgc.SpringDamperContact(wall, 1e7, 0.0),
+                             dt=1e-3, delay=2)
+    with pytest.raises(kdgc.ConfigurationError, match="margin"):
+        kdgc.HybridGains.fit(robot, wall, kdgc.SpringDamperContact(wall), margin=2.0)
+
+
+# ------------------------------------------------------------- checks before a run
+def _light_run(gains=None, **kw):
+    robot = light_planar()
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    wall = kdgc.Plane(s.p, [1.0, 0.0])
+    contact = kdgc.SpringDamperContact(kw.pop("contact_surface", wall), 1e5, 100.0)
+    ctrl = kdgc.HybridController(robot, kw.pop("surface", wall), gains,
+                                 position=kdgc.Quintic(s.p, s.p + [0.0, 0.1], 1.0),
+                                 force=kw.pop("force", kdgc.Constant([10.0])),
+                                 null=kdgc.Manipulability(10.0))
+    return robot, ctrl, contact, wall
+
+
+def test_simulate_warns_before_an_unstable_run_and_the_suggestion_works():
+    """The hand-written light arm with the paper's gains diverged at t = 0.11 s with a
+    generic message; now simulate warns at the start with the margin and the gains fit
+    picks, and those complete the run."""
+    robot, ctrl, contact, wall = _light_run()
+    with pytest.warns(kdgc.KdgcWarning, match=r"force loop is unstable.*fit would pick") as w:
+        with pytest.raises(kdgc.SimulationDiverged) as diverged:
+            kdgc.simulate(robot, ctrl, contact, duration=0.5)
+    # the divergence names the loop and the gains, and carries the run up to it
+    assert "force loop is unstable" in str(diverged.value)
+    assert "HybridGains.fit" in str(diverged.value)
+    part = diverged.value.result
+    assert part is not None and not part.meta["complete"]
+    assert 0 < part.t[-1] <= diverged.value.t + 1e-12 and len(part.q) == len(part.t)
+    assert set(part.diagnostics) >= {"f_F", "tangent_err"}
+    msg = str(w[0].message)
+    assert "0.09" in msg or "kg" in msg
+    gains = eval("kdgc." + msg.split("fit would pick: ")[1].split(";")[0])  # noqa: S307
+    robot, ctrl, contact, wall = _light_run(gains)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", kdgc.KdgcWarning)
+        res = kdgc.simulate(robot, ctrl, contact, duration=0.5)
+    assert abs(res.diagnostics["f_F"][-1, 0] - 10.0) < 0.5
+
+
+def test_a_flipped_controller_surface_is_refused():
+    robot = light_planar()
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    flipped = kdgc.Plane(s.p, [-1.0, 0.0])
+    gains = kdgc.HybridGains(K_F=1.0, I_F=1.0)
+    robot, ctrl, contact, wall = _light_run(gains, surface=flipped)
+    with pytest.raises(kdgc.ConfigurationError, match="flipped"):
+        kdgc.simulate(robot, ctrl, contact, duration=0.01)
+
+
+def test_a_force_reference_that_pulls_is_refused():
+    gains = kdgc.HybridGains(K_F=1.0, I_F=1.0)
+    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.Constant([-5.0]))
+    with pytest.raises(kdgc.ConfigurationError, match="pulls"):
+        kdgc.simulate(robot, ctrl, contact, duration=0.01)
+
+
+def test_a_tangential_force_reference_is_a_warning():
+    gains = kdgc.HybridGains(K_F=1.0, I_F=1.0)
+    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.Constant([10.0, 3.0]))
+    with pytest.warns(kdgc.KdgcWarning, match="tangential component of 3 N"):
+        kdgc.simulate(robot, ctrl, contact, duration=0.01)
