@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ._checks import as_scalar
+from ._checks import as_array, as_scalar
 from .errors import ConfigurationError
 from .surfaces import Plane, Surface
 
@@ -55,11 +55,26 @@ class SpringDamperContact:
         self.damping = as_scalar(damping, "damping")
         if self.stiffness < 0 or self.damping < 0:
             raise ConfigurationError("stiffness and damping must be >= 0")
+        if not isinstance(clamp_tension, bool | np.bool_):
+            raise ConfigurationError(f"clamp_tension must be True or False, got {clamp_tension!r}")
         self.clamp_tension = bool(clamp_tension)
 
-    def force(self, p: np.ndarray, pdot: np.ndarray, t: float = 0.0) -> np.ndarray:
+    def _point(self, p, name: str) -> np.ndarray:
+        d = self.surface.dim
+        return as_array(p, (None,) if d is None else (d,), name)
+
+    def force(self, p, pdot, t: float = 0.0) -> np.ndarray:
         """Force the robot applies (d,) [N] at tip position p (d,) [m], velocity ṗ (d,)
-        [m/s], time t [s]."""
+        [m/s], time t [s] (world frame, position coordinates).
+
+        Raises:
+            ShapeError, NonFiniteError: p, ṗ or t of the wrong shape or not finite.
+        """
+        p = self._point(p, "p")
+        return self._force(p, as_array(pdot, p.shape, "pdot"), as_scalar(t, "t"))
+
+    def _force(self, p: np.ndarray, pdot: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """:meth:`force` on checked input (the simulator's plant calls it directly)."""
         surf = self.surface
         if self.active is not None and not self.active(t):
             return np.zeros(p.shape[0])
@@ -97,8 +112,10 @@ class SpringDamperContact:
             f += mag * n
         return f
 
-    def penetration(self, p: np.ndarray) -> np.ndarray:
-        """Penetration depths δ (k,) [m] (positive inside the environment)."""
+    def penetration(self, p) -> np.ndarray:
+        """Penetration depths δ (k,) [m] (positive inside the environment) at the tip
+        position p (d,) [m]."""
+        p = self._point(p, "p")
         phi = self.surface._phi(p)
         G = self.surface._jacobian(p)
         return phi / np.linalg.norm(G, axis=1)

@@ -241,6 +241,9 @@ class Plant:
 
     def __init__(self, robot: Robot, contact):
         self.robot, self.contact = robot, contact
+        # a SpringDamperContact's unchecked force (the plant's p, ṗ are its own arrays);
+        # any other contact model through its public force(p, pdot, t)
+        self._contact_force = getattr(contact, "_force", None) or getattr(contact, "force", None)
         self.model, self.data = robot.model, robot.model.createData()
         self.d = robot.position_dim
         self.nv = robot.nv
@@ -281,7 +284,7 @@ class Plant:
                 self._raise_no_gradient()
             return W[_F, :d].copy(), J
         p = self.tip_translation[:d].copy()
-        return self.contact.force(p, J[:d].dot(v), t), J
+        return self._contact_force(p, J[:d].dot(v), t), J
 
     def tip_force(self, q, v, t):
         """(force the robot applies (d,), linear tip Jacobian (d, n)) at time t [s]."""

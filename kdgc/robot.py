@@ -121,6 +121,10 @@ class Robot:
     data: pin.Data = field(init=False, repr=False)
 
     def __post_init__(self):
+        if not isinstance(self.model, pin.Model):
+            raise ConfigurationError(
+                f"Robot needs a pinocchio.Model, got {type(self.model).__name__}; build a robot "
+                "with kdgc.Robot.from_urdf(path, tip_frame=...) or kdgc.load_robot(name)")
         if not isinstance(self.task, str) or self.task not in TASK_ROWS:
             raise ConfigurationError(
                 f"unknown task {self.task!r}; valid tasks are: {', '.join(TASK_ROWS)}"
@@ -292,10 +296,16 @@ class Robot:
                    f"with locked_joints={sorted(mimics)!r} or remove the <mimic> tag to make "
                    "them independent joints"
             )
+        if not isinstance(load_visuals, bool | np.bool_):
+            raise ConfigurationError(f"load_visuals must be True or False, got {load_visuals!r}")
         if package_dirs is None:
             package_dirs = []
         elif isinstance(package_dirs, str | bytes | os.PathLike):
             package_dirs = [package_dirs]
+        if not isinstance(package_dirs, list | tuple):
+            raise ConfigurationError(
+                f"package_dirs must be a directory or a list of directories (str or "
+                f"pathlib.Path), got {type(package_dirs).__name__}")
         try:
             dirs = [os.fsdecode(d) for d in package_dirs]
         except TypeError as exc:
@@ -303,6 +313,12 @@ class Robot:
                 f"package_dirs must be a directory or a list of directories (str or "
                 f"pathlib.Path), got {package_dirs!r}"
             ) from exc
+        missing = [d for d in dirs if not os.path.isdir(d)]
+        if missing:
+            raise ConfigurationError(
+                f"package_dirs {missing} are not directories; give the folders that hold the "
+                "packages named in the URDF's package:// paths (for example-robot-data: its "
+                "share/ folder, kdgc.registry.example_robot_data_share())")
         visual = collision = None
         if load_visuals:
             try:

@@ -233,15 +233,17 @@ def test_locked_joint_positions_are_used(tmp_path):
 
 
 # -------------------------------------------------------- 4. load_robot
-def test_load_robot_overrides_registry_arguments():
+def test_load_robot_overrides_registry_arguments(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = kdgc.load_robot("panda", q0=np.zeros(7), tip_frame="panda_link7", name="arm",
                             package_dirs=[], load_visuals=False)
     assert r.tip_frame == "panda_link7" and r.name == "arm"
     np.testing.assert_array_equal(r.q0, np.zeros(7))
-    r = kdgc.load_robot("planar3", package_dirs=["/nonexistent"], load_visuals=False)
-    assert r.package_dirs == ("/nonexistent",)
+    r = kdgc.load_robot("planar3", package_dirs=[str(tmp_path)], load_visuals=False)
+    assert r.package_dirs == (str(tmp_path),)
+    with pytest.raises(kdgc.ConfigurationError, match="not directories"):
+        kdgc.load_robot("planar3", package_dirs=["/nonexistent"], load_visuals=False)
 
 
 def test_load_robot_locked_joints_override_keeps_the_start_angles():

@@ -368,7 +368,8 @@ SPECS = [
          {"path": lazy("urdf"), "tip_frame": "tip", "task": "xy", "package_dirs": [],
           "locked_joints": (), "gravity": [0.0, 0.0, 0.0], "q0": [0.0, 0.5, 0.5],
           "name": "p3", "load_visuals": False},
-         none_ok=_s("package_dirs", "gravity", "q0", "name"),
+         # locked_joints=None: no locked joints (documented, as ())
+         none_ok=_s("package_dirs", "gravity", "q0", "name", "locked_joints"),
          extra={"path": [("missing", "/nonexistent/robot.urdf")],
                 "tip_frame": [("unknown", "tool0")], "locked_joints": [("unknown", ["nope"])]},
          # a name is any string
@@ -474,32 +475,8 @@ def _saved_result():
 _ROBOT = "kdgc/robot.py, fixed by another engineer"
 _CONTACT = "kdgc/contact.py, outside this change"
 XFAIL: dict[tuple[str, str, str], str] = {
-    # clamp_tension is taken as bool(x): any object is accepted
-    ("SpringDamperContact", "clamp_tension", "*"):
-        f"{_CONTACT}: clamp_tension=bool(x) accepts any value",
-    # the simulator's hot path: no checks of p, pdot, t (numpy raises, or NaN/complex
-    # and any t pass through)
-    ("SpringDamperContact.force", "*", "*"):
-        f"{_CONTACT}: force(p, pdot, t) does not check its input",
-    ("SpringDamperContact.penetration", "*", "*"):
-        f"{_CONTACT}: penetration(p) does not check its input",
-    # load_visuals is taken by truthiness in Robot.from_urdf
-    ("load_robot", "load_visuals", "*"): f"{_ROBOT}: load_visuals is not checked to be a bool",
-    ("Robot.from_urdf", "load_visuals", "*"):
-        f"{_ROBOT}: load_visuals is not checked to be a bool",
-    ("Robot.from_urdf", "package_dirs", "str"):
-        f"{_ROBOT}: a string package_dirs is split into one-letter folders",
-    ("Robot.from_urdf", "package_dirs", "strs"):
-        f"{_ROBOT}: package_dirs entries are not checked to be folders",
-    ("Robot.from_urdf", "package_dirs", "dict"):
-        f"{_ROBOT}: a dict package_dirs is taken as its keys",
-    ("Robot.from_urdf", "locked_joints", "None"):
-        f"{_ROBOT}: locked_joints=None is taken as no locked joints (undocumented)",
-    ("Robot", "model", "*"):
-        f"{_ROBOT}: Robot(model=...) is not checked to be a pinocchio.Model (AttributeError)",
     ("SimulationResult.save", "path", "*"):
-        "SimulationResult.save in kdgc/simulation.py is outside the part of simulation.py "
-        "this change may edit: Path(x) raises TypeError",
+        "SimulationResult.save: Path(x) raises TypeError",
 }
 
 

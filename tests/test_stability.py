@@ -183,3 +183,31 @@ def test_a_tangential_force_reference_is_a_warning():
     robot, ctrl, contact, wall = _light_run(gains, force=kdgc.Constant([10.0, 3.0]))
     with pytest.warns(kdgc.KdgcWarning, match="tangential component of 3 N"):
         kdgc.simulate(robot, ctrl, contact, duration=0.01)
+
+
+def test_the_kinova_pressing_on_a_ball_warns_and_completes_with_fit_gains(kinova_urdf):
+    """The Kinova j2s6s200 (m_F ≈ 0.4-0.7 kg) pressing on a ball failed with the paper's
+    gains; simulate now warns at the start, and fit's gains complete the run."""
+    robot = kdgc.Robot.from_urdf(kinova_urdf, "j2s6s200_end_effector", task="position",
+                                 load_visuals=False)
+    robot.q0 = robot.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    ball = kdgc.Sphere(s.p + [0.0, 0.0, -0.15], 0.15)
+    contact = kdgc.SpringDamperContact(ball, 1e5, 100.0)
+    ref = kdgc.Quintic(s.p, s.p + [0.0, 0.05, 0.0], 1.0)
+
+    def controller(gains):
+        return kdgc.HybridController(robot, ball, gains, position=ref,
+                                     force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                     null=kdgc.Manipulability(10.0))
+
+    with pytest.warns(kdgc.KdgcWarning, match="force loop is unstable"):
+        with pytest.raises(kdgc.KdgcError):
+            kdgc.simulate(robot, controller(None), contact, duration=1.5)
+    gains = kdgc.HybridGains.fit(robot, ball, contact, reference=ref)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", kdgc.KdgcWarning)
+        res = kdgc.simulate(robot, controller(gains), contact, duration=1.5)
+    D = res.diagnostics
+    assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.05
+    assert D["tangent_err"][res.t >= 0.1].max() <= 5e-4
