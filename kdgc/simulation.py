@@ -122,6 +122,19 @@ class SimulationResult:
         """Control period [s]."""
         return float(self.t[1] - self.t[0])
 
+    def report(self, bounds: dict | None = None, window: float = 0.1):
+        """The run's health report (:func:`kdgc.report.health_report`): ``.ok``,
+        ``.flags`` (names of the values out of bounds), ``.values`` [SI units] and
+        ``.bounds``; ``print`` shows it as a table.
+
+        Args:
+            bounds: name → bound overriding a default (None: do not check that value).
+            window: start-up time excluded from the windowed values [s].
+        """
+        from .report import health_report  # (kdgc.report imports this module)
+
+        return health_report(self, bounds=bounds, window=window)
+
 
 def _check_controller_robot(robot: Robot, controller) -> None:
     """A controller built for another arm or task cannot drive ``robot``."""
@@ -349,4 +362,9 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
                                                                           sensor))
             exc.result = finish(k + 1)
             raise exc
-    return finish(T)
+    res = finish(T)
+    # one KdgcWarning, at the caller, if the run exceeded the effort limits or lost the contact
+    from .report import warn_if_unhealthy  # (kdgc.report imports this module)
+
+    warn_if_unhealthy(res, stacklevel=2)
+    return res

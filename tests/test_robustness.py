@@ -92,7 +92,10 @@ def wall_removed(planar3):
     c2 = kdgc.SpringDamperContact(kdgc.Plane([0.42, 0.0], [1.0, 0.0]), 1e5, 100.0,
                                   active=lambda t: t >= 0.6)
     ctrl = _paper_hybrid(planar3, contact_loss=kdgc.ContactLoss(approach_speed=APPROACH))
-    return kdgc.simulate(planar3, ctrl, kdgc.Contacts(c1, c2), duration=1.5)
+    with pytest.warns(kdgc.KdgcWarning, match="contact"):  # the run says it lost the contact
+        res = kdgc.simulate(planar3, ctrl, kdgc.Contacts(c1, c2), duration=1.5)
+    assert "contact_lost" in res.report().flags
+    return res
 
 
 @pytest.mark.slow

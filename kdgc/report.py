@@ -1,0 +1,394 @@
+"""Health report of a run: is any number of a :class:`kdgc.SimulationResult` out of bounds?
+
+:func:`health_report` (or ``res.report()``) works for any robot, surface and
+controller. It reads the controller's per-step diagnostics (:mod:`kdgc.diagnostics`)
+where the run has them, and the run's own arrays (τ, f, ṗ) otherwise; a value whose
+data are missing (a plain callable controller, a run without a surface, an
+impedance run for the force values, a result loaded from a file without its robot)
+is not computed and not flagged.
+
+=====================  ======  ==========================================================
+name                   unit    value
+=====================  ======  ==========================================================
+tangent_err_max        m       max ‖E_P E_Pᵀ e‖ (diagnostic ``tangent_err``) for t ≥ window
+force_err_max          N       max ‖f_F − f_F,d‖ (``f_F`` against ``f_F_d``) for t ≥ window
+force_err_end          N       ‖f_F − f_F,d‖ at the last sample
+null_err_max           rad/s   max ‖P_null(g − q̇)‖ (``null_err``) for t ≥ window
+null_err_end           rad/s   ``null_err`` at the last sample
+peak_force             N       max ‖f‖ of the contact force the robot applies (``res.f``)
+impact_speed           m/s     speed along the contact normal at the first sample with a
+                               contact force (‖``rdot_F``‖ there, else ‖n_φᵀṗ‖ with the
+                               unit normals n_φ of ``res.surface`` at ``res.p``)
+effort_ratio_max       —       max over joints and samples of |τ| / URDF effort limit
+effort_limit           —       the same for t ≥ window
+contact_lost           s       time with a force demanded (``f_F_d`` > 0) while the
+                               force measured along E_F (``f_F``) is ≤
+                               :data:`CONTACT_THRESHOLD`, after the first contact
+saturated_fraction     —       share of samples where the controller clipped τ
+=====================  ======  ==========================================================
+
+The force values are those of the hybrid controller (``f_F_d``; kdgc's impedance
+controller has no force reference). ``f_F`` is the force the controller used: the
+measurement, filtered when the controller has a force filter, and as given by the
+sensor model when ``simulate`` had one. Joints whose effort limit is inf or 0 (none
+given in the URDF) are skipped. ``contact_lost`` counts from the first sample where
+every force direction is in contact: a run that never touched the surface has no
+``contact_lost`` value.
+
+The windowed values share the windows of :mod:`kdgc.experiments.metrics` (a sample at
+t counts when t ≥ window − 1e-12 s) and its per-joint peak |τ|.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_scalar
+from .errors import ConfigurationError, KdgcError, KdgcWarning
+from .experiments.metrics import _max, _peak, _window
+from .simulation import SimulationResult
+from .surfaces import Surface
+
+#: unit of every value [SI]
+UNITS = {
+    "tangent_err_max": "m", "force_err_max": "N", "force_err_end": "N",
+    "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
+    "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
+    "contact_lost": "s", "saturated_fraction": "-",
+}
+
+#: default bounds (a value above its bound is flagged; None: reported, not checked).
+#: ``force_err_end``: None here stands for max(:data:`FORCE_ERR_END_ABS`,
+#: :data:`FORCE_ERR_END_REL` · ‖f_F,d‖ at the end), computed per run.
+DEFAULT_BOUNDS = {
+    "tangent_err_max": 1e-3,    # [m]
+    "force_err_max": None,      # [N] (impacts and force steps make it large by design)
+    "force_err_end": None,      # [N] see FORCE_ERR_END_ABS, FORCE_ERR_END_REL
+    "null_err_max": None,       # [rad/s]
+    "null_err_end": 0.1,        # [rad/s]
+    "peak_force": None,         # [N]
+    "impact_speed": None,       # [m/s]
+    "effort_ratio_max": None,   # [-] the first window holds the start-up transient
+    "effort_limit": 1.0,        # [-] |τ| at most the URDF effort limit after the window
+    "contact_lost": 0.01,       # [s]
+    "saturated_fraction": None,  # [-]
+}
+
+#: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
+FORCE_ERR_END_ABS = 1.0  # [N]
+FORCE_ERR_END_REL = 0.05  # [-]
+
+#: a force direction is in contact while the force measured along it exceeds this [N]
+CONTACT_THRESHOLD = 0.1
+
+#: the flags :func:`kdgc.simulate` warns about at the end of a run
+WARN_FLAGS = ("effort_limit", "contact_lost")
+
+
+@dataclass(frozen=True)
+class HealthReport:
+    """The checks of one run (see :mod:`kdgc.report` for every value).
+
+    Attributes:
+        ok: True when no value is out of bounds.
+        flags: names of the values out of bounds, in the order of :data:`UNITS`.
+        values: name → value [SI units, see :data:`UNITS`] of every value computed.
+        bounds: name → the bound the value was checked against (value ≤ bound is
+            ok), or None where it is only reported.
+        window: the start-up time excluded from the windowed values [s].
+    """
+
+    ok: bool
+    flags: tuple
+    values: dict
+    bounds: dict
+    window: float = 0.1
+
+    @property
+    def units(self) -> dict:
+        """name → unit of every value computed."""
+        return {name: UNITS[name] for name in self.values}
+
+    def __str__(self) -> str:
+        head = "ok" if self.ok else "FLAGGED: " + ", ".join(self.flags)
+        lines = [f"health report (window {self.window:g} s): {head}",
+                 f"  {'name':<20}{'value':>12}  {'unit':<7}{'bound':<14}status"]
+        for name, val in self.values.items():
+            bound = self.bounds.get(name)
+            if bound is None:
+                sbound, status = "-", "-"
+            else:
+                sbound = f"<= {bound:.4g}"
+                status = "FLAG" if name in self.flags else "ok"
+            lines.append(f"  {name:<20}{val:>12.4g}  {self.units.get(name, ''):<7}"
+                         f"{sbound:<14}{status}")
+        if not self.values:
+            lines.append("  (no value could be computed from this run)")
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ the pieces
+def _diag(res, key: str):
+    """Diagnostic ``key`` as a float array (T, ...) of the run, or None if it has none."""
+    a = (getattr(res, "diagnostics", None) or {}).get(key)
+    if a is None:
+        return None
+    a = np.asarray(a, dtype=float)
+    return a if a.ndim >= 1 and a.shape[0] == len(res.t) else None
+
+
+def _force_pair(res):
+    """(f_F, f_F_d) as (T, k) arrays with k ≥ 1, or None (no force reference)."""
+    f_F, f_d = _diag(res, "f_F"), _diag(res, "f_F_d")
+    if f_F is None or f_d is None or f_F.size != f_d.size:
+        return None
+    T = len(res.t)
+    f_F, f_d = f_F.reshape(T, -1), f_d.reshape(T, -1)
+    return (f_F, f_d) if f_F.shape[1] > 0 else None
+
+
+def _effort_ratios(res, after: np.ndarray):
+    """Per-joint peak |τ|/effort limit over the run and for ``after`` (n,) each, nan where
+    the joint has no limit (inf or 0) or ``after`` holds no sample; None without a robot
+    or without any limit."""
+    robot = getattr(res, "robot", None)
+    if robot is None:
+        return None
+    tau = np.asarray(res.tau, dtype=float)
+    lim = robot.effort_limit
+    if tau.ndim != 2 or lim.shape != (tau.shape[1],) or len(tau) == 0:
+        return None
+    has = np.isfinite(lim) & (lim > 0)
+    if not has.any():
+        return None
+    safe = np.where(has, lim, 1.0)
+    run = np.where(has, _peak(tau) / safe, np.nan)
+    aft = np.where(has, _peak(tau[after]) / safe, np.nan)
+    return run, aft
+
+
+def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
+    """(mask (T,) of the samples out of contact while a force is demanded, index of the
+    first contact), or None when no sample is in contact."""
+    touching = f_F > CONTACT_THRESHOLD
+    full = np.flatnonzero(touching.all(axis=1))
+    if full.size == 0:
+        return None
+    lost = ((f_d > 0.0) & ~touching).any(axis=1)
+    lost[:full[0]] = False
+    return lost, int(full[0])
+
+
+def _impact_speed(res, fn: np.ndarray):
+    """Speed along the contact normal at the first sample with a contact force [m/s]."""
+    hit = np.flatnonzero(fn > 0.0)
+    if hit.size == 0:
+        return None
+    i = int(hit[0])
+    rdot = _diag(res, "rdot_F")
+    if rdot is not None and rdot.reshape(len(res.t), -1).shape[1] > 0:
+        return float(np.linalg.norm(rdot.reshape(len(res.t), -1)[i]))
+    surf = getattr(res, "surface", None)
+    if not isinstance(surf, Surface):
+        return None
+    d = res.p.shape[1]
+    try:
+        G = np.atleast_2d(surf.jacobian(res.p[i]))
+    except (KdgcError, ValueError, ArithmeticError):  # a user surface failing there
+        return None
+    norms = np.linalg.norm(G, axis=1, keepdims=True)
+    if G.shape[1] != d or not np.all(norms > 0):
+        return None
+    return float(np.linalg.norm((G / norms) @ np.asarray(res.pdot, dtype=float)[i, :d]))
+
+
+def _bounds(bounds) -> dict:
+    """The default bounds updated with the user's (validated)."""
+    out = dict(DEFAULT_BOUNDS)
+    if bounds is None:
+        return out
+    if not isinstance(bounds, dict):
+        raise ConfigurationError(
+            f"bounds must be a dict name -> bound (or None), got {type(bounds).__name__}; "
+            f"names: {', '.join(UNITS)}")
+    for name, bound in bounds.items():
+        if name not in UNITS:
+            raise ConfigurationError(
+                f"unknown bound {name!r}; the report checks {', '.join(UNITS)}")
+        if bound is None:
+            out[name] = None
+            continue
+        try:
+            if isinstance(bound, bool | np.bool_):
+                raise TypeError("a bool is not a bound")
+            out[name] = as_scalar(bound, f"bounds[{name!r}]")
+        except (TypeError, KdgcError) as exc:
+            raise ConfigurationError(
+                f"bounds[{name!r}] must be a finite number [{UNITS[name]}] or None (not "
+                f"checked), got {bound!r}") from exc
+    return out
+
+
+# ------------------------------------------------------------------ the report
+def health_report(res: SimulationResult, bounds: dict | None = None,
+                  window: float = 0.1) -> HealthReport:
+    """The health report of a run: every value of :mod:`kdgc.report`, flagged where out
+    of bounds.
+
+    Default bounds (:data:`DEFAULT_BOUNDS`; a value ≤ its bound is ok):
+
+    * ``tangent_err_max`` ≤ 1e-3 [m];
+    * ``force_err_end`` ≤ max(1 N, 5 % of ‖f_F,d‖ at the end) [N];
+    * ``null_err_end`` ≤ 0.1 [rad/s];
+    * ``effort_limit`` ≤ 1.0 [-]: |τ| within the URDF effort limits after the window;
+    * ``contact_lost`` ≤ 0.01 [s];
+    * ``force_err_max``, ``null_err_max``, ``peak_force``, ``impact_speed``,
+      ``effort_ratio_max``, ``saturated_fraction``: reported, not checked.
+
+    Args:
+        res: the run (from :func:`kdgc.simulate` or :meth:`SimulationResult.load`).
+        bounds: name → bound overriding a default (None: do not check that value),
+            e.g. ``{"effort_limit": 1.5, "peak_force": 100.0}``.
+        window: start-up time excluded from the ``*_max`` values and
+            ``effort_limit`` [s] ≥ 0.
+
+    Raises:
+        ConfigurationError: ``res`` is not a SimulationResult, an unknown name or a
+            non-numeric bound in ``bounds``, a negative or non-finite ``window``.
+    """
+    if not isinstance(res, SimulationResult):
+        raise ConfigurationError(
+            f"health_report needs a kdgc.SimulationResult (from kdgc.simulate), got "
+            f"{type(res).__name__}")
+    try:
+        if isinstance(window, bool | np.bool_):
+            raise TypeError("a bool is not a time")
+        window = as_scalar(window, "window")
+    except (TypeError, KdgcError) as exc:
+        raise ConfigurationError(f"window must be a finite time >= 0 [s], got {window!r}") \
+            from exc
+    if window < 0:
+        raise ConfigurationError(f"window must be a finite time >= 0 [s], got {window}")
+    bnd = _bounds(bounds)
+    t = np.asarray(res.t, dtype=float)
+    T = len(t)
+    after = _window(t, window)
+    has_after = bool(after.any())
+    values: dict[str, float] = {}
+
+    tang = _diag(res, "tangent_err")
+    if tang is not None and has_after:
+        values["tangent_err_max"] = _max(tang[after])
+    pair = _force_pair(res)
+    if pair is not None:
+        f_F, f_d = pair
+        fe = np.linalg.norm(f_F - f_d, axis=1)
+        if has_after:
+            values["force_err_max"] = _max(fe[after])
+        values["force_err_end"] = float(fe[-1])
+        if bounds is None or "force_err_end" not in bounds:
+            bnd["force_err_end"] = max(FORCE_ERR_END_ABS,
+                                       FORCE_ERR_END_REL * float(np.linalg.norm(f_d[-1])))
+    null = _diag(res, "null_err")
+    if null is not None:
+        if has_after:
+            values["null_err_max"] = _max(null[after])
+        values["null_err_end"] = float(null[-1])
+    f = np.asarray(res.f, dtype=float)
+    d = np.asarray(res.p).shape[1]
+    fn = np.linalg.norm(f[:, :d], axis=1) if T else np.zeros(0)
+    if T and (getattr(res, "surface", None) is not None or fn.any()):
+        values["peak_force"] = float(fn.max())
+        speed = _impact_speed(res, fn)
+        if speed is not None:
+            values["impact_speed"] = speed
+    ratios = _effort_ratios(res, after)
+    if ratios is not None:
+        values["effort_ratio_max"] = float(np.nanmax(ratios[0]))
+        if has_after:
+            values["effort_limit"] = float(np.nanmax(ratios[1]))
+    if pair is not None and T > 1:
+        lost = _contact_lost(res, *pair)
+        if lost is not None:
+            values["contact_lost"] = float(lost[0].sum()) * float(t[1] - t[0])
+    sat = _diag(res, "saturated")
+    if sat is not None and T:
+        values["saturated_fraction"] = float(np.mean(sat > 0))
+
+    values = {name: values[name] for name in UNITS if name in values}
+    used = {name: bnd[name] for name in values}
+    flags = tuple(name for name, val in values.items()
+                  if used[name] is not None and not val <= used[name])  # nan is flagged
+    return HealthReport(ok=not flags, flags=flags, values=values, bounds=used,
+                        window=window)
+
+
+# ------------------------------------------------------------ end-of-run warning
+def _joint_name(res, j: int) -> str:
+    names = res.robot.joint_names
+    return f"'{names[j]}'" if len(names) == res.tau.shape[1] else f"v[{j}]"
+
+
+def warning_message(res: SimulationResult, report: HealthReport) -> str | None:
+    """What :func:`kdgc.simulate` warns about at the end of ``res`` (the flags of
+    :data:`WARN_FLAGS`), or None."""
+    parts = []
+    if "effort_limit" in report.flags:
+        run, aft = _effort_ratios(res, _window(res.t, report.window))
+        j = int(np.nanargmax(aft))
+        parts.append(
+            f"the joint torques exceeded the URDF effort limits: max |tau|/effort limit = "
+            f"{report.values['effort_limit']:.3g} after t = {report.window:g} s (joint "
+            f"{_joint_name(res, j)}: {np.abs(res.tau[:, j]).max():.4g} N m against "
+            f"{res.robot.effort_limit[j]:.4g} N m), {report.values['effort_ratio_max']:.3g} "
+            f"over the run; the real arm cannot apply these torques: saturate them with "
+            f"torque_limit='urdf' on the controller, or use gains fitted to this arm and "
+            f"contact (kdgc.HybridGains.fit / kdgc.ImpedanceParams.fit)")
+    if "contact_lost" in report.flags:
+        lost, first = _contact_lost(res, *_force_pair(res))
+        idx = np.flatnonzero(lost)
+        in_contact = _diag(res, "in_contact")
+        if in_contact is not None and np.any(in_contact[idx] == 0.0):
+            # a ContactLoss policy noticed it (without one, in_contact is always 1)
+            fix = ("the controller's ContactLoss policy took over meanwhile; if the tip "
+                   "bounced off on impact, lower ContactLoss.approach_speed or use gains fitted "
+                   "to this arm and contact (kdgc.HybridGains.fit); check that the surface is "
+                   "where the controller expects it")
+        else:
+            fix = ("give the controller contact_loss=kdgc.ContactLoss(...) to approach the "
+                   "surface again at a bounded speed; if the tip bounced, use gains fitted to "
+                   "this arm and contact (kdgc.HybridGains.fit); check the surface and the "
+                   "force reference")
+        parts.append(
+            f"the tip lost the contact for {report.values['contact_lost']:.4g} s while a "
+            f"force was demanded (bound {report.bounds['contact_lost']:g} s): the force "
+            f"measured along E_F was <= {CONTACT_THRESHOLD:g} N at {idx.size} samples "
+            f"between t = {res.t[idx[0]]:.4g} s and {res.t[idx[-1]]:.4g} s, after the first "
+            f"contact at t = {res.t[first]:.4g} s; {fix}")
+    if not parts:
+        return None
+    return ("; ".join(parts) + " (res.report() lists every check; kdgc.report.health_report "
+            "takes other bounds)")
+
+
+def warn_if_unhealthy(res: SimulationResult, stacklevel: int = 2) -> HealthReport:
+    """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits or lost
+    the contact (default bounds); return its report.
+
+    ``stacklevel`` as for :func:`warnings.warn`, counted from the caller of this function
+    (2: the warning points at the caller's caller).
+    """
+    report = health_report(res)
+    msg = warning_message(res, report)
+    if msg is not None:
+        warnings.warn(msg, KdgcWarning, stacklevel=stacklevel + 1)
+    return report
+
+
+__all__ = ["CONTACT_THRESHOLD", "DEFAULT_BOUNDS", "FORCE_ERR_END_ABS", "FORCE_ERR_END_REL",
+           "UNITS", "WARN_FLAGS", "HealthReport", "health_report", "warn_if_unhealthy",
+           "warning_message"]
+
