@@ -211,3 +211,35 @@ def test_the_kinova_pressing_on_a_ball_warns_and_completes_with_fit_gains(kinova
     D = res.diagnostics
     assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.05
     assert D["tangent_err"][res.t >= 0.1].max() <= 5e-4
+
+
+@pytest.mark.parametrize("arm", ["planar3", "panda", "xarm7", "kinova", "light4"])
+def test_fit_gains_pass_the_table_task_on_five_arms(arm, kinova_urdf):
+    """A plane at the start tip, slide 0.1 m, press 10 -> 30 N: with fit's gains the force
+    error at the end is ≤ 0.05 N, the tangential error ≤ 1e-4 m, and no effort limit is
+    exceeded after the first 10 ms (the initial force step)."""
+    if arm == "kinova":
+        robot = kdgc.Robot.from_urdf(kinova_urdf, "j2s6s200_end_effector", task="position",
+                                     load_visuals=False)
+        robot.q0 = robot.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))
+    elif arm == "light4":
+        robot = light_planar()
+    else:
+        robot = kdgc.load_robot(arm, task="xy" if arm == "planar3" else "position",
+                                load_visuals=False)
+    s = robot.compute(robot.q0, np.zeros(robot.nv))
+    planar = robot.position_dim == 2
+    surface = kdgc.Plane(s.p, [1.0, 0.0] if planar else [0.0, 0.0, -1.0])
+    contact = kdgc.SpringDamperContact(surface, 1e5, 100.0)
+    ref = kdgc.Quintic(s.p, s.p + ([0.0, 0.1] if planar else [0.0, 0.1, 0.0]), 1.0)
+    gains = kdgc.HybridGains.fit(robot, surface, contact, reference=ref)
+    ctrl = kdgc.HybridController(robot, surface, gains, position=ref,
+                                 force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                 null=kdgc.Manipulability(10.0), singularity="damped")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", kdgc.KdgcWarning)
+        res = kdgc.simulate(robot, ctrl, contact, duration=1.5)
+    D = res.diagnostics
+    assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.05
+    assert D["tangent_err"][res.t >= 0.1].max() <= 1e-4
+    assert res.report().values["effort_limit"] <= 1.0
