@@ -6,16 +6,309 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import KdgcError
 from ..simulation import SimulationResult
 from .metrics import require_diagnostics
 
 #: the diagnostics the six panels read
 PLOT_DIAGNOSTICS = ("f_F", "tangent_err", "phi", "qdot_null", "qdot_null_d")
 
+#: panel (b) draws |E_Pᵀ(p_d − p)| on a log axis; smaller values are drawn at this floor [µm]
+ERROR_FLOOR_UM = 1e-3
+
+#: the controller laws, as the figure titles name them
+LAW_NAMES = {"hybrid": "hybrid position/force control", "impedance": "impedance control"}
+
+#: legend positions tried in this order; the first that covers no plotted data is kept
+_LEGEND_LOCS = ("upper right", "lower right", "upper left", "lower left", "center right",
+                "upper center", "lower center", "center left", "center")
+
+
+# ------------------------------------------------------------------ run description
+def run_law(res: SimulationResult) -> str | None:
+    """"hybrid" or "impedance": from ``res.meta`` ("kind" or "controller"), else from the
+    law-specific diagnostics; None when neither tells."""
+    for key in ("kind", "controller"):
+        law = res.meta.get(key)
+        if law in LAW_NAMES:
+            return law
+    D = res.diagnostics or {}
+    if "e_F" in D:
+        return "impedance"
+    if any(k in D for k in ("in_contact", "rdot_F", "f_d")):
+        return "hybrid"
+    return None
+
+
+def _num(x) -> str:
+    x = float(x)
+    s = f"{0.0 if abs(x) < 1e-9 else x:.3g}"  # (round-off such as -2.7e-16 reads as 0)
+    return "0" if s == "-0" else s
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(_num(x) for x in np.ravel(v)) + ")"
+
+
+def describe_surface(surface) -> str | None:
+    """A short description of a kdgc surface (its kind, placement and material side)."""
+    from ..surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
+
+    if surface is None:
+        return None
+    if isinstance(surface, Plane):
+        n = np.asarray(surface.normal, dtype=float)
+        axis = np.flatnonzero(np.abs(n) > 1 - 1e-12)
+        if axis.size == 1:
+            i = int(axis[0])
+            name = "xyz"[i] if n.size <= 3 else f"p{i}"
+            val = _num(surface.point[i])
+            side = ">" if n[i] > 0 else "<"
+            return f"plane {name} = {val} m (material at {name} {side} {val} m)"
+        return f"plane through {_vec(surface.point)} m, normal {_vec(n)}"
+    if isinstance(surface, Sphere):
+        kind = "disc" if surface.dim == 2 else "sphere"
+        side = "material inside" if surface.inside else "material outside"
+        return (f"{kind} of radius {_num(surface.radius)} m at {_vec(surface.center)} m "
+                f"({side})")
+    if isinstance(surface, Cylinder):
+        side = "material inside" if surface.inside else "material outside"
+        return (f"cylinder of radius {_num(surface.radius)} m, axis {_vec(surface.axis)} "
+                f"through {_vec(surface.point)} m ({side})")
+    if isinstance(surface, Intersection):
+        parts = [describe_surface(s) or type(s).__name__ for s in surface.surfaces]
+        return " ∩ ".join(parts)
+    if isinstance(surface, ImplicitSurface):
+        return f"implicit surface ({surface.k} constraint{'s' if surface.k > 1 else ''})"
+    return type(surface).__name__
+
+
+def _describe_robot(res: SimulationResult) -> str | None:
+    robot = getattr(res, "robot", None)
+    name = getattr(robot, "name", None) or res.meta.get("robot")
+    if not name:
+        return None
+    task = getattr(robot, "task", None) or res.meta.get("task")
+    nv = res.v.shape[1] if np.ndim(res.v) == 2 else None
+    extra = [f"{nv} joints"] if nv else []
+    if task:
+        extra.append(f"task {task}")
+    return f"{name} ({', '.join(extra)})" if extra else str(name)
+
+
+def describe_run(res: SimulationResult) -> list[str]:
+    """The parts of a run's description, from what the result carries: robot, law,
+    surface, the Ė ablation flag and the run's name (``res.meta["experiment"]``)."""
+    parts = []
+    robot = _describe_robot(res)
+    if robot:
+        parts.append(robot)
+    law = run_law(res)
+    if law:
+        law_txt = LAW_NAMES[law]
+        if res.meta.get("use_Edot") is False:
+            law_txt += " without the Ė terms (ablation)"
+        parts.append(law_txt)
+    surface = describe_surface(getattr(res, "surface", None))
+    if surface:
+        parts.append(surface)
+    if res.meta.get("experiment"):
+        parts.append(f"run {res.meta['experiment']}")
+    return parts
+
+
+def _wrap(parts: list[str], width: int = 110) -> list[str]:
+    lines, cur = [], ""
+    for part in parts:
+        nxt = f"{cur} · {part}" if cur else part
+        if cur and len(nxt) > width:
+            lines.append(cur)
+            cur = part
+        else:
+            cur = nxt
+    if cur:
+        lines.append(cur)
+    return lines
+
+
+def figure_title(res: SimulationResult, title: str | None = None) -> str:
+    """The figure's title: ``title`` (if given) over a line describing the run (robot,
+    law, surface, run name); without ``title`` the description alone."""
+    parts = describe_run(res)
+    if title:  # (what the caller's title says already is not repeated)
+        parts = [p for p in parts if p.lower() not in str(title).lower()]
+    lines = _wrap(parts)
+    if title:
+        lines = [str(title)] + lines
+    return "\n".join(lines) or "kdgc run"
+
+
+# ------------------------------------------------------------------ legend placement
+def _segments_hit(P: np.ndarray, box) -> bool:
+    """Whether the polyline P (N, 2) (display coordinates) enters box (x0, y0, x1, y1)."""
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if len(P) == 0:
+        return False
+    x0, y0, x1, y1 = box
+    if len(P) == 1:
+        return bool(x0 <= P[0, 0] <= x1 and y0 <= P[0, 1] <= y1)
+    A, d = P[:-1], np.diff(P, axis=0)
+    t0, t1 = np.zeros(len(A)), np.ones(len(A))
+    ok = np.ones(len(A), dtype=bool)
+    # Liang-Barsky clipping of every segment against the box
+    for p, q in ((-d[:, 0], A[:, 0] - x0), (d[:, 0], x1 - A[:, 0]),
+                 (-d[:, 1], A[:, 1] - y0), (d[:, 1], y1 - A[:, 1])):
+        par = p == 0
+        ok &= ~(par & (q < 0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(par, 0.0, q / np.where(par, 1.0, p))
+        t0 = np.where(~par & (p < 0), np.maximum(t0, r), t0)
+        t1 = np.where(~par & (p > 0), np.minimum(t1, r), t1)
+    return bool(np.any(ok & (t0 <= t1)))
+
+
+def legend_covers_data(legend, axes, renderer, pad: float = 2.0) -> bool:
+    """Whether ``legend``'s box (grown by ``pad`` pixels) crosses a line of any of ``axes``."""
+    bb = legend.get_window_extent(renderer)
+    box = (bb.x0 - pad, bb.y0 - pad, bb.x1 + pad, bb.y1 + pad)
+    for a in axes:
+        for line in a.get_lines():
+            if not line.get_visible():
+                continue
+            xy = np.asarray(line.get_xydata(), dtype=float)
+            if xy.size and _segments_hit(line.get_transform().transform(xy), box):
+                return True
+    return False
+
+
+def _renderer(fig):
+    get = getattr(fig.canvas, "get_renderer", None)
+    return get() if get is not None else fig._get_renderer()
+
+
+def _place_legend(host, group, handles, labels, renderer, ncols=(1,), **kw):
+    """A legend on ``host`` where it covers no line of the axes in ``group``.
+
+    Tries the corners and edges (:data:`_LEGEND_LOCS`) with each column count in
+    ``ncols``; if every position covers data, makes room above (or below) the data by
+    widening the y-range of every axes in the group by the same fraction (so twin
+    axes stay aligned), 10 % of the range at a time.
+    """
+    lims = [a.get_ylim() for a in group]
+
+    def set_room(top: float, bottom: float) -> None:
+        for a, (lo, hi) in zip(group, lims, strict=True):
+            span = hi - lo
+            a.set_ylim(lo - bottom * span, hi + top * span)
+
+    def attempt(locs):
+        for ncol in ncols:
+            for loc in locs:
+                leg = host.legend(handles, labels, loc=loc, ncols=ncol, **kw)
+                if not legend_covers_data(leg, group, renderer):
+                    return leg
+        return None
+
+    leg = attempt(_LEGEND_LOCS)
+    if leg is not None:
+        return leg
+    upper = [loc for loc in _LEGEND_LOCS if loc.startswith("upper")]
+    lower = [loc for loc in _LEGEND_LOCS if loc.startswith("lower")]
+    for k in range(1, 16):
+        set_room(0.1 * k, 0.0)
+        leg = attempt(upper)
+        if leg is not None:
+            return leg
+        set_room(0.0, 0.1 * k)
+        leg = attempt(lower)
+        if leg is not None:
+            return leg
+    set_room(0.0, 0.0)
+    return host.legend(handles, labels, loc="best", ncols=ncols[-1], **kw)
+
+
+# ------------------------------------------------------------------ panels
+def _virtual_depth(res: SimulationResult, D: dict) -> np.ndarray | None:
+    """φ(p_v) [m] (T, k) of an impedance run's virtual trajectory, or None if the run
+    carries no surface or no reference record."""
+    surface = getattr(res, "surface", None)
+    p_v = D.get("p_d")
+    if surface is None or p_v is None:
+        return None
+    p_v = np.asarray(p_v, dtype=float).reshape(len(res.t), -1)
+    try:
+        return np.array([np.atleast_1d(surface.phi(p)) for p in p_v])
+    except (KdgcError, ValueError):  # (a reference of another size): no target line
+        return None
+
+
+def _panel_force(ax, res, D, law):
+    """(a): measured force and its target; returns (legend host, axes group)."""
+    t = res.t
+    f_F = D["f_F"].reshape(len(t), -1)
+    for i in range(f_F.shape[1]):
+        ax.plot(t, f_F[:, i], label=r"$f_F$" + (f" [{i}]" if f_F.shape[1] > 1 else ""))
+    ax.set_ylabel("force on the surface [N]")
+    ax.set_title("(a) force along $E_F$")
+    fd = D.get("f_F_d")
+    if fd is not None:
+        fd = np.asarray(fd).reshape(len(t), -1)
+        lab = (r"rest force $K_F K_{env}/(K_F+K_{env})\,\delta_v$" if law == "impedance"
+               else r"desired $f_{F,d}$")
+        for i in range(fd.shape[1]):
+            ax.plot(t, fd[:, i], "--", color="k", lw=1, label=lab if i == 0 else None)
+        return ax, [ax]
+    depth = _virtual_depth(res, D) if law == "impedance" else None
+    if depth is None:
+        return ax, [ax]
+    # the impedance law's target: the virtual trajectory pushed δ_v = φ(p_v) into the
+    # surface (rest force ≈ K_F K_env/(K_F+K_env) δ_v), on a right axis in mm
+    tw = ax.twinx()
+    for i in range(depth.shape[1]):
+        tw.plot(t, depth[:, i] * 1e3, "--", color="k", lw=1,
+                label=r"target: virtual trajectory's depth $\delta_v=\phi(p_v)$ (right axis)"
+                if i == 0 else None)
+    tw.set_ylabel(r"virtual depth $\delta_v = \phi(p_v)$ [mm]")
+    # zero on both axes at the same height, each range from its own data
+    (a0, a1), (b0, b1) = ax.get_ylim(), tw.get_ylim()
+    lo = min(a0 / a1 if a1 > 0 else -1.0, b0 / b1 if b1 > 0 else -1.0, 0.0)
+    a1, b1 = max(a1, 1e-12), max(b1, 1e-12)
+    ax.set_ylim(lo * a1, a1)
+    tw.set_ylim(lo * b1, b1)
+    return tw, [ax, tw]
+
+
+def _panel_error(ax, res, D):
+    """(b): |E_Pᵀ(p_d − p)| on a log axis with a floor (no zero tick)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    err = np.abs(np.asarray(D["tangent_err"], dtype=float).reshape(len(res.t), -1)) * 1e6
+    finite = err[np.isfinite(err)]
+    top = float(finite.max()) if finite.size else 0.0
+    floor = ERROR_FLOOR_UM
+    if 0.0 < top < 10 * floor:  # a run far more precise than the floor: keep 3 decades
+        floor = 10.0 ** np.floor(np.log10(top / 1e3))
+    for i in range(err.shape[1]):
+        ax.plot(res.t, np.maximum(err[:, i], floor))
+    ax.set_yscale("log")
+    ax.set_ylim(floor, max(top, 10 * floor) * 2.0)
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, numticks=12))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.set_ylabel(r"$|E_P^T(p_d - p)|$ [µm]" + f"\nlog scale, floored at {floor:g} µm")
+    ax.set_title("(b) tangential position error")
+
 
 def plot_run(res: SimulationResult, path=None, title: str | None = None):
-    """Six panels: force vs desired, tangential position error, penetration,
+    """Six panels: force vs its target, tangential position error, penetration,
     null velocity vs desired, joint torques, joint velocities (time in s).
+
+    Panel (a) draws the force's target: the desired force of a hybrid run, the rest
+    force of an impedance run that records it (``diagnostics["f_F_d"]``, as
+    :func:`~kdgc.experiments.paper_wall` does), else the depth φ(p_v) of the impedance
+    run's virtual trajectory on a right axis. Panel (b) is a log axis of the error
+    magnitude, values below :data:`ERROR_FLOOR_UM` drawn at the floor. Legends are
+    placed where they cover no plotted line (the y-range grows if needed).
 
     Args:
         res: a run with the controller's diagnostics.
@@ -23,7 +316,9 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
             without pyplot (a bare ``matplotlib.figure.Figure``): the process's
             backend is left alone (inline plots in notebooks keep working) and
             no pyplot figure is left open.
-        title: figure title (default from ``res.meta``).
+        title: first line of the figure title; a line describing the run (robot,
+            law, surface, run name: :func:`figure_title`) follows it, or stands
+            alone when ``title`` is None.
 
     Returns:
         The matplotlib figure.
@@ -35,34 +330,23 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     D = require_diagnostics(res, PLOT_DIAGNOSTICS, "plot_run's panels")
     t = res.t
     if path is not None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(11, 9.5))
+        FigureCanvasAgg(fig)  # a renderer to place the legends (no pyplot, no backend change)
         axs = fig.subplots(3, 2, sharex=True)
     else:
         import matplotlib.pyplot as plt
 
         fig, axs = plt.subplots(3, 2, figsize=(11, 9.5), sharex=True)
-    ax = axs[0, 0]
-    f_F = D["f_F"].reshape(len(t), -1)
-    fd = D.get("f_F_d")
-    for i in range(f_F.shape[1]):
-        ax.plot(t, f_F[:, i], label=r"$f_F$" + (f" [{i}]" if f_F.shape[1] > 1 else ""))
-    if fd is not None:
-        fd = np.asarray(fd).reshape(len(t), -1)
-        lab = r"$f_{F,d}$" if "hybrid" in str(res.meta.get("kind", "hybrid")) else \
-            r"$K_F K_{env}/(K_F+K_{env})\,\delta_v$ (rest force)"
-        for i in range(fd.shape[1]):
-            ax.plot(t, fd[:, i], "--", color="k", lw=1, label=lab if i == 0 else None)
-    ax.set_ylabel("force on the surface [N]")
-    ax.set_title("(a) force along $E_F$")
-    ax.legend(loc="lower right", fontsize=8)
+    law = run_law(res)
+    legends = []  # (host axes, axes whose lines the legend must not cover, columns)
 
-    ax = axs[0, 1]
-    ax.plot(t, D["tangent_err"] * 1e6)
-    ax.set_ylabel(r"$|E_P^T(p_d - p)|$ [µm]")
-    ax.set_title("(b) tangential position error")
-    ax.set_yscale("symlog", linthresh=1.0)
+    host, group = _panel_force(axs[0, 0], res, D, law)
+    legends.append((host, group, (1,)))
+
+    _panel_error(axs[0, 1], res, D)
 
     ax = axs[1, 0]
     phi = D["phi"].reshape(len(t), -1)
@@ -73,30 +357,30 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     ax.set_title("(c) penetration into the surface")
 
     ax = axs[1, 1]
-    qn, qnd = D["qdot_null"], D["qdot_null_d"]
-    qn = qn.reshape(len(t), -1)
-    qnd = qnd.reshape(len(t), -1)
+    qn = D["qdot_null"].reshape(len(t), -1)
+    qnd = D["qdot_null_d"].reshape(len(t), -1)
     for i in range(qn.shape[1]):
         ax.plot(t, qn[:, i], label=r"$\dot q_{null}$" + (f"[{i}]" if qn.shape[1] > 1 else ""))
+    for i in range(qn.shape[1]):
         ax.plot(t, qnd[:, i], "--", color="k", lw=1,
                 label=r"$\dot q_{null,d} = \kappa N^T\nabla m$" if i == 0 else None)
     ax.set_ylabel("null velocity [rad/s]")
     ax.set_title(r"(d) null velocity vs desired (continued basis $N$)")
-    ax.legend(loc="best", fontsize=8)
+    legends.append((ax, [ax], (1, 2, 3)))
 
     ax = axs[2, 0]
     for j in range(res.tau.shape[1]):
         ax.plot(t, res.tau[:, j], label=f"τ{j + 1}")
     ax.set_ylabel("joint torque [N m]")
     ax.set_title("(e) joint torques")
-    ax.legend(loc="best", fontsize=8, ncol=2)
+    legends.append((ax, [ax], (2, 4)))
 
     ax = axs[2, 1]
     for j in range(res.v.shape[1]):
         ax.plot(t, res.v[:, j], label=rf"$\dot q_{j + 1}$")
     ax.set_ylabel("joint velocity [rad/s]")
     ax.set_title("(f) joint velocities")
-    ax.legend(loc="best", fontsize=8, ncol=2)
+    legends.append((ax, [ax], (2, 4)))
 
     for a in axs.flat:
         a.grid(True, alpha=0.3)
@@ -105,8 +389,30 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     for a in axs[:-1].flat:
         a.tick_params(labelbottom=True)
         a.set_xlabel("time t [s]")
-    fig.suptitle(title or res.meta.get("experiment", "kdgc run"))
+    fig.suptitle(figure_title(res, title))
     fig.tight_layout()
+
+    renderer = _renderer(fig)
+    entries = []
+    for host, group, ncols in legends:
+        handles, labels = [], []
+        for a in group:
+            h, lab = a.get_legend_handles_labels()
+            handles += h
+            labels += lab
+        entries.append((host, group, ncols, handles, labels, [a.get_ylim() for a in group]))
+    # place, lay out again (a wider y-range can change the tick labels), check, repeat
+    for _ in range(3):
+        for host, group, ncols, handles, labels, lims in entries:
+            if handles:
+                for a, lim in zip(group, lims, strict=True):
+                    a.set_ylim(lim)
+                _place_legend(host, group, handles, labels, renderer, ncols=ncols,
+                              fontsize=8, framealpha=0.9)
+        fig.tight_layout()
+        if not any(e[0].get_legend() is not None
+                   and legend_covers_data(e[0].get_legend(), e[1], renderer) for e in entries):
+            break
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
