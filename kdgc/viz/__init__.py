@@ -14,10 +14,14 @@
 What a replay shows (world frame, SI units): the robot (its URDF meshes,
 ``package://`` paths resolved when the robot was loaded), the constraint
 surface as a semi-transparent solid on its environment side (φ > 0), the
-desired path sampled from the controller's position reference (black), the
-tip trajectory (purple), the desired point p_d(t) (green ball) and the force
-the robot applies on the environment as a red arrow from the tip into the
-environment, its length proportional to |f|.
+desired path sampled from the controller's position reference (a thin black
+tube), the tip trajectory (a translucent purple tube around it), the desired
+point p_d(t) (a translucent cyan ball) and the tip (a dark purple ball), both
+drawn over the robot, and the force the robot applies on the environment as
+a red arrow from the tip into the environment, its length proportional to |f|.
+Planes and balls are drawn only around the tip trajectory (a patch, a cap),
+so the robot stays visible. COLLADA meshes are embedded in a compact form
+(:mod:`kdgc.viz.meshes`).
 
 Nothing here starts a process unless a live viewer is requested (``live=True``,
 :func:`view`); HTML export needs no server. Importing this module needs no
@@ -33,7 +37,7 @@ import numpy as np
 from ..errors import ConfigurationError
 from . import _meshcat, shapes  # noqa: F401  (_meshcat first: imports meshcat quietly)
 from ._window import RecordingWindow, start_server, stop_server
-from .scene import Scene
+from .scene import Scene, path_radius_for
 
 __all__ = ["RecordingWindow", "Scene", "desired_path", "export_html", "replay", "show",
            "start_server", "stop_server", "tip_path", "view"]
@@ -109,8 +113,12 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         title: caption of the HTML page (default from ``res.meta["experiment"]``).
         robot_visible: False draws everything but the robot.
         loop: repeat the animation.
-        surface_extent: size of a drawn plane / cylinder [m]; default the span of
+        surface_extent: size of a drawn plane / cylinder [m]; by default a plane
+            is a square patch around the tip trajectory (0.06 m margin in 3-D; a
+            wall as long as the trajectory plus 0.1 m at each end), a 3-D sphere
+            the cap of the ball around it, and a cylinder as long as the span of
             the tip trajectory plus 0.2 m (planar) or 0.25 m (3-D), at least 0.3 m.
+            Giving it draws planes as squares of that side and balls whole.
         geometry: "visual" or "collision" meshes.
 
     Raises:
@@ -126,6 +134,8 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
                   geometry=geometry)
     try:
         tips = tip_path(res, robot)
+        robot_size = float(np.max(np.ptp(scene._robot_points, axis=0)))
+        scene.path_radius = path_radius_for(max(robot_size, float(np.max(np.ptp(tips, axis=0)))))
         if isinstance(surface, str):
             if surface != "auto":
                 raise ConfigurationError(f"surface must be a Surface, 'auto' or None, "
@@ -133,16 +143,19 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
             surface = getattr(res, "surface", None)
         if surface is not None:
             span = float(np.max(tips.max(axis=0) - tips.min(axis=0)))
-            if surface_extent is None:
+            fit = surface_extent is None  # planes and balls drawn around the tip path only
+            if fit:
                 surface_extent = max(0.3, span + (0.2 if robot.position_dim == 2 else 0.25))
             scene.draw_surface(surface, center=0.5 * (tips.min(axis=0) + tips.max(axis=0)),
-                               extent=surface_extent)
+                               extent=surface_extent, path=tips if fit else None)
         desired = desired_path(res, reference, d=robot.position_dim)
+        # the tip trajectory is a translucent tube around the (thinner, dark) desired path,
+        # so both show where they coincide
         if desired is not None:
             scene.draw_path(desired, name="desired", color=shapes.DESIRED_COLOR,
-                            label="desired path")
+                            label="desired path", radius=0.5 * scene.path_radius)
         scene.draw_path(tips, name="trajectory", color=shapes.TRAJECTORY_COLOR,
-                        label="tip trajectory")
+                        label="tip trajectory", opacity=0.45)
         scene.animate(res, speed=speed, fps=fps, loop=loop, force_scale=force_scale,
                       desired=desired)
         scene.frame()

@@ -19,6 +19,9 @@ from . import shapes
 
 #: length of the force arrow for the largest force of a run, by default [m]
 ARROW_LENGTH = 0.25
+#: radii of the desired-point and tip markers, in path radii (``Scene.path_radius``)
+TARGET_RADIUS = 4.0
+TIP_RADIUS = 2.0
 
 
 def check_result(res, robot):
@@ -59,10 +62,17 @@ def record_animation(scene, res, speed=1.0, fps=30.0, loop=True, force_scale=Non
     idx = np.clip(idx, 0, len(t) - 1)
     if force_scale is None:
         force_scale = default_force_scale(f, scene.d)
+    tips = np.array([scene.robot.tip_placement(qk).translation for qk in q])
+    r = scene.path_radius
     if desired is not None:
         desired = shapes.lift(as_array(desired, (len(t), None), "desired")[:, : scene.d],
                               scene.plane_z)
-        scene.draw_marker(desired[0], name="target", label="desired position p_d(t)")
+        # drawn over the robot, translucent and larger than the tip marker, so that both
+        # show where the tip follows p_d closely
+        scene.draw_marker(desired[0], name="target", radius=TARGET_RADIUS * r, opacity=0.5,
+                          on_top=True, label="desired position p_d(t)")
+    scene.draw_marker(tips[0], name="tip", radius=TIP_RADIUS * r, color=shapes.TIP_COLOR,
+                      on_top=True, label="tip position p(t)")
     if force_scale is not None:
         force_scale = as_scalar(force_scale, "force_scale")
         scene.draw_force(f[0], scale=force_scale)
@@ -79,9 +89,10 @@ def record_animation(scene, res, speed=1.0, fps=30.0, loop=True, force_scale=Non
             pin.updateGeometryPlacements(model, data, gm, gd)
             for gid, name in enumerate(names):
                 frame[name].set_transform(gd.oMg[gid].homogeneous)
+            frame[f"{kdgc_node}/tip"].set_property(
+                "position", "vector3", [float(x) for x in tips[k]])
             if force_scale is not None:
-                tip = scene.robot.tip_placement(q[k]).translation
-                pose = scene._arrow.pose(tip, force_scale * scene._force3(f[k]))
+                pose = scene._arrow.pose(tips[k], force_scale * scene._force3(f[k]))
                 for sub, (p, quat, s) in pose.items():
                     node = frame[f"{kdgc_node}/force" + (f"/{sub}" if sub else "")]
                     node.set_property("position", "vector3", [float(x) for x in p])

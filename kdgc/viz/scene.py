@@ -20,11 +20,12 @@ import meshcat
 import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
+from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from .._checks import as_array, as_scalar
 from ..errors import ConfigurationError
 from ..robot import require_robot
-from . import playback, shapes
+from . import meshes, playback, shapes
 from ._window import RecordingWindow, start_server, stop_server
 
 #: vertical field of view set on meshcat's camera [deg] (meshcat's default, 75°, distorts)
@@ -34,8 +35,50 @@ VIEW_PLANAR = np.array([0.0, -0.55, 1.0])
 VIEW_3D = np.array([1.3, 0.95, 0.65])
 
 
+#: default radius of a drawn path, as a fraction of the scene's size (the robot's
+#: largest extent; in a replay, or the tip path's if larger)
+PATH_RADIUS_FRACTION = 0.006
+#: bounds of that default radius [m]
+PATH_RADIUS_RANGE = (0.002, 0.012)
+
+
+def path_radius_for(size: float) -> float:
+    """Default path radius [m] for a scene ``size`` [m] across."""
+    return float(np.clip(PATH_RADIUS_FRACTION * float(size), *PATH_RADIUS_RANGE))
+
+
 def _hex(color: int) -> str:
     return f"#{int(color):06x}"
+
+
+def _mesh_bounds(geometry_object):
+    """(lo, hi) (3,) [m] of a geometry's mesh as Pinocchio loaded it, before the URDF's
+    mesh scale; None where unknown."""
+    try:
+        geometry_object.geometry.computeLocalAABB()
+        box = geometry_object.geometry.aabb_local
+        lo, hi = np.asarray(box.min_, dtype=float), np.asarray(box.max_, dtype=float)
+    except (AttributeError, RuntimeError):
+        return None
+    scale = np.asarray(geometry_object.meshScale, dtype=float)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(scale == 0):
+        return None
+    a, b = lo / scale, hi / scale
+    return np.minimum(a, b), np.maximum(a, b)
+
+
+class _Visualizer(MeshcatVisualizer):
+    """Pinocchio's meshcat visualizer, with COLLADA meshes sent in the compact form
+    of :func:`kdgc.viz.meshes.compact_dae` (drawn whole by meshcat's viewer, about
+    half the size); a file it does not convert is sent as it is."""
+
+    def loadMeshFromFile(self, geometry_object):
+        obj = super().loadMeshFromFile(geometry_object)
+        if isinstance(obj, DaeMeshGeometry) and not any(obj.img_resources.values()):
+            data = meshes.compact_dae(geometry_object.meshPath, _mesh_bounds(geometry_object))
+            if data is not None:
+                obj.dae_raw = data
+        return obj
 
 
 class Scene:
@@ -74,7 +117,7 @@ class Scene:
         self._live = start_server() if live else None
         self.window = RecordingWindow(self._live)
         self.vis = meshcat.Visualizer(window=self.window)
-        self.viz = MeshcatVisualizer(robot.model, None, gm)
+        self.viz = _Visualizer(robot.model, None, gm)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # meshcat's get_image notice
             self.viz.initViewer(viewer=self.vis)
@@ -98,6 +141,9 @@ class Scene:
         self.q = None
         self.display(robot.q0 if q is None else q)
         self._robot_points = self._body_points(self.q)
+        size = float(np.max(self._robot_points.max(axis=0) - self._robot_points.min(axis=0)))
+        #: default radius [m] of drawn paths (the tip trajectory; the desired path is half)
+        self.path_radius = path_radius_for(size)
         self.frame()
 
     # ------------------------------------------------------------ robot
@@ -149,21 +195,28 @@ class Scene:
 
     def draw_surface(self, surface, center=None, extent: float | None = None,
                      opacity: float = 0.45, color: int = shapes.SURFACE_COLOR,
-                     label: str = "constraint surface (environment side)") -> None:
+                     label: str = "constraint surface (environment side)", path=None,
+                     margin: float | None = None) -> None:
         """Draw a constraint surface, as a solid on its environment side (φ > 0).
 
         Plane: a thin slab (3-D) or a vertical wall slab (planar "xy" task);
         Sphere: a ball, or for the planar task a disc extruded along z;
-        Cylinder: a finite piece of it; Intersection: each part.
+        Cylinder: a finite piece of it; Intersection: each part. With ``path``
+        only the part around the path is drawn (a square patch of a plane, a
+        wall as long as the path, a cap of a ball; see
+        :func:`kdgc.viz.shapes.surface_parts`), so the robot stays visible.
 
         Args:
             surface: the surface (its dimension must match the task).
             center: where to centre planes and cylinder pieces (d,) [m]; default the tip.
             extent: size of planes / length of walls and cylinders [m] (default
-                1.0 m for the planar task, 0.5 m in 3-D).
+                1.0 m for the planar task, 0.5 m in 3-D); with ``path``, the
+                length of cylinders only.
             opacity: 0 (invisible) … 1 (opaque).
             color: RGB as an int.
             label: legend entry in the HTML page.
+            path: tip positions (N, d) or (N, 3) [m] the drawing is fitted to, or None.
+            margin: room around the path [m] (default 0.06 m in 3-D, 0.1 m planar).
         """
         if center is None:
             center = self.tip()
@@ -176,30 +229,67 @@ class Scene:
         extent = as_scalar(extent, "extent")
         if extent <= 0:
             raise ConfigurationError(f"extent must be > 0 [m], got {extent}")
+        if path is not None:
+            path = as_array(path, (None, None), "path")
+            if path.shape[1] not in (self.d, 3):
+                raise ConfigurationError(f"path must have {self.d} or 3 coordinates [m], "
+                                         f"got shape {path.shape}")
+        if margin is not None:
+            margin = as_scalar(margin, "margin")
         parts = shapes.surface_parts(surface, self.d, center[: self.d], extent=extent,
-                                     z=self.plane_z)
+                                     z=self.plane_z, path=path, margin=margin)
         self._node("surface").delete()
         mat = shapes.surface_material(color, opacity)
         for name, geom, T in parts:
             node = self._node(f"surface/{name}")
-            node.set_object(geom, mat)
+            if isinstance(geom, meshcat.geometry.Object):  # with its own material (lines)
+                node.set_object(geom)
+            else:
+                node.set_object(geom, mat)
             node.set_transform(T)
             self._points.append(shapes.corners(geom, T))
         self._legend[label] = color
 
     def draw_path(self, points, name: str = "path", color: int = shapes.DESIRED_COLOR,
-                  label: str | None = None) -> None:
-        """Draw a polyline through points (N, d) or (N, 3) [m].
+                  label: str | None = None, radius: float | None = None,
+                  opacity: float = 1.0) -> None:
+        """Draw a path through points (N, d) or (N, 3) [m] as a tube.
 
+        WebGL draws lines one pixel wide whatever their width, so the path is
+        a tube of ``radius`` (node ``kdgc/<name>/tube``; a ball where the
+        points do not move) around the exact polyline (node ``kdgc/<name>``).
         For the planar task, 2-D points are drawn in the tip's plane.
+
+        Args:
+            points: the path's points.
+            name: node name.
+            color: RGB as an int.
+            label: legend entry (default the name).
+            radius: of the tube [m]; default :attr:`path_radius`.
+            opacity: of the tube, 0 … 1 (a translucent tube shows a path inside it).
         """
         pts = as_array(points, (None, None), name)
         if pts.shape[0] < 2 or pts.shape[1] not in (2, 3):
             raise ConfigurationError(f"'{name}' needs at least 2 points of 2 or 3 coordinates, "
                                      f"got shape {pts.shape}")
+        radius = self.path_radius if radius is None else as_scalar(radius, "radius")
+        opacity = as_scalar(opacity, "opacity")
+        if radius <= 0 or not 0 < opacity <= 1:
+            raise ConfigurationError(f"radius must be > 0 [m] and 0 < opacity <= 1, got "
+                                     f"radius={radius}, opacity={opacity}")
         pts = shapes.lift(pts, self.plane_z)
         self._node(name).set_object(shapes.polyline(pts, color))
-        self._points += [pts.min(axis=0), pts.max(axis=0)]
+        tube = shapes.tube(pts, radius)
+        mat = shapes.path_material(color, opacity)
+        node = self._node(f"{name}/tube")
+        if tube is None:  # a path that stays at one point
+            node.set_object(shapes.Ordered(meshcat.geometry.Sphere(2.0 * radius), mat,
+                                           shapes.ORDER_PATH))
+            node.set_transform(shapes.homogeneous(None, pts[0]))
+        else:
+            node.set_object(shapes.Ordered(tube, mat, shapes.ORDER_PATH))
+            node.set_transform(np.eye(4))
+        self._points += [pts.min(axis=0) - radius, pts.max(axis=0) + radius]
         self._legend[label or name] = color
 
     def _force3(self, f) -> np.ndarray:
@@ -239,12 +329,30 @@ class Scene:
             node.set_transform(shapes.transform_of(p, quat, s))
 
     def draw_marker(self, p, name: str = "target", radius: float = 0.012,
-                    color: int = shapes.TARGET_COLOR, label: str | None = None) -> None:
-        """A small sphere at p (d,) or (3,) [m]."""
+                    color: int = shapes.TARGET_COLOR, label: str | None = None,
+                    opacity: float = 1.0, on_top: bool = False) -> None:
+        """A small sphere at p (d,) or (3,) [m].
+
+        Args:
+            radius: [m].
+            opacity: 0 … 1.
+            on_top: drawn over the robot and the surfaces (not hidden inside a
+                gripper), after every other object.
+        """
         p3 = shapes.lift(as_array(p, (None,), "p"), self.plane_z)
+        radius = as_scalar(radius, "radius")
+        opacity = as_scalar(opacity, "opacity")
+        if radius <= 0 or not 0 < opacity <= 1:
+            raise ConfigurationError(f"radius must be > 0 [m] and 0 < opacity <= 1, got "
+                                     f"radius={radius}, opacity={opacity}")
         node = self._node(name)
-        node.set_object(meshcat.geometry.Sphere(radius),
-                        meshcat.geometry.MeshPhongMaterial(color=color))
+        ball = meshcat.geometry.Sphere(radius)
+        if on_top:
+            node.set_object(shapes.Ordered(ball, shapes.on_top_material(color, opacity),
+                                           shapes.ORDER_MARKER))
+        else:
+            node.set_object(ball, meshcat.geometry.MeshPhongMaterial(
+                color=color, opacity=opacity, transparent=opacity < 1))
         node.set_transform(shapes.homogeneous(None, p3))
         if label:
             self._legend[label] = color
