@@ -1,24 +1,63 @@
-"""The ``kdgc`` command line.
+"""The kdgc command line (``kdgc --help`` lists the commands, from :data:`COMMANDS`).
 
-    kdgc paper [hybrid|impedance|all] --out DIR   figures, metrics.json, npz, HTML replays
-    kdgc panda [position|pose|all] --out DIR       the Panda on a table
-    kdgc curved --out DIR                          curved surfaces, another arm
-    kdgc view ROBOT [--html PATH] [--no-wait]      the robot at q0 in meshcat
-    kdgc robots                                    the registry
-
-Every run writes <run>.png (figure), <run>.npz (arrays), metrics.json and
-<run>.html: a meshcat replay (robot, surface, desired path, tip trajectory,
-force arrow) that plays from disk in any browser, with no server.
+Every run of ``paper``, ``panda`` and ``curved`` writes <run>.png (figure),
+<run>.npz (arrays), metrics.json and <run>.html: a meshcat replay that plays
+from disk in any browser, with no server.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+#: every subcommand: name -> (synopsis, one-line description); ``kdgc --help`` prints
+#: this table and every parser registered in :func:`build_parser` must have a row
+COMMANDS = {
+    "paper": ("paper [hybrid|impedance|all] --out DIR", "the paper's wall experiment, Figs. 3-4"),
+    "panda": ("panda [position|pose|all] --out DIR", "the Panda on a table, both controllers"),
+    "curved": ("curved --out DIR", "curved surfaces with/without Ė; xArm 7"),
+    "view": ("view ROBOT [--html PATH] [--no-wait]", "a registry robot at q0 in meshcat"),
+    "robots": ("robots", "list the robot registry"),
+    "summary": ("summary", "decomposition summary of each robot"),
+}
+
+DESCRIPTION = """\
+kdgc: compliant motion control of kinematically redundant arms (hybrid
+position/force and impedance control on the KDGC model).
+
+commands:
+{table}
+
+paper, panda and curved write, for every run, <run>.png (figure), <run>.npz
+(arrays), metrics.json and <run>.html: a meshcat replay (robot, surface,
+desired path, tip trajectory, force arrow) that plays from disk in any
+browser, with no server.
+
+Run 'kdgc COMMAND --help' for the options of a command.
+"""
+
+VIEW_DESCRIPTION = """\
+Show a registry robot at its start configuration q0 in meshcat.
+
+  kdgc view ROBOT                        a live viewer (a local web server) that
+                                         stays up until Ctrl-C
+  kdgc view ROBOT --html PATH --no-wait  a self-contained HTML page (no server)
+  kdgc view ROBOT --html PATH            the page, then the live viewer
+
+With --no-wait and no --html, the live viewer is started and stopped again at
+once (a check that it works): its URL is not served once kdgc has exited.
+"""
+
+
+def _command_table() -> str:
+    width = max(len(syn) for syn, _ in COMMANDS.values()) + 2
+    return "\n".join(f"  {syn:<{width}}{text}" for syn, text in COMMANDS.values())
 
 
 def _write_runs(runs: dict, out: Path, title_of, html: bool = True,
@@ -145,27 +184,44 @@ def cmd_view(args) -> int:
     import time
 
     from . import viz
+    from .errors import ConfigurationError
     from .registry import load_robot
 
+    if args.open and args.no_wait:
+        raise ConfigurationError(
+            "--open needs a live viewer that stays up, and --no-wait stops it at once; drop "
+            "--no-wait (Ctrl-C stops the viewer), or write a page with --html PATH and open "
+            "that file in a browser")
     robot = load_robot(args.robot, task=args.task)
     if args.html:
         path = viz.show(robot).save_html(args.html, title=f"{robot.name} at q0")
         print(f"wrote {path} (open it in a browser; no server needed)")
         if args.no_wait:
             return 0
-    with viz.view(robot) as scene:
+    banner = io.StringIO()
+    with contextlib.redirect_stdout(banner):  # meshcat's own "open ... URL" banner
+        scene = viz.view(robot)
+    for line in banner.getvalue().splitlines():
+        if "visualizer by visiting" not in line and not line.startswith("http"):
+            print(line)
+    with scene:
         scene.title = f"{robot.name} at q0"
-        print(f"meshcat viewer of '{robot.name}' at q0: {scene.url}")
-        if args.open:
-            scene.window.open()
-        if args.no_wait:
-            return 0
-        print("press Ctrl-C to stop the viewer")
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            print()
+        url = scene.url
+        if not args.no_wait:
+            print(f"meshcat viewer of '{robot.name}' at q0: {url}")
+            if args.open:
+                scene.window.open()
+            print("press Ctrl-C to stop the viewer")
+            try:
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                print()
+    if args.no_wait:
+        print(f"started a live meshcat viewer of '{robot.name}' at {url} and stopped it again "
+              "(--no-wait): nothing serves that URL now. To look at the robot, run without "
+              "--no-wait (the viewer stays up until Ctrl-C), or write a page that needs no "
+              "server with --html PATH --no-wait.")
     return 0
 
 
@@ -197,25 +253,38 @@ def _add_html_args(p) -> None:
                    help="playback speed of the HTML replays (1 = real time; default 0.5)")
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="kdgc", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("paper", help="run the paper's wall experiment (Figs. 3 and 4)")
+def build_parser() -> argparse.ArgumentParser:
+    """The ``kdgc`` argument parser (one subparser per row of :data:`COMMANDS`)."""
+    parser = argparse.ArgumentParser(
+        prog="kdgc", usage="kdgc [-h] COMMAND ...",
+        description=DESCRIPTION.format(table=_command_table()),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    # the command table of the description lists the commands; argparse's own list would
+    # repeat it (wrapped), so it is suppressed
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                help=argparse.SUPPRESS)
+
+    def add(name, formatter_class=argparse.HelpFormatter, description=None):
+        text = COMMANDS[name][1]
+        return sub.add_parser(name, prog=f"kdgc {name}", help=text,
+                              description=description or text[0].upper() + text[1:] + ".",
+                              formatter_class=formatter_class)
+
+    p = add("paper")
     p.add_argument("kind", nargs="?", default="all", choices=["hybrid", "impedance", "all"])
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
     _add_html_args(p)
     p.set_defaults(func=cmd_paper)
-    p = sub.add_parser("panda", help="the Panda on a table (hybrid and impedance)")
+    p = add("panda")
     p.add_argument("task", nargs="?", default="all", choices=["position", "pose", "all"])
     p.add_argument("--out", default="results/panda", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
     _add_html_args(p)
     p.set_defaults(func=cmd_panda)
-    p = sub.add_parser("curved", help="curved surfaces (with and without the Ė terms) and xArm 7")
+    p = add("curved")
     p.add_argument("--out", default="results/curved", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true",
@@ -223,19 +292,27 @@ def main(argv=None) -> int:
                         "y_err_max at least 5x that of the runs with Ė)")
     _add_html_args(p)
     p.set_defaults(func=cmd_curved)
-    p = sub.add_parser("view", help="show a registry robot at its start configuration in meshcat")
+    p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
     p.add_argument("robot", help="a registry name (see 'kdgc robots')")
     p.add_argument("--task", default=None, help="task kind (default the robot's own)")
     p.add_argument("--html", metavar="PATH", default=None,
                    help="write a self-contained HTML page of the scene (no server)")
     p.add_argument("--no-wait", action="store_true",
-                   help="do not wait for Ctrl-C (with --html: do not start a live viewer)")
-    p.add_argument("--open", action="store_true", help="open the viewer in a web browser")
+                   help="exit at once: with --html, only write the page; without it, the "
+                        "live viewer is started and stopped again (its URL then serves "
+                        "nothing)")
+    p.add_argument("--open", action="store_true",
+                   help="open the live viewer in a web browser (not with --no-wait)")
     p.set_defaults(func=cmd_view)
-    p = sub.add_parser("robots", help="list the robot registry")
+    p = add("robots")
     p.set_defaults(func=cmd_robots)
-    p = sub.add_parser("summary", help="decomposition summary of every registry robot")
+    p = add("summary")
     p.set_defaults(func=cmd_summary)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     from .errors import KdgcError
 

@@ -93,7 +93,7 @@ class Snapshot:
         return self.J6 @ self.v
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class Robot:
     """A robot arm model and the task its tip performs.
 
@@ -157,6 +157,17 @@ class Robot:
                 f"{self.nv} joints; choose a smaller task (e.g. 'position' or 'xy')"
             )
         self._check_tip_moves()
+
+    def __repr__(self) -> str:
+        """Two lines: name, task, sizes, tip frame and URDF (not the Pinocchio model)."""
+        model = getattr(self, "model", None)
+        nq = getattr(model, "nq", "?")
+        nv = getattr(model, "nv", "?")
+        m = len(TASK_ROWS.get(self.task, ())) if isinstance(self.task, str) else "?"
+        r = nv - m if isinstance(nv, int) and isinstance(m, int) else "?"
+        return (f"Robot({self.name!r}, task={self.task!r}, nq={nq}, nv={nv}, "
+                f"tip_frame={self.tip_frame!r}, m={m}, r={r},\n"
+                f"      urdf_path={self.urdf_path!r})")
 
     def _support_dofs(self, frame_id: int) -> int:
         """Number of joint velocities that move frame ``frame_id``."""

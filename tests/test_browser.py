@@ -4,6 +4,13 @@ Headless Chromium opens the page with ``file://`` (no server, no network) and
 takes a screenshot; the picture must show the robot: it differs clearly from
 the same scene exported without the robot, and neither is blank.
 
+Chromium may capture the page at any moment of the looping animation, under load
+even before its clock has advanced (frame 0). The checks therefore hold at every
+frame: the replayed run starts after the force step (a run starts with f = 0,
+where the arrow has zero length), and the arrow's red pixels are counted against
+a screenshot of the same page whose arrow has zero length (the legend's red
+swatch is in both).
+
 Where Chromium is missing the test skips (install it with
 ``apt-get install chromium``); in CI (``CI=true``) it fails instead, since
 ``.ci/run`` installs it.
@@ -11,6 +18,7 @@ Where Chromium is missing the test skips (install it with
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -24,6 +32,7 @@ from kdgc import viz
 from kdgc.experiments import paper_wall
 
 WINDOW = (1000, 800)
+ARROW_RED = (0.84, 0.16, 0.16)  # the force arrow (and its legend swatch)
 INSTALL_HINT = "install it with `apt-get install chromium` (Debian/Ubuntu) to run this test"
 
 
@@ -71,6 +80,23 @@ def near(img: np.ndarray, rgb, tol: float = 0.12) -> float:
     return float(np.mean(np.linalg.norm(img - np.asarray(rgb), axis=2) < tol))
 
 
+def red_arrow(img: np.ndarray, reference: np.ndarray) -> float:
+    """Fraction of the pixels red (the force arrow's colour) in ``img`` but not in
+    ``reference`` (the same page with a zero-length arrow: the legend swatch is in both)."""
+    def red(x):
+        return np.linalg.norm(x - np.asarray(ARROW_RED), axis=2) < 0.15
+
+    return float(np.mean(red(img) & ~red(reference)))
+
+
+def after(res, t0: float):
+    """The run ``res`` from t0 [s] on (same times, robot, surface and references)."""
+    k = int(np.searchsorted(res.t, t0 - 1e-9))
+    arrays = {n: getattr(res, n)[k:] for n in res._ARRAYS if getattr(res, n) is not None}
+    return dataclasses.replace(res, **arrays,
+                               diagnostics={n: v[k:] for n, v in res.diagnostics.items()})
+
+
 def assert_rendered(img: np.ndarray):
     """Not blank: WebGL drew kdgc's background gradient (light top, darker bottom)."""
     assert img.std() > 0.02, "blank screenshot"
@@ -88,7 +114,12 @@ def assert_robot_drawn(with_robot: np.ndarray, without: np.ndarray, min_changed:
 
 @pytest.fixture(scope="module")
 def hybrid_short():
-    return paper_wall("hybrid", duration=0.4)
+    """The paper's hybrid run, 0.4 s, replayed from 50 ms: after the force step at t = 0
+    (f(0) = 0, no arrow) the force stays above 9 N, so every frame of the animation, and
+    the page before it starts, draws the arrow (at least ~1e-3 of the pixels)."""
+    res = after(paper_wall("hybrid", duration=0.4), 0.05)
+    assert np.linalg.norm(res.f, axis=1).min() > 8.0
+    return res
 
 
 def test_html_replay_draws_the_robot(hybrid_short, tmp_path):
@@ -96,15 +127,20 @@ def test_html_replay_draws_the_robot(hybrid_short, tmp_path):
     page = viz.export_html(hybrid_short, tmp_path / "replay.html", speed=0.5)
     empty = viz.export_html(hybrid_short, tmp_path / "empty.html", speed=0.5,
                             robot_visible=False)
+    no_arrow = viz.export_html(hybrid_short, tmp_path / "no_arrow.html", speed=0.5,
+                               force_scale=1e-9)  # the arrow has zero length in every frame
     a = screenshot(page, tmp_path / "replay.png", tmp_path)
     b = screenshot(empty, tmp_path / "empty.png", tmp_path)
+    ref = screenshot(no_arrow, tmp_path / "no_arrow.png", tmp_path)
     assert_robot_drawn(a, b, min_changed=0.01)
+    assert_rendered(ref)
     # the links' own colours (planar3.urdf: link1 blue, link2 orange) appear only with the robot
     for rgb in ((0.20, 0.45, 0.75), (0.85, 0.50, 0.15)):
         assert near(a, rgb) > 0.001 and near(b, rgb) < 1e-4, rgb
     # the surface (tan slab) and the force arrow (red) are drawn in both pictures
     for img in (a, b):
-        assert near(img, (0.84, 0.16, 0.16), 0.15) > 2e-4  # force arrow
+        arrow = red_arrow(img, ref)
+        assert arrow > 5e-4, f"force arrow: {arrow:.2e} of the pixels red (expected > 5e-4)"
         assert near(img, (0.85, 0.76, 0.62), 0.1) > 1e-3  # wall slab, semi-transparent tan
 
 
