@@ -27,7 +27,7 @@ from .surfaces import Surface
 _Plant = Plant  # the plant's former name (it moved to kdgc.plant)
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class SimulationResult:
     """Arrays sampled at the control rate, t = 0, dt, …, duration.
 
@@ -64,8 +64,26 @@ class SimulationResult:
 
     _ARRAYS = ("t", "q", "v", "tau", "p", "pdot", "f", "energy", "R")
 
+    def __repr__(self):
+        robot = self.meta.get("robot") or getattr(self.robot, "name", "?")
+        n = len(self.t)
+        span = f"t = 0 to {self.t[-1]:g} s" if n else "no samples"
+        return (f"SimulationResult({robot!r}, task={self.meta.get('task')!r}, {n} samples, "
+                f"{span}, dt = {self.dt if n > 1 else float('nan'):g} s, "
+                f"{len(self.diagnostics)} diagnostics)")
+
     def save(self, path) -> Path:
-        """Write the result to an ``.npz`` file (diagnostics as ``diag_*``, meta as JSON)."""
+        """Write the result to an ``.npz`` file (diagnostics as ``diag_*``, meta as JSON).
+
+        Args:
+            path: the file to write (str or pathlib.Path); its folder is created.
+
+        Raises:
+            KdgcError: ``path`` is not a str or a path.
+        """
+        if not isinstance(path, str | os.PathLike):
+            raise KdgcError(f"save needs a file path (str or pathlib.Path), got "
+                            f"{type(path).__name__}")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}

@@ -166,3 +166,10 @@ def test_notebook_03_says_the_force_leads_the_rest_force():
     assert f"{damper:.2f}" in text and abs(f[i] - rest[i] - damper) < 0.3
     j = int(np.argmin(np.abs(t - 1.0)))
     assert f"{-(f[j] - rest[j]):.1f} N *below*" in text
+
+
+def test_simulation_result_repr_is_short():
+    robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid")
+    res = kdgc.simulate(robot, ctrl, contact, duration=0.05)
+    text = repr(res)
+    assert len(text) < 200 and "planar3" in text and "51 samples" in text

@@ -475,8 +475,6 @@ def _saved_result():
 _ROBOT = "kdgc/robot.py, fixed by another engineer"
 _CONTACT = "kdgc/contact.py, outside this change"
 XFAIL: dict[tuple[str, str, str], str] = {
-    ("SimulationResult.save", "path", "*"):
-        "SimulationResult.save: Path(x) raises TypeError",
 }
 
 
