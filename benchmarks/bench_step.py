@@ -148,7 +148,7 @@ def main(argv=None):
             st["median_minus_callable_us"] = med
         st["ratio_to_floor"] = med / floor["median_us"]
         label = name + (" − callable" if name in own else "")
-        print(f"{label:<50}{st['median_us']:>10.2f}{st['p90_us']:>8.1f}{st['p99_us']:>8.1f}"
+        print(f"{label:<50}{med:>10.2f}{st['p90_us']:>8.1f}{st['p99_us']:>8.1f}"
               f"{st['ratio_to_floor']:>9.2f}")
     out["steps"] = rows
     # the simulator: the paper's hybrid run (diagnostics on, as for its figures), timed
