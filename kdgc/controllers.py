@@ -406,7 +406,8 @@ class _KDGCController:
                 return NonFiniteError("reference", [])
         except KdgcError as exc:
             return exc
-        return NonFiniteError("tau (controller output)", [])
+        R_hold = numpy_step.held_rotation(self._buf, oMf.rotation) if spec.pose else None
+        return numpy_step.nonfinite_torque(spec, t, R_hold, [])
 
     def _records(self):
         """(spec, record view, record layout) for the simulator, or None."""

@@ -93,6 +93,26 @@ def force_reference(spec, t: float) -> np.ndarray:
     return val
 
 
+#: a reference value this large overflows the law's products (gains × errors)
+OVERFLOW = 1e150
+
+
+def nonfinite_torque(spec, t: float, R_hold, indices) -> NonFiniteError:
+    """The error of a step whose τ overflowed, naming the reference that caused it when a
+    reference's value is too large for the law's products."""
+    try:
+        outs = [("position reference", position_reference(spec, t, R_hold)[:3])]
+        if spec.force is not None:
+            outs.append(("force reference", (force_reference(spec, t),)))
+    except Exception:  # noqa: BLE001 (the reference fails: then it is the culprit anyway)
+        outs = []
+    for name, values in outs:
+        if any(np.abs(x).max(initial=0.0) > OVERFLOW for x in values):
+            return NonFiniteError(f"tau (controller output): the {name}'s value at t = {t:g} s "
+                                  "is too large and overflows it", list(indices))
+    return NonFiniteError("tau (controller output)", list(indices))
+
+
 def held_rotation(buf, R: np.ndarray) -> np.ndarray:
     """The held orientation of a position-only "pose" reference (the tip's at the first
     accepted step)."""
@@ -152,7 +172,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, g, g_dot,
             G.K_P, G.D_P, G.M_P, G.K_F, G.D_F, G.M_F, G.K_n, G.D_n)
     if not np.all(np.isfinite(tau)):
-        raise NonFiniteError("tau (controller output)", np.flatnonzero(~np.isfinite(tau)))
+        raise nonfinite_torque(spec, t, R_hold, np.flatnonzero(~np.isfinite(tau)))
     tau_cmd, lim = tau, spec.torque_limit
     n_sat = 0
     if lim is not None:

@@ -274,3 +274,11 @@ def test_a_stale_cached_step_is_recompiled(monkeypatch, capsys):
                                                                       _layout.LAYOUT_STAMP)))
     np.testing.assert_array_equal(ctrl(0.0, q, np.zeros(3), np.zeros(2)), tau)
     assert calls == [1]
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered", "ignore:invalid value encountered")
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_a_force_reference_that_overflows_the_torque_is_named(backend):
+    robot, ctrl = planar(force=kdgc.Constant([1e308]), backend=backend)
+    with pytest.raises(kdgc.NonFiniteError, match="force reference's value"):
+        ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))
