@@ -323,8 +323,23 @@ def test_cli_view_html(tmp_path, capsys):
     html = path.read_text(encoding="utf-8")
     objects = [c for c in commands(html) if c["type"] == "set_object"]
     meshes = [c for c in objects if c["path"].startswith("/meshcat/robot/visuals/")]
-    assert len(meshes) == 11  # the Panda's DAE meshes, package:// paths resolved
-    assert all(c["object"]["object"].get("format") == "dae" for c in meshes)
+    # every link's DAE mesh, package:// paths resolved, sent as binary arrays: a group
+    # of meshes (one per material) holding the file's triangles (as Pinocchio read them)
+    panda = kdgc.load_robot("panda")
+    tris = {f"/meshcat/robot/visuals/{g.name}": g.geometry.num_tris
+            for g in panda.visual_model.geometryObjects}
+    assert len(meshes) == 11 and {c["path"] for c in meshes} == set(tris)
+    for c in meshes:
+        obj = c["object"]
+        assert obj["object"]["type"] == "Group" and obj["geometries"], c["path"]
+        assert len(obj["object"]["children"]) == len(obj["geometries"]) == len(obj["materials"])
+        n = 0
+        for g in obj["geometries"]:
+            pos, index = g["data"]["attributes"]["position"], g["data"]["index"]
+            assert pos["type"] == "Float32Array" and len(pos["array"].data) > 0
+            assert index["type"] in ("Uint16Array", "Uint32Array")
+            n += len(index["array"].data) // (6 if index["type"] == "Uint16Array" else 12)
+        assert abs(n - tris[c["path"]]) <= 1e-3 * tris[c["path"]], (c["path"], n)
     assert "no server" in capsys.readouterr().out
     assert main(["view", "nonexistent", "--no-wait"]) == 2
 

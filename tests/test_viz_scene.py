@@ -27,8 +27,9 @@ from kdgc.registry import example_robot_data_share
 from kdgc.viz import meshes, shapes
 
 CMD = re.compile(r'kdgcCommand\("([A-Za-z0-9+/=]*)"\);')
-#: bound on the Panda table replay page (it was 15.1 MB with the original DAE text)
-PANDA_PAGE_BOUND = 8_000_000
+#: bound on the Panda table replay page (it was 15.1 MB with the original DAE text,
+#: 7.7 MB with compact DAE text, 3.3 MB with binary arrays)
+PANDA_PAGE_BOUND = 3_900_000
 
 
 def commands(html: str) -> list[dict]:
@@ -42,7 +43,8 @@ def objects(html: str) -> dict[str, dict]:
 
 def buffer(attr) -> np.ndarray:
     """A packed three.js buffer attribute as (N, itemSize)."""
-    dtype = {"Float32Array": np.float32, "Uint32Array": np.uint32}[attr["type"]]
+    dtype = {"Float32Array": np.float32, "Uint32Array": np.uint32,
+             "Uint16Array": np.uint16}[attr["type"]]
     return np.frombuffer(attr["array"].data, dtype=dtype).reshape(-1, attr["itemSize"])
 
 
@@ -231,15 +233,18 @@ def test_panda_replay_page_size(table_run, tmp_path):
     html = page.read_text(encoding="utf-8")
     assert not re.search(r"<script[^>]*\ssrc\s*=", html)  # still self-contained
     objs = objects(html)
-    dae = {p: o["object"] for p, o in objs.items() if p.startswith("/meshcat/robot/visuals/")}
-    assert len(dae) == 11 and all(o["format"] == "dae" for o in dae.values())
+    robot = {p: o for p, o in objs.items() if p.startswith("/meshcat/robot/visuals/")}
+    assert len(robot) == 11 and all(o["object"]["type"] == "Group" for o in robot.values())
     original = sum(Path(g.meshPath).stat().st_size
                    for g in table_run.robot.visual_model.geometryObjects)
-    assert sum(len(o["data"]) for o in dae.values()) < 0.55 * original
+    arrays = {p: b"".join(a["array"].data for g in o["geometries"]
+                          for a in [*g["data"]["attributes"].values(), g["data"]["index"]])
+              for p, o in robot.items()}
+    assert sum(len(a) for a in arrays.values()) < 0.2 * original  # binary, not DAE text
     # each mesh is embedded once, not once per animation frame: the animation holds
-    # transforms only; the two fingers share finger.dae, so it is there twice (25 kB)
+    # transforms only; the two fingers share finger.dae, so it is there twice (40 kB)
     assert len(commands(html)) < 80
-    assert len({o["data"] for o in dae.values()}) == 10
+    assert len(set(arrays.values())) == 10
     anim = commands(html)[-1]
     assert anim["type"] == "set_animation" and len(umsgpack.packb(anim)) < 200_000
 
@@ -282,7 +287,15 @@ def _drawn_centres(robot, q, html) -> dict[str, np.ndarray]:
     out = {}
     for g in robot.visual_model.geometryObjects:
         path = f"/meshcat/robot/visuals/{g.name}"
-        parts = _viewer_parts(objs[path]["object"]["data"])
+        obj = objs[path]
+        if obj["object"]["type"] == "Group":  # binary parts: one mesh per material
+            assert all(isinstance(c["material"], str)  # one material each, placed as is
+                       and np.allclose(c["matrix"], np.eye(4).ravel())
+                       for c in obj["object"]["children"])
+            parts = [(True, buffer(geom["data"]["attributes"]["position"]).astype(float))
+                     for geom in obj["geometries"]]
+        else:
+            parts = _viewer_parts(obj["object"]["data"])
         drawn = [P for ok, P in parts if ok]
         if not drawn:
             out[g.name] = None
@@ -317,6 +330,12 @@ def test_ur5_visual_parts_sit_on_the_collision_parts(ur5, monkeypatch):
     for name, c in coll.items():
         assert drawn[name] is not None, name
         assert np.linalg.norm(drawn[name] - c) < 0.005, (name, drawn[name], c)
+    # the compact DAE text (where a file is not sent as binary parts) is drawn whole too
+    monkeypatch.setattr(meshes, "mesh_parts", lambda *a, **k: None)
+    compact = _drawn_centres(ur5, q, viz.show(ur5, q=q).html())
+    for name, c in coll.items():
+        assert compact[name] is not None, name
+        assert np.linalg.norm(compact[name] - c) < 0.005, (name, compact[name], c)
     # the check sees the original files' defect: parts the viewer cannot draw
     monkeypatch.setattr(meshes, "compact_dae", lambda *a, **k: None)
     original = _drawn_centres(ur5, q, viz.show(ur5, q=q).html())

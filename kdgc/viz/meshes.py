@@ -1,4 +1,5 @@
-"""Compact COLLADA (.dae) meshes for meshcat pages: :func:`compact_dae`.
+"""COLLADA (.dae) meshes for meshcat pages: binary :func:`mesh_parts` (what kdgc sends),
+compact text :func:`compact_dae` (its fallback).
 
 Why. meshcat's viewer (0.3.x) loads a ``.dae`` with three.js' ColladaLoader and
 then merges every mesh of the file into one geometry (``merge_geometries`` in
@@ -22,6 +23,18 @@ normals de-duplicated. The materials (``library_effects``,
 (textures, vertex colours, skinning, triangle strips or fans, ``lookat`` /
 ``skew`` transforms) returns None, and the original file is used.
 
+Smaller still, :func:`mesh_parts` reads a file the same way and gives one
+:class:`Part` per primitive: vertex / index arrays (file units applied) and the
+three.js material that the viewer's ColladaLoader would build from the file's
+effect (Phong / Lambert / basic; diffuse, specular, shininess, emission,
+transparency, double-sided). :class:`MeshParts` sends them as one three.js group
+of meshes, the arrays as binary msgpack buffers (about a fifth of the DAE text).
+Where the file's normals are its triangles' own (flat shading, as in the Panda's
+meshes) no normals are sent: corners are merged and the material is
+``flatShading`` (three.js computes the same normals per pixel); other primitives
+(smooth normals, as in the UR5's) keep theirs. It returns None where
+:func:`compact_dae` would, and for a primitive with no material.
+
 Lengths in m.
 """
 
@@ -29,9 +42,12 @@ from __future__ import annotations
 
 import math
 import os
+import uuid
 import xml.etree.ElementTree as ET
 
+import meshcat.geometry as mg
 import numpy as np
+import umsgpack
 
 #: positions are stored as integers 0 … POSITION_STEPS along the mesh's largest extent
 POSITION_STEPS = 9999
@@ -274,7 +290,9 @@ def _serialize(el) -> str:
     return ET.tostring(el, encoding="unicode", short_empty_elements=True)
 
 
-def _convert(path: str, expected_bounds=None, tol: float = 2e-3) -> str:
+def _read(path: str, expected_bounds=None, tol: float = 2e-3):
+    """(root, namespace, document, unit [m], primitives (see :func:`_collect`), lo (3,),
+    hi (3,) [m]) of a file, checked against Pinocchio's bounds."""
     tree = ET.parse(path)
     root = tree.getroot()
     ns = root.tag[1:].split("}", 1)[0] if root.tag.startswith("{") else \
@@ -299,6 +317,11 @@ def _convert(path: str, expected_bounds=None, tol: float = 2e-3) -> str:
         scale = float(max(np.max(hi - lo), np.max(ehi - elo), 1e-9))
         if np.max(np.abs(lo - elo)) > tol * scale or np.max(np.abs(hi - ehi)) > tol * scale:
             raise Unsupported(f"bounds {lo}..{hi} differ from Pinocchio's {elo}..{ehi}")
+    return root, ns, doc, unit, prims, lo, hi
+
+
+def _convert(path: str, expected_bounds=None, tol: float = 2e-3) -> str:
+    root, ns, doc, unit, prims, lo, hi = _read(path, expected_bounds, tol)
     step = max(float(np.max(hi - lo)) / POSITION_STEPS, 1e-9)
     up = root.findtext("asset/up_axis") or "Y_UP"
     geoms, nodes = [], []
@@ -377,3 +400,202 @@ def compact_dae(path, expected_bounds=None) -> str | None:
         if len(_CACHE) > 512:
             _CACHE.pop(next(iter(_CACHE)))
     return _CACHE[key]
+
+
+# ------------------------------------------------------------ binary mesh parts
+#: three.js' defaults for what a COLLADA effect leaves out (MeshPhongMaterial)
+_PHONG_SPECULAR = 0x111111
+_PHONG_SHININESS = 30.0
+
+
+def _hex_color(rgba) -> int:
+    c = np.clip(np.asarray(rgba, dtype=float)[:3], 0.0, 1.0)
+    r, g, b = (int(round(255 * v)) for v in c)
+    return (r << 16) | (g << 8) | b
+
+
+def _effect_material(doc: _Document, material_id: str) -> dict:
+    """The three.js material JSON (without uuid) three.js' ColladaLoader (r132, in
+    meshcat's viewer) builds for a COLLADA material: Phong for ``phong`` / ``blinn``,
+    Lambert for ``lambert``, basic otherwise; diffuse, specular, shininess, emission,
+    transparency and ``double_sided`` as that loader reads them."""
+    mat = doc.get("#" + material_id, "material")
+    inst = mat.find("instance_effect")
+    if inst is None:
+        raise Unsupported("material without an effect")
+    effect = doc.get(inst.get("url"), "effect")
+    profile = effect.find("profile_COMMON")
+    technique = None if profile is None else profile.find("technique")
+    shading = None if technique is None else next(
+        (el for el in technique if el.tag in ("constant", "lambert", "blinn", "phong")), None)
+    kind = "basic" if shading is None else shading.tag
+    out = {"type": {"phong": "MeshPhongMaterial", "blinn": "MeshPhongMaterial",
+                    "lambert": "MeshLambertMaterial"}.get(kind, "MeshBasicMaterial"),
+           "name": mat.get("name") or ""}
+    phong = out["type"] == "MeshPhongMaterial"
+    if phong:
+        out["specular"], out["shininess"] = _PHONG_SPECULAR, _PHONG_SHININESS
+    params = {} if shading is None else {el.tag: el for el in shading}
+
+    def color(tag):
+        el = params.get(tag)
+        c = None if el is None else el.find("color")
+        if el is not None and el.find("texture") is not None:
+            raise Unsupported("textures")
+        return None if c is None else _floats(c.text)
+
+    def number(tag):
+        el = params.get(tag)
+        f = None if el is None else el.find("float")
+        return None if f is None else float(f.text)
+
+    if (c := color("diffuse")) is not None:
+        out["color"] = _hex_color(c)
+    if phong and (c := color("specular")) is not None:
+        out["specular"] = _hex_color(c)
+    if phong and number("shininess"):
+        out["shininess"] = number("shininess")
+    if out["type"] != "MeshBasicMaterial" and (c := color("emission")) is not None:
+        out["emissive"] = _hex_color(c)
+    opacity = 1.0
+    transparent_el, transparency = params.get("transparent"), number("transparency")
+    if transparent_el is not None and transparent_el.find("texture") is not None:
+        raise Unsupported("textures")
+    if transparency is None and transparent_el is not None:
+        transparency = 1.0
+    if transparent_el is not None or transparency is not None:
+        rgba = color("transparent") if transparent_el is not None else None
+        rgba = np.ones(4) if rgba is None else np.pad(rgba, (0, 4), constant_values=1.0)[:4]
+        mode = transparent_el.get("opaque", "A_ONE") if transparent_el is not None else "A_ONE"
+        opacity = {"A_ONE": rgba[3] * transparency, "RGB_ZERO": 1 - rgba[0] * transparency,
+                   "A_ZERO": 1 - rgba[3] * transparency,
+                   "RGB_ONE": rgba[0] * transparency}.get(mode, 1.0)
+    out["opacity"] = float(opacity)
+    out["transparent"] = bool(opacity < 1)
+    double = None if profile is None else profile.findtext("extra/technique/double_sided")
+    out["side"] = 2 if (double or "").strip() == "1" else 0
+    return out
+
+
+#: a primitive is drawn flat-shaded (no normals sent) where the file's normals are
+#: within this angle of their triangle's normal [deg] ...
+FLAT_TOLERANCE_DEG = 2.0
+#: ... except on triangles of at most this fraction of its area (slivers whose own
+#: normal is rounding noise)
+FLAT_EXCEPTION_AREA = 1e-4
+
+
+def _flat(P: np.ndarray, N: np.ndarray) -> bool:
+    """Whether the corner normals N (3F, 3) (unit) are the triangles' own normals."""
+    tri = P.reshape(-1, 3, 3)
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(fn, axis=1)
+    scale = float(np.max(np.ptp(P, axis=0))) if len(P) else 0.0
+    ok = length > 1e-12 * max(scale, 1e-9) ** 2  # degenerate triangles are not drawn
+    if not np.any(ok):
+        return False
+    d = np.sum(N.reshape(-1, 3, 3)[ok] * (fn[ok] / length[ok, None])[:, None], axis=2)
+    off = ~np.all(d > math.cos(math.radians(FLAT_TOLERANCE_DEG)), axis=1)
+    return bool(np.sum(length[ok][off]) <= FLAT_EXCEPTION_AREA * np.sum(length[ok]))
+
+
+def _parts(path: str, expected_bounds=None) -> list:
+    _, _, doc, unit, prims, _, _ = _read(path, expected_bounds)
+    out = []
+    for _sym, mat, P, N in prims:
+        if not mat or mat not in doc.ids:
+            raise Unsupported("primitive without a material")  # the loader's fallback
+        material = _effect_material(doc, mat)
+        P = P * unit
+        if N is None:
+            N = _face_normals(P)
+        norm = np.linalg.norm(N, axis=1, keepdims=True)
+        bad = ~(norm[:, 0] > 1e-300) | ~np.all(np.isfinite(N), axis=1)
+        N = np.where(bad[:, None], np.array([0.0, 0.0, 1.0]), N / np.where(bad[:, None], 1, norm))
+        if _flat(P, N):  # three.js computes the same normals per pixel (flatShading)
+            uniq, inv = np.unique(P.astype(np.float32), axis=0, return_inverse=True)
+            out.append(Part(uniq, inv.reshape(-1, 3), None, dict(material, flatShading=True)))
+        else:
+            corners = np.hstack([P, N]).astype(np.float32)
+            uniq, inv = np.unique(corners, axis=0, return_inverse=True)
+            out.append(Part(uniq[:, :3], inv.reshape(-1, 3), uniq[:, 3:], material))
+    return out
+
+
+class Part:
+    """One primitive of a mesh file: vertices (N, 3) [m] (file units applied), faces
+    (M, 3), unit normals (N, 3) or None (flat-shaded: ``material["flatShading"]``), and
+    ``material``, three.js material JSON (no uuid)."""
+
+    def __init__(self, vertices, faces, normals, material: dict):
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float32)
+        self.faces = np.ascontiguousarray(faces, dtype=np.uint32)
+        self.normals = None if normals is None else np.ascontiguousarray(normals, np.float32)
+        self.material = dict(material)
+
+
+def _pack_index(faces: np.ndarray) -> dict:
+    """A three.js index buffer of faces (M, 3): uint16 where the vertices allow (half
+    the bytes; msgpack extension 0x14 of meshcat's viewer), else uint32."""
+    if faces.size == 0 or int(faces.max()) < 0xFFFF:
+        return {"itemSize": 3, "type": "Uint16Array", "normalized": False,
+                "array": umsgpack.Ext(0x14, np.ascontiguousarray(faces, "<u2").tobytes())}
+    return mg.pack_numpy_array(np.ascontiguousarray(faces, np.uint32).T)
+
+
+class MeshParts(mg.Object):
+    """A meshcat object drawing :class:`Part` s: a three.js group of meshes, one per
+    part with its own material, the arrays sent as binary buffers (float32 positions
+    and normals, uint16 or uint32 indices)."""
+
+    def __init__(self, parts):
+        mg.SceneElement.__init__(self)
+        self.parts = list(parts)
+
+    def lower(self):
+        geometries, materials, children = [], [], []
+        for part in self.parts:
+            attributes = {"position": mg.pack_numpy_array(part.vertices.T)}
+            if part.normals is not None:
+                attributes["normal"] = mg.pack_numpy_array(part.normals.T)
+            g, m = str(uuid.uuid1()), str(uuid.uuid1())
+            geometries.append({"uuid": g, "type": "BufferGeometry",
+                               "data": {"attributes": attributes,
+                                        "index": _pack_index(part.faces)}})
+            materials.append(dict(part.material, uuid=m))
+            children.append({"uuid": str(uuid.uuid1()), "type": "Mesh", "geometry": g,
+                             "material": m, "matrix": list(np.eye(4).ravel())})
+        return {"metadata": {"version": 4.5, "type": "Object"},
+                "geometries": geometries, "materials": materials,
+                "object": {"uuid": self.uuid, "type": "Group",
+                           "matrix": list(np.eye(4).ravel()), "children": children}}
+
+
+_PARTS_CACHE: dict[tuple, list | None] = {}
+
+
+def mesh_parts(path, expected_bounds=None) -> list | None:
+    """The parts (:class:`Part`, one per material primitive) meshcat's viewer would
+    draw for a COLLADA file, as arrays, or None (as :func:`compact_dae`; also for a
+    primitive without a material).
+
+    Args:
+        path: a ``.dae`` file.
+        expected_bounds: as for :func:`compact_dae`.
+    """
+    path = os.fspath(path)
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    key = (path, st.st_mtime_ns, st.st_size,
+           None if expected_bounds is None else
+           tuple(np.round(np.concatenate([np.ravel(b) for b in expected_bounds]), 7)))
+    if key not in _PARTS_CACHE:
+        try:
+            _PARTS_CACHE[key] = _parts(path, expected_bounds)
+        except (Unsupported, ET.ParseError, ValueError, IndexError, OSError, TypeError):
+            _PARTS_CACHE[key] = None
+        if len(_PARTS_CACHE) > 64:
+            _PARTS_CACHE.pop(next(iter(_PARTS_CACHE)))
+    return _PARTS_CACHE[key]

@@ -68,14 +68,21 @@ def _mesh_bounds(geometry_object):
 
 
 class _Visualizer(MeshcatVisualizer):
-    """Pinocchio's meshcat visualizer, with COLLADA meshes sent in the compact form
-    of :func:`kdgc.viz.meshes.compact_dae` (drawn whole by meshcat's viewer, about
-    half the size); a file it does not convert is sent as it is."""
+    """Pinocchio's meshcat visualizer, with COLLADA meshes sent as binary arrays, one
+    mesh per material with the file's material (:func:`kdgc.viz.meshes.mesh_parts`,
+    about a fifth of the text); a file it does not convert, or one whose material
+    the URDF overrides, in the compact form of :func:`kdgc.viz.meshes.compact_dae`
+    (drawn whole by meshcat's viewer, about half the size), else as it is."""
 
     def loadMeshFromFile(self, geometry_object):
         obj = super().loadMeshFromFile(geometry_object)
         if isinstance(obj, DaeMeshGeometry) and not any(obj.img_resources.values()):
-            data = meshes.compact_dae(geometry_object.meshPath, _mesh_bounds(geometry_object))
+            bounds = _mesh_bounds(geometry_object)
+            if not geometry_object.overrideMaterial:
+                parts = meshes.mesh_parts(geometry_object.meshPath, bounds)
+                if parts:
+                    return meshes.MeshParts(parts)
+            data = meshes.compact_dae(geometry_object.meshPath, bounds)
             if data is not None:
                 obj.dae_raw = data
         return obj
