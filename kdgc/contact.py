@@ -24,9 +24,14 @@ class SpringDamperContact:
     for a signed-distance φ) and unit normal n_a = ∇φ_a/‖∇φ_a‖ (into the
     environment), the robot applies
 
-        f_a = (K δ_a + D δ̇_a) n_a,   δ̇_a = n_aᵀ ṗ,
+        f_a = (K δ_a + D δ̇_a) n_a + μ f_n,a v_t / √(‖v_t‖² + v_s²),
+        δ̇_a = n_aᵀ ṗ,   f_n,a = max(K δ_a + D δ̇_a, 0),   v_t = (I − n_a n_aᵀ) ṗ,
 
-    and nothing where δ_a ≤ 0. Frictionless.
+    and nothing where δ_a ≤ 0. The second term is Coulomb friction on the tangent
+    plane (the force the robot applies along its own sliding velocity, μ f_n at
+    speeds well above the slip speed v_s), regularised below v_s so that it is a
+    smooth function of ṗ (at rest it vanishes, as a sticking contact would need a
+    constraint). μ = 0 (the default) is the paper's frictionless wall, unchanged.
 
     Args:
         surface: the constraint surface.
@@ -36,6 +41,8 @@ class SpringDamperContact:
             model (default False) can pull briefly while the tip leaves fast.
         active: optional schedule t ↦ bool [s]: the surface exists only while
             it returns True (e.g. a wall removed mid-run).
+        friction: Coulomb coefficient μ ≥ 0 (0: frictionless).
+        slip_speed: v_s [m/s] > 0, the speed below which friction is regularised.
 
     :func:`kdgc.simulate` evaluates this force compiled (:mod:`kdgc.plant`, the same
     operations) on the shipped surfaces without a schedule, and calls :meth:`force`
@@ -44,7 +51,8 @@ class SpringDamperContact:
     """
 
     def __init__(self, surface: Surface, stiffness: float = 1e5, damping: float = 100.0,
-                 clamp_tension: bool = False, active=None):
+                 clamp_tension: bool = False, active=None, friction: float = 0.0,
+                 slip_speed: float = 1e-3):
         if active is not None and not callable(active):
             raise ConfigurationError("active must be a callable t -> bool or None")
         self.active = active
@@ -58,6 +66,17 @@ class SpringDamperContact:
         if not isinstance(clamp_tension, bool | np.bool_):
             raise ConfigurationError(f"clamp_tension must be True or False, got {clamp_tension!r}")
         self.clamp_tension = bool(clamp_tension)
+        self.friction = as_scalar(friction, "friction")
+        self.slip_speed = as_scalar(slip_speed, "slip_speed")
+        if self.friction < 0 or not self.slip_speed > 0:
+            raise ConfigurationError(
+                f"friction must be >= 0 and slip_speed > 0 [m/s], got friction = {self.friction},"
+                f" slip_speed = {self.slip_speed}")
+
+    def _friction(self, n, pdot, mag):
+        """μ f_n v_t / √(‖v_t‖² + v_s²) (see the class docstring)."""
+        vt = pdot - n * (n @ pdot)
+        return (self.friction * max(mag, 0.0) / math.sqrt(vt @ vt + self.slip_speed ** 2)) * vt
 
     def _point(self, p, name: str) -> np.ndarray:
         d = self.surface.dim
@@ -86,6 +105,8 @@ class SpringDamperContact:
             mag = self.stiffness * phi + self.damping * n.dot(pdot)
             if self.clamp_tension and mag < 0.0:
                 mag = 0.0
+            if self.friction:
+                return mag * n + self._friction(n, pdot, mag)
             return mag * n
         if surf.k == 1:  # one constraint: the common case, without loops
             phi = surf._phi(p)[0]
@@ -97,6 +118,8 @@ class SpringDamperContact:
             mag = self.stiffness * phi / ng + self.damping * (n @ pdot)
             if self.clamp_tension and mag < 0.0:
                 mag = 0.0
+            if self.friction:
+                return mag * n + self._friction(n, pdot, mag)
             return mag * n
         f = np.zeros(p.shape[0])
         phi = surf._phi(p)
@@ -110,6 +133,8 @@ class SpringDamperContact:
             if self.clamp_tension:
                 mag = max(mag, 0.0)
             f += mag * n
+            if self.friction:
+                f += self._friction(n, pdot, mag)
         return f
 
     def penetration(self, p) -> np.ndarray:
@@ -121,8 +146,9 @@ class SpringDamperContact:
         return phi / np.linalg.norm(G, axis=1)
 
     def __repr__(self):
+        fr = f", friction={self.friction}" if self.friction else ""
         return (f"SpringDamperContact({self.surface!r}, stiffness={self.stiffness}, "
-                f"damping={self.damping})")
+                f"damping={self.damping}{fr})")
 
 
 def require_contact_model(model, where: str = "contact"):

@@ -34,8 +34,8 @@ from .surfaces import Plane, primitives
 # ------------------------------------------------------------------ contact encoding
 # The array a SpringDamperContact is compiled to ("spec"): a header, then one block
 # per constraint of the surface (an Intersection flattened, in the order of its φ).
-_K, _STIFF, _DAMP, _CLAMP, _LONE_PLANE, _DIM = range(6)  # header entries
-_HEAD = 6  # then one block per constraint, as kdgc._surface_kernel encodes them
+_K, _STIFF, _DAMP, _CLAMP, _LONE_PLANE, _DIM, _MU, _VSLIP = range(8)  # header entries
+_HEAD = 8  # then one block per constraint, as kdgc._surface_kernel encodes them
 _constraint = constraint  # compiled (kdgc._surface_kernel.compiled) by _kernels()
 
 
@@ -59,6 +59,7 @@ def encode_contact(contact, d: int) -> np.ndarray | None:
     spec[_CLAMP] = float(contact.clamp_tension)
     spec[_LONE_PLANE] = float(type(contact.surface) is Plane)
     spec[_DIM] = d
+    spec[_MU], spec[_VSLIP] = contact.friction, contact.slip_speed
     spec[_HEAD:] = encode(surfaces, d)
     return spec
 
@@ -77,6 +78,21 @@ _ROWS = 12
 # stages: 0 first (state in W), 1..3 the others, 4 first after finishing the previous
 # step (a = its a₄), 5 finish only
 _FIRST, _FINISH_FIRST, _FINISH = 0, 4, 5
+
+
+def _friction(spec, W, n0, n1, n2, mag, d):
+    """W[_F] += μ f_n v_t / √(‖v_t‖² + v_s²) (SpringDamperContact._friction)."""
+    vn = n0 * W[_PD, 0] + n1 * W[_PD, 1]
+    if d == 3:
+        vn += n2 * W[_PD, 2]
+    t0 = W[_PD, 0] - n0 * vn
+    t1 = W[_PD, 1] - n1 * vn
+    t2 = W[_PD, 2] - n2 * vn if d == 3 else 0.0
+    c = spec[_MU] * max(mag, 0.0) / np.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + spec[_VSLIP] ** 2)
+    W[_F, 0] += c * t0
+    W[_F, 1] += c * t1
+    if d == 3:
+        W[_F, 2] += c * t2
 
 
 def _force(spec, p, W):
@@ -102,6 +118,8 @@ def _force(spec, p, W):
             mag = 0.0
         for i in range(d):
             W[_F, i] = mag * spec[n + i]
+        if spec[_MU] > 0.0:
+            _friction(spec, W, spec[n], spec[n + 1], spec[n + 2] if d == 3 else 0.0, mag, d)
         return 0
     touching = False
     for a in range(k):
@@ -127,6 +145,8 @@ def _force(spec, p, W):
         W[_F, 1] += mag * n1
         if d == 3:
             W[_F, 2] += mag * n2
+        if spec[_MU] > 0.0:
+            _friction(spec, W, n0, n1, n2, mag, d)
     return 0
 
 
@@ -208,7 +228,7 @@ def _kernels():
 
     g = globals()
     g["_constraint"] = compiled()
-    for name in ("_force", "_tip_force"):
+    for name in ("_friction", "_force", "_tip_force"):
         g[name] = njit(cache=True, inline="always")(g[name])
     g["_stage"] = njit(cache=True)(g["_stage"])
     return g["_tip_force"], g["_stage"]

@@ -71,12 +71,13 @@ def _points_near(surface, rng, n):
     return out
 
 
+@pytest.mark.parametrize("friction", [0.0, 0.3])
 @pytest.mark.parametrize("clamp", [False, True])
 @pytest.mark.parametrize("name", list(SURFACES))
-def test_fast_contact_force_equals_the_model(name, clamp):
+def test_fast_contact_force_equals_the_model(name, clamp, friction):
     surface = SURFACES[name]
     contact = kdgc.SpringDamperContact(surface, stiffness=1e5, damping=100.0,
-                                       clamp_tension=clamp)
+                                       clamp_tension=clamp, friction=friction)
     spec = encode_contact(contact, surface.dim)
     assert spec is not None
     rng = np.random.default_rng(SEED)
@@ -320,3 +321,36 @@ def test_simulate_records_one_pass_quantities(planar3, panda_pose):
                 assert np.allclose(res.R[k], s.R, rtol=0, atol=1e-14)
             e = robot.kinetic_energy(res.q[k], res.v[k]) + robot.potential_energy(res.q[k])
             assert res.energy[k] == e
+
+
+def test_friction_is_coulomb_on_the_tangent_plane():
+    """Above the slip speed the robot applies μ f_n along its sliding velocity (the surface
+    resists the slide); below it the force is regularised; μ = 0 is bit for bit the
+    frictionless model."""
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    dry = kdgc.SpringDamperContact(wall, 1e5, 100.0, friction=0.3, slip_speed=1e-3)
+    wet = kdgc.SpringDamperContact(wall, 1e5, 100.0)
+    p = np.array([0.4001, 0.0])
+    f = dry.force(p, np.array([0.0, 0.2]))
+    fn = 1e5 * 1e-4
+    assert f[0] == pytest.approx(fn, rel=1e-9) and f[1] == pytest.approx(0.3 * fn, rel=1e-4)
+    slow = dry.force(p, np.array([0.0, 1e-4]))[1]
+    assert 0 < slow < 0.3 * fn * 0.11  # regularised: ≈ μ f_n v/v_s
+    frictionless = wet.force(p, np.array([0.0, 0.2]))
+    assert frictionless[1] == 0.0 and frictionless[0] == pytest.approx(fn, rel=1e-9)
+    with pytest.raises(kdgc.ConfigurationError, match="friction"):
+        kdgc.SpringDamperContact(wall, friction=-0.1)
+
+
+def test_the_hybrid_law_rejects_friction(planar3):
+    """The hybrid law feeds the measured tangential force through: with μ = 0.3 on the
+    paper's wall the tangential error stays ≤ 5e-5 m after 0.1 s and the end force error
+    ≤ 0.01 N (kdgc's engine)."""
+    robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid")
+    dry = kdgc.SpringDamperContact(contact.surface, contact.stiffness, contact.damping,
+                                   friction=0.3)
+    res = kdgc.simulate(robot, ctrl, dry, duration=1.5)
+    D = res.diagnostics
+    assert D["tangent_err"][res.t >= 0.1].max() <= 5e-5
+    assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.01
+    assert np.abs(res.f[res.t > 0.3, 1]).max() > 1.0  # friction really acted
