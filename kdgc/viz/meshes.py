@@ -384,6 +384,14 @@ def compact_dae(path, expected_bounds=None) -> str | None:
         the document's text, or None where the file uses something not
         converted (see the module's documentation) or cannot be read.
     """
+    return _cached(_CACHE, 512, _convert, path, expected_bounds,
+                   (Unsupported, ET.ParseError, ValueError, IndexError, OSError))
+
+
+def _cached(cache: dict, limit: int, convert, path, expected_bounds, errors):
+    """``convert(path, expected_bounds)`` once per file version (path, mtime, size) and
+    bounds, kept in ``cache`` (at most ``limit`` entries, oldest dropped); None where the
+    file cannot be read or ``convert`` raises one of ``errors``."""
     path = os.fspath(path)
     try:
         st = os.stat(path)
@@ -392,14 +400,14 @@ def compact_dae(path, expected_bounds=None) -> str | None:
     key = (path, st.st_mtime_ns, st.st_size,
            None if expected_bounds is None else
            tuple(np.round(np.concatenate([np.ravel(b) for b in expected_bounds]), 7)))
-    if key not in _CACHE:
+    if key not in cache:
         try:
-            _CACHE[key] = _convert(path, expected_bounds)
-        except (Unsupported, ET.ParseError, ValueError, IndexError, OSError):
-            _CACHE[key] = None
-        if len(_CACHE) > 512:
-            _CACHE.pop(next(iter(_CACHE)))
-    return _CACHE[key]
+            cache[key] = convert(path, expected_bounds)
+        except errors:
+            cache[key] = None
+        if len(cache) > limit:
+            cache.pop(next(iter(cache)))
+    return cache[key]
 
 
 # ------------------------------------------------------------ binary mesh parts
@@ -583,19 +591,5 @@ def mesh_parts(path, expected_bounds=None) -> list | None:
         path: a ``.dae`` file.
         expected_bounds: as for :func:`compact_dae`.
     """
-    path = os.fspath(path)
-    try:
-        st = os.stat(path)
-    except OSError:
-        return None
-    key = (path, st.st_mtime_ns, st.st_size,
-           None if expected_bounds is None else
-           tuple(np.round(np.concatenate([np.ravel(b) for b in expected_bounds]), 7)))
-    if key not in _PARTS_CACHE:
-        try:
-            _PARTS_CACHE[key] = _parts(path, expected_bounds)
-        except (Unsupported, ET.ParseError, ValueError, IndexError, OSError, TypeError):
-            _PARTS_CACHE[key] = None
-        if len(_PARTS_CACHE) > 64:
-            _PARTS_CACHE.pop(next(iter(_PARTS_CACHE)))
-    return _PARTS_CACHE[key]
+    return _cached(_PARTS_CACHE, 64, _parts, path, expected_bounds,
+                   (Unsupported, ET.ParseError, ValueError, IndexError, OSError, TypeError))
