@@ -280,7 +280,7 @@ class _KDGCController:
         # finiteness themselves; anything unusual goes to the checked path below
         model, data, fid, step, I, B, tau, python_parts = self._hot
         if step is not None and type(t) is float:
-            try:
+            try:  # Robot._kinematics, inlined (a call costs a tenth of the floor here)
                 _jjtv(model, data, q, v)
                 M = _crba(model, data, q)
                 h = _nle(model, data, q, v)
@@ -308,12 +308,7 @@ class _KDGCController:
         q, v = self.robot.check_state(q, v)
         f = as_array(f, self._shapes[2], "f")
         q, v, f = _plain(q), _plain(v), _plain(f)
-        model, data, fid = self._model, self._data, self._fid
-        _jjtv(model, data, q, v)
-        M = _crba(model, data, q)
-        h = _nle(model, data, q, v)
-        oMf = _ufp(model, data, fid)
-        J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
+        M, h, J6, J6dot, oMf = self.robot._kinematics(q, v, self._data)
         step = self._step
         if step is None:
             s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)

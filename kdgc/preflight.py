@@ -16,6 +16,7 @@ Warnings are :class:`kdgc.KdgcWarning`; errors are :class:`kdgc.ConfigurationErr
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,8 +32,12 @@ def _is_kdgc_controller(controller) -> bool:
     return isinstance(controller, HybridController | ImpedanceController)
 
 
-def check(robot, controller, contact, q0, sensor=None) -> None:
+def check(robot, controller, contact, q0, sensor=None):
     """Run the checks of the module docstring on a run about to start at q0.
+
+    Returns:
+        the stability verdict (:class:`Verdict`) of the run, for
+        :func:`divergence_cause`, or None where the checks do not apply.
 
     Raises:
         ConfigurationError: a flipped surface, a pulling force reference.
@@ -41,15 +46,28 @@ def check(robot, controller, contact, q0, sensor=None) -> None:
             stable region.
     """
     if not _is_kdgc_controller(controller) or type(contact) is not SpringDamperContact:
-        return
+        return None
     surf = controller.surface
     if surf is None:
-        return
+        return None
     s = robot.compute(q0, np.zeros(robot.nv))
     _check_surfaces(surf, contact.surface, s)
     if getattr(controller, "force", None) is not None:
         _check_force_reference(controller, s)
-    _check_stability(controller, contact, sensor)
+    verdict = _verdict(controller, contact, sensor)
+    rep = verdict.report
+    if not rep.stable:
+        suggestion = (f"the gains fit would pick: {verdict.gains!r}" if verdict.gains is not None
+                      else f"no gains fit: {verdict.fit_error}")
+        warnings.warn(
+            f"the {rep.limiting} loop is unstable for this arm and contact (spectral radius "
+            f"{rep.spectral_radius[rep.limiting]:.4f} > 1, least damping ratio "
+            f"{rep.damping_ratio[rep.limiting]:+.3f}; effective mass along E_F "
+            f"{rep.effective_mass[0]:.3g}-{rep.effective_mass[1]:.3g} kg against "
+            f"{rep.stiffness:g} N/m at dt = {rep.dt:g} s, delay {rep.delay}); {suggestion}; "
+            "kdgc.stability.analyse gives the same verdict for a real robot",
+            KdgcWarning, stacklevel=3)
+    return verdict
 
 
 def _check_surfaces(surf, env, s) -> None:
@@ -75,6 +93,8 @@ def _check_force_reference(controller, s) -> None:
     """A one-sided contact can only be pushed; the law uses only the E_F part."""
     ref = controller.force
     ts = task_split(controller.surface, s)
+    from .stability import _span
+
     times = np.linspace(0.0, _span(ref), 9)
     for t in times:
         val = evaluate(ref, float(t), None, "force reference")[0]
@@ -97,67 +117,49 @@ def _check_force_reference(controller, s) -> None:
             return
 
 
-def _span(ref) -> float:
-    from .stability import _span as span
+@dataclass(frozen=True)
+class Verdict:
+    """The stability model's verdict on a run: its report and, where a loop is unstable,
+    the gains ``fit`` picks (or why it cannot)."""
 
-    return span(ref)
+    report: object
+    gains: object = None
+    fit_error: str | None = None
 
 
-def _check_stability(controller, contact, sensor) -> None:
+def _verdict(controller, contact, sensor) -> Verdict:
     from . import stability
     from .sensing import ForceSensor
 
     delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
     rep = stability.analyse_controller(controller, contact, delay=delay)
     if rep.stable:
-        return
-    law = rep.law
-    fit = stability.fit_hybrid if law == "hybrid" else stability.fit_impedance
+        return Verdict(rep)
+    fit = stability.fit_hybrid if rep.law == "hybrid" else stability.fit_impedance
     ff = controller.force_filter
     try:
-        gains = fit(controller.robot, controller.surface, contact, dt=controller.dt,
-                    delay=delay, reference=controller.position,
-                    force_filter=None if ff is None else ff.cutoff)
-        suggestion = f"the gains fit would pick: {gains!r}"
+        return Verdict(rep, fit(controller.robot, controller.surface, contact,
+                                dt=controller.dt, delay=delay, reference=controller.position,
+                                force_filter=None if ff is None else ff.cutoff))
     except KdgcError as exc:
-        suggestion = f"no gains fit: {exc}"
-    warnings.warn(
-        f"the {rep.limiting} loop is unstable for this arm and contact (spectral radius "
-        f"{rep.spectral_radius[rep.limiting]:.4f} > 1, least damping ratio "
-        f"{rep.damping_ratio[rep.limiting]:+.3f}; effective mass along E_F "
-        f"{rep.effective_mass[0]:.3g}-{rep.effective_mass[1]:.3g} kg against "
-        f"{rep.stiffness:g} N/m at dt = {rep.dt:g} s, delay {rep.delay}); {suggestion}; "
-        "kdgc.stability.analyse gives the same verdict for a real robot",
-        KdgcWarning, stacklevel=4)
+        return Verdict(rep, fit_error=str(exc))
 
 
-def divergence_cause(controller, contact, sensor=None) -> str:
-    """What the stability model says about a run that diverged: the unstable loop and
-    the gains fit suggests, or the generic advice where the model finds it stable."""
+def divergence_cause(verdict: Verdict | None) -> str:
+    """What the stability model said about a run that diverged (its verdict from
+    :func:`check`): the unstable loop and the gains fit suggests, or the generic advice
+    where the model finds it stable or does not apply."""
     generic = "reduce the gains or the contact stiffness, or increase 'substeps'"
-    if not _is_kdgc_controller(controller) or type(contact) is not SpringDamperContact \
-            or controller.surface is None:
+    if verdict is None:
         return generic
-    from . import stability
-    from .sensing import ForceSensor
-
-    delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
-    try:
-        rep = stability.analyse_controller(controller, contact, delay=delay)
-    except KdgcError:
-        return generic
+    rep = verdict.report
     if rep.stable:
         return (f"the stability model finds every loop stable (least damping ratio "
                 f"{rep.margin:+.3f}, {rep.limiting} loop): the run probably left the linear "
                 f"range (contact lost, a singularity, large motions); {generic}")
-    fit = stability.fit_hybrid if rep.law == "hybrid" else stability.fit_impedance
-    try:
-        g = fit(controller.robot, controller.surface, contact, dt=controller.dt, delay=delay,
-                reference=controller.position)
-        hint = f"gains that keep it stable: {g!r} (kdgc.{type(g).__name__}.fit)"
-    except KdgcError as exc:
-        hint = str(exc)
+    g = verdict.gains
+    hint = (f"gains that keep it stable: {g!r} (kdgc.{type(g).__name__}.fit)" if g is not None
+            else verdict.fit_error)
     return (f"the {rep.limiting} loop is unstable for this arm and contact (spectral radius "
             f"{rep.spectral_radius[rep.limiting]:.4f}, effective mass along E_F "
             f"{rep.effective_mass[0]:.3g} kg against {rep.stiffness:g} N/m); {hint}")
-

@@ -297,7 +297,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         sensor.reset()
     # what would make the run go wrong: a flipped surface, a pulling force reference
     # (errors), a tangential force reference, gains outside the stable region (warnings)
-    preflight.check(robot, controller, contact, q, sensor)
+    verdict = preflight.check(robot, controller, contact, q, sensor)
     plant = Plant(robot, contact)
     m, d = robot.task_dim, robot.position_dim
     T = steps + 1
@@ -376,8 +376,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             break
         q, v = plant.advance(q, v, tau, h, t, substeps)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            exc = SimulationDiverged(t, cause=preflight.divergence_cause(controller, contact,
-                                                                          sensor))
+            exc = SimulationDiverged(t, cause=preflight.divergence_cause(verdict))
             exc.result = finish(k + 1)
             raise exc
     res = finish(T)
