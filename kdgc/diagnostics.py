@@ -46,8 +46,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ._layout import RECORD
 from .decomposition import NullBasisContinuation
 
+#: the record's keys of size 1 (read as floats)
+_SCALARS = frozenset(key for key, size, _ in RECORD if size == "1")
 #: the keys computed from the record when read
 LAZY = ("sigma_min", "cond_J", "cond_A", "qdot_null", "qdot_null_d")
 
@@ -64,6 +67,12 @@ def _blocks(spec, rows: np.ndarray, at: dict):
             get("_g", (n,)), get("_v", (n,)), get("damping", ())[:, ...])
 
 
+def _condition(S: np.ndarray) -> np.ndarray:
+    """σ_max/σ_min of each row of singular values (T, r) (inf where σ_min = 0)."""
+    with np.errstate(divide="ignore"):
+        return np.where(S[:, -1] > 0, S[:, 0] / S[:, -1], np.inf)
+
+
 def lazy_values(spec, rows: np.ndarray, at: dict, continuation: NullBasisContinuation):
     """The lazy keys for records ``rows`` (T, R) in time order: name -> (T, ...) array.
 
@@ -72,8 +81,6 @@ def lazy_values(spec, rows: np.ndarray, at: dict, continuation: NullBasisContinu
     J, M, E_P, E_F, g, v, lam = _blocks(spec, rows, at)
     m = spec.m
     U, S, Vt = np.linalg.svd(J, full_matrices=True)
-    with np.errstate(divide="ignore"):
-        cond_J = np.where(S[:, -1] > 0, S[:, 0] / S[:, -1], np.inf)
     lam2 = lam.reshape(-1, 1) ** 2
     # J⁺ as the controller used it (damped where λ > 0): V diag(σ/(σ² + λ²)) Uᵀ
     Jp = np.einsum("tki,tk,tjk->tij", Vt[:, :m], S / (S**2 + lam2), U)
@@ -83,9 +90,7 @@ def lazy_values(spec, rows: np.ndarray, at: dict, continuation: NullBasisContinu
         continuation.commit(N[i])
     A = np.concatenate([M @ (Jp @ E_P), np.swapaxes(J, 1, 2) @ E_F, M @ N], axis=2)
     sA = np.linalg.svd(A, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        cond_A = np.where(sA[:, -1] > 0, sA[:, 0] / sA[:, -1], np.inf)
-    return {"sigma_min": S[:, -1], "cond_J": cond_J, "cond_A": cond_A,
+    return {"sigma_min": S[:, -1], "cond_J": _condition(S), "cond_A": _condition(sA),
             "qdot_null": np.einsum("tir,ti->tr", N, v),
             "qdot_null_d": np.einsum("tir,ti->tr", N, g)}
 
@@ -131,9 +136,7 @@ class Diagnostics(Mapping):
 
 
 def _scalar(key: str) -> bool:
-    from ._layout import RECORD
-
-    return next(size for k, size, _ in RECORD if k == key) == "1"
+    return key in _SCALARS
 
 
 def from_records(spec, rows: np.ndarray, at: dict) -> dict:
