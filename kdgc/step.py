@@ -237,22 +237,17 @@ class Packed:
         self.record = B[I[L.I_R0]:I[L.I_W0]]
         self.record_at = {}  # key -> (offset in the record, size)
         r0 = I[L.I_R0]
+        sizes = L.record_sizes(n, m, k, spec.pdim)
         for i, (key, _, _) in enumerate(L.RECORD):
             off = I[I[L.I_REC] + i]
             if off >= 0:
-                self.record_at[key] = (off - r0, self.sizes[key])
+                self.record_at[key] = (off - r0, sizes[key])
         self.rec = {key: self.record[o:o + s] for key, (o, s) in self.record_at.items()}
-        x = I[L.I_XPOS]
-        self.x_pos = B[x:x + 3 * spec.pdim + 2 * (spec.m - spec.pdim) + 9]
-        self.x_frc = B[I[L.I_XFRC]:I[L.I_XFRC] + spec.force_dim]
-        ks, d = spec.k, spec.d
-        self.x_surf = B[I[L.I_XSURF]:I[L.I_XSURF] + ks + ks * d + ks * d * d]
-        self.x_null = B[I[L.I_XNULL]:I[L.I_XNULL] + 2 * n]
-
-    @property
-    def sizes(self) -> dict:
-        s = self.spec
-        return L.record_sizes(s.n, s.m, s.k, s.pdim)
+        inputs = _input_sizes(spec)
+        self.x_pos, self.x_frc, self.x_surf, self.x_null = (
+            B[I[slot]:I[slot] + inputs[name]] for slot, name in (
+                (L.I_XPOS, "XPOS"), (L.I_XFRC, "XFRC"), (L.I_XSURF, "XSURF"),
+                (L.I_XNULL, "XNULL")))
 
     def reset(self) -> None:
         """Zero the state, the output and the record."""
@@ -271,6 +266,15 @@ class Packed:
     def __setstate__(self, st):
         self.spec, self.I, self.B = st["spec"], st["I"], st["B"]
         self._views()
+
+
+def _input_sizes(spec: StepSpec) -> dict:
+    """Floats of each Python input of the compiled step: the position reference (value,
+    d/dt, d²/dt², then R_d for "pose"), the force reference, the surface's φ, J_φ, ∇²φ and
+    the null field g, ġ."""
+    m, k, d, pdim = spec.m, spec.k, spec.d, spec.pdim
+    return {"XPOS": pdim + 2 * m + 9, "XFRC": spec.force_dim, "XSURF": k + k * d + k * d * d,
+            "XNULL": 2 * spec.n}
 
 
 def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -312,11 +316,11 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     # the Python inputs, the state, the output, the record
     o = len(F)
     lay = {}
-    for name, size in (("X0", 0), ("XPOS", 3 * pdim + 2 * (m - pdim) + 9),
-                       ("XFRC", max(spec.force_dim, 1)), ("XSURF", k + k * d + k * d * d),
-                       ("XNULL", 2 * n), ("S0", 0), ("SZP", m), ("SZF", m), ("SZN", n),
-                       ("SFF", m + 1), ("SRH", 10), ("O0", 0), ("OTAU", n),
-                       ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
+    inputs = _input_sizes(spec)
+    for name, size in (("X0", 0), ("XPOS", inputs["XPOS"]), ("XFRC", max(inputs["XFRC"], 1)),
+                       ("XSURF", inputs["XSURF"]), ("XNULL", inputs["XNULL"]), ("S0", 0),
+                       ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("SRH", 10),
+                       ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
     rec_offsets = []
