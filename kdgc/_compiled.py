@@ -197,42 +197,11 @@ FAST_RHO = 1e-2
 
 # ------------------------------------------------------------------ small linear algebra
 @njit(cache=True)
-def _mv(A, x):
-    """A x."""
-    m, n = A.shape
-    out = np.zeros(m)
-    for i in range(m):
-        s = 0.0
-        for j in range(n):
-            s += A[i, j] * x[j]
-        out[i] = s
-    return out
-
-
-@njit(cache=True)
-def _mtv(A, x):
-    """Aᵀ x."""
-    m, n = A.shape
-    out = np.zeros(n)
-    for i in range(m):
-        xi = x[i]
-        for j in range(n):
-            out[j] += A[i, j] * xi
-    return out
-
-
-@njit(cache=True)
 def _mm(A, B):
-    """A B with loops (no BLAS call: faster for the small matrices here)."""
-    m, kk = A.shape
-    n = B.shape[1]
-    out = np.zeros((m, n))
-    for i in range(m):
-        for p in range(kk):
-            a = A[i, p]
-            if a != 0.0:
-                for j in range(n):
-                    out[i, j] += a * B[p, j]
+    """A B as a new array (the exact SVD path and the curved split; the common path
+    writes into the workspace with :func:`_mm_to`)."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    _mm_to(A, B, out)
     return out
 
 
