@@ -49,13 +49,15 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
     return K_F * K_ENV / (K_F + K_ENV) * np.clip(np.asarray(x_virtual) - WALL_X, 0.0, None)
 
 
-def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto"):
+def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto",
+                friction: float = 0.0):
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
         kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
         kappa: manipulability gain κ of eq. (35).
         backend: the controller's backend ("auto", "numpy" or "numba").
+        friction: Coulomb coefficient μ of the wall (0: the paper's frictionless wall).
 
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
@@ -64,7 +66,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         raise ConfigurationError(f"unknown experiment '{kind}'; choose one of {', '.join(KINDS)}")
     robot = load_robot("planar3")
     wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
-    contact = SpringDamperContact(wall, stiffness=K_ENV, damping=D_ENV)
+    contact = SpringDamperContact(wall, stiffness=K_ENV, damping=D_ENV, friction=friction)
     null = Manipulability(kappa=kappa)
     y_ref = Quintic(start=[-0.4], goal=[0.4], duration=1.0)
     if kind == "hybrid":
@@ -84,7 +86,8 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
 
 
 def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
-               progress: bool = False, substeps: int = 10) -> SimulationResult:
+               progress: bool = False, substeps: int = 10, friction: float = 0.0,
+               sensor=None) -> SimulationResult:
     """Run the paper's wall experiment.
 
     Args:
@@ -93,14 +96,16 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
         kappa: manipulability gain κ of eq. (35).
         progress: show a progress bar.
         substeps: RK4 steps per 1 ms control period.
+        friction: Coulomb coefficient μ of the wall (0: the paper's frictionless wall).
+        sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
 
     Returns:
         The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
         ``meta["acceptance"]`` the comparison with the thresholds.
     """
-    robot, ctrl, contact = paper_setup(kind, kappa)
+    robot, ctrl, contact = paper_setup(kind, kappa, friction=friction)
     res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
-                   substeps=substeps, progress=progress)
+                   substeps=substeps, progress=progress, sensor=sensor)
     acceptance = dict(ACCEPTANCE[kind])
     f_desired = None
     if kind == "impedance":
@@ -111,7 +116,7 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
     metrics = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit)
     rows = check_acceptance(metrics, acceptance)
     res.meta.update({
-        "experiment": f"paper_wall/{kind}", "kind": kind, "kappa": kappa,
+        "experiment": f"paper_wall/{kind}", "kind": kind, "kappa": kappa, "friction": friction,
         "metrics": metrics,
         "acceptance": acceptance_meta(rows),
     })

@@ -86,7 +86,8 @@ def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
 def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
                      q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
                      duration: float = 1.5, progress: bool = False,
-                     name: str | None = None) -> SimulationResult:
+                     name: str | None = None, friction: float = 0.0,
+                     sensor=None) -> SimulationResult:
     """Any 3-D arm slides on a horizontal frictionless table while pressing on it.
 
     The table is at the tool's initial height, material below (normal −z).
@@ -99,6 +100,11 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
             rest force follows the same profile).
         kappa: manipulability gain κ.
         q0: start configuration (default robot.q0).
+        slide: displacement of the tip along the table [m], world frame.
+        force: start and end of the pressing force reference [N].
+        duration: simulated time [s].
+        friction: Coulomb coefficient μ of the table (0: frictionless).
+        sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
     """
     if robot.position_dim != 3:
         raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
@@ -106,7 +112,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
     s = robot.compute(q0, np.zeros(robot.nv))
     p0 = s.p.copy()
     table = Plane(point=p0, normal=[0.0, 0.0, -1.0])
-    contact = SpringDamperContact(table, K_ENV, D_ENV)
+    contact = SpringDamperContact(table, K_ENV, D_ENV, friction=friction)
     slide = np.asarray(slide, dtype=float)
     null = Manipulability(kappa)
     if controller == "hybrid":
@@ -137,13 +143,16 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
         raise ConfigurationError(f"controller must be 'hybrid' or 'impedance', got {controller!r}")
     if robot.task == "pose" and controller == "hybrid":
         acc.update(ACCEPTANCE["table_pose"])
-    res = simulate(robot, ctrl, contact, q0=q0, duration=duration, progress=progress)
+    res = simulate(robot, ctrl, contact, q0=q0, duration=duration, progress=progress,
+                   sensor=sensor)
+    res.meta["friction"] = friction
     return _finish(res, robot, name or f"{robot.name}_table/{robot.task}/{controller}", acc,
                    f_desired=f_desired, kappa=kappa, controller=controller)
 
 
 def panda_table(task: str = "position", controller: str = "hybrid",
-                kappa: float = PANDA_KAPPA, progress: bool = False) -> SimulationResult:
+                kappa: float = PANDA_KAPPA, progress: bool = False, friction: float = 0.0,
+                sensor=None, slide=(0.0, 0.2, 0.0)) -> SimulationResult:
     """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N
     (docs/conventions.md §4).
 
@@ -151,12 +160,16 @@ def panda_table(task: str = "position", controller: str = "hybrid",
         task: "position" (m = 3, r = 4) or "pose" (m = 6, r = 1, orientation held).
         controller: "hybrid" or "impedance".
         kappa: manipulability gain (10: see :data:`PANDA_KAPPA`).
+        friction: Coulomb coefficient μ of the table (0: frictionless).
+        sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
+        slide: displacement of the tip along the table [m], world frame.
     """
     if task not in ("position", "pose"):
         raise ConfigurationError(f"task must be 'position' or 'pose', got {task!r}")
     robot = load_robot("panda", task=task)
-    return table_experiment(robot, controller, kappa, progress=progress,
-                            name=f"panda_table/{task}/{controller}")
+    return table_experiment(robot, controller, kappa, progress=progress, slide=slide,
+                            name=f"panda_table/{task}/{controller}", friction=friction,
+                            sensor=sensor)
 
 
 def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
