@@ -247,7 +247,9 @@ def fast_contact_force(spec: np.ndarray, p, pdot) -> np.ndarray | None:
 
 # ------------------------------------------------------------------------- plant
 class Plant:
-    """q̈ = ABA(q, v, τ − J_posᵀ f_contact) with the contact at the tip.
+    """q̈ = ABA(q, v, τ − J_posᵀ f_contact − D v) with the contact at the tip and the
+    URDF's joint damping D [N m s/rad] (zero unless the URDF gives ``<dynamics
+    damping>``; its joint ``friction`` is not modelled).
 
     Args:
         robot: the arm (its own Pinocchio data is used, not ``robot.data``).
@@ -279,6 +281,10 @@ class Plant:
         if not np.array_equal(self.tip_translation, self.data.oMf[robot.tip_id].translation):
             raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
                             "its entries by reference (as Pinocchio 3 and 4 do)")
+        # the URDF's joint damping [N m s/rad] (<dynamics damping>), a passive torque
+        # −D v that Pinocchio's ABA leaves out (MuJoCo applies it too); None when zero
+        damping = np.asarray(robot.model.damping, dtype=float)
+        self._damping = damping.copy() if np.any(damping) else None
         self.spec = None if contact is None else encode_contact(contact, self.d)
         self.fast = self.euclidean and (contact is None or self.spec is not None)
         if self.spec is not None or self.fast:
@@ -288,6 +294,11 @@ class Plant:
             self._a0 = np.zeros(self.nv)
             self._J0 = np.zeros((6, self.nv))
             self._none = np.zeros(_HEAD)  # the encoding of "no contact"
+
+    @property
+    def trusted_force(self) -> bool:
+        """Whether the contact force is computed here (compiled), not by a user model."""
+        return self.spec is not None
 
     def observe(self, q, v, t):
         """(force the robot applies (d,), 6-row LOCAL_WORLD_ALIGNED tip Jacobian (6, n))
@@ -316,6 +327,8 @@ class Plant:
         if self.contact is not None:
             f, J = self.tip_force(q, v, t)
             tau = tau - J.T.dot(f)
+        if self._damping is not None:
+            tau = tau - self._damping * v
         return pin.aba(self.model, self.data, q, v, tau)
 
     def rk4(self, q, v, tau, h, t=0.0):
@@ -363,6 +376,7 @@ class Plant:
         jac = None if self.spec is None else pin.computeFrameJacobian
         spec = self._none if jac is None else self.spec
         J = self._J0
+        damping = self._damping
         order = ((_FIRST, rq), (1, rqa), (2, rqb), (3, rqa))
         later = ((_FINISH_FIRST, rq),) + order[1:]
         for k in range(steps):
@@ -371,7 +385,7 @@ class Plant:
                     J = jac(model, data, cfg, rid, LWA)
                 if stage(W, a, J, p, spec, which, h):
                     self._raise_no_gradient()
-                a = aba(model, data, cfg, rvs, rts)
+                a = aba(model, data, cfg, rvs, rts if damping is None else rts - damping * rvs)
         stage(W, a, self._J0, p, self._none, _FINISH, h)
         return rq.copy(), rows[_V].copy()
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import preflight
+from . import engines, preflight
 from ._checks import as_array, as_int, as_scalar
 from .contact import Contacts, require_contact_model
 from .diagnostics import from_records
@@ -225,12 +225,13 @@ def _controller_output(tau, n: int, t: float) -> np.ndarray:
 
 def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration: float = 1.5,
              dt: float | None = None, substeps: int = 10, progress: bool = False,
-             sensor=None) -> SimulationResult:
+             sensor=None, engine="kdgc") -> SimulationResult:
     """Simulate ``controller`` driving ``robot`` against ``contact``.
 
     At every control instant t_k = k·dt the state and the contact force are
     sampled, τ_k = controller(t_k, q_k, v_k, f_k) is computed and held
-    (zero-order hold) while RK4 integrates ``substeps`` steps of dt/substeps.
+    (zero-order hold) while the engine integrates ``substeps`` steps of
+    dt/substeps (RK4 on either engine by default).
 
     Args:
         robot: the arm (its Pinocchio model is the plant; gravity included).
@@ -246,6 +247,11 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             force given to the controller (e.g. :class:`kdgc.ForceSensor` with
             noise, bias, delay); ``res.f`` keeps the true force and
             ``res.diagnostics["f_measured"]`` the measured one.
+        engine: the plant: "kdgc" (kdgc's own simulator, :mod:`kdgc.plant`), "mujoco"
+            (a MuJoCo model of the same arm with MuJoCo's own contact solver; the
+            contact must be a :class:`SpringDamperContact` on a Plane, Sphere, Cylinder
+            or Intersection, docs/mujoco.md) or :class:`kdgc.MuJoCo` options (e.g.
+            ``kdgc.MuJoCo(collisions="all")``). ``meta["engine"]`` records it.
 
     Raises:
         ConfigurationError: a bad setting (a surface instead of a contact model, a
@@ -253,6 +259,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         SurfaceMismatch: the contact's surface has another dimension than the task.
         ShapeError: the controller returned τ of the wrong shape.
         SimulationDiverged: the state or τ became non-finite (the time is reported).
+        ModelMismatch: (MuJoCo) the MuJoCo model's M(q) or h(q, v) differ from Pinocchio's.
 
     A :class:`KdgcError` raised by the controller or the sensor propagates
     unchanged, with a note giving the simulated time it was raised at.
@@ -277,6 +284,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         raise ConfigurationError(f"dt = {dt} s does not match the controller's dt = {cdt} s")
     duration = as_scalar(duration, "duration")
     substeps = as_int(substeps, "substeps", minimum=1)
+    engine = engines.resolve(engine)
     if not isinstance(progress, bool | np.bool_):
         raise ConfigurationError(f"progress must be True or False, got {progress!r}")
     if duration <= 0:
@@ -298,7 +306,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     # what would make the run go wrong: a flipped surface, a pulling force reference
     # (errors), a tangential force reference, gains outside the stable region (warnings)
     verdict = preflight.check(robot, controller, contact, q, sensor)
-    plant = Plant(robot, contact)
+    plant = engine.plant(robot, contact, dt, substeps)
     m, d = robot.task_dim, robot.position_dim
     T = steps + 1
     out = {
@@ -328,10 +336,16 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
                 if len(vals) >= n}
         if records is not None:
             diag.update(from_records(rec_spec, rec_rows[:n], rec_at))
+        meta = {"robot": getattr(robot, "name", ""), "task": robot.task, "dt": dt,
+                "substeps": substeps, "duration": duration, "complete": n == T,
+                **engine.describe()}
+        report = getattr(plant, "contact_report", None)
+        if report is not None:  # (MuJoCo, collisions="all") the links' contacts
+            extra_diag, extra_meta = report(o["t"])
+            diag.update(extra_diag)
+            meta.update(extra_meta)
         return SimulationResult(**o, R=None if R is None else R[:n], diagnostics=diag,
-                                meta={"robot": getattr(robot, "name", ""), "task": robot.task,
-                                      "dt": dt, "substeps": substeps, "duration": duration,
-                                      "complete": n == T},
+                                meta=meta,
                                 robot=robot, surface=getattr(contact, "surface", None),
                                 reference=getattr(controller, "position", None))
 
@@ -347,7 +361,10 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         f_pos, J6 = plant.observe(q, v, t)
         f = np.zeros(m)
         if contact is not None:  # (the compiled contact force needs no check)
-            f[:d] = f_pos if plant.spec is not None else as_array(f_pos, (d,), "contact force")
+            if plant.trusted_force:
+                f[:f_pos.shape[0]] = f_pos
+            else:
+                f[:d] = as_array(f_pos, (d,), "contact force")
         try:
             if sensor is None:
                 f_meas = f

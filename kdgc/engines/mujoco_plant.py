@@ -1,0 +1,272 @@
+"""MuJoCo as the plant of :func:`kdgc.simulate` (``engine="mujoco"``).
+
+The control loop is kdgc's: at every control instant t_k the state and the contact
+force are sampled, the controller computes τ_k, and τ_k is held (zero-order hold,
+MuJoCo's ``qfrc_applied``) while MuJoCo integrates ``substeps`` steps of
+dt/substeps with its RK4 integrator (by default). MuJoCo computes the contact with
+its own constraint solver; the force sampled at t_k is MuJoCo's contact force at the
+state (q_k, v_k) under the torque held over the previous period (zero before the
+first).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .._checks import as_scalar
+from ..contact import Contacts, SpringDamperContact
+from ..errors import ConfigurationError, KdgcError
+from ..robot import LWA, Robot
+from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
+from .mujoco_model import build_spec, compile_model, from_qpos, require_mujoco, to_qpos
+
+#: relative tolerance of the start-up comparison of M(q) and h(q, v) with Pinocchio
+MODEL_RTOL = 1e-6
+
+
+class ModelMismatch(ConfigurationError):
+    """The MuJoCo model's dynamics disagree with the robot's Pinocchio model."""
+
+
+class MuJoCo:
+    """Options of the MuJoCo engine; ``simulate(..., engine=kdgc.MuJoCo(...))``
+    (``engine="mujoco"`` is ``MuJoCo()``).
+
+    Args:
+        timestep: MuJoCo's step [s] (None: the control period / ``substeps``).
+        integrator: "RK4" (default, as kdgc's engine), "Euler", "implicit" or
+            "implicitfast".
+        collisions: "tip" (only the tip touches the surface) or "all" (the links'
+            collision geometry too, except the tool that moves rigidly with the tip;
+            the result reports every link–surface contact in
+            ``meta["link_contacts"]`` and ``diagnostics["link_contact_depth"]``).
+        tip_radius: radius of the tip's contact sphere [m].
+        impedance: MuJoCo's constraint impedance d ∈ (0, 1) of the contact
+            (:mod:`kdgc.engines.mujoco_contact`).
+        friction_damping: slope c [N s/m] of MuJoCo's friction below the cone
+            (None: matched to the contact's slip speed at 10 N).
+        edit: optional callable ``edit(spec)`` that changes the ``mujoco.MjSpec``
+            before it is compiled (add scenery, change solver options). The arm's
+            dynamics are checked against Pinocchio after it: an edit that changes them
+            is refused.
+        check: compare M(q) and h(q, v) with Pinocchio at start-up (default True).
+    """
+
+    name = "mujoco"
+
+    def __init__(self, timestep: float | None = None, integrator: str = "RK4",
+                 collisions: str = "tip", tip_radius: float = 1e-3,
+                 impedance: float = DEFAULT_IMPEDANCE, friction_damping: float | None = None,
+                 edit=None, check: bool = True):
+        self.timestep = None if timestep is None else as_scalar(timestep, "timestep")
+        if self.timestep is not None and not self.timestep > 0:
+            raise ConfigurationError(f"timestep must be > 0 [s], got {self.timestep}")
+        if collisions not in ("tip", "all"):
+            raise ConfigurationError(
+                f"collisions must be 'tip' (only the tip touches the surface) or 'all' (the "
+                f"links too), got {collisions!r}")
+        self.integrator, self.collisions = integrator, collisions
+        self.tip_radius = as_scalar(tip_radius, "tip_radius")
+        self.impedance = as_scalar(impedance, "impedance")
+        if not self.tip_radius > 0 or not 0 < self.impedance < 1:
+            raise ConfigurationError(
+                f"tip_radius must be > 0 [m] and impedance in (0, 1), got tip_radius = "
+                f"{self.tip_radius}, impedance = {self.impedance}")
+        self.friction_damping = (None if friction_damping is None
+                                 else as_scalar(friction_damping, "friction_damping"))
+        if edit is not None and not callable(edit):
+            raise ConfigurationError("edit must be a callable edit(spec) or None")
+        self.edit, self.check = edit, bool(check)
+
+    def plant(self, robot: Robot, contact, dt: float, substeps: int):
+        """The :class:`MujocoPlant` of one run."""
+        return MujocoPlant(robot, contact, self, dt / substeps if self.timestep is None
+                           else self.timestep)
+
+    def describe(self) -> dict:
+        """The options, JSON-serialisable (kept in ``SimulationResult.meta``)."""
+        mj = require_mujoco()
+        return {"engine": "mujoco", "mujoco_version": mj.__version__,
+                "integrator": self.integrator, "collisions": self.collisions,
+                "tip_radius": self.tip_radius, "impedance": self.impedance,
+                "friction_damping": self.friction_damping}
+
+    def __repr__(self):
+        return (f"MuJoCo(integrator={self.integrator!r}, collisions={self.collisions!r}, "
+                f"tip_radius={self.tip_radius})")
+
+
+def _contact_models(contact) -> list:
+    """The SpringDamperContacts of ``contact`` (one, or a Contacts of them)."""
+    if contact is None:
+        return []
+    models = list(contact.models) if isinstance(contact, Contacts) else [contact]
+    for model in models:
+        if not isinstance(model, SpringDamperContact):
+            raise ConfigurationError(
+                f"the MuJoCo engine builds its contact from a kdgc.SpringDamperContact "
+                f"(stiffness, damping, friction), got {type(model).__name__}; a contact "
+                f"model of your own runs on engine='kdgc'")
+        if model.active is not None:
+            raise ConfigurationError(
+                "the MuJoCo engine does not take a contact with an 'active' schedule (its "
+                "geometry is fixed for the run); simulate it with engine='kdgc'")
+    return models
+
+
+def check_dynamics(robot: Robot, mjm, parts, rtol: float = MODEL_RTOL, samples: int = 3):
+    """Compare MuJoCo's M(q) and bias force with Pinocchio's M(q) and h(q, v) at q0 and
+    at random states (seeded).
+
+    Raises:
+        ModelMismatch: they differ by more than ``rtol`` (relative to the largest
+            entry), with the numbers.
+    """
+    mj = require_mujoco()
+    d = mj.MjData(mjm)
+    pdata = robot.model.createData()
+    rng = np.random.default_rng(0)
+    if mjm.nv != robot.nv:
+        raise ModelMismatch(f"the MuJoCo model has {mjm.nv} degrees of freedom, the robot "
+                            f"'{robot.name}' {robot.nv}; build the model from the same arm")
+    for k in range(samples):
+        q = robot.q0.copy()
+        if k:
+            q = pin.randomConfiguration(robot.model, -np.pi * np.ones(robot.nq),
+                                        np.pi * np.ones(robot.nq)) if robot.nq != robot.nv \
+                else q + rng.uniform(-1.0, 1.0, robot.nq)
+        v = rng.uniform(-1.0, 1.0, robot.nv)
+        to_qpos(parts, q, d.qpos)
+        d.qvel[:] = v
+        mj.mj_forward(mjm, d)
+        M = np.zeros((mjm.nv, mjm.nv))
+        mj.mj_fullM(mjm, d, M)
+        Mp = pin.crba(robot.model, pdata, q)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        hp = pin.nle(robot.model, pdata, q, v)
+        eM = np.abs(M - Mp).max() / max(np.abs(Mp).max(), 1e-12)
+        eh = np.abs(d.qfrc_bias - hp).max() / max(np.abs(hp).max(), 1.0)
+        if eM > rtol or eh > rtol:
+            raise ModelMismatch(
+                f"the MuJoCo model of '{robot.name}' does not have the robot's dynamics: at "
+                f"q = {np.round(q, 4).tolist()} the mass matrices differ by {eM:.3g} and the "
+                f"bias forces h(q, v) by {eh:.3g} (relative; tolerance {rtol:g}); largest "
+                f"M entry {np.abs(Mp).max():.4g} kg m² in Pinocchio vs "
+                f"{np.abs(M).max():.4g} in MuJoCo. Leave the arm's bodies, inertias and "
+                f"joints as built (an 'edit' may add scenery, not change the arm)")
+
+
+class MujocoPlant:
+    """The plant of :func:`kdgc.simulate` on MuJoCo (the interface of :class:`kdgc.plant.Plant`).
+
+    Attributes:
+        mjmodel, mjdata: MuJoCo's model and data.
+        tip_translation, tip_rotation: the tip placement at the last observation (world).
+        link_contacts: (t [s], link name, depth [m], point (3,) [m]) of every
+            link–surface contact seen at a control instant (``collisions="all"``).
+    """
+
+    trusted_force = True  # the force is computed here, not by a user model
+
+    def __init__(self, robot: Robot, contact, engine: MuJoCo, timestep: float):
+        mj = require_mujoco()
+        self.robot, self.contact, self.engine = robot, contact, engine
+        models = _contact_models(contact)
+        self.d, self.m = robot.position_dim, robot.task_dim
+        # Â of the tip's contact, from a first build (it depends on the arm, not on the
+        # surfaces): MuJoCo computes it from the model at qpos0
+        spec, parts = build_spec(robot, (), tip_radius=engine.tip_radius)
+        inv_weight = float(compile_model(spec, parts).body_invweight0[parts.tip_body, 0])
+        params = [contact_params(c, inv_weight, engine.impedance, engine.friction_damping)
+                  for c in models]
+        spec, parts = build_spec(robot, [c.surface for c in models],
+                                 tip_radius=engine.tip_radius, collisions=engine.collisions,
+                                 timestep=timestep, integrator=engine.integrator,
+                                 contact_params=params)
+        if engine.edit is not None:
+            engine.edit(spec)
+        self.spec, self.parts = spec, parts
+        self.mjmodel = compile_model(spec, parts)
+        if engine.check:
+            check_dynamics(robot, self.mjmodel, parts)
+        self.mjdata = mj.MjData(self.mjmodel)
+        self._mj = mj
+        self.model, self.data = robot.model, robot.model.createData()
+        self._tip = self.data.oMf[robot.tip_id]
+        self.tip_translation, self.tip_rotation = self._tip.translation, self._tip.rotation
+        pin.framesForwardKinematics(self.model, self.data, robot.q0)
+        if not np.array_equal(self.tip_translation, self.data.oMf[robot.tip_id].translation):
+            raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
+                            "its entries by reference (as Pinocchio 3 and 4 do)")
+        self.link_contacts: list = []
+        self._links = parts.link_geoms
+        self._state = None  # the (q, v) MuJoCo holds, as last returned by advance
+
+    def _load(self, q, v) -> None:
+        """Put (q, v) into MuJoCo unless it already holds exactly that state."""
+        st = self._state
+        if st is None or st[0] is not q or st[1] is not v:
+            to_qpos(self.parts, q, self.mjdata.qpos)
+            self.mjdata.qvel[:] = v
+
+    def observe(self, q, v, t):
+        """(force the robot applies, (m,) task coordinates [N; N m], world; 6-row
+        LOCAL_WORLD_ALIGNED tip Jacobian (6, n)) at (q, v), time t [s]."""
+        mj, mjm, mjd = self._mj, self.mjmodel, self.mjdata
+        self._load(q, v)
+        mj.mj_forward(mjm, mjd)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)
+        f = np.zeros(self.m)
+        tip = self.parts.tip_geom
+        p = self.tip_translation
+        for i in range(mjd.ncon):
+            con = mjd.contact[i]
+            g1, g2 = con.geom
+            if g1 == tip or g2 == tip:
+                fi, c = robot_force(mjm, mjd, i, tip)
+                f[:self.d] += fi[:self.d]
+                if self.m == 6:
+                    f[3:] += np.cross(c - p, fi)
+            elif self._links and (g1 in self._links or g2 in self._links):
+                link = self._links.get(g1) or self._links.get(g2)
+                self.link_contacts.append((t, link, -float(con.dist), con.pos.copy()))
+        return f, J
+
+    def advance(self, q, v, tau, h, t, steps: int):
+        """``steps`` MuJoCo steps from (q, v) under the held τ (n,) [N m]; h [s] is
+        MuJoCo's timestep."""
+        mj, mjm, mjd = self._mj, self.mjmodel, self.mjdata
+        self._load(q, v)
+        mjm.opt.timestep = h
+        mjd.qfrc_applied[:] = tau
+        mj.mj_step(mjm, mjd, steps)
+        q1 = (mjd.qpos.copy() if not self.parts.continuous
+              else from_qpos(self.parts, mjd.qpos, self.robot.nq))
+        v1 = mjd.qvel.copy()
+        self._state = (q1, v1)
+        return q1, v1
+
+    def contact_report(self, t: np.ndarray):
+        """({"link_contact_depth": (T,) deepest link penetration at each sample [m]},
+        {"link_contacts": one summary per link: first and last time [s], samples, deepest
+        penetration [m] and its point (world) [m]}), or ({}, {}) with collisions="tip"."""
+        if self.engine.collisions != "all":
+            return {}, {}
+        depth = np.zeros(len(t))
+        dt = t[1] - t[0] if len(t) > 1 else 1.0
+        links: dict = {}
+        for tc, link, dep, point in self.link_contacts:
+            k = int(round(tc / dt))
+            if k >= len(t):
+                continue
+            depth[k] = max(depth[k], dep)
+            s = links.setdefault(link, {"link": link, "first_t": tc, "last_t": tc,
+                                        "samples": 0, "max_depth": dep,
+                                        "point": point.tolist()})
+            s["last_t"], s["samples"] = tc, s["samples"] + 1
+            if dep > s["max_depth"]:
+                s["max_depth"], s["point"] = dep, point.tolist()
+        summary = [dict(v, samples=len({round(tc / dt) for tc, lk, _, _ in self.link_contacts
+                                        if lk == v["link"]})) for v in links.values()]
+        return {"link_contact_depth": depth}, {"link_contacts": summary}
