@@ -9,11 +9,13 @@ from . import experiments  # noqa: F401
 from .contact import Contacts, SpringDamperContact
 from .controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
 from .decomposition import Damping, JointSplit, NullBasisContinuation, decompose
+from .engines import MuJoCo
 from .errors import (
     CheckFailed,
     ConfigurationError,
     KdgcError,
     KdgcWarning,
+    ModelMismatch,
     NonFiniteError,
     ShapeError,
     SimulationDiverged,
@@ -36,6 +38,7 @@ from .task_space import TaskSplit
 __version__ = "0.1.0"
 
 __all__ = [
+    "ModelMismatch", "MuJoCo",
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "Constant", "ContactLoss",
     "Contacts", "Cylinder", "Damping", "ForceSensor", "HoldOrientation", "HybridController",
     "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",

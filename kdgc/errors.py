@@ -141,6 +141,11 @@ class UnnormalizedConfiguration(ConfigurationError):
         )
 
 
+class ModelMismatch(ConfigurationError):
+    """A simulator's model of the arm (e.g. MuJoCo's) does not have the dynamics of the
+    robot's Pinocchio model (M(q), h(q, v) compared at start-up)."""
+
+
 class SimulationDiverged(KdgcError):
     """The simulated state became non-finite.
 

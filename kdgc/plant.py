@@ -283,8 +283,7 @@ class Plant:
                             "its entries by reference (as Pinocchio 3 and 4 do)")
         # the URDF's joint damping [N m s/rad] (<dynamics damping>), a passive torque
         # −D v that Pinocchio's ABA leaves out (MuJoCo applies it too); None when zero
-        damping = np.asarray(robot.model.damping, dtype=float)
-        self._damping = damping.copy() if np.any(damping) else None
+        self._damping = robot.joint_damping
         self.spec = None if contact is None else encode_contact(contact, self.d)
         self.fast = self.euclidean and (contact is None or self.spec is not None)
         if self.spec is not None or self.fast:

@@ -57,7 +57,7 @@ UNITS = {
     "tangent_err_max": "m", "force_err_max": "N", "force_err_end": "N",
     "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
     "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
-    "contact_lost": "s", "saturated_fraction": "-",
+    "contact_lost": "s", "saturated_fraction": "-", "link_contact_depth": "m",
 }
 
 #: default bounds (a value above its bound is flagged; None: reported, not checked).
@@ -75,6 +75,7 @@ DEFAULT_BOUNDS = {
     "effort_limit": 1.0,        # [-] |τ| at most the URDF effort limit after the window
     "contact_lost": 0.01,       # [s]
     "saturated_fraction": None,  # [-]
+    "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
 }
 
 #: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
@@ -85,7 +86,7 @@ FORCE_ERR_END_REL = 0.05  # [-]
 CONTACT_THRESHOLD = 0.1
 
 #: the flags :func:`kdgc.simulate` warns about at the end of a run
-WARN_FLAGS = ("effort_limit", "contact_lost")
+WARN_FLAGS = ("effort_limit", "contact_lost", "link_contact_depth")
 
 
 @dataclass(frozen=True)
@@ -245,6 +246,8 @@ def health_report(res: SimulationResult, bounds: dict | None = None,
     * ``null_err_end`` ≤ 0.1 [rad/s];
     * ``effort_limit`` ≤ 1.0 [-]: |τ| within the URDF effort limits after the window;
     * ``contact_lost`` ≤ 0.01 [s];
+    * ``link_contact_depth`` ≤ 0 [m]: no link but the tool inside the surface (MuJoCo
+      engine with ``collisions="all"``);
     * ``force_err_max``, ``null_err_max``, ``peak_force``, ``impact_speed``,
       ``effort_ratio_max``, ``saturated_fraction``: reported, not checked.
 
@@ -318,6 +321,10 @@ def health_report(res: SimulationResult, bounds: dict | None = None,
     if sat is not None and T:
         values["saturated_fraction"] = float(np.mean(sat > 0))
 
+    link_depth = _diag(res, "link_contact_depth")  # (MuJoCo engine, collisions="all")
+    if link_depth is not None and T:
+        values["link_contact_depth"] = float(link_depth.max())
+
     values = {name: values[name] for name in UNITS if name in values}
     used = {name: bnd[name] for name in values}
     flags = tuple(name for name, val in values.items()
@@ -368,6 +375,13 @@ def warning_message(res: SimulationResult, report: HealthReport) -> str | None:
             f"measured along E_F was <= {CONTACT_THRESHOLD:g} N at {idx.size} samples "
             f"between t = {res.t[idx[0]]:.4g} s and {res.t[idx[-1]]:.4g} s, after the first "
             f"contact at t = {res.t[first]:.4g} s; {fix}")
+    if "link_contact_depth" in report.flags:
+        links = ", ".join(f"{c['link']} from t = {c['first_t']:.4g} s (deepest "
+                          f"{c['max_depth']:.3g} m)" for c in res.meta.get("link_contacts", []))
+        parts.append(
+            f"links other than the tool touched the surface: {links or 'see meta'}; the "
+            f"controller does not know these contacts (only the tip's force is measured): "
+            f"keep the links clear, e.g. with a null objective, or move the surface")
     if not parts:
         return None
     return ("; ".join(parts) + " (res.report() lists every check; kdgc.report.health_report "
@@ -375,8 +389,8 @@ def warning_message(res: SimulationResult, report: HealthReport) -> str | None:
 
 
 def warn_if_unhealthy(res: SimulationResult, stacklevel: int = 2) -> HealthReport:
-    """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits or lost
-    the contact (default bounds); return its report.
+    """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits, lost
+    the contact or had links touching the surface (default bounds); return its report.
 
     ``stacklevel`` as for :func:`warnings.warn`, counted from the caller of this function
     (2: the warning points at the caller's caller).

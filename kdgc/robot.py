@@ -119,6 +119,9 @@ class Robot:
     urdf_path: str | None = None
     package_dirs: tuple = ()
     data: pin.Data = field(init=False, repr=False)
+    #: the URDF's viscous joint damping D (n,) [N m s/rad] (``<dynamics damping>``), or
+    #: None when zero: part of h(q, v) = C(q, v) v + g(q) + D v here and in the plant
+    joint_damping: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self):
         if not isinstance(self.model, pin.Model):
@@ -140,6 +143,8 @@ class Robot:
         self.tip_id = self.model.getFrameId(self.tip_frame)
         self.rows = np.array(TASK_ROWS[self.task])
         self.data = self.model.createData()
+        damping = np.asarray(self.model.damping, dtype=float)
+        self.joint_damping = damping.copy() if np.any(damping) else None
         # (joint name, q slice) of the unit-vector coordinates (continuous joints: cos, sin)
         self._unit_parts = []
         for jid in range(1, self.model.njoints):
@@ -510,6 +515,9 @@ class Robot:
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, v)
+        if self.joint_damping is not None:  # into data.nle (the compiled step reads it)
+            h = data.nle
+            h += self.joint_damping * v
         oMf = pin.updateFramePlacement(model, data, self.tip_id)
         return (M, h, pin.getFrameJacobian(model, data, self.tip_id, LWA),
                 pin.getFrameJacobianTimeVariation(model, data, self.tip_id, LWA), oMf)
@@ -537,6 +545,8 @@ class Robot:
             pin.computeJointJacobians(self.model, self.data, q)
             J = pin.getFrameJacobian(self.model, self.data, self.tip_id, LWA)[self.rows]
             tau = tau - J.T @ f
+        if self.joint_damping is not None:
+            tau = tau - self.joint_damping * v
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def kinetic_energy(self, q, v) -> float:

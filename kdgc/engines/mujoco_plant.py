@@ -16,17 +16,13 @@ import pinocchio as pin
 
 from .._checks import as_scalar
 from ..contact import Contacts, SpringDamperContact
-from ..errors import ConfigurationError, KdgcError
+from ..errors import ConfigurationError, KdgcError, ModelMismatch
 from ..robot import LWA, Robot
 from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
 from .mujoco_model import build_spec, compile_model, from_qpos, require_mujoco, to_qpos
 
 #: relative tolerance of the start-up comparison of M(q) and h(q, v) with Pinocchio
 MODEL_RTOL = 1e-6
-
-
-class ModelMismatch(ConfigurationError):
-    """The MuJoCo model's dynamics disagree with the robot's Pinocchio model."""
 
 
 class MuJoCo:
@@ -45,7 +41,7 @@ class MuJoCo:
         impedance: MuJoCo's constraint impedance d ∈ (0, 1) of the contact
             (:mod:`kdgc.engines.mujoco_contact`).
         friction_damping: slope c [N s/m] of MuJoCo's friction below the cone
-            (None: matched to the contact's slip speed at 10 N).
+            (None: the contact's damping, MuJoCo's own default).
         edit: optional callable ``edit(spec)`` that changes the ``mujoco.MjSpec``
             before it is compiled (add scenery, change solver options). The arm's
             dynamics are checked against Pinocchio after it: an edit that changes them
@@ -202,6 +198,7 @@ class MujocoPlant:
         self.link_contacts: list = []
         self._links = parts.link_geoms
         self._state = None  # the (q, v) MuJoCo holds, as last returned by advance
+        self._badqacc = int(mj.mjtWarning.mjWARN_BADQACC)
 
     def _load(self, q, v) -> None:
         """Put (q, v) into MuJoCo unless it already holds exactly that state."""
@@ -240,7 +237,13 @@ class MujocoPlant:
         self._load(q, v)
         mjm.opt.timestep = h
         mjd.qfrc_applied[:] = tau
+        bad = mjd.warning[self._badqacc].number
         mj.mj_step(mjm, mjd, steps)
+        if mjd.warning[self._badqacc].number != bad:
+            # MuJoCo met a non-finite acceleration and reset its state to qpos0: the run
+            # diverged (simulate raises SimulationDiverged on the non-finite state)
+            nan = np.full(self.robot.nv, np.nan)
+            return np.full(self.robot.nq, np.nan), nan
         q1 = (mjd.qpos.copy() if not self.parts.continuous
               else from_qpos(self.parts, mjd.qpos, self.robot.nq))
         v1 = mjd.qvel.copy()

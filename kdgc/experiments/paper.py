@@ -43,6 +43,15 @@ ACCEPTANCE = {
 }
 
 
+#: on MuJoCo's contact (engine="mujoco", frictionless): twice the bounds of the hybrid
+#: run, and the impedance end force within 1 % of the rest force
+ACCEPTANCE_MUJOCO = {
+    "hybrid": {"y_err_max": ("<=", 1e-4), "f_err_rms": ("<=", 0.4), "f_err_end": ("<=", 0.02),
+               "null_err_max": ("<=", 0.1)},
+    "impedance": {"y_err_max": ("<=", 1e-4), "null_err_max": ("<=", 1e-2)},
+}
+
+
 def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
     """Rest force of the impedance loop against the wall [N]:
     K_F K_env / (K_F + K_env) · (x_v − 0.4), zero where x_v ≤ 0.4 m."""
@@ -87,7 +96,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
 
 def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
                progress: bool = False, substeps: int = 10, friction: float = 0.0,
-               sensor=None) -> SimulationResult:
+               sensor=None, engine="kdgc") -> SimulationResult:
     """Run the paper's wall experiment.
 
     Args:
@@ -98,6 +107,9 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
         substeps: RK4 steps per 1 ms control period.
         friction: Coulomb coefficient μ of the wall (0: the paper's frictionless wall).
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
+        engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (see
+            :func:`kdgc.simulate`); on MuJoCo the thresholds are
+            :data:`ACCEPTANCE_MUJOCO`.
 
     Returns:
         The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
@@ -105,14 +117,16 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
     """
     robot, ctrl, contact = paper_setup(kind, kappa, friction=friction)
     res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
-                   substeps=substeps, progress=progress, sensor=sensor)
-    acceptance = dict(ACCEPTANCE[kind])
+                   substeps=substeps, progress=progress, sensor=sensor, engine=engine)
+    on_mujoco = res.meta.get("engine") == "mujoco"
+    acceptance = dict((ACCEPTANCE_MUJOCO if on_mujoco else ACCEPTANCE)[kind])
     f_desired = None
     if kind == "impedance":
         xv = res.diagnostics["p_d"][:, 0]
         f_desired = wall_static_force(ctrl.params.K_F, xv)[:, None]
         res.diagnostics["f_F_d"] = f_desired
-        acceptance["f_end"] = ("near", float(f_desired[-1, 0]), 0.05)
+        target = float(f_desired[-1, 0])
+        acceptance["f_end"] = ("near", target, 0.01 * target if on_mujoco else 0.05)
     metrics = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit)
     rows = check_acceptance(metrics, acceptance)
     res.meta.update({

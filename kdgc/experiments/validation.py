@@ -87,7 +87,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
                      q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
                      duration: float = 1.5, progress: bool = False,
                      name: str | None = None, friction: float = 0.0,
-                     sensor=None) -> SimulationResult:
+                     sensor=None, engine="kdgc") -> SimulationResult:
     """Any 3-D arm slides on a horizontal frictionless table while pressing on it.
 
     The table is at the tool's initial height, material below (normal −z).
@@ -105,6 +105,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
         duration: simulated time [s].
         friction: Coulomb coefficient μ of the table (0: frictionless).
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
+        engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (:func:`kdgc.simulate`).
     """
     if robot.position_dim != 3:
         raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
@@ -144,7 +145,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
     if robot.task == "pose" and controller == "hybrid":
         acc.update(ACCEPTANCE["table_pose"])
     res = simulate(robot, ctrl, contact, q0=q0, duration=duration, progress=progress,
-                   sensor=sensor)
+                   sensor=sensor, engine=engine)
     res.meta["friction"] = friction
     return _finish(res, robot, name or f"{robot.name}_table/{robot.task}/{controller}", acc,
                    f_desired=f_desired, kappa=kappa, controller=controller)
@@ -152,7 +153,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
 
 def panda_table(task: str = "position", controller: str = "hybrid",
                 kappa: float = PANDA_KAPPA, progress: bool = False, friction: float = 0.0,
-                sensor=None, slide=(0.0, 0.2, 0.0)) -> SimulationResult:
+                sensor=None, slide=(0.0, 0.2, 0.0), engine="kdgc") -> SimulationResult:
     """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N
     (docs/conventions.md §4).
 
@@ -163,17 +164,18 @@ def panda_table(task: str = "position", controller: str = "hybrid",
         friction: Coulomb coefficient μ of the table (0: frictionless).
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
         slide: displacement of the tip along the table [m], world frame.
+        engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (:func:`kdgc.simulate`).
     """
     if task not in ("position", "pose"):
         raise ConfigurationError(f"task must be 'position' or 'pose', got {task!r}")
     robot = load_robot("panda", task=task)
     return table_experiment(robot, controller, kappa, progress=progress, slide=slide,
                             name=f"panda_table/{task}/{controller}", friction=friction,
-                            sensor=sensor)
+                            sensor=sensor, engine=engine)
 
 
 def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
-               progress: bool = False) -> SimulationResult:
+               progress: bool = False, engine="kdgc") -> SimulationResult:
     """The planar arm follows an arc of a circular obstacle while pressing on it.
 
     Disc obstacle: center (0.7, 0) m, radius 0.3 m; the tip goes from the
@@ -189,13 +191,13 @@ def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
                             force=LSPB([10.0], [50.0], 1.0, 0.2), null=Manipulability(kappa),
                             use_Edot=use_Edot)
     res = simulate(robot, ctrl, SpringDamperContact(disc, K_ENV, D_ENV), q0=q0, duration=1.5,
-                   progress=progress)
+                   progress=progress, engine=engine)
     return _finish(res, robot, f"planar_arc/{'with' if use_Edot else 'without'}_Edot",
                    ACCEPTANCE["arc"], use_Edot=use_Edot)
 
 
 def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
-                 progress: bool = False) -> SimulationResult:
+                 progress: bool = False, engine="kdgc") -> SimulationResult:
     """The Panda ("position") slides over the top of a ball of radius 0.3 m
     along a great-circle arc (0.6 rad, ≈ 0.17 m along +y) pressing 10 → 30 N."""
     robot = load_robot("panda", task="position")
@@ -209,12 +211,12 @@ def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
                             force=LSPB([10.0], [30.0], 1.0, 0.2), null=Manipulability(kappa),
                             use_Edot=use_Edot)
     res = simulate(robot, ctrl, SpringDamperContact(ball, K_ENV, D_ENV), duration=1.5,
-                   progress=progress)
+                   progress=progress, engine=engine)
     return _finish(res, robot, f"panda_sphere/{'with' if use_Edot else 'without'}_Edot",
                    ACCEPTANCE["arc"], use_Edot=use_Edot)
 
 
-def other_arm_table(progress: bool = False) -> SimulationResult:
+def other_arm_table(progress: bool = False, engine="kdgc") -> SimulationResult:
     """The UFactory xArm 7 from example-robot-data runs the table experiment,
     loaded with :meth:`Robot.from_urdf` and nothing arm-specific."""
     from ..registry import example_robot_data_share
@@ -224,7 +226,7 @@ def other_arm_table(progress: bool = False) -> SimulationResult:
                             tip_frame="link_eef", task="position", package_dirs=[share],
                             q0=[0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0], name="xarm7")
     res = table_experiment(robot, "hybrid", PANDA_KAPPA, progress=progress,
-                           name="xarm7_table/position/hybrid")
+                           name="xarm7_table/position/hybrid", engine=engine)
     acc = check_acceptance(res.meta["metrics"], ACCEPTANCE["other_arm"])
     res.meta["acceptance"] = acceptance_meta(acc)
     return res
