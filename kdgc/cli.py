@@ -19,12 +19,15 @@ import numpy as np
 #: every subcommand: name -> (synopsis, one-line description); ``kdgc --help`` prints
 #: this table and every parser registered in :func:`build_parser` must have a row
 COMMANDS = {
-    "paper": ("paper [hybrid|impedance|all] --out DIR", "the paper's wall experiment, Figs. 3-4"),
-    "panda": ("panda [position|pose|all] --out DIR", "the Panda on a table, both controllers"),
-    "curved": ("curved --out DIR", "curved surfaces with/without Ė; xArm 7"),
+    "paper": ("paper [hybrid|impedance|all] --out DIR [--engine mujoco]",
+              "the paper's wall experiment, Figs. 3-4"),
+    "panda": ("panda [position|pose|all] --out DIR [--engine mujoco]",
+              "the Panda on a table, both controllers"),
+    "curved": ("curved --out DIR [--engine mujoco]", "curved surfaces with/without Ė; xArm 7"),
     "view": ("view ROBOT [--html PATH] [--no-wait]", "a registry robot at q0 in meshcat"),
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
+    "sweep": ("sweep SPEC.toml --out DIR", "a task over a grid of gains/contacts on Dask"),
 }
 
 DESCRIPTION = """\
@@ -131,12 +134,20 @@ def cmd_paper(args) -> int:
     opts = _html_opts(args)
     out = _output_dir(args.out)
     kinds = ["hybrid", "impedance"] if args.kind == "all" else [args.kind]
-    runs = {k: paper_wall(k, progress=not args.no_progress) for k in kinds}
+    runs = _run_engines(args, lambda engine: {
+        k: paper_wall(k, progress=not args.no_progress, engine=engine) for k in kinds})
     titles = {"hybrid": "Paper, Fig. 3: hybrid position/force control, planar 3-DOF arm, wall "
                         "x = 0.4 m",
               "impedance": "Paper, Fig. 4: impedance control, planar 3-DOF arm, wall x = 0.4 m"}
-    ok = _write_runs(runs, out, titles.get, **opts)
+    ok = _write_runs(runs, out, lambda n: _title(titles, n), **opts)
     return 0 if ok or not args.strict else 1
+
+
+def _title(titles: dict, name: str) -> str:
+    """The title of a run, "(MuJoCo)" added for a run on MuJoCo."""
+    if name.endswith("_mujoco"):
+        return titles[name[:-7]] + " (MuJoCo)"
+    return titles[name]
 
 
 def cmd_panda(args) -> int:
@@ -145,14 +156,21 @@ def cmd_panda(args) -> int:
     opts = _html_opts(args)
     out = _output_dir(args.out)
     tasks = ["position", "pose"] if args.task == "all" else [args.task]
-    runs = {}
-    for task in tasks:
-        runs[f"{task}_hybrid"] = panda_table(task, "hybrid", progress=not args.no_progress)
-        runs[f"{task}_impedance"] = panda_table(task, "impedance",
-                                                progress=not args.no_progress)
+
+    def make(engine):
+        runs = {}
+        for task in tasks:
+            for law in ("hybrid", "impedance"):
+                runs[f"{task}_{law}"] = panda_table(task, law, progress=not args.no_progress,
+                                                    engine=engine)
+        return runs
+
+    runs = _run_engines(args, make)
     ok = _write_runs(runs, out,
-                     lambda n: f"Panda on a frictionless table, task {n.replace('_', ', ')}: "
-                               "slide 0.2 m along +y pressing 10 -> 30 N", **opts)
+                     lambda n: f"Panda on a frictionless table, task "
+                               f"{n.removesuffix('_mujoco').replace('_', ', ')}: slide 0.2 m "
+                               f"along +y pressing 10 -> 30 N"
+                               f"{' (MuJoCo)' if n.endswith('_mujoco') else ''}", **opts)
     return 0 if ok or not args.strict else 1
 
 
@@ -167,14 +185,19 @@ def cmd_curved(args) -> int:
     opts = _html_opts(args)
     out = _output_dir(args.out)
     progress = not args.no_progress
-    runs = {"planar_arc": planar_arc(True, progress=progress),
-            "planar_arc_no_Edot": planar_arc(False, progress=progress),
-            "panda_sphere": panda_sphere(True, progress=progress),
-            "panda_sphere_no_Edot": panda_sphere(False, progress=progress),
-            "xarm7_table": other_arm_table(progress=progress)}
-    # the runs without Ė are expected to be worse: they pass when they show the degradation
-    for name in ("planar_arc", "panda_sphere"):
-        ablation_acceptance(runs[f"{name}_no_Edot"], runs[name])
+
+    def make(engine):
+        runs = {"planar_arc": planar_arc(True, progress=progress, engine=engine),
+                "planar_arc_no_Edot": planar_arc(False, progress=progress, engine=engine),
+                "panda_sphere": panda_sphere(True, progress=progress, engine=engine),
+                "panda_sphere_no_Edot": panda_sphere(False, progress=progress, engine=engine),
+                "xarm7_table": other_arm_table(progress=progress, engine=engine)}
+        # the runs without Ė are expected to be worse: they pass when they show it
+        for name in ("planar_arc", "panda_sphere"):
+            ablation_acceptance(runs[f"{name}_no_Edot"], runs[name])
+        return runs
+
+    runs = _run_engines(args, make)
     ok = _write_runs(runs, out, lambda n: n.replace("_", " "), **opts)
     return 0 if ok or not args.strict else 1
 
@@ -247,6 +270,70 @@ def cmd_summary(args) -> int:
     return 0
 
 
+def _add_engine_arg(p) -> None:
+    p.add_argument("--engine", default="kdgc", choices=["kdgc", "mujoco"],
+                   help="the plant: kdgc's own simulator (default) or MuJoCo's contact solver; "
+                        "with mujoco the runs are also made on kdgc's engine and both "
+                        "engines' metrics are printed side by side (MuJoCo's files get the "
+                        "suffix _mujoco)")
+    p.add_argument("--collisions", default="tip", choices=["tip", "all"],
+                   help="(mujoco) which bodies touch the surface: the tip only (default) or "
+                        "all links too (link-surface contacts are reported)")
+
+
+def _engine(args):
+    """The engine of --engine / --collisions ("kdgc" or kdgc.MuJoCo options)."""
+    from .errors import ConfigurationError
+
+    if args.engine == "kdgc":
+        if args.collisions != "tip":
+            raise ConfigurationError("--collisions all needs --engine mujoco (kdgc's engine "
+                                     "has a contact at the tip only)")
+        return "kdgc"
+    from .engines import MuJoCo
+
+    return MuJoCo(collisions=args.collisions)
+
+
+def _run_engines(args, make) -> dict:
+    """``make(engine)`` → {name: result} on kdgc's engine, and with --engine mujoco also on
+    MuJoCo (names suffixed _mujoco); prints both engines' metrics side by side."""
+    engine = _engine(args)
+    runs = make("kdgc")
+    if engine == "kdgc":
+        return runs
+    mj = {f"{name}_mujoco": res for name, res in make(engine).items()}
+    print(_side_by_side(runs, mj))
+    return {**runs, **mj}
+
+
+def _side_by_side(runs: dict, mj: dict) -> str:
+    """The metrics of each run on both engines, with MuJoCo's thresholds."""
+    lines = []
+    for name, res in runs.items():
+        other = mj[f"{name}_mujoco"]
+        acc = other.meta["acceptance"]
+        keys = list(dict.fromkeys([*acc, *res.meta["acceptance"]]))
+        lines.append(f"{name}: kdgc engine vs MuJoCo ({other.meta.get('mujoco_version', '')})")
+        lines.append(f"  {'metric':<28}{'kdgc':>14}{'mujoco':>14}  {'required (mujoco)':<22}ok")
+        for key in keys:
+            a = res.meta["metrics"].get(key)
+            b = other.meta["metrics"].get(key)
+            if key in acc:
+                req, ok = acc[key]["required"], "yes" if acc[key]["passed"] else "NO"
+            else:
+                req, ok = "-", ""
+            fa = "n/a" if not isinstance(a, float | int) else f"{a:.4g}"
+            fb = "n/a" if not isinstance(b, float | int) else f"{b:.4g}"
+            lines.append(f"  {key:<28}{fa:>14}{fb:>14}  {req!s:<22}{ok}")
+        contacts = other.meta.get("link_contacts")
+        if contacts:
+            for c in contacts:
+                lines.append(f"  link-surface contact: {c['link']} from t = {c['first_t']:.3f} s"
+                             f" to {c['last_t']:.3f} s, deepest {c['max_depth'] * 1e3:.2f} mm")
+    return "\n".join(lines)
+
+
 def _add_html_args(p) -> None:
     p.add_argument("--no-html", action="store_true", help="do not write the HTML replays")
     p.add_argument("--replay-speed", type=float, default=0.5,
@@ -275,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    _add_engine_arg(p)
     _add_html_args(p)
     p.set_defaults(func=cmd_paper)
     p = add("panda")
@@ -282,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/panda", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
+    _add_engine_arg(p)
     _add_html_args(p)
     p.set_defaults(func=cmd_panda)
     p = add("curved")
@@ -290,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help="exit 1 if a threshold is missed (the runs without Ė must show a "
                         "y_err_max at least 5x that of the runs with Ė)")
+    _add_engine_arg(p)
     _add_html_args(p)
     p.set_defaults(func=cmd_curved)
     p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
@@ -308,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_robots)
     p = add("summary")
     p.set_defaults(func=cmd_summary)
+    from .sweep import cli as sweep_cli  # (light: dask is imported when a sweep runs)
+
+    p = add("sweep", argparse.RawDescriptionHelpFormatter, sweep_cli.DESCRIPTION)
+    sweep_cli.add_arguments(p)
+    p.set_defaults(func=sweep_cli.main)
     return parser
 
 
