@@ -393,7 +393,9 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             break
         q, v = plant.advance(q, v, tau, h, t, substeps)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            exc = SimulationDiverged(t, cause=preflight.divergence_cause(verdict))
+            said = getattr(plant, "warnings", None)  # (MuJoCo) what the engine reported
+            exc = SimulationDiverged(t, f"MuJoCo: {said[-1].strip()}" if said else "",
+                                     cause=preflight.divergence_cause(verdict))
             exc.result = finish(k + 1)
             raise exc
     res = finish(T)

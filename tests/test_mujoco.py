@@ -245,6 +245,24 @@ def test_mujoco_divergence_is_a_simulation_diverged():
     stiff = MuJoCo(friction_damping=3000.0)  # 30x the default: the feed-through bounces
     ctrl = kdgc.HybridController(robot, contact.surface, ctrl.gains, position=ctrl.position,
                                  force=ctrl.force, null=ctrl.null, tangential_filter=None)
-    with pytest.raises(kdgc.SimulationDiverged) as info:
+    with pytest.raises(kdgc.SimulationDiverged, match="MuJoCo: Nan, Inf or huge value") as info:
         kdgc.simulate(robot, ctrl, contact, duration=1.0, engine=stiff)
     assert info.value.result is not None and info.value.t > 0.0
+
+
+def test_continuous_joints_map_to_hinge_angles(tmp_path):
+    """The paper's arm with continuous joints (Pinocchio: (cos θ, sin θ), nq = 6 > n = 3;
+    MuJoCo: the hinge angle θ): the same free-space trajectory on both engines."""
+    from kdgc.registry import ROBOTS
+
+    text = ROBOTS["planar3"].urdf_path().read_text().replace('type="revolute"',
+                                                              'type="continuous"')
+    urdf = tmp_path / "planar3_continuous.urdf"
+    urdf.write_text(text)
+    robot = kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="xy", name="planar3c")
+    robot.q0 = robot.configuration(kdgc.load_robot("planar3").q0)
+    assert robot.nq == 6 and robot.nv == 3
+    ctrl = _free_controller(robot, [0.05, 0.1])
+    a = kdgc.simulate(robot, ctrl, None, duration=0.3)
+    b = kdgc.simulate(robot, ctrl, None, duration=0.3, engine="mujoco")
+    assert np.abs(a.q - b.q).max() <= 1e-6 and np.abs(a.v - b.v).max() <= 1e-5

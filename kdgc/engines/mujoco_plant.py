@@ -161,6 +161,7 @@ class MujocoPlant:
         tip_translation, tip_rotation: the tip placement at the last observation (world).
         link_contacts: (t [s], link name, depth [m], point (3,) [m]) of every
             link–surface contact seen at a control instant (``collisions="all"``).
+        warnings: MuJoCo's warning messages during the run (not printed).
     """
 
     trusted_force = True  # the force is computed here, not by a user model
@@ -199,6 +200,7 @@ class MujocoPlant:
         self._links = parts.link_geoms
         self._state = None  # the (q, v) MuJoCo holds, as last returned by advance
         self._badqacc = int(mj.mjtWarning.mjWARN_BADQACC)
+        self.warnings: list[str] = []  # MuJoCo's warning messages during the run
 
     def _load(self, q, v) -> None:
         """Put (q, v) into MuJoCo unless it already holds exactly that state."""
@@ -238,7 +240,14 @@ class MujocoPlant:
         mjm.opt.timestep = h
         mjd.qfrc_applied[:] = tau
         bad = mjd.warning[self._badqacc].number
-        mj.mj_step(mjm, mjd, steps)
+        # MuJoCo's warnings (printed, and appended to MUJOCO_LOG.TXT in the working folder)
+        # are kept in self.warnings instead while it steps; the caller's handler is restored
+        previous = mj.get_mju_user_warning()
+        mj.set_mju_user_warning(self.warnings.append)
+        try:
+            mj.mj_step(mjm, mjd, steps)
+        finally:
+            mj.set_mju_user_warning(previous)
         if mjd.warning[self._badqacc].number != bad:
             # MuJoCo met a non-finite acceleration and reset its state to qpos0: the run
             # diverged (simulate raises SimulationDiverged on the non-finite state)
