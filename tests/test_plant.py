@@ -157,16 +157,18 @@ def test_which_contacts_are_compiled():
 
 # ------------------------------------------------------------- one RK4 step
 def reference_rk4(robot, contact, q, v, tau, h, t):
-    """The classical RK4 of x = (q, v), ẋ = (v, ABA(q, v, τ − J_posᵀ f(p, ṗ, t)))."""
+    """The classical RK4 of x = (q, v), ẋ = (v, ABA(q, v, τ − J_posᵀ f(p, ṗ, t) − D v)),
+    D the URDF's joint damping (the Panda's is 0.003 N m s/rad)."""
     model, data = robot.model, robot.model.createData()
     d = robot.position_dim
+    damping = np.asarray(model.damping, dtype=float)
 
     def acc(q, v, t):
-        tau_c = tau
+        tau_c = tau - damping * v
         if contact is not None:
             J = pin.computeFrameJacobian(model, data, q, robot.tip_id, LWA)[:d]
             p = data.oMf[robot.tip_id].translation[:d].copy()
-            tau_c = tau - J.T @ contact.force(p, J @ v, t)
+            tau_c = tau_c - J.T @ contact.force(p, J @ v, t)
         return pin.aba(model, data, q, v, tau_c).copy()
 
     k1q, k1v = v, acc(q, v, t)

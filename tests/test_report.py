@@ -112,7 +112,8 @@ def test_clean_run_is_ok_and_every_value_is_the_runs_number(clean):
     rep = res.report()
     assert isinstance(rep, HealthReport)
     assert rep.ok and rep.flags == ()
-    assert list(rep.values) == list(UNITS)  # every value computed, in the documented order
+    # every value computed, in the documented order (link contacts: MuJoCo runs only)
+    assert list(rep.values) == [u for u in UNITS if u != "link_contact_depth"]
     v = rep.values
     assert v["tangent_err_max"] == pytest.approx(D["tangent_err"][after].max(), rel=1e-12)
     fe = np.abs(D["f_F"][:, 0] - D["f_F_d"][:, 0])
