@@ -48,6 +48,7 @@ from ._layout import (
     F_SING_BLEND,
     F_SING_MAX_FACTOR,
     F_SING_THRESHOLD,
+    F_TFILTER_ALPHA,
     FRC_NONE,
     FRC_TASK,
     HOLD_FIRST,
@@ -94,10 +95,12 @@ from ._layout import (
     I_SING,
     I_SRH,
     I_STAMP,
+    I_STF,
     I_SURF,
     I_SZF,
     I_SZN,
     I_SZP,
+    I_TFILT,
     I_W0,
     I_XFRC,
     I_XNULL,
@@ -936,6 +939,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     a, o = _take(W, o, m)
     f_c, o = _take(W, o, m)
     f_d, o = _take(W, o, m)
+    f_tan, o = _take(W, o, m)  # the tangential force fed back (hybrid law)
     tk, o = _take(W, o, max(k, 1))
     tl, o = _take(W, o, max(l, 1))
     tm, o = _take(W, o, m)
@@ -1002,7 +1006,17 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
-        _proj_to(E_P, f, tl, f_c)  # the measured force along E_P (zero on eq. 20)
+        # the measured force along E_P (zero on eq. 20), or its low-pass estimate
+        # E_PE_Pᵀ(α f̂_P,prev + (1 − α) f) (laws.tangential_estimate), world axes
+        stf = I[I_STF]
+        if I[I_TFILT] != 0 and B[stf + m] > 0.5:
+            alpha_t = B[F_TFILTER_ALPHA]
+            for i in range(m):
+                tm[i] = alpha_t * B[stf + i] + (1.0 - alpha_t) * f[i]
+            _proj_to(E_P, tm, tl, f_c)
+        else:
+            _proj_to(E_P, f, tl, f_c)
+        f_tan[:] = f_c  # committed with the state when the step succeeds
         for i in range(m):  # u_F of eq. (37)
             tm[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
         v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
@@ -1109,6 +1123,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if I[I_FILT] != 0:
         B[sff:sff + m] = f
         B[sff + m] = 1.0
+    if law == LAW_HYBRID and I[I_TFILT] != 0:
+        stf = I[I_STF]
+        B[stf:stf + m] = f_tan
+        B[stf + m] = 1.0
     srh = I[I_SRH]
     if pose and I[I_HOLD] == HOLD_FIRST and not B[srh + 9] > 0.5:
         for i in range(3):

@@ -8,9 +8,10 @@ into two arrays (:func:`kdgc.step.pack`):
   parameters at the ``F_*`` names (then constant arrays), *inputs* written by
   Python before a compiled call for the parts evaluated in Python (a user's
   reference, an ``ImplicitSurface``, a user null objective), the controller's
-  *state* (integrators, filtered force, held orientation), the step's *output*
-  (τ, singular values, saturation, contact mask), the diagnostics *record* and a
-  *workspace* for the compiled step's temporaries (no allocation per step).
+  *state* (integrators, filtered force, tangential force estimate, held
+  orientation), the step's *output* (τ, singular values, saturation, contact mask),
+  the diagnostics *record* and a *workspace* for the compiled step's temporaries (no
+  allocation per step).
 
 The numpy reference (:mod:`kdgc.numpy_step`) and the compiled step
 (:mod:`kdgc._compiled`) read the same slots, so a setting is added in one
@@ -30,17 +31,17 @@ import zlib
 (I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
  I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
  I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
- I_SING, I_CL, I_FILT, I_SAT, I_DIAG,
+ I_SING, I_CL, I_FILT, I_TFILT, I_SAT, I_DIAG,
  I_NPSEG, I_NFSEG, I_PSEG, I_FSEG, I_CONS,   # counts and offsets (in I) of encoded parts
  I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX,     # offsets (in B) of constant arrays
  I_X0, I_S0, I_O0, I_R0, I_NB,               # offsets (in B) of the buffer's parts, size
  I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
- I_SZP, I_SZF, I_SZN, I_SFF, I_SRH,          # offsets (in B) of the state
+ I_SZP, I_SZF, I_SZN, I_SFF, I_STF, I_SRH,   # offsets (in B) of the state
  I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
- NI_FIXED) = range(62)
+ NI_FIXED) = range(64)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
@@ -57,8 +58,8 @@ GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_
               "D_n")
 (F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
  F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
- F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA,
- NF_SCALAR) = range(23)
+ F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TFILTER_ALPHA,
+ NF_SCALAR) = range(24)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,

@@ -46,9 +46,17 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 
 #: settings fixed at construction (the step description is built from them)
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
-                    "singularity", "torque_limit", "force_filter", "backend", "use_Edot",
-                    "record_diagnostics"))
+                    "singularity", "torque_limit", "force_filter", "tangential_filter",
+                    "backend", "use_Edot", "record_diagnostics"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
+
+#: default cutoff [Hz] of the hybrid law's tangential force estimate
+#: (``HybridController(tangential_filter=...)``, docs/conventions.md §2.12), or None (off).
+#: Off by measurement: on the Panda table slide with ForceSensor(noise_std=0.5 N) no cutoff
+#: lowers the tangential RMS by more than ~12 % (the noise that moves the tip lies below
+#: the motion loop's ~3 Hz corner, which a low-pass passes), while with friction μ = 0.3
+#: the lag of the compensation raises the tangential error 2.2x (100 Hz) to 18x (5 Hz)
+TANGENTIAL_FILTER = None
 
 
 def _plain(x: np.ndarray) -> np.ndarray:
@@ -87,7 +95,8 @@ class _KDGCController:
         super().__setattr__(name, value)
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
-                 singularity=None, torque_limit=None, force_filter=None, backend="auto"):
+                 singularity=None, torque_limit=None, force_filter=None, backend="auto",
+                 tangential_filter=None):
         self.use_Edot = _flag(use_Edot, "use_Edot")
         if singularity is None:
             singularity = SingularityPolicy()
@@ -98,6 +107,7 @@ class _KDGCController:
                                      "kdgc.SingularityPolicy")
         self.singularity = singularity
         self.robot = require_robot(robot)
+        self._damping = self.robot.joint_damping  # (added to h in the hot path)
         if surface is not None:
             if not isinstance(surface, Surface):
                 raise ConfigurationError(
@@ -121,7 +131,12 @@ class _KDGCController:
             raise ConfigurationError(f"dt must be > 0 [s], got {self.dt}")
         self.record_diagnostics = _flag(diagnostics, "diagnostics")
         self.torque_limit = torque_limits(robot, torque_limit)
-        self.force_filter = None if force_filter is None else LowPass(force_filter, self.dt)
+        self.force_filter = (None if force_filter is None
+                             else LowPass(force_filter, self.dt, "force_filter"))
+        if self._TUNABLE[0] == "gains":  # the hybrid law only
+            self.tangential_filter = (None if tangential_filter is None
+                                      else LowPass(tangential_filter, self.dt,
+                                                   "tangential_filter"))
         self.backend = resolve_backend(backend)
         force_dim = self._check_references()
         law, gains = ("hybrid", self.gains) if self._TUNABLE[0] == "gains" else \
@@ -201,8 +216,8 @@ class _KDGCController:
 
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
-        """Clear integrators, the filtered force, the held orientation, the diagnostics
-        and the continued null basis."""
+        """Clear integrators, the filtered force, the tangential force estimate, the held
+        orientation, the diagnostics and the continued null basis."""
         self._buf.reset()
         self.continuation.reset()
         self._held_pending = False
@@ -236,6 +251,16 @@ class _KDGCController:
         without a force filter or before the first step)."""
         ff, m = self._buf.f_filt, self.robot.task_dim
         return ff[:m].copy() if self.force_filter is not None and ff[m] > 0.5 else None
+
+    @property
+    def f_tangential(self) -> np.ndarray | None:
+        """Hybrid law: the tangential force estimate f̂_P (m,) [N], world/task axes, that
+        the last accepted step fed back (E_PE_Pᵀ of the low-pass filtered measured force;
+        None without a tangential filter, before the first step and for the impedance
+        law)."""
+        ft, m = self._buf.f_tan, self.robot.task_dim
+        on = getattr(self, "tangential_filter", None) is not None
+        return ft[:m].copy() if on and ft[m] > 0.5 else None
 
     @property
     def in_contact(self) -> np.ndarray | None:
@@ -284,6 +309,9 @@ class _KDGCController:
                 _jjtv(model, data, q, v)
                 M = _crba(model, data, q)
                 h = _nle(model, data, q, v)
+                if self._damping is not None:  # the URDF's joint damping, into data.nle
+                    h = data.nle
+                    h += self._damping * v
                 oMf = _ufp(model, data, fid)
                 J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
             except Exception:  # not arrays of the robot's sizes: say what is wrong below
@@ -459,7 +487,23 @@ class HybridController(_KDGCController):
         torque_limit: None (default), "urdf" (the URDF effort limits) or limits
             (n,) [N m]: τ is clipped, ``diagnostics["saturated"]`` counts joints.
         force_filter: cutoff [Hz] of a first-order low-pass on the measured
-            force, or None (default).
+            force, or None (default). It filters the force loop's feedback too, and
+            can destabilise it (kdgc.stability models it).
+        tangential_filter: cutoff f_c [Hz] of the tangential force estimate, in
+            (0, 1/(2 dt)], or None: the measured E_PE_Pᵀf fed through unfiltered (the
+            paper's law); default :data:`TANGENTIAL_FILTER` (None, see there). The
+            law feeds the tangential force (friction) forward, f_c = E_FE_Fᵀu_F + f̂_P,
+            so that it is rejected; f̂_P = E_PE_Pᵀ(α f̂_P,prev + (1 − α) f) [N], with
+            α = exp(−2π f_c dt), is a first-order low-pass on the E_P components only,
+            kept in world/task axes and re-projected on the current E_P each step
+            (E_P rotates on a curved surface). The force loop (E_F) is untouched, and
+            where the tangential force is zero (frictionless, no noise) nothing
+            changes, bit for bit. The trade-off: a lower cutoff passes less sensor
+            noise above f_c into the motion, but compensates a change of friction
+            (the start of a slide, a stop, a reversal) with the lag 1/(2π f_c) [s];
+            noise below the motion loop's bandwidth passes whatever the cutoff
+            (docs/conventions.md §2.12). ``f_tangential`` is the estimate of the last
+            step.
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
@@ -473,7 +517,7 @@ class HybridController(_KDGCController):
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
                  force_filter=None, contact_loss: ContactLoss | None = None,
-                 backend: str = "auto"):
+                 backend: str = "auto", tangential_filter=TANGENTIAL_FILTER):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -489,7 +533,7 @@ class HybridController(_KDGCController):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter, backend)
+                         singularity, torque_limit, force_filter, backend, tangential_filter)
 
     _TUNABLE = ("gains", HybridGains)
 

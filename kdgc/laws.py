@@ -52,10 +52,26 @@ def null_rate(J_pinv, Jdot, g, g_dot, gv, K, z=None, I=0.0):
     return w
 
 
+def tangential_estimate(E_P, f, f_P_prev, alpha):
+    """The tangential force estimate f̂_P (m,) [N] of the hybrid law, world/task axes.
+
+    A first-order low-pass on the E_P components of the measured force f (m,) [N],
+    re-projected on the current tangent space (E_P rotates on a curved surface):
+
+        f̂_P,k = E_PE_Pᵀ (α f̂_P,k−1 + (1 − α) f_k),   α = exp(−2π f_c dt),
+
+    with f̂_P,0 = E_PE_Pᵀf_0 (``f_P_prev`` None: the first step). Where E_Pᵀf = 0 (a
+    frictionless surface, no noise) it is E_PE_Pᵀf exactly, so the law is unchanged.
+    """
+    if f_P_prev is not None:
+        f = alpha * f_P_prev + (1.0 - alpha) * f
+    return E_P.dot(E_P.T.dot(f))
+
+
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
                   E_P, E_P_dot, E_F, E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
                   z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n,
-                  E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0):
+                  E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0, f_P=None):
     """Hybrid position/force law, eqs. (22)-(23) with the outer loops (36)-(38).
 
     Args:
@@ -78,6 +94,9 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
             command gets −D_v ṙ_F. Zero under assumption (19) (ṙ_F = 0), so it
             leaves eqs. (24)-(26) unchanged; it restores the damping of the
             contact mode that a measurement delay removes (0 in the paper).
+        f_P: the tangential force fed back (m,) [N], world/task axes, in the span of
+            E_P: a low-pass estimate of E_PE_Pᵀf (:func:`tangential_estimate`), or
+            None for the measured E_PE_Pᵀf itself (the paper's law).
 
     Returns:
         τ (n,) [N m].
@@ -90,7 +109,9 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
     u_F = f_d + K_F * (f_d - f) + I_F * z_F
     if D_v != 0.0:
         u_F = u_F - D_v * pdot
-    f_c = E_F.dot(E_F.T.dot(u_F)) + E_P.dot(E_P.T.dot(f))
+    if f_P is None:
+        f_P = E_P.dot(E_P.T.dot(f))
+    f_c = E_F.dot(E_F.T.dot(u_F)) + f_P
     if E_Fa is not None and E_Fa.shape[1]:
         f_c = f_c - E_Fa.dot(E_Fa.T.dot(u_F))
         a = a + E_Fa.dot(K_app * (v_app - E_Fa.T.dot(pdot)))

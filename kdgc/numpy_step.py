@@ -10,7 +10,8 @@ step (:mod:`kdgc._compiled`) to. It reads the same description
 3. the references: e = p_d − p (and log₃(R_d Rᵀ) for "pose"), ṗ_d, p̈_d, f_d;
 4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
 5. the law, :func:`kdgc.laws.hybrid_torque` (eqs. 22-23, 36-38) or
-   :func:`kdgc.laws.impedance_torque` (eqs. 31-33);
+   :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its tangential
+   force estimate (:func:`kdgc.laws.tangential_estimate`) when the controller has one;
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -26,7 +27,7 @@ import pinocchio as pin
 from . import _layout as L
 from .decomposition import JointSplit, _split
 from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
-from .laws import hybrid_torque, impedance_torque
+from .laws import hybrid_torque, impedance_torque, tangential_estimate
 from .model import task_split
 from .references import evaluate, evaluate_pose
 from .robot import Snapshot
@@ -158,6 +159,10 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
+        f_P = None  # the measured E_PE_Pᵀf, or its low-pass estimate
+        if spec.tangential_alpha is not None:
+            f_P = tangential_estimate(ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None,
+                                      spec.tangential_alpha)
         cl = spec.contact_loss
         tau = hybrid_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
@@ -165,7 +170,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
             E_Fa=E_Fa if E_Fa.shape[1] else None,
             v_app=0.0 if cl is None else cl.approach_speed, K_app=0.0 if cl is None else cl.gain,
-            D_v=G.D_v)
+            D_v=G.D_v, f_P=f_P)
     else:
         tau = impedance_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
@@ -218,6 +223,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         info[L.O_HYBRID_DONE] = 1.0
     if spec.filter_alpha is not None:
         buf.f_filt[:m], buf.f_filt[m] = f, 1.0
+    if hybrid and f_P is not None:
+        buf.f_tan[:m], buf.f_tan[m] = f_P, 1.0
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
     return tau

@@ -132,14 +132,28 @@ class LowPass:
     """First-order low-pass filter y ← α y + (1 − α) x, α = exp(−2π f_c dt).
 
     Args:
-        cutoff: f_c [Hz] > 0.
+        cutoff: f_c [Hz], 0 < f_c ≤ 1/(2 dt) (the Nyquist frequency of the control rate).
         dt: sample period [s].
+        name: the controller argument it comes from, for the error messages.
+
+    Raises:
+        ConfigurationError: the cutoff is not a finite number in (0, 1/(2 dt)].
     """
 
-    def __init__(self, cutoff: float, dt: float):
-        cutoff = as_scalar(cutoff, "cutoff")
-        if cutoff <= 0:
-            raise ConfigurationError(f"filter cutoff must be > 0 [Hz], got {cutoff}")
+    def __init__(self, cutoff: float, dt: float, name: str = "filter cutoff"):
+        nyquist = 0.5 / dt
+        how = (f"give a cutoff frequency in Hz in (0, {nyquist:g}] (the Nyquist frequency "
+               f"1/(2 dt) of dt = {dt:g} s), or None to switch the filter off")
+        if isinstance(cutoff, bool | np.bool_):
+            raise ConfigurationError(f"{name} must be a number [Hz], got {cutoff!r}; {how}")
+        try:
+            cutoff = as_scalar(cutoff, name)
+        except KdgcError as exc:
+            raise ConfigurationError(f"{name} must be a finite number [Hz], got {cutoff!r}; "
+                                     f"{how}") from exc
+        if not 0.0 < cutoff <= nyquist:
+            raise ConfigurationError(f"{name} must be in (0, {nyquist:g}] [Hz], got {cutoff:g};"
+                                     f" {how}")
         self.cutoff = cutoff
         self.alpha = float(np.exp(-2.0 * np.pi * cutoff * dt))
 

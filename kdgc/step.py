@@ -25,8 +25,8 @@ handed to the compiled step as input (``*_mode`` fields below):
   joints) and none natively; any other objective's field from Python.
 
 Both implementations keep the controller's state (integrators, filtered force,
-held orientation) and write their output and diagnostics record in the same
-buffer, :class:`Packed`.
+tangential force estimate, held orientation) and write their output and diagnostics
+record in the same buffer, :class:`Packed`.
 """
 
 from __future__ import annotations
@@ -77,6 +77,9 @@ class StepSpec:
     contact_loss: ContactLoss | None
     torque_limit: np.ndarray | None  #: per-joint limits [N m], or None
     filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
+    #: low-pass coefficient α of the hybrid law's tangential force estimate, or None (the
+    #: measured E_PE_Pᵀf fed through unfiltered)
+    tangential_alpha: float | None
     diagnostics: bool             #: write the diagnostics record at every step
     # how the compiled step gets each part (kdgc._layout codes)
     surface_mode: int
@@ -205,6 +208,8 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
+        tangential_alpha=(None if law != "hybrid" or ctrl.tangential_filter is None
+                          else ctrl.tangential_filter.alpha),
         diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
         flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
         hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
@@ -229,6 +234,7 @@ class Packed:
         self.z_F = B[I[L.I_SZF]:I[L.I_SZF] + m]
         self.z_n = B[I[L.I_SZN]:I[L.I_SZN] + n]
         self.f_filt = B[I[L.I_SFF]:I[L.I_SFF] + m + 1]    # value, then a "set" flag
+        self.f_tan = B[I[L.I_STF]:I[L.I_STF] + m + 1]     # value (world axes), "set" flag
         self.R_held = B[I[L.I_SRH]:I[L.I_SRH] + 10]       # R row-major, then a "set" flag
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
@@ -293,6 +299,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         F[L.F_CL_THRESHOLD], F[L.F_CL_SPEED], F[L.F_CL_GAIN] = (
             cl.threshold, cl.approach_speed, cl.gain)
     F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
+    F[L.F_TFILTER_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
 
     def put(arr) -> int:
         off = len(F)
@@ -319,7 +326,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     inputs = _input_sizes(spec)
     for name, size in (("X0", 0), ("XPOS", inputs["XPOS"]), ("XFRC", max(inputs["XFRC"], 1)),
                        ("XSURF", inputs["XSURF"]), ("XNULL", inputs["XNULL"]), ("S0", 0),
-                       ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("SRH", 10),
+                       ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("STF", m + 1),
+                       ("SRH", 10),
                        ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
@@ -350,12 +358,13 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_SING] = int(spec.singularity.mode == "damped")
     I[L.I_CL] = int(spec.contact_loss is not None)
     I[L.I_FILT] = int(spec.filter_alpha is not None)
+    I[L.I_TFILT] = int(spec.tangential_alpha is not None)
     I[L.I_SAT] = int(spec.torque_limit is not None)
     I[L.I_DIAG] = int(spec.diagnostics)
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
     for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
-                 "SRH", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+                 "STF", "SRH", "O0", "OTAU", "OINFO", "OMASK", "R0"):
         I[getattr(L, "I_" + name)] = lay[name]
     I[L.I_NB] = nb
     I[L.I_CONS] = len(I)

@@ -30,7 +30,7 @@ def state_of(ctrl):
 # ------------------------------------------------------------- every configuration
 @pytest.mark.parametrize("kw", [
     {}, {"diagnostics": False}, {"singularity": "damped", "torque_limit": "urdf"},
-    {"force_filter": 30.0, "contact_loss": kdgc.ContactLoss()},
+    {"force_filter": 30.0, "contact_loss": kdgc.ContactLoss()}, {"tangential_filter": 5.0},
     {"position": lambda t: (np.array([0.4, -0.4 + 0.1 * t]), np.array([0.0, 0.1]),
                             np.zeros(2))},
     {"null": kdgc.JointPosture([0.0, 0.5, 0.5])}, {"use_Edot": False}])
@@ -126,16 +126,20 @@ def test_retuning_gains_keeps_the_state_and_acts(backend):
 
 
 def test_state_properties_and_reset():
-    robot, ctrl = planar(force_filter=50.0, contact_loss=kdgc.ContactLoss())
+    robot, ctrl = planar(force_filter=50.0, contact_loss=kdgc.ContactLoss(),
+                         tangential_filter=20.0)
     assert ctrl.in_contact is None and ctrl.f_filtered is None and ctrl.diagnostics == {}
+    assert ctrl.f_tangential is None
     ctrl(0.0, robot.q0, np.zeros(3), np.array([20.0, 0.0]))
     assert ctrl.in_contact.tolist() == [True] and ctrl.f_filtered.tolist() == [20.0, 0.0]
+    assert ctrl.f_tangential.tolist() == [0.0, 0.0]  # the wall's E_P is y
     assert "qdot_null" in ctrl.diagnostics and ctrl.diagnostics["in_contact"] == 1.0
     for k in range(1, 20):  # the filtered force decays below the contact threshold
         ctrl(0.001 * k, robot.q0, np.zeros(3), np.array([0.0, 0.0]))
     assert ctrl.in_contact.tolist() == [False] and ctrl.f_filtered[0] < 1.0
     ctrl.reset()
     assert ctrl.in_contact is None and ctrl.f_filtered is None and ctrl.diagnostics == {}
+    assert ctrl.f_tangential is None
     assert not ctrl.z_P.any() and not ctrl.z_F.any() and not ctrl.z_n.any()
 
 
@@ -221,10 +225,10 @@ def test_defect3_two_controllers_on_one_robot_in_two_threads():
 
 def test_defect4_controllers_deepcopy_and_pickle_and_continue_alike():
     """deepcopy raised TypeError (a module in the state); a copy sharing the plan gave 0."""
-    robot, ctrl = planar(force_filter=40.0)
+    robot, ctrl = planar(force_filter=40.0, tangential_filter=10.0)
     rng = np.random.default_rng(2)
     inputs = [(0.01 * k, robot.q0 + 0.05 * rng.normal(size=3), rng.normal(size=3),
-               np.array([20.0 * rng.random(), 0.0])) for k in range(12)]
+               np.array([20.0 * rng.random(), rng.normal()])) for k in range(12)]
     for args in inputs[:5]:
         ctrl(*args)
     copies = [copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))]

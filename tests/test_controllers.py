@@ -667,6 +667,15 @@ def test_bad_controller_settings(robots):
     with pytest.raises(kdgc.ConfigurationError, match="does not match"):
         kdgc.simulate(robot, kdgc.HybridController(robot, wall, position=ref), None,
                       duration=0.01, dt=2e-3)
+    for bad in (-1.0, 0.0, np.nan, np.inf, "5", [5.0], True, 500.1):  # 500 Hz: Nyquist
+        with pytest.raises(kdgc.ConfigurationError, match="tangential_filter"):
+            kdgc.HybridController(robot, wall, position=ref, tangential_filter=bad)
+    with pytest.raises(kdgc.ConfigurationError, match=r"\(0, 50\]"):
+        kdgc.HybridController(robot, wall, position=ref, dt=1e-2, tangential_filter=60.0)
+    assert kdgc.HybridController(robot, wall, position=ref,
+                                 tangential_filter=500.0).tangential_filter.cutoff == 500.0
+    with pytest.raises(TypeError):  # the impedance law has no tangential feed-through
+        kdgc.ImpedanceController(robot, wall, position=ref, tangential_filter=5.0)
 
 
 # ------------------------------------------------------ (g) save / load

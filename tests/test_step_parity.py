@@ -83,8 +83,8 @@ SURFACES = list(STEP_CASES) + [
 ]
 REFERENCES = ("shipped", "subclass", "callable")
 NULLS = ("manipulability", "posture", "none", "user_state", "user_field")
-POLICIES = ({}, {"singularity": "damped", "torque_limit": 30.0},
-            {"force_filter": 60.0, "contact_loss": True})
+POLICIES = ({}, {"singularity": "damped", "torque_limit": 30.0, "tangential_filter": 20.0},
+            {"force_filter": 60.0, "contact_loss": True, "tangential_filter": 5.0})
 
 _ROBOTS: dict = {}
 
@@ -141,6 +141,7 @@ def build_pair(case, law, ref_kind, null_kind, policy):
             cl = kdgc.ContactLoss() if (policy.get("contact_loss") and k) else None
             return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
                                          force=force, null=null, contact_loss=cl,
+                                         tangential_filter=policy.get("tangential_filter"),
                                          backend=backend, **kw)
         return kdgc.ImpedanceController(robot, surf, null=null, backend=backend, **kw)
 
@@ -194,7 +195,7 @@ def test_compiled_step_equals_reference(case, law, ref, null, policy):
     for z in ("z_P", "z_F", "z_n"):
         np.testing.assert_allclose(getattr(compiled, z), getattr(numpy_ctrl, z), rtol=1e-9,
                                    atol=1e-12)
-    for attr in ("R_hold", "f_filtered", "in_contact"):
+    for attr in ("R_hold", "f_filtered", "f_tangential", "in_contact"):
         a, b = getattr(numpy_ctrl, attr), getattr(compiled, attr)
         assert (a is None) == (b is None), attr
         if a is not None:
@@ -256,7 +257,8 @@ def test_rejected_inputs_leave_the_state_unchanged(backend):
     ctrl = kdgc.HybridController(robot, kdgc.Sphere([0.3, 0, 0.2], 0.3),
                                  position=kdgc.Quintic(s0.p, s0.p + 0.05, 1.0),
                                  force=kdgc.Constant([5.0]), force_filter=50.0,
-                                 null=kdgc.Manipulability(5.0), backend=backend)
+                                 tangential_filter=10.0, null=kdgc.Manipulability(5.0),
+                                 backend=backend)
     v, f = np.zeros(robot.nv), np.zeros(6)
     ctrl(0.0, robot.q0, v, f)
     before = np.r_[ctrl._buf.state, ctrl._buf.record]
