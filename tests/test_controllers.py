@@ -501,7 +501,14 @@ def test_passive_arm_conserves_energy(name, record_property):
     # the arm really moves and gravity really acts
     assert np.ptp(pot) > 1.0 and kin.max() > 1.0
     assert np.allclose(E[0], robot.kinetic_energy(robot.q0, v0) + robot.potential_energy(robot.q0))
-    drift = float(np.abs(E - E[0]).max() / max(abs(E[0]), kin.max()))
+    # the URDF's joint damping D (the Panda's: 0.003 N m s/rad) dissipates ∫ vᵀ D v dt
+    D = np.zeros(n) if robot.joint_damping is None else robot.joint_damping
+    power = np.einsum("ij,j,ij->i", res.v, D, res.v)
+    # composite Simpson's rule over pairs of 1 ms periods: the balance at even samples
+    pairs = (power[:-2:2] + 4.0 * power[1:-1:2] + power[2::2]) * (2e-3 / 6.0)
+    dissipated = np.concatenate([[0.0], np.cumsum(pairs)])
+    assert name != "panda" or dissipated[-1] > 1e-4  # (the balance below is not trivial)
+    drift = float(np.abs(E[::2] + dissipated - E[0]).max() / max(abs(E[0]), kin.max()))
     record_property("rel_energy_drift", drift)
     assert drift <= 1e-6
 

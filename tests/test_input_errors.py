@@ -520,16 +520,17 @@ def test_ablation_fails_without_the_degradation():
 def test_cli_curved_judges_the_ablations_and_has_no_progress(monkeypatch, tmp_path):
     calls = []
 
-    def arc(use_Edot=True, kappa=100.0, progress=False):
+    def arc(use_Edot=True, kappa=100.0, progress=False, engine="kdgc"):
+        assert engine == "kdgc"
         calls.append(("arc", use_Edot, progress))
         return _fake_result(experiment=f"arc/{use_Edot}",
                             metrics=_arc_metrics(1e-4 if use_Edot else 1e-3))
 
-    def sphere(use_Edot=True, kappa=10.0, progress=False):
+    def sphere(use_Edot=True, kappa=10.0, progress=False, engine="kdgc"):
         calls.append(("sphere", use_Edot, progress))
         return _fake_result(metrics=_arc_metrics(1e-4 if use_Edot else 1.5e-3))
 
-    def other(progress=False):
+    def other(progress=False, engine="kdgc"):
         calls.append(("other", progress))
         return _fake_result(metrics={})
 
