@@ -21,6 +21,8 @@ from ..robot import LWA, Robot
 from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
 from .mujoco_model import build_spec, compile_model, from_qpos, require_mujoco, to_qpos
 
+#: MuJoCo's integrators by name
+INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 #: relative tolerance of the start-up comparison of M(q) and h(q, v) with Pinocchio
 MODEL_RTOL = 1e-6
 
@@ -58,10 +60,13 @@ class MuJoCo:
         self.timestep = None if timestep is None else as_scalar(timestep, "timestep")
         if self.timestep is not None and not self.timestep > 0:
             raise ConfigurationError(f"timestep must be > 0 [s], got {self.timestep}")
-        if collisions not in ("tip", "all"):
+        if not isinstance(collisions, str) or collisions not in ("tip", "all"):
             raise ConfigurationError(
                 f"collisions must be 'tip' (only the tip touches the surface) or 'all' (the "
                 f"links too), got {collisions!r}")
+        if integrator not in INTEGRATORS:
+            raise ConfigurationError(f"unknown MuJoCo integrator {integrator!r}; choose one of "
+                                     f"{', '.join(INTEGRATORS)}")
         self.integrator, self.collisions = integrator, collisions
         self.tip_radius = as_scalar(tip_radius, "tip_radius")
         self.impedance = as_scalar(impedance, "impedance")
@@ -71,8 +76,13 @@ class MuJoCo:
                 f"{self.tip_radius}, impedance = {self.impedance}")
         self.friction_damping = (None if friction_damping is None
                                  else as_scalar(friction_damping, "friction_damping"))
+        if self.friction_damping is not None and self.friction_damping < 0:
+            raise ConfigurationError(
+                f"friction_damping must be >= 0 [N s/m] or None, got {self.friction_damping}")
         if edit is not None and not callable(edit):
             raise ConfigurationError("edit must be a callable edit(spec) or None")
+        if not isinstance(check, bool | np.bool_):
+            raise ConfigurationError(f"check must be True or False, got {check!r}")
         self.edit, self.check = edit, bool(check)
 
     def plant(self, robot: Robot, contact, dt: float, substeps: int):
