@@ -1,0 +1,314 @@
+"""The tasks a sweep can run: the paper's wall runs, the Panda on its table, or a user's
+own function.
+
+A built-in task is a table of settings addressed by dotted names (``gains.K_F``,
+``contact.stiffness``, ``sensor.delay_steps``, ...) with their defaults (the
+experiment's own values) and a builder that turns one point's settings into
+(robot, controller, contact, sensor, q0) from the same ingredients as
+:func:`kdgc.experiments.paper.paper_setup` and
+:func:`kdgc.experiments.validation.table_experiment`.
+
+A user's task is ``"package.module:function"``: ``function(settings, seed)`` builds
+and simulates a run and returns a :class:`kdgc.SimulationResult`; ``settings`` is a
+dict of the point's values by the names written in the spec (with ``duration``), and
+``seed`` the point's seed. If the function has a ``defaults`` attribute (a dict name
+-> value), the spec's names are checked against it and its values fill the rest.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import inspect
+import sys
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..errors import ConfigurationError
+
+#: the built-in task names, in the order they are listed in messages
+BUILTIN = ("paper-hybrid", "paper-impedance", "panda-table", "panda-table-impedance")
+
+#: unit of every built-in setting (axis labels)
+UNITS = {
+    "gains.K_P": "1/s²", "gains.D_P": "1/s", "gains.I_P": "1/s³", "gains.K_F": "-",
+    "gains.I_F": "1/s", "gains.K_n": "1/s", "gains.I_n": "1/s²", "gains.D_v": "N s/m",
+    "gains.M_P": "kg", "gains.M_F": "kg", "gains.D_F": "N s/m", "gains.D_n": "-",
+    "contact.stiffness": "N/m", "contact.damping": "N s/m", "contact.friction": "-",
+    "sensor.noise_std": "N", "sensor.bias": "N", "sensor.delay_steps": "samples",
+    "sensor.filter": "Hz", "dt": "s", "substeps": "-", "kappa": "-", "duration": "s",
+    "slide_speed": "m/s", "force.start": "N", "force.end": "N", "virtual.start": "m",
+    "virtual.end": "m",
+}
+
+#: settings swept over decades: drawn on log axes
+LOG_SCALE = ("contact.stiffness", "contact.damping", "gains.K_F", "gains.I_F", "gains.K_P",
+             "gains.D_v", "sensor.noise_std", "sensor.filter", "dt")
+
+
+def _gain_defaults(cls, values=None) -> dict:
+    out = {f"gains.{f.name}": float(f.default) for f in fields(cls)}
+    out.update({f"gains.{k}": float(v) for k, v in (values or {}).items()})
+    return out
+
+
+_COMMON = {
+    "contact.stiffness": 1e5, "contact.damping": 100.0, "contact.friction": 0.0,
+    "sensor.noise_std": 0.0, "sensor.bias": 0.0, "sensor.delay_steps": 0,
+    "sensor.filter": 0.0, "dt": 1e-3, "substeps": 10, "duration": 1.5, "engine": "kdgc",
+}
+
+
+@dataclass(frozen=True)
+class Task:
+    """A built-in task: its settings with defaults, the values some take, its builder.
+
+    Attributes:
+        name: the name a spec gives (``task = "paper-hybrid"``).
+        law: "hybrid" or "impedance".
+        defaults: dotted name -> default value (the type of the default is the type a
+            value must have: int, float or str).
+        choices: name -> the values a str setting can take.
+        metric: the metric a stability map shows and the best points are ranked by.
+        doc: one line for messages and docs.
+    """
+
+    name: str
+    law: str
+    defaults: dict
+    choices: dict
+    metric: str
+    doc: str
+
+    @property
+    def names(self) -> list:
+        return sorted(self.defaults)
+
+
+def _paper_task(law: str) -> Task:
+    from ..controllers import HybridGains, ImpedanceParams
+
+    if law == "hybrid":
+        gains = _gain_defaults(HybridGains, dict(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10,
+                                                 K_n=100, I_n=0))
+        extra = {"force.start": 10.0, "force.end": 50.0}
+    else:
+        gains = _gain_defaults(ImpedanceParams, dict(K_P=1000, D_P=22, M_P=1, K_F=1000,
+                                                     D_F=100, M_F=5, K_n=100, D_n=1))
+        extra = {"virtual.start": 0.41, "virtual.end": 0.46}
+    return Task(f"paper-{law}", law, {**gains, **_COMMON, **extra, "kappa": 100.0,
+                                      "arm": "planar3"},
+                {"arm": ("planar3",), "engine": ("kdgc", "mujoco")},
+                "force_err_max" if law == "hybrid" else "tangent_err_max",
+                f"the paper's {law} run: planar 3-DOF arm along the wall x = 0.4 m")
+
+
+def _table_task(law: str) -> Task:
+    from ..controllers import HybridGains, ImpedanceParams
+    from ..experiments.validation import PANDA_KAPPA
+
+    gains = _gain_defaults(HybridGains if law == "hybrid" else ImpedanceParams)
+    suffix = "" if law == "hybrid" else "-impedance"
+    return Task(f"panda-table{suffix}", law,
+                {**gains, **_COMMON, "kappa": PANDA_KAPPA, "slide_speed": 0.2,
+                 "force.start": 10.0, "force.end": 30.0, "arm": "panda", "task": "position"},
+                {"arm": ("panda", "xarm7"), "task": ("position", "pose"),
+                 "engine": ("kdgc", "mujoco")},
+                "tangent_err_max",
+                f"the Panda table run ({law}): slide along +y on a table pressing 10 -> 30 N")
+
+
+@functools.cache
+def builtin(name: str) -> Task:
+    """The built-in task ``name`` (one of :data:`BUILTIN`)."""
+    if name.startswith("paper-"):
+        return _paper_task(name[len("paper-"):])
+    return _table_task("hybrid" if name == "panda-table" else "impedance")
+
+
+# ------------------------------------------------------------------ user tasks
+def _add_paths(paths) -> None:
+    for p in reversed(list(paths or ())):
+        if p not in sys.path:
+            sys.path.insert(0, p)
+
+
+def resolve_user(ref: str, paths=()):
+    """The function of a ``"package.module:function"`` task (ConfigurationError if it is
+    not found or not callable)."""
+    module_name, _, func_name = ref.partition(":")
+    if not module_name or not func_name or ":" in func_name:
+        raise ConfigurationError(
+            f"task {ref!r} is neither a built-in task ({', '.join(BUILTIN)}) nor of the form "
+            f"'package.module:function'; write task = \"mypkg.tasks:my_run\" for your own "
+            f"function")
+    _add_paths(paths)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        raise ConfigurationError(
+            f"task {ref!r}: cannot import module {module_name!r} ({exc}); put the module "
+            f"next to the spec file or in the current folder, or install its package in "
+            f"this environment (the module must be importable on every Dask worker too)"
+        ) from exc
+    fn = getattr(module, func_name, None)
+    if fn is None or not callable(fn):
+        funcs = sorted(n for n, v in vars(module).items()
+                       if inspect.isfunction(v) and not n.startswith("_"))
+        what = "is not callable" if fn is not None else "has no function of that name"
+        raise ConfigurationError(
+            f"task {ref!r}: module {module_name!r} {what}; its functions are: "
+            f"{', '.join(funcs) or '(none)'}; give task = \"{module_name}:<function>\" with "
+            f"a function (settings, seed) -> kdgc.SimulationResult")
+    return fn
+
+
+def user_defaults(fn) -> dict | None:
+    """The ``defaults`` dict of a user's task function, or None (names not checked)."""
+    d = getattr(fn, "defaults", None)
+    if d is None:
+        return None
+    if not isinstance(d, dict):
+        raise ConfigurationError(
+            f"the 'defaults' attribute of the task function {fn.__name__!r} must be a dict "
+            f"name -> value, got {type(d).__name__}")
+    return dict(d)
+
+
+# ------------------------------------------------------------------ building runs
+@functools.cache
+def _robot(arm: str, task: str | None = None):
+    """The arm, loaded once per process (a Dask worker reuses it for all its points)."""
+    from ..registry import load_robot
+
+    return load_robot(arm, task=task, load_visuals=False)
+
+
+def _sensor(s: dict, seed: int):
+    from ..sensing import ForceSensor
+
+    if s["sensor.noise_std"] == 0 and s["sensor.bias"] == 0 and s["sensor.delay_steps"] == 0:
+        return None
+    return ForceSensor(noise_std=s["sensor.noise_std"], bias=s["sensor.bias"],
+                       delay_steps=s["sensor.delay_steps"], seed=seed)
+
+
+def _gains(task: Task, s: dict):
+    from ..controllers import HybridGains, ImpedanceParams
+
+    cls = HybridGains if task.law == "hybrid" else ImpedanceParams
+    return cls(**{f.name: float(s[f"gains.{f.name}"]) for f in fields(cls)})
+
+
+@dataclass
+class Setup:
+    """One point, built: what :func:`kdgc.simulate` gets."""
+
+    robot: object
+    controller: object
+    contact: object
+    sensor: object
+    q0: np.ndarray
+    duration: float
+    dt: float
+    substeps: int
+    engine: str
+    delay: int
+
+
+def build(task: Task, s: dict, seed: int) -> Setup:
+    """The run of one point of a built-in task (settings ``s``: every name of the task)."""
+    from ..contact import SpringDamperContact
+    from ..controllers import HybridController, ImpedanceController
+    from ..null_space import Manipulability
+    from ..references import LSPB, HoldOrientation, Quintic, Stack
+    from ..surfaces import Plane
+
+    dt = float(s["dt"])
+    ff = float(s["sensor.filter"]) or None
+    gains = _gains(task, s)
+    null = Manipulability(kappa=float(s["kappa"]))
+    if task.name.startswith("paper-"):
+        from ..experiments.paper import WALL_X
+
+        robot = _robot(s["arm"])
+        q0 = robot.q0
+        wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
+        if task.law == "hybrid":
+            ctrl = HybridController(
+                robot, wall, gains=gains,
+                position=Quintic(start=[WALL_X, -0.4], goal=[WALL_X, 0.4], duration=1.0),
+                force=LSPB(start=[s["force.start"], 0.0], goal=[s["force.end"], 0.0],
+                           duration=1.0, blend=0.2),
+                null=null, dt=dt, force_filter=ff)
+        else:
+            x_virtual = LSPB(start=[s["virtual.start"]], goal=[s["virtual.end"]], duration=1.0,
+                             blend=0.2)
+            y_ref = Quintic(start=[-0.4], goal=[0.4], duration=1.0)
+            ctrl = ImpedanceController(robot, wall, params=gains,
+                                       position=Stack(x_virtual, y_ref), null=null, dt=dt,
+                                       force_filter=ff)
+        surface = wall
+    else:
+        robot = _robot(s["arm"], s["task"])
+        if robot.position_dim != 3:
+            raise ConfigurationError(f"the table task needs a 3-D arm, {s['arm']!r} is not")
+        q0 = robot.q0
+        st = robot.compute(q0, np.zeros(robot.nv))
+        p0 = st.p.copy()
+        surface = Plane(point=p0, normal=[0.0, 0.0, -1.0])
+        slide = np.array([0.0, float(s["slide_speed"]) * 1.0, 0.0])  # [m] in the 1 s quintic
+        force = (float(s["force.start"]), float(s["force.end"]))
+        if task.law == "hybrid":
+            pos = Quintic(p0, p0 + slide, 1.0)
+            ctrl = HybridController(robot, surface, gains,
+                                    position=HoldOrientation(pos, st.R)
+                                    if robot.task == "pose" else pos,
+                                    force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
+                                    dt=dt, force_filter=ff)
+        else:
+            k_eff = gains.K_F * s["contact.stiffness"] / (gains.K_F + s["contact.stiffness"])
+            depth = LSPB([force[0] / k_eff], [force[1] / k_eff], 1.0, 0.2)
+            xy = Quintic(p0[:2], p0[:2] + slide[:2], 1.0)
+
+            def virtual(t):
+                (a, ad, add), (z, zd, zdd) = xy(t), depth(t)
+                return np.r_[a, p0[2] - z], np.r_[ad, -zd], np.r_[add, -zdd]
+
+            ctrl = ImpedanceController(robot, surface, gains,
+                                       position=HoldOrientation(virtual, st.R)
+                                       if robot.task == "pose" else virtual, null=null, dt=dt,
+                                       force_filter=ff)
+    contact = SpringDamperContact(surface, stiffness=float(s["contact.stiffness"]),
+                                  damping=float(s["contact.damping"]),
+                                  friction=float(s["contact.friction"]))
+    return Setup(robot, ctrl, contact, _sensor(s, seed), q0, float(s["duration"]), dt,
+                 int(s["substeps"]), str(s["engine"]), int(s["sensor.delay_steps"]))
+
+
+def simulate_setup(st: Setup):
+    """Simulate a built point (``engine`` passed to simulate only when it is not "kdgc")."""
+    from ..simulation import simulate
+
+    kw = {} if st.engine == "kdgc" else {"engine": st.engine}
+    return simulate(st.robot, st.controller, st.contact, q0=st.q0, duration=st.duration,
+                    dt=st.dt, substeps=st.substeps, sensor=st.sensor, **kw)
+
+
+_CONFIGS: dict = {}
+
+
+def predicted_stability(task: Task, s: dict, st: Setup) -> tuple[float, float]:
+    """(1.0 stable / 0.0 unstable, least damping ratio) of the point by the stability model
+    (:func:`kdgc.stability.analyse_controller`), the configurations along the reference
+    computed once per process and arm/reference."""
+    from ..stability import analyse_controller, configurations_along
+
+    key = (task.name, s["arm"], s.get("task"), s.get("slide_speed"), s.get("virtual.start"),
+           s.get("virtual.end"))
+    if key not in _CONFIGS:
+        _CONFIGS[key] = configurations_along(st.robot, st.controller.position)
+    rep = analyse_controller(st.controller, st.contact, delay=st.delay,
+                             configurations=_CONFIGS[key])
+    return float(rep.stable), float(rep.margin)
