@@ -246,6 +246,23 @@ def fast_contact_force(spec: np.ndarray, p, pdot) -> np.ndarray | None:
 
 
 # ------------------------------------------------------------------------- plant
+def tip_views(robot: Robot, data: pin.Data):
+    """Views (translation (3,), rotation (3, 3)) of the tip placement in ``data``, taken
+    once: ``data.oMf[i].translation`` costs about 0.7 µs a call, and Pinocchio returns the
+    placement's entries by reference, so the views follow every later kinematics call.
+
+    Raises:
+        KdgcError: this Pinocchio returns copies (the plants need references).
+    """
+    tip = data.oMf[robot.tip_id]
+    translation, rotation = tip.translation, tip.rotation
+    pin.framesForwardKinematics(robot.model, data, robot.q0)
+    if not np.array_equal(translation, data.oMf[robot.tip_id].translation):
+        raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
+                        "its entries by reference (as Pinocchio 3 and 4 do)")
+    return translation, rotation
+
+
 class Plant:
     """q̈ = ABA(q, v, τ − J_posᵀ f_contact − D v) with the contact at the tip and the
     URDF's joint damping D [N m s/rad] (zero unless the URDF gives ``<dynamics
@@ -273,14 +290,7 @@ class Plant:
         self.euclidean = robot.model.nq == robot.model.nv
         self._integrate = (operator.add if self.euclidean
                            else functools.partial(pin.integrate, self.model))
-        # views of the tip placement in self.data, taken once (data.oMf[i].translation
-        # costs about 0.7 µs a call; Pinocchio returns the vector's entries by reference)
-        self._tip = self.data.oMf[robot.tip_id]
-        self.tip_translation, self.tip_rotation = self._tip.translation, self._tip.rotation
-        pin.framesForwardKinematics(self.model, self.data, robot.q0)
-        if not np.array_equal(self.tip_translation, self.data.oMf[robot.tip_id].translation):
-            raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
-                            "its entries by reference (as Pinocchio 3 and 4 do)")
+        self.tip_translation, self.tip_rotation = tip_views(robot, self.data)
         # the URDF's joint damping [N m s/rad] (<dynamics damping>), a passive torque
         # −D v that Pinocchio's ABA leaves out (MuJoCo applies it too); None when zero
         self._damping = robot.joint_damping

@@ -16,7 +16,8 @@ import pinocchio as pin
 
 from .._checks import as_scalar
 from ..contact import Contacts, SpringDamperContact
-from ..errors import ConfigurationError, KdgcError, ModelMismatch
+from ..errors import ConfigurationError, ModelMismatch
+from ..plant import tip_views
 from ..robot import LWA, Robot
 from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
 from .mujoco_model import build_spec, compile_model, from_qpos, require_mujoco, to_qpos
@@ -200,12 +201,7 @@ class MujocoPlant:
         self.mjdata = mj.MjData(self.mjmodel)
         self._mj = mj
         self.model, self.data = robot.model, robot.model.createData()
-        self._tip = self.data.oMf[robot.tip_id]
-        self.tip_translation, self.tip_rotation = self._tip.translation, self._tip.rotation
-        pin.framesForwardKinematics(self.model, self.data, robot.q0)
-        if not np.array_equal(self.tip_translation, self.data.oMf[robot.tip_id].translation):
-            raise KdgcError("this Pinocchio returns copies of data.oMf[i]: the plant needs "
-                            "its entries by reference (as Pinocchio 3 and 4 do)")
+        self.tip_translation, self.tip_rotation = tip_views(robot, self.data)
         self.link_contacts: list = []
         self._links = parts.link_geoms
         self._state = None  # the (q, v) MuJoCo holds, as last returned by advance

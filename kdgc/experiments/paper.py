@@ -29,6 +29,11 @@ K_ENV = 1e5  # [N/m]
 D_ENV = 100.0  # [N s/m]
 KINDS = ("hybrid", "impedance")
 
+#: the paper's gains of the hybrid law (eqs. 36-38) and target impedances (eqs. 28-30)
+PAPER_HYBRID_GAINS = HybridGains(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10, K_n=100, I_n=0)
+PAPER_IMPEDANCE_PARAMS = ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100, M_F=5,
+                                         K_n=100, D_n=1)
+
 #: thresholds of the project's acceptance criteria, checked by the tests and printed by the CLI
 ACCEPTANCE = {
     "hybrid": {
@@ -59,7 +64,9 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
 
 
 def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto",
-                friction: float = 0.0):
+                friction: float = 0.0, gains=None, stiffness: float = K_ENV,
+                damping: float = D_ENV, force=(10.0, 50.0), virtual=(0.41, 0.46),
+                dt: float = 1e-3, force_filter=None, robot=None):
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
@@ -67,30 +74,35 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         kappa: manipulability gain κ of eq. (35).
         backend: the controller's backend ("auto", "numpy" or "numba").
         friction: Coulomb coefficient μ of the wall (0: the paper's frictionless wall).
+        gains: HybridGains / ImpedanceParams (None: the paper's).
+        stiffness, damping: the wall's K_env [N/m] and D_env [N s/m].
+        force: (start, end) of the hybrid law's force reference along E_F [N].
+        virtual: (start, end) x of the impedance law's virtual trajectory [m].
+        dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
+        robot: the arm (None: the paper's planar3).
 
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
     """
     if kind not in KINDS:
         raise ConfigurationError(f"unknown experiment '{kind}'; choose one of {', '.join(KINDS)}")
-    robot = load_robot("planar3")
+    robot = load_robot("planar3") if robot is None else robot
     wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
-    contact = SpringDamperContact(wall, stiffness=K_ENV, damping=D_ENV, friction=friction)
+    contact = SpringDamperContact(wall, stiffness=stiffness, damping=damping, friction=friction)
     null = Manipulability(kappa=kappa)
     y_ref = Quintic(start=[-0.4], goal=[0.4], duration=1.0)
     if kind == "hybrid":
         ctrl = HybridController(
-            robot, wall, gains=HybridGains(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10, K_n=100,
-                                           I_n=0),
+            robot, wall, gains=PAPER_HYBRID_GAINS if gains is None else gains,
             position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
-            force=LSPB(start=[10.0, 0.0], goal=[50.0, 0.0], duration=1.0, blend=0.2),
-            null=null, dt=1e-3, backend=backend)
+            force=LSPB(start=[force[0], 0.0], goal=[force[1], 0.0], duration=1.0, blend=0.2),
+            null=null, dt=dt, backend=backend, force_filter=force_filter)
     else:
-        x_virtual = LSPB(start=[0.41], goal=[0.46], duration=1.0, blend=0.2)
+        x_virtual = LSPB(start=[virtual[0]], goal=[virtual[1]], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(
-            robot, wall, params=ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100,
-                                                M_F=5, K_n=100, D_n=1),
-            position=Stack(x_virtual, y_ref), null=null, dt=1e-3, backend=backend)
+            robot, wall, params=PAPER_IMPEDANCE_PARAMS if gains is None else gains,
+            position=Stack(x_virtual, y_ref), null=null, dt=dt, backend=backend,
+            force_filter=force_filter)
     return robot, ctrl, contact
 
 

@@ -83,16 +83,71 @@ def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
     return ablation
 
 
+def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
+                q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0), gains=None,
+                stiffness: float = K_ENV, damping: float = D_ENV, friction: float = 0.0,
+                dt: float = 1e-3, force_filter=None):
+    """The table experiment before it runs: (controller, contact, q0, f_desired(t) or None).
+
+    The table is at the tool's initial height, material below (normal −z).
+    Position: quintic over ``slide`` [m] in 1 s; force: LSPB ``force`` [N] along E_F
+    (blend 0.2 s); the "pose" task holds the start orientation. The impedance law's
+    virtual z is below the table so that its rest force follows the same profile
+    (``f_desired(t)`` [N]).
+
+    Args:
+        robot: a robot with task "position" or "pose".
+        controller: "hybrid" or "impedance".
+        kappa: manipulability gain κ.
+        q0: start configuration (default robot.q0).
+        slide: displacement of the tip along the table [m], world frame.
+        force: start and end of the pressing force reference [N].
+        gains: HybridGains / ImpedanceParams (None: the defaults).
+        stiffness, damping, friction: the table's K [N/m], D [N s/m] and μ.
+        dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
+    """
+    if robot.position_dim != 3:
+        raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
+    if controller not in ("hybrid", "impedance"):
+        raise ConfigurationError(f"controller must be 'hybrid' or 'impedance', got {controller!r}")
+    q0 = robot.q0 if q0 is None else np.asarray(q0, dtype=float)
+    s = robot.compute(q0, np.zeros(robot.nv))
+    p0 = s.p.copy()
+    table = Plane(point=p0, normal=[0.0, 0.0, -1.0])
+    contact = SpringDamperContact(table, stiffness, damping, friction=friction)
+    slide = np.asarray(slide, dtype=float)
+    null = Manipulability(kappa)
+    if controller == "hybrid":
+        pos = Quintic(p0, p0 + slide, 1.0)
+        ctrl = HybridController(robot, table, HybridGains() if gains is None else gains,
+                                position=HoldOrientation(pos, s.R) if robot.task == "pose"
+                                else pos,
+                                force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
+                                dt=dt, force_filter=force_filter)
+        return ctrl, contact, q0, None
+    params = ImpedanceParams() if gains is None else gains
+    k_eff = params.K_F * stiffness / (params.K_F + stiffness)
+    depth = LSPB([force[0] / k_eff], [force[1] / k_eff], 1.0, 0.2)
+    xy = Quintic(p0[:2], p0[:2] + slide[:2], 1.0)
+
+    def virtual(t):
+        (a, ad, add), (z, zd, zdd) = xy(t), depth(t)
+        return np.r_[a, p0[2] - z], np.r_[ad, -zd], np.r_[add, -zdd]
+
+    ctrl = ImpedanceController(robot, table, params,
+                               position=HoldOrientation(virtual, s.R)
+                               if robot.task == "pose" else virtual, null=null, dt=dt,
+                               force_filter=force_filter)
+    return ctrl, contact, q0, lambda t: k_eff * depth(t)[0][0]
+
+
 def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
                      q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
                      duration: float = 1.5, progress: bool = False,
                      name: str | None = None, friction: float = 0.0,
                      sensor=None, engine="kdgc") -> SimulationResult:
-    """Any 3-D arm slides on a horizontal frictionless table while pressing on it.
-
-    The table is at the tool's initial height, material below (normal −z).
-    Position: quintic over ``slide`` [m] in 1 s; force: LSPB 10 → 30 N along
-    E_F (blend 0.2 s); the "pose" task holds the start orientation.
+    """Any 3-D arm slides on a horizontal table while pressing on it
+    (:func:`table_setup`), simulated and judged against the acceptance thresholds.
 
     Args:
         robot: a robot with task "position" or "pose".
@@ -107,43 +162,17 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
         engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (:func:`kdgc.simulate`).
     """
-    if robot.position_dim != 3:
-        raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
-    q0 = robot.q0 if q0 is None else np.asarray(q0, dtype=float)
-    s = robot.compute(q0, np.zeros(robot.nv))
-    p0 = s.p.copy()
-    table = Plane(point=p0, normal=[0.0, 0.0, -1.0])
-    contact = SpringDamperContact(table, K_ENV, D_ENV, friction=friction)
-    slide = np.asarray(slide, dtype=float)
-    null = Manipulability(kappa)
+    ctrl, contact, q0, f_of_t = table_setup(robot, controller, kappa, q0, slide, force,
+                                            friction=friction)
     if controller == "hybrid":
-        pos = Quintic(p0, p0 + slide, 1.0)
-        ctrl = HybridController(robot, table, HybridGains(),
-                                position=HoldOrientation(pos, s.R) if robot.task == "pose"
-                                else pos,
-                                force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null)
-        f_desired = None
         acc = dict(ACCEPTANCE["table"])
-    elif controller == "impedance":
-        params = ImpedanceParams()
-        k_eff = params.K_F * K_ENV / (params.K_F + K_ENV)
-        depth = LSPB([force[0] / k_eff], [force[1] / k_eff], 1.0, 0.2)
-        xy = Quintic(p0[:2], p0[:2] + slide[:2], 1.0)
-
-        def virtual(t):
-            (a, ad, add), (z, zd, zdd) = xy(t), depth(t)
-            return np.r_[a, p0[2] - z], np.r_[ad, -zd], np.r_[add, -zdd]
-
-        ctrl = ImpedanceController(robot, table, params,
-                                   position=HoldOrientation(virtual, s.R)
-                                   if robot.task == "pose" else virtual, null=null)
-        acc = dict(ACCEPTANCE["table_impedance"])
-        f_desired = np.array([[k_eff * depth(t)[0][0]] for t in np.arange(
-            int(round(duration / 1e-3)) + 1) * 1e-3])
+        if robot.task == "pose":
+            acc.update(ACCEPTANCE["table_pose"])
+        f_desired = None
     else:
-        raise ConfigurationError(f"controller must be 'hybrid' or 'impedance', got {controller!r}")
-    if robot.task == "pose" and controller == "hybrid":
-        acc.update(ACCEPTANCE["table_pose"])
+        acc = dict(ACCEPTANCE["table_impedance"])
+        f_desired = np.array([[f_of_t(t)] for t in np.arange(
+            int(round(duration / 1e-3)) + 1) * 1e-3])
     res = simulate(robot, ctrl, contact, q0=q0, duration=duration, progress=progress,
                    sensor=sensor, engine=engine)
     res.meta["friction"] = friction

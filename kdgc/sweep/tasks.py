@@ -218,71 +218,36 @@ class Setup:
 
 
 def build(task: Task, s: dict, seed: int) -> Setup:
-    """The run of one point of a built-in task (settings ``s``: every name of the task)."""
-    from ..contact import SpringDamperContact
-    from ..controllers import HybridController, ImpedanceController
-    from ..null_space import Manipulability
-    from ..references import LSPB, HoldOrientation, Quintic, Stack
-    from ..surfaces import Plane
-
+    """The run of one point of a built-in task (settings ``s``: every name of the task),
+    built by the experiment's own setup (:func:`kdgc.experiments.paper.paper_setup`,
+    :func:`kdgc.experiments.validation.table_setup`) with the point's settings."""
     dt = float(s["dt"])
     ff = float(s["sensor.filter"]) or None
     gains = _gains(task, s)
-    null = Manipulability(kappa=float(s["kappa"]))
+    contact_kw = {"stiffness": float(s["contact.stiffness"]),
+                  "damping": float(s["contact.damping"]),
+                  "friction": float(s["contact.friction"])}
     if task.name.startswith("paper-"):
-        from ..experiments.paper import WALL_X
+        from ..experiments.paper import paper_setup
 
-        robot = _robot(s["arm"])
+        robot, ctrl, contact = paper_setup(
+            task.law, kappa=float(s["kappa"]), gains=gains, dt=dt, force_filter=ff,
+            robot=_robot(s["arm"]), **contact_kw,
+            **({"force": (float(s["force.start"]), float(s["force.end"]))}
+               if task.law == "hybrid" else
+               {"virtual": (float(s["virtual.start"]), float(s["virtual.end"]))}))
         q0 = robot.q0
-        wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
-        if task.law == "hybrid":
-            ctrl = HybridController(
-                robot, wall, gains=gains,
-                position=Quintic(start=[WALL_X, -0.4], goal=[WALL_X, 0.4], duration=1.0),
-                force=LSPB(start=[s["force.start"], 0.0], goal=[s["force.end"], 0.0],
-                           duration=1.0, blend=0.2),
-                null=null, dt=dt, force_filter=ff)
-        else:
-            x_virtual = LSPB(start=[s["virtual.start"]], goal=[s["virtual.end"]], duration=1.0,
-                             blend=0.2)
-            y_ref = Quintic(start=[-0.4], goal=[0.4], duration=1.0)
-            ctrl = ImpedanceController(robot, wall, params=gains,
-                                       position=Stack(x_virtual, y_ref), null=null, dt=dt,
-                                       force_filter=ff)
-        surface = wall
     else:
+        from ..experiments.validation import table_setup
+
         robot = _robot(s["arm"], s["task"])
         if robot.position_dim != 3:
             raise ConfigurationError(f"the table task needs a 3-D arm, {s['arm']!r} is not")
-        q0 = robot.q0
-        st = robot.compute(q0, np.zeros(robot.nv))
-        p0 = st.p.copy()
-        surface = Plane(point=p0, normal=[0.0, 0.0, -1.0])
-        slide = np.array([0.0, float(s["slide_speed"]) * 1.0, 0.0])  # [m] in the 1 s quintic
-        force = (float(s["force.start"]), float(s["force.end"]))
-        if task.law == "hybrid":
-            pos = Quintic(p0, p0 + slide, 1.0)
-            ctrl = HybridController(robot, surface, gains,
-                                    position=HoldOrientation(pos, st.R)
-                                    if robot.task == "pose" else pos,
-                                    force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
-                                    dt=dt, force_filter=ff)
-        else:
-            k_eff = gains.K_F * s["contact.stiffness"] / (gains.K_F + s["contact.stiffness"])
-            depth = LSPB([force[0] / k_eff], [force[1] / k_eff], 1.0, 0.2)
-            xy = Quintic(p0[:2], p0[:2] + slide[:2], 1.0)
-
-            def virtual(t):
-                (a, ad, add), (z, zd, zdd) = xy(t), depth(t)
-                return np.r_[a, p0[2] - z], np.r_[ad, -zd], np.r_[add, -zdd]
-
-            ctrl = ImpedanceController(robot, surface, gains,
-                                       position=HoldOrientation(virtual, st.R)
-                                       if robot.task == "pose" else virtual, null=null, dt=dt,
-                                       force_filter=ff)
-    contact = SpringDamperContact(surface, stiffness=float(s["contact.stiffness"]),
-                                  damping=float(s["contact.damping"]),
-                                  friction=float(s["contact.friction"]))
+        ctrl, contact, q0, _ = table_setup(
+            robot, task.law, kappa=float(s["kappa"]),
+            slide=(0.0, float(s["slide_speed"]) * 1.0, 0.0),  # [m] in the 1 s quintic
+            force=(float(s["force.start"]), float(s["force.end"])), gains=gains, dt=dt,
+            force_filter=ff, **contact_kw)
     return Setup(robot, ctrl, contact, _sensor(s, seed), q0, float(s["duration"]), dt,
                  int(s["substeps"]), str(s["engine"]), int(s["sensor.delay_steps"]))
 
