@@ -48,7 +48,7 @@ from ._layout import (
     F_SING_BLEND,
     F_SING_MAX_FACTOR,
     F_SING_THRESHOLD,
-    F_TFILTER_ALPHA,
+    F_TAN_ALPHA,
     FRC_NONE,
     FRC_TASK,
     HOLD_FIRST,
@@ -93,6 +93,7 @@ from ._layout import (
     I_SAT,
     I_SFF,
     I_SING,
+    I_SOB,
     I_SRH,
     I_STAMP,
     I_STF,
@@ -100,7 +101,7 @@ from ._layout import (
     I_SZF,
     I_SZN,
     I_SZP,
-    I_TFILT,
+    I_TAN,
     I_W0,
     I_XFRC,
     I_XNULL,
@@ -145,10 +146,15 @@ from ._layout import (
     SEG_CONSTANT,
     SEG_QUINTIC,
     SINGULAR,
+    SOB_FLAG_OBS,
+    SOB_FLAG_PREV,
+    SOB_T,
     STALE,
     SURF_FLAT,
     SURF_NATIVE,
     SURF_NONE,
+    TAN_LOWPASS,
+    TAN_OBSERVER,
     F_D_n,
     F_D_v,
     F_I_n,
@@ -940,6 +946,12 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     f_c, o = _take(W, o, m)
     f_d, o = _take(W, o, m)
     f_tan, o = _take(W, o, m)  # the tangential force fed back (hybrid law)
+    dv, o = _take(W, o, n)  # the tangential observer: Δv/Δt, the residual torque,
+    rob, o = _take(W, o, n)  # f_obs, its prediction, the new low-pass state
+    fob, o = _take(W, o, m)
+    fpr, o = _take(W, o, m)
+    snew, o = _take(W, o, m)
+    obs_ok = False
     tk, o = _take(W, o, max(k, 1))
     tl, o = _take(W, o, max(l, 1))
     tm, o = _take(W, o, m)
@@ -1006,11 +1018,37 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
-        # the measured force along E_P (zero on eq. 20), or its low-pass estimate
-        # E_PE_Pᵀ(α f̂_P,prev + (1 − α) f) (laws.tangential_estimate), world axes
-        stf = I[I_STF]
-        if I[I_TFILT] != 0 and B[stf + m] > 0.5:
-            alpha_t = B[F_TFILTER_ALPHA]
+        # the measured force along E_P (zero on eq. 20), or its estimate, world axes:
+        # the observer fused with the sensor or the low-pass alone (laws.tangential_*)
+        stf, tan, sob = I[I_STF], I[I_TAN], I[I_SOB]
+        alpha_t = B[F_TAN_ALPHA]
+        dt_k = t - B[sob + SOB_T]
+        if tan == TAN_OBSERVER and B[sob + SOB_FLAG_PREV] > 0.5:
+            obs_ok = 0.5 * dt <= dt_k <= 2.0 * dt  # one period after the last call
+        if obs_ok:
+            o_s = sob + 3
+            o_f = o_s + m
+            o_v = o_f + m
+            o_tau = o_v + n
+            o_h = o_tau + n
+            o_M = o_h + n
+            for i in range(n):
+                dv[i] = (v[i] - B[o_v + i]) / dt_k
+            for i in range(n):  # τ_prev − ½(h + h_prev) − ½(M + M_prev) Δv/Δt
+                s = 0.0
+                for j in range(n):
+                    s += (M[i, j] + B[o_M + i * n + j]) * dv[j]
+                rob[i] = B[o_tau + i] - 0.5 * (h[i] + B[o_h + i]) - 0.5 * s
+            _mv_to(Jp.T, rob, fob)  # f_obs = J⁺ᵀ r
+            pred = B[sob + SOB_FLAG_OBS] > 0.5
+            for i in range(m):  # predicted half a period ahead, fused with the sensor
+                fpr[i] = 2.0 * fob[i] - B[o_f + i] if pred else fob[i]
+                tm[i] = alpha_t * B[o_s + i] + (1.0 - alpha_t) * (f[i] - fpr[i])
+            _proj_to(E_P, tm, tl, snew)
+            _proj_to(E_P, fpr, tl, f_c)
+            for i in range(m):
+                f_c[i] += snew[i]
+        elif tan == TAN_LOWPASS and B[stf + m] > 0.5:
             for i in range(m):
                 tm[i] = alpha_t * B[stf + i] + (1.0 - alpha_t) * f[i]
             _proj_to(E_P, tm, tl, f_c)
@@ -1123,10 +1161,31 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if I[I_FILT] != 0:
         B[sff:sff + m] = f
         B[sff + m] = 1.0
-    if law == LAW_HYBRID and I[I_TFILT] != 0:
+    if law == LAW_HYBRID and I[I_TAN] != 0:
         stf = I[I_STF]
         B[stf:stf + m] = f_tan
         B[stf + m] = 1.0
+    if law == LAW_HYBRID and I[I_TAN] == TAN_OBSERVER:
+        sob = I[I_SOB]
+        o_s = sob + 3
+        o_f = o_s + m
+        o_v = o_f + m
+        o_tau = o_v + n
+        o_h = o_tau + n
+        o_M = o_h + n
+        if obs_ok:  # (else the low-pass state is held and the prediction restarts)
+            for i in range(m):
+                B[o_s + i] = snew[i]
+                B[o_f + i] = fob[i]
+        B[sob + SOB_FLAG_OBS] = 1.0 if obs_ok else 0.0
+        B[sob + SOB_FLAG_PREV] = 1.0
+        B[sob + SOB_T] = t
+        for i in range(n):
+            B[o_v + i] = v[i]
+            B[o_tau + i] = tau[i]
+            B[o_h + i] = h[i]
+            for j in range(n):
+                B[o_M + i * n + j] = M[i, j]
     srh = I[I_SRH]
     if pose and I[I_HOLD] == HOLD_FIRST and not B[srh + 9] > 0.5:
         for i in range(3):

@@ -8,7 +8,7 @@ into two arrays (:func:`kdgc.step.pack`):
   parameters at the ``F_*`` names (then constant arrays), *inputs* written by
   Python before a compiled call for the parts evaluated in Python (a user's
   reference, an ``ImplicitSurface``, a user null objective), the controller's
-  *state* (integrators, filtered force, tangential force estimate, held
+  *state* (integrators, filtered force, tangential force estimate and observer, held
   orientation), the step's *output* (τ, singular values, saturation, contact mask),
   the diagnostics *record* and a *workspace* for the compiled step's temporaries (no
   allocation per step).
@@ -31,17 +31,18 @@ import zlib
 (I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
  I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
  I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
- I_SING, I_CL, I_FILT, I_TFILT, I_SAT, I_DIAG,
+ I_SING, I_CL, I_FILT, I_TAN, I_SAT, I_DIAG,
  I_NPSEG, I_NFSEG, I_PSEG, I_FSEG, I_CONS,   # counts and offsets (in I) of encoded parts
  I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX,     # offsets (in B) of constant arrays
  I_X0, I_S0, I_O0, I_R0, I_NB,               # offsets (in B) of the buffer's parts, size
  I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
  I_SZP, I_SZF, I_SZN, I_SFF, I_STF, I_SRH,   # offsets (in B) of the state
+ I_SOB,                                      # (the tangential observer's state)
  I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
- NI_FIXED) = range(64)
+ NI_FIXED) = range(65)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
@@ -50,6 +51,7 @@ REF_NATIVE, REF_PYTHON = 0, 1                          # position / force refere
 HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
 FRC_NONE, FRC_TASK, FRC_NORMAL = 0, 1, 2               # force reference (m,) or (k,)
 NULL_ZERO, NULL_MANIP, NULL_POSTURE, NULL_PYTHON = 0, 1, 2, 3
+TAN_RAW, TAN_LOWPASS, TAN_OBSERVER = 0, 1, 2           # the hybrid law's tangential estimate
 SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
 
 # --- scalar parameters B[F_*] --------------------------------------------------------------
@@ -58,7 +60,7 @@ GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_
               "D_n")
 (F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
  F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
- F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TFILTER_ALPHA,
+ F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA,
  NF_SCALAR) = range(24)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
@@ -99,6 +101,27 @@ def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
 def workspace_size(n: int, m: int) -> int:
     """Floats of the compiled step's workspace for n joints and m task coordinates."""
     return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + 64
+
+
+def observer_size(n: int, m: int) -> int:
+    """Floats of the tangential observer's state (:data:`SOB_*` offsets within it)."""
+    return 2 * m + 3 + 3 * n + n * n
+
+
+#: the tangential observer's state at B[I[I_SOB] + ...]: the low-pass state s (m), the
+#: previous observer output f_obs (m), its "set" flag, the previous call's "set" flag and
+#: t, then v (n), τ (n, after saturation), h (n) and M (n×n, row-major) of that call
+(SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T) = (0, 1, 2)
+
+
+def observer_offsets(n: int, m: int) -> dict:
+    """Offsets of the observer's state parts (relative to I[I_SOB])."""
+    o = 3
+    out = {"flag_obs": SOB_FLAG_OBS, "flag_prev": SOB_FLAG_PREV, "t": SOB_T}
+    for name, size in (("s", m), ("f_obs", m), ("v", n), ("tau", n), ("h", n), ("M", n * n)):
+        out[name] = o
+        o += size
+    return out
 
 
 def _stamp() -> int:

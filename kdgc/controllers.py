@@ -9,7 +9,7 @@ pass into its own ``pin.Data`` and one step — the compiled step
 (:mod:`kdgc.numpy_step`, ``backend="numpy"``), both reading the description
 built at construction (:mod:`kdgc.step`). A rejected call raises a
 :class:`kdgc.KdgcError` and leaves the state (integrators, filtered force,
-held orientation) as it was.
+tangential estimate and observer, held orientation) as it was.
 
 A controller owns its Pinocchio data, so two controllers on one robot can run
 in two threads; one controller must not be called from two threads at once.
@@ -31,7 +31,7 @@ from .fast import compiled_step, recompile_stale, resolve_backend
 from .gains import HybridGains, ImpedanceParams
 from .model import task_split_at
 from .null_space import NullObjective, ZeroNullVelocity
-from .policies import ContactLoss, LowPass, SingularityPolicy, torque_limits
+from .policies import ContactLoss, LowPass, SingularityPolicy, TangentialEstimate, torque_limits
 from .references import _check_output, evaluate, evaluate_pose
 from .robot import LWA, require_robot
 from .step import Packed, build
@@ -46,17 +46,20 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 
 #: settings fixed at construction (the step description is built from them)
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
-                    "singularity", "torque_limit", "force_filter", "tangential_filter",
+                    "singularity", "torque_limit", "force_filter", "tangential",
                     "backend", "use_Edot", "record_diagnostics"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
 
-#: default cutoff [Hz] of the hybrid law's tangential force estimate
-#: (``HybridController(tangential_filter=...)``, docs/conventions.md §2.12), or None (off).
-#: Off by measurement: on the Panda table slide with ForceSensor(noise_std=0.5 N) no cutoff
-#: lowers the tangential RMS by more than ~12 % (the noise that moves the tip lies below
-#: the motion loop's ~3 Hz corner, which a low-pass passes), while with friction μ = 0.3
-#: the lag of the compensation raises the tangential error 2.2x (100 Hz) to 18x (5 Hz)
-TANGENTIAL_FILTER = None
+#: the default tangential force estimate of the hybrid law (``HybridController(tangential=
+#: ...)``, docs/conventions.md §2.12): the model-based observer fused with the force sensor
+#: below 0.02 Hz. The cutoff is set by the sensor noise the fusion lets through: on the
+#: Panda table slide with ForceSensor(noise_std=0.5 N) the low-pass passes σ√(π f_c dt)
+#: of it (0.0040 N at 0.02 Hz) into the motion, whose tangential compliance is ~1e-3 m/N;
+#: measured (seeds 0-4, μ = 0), tangential RMS after 0.1 s at most 6.0e-6 m at 0.02 Hz,
+#: 1.05e-5 m at 0.05 Hz, 1.7e-5 m at 0.1 Hz (raw feed-through: 5.8e-5 to 8.1e-5 m). The
+#: price of a low cutoff is the time 1/(2π f_c) ≈ 8 s the sensor needs to correct a bias
+#: of the observer (a model error: joint friction, payload)
+TANGENTIAL = TangentialEstimate(cutoff=0.02, observer=True)
 
 
 def _plain(x: np.ndarray) -> np.ndarray:
@@ -96,7 +99,7 @@ class _KDGCController:
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
                  singularity=None, torque_limit=None, force_filter=None, backend="auto",
-                 tangential_filter=None):
+                 tangential=None):
         self.use_Edot = _flag(use_Edot, "use_Edot")
         if singularity is None:
             singularity = SingularityPolicy()
@@ -134,9 +137,7 @@ class _KDGCController:
         self.force_filter = (None if force_filter is None
                              else LowPass(force_filter, self.dt, "force_filter"))
         if self._TUNABLE[0] == "gains":  # the hybrid law only
-            self.tangential_filter = (None if tangential_filter is None
-                                      else LowPass(tangential_filter, self.dt,
-                                                   "tangential_filter"))
+            self.tangential = _tangential(tangential, self.dt)
         self.backend = resolve_backend(backend)
         force_dim = self._check_references()
         law, gains = ("hybrid", self.gains) if self._TUNABLE[0] == "gains" else \
@@ -216,8 +217,8 @@ class _KDGCController:
 
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
-        """Clear integrators, the filtered force, the tangential force estimate, the held
-        orientation, the diagnostics and the continued null basis."""
+        """Clear integrators, the filtered force, the tangential force estimate and its
+        observer, the held orientation, the diagnostics and the continued null basis."""
         self._buf.reset()
         self.continuation.reset()
         self._held_pending = False
@@ -255,11 +256,11 @@ class _KDGCController:
     @property
     def f_tangential(self) -> np.ndarray | None:
         """Hybrid law: the tangential force estimate f̂_P (m,) [N], world/task axes, that
-        the last accepted step fed back (E_PE_Pᵀ of the low-pass filtered measured force;
-        None without a tangential filter, before the first step and for the impedance
+        the last accepted step fed back (the ``tangential`` estimate; None with
+        ``tangential=None``, in free space, before the first step and for the impedance
         law)."""
         ft, m = self._buf.f_tan, self.robot.task_dim
-        on = getattr(self, "tangential_filter", None) is not None
+        on = self._buf.spec.tangential_mode != L.TAN_RAW
         return ft[:m].copy() if on and ft[m] > 0.5 else None
 
     @property
@@ -456,6 +457,23 @@ def _data_views(model, data, fid):
     return views if ok else None
 
 
+def _tangential(tangential, dt: float) -> TangentialEstimate | None:
+    """The validated ``tangential`` argument of the hybrid controller."""
+    if tangential is None:
+        return None
+    if not isinstance(tangential, TangentialEstimate):
+        hint = ""
+        if isinstance(tangential, int | float | np.number) and not isinstance(tangential, bool):
+            hint = (f" (a cutoff alone: kdgc.TangentialEstimate(cutoff={tangential!r}, "
+                    "observer=False) is the low-pass on the sensor alone)")
+        raise ConfigurationError(
+            f"tangential must be a kdgc.TangentialEstimate(cutoff=f_c [Hz], observer=True or "
+            f"False) or None (the measured tangential force fed through, the paper's law), "
+            f"got {tangential!r}{hint}")
+    tangential.alpha(dt)  # the cutoff is below the Nyquist frequency of dt
+    return tangential
+
+
 def _flag(x, name: str) -> bool:
     if not isinstance(x, bool | np.bool_):
         raise ConfigurationError(f"{name} must be True or False, got {x!r}")
@@ -489,21 +507,32 @@ class HybridController(_KDGCController):
         force_filter: cutoff [Hz] of a first-order low-pass on the measured
             force, or None (default). It filters the force loop's feedback too, and
             can destabilise it (kdgc.stability models it).
-        tangential_filter: cutoff f_c [Hz] of the tangential force estimate, in
-            (0, 1/(2 dt)], or None: the measured E_PE_Pᵀf fed through unfiltered (the
-            paper's law); default :data:`TANGENTIAL_FILTER` (None, see there). The
-            law feeds the tangential force (friction) forward, f_c = E_FE_Fᵀu_F + f̂_P,
-            so that it is rejected; f̂_P = E_PE_Pᵀ(α f̂_P,prev + (1 − α) f) [N], with
-            α = exp(−2π f_c dt), is a first-order low-pass on the E_P components only,
-            kept in world/task axes and re-projected on the current E_P each step
-            (E_P rotates on a curved surface). The force loop (E_F) is untouched, and
-            where the tangential force is zero (frictionless, no noise) nothing
-            changes, bit for bit. The trade-off: a lower cutoff passes less sensor
-            noise above f_c into the motion, but compensates a change of friction
-            (the start of a slide, a stop, a reversal) with the lag 1/(2π f_c) [s];
-            noise below the motion loop's bandwidth passes whatever the cutoff
-            (docs/conventions.md §2.12). ``f_tangential`` is the estimate of the last
-            step.
+        tangential: how the law estimates the tangential force f̂_P [N] (m,), world/task
+            axes, that it feeds forward, f_c = E_FE_Fᵀu_F + f̂_P, so that friction along
+            the surface is rejected: a :class:`TangentialEstimate`, default
+            :data:`TANGENTIAL` (the observer fused with the sensor below 0.02 Hz), or
+            None: the measured E_PE_Pᵀf itself (the paper's law, which feeds the
+            sensor's noise into the motion). The observer is the force the robot
+            applied over the last period from the model, f_obs = J⁺ᵀ(τ_prev − h̄ −
+            M̄ Δv/Δt) [N] (τ_prev [N m]: the torque this controller returned at its
+            previous call, after saturation; M̄ [kg m²], h̄ [N m]: trapezoid averages
+            over the period; Δv [rad/s], Δt [s]; J⁺ the law's, damped near
+            singularities), predicted half a period ahead, 2 f_obs,k − f_obs,k−1; the
+            force sensor corrects its bias below the cutoff f_c [Hz] (complementary
+            fusion, a first-order low-pass on the E_P components, kept in world/task
+            axes and re-projected on the current E_P every step). On the first call
+            after construction or ``reset()``, and whenever the call is not one period
+            after the previous one (Δt outside [dt/2, 2 dt]), that step uses the sensor
+            alone (E_PE_Pᵀf) and the observer restarts. In free space
+            (``surface=None``) the measured force is fed through whatever the setting
+            (there is no friction to reject). It needs a model of the
+            dynamics: every unmodelled tangential torque (joint friction, a payload)
+            is in f_obs until the sensor has corrected it (time constant 1/(2π f_c) ≈
+            8 s); with perfect sensing it is not bit-for-bit the paper's law, only
+            close (docs/conventions.md §2.12). ``TangentialEstimate(f_c,
+            observer=False)`` is a low-pass on the sensor alone. The force loop (E_F),
+            its integral, ``force_filter`` and ``contact_loss`` are untouched.
+            ``f_tangential`` is the estimate of the last step.
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
@@ -517,7 +546,7 @@ class HybridController(_KDGCController):
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
                  force_filter=None, contact_loss: ContactLoss | None = None,
-                 backend: str = "auto", tangential_filter=TANGENTIAL_FILTER):
+                 backend: str = "auto", tangential=TANGENTIAL):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -533,7 +562,7 @@ class HybridController(_KDGCController):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter, backend, tangential_filter)
+                         singularity, torque_limit, force_filter, backend, tangential)
 
     _TUNABLE = ("gains", HybridGains)
 

@@ -52,20 +52,49 @@ def null_rate(J_pinv, Jdot, g, g_dot, gv, K, z=None, I=0.0):
     return w
 
 
-def tangential_estimate(E_P, f, f_P_prev, alpha):
-    """The tangential force estimate f̂_P (m,) [N] of the hybrid law, world/task axes.
+def tangential_observer(J_pinv, M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k):
+    """The force the robot applied over the last period from the model, f_obs (m,) [N].
 
-    A first-order low-pass on the E_P components of the measured force f (m,) [N],
-    re-projected on the current tangent space (E_P rotates on a curved surface):
+    τ_k−1 (n,) [N m], the torque of the previous call (after saturation), was held over
+    [t_k−1, t_k] (Δt = ``dt_k`` [s]); M q̈ + h + Jᵀf = τ averaged over that period,
+    with M and h by the trapezoid rule and q̈ by the difference of v (n,) [rad/s]:
 
-        f̂_P,k = E_PE_Pᵀ (α f̂_P,k−1 + (1 − α) f_k),   α = exp(−2π f_c dt),
+        f_obs,k = J⁺ᵀ (τ_k−1 − ½(h_k + h_k−1) − ½(M_k + M_k−1)(v_k − v_k−1)/Δt),
 
-    with f̂_P,0 = E_PE_Pᵀf_0 (``f_P_prev`` None: the first step). Where E_Pᵀf = 0 (a
-    frictionless surface, no noise) it is E_PE_Pᵀf exactly, so the law is unchanged.
+    in task coordinates, with the law's J⁺ (damped near singularities: there J J⁺ ≠ I and
+    the estimate is biased, like the law). Every torque the model does not know (joint
+    friction, a payload error) is in it.
     """
-    if f_P_prev is not None:
-        f = alpha * f_P_prev + (1.0 - alpha) * f
-    return E_P.dot(E_P.T.dot(f))
+    r = tau_prev - 0.5 * (h + h_prev) - (0.5 * (M + M_prev)).dot(v - v_prev) / dt_k
+    return J_pinv.T.dot(r)
+
+
+def tangential_estimate(E_P, f, s_prev, alpha, f_obs=None, f_obs_prev=None):
+    """The tangential force estimate f̂_P (m,) [N] of the hybrid law and its low-pass
+    state s (m,) [N], world/task axes (docs/conventions.md §2.12).
+
+    Without an observer (``f_obs`` None) a first-order low-pass on the E_P components of
+    the measured force f (m,) [N], re-projected on the current tangent space (E_P rotates
+    on a curved surface): f̂_P,k = s_k = E_PE_Pᵀ(α s_k−1 + (1 − α) f_k),
+    α = exp(−2π f_c dt), with s_0 = E_PE_Pᵀf_0 (``s_prev`` None: the first step).
+
+    With the observer's f_obs,k (:func:`tangential_observer`, the mean force over the
+    last period, i.e. at t_k − dt/2), predicted to the middle of the coming period,
+    f_pr = 2 f_obs,k − f_obs,k−1 (f_obs,k alone when ``f_obs_prev`` is None), the
+    complementary fusion with the sensor:
+
+        s_k = E_PE_Pᵀ(α s_k−1 + (1 − α)(f_k − f_pr)),   f̂_P,k = E_PE_Pᵀ f_pr + s_k:
+
+    the sensor below f_c (s: the observer's bias), the observer above.
+    """
+    if f_obs is None:
+        if s_prev is not None:
+            f = alpha * s_prev + (1.0 - alpha) * f
+        f_P = E_P.dot(E_P.T.dot(f))
+        return f_P, f_P
+    f_pr = f_obs if f_obs_prev is None else 2.0 * f_obs - f_obs_prev
+    s = E_P.dot(E_P.T.dot(alpha * s_prev + (1.0 - alpha) * (f - f_pr)))
+    return E_P.dot(E_P.T.dot(f_pr)) + s, s
 
 
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
@@ -95,8 +124,8 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
             leaves eqs. (24)-(26) unchanged; it restores the damping of the
             contact mode that a measurement delay removes (0 in the paper).
         f_P: the tangential force fed back (m,) [N], world/task axes, in the span of
-            E_P: a low-pass estimate of E_PE_Pᵀf (:func:`tangential_estimate`), or
-            None for the measured E_PE_Pᵀf itself (the paper's law).
+            E_P: an estimate of E_PE_Pᵀf (:func:`tangential_estimate`), or None for the
+            measured E_PE_Pᵀf itself (the paper's law).
 
     Returns:
         τ (n,) [N m].

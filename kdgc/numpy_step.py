@@ -11,7 +11,8 @@ step (:mod:`kdgc._compiled`) to. It reads the same description
 4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
 5. the law, :func:`kdgc.laws.hybrid_torque` (eqs. 22-23, 36-38) or
    :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its tangential
-   force estimate (:func:`kdgc.laws.tangential_estimate`) when the controller has one;
+   force estimate (:func:`kdgc.laws.tangential_observer`,
+   :func:`kdgc.laws.tangential_estimate`) when the controller has one;
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -27,7 +28,7 @@ import pinocchio as pin
 from . import _layout as L
 from .decomposition import JointSplit, _split
 from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
-from .laws import hybrid_torque, impedance_torque, tangential_estimate
+from .laws import hybrid_torque, impedance_torque, tangential_estimate, tangential_observer
 from .model import task_split
 from .references import evaluate, evaluate_pose
 from .robot import Snapshot
@@ -159,10 +160,22 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
-        f_P = None  # the measured E_PE_Pᵀf, or its low-pass estimate
-        if spec.tangential_alpha is not None:
-            f_P = tangential_estimate(ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None,
-                                      spec.tangential_alpha)
+        f_P = s_tan = f_obs = None  # the measured E_PE_Pᵀf, or its estimate
+        mode = spec.tangential_mode
+        if mode == L.TAN_LOWPASS:
+            f_P, s_tan = tangential_estimate(
+                ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None, spec.tangential_alpha)
+        elif mode == L.TAN_OBSERVER:
+            ob = buf.obs
+            dt_k = t - ob[L.SOB_T]
+            if ob[L.SOB_FLAG_PREV] > 0.5 and 0.5 * dt <= dt_k <= 2.0 * dt:
+                f_obs = tangential_observer(js.J_pinv, s.M, buf.obs_M, s.h, buf.obs_h, s.v,
+                                            buf.obs_v, buf.obs_tau, dt_k)
+                f_P, s_tan = tangential_estimate(
+                    ts.E_P, f, buf.obs_s, spec.tangential_alpha, f_obs,
+                    buf.obs_f if ob[L.SOB_FLAG_OBS] > 0.5 else None)
+            else:  # the first call, or not one period after the last: the sensor alone
+                f_P, s_tan = ts.E_P.dot(ts.E_P.T.dot(f)), buf.obs_s.copy()
         cl = spec.contact_loss
         tau = hybrid_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
@@ -225,6 +238,15 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         buf.f_filt[:m], buf.f_filt[m] = f, 1.0
     if hybrid and f_P is not None:
         buf.f_tan[:m], buf.f_tan[m] = f_P, 1.0
+    if hybrid and spec.tangential_mode == L.TAN_OBSERVER:
+        ob = buf.obs
+        buf.obs_s[:] = s_tan
+        if f_obs is not None:
+            buf.obs_f[:], ob[L.SOB_FLAG_OBS] = f_obs, 1.0
+        else:
+            ob[L.SOB_FLAG_OBS] = 0.0
+        ob[L.SOB_FLAG_PREV], ob[L.SOB_T] = 1.0, t
+        buf.obs_v[:], buf.obs_tau[:], buf.obs_h[:], buf.obs_M[:] = s.v, tau, s.h, s.M
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
     return tau

@@ -162,3 +162,73 @@ class LowPass:
         if y_prev is None:
             return x.copy()
         return self.alpha * y_prev + (1.0 - self.alpha) * x
+
+
+@dataclass(frozen=True)
+class TangentialEstimate:
+    """The tangential force f̂_P the hybrid law feeds through (docs/conventions.md §2.12).
+
+    ``HybridController(tangential=TangentialEstimate(...))``; ``tangential=None`` feeds the
+    measured E_PE_Pᵀf through (the paper's law).
+
+    With ``observer=True`` (the default), a model-based estimate of the force the robot
+    applies, from the torque of the previous call and the motion since,
+
+        f_obs,k = J⁺ᵀ (τ_k−1 − h̄ − M̄ (v_k − v_k−1) / Δt)   (M̄, h̄: trapezoid averages),
+
+    predicted one period ahead, f_pr,k = 2 f_obs,k − f_obs,k−1, is fused with the
+    measured force f by a complementary filter of cutoff f_c:
+
+        f̂_P,k = E_PE_Pᵀ (f_pr,k + s_k),   s_k = E_PE_Pᵀ (α s_k−1 + (1 − α)(f_k − f_pr,k)),
+
+    α = exp(−2π f_c dt): the sensor below f_c (the observer's bias from model errors),
+    the observer above (no sensor noise). With ``observer=False``, the low-pass alone on
+    the E_P components of f: f̂_P,k = E_PE_Pᵀ (α f̂_P,k−1 + (1 − α) f_k).
+
+    The default, ``TangentialEstimate()``, is :data:`kdgc.controllers.TANGENTIAL`.
+
+    Attributes:
+        cutoff: f_c [Hz] > 0, at most the Nyquist frequency 1/(2 dt) of the controller
+            (default 0.02 Hz, set by the sensor noise it passes: docs/conventions.md §2.12).
+        observer: True: the observer fused with the sensor; False: the low-pass alone.
+
+    Raises:
+        ConfigurationError: a cutoff that is not a finite number > 0 [Hz], or an observer
+            flag that is not True or False (the Nyquist bound is checked by the controller,
+            which knows dt).
+    """
+
+    cutoff: float = 0.02
+    observer: bool = True
+
+    def __post_init__(self):
+        how = ("give TangentialEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz "
+               "(e.g. 0.02 with the observer, 5.0 for the low-pass alone), or pass "
+               "tangential=None to the controller for the paper's unfiltered feed-through")
+        cutoff = self.cutoff
+        if isinstance(cutoff, bool | np.bool_):
+            raise ConfigurationError(f"TangentialEstimate.cutoff must be a number [Hz], got "
+                                     f"{cutoff!r}; {how}")
+        try:
+            cutoff = as_scalar(cutoff, "TangentialEstimate.cutoff")
+        except KdgcError as exc:
+            raise ConfigurationError(f"TangentialEstimate.cutoff must be a finite number [Hz],"
+                                     f" got {cutoff!r}; {how}") from exc
+        if not cutoff > 0.0:
+            raise ConfigurationError(f"TangentialEstimate.cutoff must be > 0 [Hz], got "
+                                     f"{cutoff:g}; {how}")
+        object.__setattr__(self, "cutoff", cutoff)
+        if not isinstance(self.observer, bool | np.bool_):
+            raise ConfigurationError(
+                f"TangentialEstimate.observer must be True (the model-based observer fused "
+                f"with the sensor) or False (the low-pass on the sensor alone), got "
+                f"{self.observer!r}")
+        object.__setattr__(self, "observer", bool(self.observer))
+
+    def alpha(self, dt: float) -> float:
+        """The low-pass coefficient α = exp(−2π f_c dt) at the control period dt [s].
+
+        Raises:
+            ConfigurationError: f_c above the Nyquist frequency 1/(2 dt).
+        """
+        return LowPass(self.cutoff, dt, "tangential cutoff (TangentialEstimate.cutoff)").alpha

@@ -25,8 +25,8 @@ handed to the compiled step as input (``*_mode`` fields below):
   joints) and none natively; any other objective's field from Python.
 
 Both implementations keep the controller's state (integrators, filtered force,
-tangential force estimate, held orientation) and write their output and diagnostics
-record in the same buffer, :class:`Packed`.
+tangential force estimate and its observer, held orientation) and write their output
+and diagnostics record in the same buffer, :class:`Packed`.
 """
 
 from __future__ import annotations
@@ -80,6 +80,8 @@ class StepSpec:
     #: low-pass coefficient α of the hybrid law's tangential force estimate, or None (the
     #: measured E_PE_Pᵀf fed through unfiltered)
     tangential_alpha: float | None
+    #: the estimate is the observer fused with the sensor (else the low-pass alone)
+    tangential_observer: bool
     diagnostics: bool             #: write the diagnostics record at every step
     # how the compiled step gets each part (kdgc._layout codes)
     surface_mode: int
@@ -102,6 +104,14 @@ class StepSpec:
     @property
     def hybrid(self) -> bool:
         return self.law == "hybrid"
+
+    @property
+    def tangential_mode(self) -> int:
+        """How the hybrid law estimates the tangential force (TAN_* of kdgc._layout): in
+        free space (k = 0) the measured force is fed through, whatever the setting."""
+        if not self.hybrid or self.tangential_alpha is None or self.k == 0:
+            return L.TAN_RAW
+        return L.TAN_OBSERVER if self.tangential_observer else L.TAN_LOWPASS
 
     @property
     def python_parts(self) -> bool:
@@ -208,8 +218,10 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
-        tangential_alpha=(None if law != "hybrid" or ctrl.tangential_filter is None
-                          else ctrl.tangential_filter.alpha),
+        tangential_alpha=(None if law != "hybrid" or ctrl.tangential is None
+                          else ctrl.tangential.alpha(ctrl.dt)),
+        tangential_observer=(law == "hybrid" and ctrl.tangential is not None
+                             and ctrl.tangential.observer),
         diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
         flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
         hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
@@ -236,6 +248,14 @@ class Packed:
         self.f_filt = B[I[L.I_SFF]:I[L.I_SFF] + m + 1]    # value, then a "set" flag
         self.f_tan = B[I[L.I_STF]:I[L.I_STF] + m + 1]     # value (world axes), "set" flag
         self.R_held = B[I[L.I_SRH]:I[L.I_SRH] + 10]       # R row-major, then a "set" flag
+        sob, offs = I[L.I_SOB], L.observer_offsets(n, m)  # the tangential observer
+        self.obs = B[sob:sob + L.observer_size(n, m)]
+        self.obs_s = self.obs[offs["s"]:offs["s"] + m]
+        self.obs_f = self.obs[offs["f_obs"]:offs["f_obs"] + m]
+        self.obs_v = self.obs[offs["v"]:offs["v"] + n]
+        self.obs_tau = self.obs[offs["tau"]:offs["tau"] + n]
+        self.obs_h = self.obs[offs["h"]:offs["h"] + n]
+        self.obs_M = self.obs[offs["M"]:offs["M"] + n * n].reshape(n, n)
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
         self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
@@ -299,7 +319,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         F[L.F_CL_THRESHOLD], F[L.F_CL_SPEED], F[L.F_CL_GAIN] = (
             cl.threshold, cl.approach_speed, cl.gain)
     F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
-    F[L.F_TFILTER_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
+    F[L.F_TAN_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
 
     def put(arr) -> int:
         off = len(F)
@@ -327,7 +347,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     for name, size in (("X0", 0), ("XPOS", inputs["XPOS"]), ("XFRC", max(inputs["XFRC"], 1)),
                        ("XSURF", inputs["XSURF"]), ("XNULL", inputs["XNULL"]), ("S0", 0),
                        ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("STF", m + 1),
-                       ("SRH", 10),
+                       ("SRH", 10), ("SOB", L.observer_size(n, m)),
                        ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
@@ -358,13 +378,13 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_SING] = int(spec.singularity.mode == "damped")
     I[L.I_CL] = int(spec.contact_loss is not None)
     I[L.I_FILT] = int(spec.filter_alpha is not None)
-    I[L.I_TFILT] = int(spec.tangential_alpha is not None)
+    I[L.I_TAN] = spec.tangential_mode
     I[L.I_SAT] = int(spec.torque_limit is not None)
     I[L.I_DIAG] = int(spec.diagnostics)
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
     for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
-                 "STF", "SRH", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+                 "STF", "SRH", "SOB", "O0", "OTAU", "OINFO", "OMASK", "R0"):
         I[getattr(L, "I_" + name)] = lay[name]
     I[L.I_NB] = nb
     I[L.I_CONS] = len(I)

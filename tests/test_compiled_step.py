@@ -30,7 +30,8 @@ def state_of(ctrl):
 # ------------------------------------------------------------- every configuration
 @pytest.mark.parametrize("kw", [
     {}, {"diagnostics": False}, {"singularity": "damped", "torque_limit": "urdf"},
-    {"force_filter": 30.0, "contact_loss": kdgc.ContactLoss()}, {"tangential_filter": 5.0},
+    {"force_filter": 30.0, "contact_loss": kdgc.ContactLoss()}, {"tangential": None},
+    {"tangential": kdgc.TangentialEstimate(5.0, observer=False)},
     {"position": lambda t: (np.array([0.4, -0.4 + 0.1 * t]), np.array([0.0, 0.1]),
                             np.zeros(2))},
     {"null": kdgc.JointPosture([0.0, 0.5, 0.5])}, {"use_Edot": False}])
@@ -127,7 +128,7 @@ def test_retuning_gains_keeps_the_state_and_acts(backend):
 
 def test_state_properties_and_reset():
     robot, ctrl = planar(force_filter=50.0, contact_loss=kdgc.ContactLoss(),
-                         tangential_filter=20.0)
+                         tangential=kdgc.TangentialEstimate(20.0, observer=False))
     assert ctrl.in_contact is None and ctrl.f_filtered is None and ctrl.diagnostics == {}
     assert ctrl.f_tangential is None
     ctrl(0.0, robot.q0, np.zeros(3), np.array([20.0, 0.0]))
@@ -225,9 +226,10 @@ def test_defect3_two_controllers_on_one_robot_in_two_threads():
 
 def test_defect4_controllers_deepcopy_and_pickle_and_continue_alike():
     """deepcopy raised TypeError (a module in the state); a copy sharing the plan gave 0."""
-    robot, ctrl = planar(force_filter=40.0, tangential_filter=10.0)
+    robot, ctrl = planar(force_filter=40.0)  # (the default tangential observer)
+    assert ctrl.tangential.observer
     rng = np.random.default_rng(2)
-    inputs = [(0.01 * k, robot.q0 + 0.05 * rng.normal(size=3), rng.normal(size=3),
+    inputs = [(0.001 * k, robot.q0 + 0.05 * rng.normal(size=3), rng.normal(size=3),
                np.array([20.0 * rng.random(), rng.normal()])) for k in range(12)]
     for args in inputs[:5]:
         ctrl(*args)
@@ -238,6 +240,9 @@ def test_defect4_controllers_deepcopy_and_pickle_and_continue_alike():
         for c in copies:
             np.testing.assert_array_equal(c(*args), tau)
     assert copies[0]._data is not ctrl._data and copies[0]._buf.B is not ctrl._buf.B
+    assert ctrl._buf.obs[1] == 1.0 and ctrl._buf.obs[0] == 1.0  # the observer ran
+    for c in copies:
+        np.testing.assert_array_equal(c.f_tangential, ctrl.f_tangential)
 
 
 @pytest.mark.parametrize("kind", ["readonly", "column", "float32", "list", "fortran"])

@@ -381,8 +381,10 @@ def _contact_identity(robot, surf, pos, frc, gains, null, res):
 def test_hybrid_closed_loop_in_contact(robots, case, record_property):
     robot, surf, pos, frc, gains, null, duration = _contact_case(robots, case)
     null.bind(robot)
+    # the paper's law: its tangential feed-through E_PE_Pᵀf (the default observer's
+    # estimate of the zero tangential force is small, not zero: not identity 24)
     ctrl = kdgc.HybridController(robot, surf, gains=gains, position=pos, force=frc, null=null,
-                                 dt=DT)
+                                 dt=DT, tangential=None)
     res = kdgc.simulate(robot, ctrl, kdgc.SpringDamperContact(surf, 1e5, 100.0),
                         duration=duration)
     assert np.linalg.norm(res.f, axis=1).max() > 5.0  # really in contact
@@ -395,7 +397,7 @@ def test_dropping_Edot_breaks_the_contact_identity(robots, record_property):
     robot, surf, pos, frc, gains, null, _ = _contact_case(robots, "planar_disc")
     null.bind(robot)
     ctrl = kdgc.HybridController(robot, surf, gains=gains, position=pos, force=frc, null=null,
-                                 dt=DT, use_Edot=False)
+                                 dt=DT, use_Edot=False, tangential=None)
     res = kdgc.simulate(robot, ctrl, kdgc.SpringDamperContact(surf, 1e5, 100.0), duration=0.1)
     worst = _contact_identity(robot, surf, pos, frc, gains, null, res)
     record_property("ablated_worst", worst)
@@ -674,15 +676,23 @@ def test_bad_controller_settings(robots):
     with pytest.raises(kdgc.ConfigurationError, match="does not match"):
         kdgc.simulate(robot, kdgc.HybridController(robot, wall, position=ref), None,
                       duration=0.01, dt=2e-3)
-    for bad in (-1.0, 0.0, np.nan, np.inf, "5", [5.0], True, 500.1):  # 500 Hz: Nyquist
-        with pytest.raises(kdgc.ConfigurationError, match="tangential_filter"):
-            kdgc.HybridController(robot, wall, position=ref, tangential_filter=bad)
+    for bad in (-1.0, 0.0, np.nan, np.inf, "5", [5.0], True):
+        with pytest.raises(kdgc.ConfigurationError, match="TangentialEstimate.cutoff"):
+            kdgc.TangentialEstimate(cutoff=bad)
+    with pytest.raises(kdgc.ConfigurationError, match="tangential cutoff"):  # 500 Hz: Nyquist
+        kdgc.HybridController(robot, wall, position=ref,
+                              tangential=kdgc.TangentialEstimate(500.1))
+    for bad in (5.0, "observer", [5.0], True):
+        with pytest.raises(kdgc.ConfigurationError, match="tangential must be a kdgc"):
+            kdgc.HybridController(robot, wall, position=ref, tangential=bad)
     with pytest.raises(kdgc.ConfigurationError, match=r"\(0, 50\]"):
-        kdgc.HybridController(robot, wall, position=ref, dt=1e-2, tangential_filter=60.0)
-    assert kdgc.HybridController(robot, wall, position=ref,
-                                 tangential_filter=500.0).tangential_filter.cutoff == 500.0
+        kdgc.HybridController(robot, wall, position=ref, dt=1e-2,
+                              tangential=kdgc.TangentialEstimate(60.0, observer=False))
+    assert kdgc.HybridController(robot, wall, position=ref, tangential=kdgc.TangentialEstimate(
+        500.0, observer=False)).tangential.cutoff == 500.0
     with pytest.raises(TypeError):  # the impedance law has no tangential feed-through
-        kdgc.ImpedanceController(robot, wall, position=ref, tangential_filter=5.0)
+        kdgc.ImpedanceController(robot, wall, position=ref,
+                                 tangential=kdgc.TangentialEstimate())
 
 
 # ------------------------------------------------------ (g) save / load

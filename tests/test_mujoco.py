@@ -244,7 +244,7 @@ def test_mujoco_divergence_is_a_simulation_diverged():
     robot, ctrl, contact = paper_setup("hybrid", friction=0.3)
     stiff = MuJoCo(friction_damping=3000.0)  # 30x the default: the feed-through bounces
     ctrl = kdgc.HybridController(robot, contact.surface, ctrl.gains, position=ctrl.position,
-                                 force=ctrl.force, null=ctrl.null, tangential_filter=None)
+                                 force=ctrl.force, null=ctrl.null, tangential=None)
     with pytest.raises(kdgc.SimulationDiverged, match="MuJoCo: Nan, Inf or huge value") as info:
         kdgc.simulate(robot, ctrl, contact, duration=1.0, engine=stiff)
     assert info.value.result is not None and info.value.t > 0.0

@@ -2,9 +2,10 @@
 
 Robots × laws × surfaces (flat, curved, k = 2, Python-evaluated, free space) ×
 references (the shipped ones, a user's subclass, a plain callable) × null objectives
-(shipped and user-written) × policies, on random states and on stretched and folded
-singular poses: the same τ to 1e-10 relative, the same diagnostics, the same
-exception types, and after a rejected call the same, unchanged state.
+(shipped and user-written) × policies (with the tangential estimates), on random states
+and on stretched and folded singular poses: the same τ to 1e-10 relative, the same
+diagnostics, the same exception types, and after a rejected call the same, unchanged
+state.
 """
 
 from __future__ import annotations
@@ -83,8 +84,15 @@ SURFACES = list(STEP_CASES) + [
 ]
 REFERENCES = ("shipped", "subclass", "callable")
 NULLS = ("manipulability", "posture", "none", "user_state", "user_field")
-POLICIES = ({}, {"singularity": "damped", "torque_limit": 30.0, "tangential_filter": 20.0},
-            {"force_filter": 60.0, "contact_loss": True, "tangential_filter": 5.0})
+POLICIES = ({},  # (the hybrid law's default tangential estimate: the observer)
+            {"singularity": "damped", "torque_limit": 30.0,
+             "tangential": kdgc.TangentialEstimate(20.0, observer=False)},
+            {"force_filter": 60.0, "contact_loss": True, "tangential": None},
+            {"torque_limit": 30.0, "force_filter": 60.0,
+             "tangential": kdgc.TangentialEstimate(5.0, observer=True)})
+#: call times: one period apart (the tangential observer runs, then predicts), a gap (it
+#: falls back to the sensor and restarts), one period apart again
+TIMES = (0.0, 1e-3, 2e-3, 0.2, 0.201, 0.202)
 
 _ROBOTS: dict = {}
 
@@ -139,10 +147,10 @@ def build_pair(case, law, ref_kind, null_kind, policy):
                 force = (kdgc.LSPB([5.0], [15.0], 1.0, 0.2) if k == 1 else
                          kdgc.Constant(np.r_[[4.0, -3.0, 2.0], np.zeros(robot.task_dim - 3)]))
             cl = kdgc.ContactLoss() if (policy.get("contact_loss") and k) else None
+            tan = {"tangential": policy["tangential"]} if "tangential" in policy else {}
             return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
                                          force=force, null=null, contact_loss=cl,
-                                         tangential_filter=policy.get("tangential_filter"),
-                                         backend=backend, **kw)
+                                         backend=backend, **tan, **kw)
         return kdgc.ImpedanceController(robot, surf, null=null, backend=backend, **kw)
 
     return robot, build("numpy"), build("numba")
@@ -176,14 +184,14 @@ def test_compiled_step_equals_reference(case, law, ref, null, policy):
     robot, numpy_ctrl, compiled = build_pair(case, law, ref, null, POLICIES[policy])
     assert numpy_ctrl.step_path == "reference" and compiled.step_path == "compiled"
     rng = np.random.default_rng(1000 + case)
-    for k in range(5):
+    for t in TIMES:
         q = robot.q0 + 0.15 * rng.normal(size=robot.nq)
         v = rng.normal(size=robot.nv)
         f = 5.0 * rng.normal(size=robot.task_dim)
         outcome = []
         for ctrl in (numpy_ctrl, compiled):
             try:
-                outcome.append(ctrl(0.1 * k, q, v, f))
+                outcome.append(ctrl(t, q, v, f))
             except kdgc.KdgcError as exc:
                 outcome.append(type(exc))
         ta, tb = outcome
@@ -195,6 +203,9 @@ def test_compiled_step_equals_reference(case, law, ref, null, policy):
     for z in ("z_P", "z_F", "z_n"):
         np.testing.assert_allclose(getattr(compiled, z), getattr(numpy_ctrl, z), rtol=1e-9,
                                    atol=1e-12)
+    b_np, b_c = numpy_ctrl._buf, compiled._buf  # the tangential observer's state
+    np.testing.assert_allclose(b_c.obs, b_np.obs, rtol=1e-9,
+                               atol=1e-9 * (1 + np.abs(b_np.obs).max(initial=0)))
     for attr in ("R_hold", "f_filtered", "f_tangential", "in_contact"):
         a, b = getattr(numpy_ctrl, attr), getattr(compiled, attr)
         assert (a is None) == (b is None), attr
@@ -257,10 +268,11 @@ def test_rejected_inputs_leave_the_state_unchanged(backend):
     ctrl = kdgc.HybridController(robot, kdgc.Sphere([0.3, 0, 0.2], 0.3),
                                  position=kdgc.Quintic(s0.p, s0.p + 0.05, 1.0),
                                  force=kdgc.Constant([5.0]), force_filter=50.0,
-                                 tangential_filter=10.0, null=kdgc.Manipulability(5.0),
-                                 backend=backend)
+                                 null=kdgc.Manipulability(5.0), backend=backend)
+    assert ctrl.tangential.observer  # the default: its state must be left unchanged too
     v, f = np.zeros(robot.nv), np.zeros(6)
     ctrl(0.0, robot.q0, v, f)
+    ctrl(1e-3, robot.q0, v, f)  # (one period later: the observer runs)
     before = np.r_[ctrl._buf.state, ctrl._buf.record]
     bad_q = robot.q0.copy()
     bad_q[2] = np.nan
