@@ -19,11 +19,14 @@ on the shipped arms.
 **Friction**: with μ > 0 the contact has three dimensions and an elliptic cone
 (``condim = 3``, ``friction = μ``). MuJoCo's friction is soft as well: below the
 cone it is a damper f_t = c v_t [N], with c = s₁,f / ((1 − d) Â) set by
-``solreffriction = [−1, −s₁,f]``; above, Coulomb's μ f_n. By default c = D, the
-contact's damping: MuJoCo's own default (friction rows take the normal's solref).
-A stiffer c (closer to kdgc's regularised friction, slope μ f_n / v_s) makes the
-hybrid law's one-sample-late feed-through of the measured friction bounce the tip
-off the paper's wall at the start of the slide (docs/mujoco.md).
+``solreffriction = [−1, −s₁,f]``; above, Coulomb's μ f_n. By default
+c = :data:`FRICTION_DAMPING_RATIO` · D. MuJoCo's own choice, friction rows with the
+normal's ``solref`` (c = D), makes its soft cone push the paper's tip off the wall
+while it slides fast (a normal force ≈ 0.84 μ c ‖v_t‖ that kdgc's contact does not
+have); half of it does not, and still reaches μ f_n at the shipped runs' slide
+speeds. A stiffer c (closer to kdgc's regularised friction, slope μ f_n / v_s) makes
+the hybrid law's feed-through of the measured friction bounce the tip at the start
+(docs/mujoco.md).
 
 **The force handed to the controller** is MuJoCo's contact force between the tip
 sphere and the surface, turned into kdgc's convention: the force the robot applies
@@ -37,6 +40,8 @@ import numpy as np
 
 #: impedance d of MuJoCo's contact (solimp = [d, d, …]): small keeps the tip's mass
 DEFAULT_IMPEDANCE = 1e-3
+#: MuJoCo's friction damping c below the cone, as a fraction of the contact's damping D
+FRICTION_DAMPING_RATIO = 0.5
 
 
 def contact_params(contact, inv_weight: float, impedance: float = DEFAULT_IMPEDANCE,
@@ -48,8 +53,8 @@ def contact_params(contact, inv_weight: float, impedance: float = DEFAULT_IMPEDA
             slip speed v_s [m/s]).
         inv_weight: Â, MuJoCo's inverse effective mass of the contact [1/kg].
         impedance: d ∈ (0, 1) (see the module doc).
-        friction_damping: c [N s/m] of MuJoCo's friction below the cone (None: the
-            contact's damping D).
+        friction_damping: c [N s/m] of MuJoCo's friction below the cone (None:
+            FRICTION_DAMPING_RATIO · D).
 
     Returns:
         dict with "solref", "solimp", "condim", and with friction "mu", "solreffriction".
@@ -59,7 +64,8 @@ def contact_params(contact, inv_weight: float, impedance: float = DEFAULT_IMPEDA
               "solimp": [impedance, impedance, 1e-3, 0.5, 2.0],
               "condim": 1}
     if contact.friction > 0:
-        c = contact.damping if friction_damping is None else friction_damping
+        c = (FRICTION_DAMPING_RATIO * contact.damping if friction_damping is None
+             else friction_damping)
         params.update(condim=3, mu=contact.friction, solreffriction=[-1.0, -c * scale])
     return params
 

@@ -44,7 +44,7 @@ class MuJoCo:
         impedance: MuJoCo's constraint impedance d ∈ (0, 1) of the contact
             (:mod:`kdgc.engines.mujoco_contact`).
         friction_damping: slope c [N s/m] of MuJoCo's friction below the cone
-            (None: the contact's damping, MuJoCo's own default).
+            (None: half the contact's damping, see kdgc.engines.mujoco_contact).
         edit: optional callable ``edit(spec)`` that changes the ``mujoco.MjSpec``
             before it is compiled (add scenery, change solver options). The arm's
             dynamics are checked against Pinocchio after it: an edit that changes them
