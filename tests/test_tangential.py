@@ -222,8 +222,9 @@ def test_friction_is_rejected():
     m and f_err_end ≤ 0.01 N on the paper's wall and the Panda table (measured: wall
     2.4e-5 m, table 1.15e-5 m; the raw law 2.0e-5 and 5.3e-5 m: its half-period delay
     at the stop, where friction acts like a stiff damper μN/v_s, the prediction removes)."""
-    wall = paper.paper_wall("hybrid", friction=0.3)
-    assert _late(wall).max() <= 5e-5 and wall.meta["metrics"]["f_err_end"] <= 0.01
+    for tangential in (None, TANGENTIAL):  # the paper's law (paper_wall's) and the default
+        wall = paper.paper_wall("hybrid", friction=0.3, tangential=tangential)
+        assert _late(wall).max() <= 5e-5 and wall.meta["metrics"]["f_err_end"] <= 0.01
     table = validation.panda_table(task="position", friction=0.3)
     assert _late(table).max() <= 5e-5 and table.meta["metrics"]["f_err_end"] <= 0.01
 
@@ -233,13 +234,13 @@ def test_frictionless_runs_change_negligibly(monkeypatch, run):
     """Frictionless, perfect sensing: the acceptance still passes and the metrics stay
     those of the raw law (y_err_max within 5 %, f_err_end within 1e-3 N). Not bit for bit:
     the observer's estimate of a zero tangential force is small, not zero."""
-    def go():
-        return paper.paper_wall("hybrid") if run == "paper_wall" else validation.panda_table()
+    def go(tangential):
+        _with(monkeypatch, tangential)
+        return (paper.paper_wall("hybrid", tangential=tangential) if run == "paper_wall"
+                else validation.panda_table())
 
-    _with(monkeypatch, None)
-    raw = go()
-    _with(monkeypatch, TANGENTIAL)
-    obs = go()
+    raw, obs = go(None), go(TANGENTIAL)
+    assert obs.meta["metrics"] != raw.meta["metrics"]  # the observer did run
     assert all(a["passed"] for a in obs.meta["acceptance"].values())
     a, b = obs.meta["metrics"], raw.meta["metrics"]
     assert abs(a["y_err_max"] - b["y_err_max"]) <= 0.05 * b["y_err_max"]

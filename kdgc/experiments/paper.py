@@ -3,7 +3,9 @@ frictionless wall at x = 0.4 m while pressing on it (docs/conventions.md §3).
 
 * position reference (0.4, −0.4) → (0.4, 0.4) m in 1 s, quintic time scaling;
 * hybrid: force reference 10 → 50 N (LSPB, blend 0.2 s), gains K_P = 1000,
-  D_P = 50, I_P = 5, K_F = 10, I_F = 10, K_n = 100, I_n = 0;
+  D_P = 50, I_P = 5, K_F = 10, I_F = 10, K_n = 100, I_n = 0, the measured force fed
+  through along E_P as in eq. (22) (``tangential=None``, not the controllers' default
+  observer);
 * impedance: virtual x-reference 0.41 → 0.46 m (same LSPB timing), K_P = 1000,
   D_P = 22, M_P = 1, K_F = 1000, D_F = 100, M_F = 5, K_n = 100, D_n = 1;
 * null motion maximising manipulability, κ = 100; wall K_env = 1e5 N/m,
@@ -66,7 +68,7 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
 def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto",
                 friction: float = 0.0, gains=None, stiffness: float = K_ENV,
                 damping: float = D_ENV, force=(10.0, 50.0), virtual=(0.41, 0.46),
-                dt: float = 1e-3, force_filter=None, robot=None):
+                dt: float = 1e-3, force_filter=None, robot=None, tangential=None):
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
@@ -80,6 +82,9 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         virtual: (start, end) x of the impedance law's virtual trajectory [m].
         dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
         robot: the arm (None: the paper's planar3).
+        tangential: the hybrid law's tangential force estimate (None: the paper's eq. 22,
+            the measured force fed through; ``kdgc.controllers.TANGENTIAL`` is the
+            controllers' default observer, docs/conventions.md §2.12).
 
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
@@ -96,7 +101,8 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
             robot, wall, gains=PAPER_HYBRID_GAINS if gains is None else gains,
             position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
             force=LSPB(start=[force[0], 0.0], goal=[force[1], 0.0], duration=1.0, blend=0.2),
-            null=null, dt=dt, backend=backend, force_filter=force_filter)
+            null=null, dt=dt, backend=backend, force_filter=force_filter,
+            tangential=tangential)
     else:
         x_virtual = LSPB(start=[virtual[0]], goal=[virtual[1]], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(
@@ -108,7 +114,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
 
 def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
                progress: bool = False, substeps: int = 10, friction: float = 0.0,
-               sensor=None, engine="kdgc") -> SimulationResult:
+               sensor=None, engine="kdgc", tangential=None) -> SimulationResult:
     """Run the paper's wall experiment.
 
     Args:
@@ -122,12 +128,14 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
         engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (see
             :func:`kdgc.simulate`); on MuJoCo the thresholds are
             :data:`ACCEPTANCE_MUJOCO`.
+        tangential: the hybrid law's tangential estimate (None: the paper's eq. 22; see
+            :func:`paper_setup`).
 
     Returns:
         The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
         ``meta["acceptance"]`` the comparison with the thresholds.
     """
-    robot, ctrl, contact = paper_setup(kind, kappa, friction=friction)
+    robot, ctrl, contact = paper_setup(kind, kappa, friction=friction, tangential=tangential)
     res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
                    substeps=substeps, progress=progress, sensor=sensor, engine=engine)
     on_mujoco = res.meta.get("engine") == "mujoco"
