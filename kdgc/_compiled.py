@@ -76,6 +76,7 @@ from ._layout import (
     I_OEP,
     I_OINFO,
     I_OLIM,
+    I_ODAMP,
     I_OMASK,
     I_OQREF,
     I_ORFIX,
@@ -91,6 +92,7 @@ from ._layout import (
     I_REC,
     I_ROW0,
     I_SAT,
+    I_DAMP,
     I_SFF,
     I_SING,
     I_SOB,
@@ -782,6 +784,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         return BAD_V
     if not _all_finite(f_in):
         return BAD_F
+    if I[I_DAMP] != 0:  # the URDF's joint damping: h + D v, into data.nle (fresh each call)
+        od = I[I_ODAMP]
+        for j in range(n_):
+            h[j] += B[od + j] * v[j]
     law, n, m, d, k, l = I[I_LAW], I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
     pose, pdim = I[I_POSE], I[I_PDIM]
     rows = I[I_ROW0:I_ROW0 + m]

@@ -31,9 +31,9 @@ import zlib
 (I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
  I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
  I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
- I_SING, I_CL, I_FILT, I_TAN, I_SAT, I_DIAG,
+ I_SING, I_CL, I_FILT, I_TAN, I_SAT, I_DIAG, I_DAMP,
  I_NPSEG, I_NFSEG, I_PSEG, I_FSEG, I_CONS,   # counts and offsets (in I) of encoded parts
- I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX,     # offsets (in B) of constant arrays
+ I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX, I_ODAMP,  # offsets (in B) of constant arrays
  I_X0, I_S0, I_O0, I_R0, I_NB,               # offsets (in B) of the buffer's parts, size
  I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
  I_SZP, I_SZF, I_SZN, I_SFF, I_STF, I_SRH,   # offsets (in B) of the state
@@ -42,7 +42,7 @@ import zlib
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
- NI_FIXED) = range(65)
+ NI_FIXED) = range(67)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1

@@ -110,7 +110,9 @@ class _KDGCController:
                                      "kdgc.SingularityPolicy")
         self.singularity = singularity
         self.robot = require_robot(robot)
-        self._damping = self.robot.joint_damping  # (added to h in the hot path)
+        # the URDF's joint damping: the compiled step adds D v to data.nle itself; the
+        # Python parts get h + D v
+        self._damping = self.robot.joint_damping
         if surface is not None:
             if not isinstance(surface, Surface):
                 raise ConfigurationError(
@@ -310,9 +312,6 @@ class _KDGCController:
                 _jjtv(model, data, q, v)
                 M = _crba(model, data, q)
                 h = _nle(model, data, q, v)
-                if self._damping is not None:  # the URDF's joint damping, into data.nle
-                    h = data.nle
-                    h += self._damping * v
                 oMf = _ufp(model, data, fid)
                 J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
             except Exception:  # not arrays of the robot's sizes: say what is wrong below
@@ -320,7 +319,8 @@ class _KDGCController:
             if python_parts:
                 if not -_INF < t < _INF:
                     return self._checked_call(t, q, v, f)
-                self._python_inputs(t, q, v, M, h, J6, J6dot, oMf)
+                self._python_inputs(t, q, v, M, h if self._damping is None
+                                    else h + self._damping * v, J6, J6dot, oMf)
             try:
                 status = step(t, q, v, f, J6, J6dot, I, B)
             except TypeError:  # not float64 arrays

@@ -515,9 +515,8 @@ class Robot:
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         M = pin.crba(model, data, q)
         h = pin.nonLinearEffects(model, data, q, v)
-        if self.joint_damping is not None:  # into data.nle (the compiled step reads it)
-            h = data.nle
-            h += self.joint_damping * v
+        if self.joint_damping is not None:  # (a copy: data.nle keeps Pinocchio's h, the
+            h = h + self.joint_damping * v   # compiled step adds D v to it itself)
         oMf = pin.updateFramePlacement(model, data, self.tip_id)
         return (M, h, pin.getFrameJacobian(model, data, self.tip_id, LWA),
                 pin.getFrameJacobianTimeVariation(model, data, self.tip_id, LWA), oMf)

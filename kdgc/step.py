@@ -76,6 +76,8 @@ class StepSpec:
     singularity: SingularityPolicy
     contact_loss: ContactLoss | None
     torque_limit: np.ndarray | None  #: per-joint limits [N m], or None
+    #: the URDF's viscous joint damping D (n,) [N m s/rad] added to h (h + D v), or None
+    joint_damping: np.ndarray | None
     filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
     #: low-pass coefficient α of the hybrid law's tangential force estimate, or None (the
     #: measured E_PE_Pᵀf fed through unfiltered)
@@ -217,6 +219,7 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         dt=ctrl.dt, gains=gains, surface=surf, use_Edot=ctrl.use_Edot, position=ctrl.position,
         force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
+        joint_damping=robot.joint_damping,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
         tangential_alpha=(None if law != "hybrid" or ctrl.tangential is None
                           else ctrl.tangential.alpha(ctrl.dt)),
@@ -332,6 +335,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_OEF] = put(fs.E_F if fs is not None else np.zeros(0))
     I[L.I_OLIM] = put(spec.torque_limit if spec.torque_limit is not None else np.zeros(n))
     I[L.I_OQREF] = put(null.q_ref if spec.null_mode == L.NULL_POSTURE else np.zeros(n))
+    I[L.I_ODAMP] = put(spec.joint_damping if spec.joint_damping is not None else np.zeros(n))
     I[L.I_ORFIX] = put(spec.hold_rotation if spec.hold_rotation is not None else np.eye(3))
     cons, psegs, fsegs = [], [], []
     for block in spec.constraints:
@@ -380,6 +384,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_FILT] = int(spec.filter_alpha is not None)
     I[L.I_TAN] = spec.tangential_mode
     I[L.I_SAT] = int(spec.torque_limit is not None)
+    I[L.I_DAMP] = int(spec.joint_damping is not None)
     I[L.I_DIAG] = int(spec.diagnostics)
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
