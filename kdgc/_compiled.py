@@ -193,6 +193,18 @@ def _data_views(I, n):
 
 
 @njit(cache=True, inline="always")
+def _observer_slots(sob, m, n):
+    """Offsets in B of the tangential observer's state after its 3 scalars: the low-pass
+    state s (m), the last f_obs (m), v (n), τ (n), h (n) and M (n × n) of the last call."""
+    o_s = sob + 3
+    o_f = o_s + m
+    o_v = o_f + m
+    o_tau = o_v + n
+    o_h = o_tau + n
+    return o_s, o_f, o_v, o_tau, o_h, o_h + n
+
+
+@njit(cache=True, inline="always")
 def _unowned(B):
     """The contiguous vector B without numba's reference counting: views of it (the
     workspace, the state) and calls with it then cost a pointer computation instead of
@@ -1032,12 +1044,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         if tan == TAN_OBSERVER and B[sob + SOB_FLAG_PREV] > 0.5:
             obs_ok = 0.5 * dt <= dt_k <= 2.0 * dt  # one period after the last call
         if obs_ok:
-            o_s = sob + 3
-            o_f = o_s + m
-            o_v = o_f + m
-            o_tau = o_v + n
-            o_h = o_tau + n
-            o_M = o_h + n
+            o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
             for i in range(n):
                 dv[i] = (v[i] - B[o_v + i]) / dt_k
             for i in range(n):  # τ_prev − ½(h + h_prev) − ½(M + M_prev) Δv/Δt
@@ -1173,12 +1180,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         B[stf + m] = 1.0
     if law == LAW_HYBRID and I[I_TAN] == TAN_OBSERVER:
         sob = I[I_SOB]
-        o_s = sob + 3
-        o_f = o_s + m
-        o_v = o_f + m
-        o_tau = o_v + n
-        o_h = o_tau + n
-        o_M = o_h + n
+        o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
         if obs_ok:  # (else the low-pass state is held and the prediction restarts)
             for i in range(m):
                 B[o_s + i] = snew[i]
