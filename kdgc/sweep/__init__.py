@@ -10,9 +10,10 @@
 See docs/sweeps.md.
 """
 
-from .runner import SweepResult, best, load, rerun, run, spec_of
+from .runner import SweepResult, rerun, run, spec_of
 from .spec import Spec, SpecError
 from .spec import load as load_spec
+from .table import best, load
 from .worker import METRICS
 
 __all__ = ["METRICS", "Spec", "SpecError", "SweepResult", "best", "load", "load_spec",

@@ -71,7 +71,7 @@ def main(args) -> int:
             print(f"wrote {f}")
         return 0
     if args.rerun is not None:
-        from .runner import load
+        from .table import load
 
         df = load(args.out)
         if args.rerun not in df.index:

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ConfigurationError
 from ..report import UNITS as METRIC_UNITS
 from . import tasks as T
+from .table import load, write_tables
 
 #: metrics drawn by default after the stability metric of the task
 DEFAULT_METRICS = ("tangent_err_max", "force_err_max", "peak_force", "effort_limit")
@@ -405,8 +406,6 @@ def write_all(out, spec) -> list:
     stability__X__Y.png and METRIC__X__Y.png per pair (or METRIC__X.png with one swept
     setting). Returns the files written."""
     import matplotlib.pyplot as plt
-
-    from .runner import load, write_tables
 
     out = Path(out)
     files = write_tables(out, spec)
