@@ -49,7 +49,7 @@ import numpy as np
 from ._checks import as_scalar
 from .errors import ConfigurationError, KdgcError, KdgcWarning
 from .experiments.metrics import _max, _peak, _window
-from .simulation import SimulationResult
+from .result import SimulationResult
 from .surfaces import Surface
 
 #: unit of every value [SI]

@@ -18,7 +18,7 @@ import numpy as np
 
 from .._checks import as_array
 from ..errors import ConfigurationError, ShapeError
-from ..simulation import SimulationResult
+from ..result import SimulationResult
 
 Y_WINDOW = (0.05, 1.0)
 F_WINDOW = (0.1, 1.0)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import KdgcError
-from ..simulation import SimulationResult
+from ..result import SimulationResult
 from .metrics import require_diagnostics
 
 #: the diagnostics the six panels read

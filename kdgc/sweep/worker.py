@@ -56,7 +56,7 @@ def _fill_report(row: dict, res) -> None:
 def evaluate_point(task_ref: str, settings: dict, seed: int, paths=()) -> dict:
     """Run one point and return its row (metrics, divergence, error, wall time)."""
     from ..errors import SimulationDiverged
-    from ..simulation import SimulationResult
+    from ..result import SimulationResult
     from . import tasks as T
 
     row = _empty_row()
