@@ -130,9 +130,14 @@ def test_pose_task_force_has_the_moment_about_the_tip():
     """For the "pose" task the wrench handed over is (force, moment about the tip):
     the contact point is the tip sphere's, so the moment is r × f, tiny but there."""
     res = panda_table("pose", "hybrid", engine="mujoco", friction=0.3)
-    f = res.f[res.t > 0.5]
-    assert np.abs(f[:, 2]).min() > 9.0
-    assert np.abs(f[:, 3:]).max() < 1e-3 * np.abs(f[:, :3]).max()
+    late = (res.t > 0.3) & (res.t < 0.9)  # sliding along +y
+    f, depth = res.f[late], res.diagnostics["phi"][late, 0]
+    assert np.abs(f[:, 2]).min() > 9.0 and np.abs(f[:, 1]).min() > 1.0
+    # the contact point is (r − δ/2) below the tip (n = −z): moment (r − δ/2) n × f
+    lever = MuJoCo().tip_radius - depth / 2
+    np.testing.assert_allclose(f[:, 3], lever * f[:, 1], rtol=0.02, atol=1e-6)
+    np.testing.assert_allclose(f[:, 4], -lever * f[:, 0], rtol=0.02, atol=1e-6)
+    assert np.abs(f[:, 5]).max() < 1e-9
 
 
 def test_model_check_refuses_a_mismatched_model():
@@ -266,3 +271,82 @@ def test_continuous_joints_map_to_hinge_angles(tmp_path):
     a = kdgc.simulate(robot, ctrl, None, duration=0.3)
     b = kdgc.simulate(robot, ctrl, None, duration=0.3, engine="mujoco")
     assert np.abs(a.q - b.q).max() <= 1e-6 and np.abs(a.v - b.v).max() <= 1e-5
+
+
+def test_links_inside_the_surface_at_the_start_are_refused():
+    """kdgc's table is an unbounded plane: with collisions="all" the Panda's lower links
+    start inside it, which MuJoCo would blow apart; the engine says so, naming them."""
+    from kdgc.experiments.validation import table_setup
+
+    robot = kdgc.load_robot("panda", task="position")
+    ctrl, contact, q0, _ = table_setup(robot, "hybrid")
+    with pytest.raises(kdgc.ConfigurationError, match="panda_link1") as info:
+        kdgc.simulate(robot, ctrl, contact, q0=q0, duration=0.01,
+                      engine=MuJoCo(collisions="all"))
+    assert "collisions='tip'" in str(info.value)
+
+
+def test_collisions_all_needs_link_geometry(tmp_path):
+    urdf = tmp_path / "cartesian.urdf"
+    urdf.write_text(CARTESIAN.format(mass=2.5))
+    robot = kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
+    table = kdgc.Plane([0.0, 0.0, -1.0], [0.0, 0.0, -1.0])
+    with pytest.raises(kdgc.ConfigurationError, match="needs the links' geometry"):
+        build_spec(robot, [table], collisions="all")
+
+
+def test_timestep_option_sets_the_mujoco_steps():
+    """MuJoCo(timestep=...) is MuJoCo's step (a whole number per control period); a
+    coarser step changes the trajectory, one that does not divide dt is refused."""
+    robot = kdgc.load_robot("planar3")
+    ctrl = _free_controller(robot, [0.05, 0.1])
+    fine = kdgc.simulate(robot, ctrl, None, duration=0.2, engine=MuJoCo(integrator="Euler"))
+    coarse = kdgc.simulate(robot, ctrl, None, duration=0.2,
+                           engine=MuJoCo(integrator="Euler", timestep=5e-4))
+    assert coarse.meta["timestep"] == 5e-4
+    assert np.abs(fine.q - coarse.q).max() > 1e-6
+    with pytest.raises(kdgc.ConfigurationError, match="does not divide"):
+        kdgc.simulate(robot, ctrl, None, duration=0.01, engine=MuJoCo(timestep=3e-4))
+
+
+@pytest.mark.parametrize("kind", ["sphere", "cylinder"])
+def test_curved_surfaces_press_alike_on_both_engines(kind):
+    """The Panda presses 10 -> 30 N on a ball and on a cylinder (radius 0.25 m, touching
+    the tip at q0 from below; their MuJoCo geoms grown by the tip sphere's radius): tip
+    path and force agree with kdgc's engine."""
+    robot = kdgc.load_robot("panda", task="position")
+    p = robot.compute(robot.q0, np.zeros(7)).p
+    down = np.array([0.0, 0.0, -1.0])
+    surface = (kdgc.Sphere(p + 0.25 * down, 0.25) if kind == "sphere"
+               else kdgc.Cylinder(p + 0.25 * down, [1.0, 0.0, 0.0], 0.25))
+    ctrl = kdgc.HybridController(robot, surface, position=kdgc.Constant(p),
+                                 force=kdgc.LSPB([10.0], [30.0], 0.3, 0.1),
+                                 null=kdgc.Manipulability(10.0))
+    contact = kdgc.SpringDamperContact(surface, 1e5, 100.0)
+    a = kdgc.simulate(robot, ctrl, contact, duration=0.5)
+    b = kdgc.simulate(robot, ctrl, contact, duration=0.5, engine="mujoco")
+    assert np.linalg.norm(a.f[-1]) == pytest.approx(30.0, abs=0.05)
+    assert np.abs(a.p - b.p).max() < 1e-5
+    assert np.abs(a.f - b.f).max() < 0.5
+    assert np.linalg.norm(b.f[-1]) == pytest.approx(30.0, abs=0.05)
+
+
+def test_nested_intersection_and_massless_links_build(tmp_path):
+    """A corner given as Intersection(Intersection(a, b), c) is three geoms; an
+    intermediate link without <inertial> still builds (a negligible mass)."""
+    robot = kdgc.load_robot("panda", task="position")
+    p = robot.compute(robot.q0, np.zeros(7)).p
+    a, b, c = (kdgc.Plane(p + 0.1 * e, e) for e in np.eye(3))
+    spec, parts = build_spec(robot, [kdgc.Intersection(kdgc.Intersection(a, b), c)])
+    compile_model(spec, parts)
+    assert len(parts.surface_names) == 3
+    wrist = CARTESIAN.format(mass=1.0).replace(
+        '<link name="ly"><inertial><mass value="1.0"/>\n'
+        '    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>'
+        '</link>', '<link name="ly"/>')
+    assert '<link name="ly"/>' in wrist
+    urdf = tmp_path / "wrist.urdf"
+    urdf.write_text(wrist)
+    robot = kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
+    spec, parts = build_spec(robot)
+    check_dynamics(robot, compile_model(spec, parts), parts)

@@ -27,7 +27,7 @@ import pinocchio as pin
 
 from ..errors import ConfigurationError, KdgcError
 from ..robot import Robot
-from ..surfaces import Cylinder, Intersection, Plane, Sphere
+from ..surfaces import Cylinder, Intersection, Plane, Sphere, primitives
 
 try:  # mujoco is a dependency of kdgc; a clear error if the install lacks it
     import mujoco
@@ -43,6 +43,8 @@ _SLIDES = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticU
 REPRESENTABLE = "Plane, Sphere(inside=True), Cylinder(inside=True) and Intersection of those"
 #: half-length [m] of the MuJoCo capsule standing for an infinite kdgc Cylinder
 _LONG = 50.0
+#: the mass [kg] and inertia [kg m²] a massless moving body gets (MuJoCo needs them > 0)
+_MIN_MASS, _MIN_INERTIA = 1e-9, 1e-12
 
 
 def require_mujoco():
@@ -70,6 +72,7 @@ class ModelParts:
     link_geoms: dict = field(default_factory=dict)
     surface_names: list = field(default_factory=list)
     link_names: dict = field(default_factory=dict)  # geom name → link name
+    link_bodies: dict = field(default_factory=dict)  # geom name → MuJoCo body name
     continuous: list = field(default_factory=list)  # (pinocchio idx_q, mujoco qpos idx)
     simple: tuple = ((), ())  # (pinocchio idx_q, mujoco qpos idx) of 1-dof joints
 
@@ -96,7 +99,7 @@ def _surface_geoms(surface, d: int, radius: float) -> list[dict]:
     Raises:
         ConfigurationError: a surface MuJoCo cannot represent (the error says which can).
     """
-    parts = surface.surfaces if isinstance(surface, Intersection) else (surface,)
+    parts = primitives(surface) if isinstance(surface, Intersection) else (surface,)
     out = []
     for s in parts:
         kind = type(s)
@@ -260,8 +263,15 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
         body.pos, body.quat = placement.translation.copy(), _quat(placement.rotation)
         inertia = model.inertias[i]
         I = np.asarray(inertia.inertia, dtype=float)
+        mass = float(inertia.mass)
+        if mass < _MIN_MASS or np.linalg.eigvalsh(I).min() < _MIN_INERTIA:
+            # a massless link between joints (Pinocchio takes it, MuJoCo refuses moving
+            # bodies without mass and inertia): a negligible one, far below the check's
+            # tolerance on M(q)
+            mass = max(mass, _MIN_MASS)
+            I = I + _MIN_INERTIA * np.eye(3)
         body.explicitinertial = True
-        body.mass, body.ipos = float(inertia.mass), inertia.lever.copy()
+        body.mass, body.ipos = mass, inertia.lever.copy()
         body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
         S = np.asarray(data.joints[i].S, dtype=float).reshape(6)
         joint = body.add_joint()
@@ -305,7 +315,7 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
             g.type = {"plane": mj.mjtGeom.mjGEOM_PLANE, "sphere": mj.mjtGeom.mjGEOM_SPHERE,
                       "capsule": mj.mjtGeom.mjGEOM_CAPSULE}[desc["type"]]
             g.pos, g.quat, g.size = desc["pos"], desc["quat"], desc["size"]
-            g.contype, g.conaffinity = 0, 1  # the links (contype 1) touch it
+            g.contype, g.conaffinity = 0, 0  # touched through explicit pairs only
             g.rgba = [0.6, 0.6, 0.65, 0.5]
             pair = spec.add_pair()
             pair.name = f"kdgc_tip_{g.name}"
@@ -314,19 +324,44 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
             surface_names.append(g.name)
     link_names = parts.link_names
     if collisions == "all":
-        cparams = (contact_params or [{}])[0]
-        for idx, (joint_id, link, placement, geometry, path, scale) in enumerate(
-                _link_shapes(robot)):
+        shapes = _link_shapes(robot)
+        if not shapes:
+            raise ConfigurationError(
+                f"collisions='all' needs the links' geometry, but '{robot.name}' was loaded "
+                f"without any (no <collision> or <visual> elements were read: give "
+                f"Robot.from_urdf the package_dirs of its meshes, or load_visuals=True)")
+        for idx, (joint_id, link, placement, geometry, path, scale) in enumerate(shapes):
             if joint_id == 0 or joint_id == frame.parentJoint:
                 continue  # the fixed base, and the tool that moves with the tip
             name = f"kdgc_link_{idx}_{link}"
             g = _add_shape(spec, bodies[joint_id], geometry, path, scale, placement, name)
             if g is None:
                 continue
-            g.contype, g.conaffinity = 1, 0  # touches the surfaces, not the other links
-            _set_contact(None, g, cparams)
+            # the links touch the surfaces through explicit pairs too (parameters per link
+            # body, see link_params), not one another
+            g.contype, g.conaffinity = 0, 0
             link_names[name] = link
+            parts.link_bodies[name] = model.names[joint_id]
     return spec, parts
+
+
+def add_link_pairs(spec, parts: ModelParts, params_of) -> None:
+    """One contact pair per (link geom, surface geom) with the parameters
+    ``params_of(link_body_name, surface_index)`` (a dict as :func:`_set_contact` takes)."""
+    for gname in parts.link_names:
+        for sname in parts.surface_names:
+            pair = spec.add_pair()
+            pair.name = f"{gname}__{sname}"
+            pair.geomname1, pair.geomname2 = gname, sname
+            k = int(sname.split("_")[2])  # kdgc_surface_<k>_<j>
+            params = params_of(parts.link_bodies[gname], k)
+            for key in ("solref", "solimp", "condim"):
+                if key in params:
+                    setattr(pair, key, params[key])
+            if "solreffriction" in params:
+                pair.solreffriction = params["solreffriction"]
+            if "mu" in params:
+                pair.friction = [params["mu"], params["mu"], 0.0, 0.0, 0.0]
 
 
 def compile_model(spec, parts: ModelParts):

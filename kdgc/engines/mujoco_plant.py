@@ -20,7 +20,14 @@ from ..errors import ConfigurationError, ModelMismatch
 from ..plant import tip_views
 from ..robot import LWA, Robot
 from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
-from .mujoco_model import build_spec, compile_model, from_qpos, require_mujoco, to_qpos
+from .mujoco_model import (
+    add_link_pairs,
+    build_spec,
+    compile_model,
+    from_qpos,
+    require_mujoco,
+    to_qpos,
+)
 
 #: MuJoCo's integrators by name
 INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
@@ -87,8 +94,9 @@ class MuJoCo:
         self.edit, self.check = edit, bool(check)
 
     def plant(self, robot: Robot, contact, dt: float, substeps: int):
-        """The :class:`MujocoPlant` of one run."""
-        return MujocoPlant(robot, contact, self, dt / substeps if self.timestep is None
+        """The :class:`MujocoPlant` of one run: MuJoCo steps of ``timestep`` (default
+        dt/substeps), a whole number of them per control period dt [s]."""
+        return MujocoPlant(robot, contact, self, dt, dt / substeps if self.timestep is None
                            else self.timestep)
 
     def describe(self) -> dict:
@@ -97,7 +105,8 @@ class MuJoCo:
         return {"engine": "mujoco", "mujoco_version": mj.__version__,
                 "integrator": self.integrator, "collisions": self.collisions,
                 "tip_radius": self.tip_radius, "impedance": self.impedance,
-                "friction_damping": self.friction_damping}
+                "friction_damping": self.friction_damping, "timestep": self.timestep,
+                "edited": self.edit is not None}
 
     def __repr__(self):
         return (f"MuJoCo(integrator={self.integrator!r}, collisions={self.collisions!r}, "
@@ -133,6 +142,17 @@ def check_dynamics(robot: Robot, mjm, parts, rtol: float = MODEL_RTOL, samples: 
     mj = require_mujoco()
     d = mj.MjData(mjm)
     pdata = robot.model.createData()
+    for name, theirs, ours in (("damping [N m s/rad]", mjm.dof_damping, robot.model.damping),
+                               ("friction [N m]", mjm.dof_frictionloss, robot.model.friction),
+                               ("armature [kg m²]", mjm.dof_armature, robot.model.armature)):
+        if mjm.nv == robot.nv and not np.allclose(theirs, ours, rtol=rtol, atol=1e-12):
+            raise ModelMismatch(
+                f"the MuJoCo model's joint {name} {np.round(theirs, 6).tolist()} differ from "
+                f"the URDF's {np.round(ours, 6).tolist()}; leave the arm's joints as built "
+                f"(an 'edit' may add scenery, not change the arm)")
+    if np.any(mjm.jnt_limited):
+        raise ModelMismatch("the MuJoCo model limits joints that the robot's model does "
+                            "not (kdgc's engine has no joint limits); leave them unlimited")
     rng = np.random.default_rng(0)
     if mjm.nv != robot.nv:
         raise ModelMismatch(f"the MuJoCo model has {mjm.nv} degrees of freedom, the robot "
@@ -152,8 +172,9 @@ def check_dynamics(robot: Robot, mjm, parts, rtol: float = MODEL_RTOL, samples: 
         Mp = pin.crba(robot.model, pdata, q)
         Mp = np.triu(Mp) + np.triu(Mp, 1).T
         hp = pin.nle(robot.model, pdata, q, v)
-        eM = np.abs(M - Mp).max() / max(np.abs(Mp).max(), 1e-12)
-        eh = np.abs(d.qfrc_bias - hp).max() / max(np.abs(hp).max(), 1.0)
+        scale = max(np.abs(Mp).max(), 1e-12)  # [kg m²]: h is compared at M · 1 rad/s² too
+        eM = np.abs(M - Mp).max() / scale
+        eh = np.abs(d.qfrc_bias - hp).max() / max(np.abs(hp).max(), scale)
         if eM > rtol or eh > rtol:
             raise ModelMismatch(
                 f"the MuJoCo model of '{robot.name}' does not have the robot's dynamics: at "
@@ -170,43 +191,83 @@ class MujocoPlant:
     Attributes:
         mjmodel, mjdata: MuJoCo's model and data.
         tip_translation, tip_rotation: the tip placement at the last observation (world).
-        link_contacts: (t [s], link name, depth [m], point (3,) [m]) of every
-            link–surface contact seen at a control instant (``collisions="all"``).
+        timestep: MuJoCo's step [s]; a whole number of them per control period.
         warnings: MuJoCo's warning messages during the run (not printed).
     """
 
     trusted_force = True  # the force is computed here, not by a user model
 
-    def __init__(self, robot: Robot, contact, engine: MuJoCo, timestep: float):
+    def __init__(self, robot: Robot, contact, engine: MuJoCo, dt: float, timestep: float):
         mj = require_mujoco()
         self.robot, self.contact, self.engine = robot, contact, engine
         models = _contact_models(contact)
-        self.d, self.m = robot.position_dim, robot.task_dim
-        # Â of the tip's contact, from a first build (it depends on the arm, not on the
+        self.d, self.m, self.dt = robot.position_dim, robot.task_dim, dt
+        # Â of each body's contact, from a first build (it depends on the arm, not on the
         # surfaces): MuJoCo computes it from the model at qpos0
         spec, parts = build_spec(robot, (), tip_radius=engine.tip_radius)
-        inv_weight = float(compile_model(spec, parts).body_invweight0[parts.tip_body, 0])
-        params = [contact_params(c, inv_weight, engine.impedance, engine.friction_damping)
-                  for c in models]
+        first = compile_model(spec, parts)
+        inv_weight = {mj.mj_id2name(first, mj.mjtObj.mjOBJ_BODY, b): float(w[0])
+                      for b, w in enumerate(first.body_invweight0)}
+        tip_body = mj.mj_id2name(first, mj.mjtObj.mjOBJ_BODY, parts.tip_body)
+
+        def params_of(body: str, k: int) -> dict:
+            return contact_params(models[k], inv_weight[body], engine.impedance,
+                                  engine.friction_damping)
+
         spec, parts = build_spec(robot, [c.surface for c in models],
                                  tip_radius=engine.tip_radius, collisions=engine.collisions,
                                  timestep=timestep, integrator=engine.integrator,
-                                 contact_params=params)
+                                 contact_params=[params_of(tip_body, k)
+                                                 for k in range(len(models))])
+        if engine.collisions == "all":
+            add_link_pairs(spec, parts, params_of)
         if engine.edit is not None:
             engine.edit(spec)
         self.spec, self.parts = spec, parts
         self.mjmodel = compile_model(spec, parts)
         if engine.check:
             check_dynamics(robot, self.mjmodel, parts)
+        # a whole number of MuJoCo steps per control period (an edit may set the timestep)
+        self.timestep = float(self.mjmodel.opt.timestep)
+        self._nstep = int(round(dt / self.timestep))
+        if self._nstep < 1 or abs(self._nstep * self.timestep - dt) > 1e-9 * dt:
+            raise ConfigurationError(
+                f"MuJoCo's timestep {self.timestep:g} s does not divide the control period "
+                f"dt = {dt:g} s; give MuJoCo(timestep=dt / N) for a whole N")
         self.mjdata = mj.MjData(self.mjmodel)
         self._mj = mj
         self.model, self.data = robot.model, robot.model.createData()
         self.tip_translation, self.tip_rotation = tip_views(robot, self.data)
-        self.link_contacts: list = []
         self._links = parts.link_geoms
+        self._link_depth: dict = {}  # control sample → deepest link penetration [m]
+        self._link_summary: dict = {}  # link name → its contacts' summary
         self._state = None  # the (q, v) MuJoCo holds, as last returned by advance
         self._badqacc = int(mj.mjtWarning.mjWARN_BADQACC)
         self.warnings: list[str] = []  # MuJoCo's warning messages during the run
+        self._start = bool(self._links)  # check the links at the first observation
+
+    def _refuse_links_inside(self, q0) -> None:
+        """Raise ConfigurationError if a link is already inside a surface at the start
+        configuration q0 (kdgc's surfaces are unbounded: a table plane has material under
+        the whole arm): MuJoCo would push it out violently."""
+        mj, mjd = self._mj, self.mjdata
+        to_qpos(self.parts, q0, mjd.qpos)
+        mjd.qvel[:] = 0.0
+        mj.mj_forward(self.mjmodel, mjd)
+        inside: dict = {}
+        for i in range(mjd.ncon):
+            con = mjd.contact[i]
+            link = self._links.get(con.geom[0]) or self._links.get(con.geom[1])
+            if link is not None and -con.dist > 1e-9:
+                inside[link] = max(inside.get(link, 0.0), -float(con.dist))
+        if inside:
+            where = ", ".join(f"{k} {v * 1e3:.1f} mm" for k, v in inside.items())
+            raise ConfigurationError(
+                f"with collisions='all' the links must start outside the surface, but at the "
+                f"start configuration "
+                f"these are inside it: {where} (kdgc's surfaces are unbounded: a Plane has "
+                f"material under the whole arm); use collisions='tip', or replace the "
+                f"surface's geom by a finite one with MuJoCo(edit=...)")
 
     def _load(self, q, v) -> None:
         """Put (q, v) into MuJoCo unless it already holds exactly that state."""
@@ -219,6 +280,9 @@ class MujocoPlant:
         """(force the robot applies, (m,) task coordinates [N; N m], world; 6-row
         LOCAL_WORLD_ALIGNED tip Jacobian (6, n)) at (q, v), time t [s]."""
         mj, mjm, mjd = self._mj, self.mjmodel, self.mjdata
+        if self._start:
+            self._start = False
+            self._refuse_links_inside(q)
         self._load(q, v)
         mj.mj_forward(mjm, mjd)
         J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)
@@ -234,16 +298,33 @@ class MujocoPlant:
                 if self.m == 6:
                     f[3:] += np.cross(c - p, fi)
             elif self._links and (g1 in self._links or g2 in self._links):
-                link = self._links.get(g1) or self._links.get(g2)
-                self.link_contacts.append((t, link, -float(con.dist), con.pos.copy()))
+                self._link_contact(t, self._links.get(g1) or self._links.get(g2),
+                                   -float(con.dist), con.pos)
         return f, J
 
+    def _link_contact(self, t: float, link: str, depth: float, point) -> None:
+        """Keep a link–surface contact seen at the control instant t [s] (aggregated:
+        the deepest per sample and a summary per link, so a long run stays small)."""
+        k = int(round(t / self.dt))
+        self._link_depth[k] = max(self._link_depth.get(k, 0.0), depth)
+        s = self._link_summary.get(link)
+        if s is None:
+            s = self._link_summary[link] = {"link": link, "first_t": t, "last_t": t,
+                                            "samples": 0, "max_depth": depth,
+                                            "point": point.tolist(), "_k": -1}
+        if s["_k"] != k:
+            s["samples"], s["_k"] = s["samples"] + 1, k
+        s["last_t"] = t
+        if depth > s["max_depth"]:
+            s["max_depth"], s["point"] = depth, point.tolist()
+
     def advance(self, q, v, tau, h, t, steps: int):
-        """``steps`` MuJoCo steps from (q, v) under the held τ (n,) [N m]; h [s] is
-        MuJoCo's timestep."""
+        """One control period from (q, v) under the held τ (n,) [N m]: MuJoCo's own
+        whole number of steps of ``timestep`` (``h`` and ``steps``, kdgc's engine's
+        substeps, are not used: the MuJoCo engine's timestep option sets them)."""
         mj, mjm, mjd = self._mj, self.mjmodel, self.mjdata
         self._load(q, v)
-        mjm.opt.timestep = h
+        steps = self._nstep
         mjd.qfrc_applied[:] = tau
         bad = mjd.warning[self._badqacc].number
         # MuJoCo's warnings (printed, and appended to MUJOCO_LOG.TXT in the working folder)
@@ -272,19 +353,9 @@ class MujocoPlant:
         if self.engine.collisions != "all":
             return {}, {}
         depth = np.zeros(len(t))
-        dt = t[1] - t[0] if len(t) > 1 else 1.0
-        links: dict = {}
-        for tc, link, dep, point in self.link_contacts:
-            k = int(round(tc / dt))
-            if k >= len(t):
-                continue
-            depth[k] = max(depth[k], dep)
-            s = links.setdefault(link, {"link": link, "first_t": tc, "last_t": tc,
-                                        "samples": 0, "max_depth": dep,
-                                        "point": point.tolist()})
-            s["last_t"], s["samples"] = tc, s["samples"] + 1
-            if dep > s["max_depth"]:
-                s["max_depth"], s["point"] = dep, point.tolist()
-        summary = [dict(v, samples=len({round(tc / dt) for tc, lk, _, _ in self.link_contacts
-                                        if lk == v["link"]})) for v in links.values()]
+        for k, dep in self._link_depth.items():
+            if k < len(t):
+                depth[k] = dep
+        summary = [{key: val for key, val in s.items() if key != "_k"}
+                   for s in self._link_summary.values()]
         return {"link_contact_depth": depth}, {"link_contacts": summary}
