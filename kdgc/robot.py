@@ -267,7 +267,8 @@ class Robot:
                 moved by at least as many joints as the task has coordinates.
             task: "xy" (planar tip position, m = 2), "position" (m = 3) or "pose" (m = 6).
             package_dirs: directories that resolve ``package://`` mesh paths
-                (only needed for display); one directory may be given as a str.
+                (needed for display and for the links' geometry of the MuJoCo engine's
+                ``collisions="all"``); one directory may be given as a str.
             locked_joints: names of joints to lock at their neutral position
                 (e.g. gripper fingers; one name may be given as a str), or a dict
                 name → position [rad or m] (None: neutral). A continuous joint's
