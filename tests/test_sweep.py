@@ -122,16 +122,21 @@ def test_a_row_rerun_alone_gives_the_same_metrics(reference):
     assert "same metrics" in r.stdout
 
 
-def test_random_sample_and_failing_points_are_rows(tmp_path):
+def test_random_sample_and_failing_points_are_rows(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # (the inline spec text has no folder: the cwd's module)
     (tmp_path / "mytask.py").write_text(
         "import kdgc\n"
         "from kdgc.experiments.paper import paper_setup\n"
-        "defaults = {'gain': 10.0}\n"
         "def run(settings, seed):\n"
         "    if settings['gain'] < 0:\n"
         "        raise ValueError('negative gain')\n"
+        "    assert settings['other'] == 3\n"
         "    robot, ctrl, contact = paper_setup('hybrid')\n"
-        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n")
+        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n"
+        "run.defaults = {'gain': 10.0, 'other': 3}\n")
+    with pytest.raises(sweep.SpecError, match="did you mean 'gain'"):  # fn.defaults
+        sweep.load_spec('task = "mytask:run"\nduration = 0.02\n[grid]\ngian = [1.0]\n'
+                        '[fixed]\nother = 3\n')
     spec = tmp_path / "user.toml"
     spec.write_text('task = "mytask:run"\nduration = 0.02\n[grid]\ngain = [1.0, -1.0]\n')
     res = sweep.run(spec, tmp_path / "u", workers=0, progress=False)
@@ -247,11 +252,10 @@ def test_kill9_client_then_resume_gives_the_uninterrupted_table(spec_file, refer
             time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)  # the client only: its workers are orphaned
         proc.wait(timeout=10)
-    finally:
-        try:  # the orphaned worker processes of its local cluster (its process group)
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        killed = time.monotonic()
+    except BaseException:
+        _signal_group(proc, signal.SIGKILL)
+        raise
     before = _rows(out)
     assert 4 <= len(before) < N_POINTS, len(before)
     r = _cli(spec_file, "--out", out, "--workers", "2", "--resume", "--no-progress",
@@ -264,15 +268,35 @@ def test_kill9_client_then_resume_gives_the_uninterrupted_table(spec_file, refer
         assert after[i] == row
     assert len({after[i][0] for i in after if i not in before}) == 1  # one resume session
     _assert_same_table(sweep.load(out), reference[1].table)
+    # the orphaned workers of the killed client (its process group) exit by themselves
+    # (not killed here: a SIGKILL would leak their semaphores in /dev/shm)
+    deadline = max(killed + 10, time.monotonic() + 1)
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = _group_alive(proc.pid)
+    if alive:
+        _signal_group(proc, signal.SIGKILL)
+    assert not alive, "the orphaned workers of a killed client did not exit within 10 s"
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 # ------------------------------------------------------------------ a real cluster
 class _Address(str):
     """The scheduler's address, with the worker processes (``.workers``)."""
 
-    def __new__(cls, address, workers):
+    def __new__(cls, address, workers, scheduler):
         obj = super().__new__(cls, address)
         obj.workers = workers
+        obj.scheduler = scheduler
         return obj
 
 
@@ -303,7 +327,7 @@ def dask_cluster(tmp_path):
 
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=90)
-        yield _Address(address, procs[1:])
+        yield _Address(address, procs[1:], procs[0])
     finally:  # the workers first (they would try to reconnect), then the scheduler
         for group in (procs[1:], procs[:1]):
             for p in group:
@@ -360,6 +384,30 @@ def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, r
     assert proc.returncode == 0, stderr
     assert f"{N_POINTS} run now" in stdout
     _assert_same_table(sweep.load(out), reference[1].table)
+    with Client(dask_cluster, timeout="30s") as client:  # the plugin was unregistered
+        plugins = client.run_on_scheduler(
+            lambda dask_scheduler: list(dask_scheduler.worker_plugins))
+    assert "kdgc-sweep-warm" not in plugins
+    # the scheduler lost in the middle of a sweep: a clear error, the rows kept
+    out = tmp_path / "lost_scheduler"
+    proc = subprocess.Popen([KDGC, "sweep", str(spec_file), "--out", str(out), "--scheduler",
+                             dask_cluster, "--no-progress", "--no-plots"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_rows(out)) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        _signal_group(dask_cluster.scheduler, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 2, stderr
+    n = len(_rows(out))
+    assert f"lost the scheduler at '{dask_cluster}'" in stderr, stderr
+    assert f"{n} of {N_POINTS} rows stored" in stderr and "--resume" in stderr
+    assert "Traceback" not in stderr, stderr
 
 
 def test_sweep_cli_is_registered():
@@ -369,3 +417,122 @@ def test_sweep_cli_is_registered():
     text = subprocess.run([KDGC, "sweep", "--help"], capture_output=True, text=True).stdout
     for opt in ("--out", "--workers", "--scheduler", "--resume", "--rerun"):
         assert opt in text
+
+
+# ------------------------------------------------------------------ checks of the review
+def _refused(data, match):
+    with pytest.raises(sweep.SpecError, match=match):
+        sweep.load_spec(data)
+
+
+def test_spec_refuses_conflicts_ranges_reserved_names_and_unknown_metrics(tmp_path,
+                                                                         monkeypatch):
+    base = {"task": "paper-hybrid", "grid": {"gains.K_F": [5.0, 10.0]}}
+    _refused({**base, "engine": "mujco"}, "engine must be one of.*did you mean 'mujoco'")
+    _refused({**base, "engine": "kdgc", "fixed": {"engine": "mujoco"}},
+             "engine is given at the top and as a setting")
+    _refused({**base, "best": {"metric": "force_err"}},
+             r"\[best\] metric: unknown metric 'force_err' \(did you mean 'force_err_max'")
+    _refused({**base, "plots": {"metrics": ["peak_forc"]}}, "did you mean 'peak_force'.*"
+             "tangent_err_max")
+    _refused({**base, "fixed": {"gains.K_F": 5.0}}, "both in \\[fixed\\] and swept")
+    _refused({**base, "grid": {"gains.K_F": [5.0], "gains": {"K_F": [10.0]}}},
+             "'gains.K_F' is given twice")
+    _refused({**base, "grid": {"duration": [0.1, -0.1]}}, "'duration': -0.1 is out of range")
+    _refused({**base, "fixed": {"dt": 0.0}}, "'dt': 0.0 is out of range")
+    _refused({**base, "random": {"samples": 2, "dt": [0.0, 1e-3]}}, "out of range")
+    # a swept name equal to a row column, a user task without a duration
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "plain_task.py").write_text("def run(settings, seed):\n    pass\n")
+    _refused({"task": "plain_task:run", "duration": 0.1, "grid": {"peak_force": [1.0]}},
+             "cannot be named like a column")
+    _refused({"task": "plain_task:run", "duration": 0.1, "random": {"samples": 2,
+                                                                    "seed": [0.0, 1.0]}},
+             "must be an integer")
+    _refused({"task": "plain_task:run", "grid": {"k": [1.0]}}, "needs a duration")
+    assert sweep.load_spec({"task": "plain_task:run", "duration": 0.1,
+                            "grid": {"k": [1.0]}}).settings({"k": 1.0})["duration"] == 0.1
+
+
+def test_log_uniform_integers():
+    spec = sweep.load_spec({"task": "paper-hybrid", "random": {
+        "samples": 400, "seed": 1, "sensor.delay_steps": {"min": 1, "max": 1000, "log": True}}})
+    v = [p["sensor.delay_steps"] for p in spec.points()]
+    assert all(isinstance(x, int) and 1 <= x <= 1000 for x in v)
+    assert 10 < sorted(v)[200] < 100  # the median of a log-uniform draw: ~sqrt(1000)
+    assert sum(x < 10 for x in v) > 80  # a third of the decades
+
+
+def test_store_spec_is_claimed_atomically_and_a_lock_is_reported(tmp_path):
+    from kdgc.sweep.runner import open_store
+    from kdgc.sweep.store import Store
+
+    a = sweep.load_spec({"task": "paper-hybrid", "duration": 0.01,
+                         "grid": {"gains.K_F": [5.0]}})
+    b = sweep.load_spec({"task": "paper-hybrid", "duration": 0.02,
+                         "grid": {"gains.K_F": [5.0]}})
+    s1, s2 = Store(tmp_path / "o"), Store(tmp_path / "o")  # two clients, one fresh folder
+    assert s1.claim(a, None) is None
+    assert s2.claim(b, None) == json.loads(json.dumps(a.identity()))  # a's, not b's
+    s1.db.execute("BEGIN IMMEDIATE")  # another sweep writing
+    s2.db.execute("PRAGMA busy_timeout = 50")
+    with pytest.raises(kdgc.ConfigurationError, match="another kdgc sweep is using"):
+        s2.claim(b, None)
+    s1.db.execute("ROLLBACK")
+    s1.close()
+    s2.close()
+    with pytest.raises(kdgc.ConfigurationError, match="different sweep"):
+        open_store(b, tmp_path / "o", True, None)
+    # a store of the same spec without a row (a start that failed) is run as new
+    res = sweep.run(a, tmp_path / "o", workers=0, progress=False, plots=False)
+    assert res.ran == 1
+    (tmp_path / "f").write_text("")
+    with pytest.raises(kdgc.ConfigurationError, match="is a file, not a folder"):
+        sweep.run(a, tmp_path / "f", workers=0, progress=False, plots=False)
+
+
+def test_bad_scheduler_and_workers_are_refused_before_a_store(spec_file, tmp_path):
+    r = _cli(spec_file, "--out", tmp_path / "o", "--scheduler", "foo")
+    assert r.returncode == 2 and "'foo' is not reachable" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+    r = _cli(spec_file, "--out", tmp_path / "o", "--workers", "-1")
+    assert r.returncode == 2 and "must be >= 0" in r.stderr, r.stderr
+
+
+def test_resume_takes_the_new_plots_and_best_options(tmp_path):
+    text = ('task = "paper-hybrid"\nduration = 0.01\n[grid]\n"gains.K_F" = [5.0, 10.0]\n'
+            '[best]\nn = 2\n')
+    spec = tmp_path / "s.toml"
+    spec.write_text(text)
+    sweep.run(spec, tmp_path / "o", workers=0, progress=False, plots=False)
+    assert sweep.spec_of(tmp_path / "o").best == {"n": 2}
+    spec.write_text(text.replace("n = 2", 'n = 1\nmetric = "peak_force"'))
+    sweep.run(spec, tmp_path / "o", workers=0, resume=True, progress=False, plots=False)
+    assert sweep.spec_of(tmp_path / "o").best == {"n": 1, "metric": "peak_force"}
+    best = (tmp_path / "o" / "best.md").read_text()
+    assert "by peak_force" in best and "wall_time" not in best
+
+
+def test_scatter_uses_values_and_one_setting_falls_back_to_a_line_plot():
+    import numpy as np
+    import pandas as pd
+
+    from kdgc.sweep import plots
+
+    rng = np.random.default_rng(0)
+    n = 30
+    df = pd.DataFrame({"contact.stiffness": 10 ** rng.uniform(3, 6, n),
+                       "contact.friction": rng.uniform(0, 1, n),
+                       "force_err_max": rng.uniform(0, 1, n), "predicted_stable": 1.0,
+                       "diverged": False, "error": "", "ok": True})
+    for fig in (plots.heatmap(df, "contact.stiffness", "contact.friction", "force_err_max"),
+                plots.stability_map(df, "contact.stiffness", "contact.friction")):
+        ax = fig.axes[0]
+        assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+        lo, hi = ax.get_xlim()
+        assert lo <= df["contact.stiffness"].min() and hi >= df["contact.stiffness"].max()
+        assert ax.get_ylim()[1] < 2  # values, not ranks
+    spec = sweep.load_spec({"task": "paper-hybrid", "grid": {"gains.K_F": [5.0, 10.0]},
+                            "plots": {"x": "gains.K_F"}})
+    one = pd.DataFrame({"gains.K_F": [5.0, 10.0], "force_err_max": [0.1, 0.2]})
+    assert plots.plan(spec, one)["pairs"] == []

@@ -30,13 +30,26 @@ The spec format is in docs/sweeps.md.
 """
 
 
+def _workers(text: str) -> int:
+    import argparse
+
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0: serial, in this process), "
+                                         f"got {n}")
+    return n
+
+
 def add_arguments(p) -> None:
     p.add_argument("spec", metavar="SPEC.toml", nargs="?", default=None,
                    help="the sweep spec (docs/sweeps.md); not needed with --rerun or "
                         "--plots-only (DIR holds it)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="the sweep folder (store, tables, pictures)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    p.add_argument("--workers", type=_workers, default=None, metavar="N",
                    help="worker processes of the local cluster (default: one per core; "
                         "0: serial, in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -98,8 +111,11 @@ def main(args) -> int:
     except KeyboardInterrupt:
         from .store import Store
 
-        with Store(args.out, create=False) as store:
-            n, total = store.count(), store.meta().get("points", "?")
+        try:
+            with Store(args.out, create=False) as store:
+                n, total = store.count(), store.meta().get("points", "?")
+        except ConfigurationError:  # (stopped before the store was created)
+            n, total = 0, "?"
         print(f"\nstopped: {n} of {total} rows are stored in {args.out}; continue with "
               f"kdgc sweep {args.spec} --out {args.out} --resume", file=sys.stderr)
         return 130

@@ -78,6 +78,18 @@ def _axis(df, name):
     return centers, _edges(centers, False), False, labels, {v: i for i, v in enumerate(vals)}
 
 
+def _scatter_axis(df, sub, name):
+    """(positions of ``sub``'s points, log, tick labels or None, tick positions) for a
+    scatter: numbers at their values (log where :func:`_log_axis` says so), strings as
+    categories."""
+    vals = list(dict.fromkeys(df[name].tolist()))
+    if _numeric(vals):
+        return sub[name].to_numpy(float), _log_axis(name, vals), None, None
+    pos = {v: i for i, v in enumerate(vals)}
+    return (sub[name].map(pos).to_numpy(float), False, [str(v) for v in vals],
+            np.arange(len(vals), dtype=float))
+
+
 def _is_grid(df, x, y) -> bool:
     nx, ny = df[x].nunique(), df[y].nunique()
     return nx * ny <= 2 * len(df) and nx * ny <= 10_000
@@ -266,8 +278,8 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
             ax.set_xlim(xe[0], xe[-1])
             ax.set_ylim(ye[0], ye[-1])
         else:
-            xs = sub[x].map(xpos).to_numpy(float) if xt is not None else sub[x].to_numpy(float)
-            ys = sub[y].map(ypos).to_numpy(float) if yt is not None else sub[y].to_numpy(float)
+            xs, xlog, xt, xc = _scatter_axis(df, sub, x)
+            ys, ylog, yt, yc = _scatter_axis(df, sub, y)
             pred = sub["predicted_stable"].to_numpy(float)
             edge = np.where(pred < 0.5, "black", "none")
             mesh = ax.scatter(xs, ys, c=sub[metric].to_numpy(float), norm=norm,
@@ -327,8 +339,8 @@ def stability_map(df, x: str, y: str, path=None, facet: str | None = None,
             seen |= {int(c) for c in C[np.isfinite(C)]}
         else:
             cls = np.array([_class(r) for _, r in sub.iterrows()])
-            xs = sub[x].map(xpos).to_numpy(float) if xt is not None else sub[x].to_numpy(float)
-            ys = sub[y].map(ypos).to_numpy(float) if yt is not None else sub[y].to_numpy(float)
+            xs, xlog, xt, xc = _scatter_axis(df, sub, x)
+            ys, ylog, yt, yc = _scatter_axis(df, sub, y)
             pred = sub["predicted_stable"].to_numpy(float)
             ax.scatter(xs, ys, c=cls, cmap=cmap, norm=norm, s=36,
                        edgecolors=np.where(pred < 0.5, "black", "none"), linewidths=1.2)
@@ -385,9 +397,9 @@ def plan(spec, df) -> dict:
     if p.get("pairs"):
         pairs = [tuple(q) for q in p["pairs"]]
     elif "x" in p or "y" in p:
-        x = p.get("x") or next(n for n in swept if n != p.get("y"))
-        y = p.get("y") or next(n for n in swept if n != x)
-        pairs = [(x, y)]
+        x = p.get("x") or next((n for n in swept if n != p.get("y")), None)
+        y = p.get("y") or next((n for n in swept if n != x), None)
+        pairs = [(x, y)] if x is not None and y is not None and x != y else []
     else:
         pairs = [(swept[0], swept[1])] if len(swept) >= 2 else []
     facet = p.get("facet")
@@ -425,7 +437,7 @@ def write_all(out, spec) -> list:
             heatmap(df, x, y, m, path, facet=facet, swept=pl["swept"],
                     title=_title(task, m, x, y, df, facet, pl["swept"], "median"))
             files.append(path)
-    if not pl["pairs"] and len(pl["swept"]) == 1:
+    if not pl["pairs"] and len(pl["swept"]) == 1:  # (or [plots] x alone): a line plot
         x = pl["swept"][0]
         for m in pl["metrics"]:
             path = out / f"{_slug(m)}__{_slug(x)}.png"

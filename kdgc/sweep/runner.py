@@ -3,9 +3,11 @@ existing one), every row stored as it finishes, resumable (docs/sweeps.md)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import os
+import sys
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -13,7 +15,7 @@ from pathlib import Path
 
 from ..errors import ConfigurationError
 from . import spec as S
-from .store import Store
+from .store import FILENAME, Store
 from .table import load, write_tables
 from .worker import evaluate_point
 
@@ -68,31 +70,60 @@ def _differences(a: dict, b: dict) -> list:
     return out
 
 
-def open_store(spec: S.Spec, out, resume: bool, text: str | None) -> Store:
-    """The store of ``out`` for ``spec``: a new one, or (``resume``) the one of the same
-    spec. Refuses a folder holding a sweep without ``resume``, or another spec's."""
-    store = Store(out)
-    stored = store.spec_identity()
+def _check_stored(spec: S.Spec, out, resume: bool, store: Store, stored) -> None:
+    """Refuse a folder holding a sweep without ``resume``, or another spec's. A store of
+    the same spec without any row (a start that failed) counts as new."""
     if stored is None:
-        store.init(spec, text)
-        return store
+        return
     mine = json.loads(json.dumps(spec.identity(), default=str))
     theirs = json.loads(json.dumps(stored, default=str))
     n_rows, n_points = store.count(), store.meta().get("points")
+    if mine == theirs and n_rows == 0:
+        return
     if not resume:
-        store.close()
         raise ConfigurationError(
             f"'{out}' already holds a sweep ({n_rows} of {n_points} rows "
             f"stored); pass --resume (resume=True) to continue it, running only the missing "
             f"points, or choose another --out folder")
     if mine != theirs:
         diff = _differences(theirs, mine)
-        store.close()
         raise ConfigurationError(
             f"cannot resume in '{out}': it holds a different sweep ({n_rows} rows stored), "
             f"whose spec differs from this one in {'; '.join(diff)}; resuming would mix the "
             f"rows of two sweeps: run this spec with another --out folder, or resume with "
             f"the folder's own spec (its TOML is stored in {store.path.name})")
+
+
+def check_out(spec: S.Spec, out, resume: bool) -> set:
+    """The checks of :func:`open_store`, without creating anything (run before the
+    cluster starts, so that a refused folder costs no cluster start). Returns the
+    indices stored."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ConfigurationError(f"'{out}' is a file, not a folder; give --out a folder "
+                                 f"(it is created when missing)")
+    if not (path / FILENAME).is_file():
+        return set()
+    with Store(out, create=False) as store:
+        _check_stored(spec, out, resume, store, store.spec_identity())
+        return store.done()
+
+
+def open_store(spec: S.Spec, out, resume: bool, text: str | None) -> Store:
+    """The store of ``out`` for ``spec``: a new one, or (``resume``) the one of the same
+    spec, whose stored TOML (the [plots] and [best] options) is updated to ``text``.
+    Refuses a folder holding a sweep without ``resume``, or another spec's. The spec is
+    written atomically (:meth:`Store.claim`): two clients starting in the same fresh
+    folder cannot mix two specs."""
+    store = Store(out)
+    try:
+        stored = store.claim(spec, text)
+        if stored is not None:
+            _check_stored(spec, out, resume, store, stored)
+            store.set_options(spec, text)
+    except BaseException:
+        store.close()
+        raise
     return store
 
 
@@ -124,18 +155,30 @@ def spec_of(out) -> S.Spec:
 
 
 # ------------------------------------------------------------------ Dask
+_GUARD = (
+    "a local Dask cluster starts its workers as new Python processes (spawn), which "
+    "import your script's main module again: a script that calls kdgc.sweep.run at its "
+    "top level runs the sweep again in every worker. Put the call under\n\n"
+    "    if __name__ == \"__main__\":\n        kdgc.sweep.run(...)\n\n"
+    "or pass workers=0 (serial, in this process)")
+
+
 def _client(workers: int | None, scheduler: str | None):
     """(client, cluster or None) for ``scheduler`` or a new local cluster."""
+    import multiprocessing
+
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigurationError(
-                f"cannot reach the Dask scheduler at {scheduler!r}: {exc}; start one with "
-                f"'dask scheduler' and workers with 'dask worker {scheduler}', or drop "
-                f"--scheduler to run on a local cluster") from exc
+                f"the Dask scheduler address {scheduler!r} is not reachable "
+                f"({type(exc).__name__}: {exc}); give it as tcp://HOST:PORT (e.g. "
+                f"tcp://10.0.0.1:8786), start a scheduler with 'dask scheduler' and workers "
+                f"with 'dask worker ADDRESS', or drop --scheduler to run on a local "
+                f"cluster") from exc
         try:
             client.wait_for_workers(1, timeout=60)
         except TimeoutError as exc:
@@ -146,11 +189,50 @@ def _client(workers: int | None, scheduler: str | None):
         return client, None
     n = (os.cpu_count() or 1) if workers is None else int(workers)
     if n < 1:
-        raise ConfigurationError(f"--workers must be >= 1 (0: serial, in this process), got "
+        raise ConfigurationError(f"workers must be >= 0 (0: serial, in this process), got "
                                  f"{workers}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        # (this process is a worker being spawned, importing the main module again)
+        raise ConfigurationError(f"kdgc.sweep.run was called while a worker process "
+                                 f"started: {_GUARD}")
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", scheduler_kwargs={"dashboard": False},
+                               silence_logs=logging.ERROR)
+    except Exception as exc:  # noqa: BLE001 (reported with its likeliest cause)
+        guard = ""
+        main = sys.modules.get("__main__")
+        if getattr(main, "__file__", None) and multiprocessing.current_process().name \
+                == "MainProcess":
+            guard = f"; if you called kdgc.sweep.run from a script: {_GUARD}"
+        raise ConfigurationError(f"the local Dask cluster of {n} workers did not start "
+                                 f"({type(exc).__name__}: {exc}){guard}") from exc
     return Client(cluster), cluster
+
+
+def _quiet_distributed():
+    """Silence distributed's loggers (until the function returned is called)."""
+    loggers = [logging.getLogger(n) for n in ("distributed", "distributed.client")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+
+    def restore():
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+    return restore
+
+
+def _lost_scheduler(exc: BaseException) -> bool:
+    import asyncio
+    import concurrent.futures
+
+    from distributed.client import ClosedClientError
+    from distributed.comm import CommClosedError
+
+    return isinstance(exc, ClosedClientError | CommClosedError | asyncio.CancelledError
+                      | concurrent.futures.CancelledError | OSError | TimeoutError)
 
 
 def _close(client, cluster) -> None:
@@ -201,8 +283,23 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
     if workers is not None and scheduler is not None:
         raise ConfigurationError("give --workers (a local cluster) or --scheduler (an "
                                  "existing one), not both")
-    store = open_store(spec, out, resume, text)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 0):
+        raise ConfigurationError(f"workers must be an integer >= 0 (0: serial, in this "
+                                 f"process), got {workers!r}")
+    stored = check_out(spec, out, resume)  # (before the cluster: a refusal is cheap)
     points = spec.points()
+    client = cluster = None
+    serial = workers == 0 and scheduler is None
+    plugin = None
+    if not serial and len(stored) < len(points):
+        # (the cluster before the store: a failed start leaves no store behind)
+        client, cluster = _client(workers, scheduler)
+    try:
+        store = open_store(spec, out, resume, text)
+    except BaseException:
+        _close(client, cluster)
+        raise
     done = store.done()
     todo = [i for i in range(len(points)) if i not in done]
     session = uuid.uuid4().hex[:12]
@@ -220,10 +317,10 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
         bar.set_postfix(diverged=diverged, errors=len(failed), refresh=False)
 
     startup = compute = 0.0
-    client = cluster = None
     n_threads = 0
+    quiet = None
     try:
-        if workers == 0 and scheduler is None:
+        if serial:
             startup = time.perf_counter() - t_start
             t0 = time.perf_counter()
             for i in todo:
@@ -236,9 +333,11 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
 
             from ._plugin import WarmUp
 
-            client, cluster = _client(workers, scheduler)
-            client.register_plugin(WarmUp(spec.task, spec.settings(points[todo[0]]),
-                                          spec.paths()), name="kdgc-sweep-warm")
+            if client is None:
+                client, cluster = _client(workers, scheduler)
+            plugin = WarmUp(spec.task, spec.settings(points[todo[0]]), spec.paths(),
+                            ignore_sigint=scheduler is None)
+            client.register_plugin(plugin, name=plugin.name)
             n_threads = sum(client.nthreads().values())
             startup = time.perf_counter() - t_start
             t0 = time.perf_counter()
@@ -253,25 +352,44 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
                 index_of[fut.key] = i
                 return fut
 
-            ac = as_completed([submit(i) for _, i in zip(range(window), pending,
-                                                         strict=False)])
-            for fut in ac:
-                i = index_of.pop(fut.key)
-                try:
-                    row = fut.result()
-                except Exception as exc:  # noqa: BLE001 (the cluster lost it: run again)
-                    failed[i] = f"{type(exc).__name__}: {exc}"
-                else:
-                    store_row(i, row)
-                fut.release()
-                nxt = next(pending, None)
-                if nxt is not None:
-                    ac.add(submit(nxt))
+            try:
+                ac = as_completed([submit(i) for _, i in zip(range(window), pending,
+                                                             strict=False)])
+                for fut in ac:
+                    i = index_of.pop(fut.key)
+                    try:
+                        row = fut.result()
+                    except Exception as exc:  # noqa: BLE001 (the cluster lost it)
+                        if _lost_scheduler(exc) or client.status != "running":
+                            raise
+                        failed[i] = f"{type(exc).__name__}: {exc}"
+                    else:
+                        store_row(i, row)
+                    fut.release()
+                    nxt = next(pending, None)
+                    if nxt is not None:
+                        ac.add(submit(nxt))
+            except (Exception, asyncio.CancelledError) as exc:
+                if not (_lost_scheduler(exc) or client.status != "running"):
+                    raise
+                quiet = _quiet_distributed()  # (the client's reconnect tracebacks)
+                where = f"at {scheduler!r}" if scheduler else "(local cluster)"
+                raise ConfigurationError(
+                    f"lost the scheduler {where} ({type(exc).__name__}: {exc}); "
+                    f"{store.count()} of {len(points)} rows stored in '{out}'; resume with "
+                    f"--resume (resume=True) once the cluster is back") from exc
             compute = time.perf_counter() - t0
     finally:
         bar.close()
+        if plugin is not None and scheduler is not None and client.status == "running":
+            try:  # (the cluster is the user's: leave no plugin behind)
+                client.unregister_worker_plugin(plugin.name)
+            except Exception:  # noqa: BLE001 (the cluster is going away)
+                pass
         _close(client, cluster)
         store.close()
+        if quiet is not None:
+            quiet()
     figures = []
     if plots:
         from .plots import write_all

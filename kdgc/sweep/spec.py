@@ -50,21 +50,43 @@ except ModuleNotFoundError:  # Python 3.10
 TOP_KEYS = ("task", "duration", "seed", "engine", "fixed", "grid", "random", "plots", "best")
 PLOT_KEYS = ("x", "y", "facet", "metrics", "pairs")
 BEST_KEYS = ("metric", "n")
+#: the plants of kdgc.simulate(engine=...)
+ENGINES = ("kdgc", "mujoco")
+#: settings whose values must lie in a range (every section; built-in names, and
+#: duration for every task): name -> (lower bound, bound included)
+RANGES = {"duration": (0.0, False), "dt": (0.0, False), "substeps": (1, True),
+          "contact.stiffness": (0.0, True), "contact.damping": (0.0, True),
+          "contact.friction": (0.0, True), "sensor.noise_std": (0.0, True),
+          "sensor.delay_steps": (0, True), "sensor.filter": (0.0, True), "kappa": (0.0, True)}
+
+
+def _reserved() -> tuple:
+    """The column names of a row besides the swept settings (a setting cannot be swept
+    under one of these names)."""
+    from .worker import COLUMNS, METRICS
+
+    return ("index", "seed", "session", *METRICS, *(c for c, _, _ in COLUMNS))
 
 
 class SpecError(ConfigurationError):
     """A sweep spec that cannot be run (bad TOML, unknown task or setting, bad values)."""
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    """{"gains": {"K_F": [..]}} (an unquoted TOML key) -> {"gains.K_F": [..]}."""
+def _flatten(d: dict, prefix: str = "", where: str = "") -> dict:
+    """{"gains": {"K_F": [..]}} (an unquoted TOML key) -> {"gains.K_F": [..]}; a name
+    given twice (quoted and unquoted) is refused."""
     out = {}
     for k, v in d.items():
         name = f"{prefix}{k}"
         if isinstance(v, dict) and not ({"min", "max", "choices", "log"} & set(v)):
-            out.update(_flatten(v, name + "."))
+            items = _flatten(v, name + ".", where).items()
         else:
-            out[name] = v
+            items = [(name, v)]
+        for n, x in items:
+            if n in out:
+                raise SpecError(f"{where} {n!r} is given twice (as \"{n}\" and as an "
+                                f"unquoted dotted key); give it once")
+            out[n] = x
     return out
 
 
@@ -152,7 +174,7 @@ class Spec:
     def settings(self, point: dict) -> dict:
         """The full settings of a point: the task's defaults, fixed values, duration."""
         s = dict(self.defaults or {})
-        if self.duration is not None:
+        if self.duration is not None:  # (else the task's default or a [fixed]/swept one)
             s["duration"] = self.duration
         if self.engine != "kdgc" or "engine" in s:
             s["engine"] = self.engine
@@ -186,6 +208,9 @@ def _draw(rng, dist: dict, kind):
         return dist["choices"][int(rng.integers(len(dist["choices"])))]
     lo, hi = dist["min"], dist["max"]
     if kind is int:
+        if dist.get("log"):  # log-uniform over [lo, hi + 1), rounded down
+            v = math.exp(rng.uniform(math.log(lo), math.log(hi + 1)))
+            return int(min(hi, max(lo, math.floor(v))))
         return int(rng.integers(int(lo), int(hi) + 1))
     if dist.get("log"):
         return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
@@ -213,6 +238,30 @@ def _check_value(name: str, value, kind, choices, where: str):
     if not math.isfinite(value):
         raise SpecError(f"{where} {name!r}: {value!r} is not finite")
     return float(value)
+
+
+def _check_range(name: str, value, where: str):
+    if name in RANGES and isinstance(value, int | float) and not isinstance(value, bool):
+        lo, inclusive = RANGES[name]
+        if value < lo or (value == lo and not inclusive):
+            raise SpecError(f"{where} {name!r}: {value!r} is out of range; it must be "
+                            f"{'>=' if inclusive else '>'} {lo}")
+    return value
+
+
+def _reserved_check(name: str, reserved, where: str):
+    if name in reserved:
+        raise SpecError(f"{where} {name!r}: a swept setting cannot be named like a column "
+                        f"of the rows ({', '.join(reserved)}); rename it in your task")
+
+
+def _metric_check(name, where: str):
+    from .worker import METRICS
+
+    if not isinstance(name, str) or name not in METRICS:
+        near = _close(name, METRICS) if isinstance(name, str) else ""
+        raise SpecError(f"{where}: unknown metric {name!r}{near}; the metrics are: "
+                        f"{', '.join(METRICS)}")
 
 
 def _names_check(name: str, valid, task: str):
@@ -256,8 +305,13 @@ def parse(data: dict, source=None) -> Spec:
         raise SpecError(f"unknown task {task!r}{_close(task, T.BUILTIN)}; the built-in tasks "
                         f"are: {', '.join(T.BUILTIN)}; for your own function give "
                         f"task = \"package.module:function\"")
-    valid = None if spec.defaults is None else set(spec.defaults)
+    valid = None if spec.defaults is None else set(spec.defaults) | {"duration"}
     kind = spec._kind
+    builtin_task = task in T.BUILTIN
+
+    def check(name, value, where):
+        v = _check_value(name, value, kind(name), choices.get(name), where)
+        return _check_range(name, v, where) if builtin_task or name == "duration" else v
 
     if "duration" in data:
         spec.duration = _check_value("duration", data["duration"], float, None, "")
@@ -265,32 +319,39 @@ def parse(data: dict, source=None) -> Spec:
             raise SpecError(f"duration must be > 0 [s], got {spec.duration}")
     spec.seed = _int(data.get("seed", 0), "seed")
     engine = data.get("engine", "kdgc")
-    if not isinstance(engine, str):
-        raise SpecError(f"engine must be a string (\"kdgc\" or \"mujoco\"), got {engine!r}")
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise SpecError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got "
+                        f"{engine!r}{_close(str(engine), ENGINES)}")
     spec.engine = engine
 
     for section in ("fixed", "grid", "random", "plots", "best"):
         if section in data and not isinstance(data[section], dict):
             raise SpecError(f"[{section}] must be a table, got {type(data[section]).__name__}")
-    for name, value in _flatten(data.get("fixed", {})).items():
+    for name, value in _flatten(data.get("fixed", {}), where="[fixed]").items():
         _names_check(name, valid, task)
-        spec.fixed[name] = _check_value(name, value, kind(name), choices.get(name), "[fixed]")
-    for name, values in _flatten(data.get("grid", {})).items():
+        spec.fixed[name] = check(name, value, "[fixed]")
+    reserved = _reserved()
+    for name, values in _flatten(data.get("grid", {}), where="[grid]").items():
         _names_check(name, valid, task)
+        _reserved_check(name, reserved, "[grid]")
         if not isinstance(values, list) or not values:
             raise SpecError(f"[grid] {name!r} must be a non-empty list of values, got "
                             f"{values!r}; write \"{name}\" = [v1, v2, ...]")
-        spec.grid[name] = [_check_value(name, v, kind(name), choices.get(name), "[grid]")
-                           for v in values]
+        spec.grid[name] = [check(name, v, "[grid]") for v in values]
         if len(set(map(repr, spec.grid[name]))) != len(values):
             raise SpecError(f"[grid] {name!r} lists a value twice: {values!r}")
     rnd = dict(data.get("random", {}))
     if rnd:
         spec.samples = _int(rnd.pop("samples", None), "[random] samples", minimum=1)
         spec.random_seed = _int(rnd.pop("seed", spec.seed), "[random] seed")
-        for name, dist in _flatten(rnd).items():
+        for name, dist in _flatten(rnd, where="[random]").items():
             _names_check(name, valid, task)
-            spec.random[name] = _dist(name, dist, kind(name), choices.get(name))
+            _reserved_check(name, reserved, "[random]")
+            d = _dist(name, dist, kind(name), choices.get(name))
+            if builtin_task or name == "duration":
+                for v in d.get("choices", [d.get("min"), d.get("max")]):
+                    _check_range(name, v, "[random]")
+            spec.random[name] = d
         if not spec.random:
             raise SpecError("[random] draws no setting: add e.g. \"contact.friction\" = "
                             "[0.0, 0.5] next to samples")
@@ -298,9 +359,18 @@ def parse(data: dict, source=None) -> Spec:
     if both:
         raise SpecError(f"{', '.join(sorted(both))} is both in [grid] and in [random]; sweep "
                         f"each setting in one of them")
-    if "duration" in spec.fixed or "duration" in spec.swept:
-        if spec.duration is not None:
-            raise SpecError("duration is given at the top and as a setting; give it once")
+    twice = set(spec.fixed) & set(spec.swept)
+    if twice:
+        raise SpecError(f"{', '.join(sorted(twice))} is both in [fixed] and swept "
+                        f"([grid] or [random]); give each setting in one section")
+    for name, top in (("duration", spec.duration is not None), ("engine", "engine" in data)):
+        if top and (name in spec.fixed or name in spec.swept):
+            raise SpecError(f"{name} is given at the top and as a setting; give it once")
+    if not builtin_task and spec.duration is None and "duration" not in spec.fixed \
+            and "duration" not in spec.swept and "duration" not in (spec.defaults or {}):
+        raise SpecError(f"task {task!r} needs a duration: give duration = ... [s] at the "
+                        f"top of the spec (or \"duration\" in the function's defaults); "
+                        f"the task function gets it as settings[\"duration\"]")
     spec.plots = _plots(data.get("plots", {}), spec)
     spec.best = _best(data.get("best", {}))
     if not spec.points():
@@ -365,6 +435,8 @@ def _plots(p: dict, spec: Spec) -> dict:
     metrics = p.get("metrics", [])
     if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
         raise SpecError(f"[plots] metrics must be a list of metric names, got {metrics!r}")
+    for m in metrics:
+        _metric_check(m, "[plots] metrics")
     return dict(p)
 
 
@@ -374,8 +446,8 @@ def _best(b: dict) -> dict:
             raise SpecError(f"unknown key {k!r} in [best]; it takes {', '.join(BEST_KEYS)}")
     if "n" in b:
         _int(b["n"], "[best] n", minimum=1)
-    if "metric" in b and not isinstance(b["metric"], str):
-        raise SpecError(f"[best] metric must be a metric name, got {b['metric']!r}")
+    if "metric" in b:
+        _metric_check(b["metric"], "[best] metric")
     return dict(b)
 
 

@@ -49,12 +49,24 @@ def _unjson(text: str):
     return json.loads(text, object_hook=hook)
 
 
+def _locked(exc) -> bool:
+    return isinstance(exc, sqlite3.OperationalError) and "locked" in str(exc)
+
+
+def _busy(out) -> ConfigurationError:
+    return ConfigurationError(f"another kdgc sweep is using '{out}' (its store is locked); "
+                              f"wait for it to end, or choose another --out folder")
+
+
 class Store:
     """A sweep's SQLite store in ``out`` (created when missing)."""
 
     def __init__(self, out, create: bool = True):
         self.out = Path(out)
         self.path = self.out / FILENAME
+        if self.out.exists() and not self.out.is_dir():
+            raise ConfigurationError(f"'{self.out}' is a file, not a folder; give --out a "
+                                     f"folder (it is created when missing)")
         if not create and not self.path.exists():
             raise ConfigurationError(
                 f"no sweep in '{self.out}' (no {FILENAME}); give the --out folder of a sweep "
@@ -75,6 +87,8 @@ class Store:
                             "key TEXT NOT NULL, params TEXT NOT NULL, seed INTEGER NOT NULL, "
                             "result TEXT NOT NULL, session TEXT, finished REAL)")
         except sqlite3.DatabaseError as exc:
+            if _locked(exc):
+                raise _busy(self.out) from exc
             raise ConfigurationError(f"'{self.path}' is not a sweep store ({exc}); give "
                                      f"another --out folder or remove the file") from exc
 
@@ -91,17 +105,47 @@ class Store:
     def meta(self) -> dict:
         return {k: v for k, v in self.db.execute("SELECT key, value FROM meta")}
 
-    def init(self, spec, text: str | None) -> None:
-        """Record the spec of a new sweep."""
+    def claim(self, spec, text: str | None) -> dict | None:
+        """Record the spec of a new sweep, atomically: in one write transaction the
+        stored spec is read and, when there is none, this one is written. Returns the
+        identity stored before (None: this call wrote it), so of two clients starting in
+        the same fresh folder one writes and the other sees its spec."""
         from .. import __version__
 
         items = {"schema": str(SCHEMA), "spec": _json(spec.identity()), "hash": spec.hash,
                  "points": str(len(spec.points())), "swept": _json(spec.swept),
                  "kdgc": __version__, "created": repr(time.time()),
                  "source": spec.source or "", "toml": text or ""}
-        with self.db:
-            self.db.execute("BEGIN")
-            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", items.items())
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+            try:
+                r = self.db.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()
+                if r is None:
+                    self.db.executemany("INSERT INTO meta VALUES (?, ?)", items.items())
+                self.db.execute("COMMIT")
+            except BaseException:
+                self.db.execute("ROLLBACK")
+                raise
+        except sqlite3.OperationalError as exc:
+            if _locked(exc):
+                raise _busy(self.out) from exc
+            raise
+        return None if r is None else _unjson(r[0])
+
+    def init(self, spec, text: str | None) -> None:
+        """Record the spec of a new sweep (refused if the store holds one)."""
+        if self.claim(spec, text) is not None:
+            raise ConfigurationError(f"'{self.out}' already holds a sweep")
+
+    def set_options(self, spec, text: str | None) -> None:
+        """Store the TOML (the [plots] and [best] options) and source of a resumed sweep
+        of the same points (its identity is unchanged)."""
+        if text is None:
+            return
+        self.db.execute("BEGIN IMMEDIATE")
+        self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                            {"toml": text, "source": spec.source or ""}.items())
+        self.db.execute("COMMIT")
 
     def spec_identity(self) -> dict | None:
         m = self.meta()
@@ -118,9 +162,15 @@ class Store:
             session: str) -> bool:
         """Store the row of point ``idx`` (committed at once). False if it is already
         stored (the row is kept, the new one dropped)."""
-        cur = self.db.execute(
-            "INSERT OR IGNORE INTO rows VALUES (?, ?, ?, ?, ?, ?, ?)",
-            (int(idx), key, _json(params), int(seed), _json(result), session, time.time()))
+        try:
+            cur = self.db.execute(
+                "INSERT OR IGNORE INTO rows VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (int(idx), key, _json(params), int(seed), _json(result), session,
+                 time.time()))
+        except sqlite3.OperationalError as exc:
+            if _locked(exc):
+                raise _busy(self.out) from exc
+            raise
         return cur.rowcount == 1
 
     def rows(self) -> list:

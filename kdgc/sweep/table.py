@@ -71,7 +71,8 @@ def _markdown(df) -> str:
 
 
 def write_tables(out, spec) -> list:
-    """results.csv (every row), best.csv and best.md (the best points)."""
+    """results.csv (every row), best.csv and best.md (the best points; without the wall
+    time, so that they are the same on every machine)."""
     out = Path(out)
     df = load(out)
     df.to_csv(out / RESULTS_CSV)
@@ -81,7 +82,7 @@ def write_tables(out, spec) -> list:
     b = best(df, metric, int(spec.best.get("n", 10)))
     shown = ("tangent_err_max", "force_err_max", "null_err_max", "peak_force", "effort_limit")
     keep = [c for c in (*spec.swept, metric, *(m for m in shown if m != metric),
-                        "predicted_stable", "stability_margin", "wall_time", "seed")
+                        "predicted_stable", "stability_margin", "seed")
             if c in b.columns and (c in spec.swept or c == metric or b[c].notna().any())]
     b = b[keep]
     b.to_csv(out / "best.csv")
