@@ -70,13 +70,11 @@ def contact_params(contact, inv_weight: float, impedance: float = DEFAULT_IMPEDA
     return params
 
 
-def robot_force(mjm, mjd, contact_id: int, tip_geom: int) -> tuple[np.ndarray, np.ndarray]:
+def robot_force(mj, mjm, mjd, contact_id: int, tip_geom: int) -> tuple[np.ndarray, np.ndarray]:
     """(force the robot applies (3,) [N], contact point (3,) [m]), world axes, of one
-    MuJoCo contact involving the tip geom."""
-    import mujoco
-
+    MuJoCo contact involving the tip geom (``mj``: the mujoco module)."""
     f6 = np.zeros(6)
-    mujoco.mj_contactForce(mjm, mjd, contact_id, f6)
+    mj.mj_contactForce(mjm, mjd, contact_id, f6)
     con = mjd.contact[contact_id]
     frame = con.frame.reshape(3, 3)  # rows: normal (geom1 → geom2), two tangents
     on_geom2 = frame.T.dot(f6[:3])   # the force geom1 applies on geom2

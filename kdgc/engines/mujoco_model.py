@@ -43,6 +43,10 @@ _SLIDES = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticU
 REPRESENTABLE = "Plane, Sphere(inside=True), Cylinder(inside=True) and Intersection of those"
 #: half-length [m] of the MuJoCo capsule standing for an infinite kdgc Cylinder
 _LONG = 50.0
+#: MuJoCo's integrators by kdgc's name, and the collision modes of the engine
+INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
+               "implicitfast": "mjINT_IMPLICITFAST"}
+COLLISIONS = ("tip", "all")
 #: the mass [kg] and inertia [kg m²] a massless moving body gets (MuJoCo needs them > 0)
 _MIN_MASS, _MIN_INERTIA = 1e-9, 1e-12
 
@@ -73,6 +77,7 @@ class ModelParts:
     surface_names: list = field(default_factory=list)
     link_names: dict = field(default_factory=dict)  # geom name → link name
     link_bodies: dict = field(default_factory=dict)  # geom name → MuJoCo body name
+    surface_index: dict = field(default_factory=dict)  # geom name → index of its surface
     continuous: list = field(default_factory=list)  # (pinocchio idx_q, mujoco qpos idx)
     simple: tuple = ((), ())  # (pinocchio idx_q, mujoco qpos idx) of 1-dof joints
 
@@ -186,21 +191,26 @@ def _add_shape(spec, body, geometry, mesh_path, scale, placement, name):
     return g
 
 
-def _set_contact(pair, geom, params: dict) -> None:
-    """Contact parameters ("solref", "solimp", "solreffriction", "condim", "mu") on a
-    contact pair (if any) and on a geom (what a link's dynamic contact with it mixes)."""
-    for key in ("solref", "solimp", "condim"):
+def _set_contact(pair, params: dict) -> None:
+    """Contact parameters ("solref", "solimp", "solreffriction", "condim", "mu") on an
+    explicit contact pair (the surfaces are touched through pairs only)."""
+    for key in ("solref", "solimp", "solreffriction", "condim"):
         if key in params:
-            if pair is not None:
-                setattr(pair, key, params[key])
-            setattr(geom, key, params[key])
-    if pair is not None and "solreffriction" in params:
-        pair.solreffriction = params["solreffriction"]
-    if "mu" in params:
-        mu = float(params["mu"])
-        if pair is not None:  # sliding in both tangent directions; no spin or roll
-            pair.friction = [mu, mu, 0.0, 0.0, 0.0]
-        geom.friction = [mu, 0.0, 0.0]
+            setattr(pair, key, params[key])
+    if "mu" in params:  # sliding in both tangent directions; no spin or roll
+        pair.friction = [float(params["mu"]), float(params["mu"]), 0.0, 0.0, 0.0]
+
+
+def check_options(integrator, collisions) -> None:
+    """Raise ConfigurationError unless ``integrator`` is one of :data:`INTEGRATORS` and
+    ``collisions`` one of :data:`COLLISIONS`."""
+    if not isinstance(collisions, str) or collisions not in COLLISIONS:
+        raise ConfigurationError(
+            f"collisions must be 'tip' (only the tip touches the surface) or 'all' (the "
+            f"links too), got {collisions!r}")
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+        raise ConfigurationError(f"unknown MuJoCo integrator {integrator!r}; choose one of "
+                                 f"{', '.join(INTEGRATORS)}")
 
 
 def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
@@ -229,20 +239,13 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
     mj = require_mujoco()
     model = robot.model
     d = robot.position_dim
-    if collisions not in ("tip", "all"):
-        raise ConfigurationError(f"collisions must be 'tip' or 'all', got {collisions!r}")
-    integrators = {"RK4": mj.mjtIntegrator.mjINT_RK4, "Euler": mj.mjtIntegrator.mjINT_EULER,
-                   "implicit": mj.mjtIntegrator.mjINT_IMPLICIT,
-                   "implicitfast": mj.mjtIntegrator.mjINT_IMPLICITFAST}
-    if integrator not in integrators:
-        raise ConfigurationError(f"unknown MuJoCo integrator {integrator!r}; choose one of "
-                                 f"{', '.join(integrators)}")
+    check_options(integrator, collisions)
     spec = mj.MjSpec()
     spec.modelname = robot.name or "kdgc_robot"
     spec.compiler.inertiafromgeom = mj.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     spec.compiler.autolimits = False
     spec.option.timestep = timestep
-    spec.option.integrator = integrators[integrator]
+    spec.option.integrator = getattr(mj.mjtIntegrator, INTEGRATORS[integrator])
     spec.option.gravity = np.asarray(model.gravity.linear, dtype=float)
     spec.option.cone = mj.mjtCone.mjCONE_ELLIPTIC
     data = model.createData()
@@ -320,8 +323,9 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
             pair = spec.add_pair()
             pair.name = f"kdgc_tip_{g.name}"
             pair.geomname1, pair.geomname2 = tip.name, g.name
-            _set_contact(pair, g, params)
+            _set_contact(pair, params)
             surface_names.append(g.name)
+            parts.surface_index[g.name] = k
     link_names = parts.link_names
     if collisions == "all":
         shapes = _link_shapes(robot)
@@ -338,7 +342,7 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
             if g is None:
                 continue
             # the links touch the surfaces through explicit pairs too (parameters per link
-            # body, see link_params), not one another
+            # body, see add_link_pairs), not one another
             g.contype, g.conaffinity = 0, 0
             link_names[name] = link
             parts.link_bodies[name] = model.names[joint_id]
@@ -353,15 +357,8 @@ def add_link_pairs(spec, parts: ModelParts, params_of) -> None:
             pair = spec.add_pair()
             pair.name = f"{gname}__{sname}"
             pair.geomname1, pair.geomname2 = gname, sname
-            k = int(sname.split("_")[2])  # kdgc_surface_<k>_<j>
-            params = params_of(parts.link_bodies[gname], k)
-            for key in ("solref", "solimp", "condim"):
-                if key in params:
-                    setattr(pair, key, params[key])
-            if "solreffriction" in params:
-                pair.solreffriction = params["solreffriction"]
-            if "mu" in params:
-                pair.friction = [params["mu"], params["mu"], 0.0, 0.0, 0.0]
+            _set_contact(pair, params_of(parts.link_bodies[gname],
+                                         parts.surface_index[sname]))
 
 
 def compile_model(spec, parts: ModelParts):

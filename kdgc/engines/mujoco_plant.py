@@ -23,14 +23,13 @@ from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
 from .mujoco_model import (
     add_link_pairs,
     build_spec,
+    check_options,
     compile_model,
     from_qpos,
     require_mujoco,
     to_qpos,
 )
 
-#: MuJoCo's integrators by name
-INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 #: relative tolerance of the start-up comparison of M(q) and h(q, v) with Pinocchio
 MODEL_RTOL = 1e-6
 
@@ -68,13 +67,7 @@ class MuJoCo:
         self.timestep = None if timestep is None else as_scalar(timestep, "timestep")
         if self.timestep is not None and not self.timestep > 0:
             raise ConfigurationError(f"timestep must be > 0 [s], got {self.timestep}")
-        if not isinstance(collisions, str) or collisions not in ("tip", "all"):
-            raise ConfigurationError(
-                f"collisions must be 'tip' (only the tip touches the surface) or 'all' (the "
-                f"links too), got {collisions!r}")
-        if integrator not in INTEGRATORS:
-            raise ConfigurationError(f"unknown MuJoCo integrator {integrator!r}; choose one of "
-                                     f"{', '.join(INTEGRATORS)}")
+        check_options(integrator, collisions)
         self.integrator, self.collisions = integrator, collisions
         self.tip_radius = as_scalar(tip_radius, "tip_radius")
         self.impedance = as_scalar(impedance, "impedance")
@@ -293,7 +286,7 @@ class MujocoPlant:
             con = mjd.contact[i]
             g1, g2 = con.geom
             if g1 == tip or g2 == tip:
-                fi, c = robot_force(mjm, mjd, i, tip)
+                fi, c = robot_force(mj, mjm, mjd, i, tip)
                 f[:self.d] += fi[:self.d]
                 if self.m == 6:
                     f[3:] += np.cross(c - p, fi)
