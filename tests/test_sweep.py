@@ -238,6 +238,15 @@ def _rows(out: Path) -> dict:
         return {}
 
 
+def _wait_for_rows(proc, out: Path, n: int, timeout: float = 120.0) -> None:
+    """Wait until the running sweep ``proc`` has stored at least ``n`` rows in ``out``."""
+    deadline = time.monotonic() + timeout
+    while len(_rows(out)) < n:
+        assert proc.poll() is None, "the sweep ended before it was interrupted"
+        assert time.monotonic() < deadline, f"fewer than {n} rows after {timeout:g} s"
+        time.sleep(0.01)
+
+
 def test_kill9_client_then_resume_gives_the_uninterrupted_table(spec_file, reference,
                                                                  tmp_path):
     out = tmp_path / "killed"
@@ -245,11 +254,7 @@ def test_kill9_client_then_resume_gives_the_uninterrupted_table(spec_file, refer
                              "2", "--no-progress", "--no-plots"], start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while len(_rows(out)) < 4:
-            assert proc.poll() is None, "the sweep ended before it was killed"
-            assert time.monotonic() < deadline, "no rows after 120 s"
-            time.sleep(0.01)
+        _wait_for_rows(proc, out, 4)
         os.kill(proc.pid, signal.SIGKILL)  # the client only: its workers are orphaned
         proc.wait(timeout=10)
         killed = time.monotonic()
@@ -372,10 +377,7 @@ def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, r
                              dask_cluster, "--no-progress", "--no-plots"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while len(_rows(out)) < 4:
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.01)
+        _wait_for_rows(proc, out, 4)
         _signal_group(dask_cluster.workers[0], signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -394,10 +396,7 @@ def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, r
                              dask_cluster, "--no-progress", "--no-plots"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while len(_rows(out)) < 2:
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.01)
+        _wait_for_rows(proc, out, 2)
         _signal_group(dask_cluster.scheduler, signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=60)
     finally:

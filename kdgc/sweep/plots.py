@@ -245,18 +245,22 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
     in black; written to ``path`` (PNG) if given. Returns the figure."""
     _check(df, [x, y, metric, facet])
     swept = list(swept or [c for c in df.columns if c not in METRIC_UNITS])
-    plt, fig, axes = _figure(len(_panels(df, facet)))
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    panels = _panels(df, facet)
+    plt, fig, axes = _figure(len(panels))
     norm, is_log = _norm(df[metric])
     others = _others(df, x, y, facet, swept)
     handles = {}
     mesh = None
-    from matplotlib.patches import Patch
-
-    for k, (fv, sub) in enumerate(_panels(df, facet)):
+    grid = _is_grid(df, x, y)
+    x_axis, y_axis = _axis(df, x), _axis(df, y)  # the same for every panel
+    for k, (fv, sub) in enumerate(panels):
         ax = axes[k]
-        xc, xe, xlog, xt, xpos = _axis(df, x)
-        yc, ye, ylog, yt, ypos = _axis(df, y)
-        if _is_grid(df, x, y):
+        xc, xe, xlog, xt, xpos = x_axis
+        yc, ye, ylog, yt, ypos = y_axis
+        if grid:
             Z, C, P = _cells(sub, x, y, xpos, ypos, metric)
             mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), norm=norm, cmap="viridis",
                                  shading="flat")
@@ -271,8 +275,6 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
                      linewidth=0.0):
                 handles["failed"] = Patch(facecolor="#9e9e9e", label="raised an error")
             if _boundary(ax, xe, ye, P):
-                from matplotlib.lines import Line2D
-
                 handles["boundary"] = Line2D([], [], color="black", lw=2.2,
                                              label="predicted stability boundary (kdgc.stability)")
             ax.set_xlim(xe[0], xe[-1])
@@ -287,13 +289,9 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
             d = sub["diverged"].to_numpy(bool)
             if d.any():
                 ax.scatter(xs[d], ys[d], marker="x", color="#d1495b", s=40, zorder=4)
-                from matplotlib.lines import Line2D
-
                 handles["diverged"] = Line2D([], [], marker="x", color="#d1495b", ls="",
                                              label="diverged")
             if (pred < 0.5).any():
-                from matplotlib.lines import Line2D
-
                 handles["unstable"] = Line2D([], [], marker="o", mfc="none", mec="black",
                                              ls="", label="predicted unstable")
         _frame(ax, df, x, y, facet, fv, xlog, ylog, xt, yt, xc, yc, k == 0)
@@ -321,15 +319,18 @@ def stability_map(df, x: str, y: str, path=None, facet: str | None = None,
 
     _check(df, [x, y, facet])
     swept = list(swept or [])
-    plt, fig, axes = _figure(len(_panels(df, facet)))
+    panels = _panels(df, facet)
+    plt, fig, axes = _figure(len(panels))
     cmap = ListedColormap([c for _, c in _CLASSES])
     norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5, 3.5], cmap.N)
     seen, drew_boundary = set(), False
-    for k, (fv, sub) in enumerate(_panels(df, facet)):
+    grid = _is_grid(df, x, y)
+    x_axis, y_axis = _axis(df, x), _axis(df, y)  # the same for every panel
+    for k, (fv, sub) in enumerate(panels):
         ax = axes[k]
-        xc, xe, xlog, xt, xpos = _axis(df, x)
-        yc, ye, ylog, yt, ypos = _axis(df, y)
-        if _is_grid(df, x, y):
+        xc, xe, xlog, xt, xpos = x_axis
+        yc, ye, ylog, yt, ypos = y_axis
+        if grid:
             _, C, P = _cells(sub, x, y, xpos, ypos, None)
             ax.pcolormesh(xe, ye, np.ma.masked_invalid(C), cmap=cmap, norm=norm,
                           shading="flat", edgecolors="white", linewidth=0.3)
