@@ -354,6 +354,22 @@ def _signal_group(proc, sig):
         pass
 
 
+def _remote_sweep_losing(spec_file, out, address, victim, rows: int, timeout: float):
+    """Run the sweep on the cluster at ``address`` and SIGKILL ``victim`` (a process of
+    the cluster) once ``rows`` rows are stored: (exit code, stdout, stderr)."""
+    proc = subprocess.Popen([KDGC, "sweep", str(spec_file), "--out", str(out), "--scheduler",
+                             address, "--no-progress", "--no-plots"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_rows(proc, out, rows)
+        _signal_group(victim, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, stdout, stderr
+
+
 def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, reference,
                                                                     dask_cluster, tmp_path):
     out = tmp_path / "cluster"
@@ -373,17 +389,9 @@ def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, r
     assert len(set(df["session"])) == 1
     # a worker lost in the middle of a sweep: Dask runs its points on the other one
     out = tmp_path / "lost"
-    proc = subprocess.Popen([KDGC, "sweep", str(spec_file), "--out", str(out), "--scheduler",
-                             dask_cluster, "--no-progress", "--no-plots"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        _wait_for_rows(proc, out, 4)
-        _signal_group(dask_cluster.workers[0], signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr
+    code, stdout, stderr = _remote_sweep_losing(spec_file, out, dask_cluster,
+                                                dask_cluster.workers[0], rows=4, timeout=120)
+    assert code == 0, stderr
     assert f"{N_POINTS} run now" in stdout
     _assert_same_table(sweep.load(out), reference[1].table)
     with Client(dask_cluster, timeout="30s") as client:  # the plugin was unregistered
@@ -392,17 +400,9 @@ def test_sweep_on_a_scheduler_and_two_workers_equals_the_serial_run(spec_file, r
     assert "kdgc-sweep-warm" not in plugins
     # the scheduler lost in the middle of a sweep: a clear error, the rows kept
     out = tmp_path / "lost_scheduler"
-    proc = subprocess.Popen([KDGC, "sweep", str(spec_file), "--out", str(out), "--scheduler",
-                             dask_cluster, "--no-progress", "--no-plots"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        _wait_for_rows(proc, out, 2)
-        _signal_group(dask_cluster.scheduler, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 2, stderr
+    code, stdout, stderr = _remote_sweep_losing(spec_file, out, dask_cluster,
+                                                dask_cluster.scheduler, rows=2, timeout=60)
+    assert code == 2, stderr
     n = len(_rows(out))
     assert f"lost the scheduler at '{dask_cluster}'" in stderr, stderr
     assert f"{n} of {N_POINTS} rows stored" in stderr and "--resume" in stderr

@@ -183,6 +183,15 @@ def _panels(df, facet):
     return [(v, df[df[facet] == v]) for v in vals]
 
 
+def _layout(df, x, y, facet):
+    """What a map over x × y needs before its panels are drawn, computed once for all of
+    them: (panels, plt, fig, axes, whether the points form a grid, the x axis, the y
+    axis) (:func:`_panels`, :func:`_figure`, :func:`_is_grid`, :func:`_axis`)."""
+    panels = _panels(df, facet)
+    plt, fig, axes = _figure(len(panels))
+    return panels, plt, fig, axes, _is_grid(df, x, y), _axis(df, x), _axis(df, y)
+
+
 def _figure(n: int):
     import matplotlib
 
@@ -248,14 +257,11 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    panels = _panels(df, facet)
-    plt, fig, axes = _figure(len(panels))
+    panels, plt, fig, axes, grid, x_axis, y_axis = _layout(df, x, y, facet)
     norm, is_log = _norm(df[metric])
     others = _others(df, x, y, facet, swept)
     handles = {}
     mesh = None
-    grid = _is_grid(df, x, y)
-    x_axis, y_axis = _axis(df, x), _axis(df, y)  # the same for every panel
     for k, (fv, sub) in enumerate(panels):
         ax = axes[k]
         xc, xe, xlog, xt, xpos = x_axis
@@ -319,13 +325,10 @@ def stability_map(df, x: str, y: str, path=None, facet: str | None = None,
 
     _check(df, [x, y, facet])
     swept = list(swept or [])
-    panels = _panels(df, facet)
-    plt, fig, axes = _figure(len(panels))
+    panels, plt, fig, axes, grid, x_axis, y_axis = _layout(df, x, y, facet)
     cmap = ListedColormap([c for _, c in _CLASSES])
     norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5, 3.5], cmap.N)
     seen, drew_boundary = set(), False
-    grid = _is_grid(df, x, y)
-    x_axis, y_axis = _axis(df, x), _axis(df, y)  # the same for every panel
     for k, (fv, sub) in enumerate(panels):
         ax = axes[k]
         xc, xe, xlog, xt, xpos = x_axis
