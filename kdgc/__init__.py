@@ -26,7 +26,7 @@ from .errors import (
 )
 from .model import KDGCModel, kdgc_model, task_split
 from .null_space import JointPosture, Manipulability, NullObjective
-from .policies import ContactLoss, SingularityPolicy, TangentialEstimate
+from .policies import ContactLoss, NormalEstimate, SingularityPolicy, TangentialEstimate
 from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
 from .registry import ROBOTS, RobotDescription, load_robot
 from .robot import Robot, Snapshot
@@ -38,7 +38,7 @@ from .task_space import TaskSplit
 __version__ = "0.1.0"
 
 __all__ = [
-    "ModelMismatch", "MuJoCo", "TangentialEstimate",
+    "ModelMismatch", "MuJoCo", "NormalEstimate", "TangentialEstimate",
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "Constant", "ContactLoss",
     "Contacts", "Cylinder", "Damping", "ForceSensor", "HoldOrientation", "HybridController",
     "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",

@@ -44,6 +44,7 @@ from ._layout import (
     F_KAPPA,
     F_M_F,
     F_M_P,
+    F_NRM_ALPHA,
     F_POSTURE_GAIN,
     F_SING_BLEND,
     F_SING_MAX_FACTOR,
@@ -71,6 +72,7 @@ from ._layout import (
     I_NFSEG,
     I_NPSEG,
     I_NQ,
+    I_NRM,
     I_NULL,
     I_NW,
     I_ODAMP,
@@ -194,7 +196,7 @@ def _data_views(I, n):
 
 @njit(cache=True, inline="always")
 def _observer_slots(sob, m, n):
-    """Offsets in B of the tangential observer's state after its 3 scalars: the low-pass
+    """Offsets in B of the force observer's state after its 3 scalars: the fusion
     state s (m), the last f_obs (m), v (n), τ (n), h (n) and M (n × n) of the last call."""
     o_s = sob + 3
     o_f = o_s + m
@@ -969,6 +971,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     fob, o = _take(W, o, m)
     fpr, o = _take(W, o, m)
     snew, o = _take(W, o, m)
+    fl, o = _take(W, o, m)  # the force the force loop reads (hybrid law)
+    fl[:] = f
     obs_ok = False
     tk, o = _take(W, o, max(k, 1))
     tl, o = _take(W, o, max(l, 1))
@@ -1001,8 +1005,54 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                 f_d[:] = fv
             else:
                 _mv_to(E_F, fv, f_d)
+        # the force observer (either estimate) and the estimates, world axes
+        # (laws.tangential_observer, observer_prediction, fused_estimate): f_tan, the
+        # tangential force fed back; fl, the force the force loop reads (the sensor, or
+        # along E_F the normal estimate)
+        stf, tan, sob = I[I_STF], I[I_TAN], I[I_SOB]
+        nrm = I[I_NRM] != 0
+        alpha_t, alpha_n = B[F_TAN_ALPHA], B[F_NRM_ALPHA]
+        dt_k = t - B[sob + SOB_T]
+        if (tan == TAN_OBSERVER or nrm) and B[sob + SOB_FLAG_PREV] > 0.5:
+            obs_ok = 0.5 * dt <= dt_k <= 2.0 * dt  # one period after the last call
+        o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
+        if obs_ok:
+            for i in range(n):
+                dv[i] = (v[i] - B[o_v + i]) / dt_k
+            for i in range(n):  # τ_prev − ½(h + h_prev) − ½(M + M_prev) Δv/Δt
+                s = 0.0
+                for j in range(n):
+                    s += (M[i, j] + B[o_M + i * n + j]) * dv[j]
+                rob[i] = B[o_tau + i] - 0.5 * (h[i] + B[o_h + i]) - 0.5 * s
+            _mv_to(Jp.T, rob, fob)  # f_obs = J⁺ᵀ r
+            pred = B[sob + SOB_FLAG_OBS] > 0.5
+            for i in range(m):  # predicted half a period ahead
+                fpr[i] = 2.0 * fob[i] - B[o_f + i] if pred else fob[i]
+            snew[:] = 0.0
+        if tan == TAN_OBSERVER and obs_ok:  # fused with the sensor along E_P
+            for i in range(m):
+                tm[i] = alpha_t * B[o_s + i] + (1.0 - alpha_t) * (f[i] - fpr[i])
+            _proj_to(E_P, tm, tl, snew)
+            _proj_to(E_P, fpr, tl, f_tan)
+            for i in range(m):
+                f_tan[i] += snew[i]
+        elif tan == TAN_LOWPASS and B[stf + m] > 0.5:
+            for i in range(m):
+                tm[i] = alpha_t * B[stf + i] + (1.0 - alpha_t) * f[i]
+            _proj_to(E_P, tm, tl, f_tan)
+        else:
+            _proj_to(E_P, f, tl, f_tan)
+        if nrm and obs_ok:  # fused with the sensor along E_F (a and f_c: scratch here)
+            for i in range(m):
+                tm[i] = alpha_n * B[o_s + i] + (1.0 - alpha_n) * (f[i] - fpr[i])
+            _proj_to(E_F, tm, tk, a)
+            _proj_to(E_F, fpr, tk, tm)
+            _proj_to(E_F, f, tk, f_c)
+            for i in range(m):
+                snew[i] += a[i]
+                fl[i] = f[i] - f_c[i] + tm[i] + a[i]
         all_in = True
-        _mv_to(E_F.T, f, tk)  # E_Fᵀ f
+        _mv_to(E_F.T, fl, tk)  # E_Fᵀ f, as the force loop reads it
         for j in range(k):
             incontact[j] = 1.0
             if I[I_CL] != 0 and not tk[j] > B[F_CL_THRESHOLD]:
@@ -1018,7 +1068,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             if incontact[j] > 0.5:
                 s = 0.0
                 for i in range(m):
-                    s += E_F[i, j] * (f_d[i] - f[i])
+                    s += E_F[i, j] * (f_d[i] - fl[i])
                 for i in range(m):
                     zF[i] += dt * E_F[i, j] * s
         for i in range(n):
@@ -1036,40 +1086,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
-        # the measured force along E_P (zero on eq. 20), or its estimate, world axes:
-        # the observer fused with the sensor or the low-pass alone (laws.tangential_*)
-        stf, tan, sob = I[I_STF], I[I_TAN], I[I_SOB]
-        alpha_t = B[F_TAN_ALPHA]
-        dt_k = t - B[sob + SOB_T]
-        if tan == TAN_OBSERVER and B[sob + SOB_FLAG_PREV] > 0.5:
-            obs_ok = 0.5 * dt <= dt_k <= 2.0 * dt  # one period after the last call
-        if obs_ok:
-            o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
-            for i in range(n):
-                dv[i] = (v[i] - B[o_v + i]) / dt_k
-            for i in range(n):  # τ_prev − ½(h + h_prev) − ½(M + M_prev) Δv/Δt
-                s = 0.0
-                for j in range(n):
-                    s += (M[i, j] + B[o_M + i * n + j]) * dv[j]
-                rob[i] = B[o_tau + i] - 0.5 * (h[i] + B[o_h + i]) - 0.5 * s
-            _mv_to(Jp.T, rob, fob)  # f_obs = J⁺ᵀ r
-            pred = B[sob + SOB_FLAG_OBS] > 0.5
-            for i in range(m):  # predicted half a period ahead, fused with the sensor
-                fpr[i] = 2.0 * fob[i] - B[o_f + i] if pred else fob[i]
-                tm[i] = alpha_t * B[o_s + i] + (1.0 - alpha_t) * (f[i] - fpr[i])
-            _proj_to(E_P, tm, tl, snew)
-            _proj_to(E_P, fpr, tl, f_c)
-            for i in range(m):
-                f_c[i] += snew[i]
-        elif tan == TAN_LOWPASS and B[stf + m] > 0.5:
-            for i in range(m):
-                tm[i] = alpha_t * B[stf + i] + (1.0 - alpha_t) * f[i]
-            _proj_to(E_P, tm, tl, f_c)
-        else:
-            _proj_to(E_P, f, tl, f_c)
-        f_tan[:] = f_c  # committed with the state when the step succeeds
+        f_c[:] = f_tan  # the tangential force fed back (the measured or its estimate)
         for i in range(m):  # u_F of eq. (37)
-            tm[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
+            tm[i] = f_d[i] + K_F * (f_d[i] - fl[i]) + I_F * zF[i] - D_v * pdot[i]
         v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
         for j in range(k):
             if incontact[j] > 0.5:
@@ -1164,7 +1183,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     B[oi + O_TMAX] = tmax
     B[oi + O_DETAIL] = 0.0
     if I[I_DIAG] != 0:
-        _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
+        _record(I, B, law, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
                 E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
@@ -1178,7 +1197,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         stf = I[I_STF]
         B[stf:stf + m] = f_tan
         B[stf + m] = 1.0
-    if law == LAW_HYBRID and I[I_TAN] == TAN_OBSERVER:
+    if law == LAW_HYBRID and (I[I_TAN] == TAN_OBSERVER or I[I_NRM] != 0):
         sob = I[I_SOB]
         o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
         if obs_ok:  # (else the low-pass state is held and the prediction restarts)

@@ -31,18 +31,18 @@ import zlib
 (I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
  I_ROW0, _R1, _R2, _R3, _R4, _R5,  # the m task rows of the 6-D Jacobian (padded to 6)
  I_SURF, I_EDOT, I_POS, I_HOLD, I_FRC, I_NULL,
- I_SING, I_CL, I_FILT, I_TAN, I_SAT, I_DIAG, I_DAMP,
+ I_SING, I_CL, I_FILT, I_TAN, I_NRM, I_SAT, I_DIAG, I_DAMP,
  I_NPSEG, I_NFSEG, I_PSEG, I_FSEG, I_CONS,   # counts and offsets (in I) of encoded parts
  I_OEP, I_OEF, I_OLIM, I_OQREF, I_ORFIX, I_ODAMP,  # offsets (in B) of constant arrays
  I_X0, I_S0, I_O0, I_R0, I_NB,               # offsets (in B) of the buffer's parts, size
  I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
  I_SZP, I_SZF, I_SZN, I_SFF, I_STF, I_SRH,   # offsets (in B) of the state
- I_SOB,                                      # (the tangential observer's state)
+ I_SOB,                                      # (the force observer's state)
  I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
- NI_FIXED) = range(67)
+ NI_FIXED) = range(68)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
@@ -60,8 +60,8 @@ GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_
               "D_n")
 (F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
  F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
- F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA,
- NF_SCALAR) = range(24)
+ F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
+ NF_SCALAR) = range(25)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
@@ -104,11 +104,12 @@ def workspace_size(n: int, m: int) -> int:
 
 
 def observer_size(n: int, m: int) -> int:
-    """Floats of the tangential observer's state (:data:`SOB_*` offsets within it)."""
+    """Floats of the force observer's state (:data:`SOB_*` offsets within it)."""
     return 2 * m + 3 + 3 * n + n * n
 
 
-#: the tangential observer's state at B[I[I_SOB] + ...]: the low-pass state s (m), the
+#: the force observer's state at B[I[I_SOB] + ...]: the fusion state s (m, world axes: its
+#: E_P part for the tangential estimate, its E_F part for the normal one), the
 #: previous observer output f_obs (m), its "set" flag, the previous call's "set" flag and
 #: t, then v (n), τ (n, after saturation), h (n) and M (n×n, row-major) of that call
 (SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T) = (0, 1, 2)

@@ -31,7 +31,14 @@ from .fast import compiled_step, recompile_stale, resolve_backend
 from .gains import HybridGains, ImpedanceParams
 from .model import task_split_at
 from .null_space import NullObjective, ZeroNullVelocity
-from .policies import ContactLoss, LowPass, SingularityPolicy, TangentialEstimate, torque_limits
+from .policies import (
+    ContactLoss,
+    LowPass,
+    NormalEstimate,
+    SingularityPolicy,
+    TangentialEstimate,
+    torque_limits,
+)
 from .references import _check_output, evaluate, evaluate_pose
 from .robot import LWA, require_robot
 from .step import Packed, build
@@ -46,7 +53,7 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 
 #: settings fixed at construction (the step description is built from them)
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
-                    "singularity", "torque_limit", "force_filter", "tangential",
+                    "singularity", "torque_limit", "force_filter", "tangential", "normal",
                     "backend", "use_Edot", "record_diagnostics"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
 
@@ -99,7 +106,7 @@ class _KDGCController:
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
                  singularity=None, torque_limit=None, force_filter=None, backend="auto",
-                 tangential=None):
+                 tangential=None, normal=None):
         self.use_Edot = _flag(use_Edot, "use_Edot")
         if singularity is None:
             singularity = SingularityPolicy()
@@ -140,6 +147,7 @@ class _KDGCController:
                              else LowPass(force_filter, self.dt, "force_filter"))
         if self._TUNABLE[0] == "gains":  # the hybrid law only
             self.tangential = _tangential(tangential, self.dt)
+            self.normal = _normal(normal, self.dt)
         self.backend = resolve_backend(backend)
         force_dim = self._check_references()
         law, gains = ("hybrid", self.gains) if self._TUNABLE[0] == "gains" else \
@@ -474,6 +482,21 @@ def _tangential(tangential, dt: float) -> TangentialEstimate | None:
     return tangential
 
 
+def _normal(normal, dt: float) -> NormalEstimate | None:
+    """The validated ``normal`` argument of the hybrid controller."""
+    if normal is None:
+        return None
+    if not isinstance(normal, NormalEstimate):
+        hint = ""
+        if isinstance(normal, int | float | np.number) and not isinstance(normal, bool):
+            hint = f" (a cutoff: kdgc.NormalEstimate(cutoff={normal!r}))"
+        raise ConfigurationError(
+            f"normal must be a kdgc.NormalEstimate(cutoff=f_c [Hz]) or None (the force loop "
+            f"reads the measured force, the paper's law), got {normal!r}{hint}")
+    normal.alpha(dt)  # the cutoff is below the Nyquist frequency of dt
+    return normal
+
+
 def _flag(x, name: str) -> bool:
     if not isinstance(x, bool | np.bool_):
         raise ConfigurationError(f"{name} must be True or False, got {x!r}")
@@ -533,6 +556,16 @@ class HybridController(_KDGCController):
             observer=False)`` is a low-pass on the sensor alone. The force loop (E_F),
             its integral, ``force_filter`` and ``contact_loss`` are untouched.
             ``f_tangential`` is the estimate of the last step.
+        normal: how the force loop reads the normal force f̂_F [N] (along E_F, world/task
+            axes): None (default), the measured force (the paper's law), or a
+            :class:`NormalEstimate`: the same observer fused with the sensor below its
+            cutoff (1 Hz by default), which keeps the sensor's noise out of the force the
+            robot applies (Panda table, ForceSensor(noise_std=0.5 N): the true force's
+            error 0.47-0.53 N RMS with the sensor, 0.021-0.040 N with the estimate; its
+            end error 0.03-0.92 N against at most 0.015 N) but passes the
+            model's errors into the force loop with the gain K_F (an unmodelled tip mass
+            δm acts as a negative mass K_F δm along E_F; docs/conventions.md §2.13). The
+            force integral, the contact-loss test and ``diagnostics["f_F"]`` read f̂_F.
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
@@ -546,7 +579,7 @@ class HybridController(_KDGCController):
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
                  force_filter=None, contact_loss: ContactLoss | None = None,
-                 backend: str = "auto", tangential=TANGENTIAL):
+                 backend: str = "auto", tangential=TANGENTIAL, normal=None):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -562,7 +595,7 @@ class HybridController(_KDGCController):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter, backend, tangential)
+                         singularity, torque_limit, force_filter, backend, tangential, normal)
 
     _TUNABLE = ("gains", HybridGains)
 

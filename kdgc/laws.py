@@ -69,6 +69,29 @@ def tangential_observer(J_pinv, M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k)
     return J_pinv.T.dot(r)
 
 
+def observer_prediction(f_obs, f_obs_prev=None):
+    """The observer's force predicted to the middle of the coming period, f_pr (m,) [N]:
+    2 f_obs,k − f_obs,k−1, or f_obs,k alone on the first observer step (``f_obs_prev``
+    None). f_obs,k (:func:`tangential_observer`) is the mean over the last period, i.e.
+    the force at t_k − dt/2."""
+    return f_obs if f_obs_prev is None else 2.0 * f_obs - f_obs_prev
+
+
+def fused_estimate(E, f, f_pr, s_prev, alpha):
+    """The observer's prediction f_pr (m,) fused with the measured force f (m,) [N] along
+    the directions E (m, j) (E_P: the tangential estimate, E_F: the normal one), and the
+    fusion state s (m,) [N], world/task axes (docs/conventions.md §2.12):
+
+        s_k = EEᵀ(α s_k−1 + (1 − α)(f_k − f_pr)),   f̂_k = EEᵀ f_pr + s_k:
+
+    the sensor below the cutoff f_c of α = exp(−2π f_c dt) (s: the observer's bias), the
+    observer above. s is re-projected on the current E every step (E rotates on a curved
+    surface, the estimate stays along it).
+    """
+    s = E.dot(E.T.dot(alpha * s_prev + (1.0 - alpha) * (f - f_pr)))
+    return E.dot(E.T.dot(f_pr)) + s, s
+
+
 def tangential_estimate(E_P, f, s_prev, alpha, f_obs=None, f_obs_prev=None):
     """The tangential force estimate f̂_P (m,) [N] of the hybrid law and its low-pass
     state s (m,) [N], world/task axes (docs/conventions.md §2.12).
@@ -78,23 +101,16 @@ def tangential_estimate(E_P, f, s_prev, alpha, f_obs=None, f_obs_prev=None):
     on a curved surface): f̂_P,k = s_k = E_PE_Pᵀ(α s_k−1 + (1 − α) f_k),
     α = exp(−2π f_c dt), with s_0 = E_PE_Pᵀf_0 (``s_prev`` None: the first step).
 
-    With the observer's f_obs,k (:func:`tangential_observer`, the mean force over the
-    last period, i.e. at t_k − dt/2), predicted to the middle of the coming period,
-    f_pr = 2 f_obs,k − f_obs,k−1 (f_obs,k alone when ``f_obs_prev`` is None), the
-    complementary fusion with the sensor:
-
-        s_k = E_PE_Pᵀ(α s_k−1 + (1 − α)(f_k − f_pr)),   f̂_P,k = E_PE_Pᵀ f_pr + s_k:
-
-    the sensor below f_c (s: the observer's bias), the observer above.
+    With the observer's f_obs,k (:func:`tangential_observer`), predicted by
+    :func:`observer_prediction` and fused with the sensor by :func:`fused_estimate`
+    along E_P: the sensor below f_c, the observer above.
     """
     if f_obs is None:
         if s_prev is not None:
             f = alpha * s_prev + (1.0 - alpha) * f
         f_P = E_P.dot(E_P.T.dot(f))
         return f_P, f_P
-    f_pr = f_obs if f_obs_prev is None else 2.0 * f_obs - f_obs_prev
-    s = E_P.dot(E_P.T.dot(alpha * s_prev + (1.0 - alpha) * (f - f_pr)))
-    return E_P.dot(E_P.T.dot(f_pr)) + s, s
+    return fused_estimate(E_P, f, observer_prediction(f_obs, f_obs_prev), s_prev, alpha)
 
 
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,

@@ -10,9 +10,11 @@ step (:mod:`kdgc._compiled`) to. It reads the same description
 3. the references: e = p_d − p (and log₃(R_d Rᵀ) for "pose"), ṗ_d, p̈_d, f_d;
 4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
 5. the law, :func:`kdgc.laws.hybrid_torque` (eqs. 22-23, 36-38) or
-   :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its tangential
-   force estimate (:func:`kdgc.laws.tangential_observer`,
-   :func:`kdgc.laws.tangential_estimate`) when the controller has one;
+   :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its force
+   estimates when the controller has them: the observer
+   (:func:`kdgc.laws.tangential_observer`, :func:`kdgc.laws.observer_prediction`), the
+   tangential estimate fed through (:func:`kdgc.laws.tangential_estimate`) and the normal
+   one its force loop reads (:func:`kdgc.laws.fused_estimate` along E_F);
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -28,7 +30,14 @@ import pinocchio as pin
 from . import _layout as L
 from .decomposition import JointSplit, _split
 from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
-from .laws import hybrid_torque, impedance_torque, tangential_estimate, tangential_observer
+from .laws import (
+    fused_estimate,
+    hybrid_torque,
+    impedance_torque,
+    observer_prediction,
+    tangential_estimate,
+    tangential_observer,
+)
 from .model import task_split
 from .references import evaluate, evaluate_pose
 from .robot import Snapshot
@@ -151,34 +160,50 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         if spec.force is not None:
             val = force_reference(spec, t)
             f_d = val if spec.force_dim == m else ts.E_F.dot(val)
-        contact = np.ones(ts.k, dtype=bool)
-        if spec.contact_loss is not None and ts.k:
-            contact = ts.E_F.T.dot(f) > spec.contact_loss.threshold
-        E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
-        z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
-        dt = spec.dt
-        z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
-        z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f))
-        z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
-        f_P = s_tan = f_obs = None  # the measured E_PE_Pᵀf, or its estimate
+        # the force observer (either estimate) and the estimates; f_loop: what the force
+        # loop reads (the sensor, or along E_F the normal estimate)
+        f_P = f_obs = f_pr = None  # f_P: the measured E_PE_Pᵀf, or its estimate
+        f_loop, s_new = f, None
         mode = spec.tangential_mode
+        if spec.observing:
+            ob = buf.obs
+            dt_k = t - ob[L.SOB_T]
+            if ob[L.SOB_FLAG_PREV] > 0.5 and 0.5 * spec.dt <= dt_k <= 2.0 * spec.dt:
+                f_obs = tangential_observer(js.J_pinv, s.M, buf.obs_M, s.h, buf.obs_h, s.v,
+                                            buf.obs_v, buf.obs_tau, dt_k)
+                f_pr = observer_prediction(f_obs, buf.obs_f if ob[L.SOB_FLAG_OBS] > 0.5
+                                           else None)
+                s_new = np.zeros(m)
+            else:  # the first call, or not one period after the last: the sensor alone
+                s_new = buf.obs_s.copy()  # held: the observer's slowly varying bias
         if mode == L.TAN_LOWPASS:
             f_P, s_tan = tangential_estimate(
                 ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None, spec.tangential_alpha)
         elif mode == L.TAN_OBSERVER:
-            ob = buf.obs
-            dt_k = t - ob[L.SOB_T]
-            if ob[L.SOB_FLAG_PREV] > 0.5 and 0.5 * dt <= dt_k <= 2.0 * dt:
-                f_obs = tangential_observer(js.J_pinv, s.M, buf.obs_M, s.h, buf.obs_h, s.v,
-                                            buf.obs_v, buf.obs_tau, dt_k)
-                f_P, s_tan = tangential_estimate(
-                    ts.E_P, f, buf.obs_s, spec.tangential_alpha, f_obs,
-                    buf.obs_f if ob[L.SOB_FLAG_OBS] > 0.5 else None)
-            else:  # the first call, or not one period after the last: the sensor alone
-                f_P, s_tan = ts.E_P.dot(ts.E_P.T.dot(f)), buf.obs_s.copy()
+            if f_pr is not None:
+                f_P, s_P = fused_estimate(ts.E_P, f, f_pr, buf.obs_s, spec.tangential_alpha)
+                s_new = s_new + s_P
+            else:
+                f_P = ts.E_P.dot(ts.E_P.T.dot(f))
+        if spec.normal_fused:
+            if f_pr is not None:
+                f_F, s_F = fused_estimate(ts.E_F, f, f_pr, buf.obs_s, spec.normal_alpha)
+                s_new = s_new + s_F
+                f_loop = f - ts.E_F.dot(ts.E_F.T.dot(f)) + f_F
+            if f_P is None:
+                f_P = ts.E_P.dot(ts.E_P.T.dot(f))
+        contact = np.ones(ts.k, dtype=bool)
+        if spec.contact_loss is not None and ts.k:
+            contact = ts.E_F.T.dot(f_loop) > spec.contact_loss.threshold
+        E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
+        z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
+        dt = spec.dt
+        z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
+        z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
+        z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
         tau = hybrid_torque(
-            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
+            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, js.J_pinv, js.P_null,
             ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
             E_Fa=E_Fa if E_Fa.shape[1] else None,
@@ -207,7 +232,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         e_P = ts.E_P.T.dot(e)
         rec["e_P"][:] = e_P
         rec["tangent_err"][0] = np.linalg.norm(ts.E_P[:d].dot(e_P))
-        rec["f_F"][:] = ts.E_F.T.dot(f)
+        rec["f_F"][:] = ts.E_F.T.dot(f_loop if hybrid else f)
         rec["phi"][:] = ts.phi
         rec["null_err"][0] = np.linalg.norm(js.P_null.dot(g - s.v))
         rec["damping"][0] = js.damping
@@ -236,11 +261,11 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         info[L.O_HYBRID_DONE] = 1.0
     if spec.filter_alpha is not None:
         buf.f_filt[:m], buf.f_filt[m] = f, 1.0
-    if hybrid and f_P is not None:
+    if hybrid and mode != L.TAN_RAW:
         buf.f_tan[:m], buf.f_tan[m] = f_P, 1.0
-    if hybrid and spec.tangential_mode == L.TAN_OBSERVER:
+    if hybrid and spec.observing:
         ob = buf.obs
-        buf.obs_s[:] = s_tan
+        buf.obs_s[:] = s_new
         if f_obs is not None:
             buf.obs_f[:], ob[L.SOB_FLAG_OBS] = f_obs, 1.0
         else:

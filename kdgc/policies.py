@@ -202,22 +202,11 @@ class TangentialEstimate:
     observer: bool = True
 
     def __post_init__(self):
-        how = ("give TangentialEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz "
-               "(e.g. 0.02 with the observer, 5.0 for the low-pass alone), or pass "
-               "tangential=None to the controller for the paper's unfiltered feed-through")
-        cutoff = self.cutoff
-        if isinstance(cutoff, bool | np.bool_):
-            raise ConfigurationError(f"TangentialEstimate.cutoff must be a number [Hz], got "
-                                     f"{cutoff!r}; {how}")
-        try:
-            cutoff = as_scalar(cutoff, "TangentialEstimate.cutoff")
-        except KdgcError as exc:
-            raise ConfigurationError(f"TangentialEstimate.cutoff must be a finite number [Hz],"
-                                     f" got {cutoff!r}; {how}") from exc
-        if not cutoff > 0.0:
-            raise ConfigurationError(f"TangentialEstimate.cutoff must be > 0 [Hz], got "
-                                     f"{cutoff:g}; {how}")
-        object.__setattr__(self, "cutoff", cutoff)
+        object.__setattr__(self, "cutoff", _estimate_cutoff(
+            self.cutoff, "TangentialEstimate.cutoff",
+            "give TangentialEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz "
+            "(e.g. 0.02 with the observer, 5.0 for the low-pass alone), or pass "
+            "tangential=None to the controller for the paper's unfiltered feed-through"))
         if not isinstance(self.observer, bool | np.bool_):
             raise ConfigurationError(
                 f"TangentialEstimate.observer must be True (the model-based observer fused "
@@ -232,3 +221,70 @@ class TangentialEstimate:
             ConfigurationError: f_c above the Nyquist frequency 1/(2 dt).
         """
         return LowPass(self.cutoff, dt, "tangential cutoff (TangentialEstimate.cutoff)").alpha
+
+
+@dataclass(frozen=True)
+class NormalEstimate:
+    """The normal force f̂_F the hybrid law's force loop reads (docs/conventions.md §2.13).
+
+    ``HybridController(normal=NormalEstimate(...))``; ``normal=None`` (the default) is the
+    paper's force loop, which reads the measured force: u_F = f_d + K_F(f_d − f) + I_F z_F
+    passes a sensor's noise into the force the robot applies almost one to one
+    (K_F/(1 + K_F)). With an estimate the loop reads, along E_F,
+
+        f̂_F,k = E_FE_Fᵀ (f_pr,k + s_k),   s_k = E_FE_Fᵀ (α s_k−1 + (1 − α)(f_k − f_pr,k)),
+
+    the tangential estimate's observer f_pr (:class:`TangentialEstimate`: the force the
+    robot applied, from the model, predicted half a period ahead) fused with the sensor f
+    below the cutoff f_c, α = exp(−2π f_c dt): the sensor's low frequencies (bias-free, so
+    the force at rest is the sensor's), the observer's high frequencies (no sensor
+    noise). The force integral, the contact-loss test and ``diagnostics["f_F"]`` read f̂_F
+    too; the first call after construction or ``reset()`` and calls not one period apart
+    read the sensor.
+
+    **It needs a good model.** The observer's error enters the force loop with the gain
+    K_F: an unmodelled mass δm at the tip makes f_obs wrong by δm·(tip acceleration), which
+    K_F turns into a negative mass K_F·δm along E_F; the loop is lost once that exceeds the
+    arm's own effective mass there (the Panda table, K_F = 10, Λ_F = 4.0 kg: an unmodelled
+    0.1 kg runs, 0.2 kg diverges within 70 ms, where the paper's loop takes 1 kg). Use it
+    with an identified payload and tool, exact joint velocities, and a sensor whose noise
+    matters more than that.
+
+    Attributes:
+        cutoff: f_c [Hz] > 0, at most the Nyquist frequency 1/(2 dt) of the controller
+            (default 1 Hz: docs/conventions.md §2.13 has the measured trade-off).
+
+    Raises:
+        ConfigurationError: a cutoff that is not a finite number > 0 [Hz].
+    """
+
+    cutoff: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "cutoff", _estimate_cutoff(
+            self.cutoff, "NormalEstimate.cutoff",
+            "give NormalEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz (e.g. "
+            "1.0), or pass normal=None to the controller for the paper's force loop"))
+
+    def alpha(self, dt: float) -> float:
+        """The fusion coefficient α = exp(−2π f_c dt) at the control period dt [s].
+
+        Raises:
+            ConfigurationError: f_c above the Nyquist frequency 1/(2 dt).
+        """
+        return LowPass(self.cutoff, dt, "normal cutoff (NormalEstimate.cutoff)").alpha
+
+
+def _estimate_cutoff(cutoff, name: str, how: str) -> float:
+    """A force estimate's cutoff f_c [Hz]: a finite number > 0 (else a ConfigurationError
+    naming ``name`` and saying ``how`` to fix it)."""
+    if isinstance(cutoff, bool | np.bool_):
+        raise ConfigurationError(f"{name} must be a number [Hz], got {cutoff!r}; {how}")
+    try:
+        cutoff = as_scalar(cutoff, name)
+    except KdgcError as exc:
+        raise ConfigurationError(f"{name} must be a finite number [Hz], got {cutoff!r}; "
+                                 f"{how}") from exc
+    if not cutoff > 0.0:
+        raise ConfigurationError(f"{name} must be > 0 [Hz], got {cutoff:g}; {how}")
+    return cutoff

@@ -84,6 +84,9 @@ class StepSpec:
     tangential_alpha: float | None
     #: the estimate is the observer fused with the sensor (else the low-pass alone)
     tangential_observer: bool
+    #: fusion coefficient α of the hybrid law's normal force estimate (the force loop reads
+    #: the observer fused with the sensor), or None (the force loop reads the sensor)
+    normal_alpha: float | None
     diagnostics: bool             #: write the diagnostics record at every step
     # how the compiled step gets each part (kdgc._layout codes)
     surface_mode: int
@@ -114,6 +117,17 @@ class StepSpec:
         if not self.hybrid or self.tangential_alpha is None or self.k == 0:
             return L.TAN_RAW
         return L.TAN_OBSERVER if self.tangential_observer else L.TAN_LOWPASS
+
+    @property
+    def normal_fused(self) -> bool:
+        """Whether the hybrid law's force loop reads the normal force estimate (never in
+        free space, k = 0)."""
+        return self.hybrid and self.normal_alpha is not None and self.k > 0
+
+    @property
+    def observing(self) -> bool:
+        """Whether the step runs the force observer (for either estimate)."""
+        return self.tangential_mode == L.TAN_OBSERVER or self.normal_fused
 
     @property
     def python_parts(self) -> bool:
@@ -225,6 +239,8 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
                           else ctrl.tangential.alpha(ctrl.dt)),
         tangential_observer=(law == "hybrid" and ctrl.tangential is not None
                              and ctrl.tangential.observer),
+        normal_alpha=(None if law != "hybrid" or ctrl.normal is None
+                      else ctrl.normal.alpha(ctrl.dt)),
         diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
         flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
         hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
@@ -251,7 +267,7 @@ class Packed:
         self.f_filt = B[I[L.I_SFF]:I[L.I_SFF] + m + 1]    # value, then a "set" flag
         self.f_tan = B[I[L.I_STF]:I[L.I_STF] + m + 1]     # value (world axes), "set" flag
         self.R_held = B[I[L.I_SRH]:I[L.I_SRH] + 10]       # R row-major, then a "set" flag
-        sob, offs = I[L.I_SOB], L.observer_offsets(n, m)  # the tangential observer
+        sob, offs = I[L.I_SOB], L.observer_offsets(n, m)  # the force observer
         self.obs = B[sob:sob + L.observer_size(n, m)]
         self.obs_s = self.obs[offs["s"]:offs["s"] + m]
         self.obs_f = self.obs[offs["f_obs"]:offs["f_obs"] + m]
@@ -323,6 +339,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
             cl.threshold, cl.approach_speed, cl.gain)
     F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
     F[L.F_TAN_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
+    F[L.F_NRM_ALPHA] = 0.0 if spec.normal_alpha is None else spec.normal_alpha
 
     def put(arr) -> int:
         off = len(F)
@@ -383,6 +400,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_CL] = int(spec.contact_loss is not None)
     I[L.I_FILT] = int(spec.filter_alpha is not None)
     I[L.I_TAN] = spec.tangential_mode
+    I[L.I_NRM] = int(spec.normal_fused)
     I[L.I_SAT] = int(spec.torque_limit is not None)
     I[L.I_DAMP] = int(spec.joint_damping is not None)
     I[L.I_DIAG] = int(spec.diagnostics)

@@ -86,11 +86,14 @@ REFERENCES = ("shipped", "subclass", "callable")
 NULLS = ("manipulability", "posture", "none", "user_state", "user_field")
 POLICIES = ({},  # (the hybrid law's default tangential estimate: the observer)
             {"singularity": "damped", "torque_limit": 30.0,
-             "tangential": kdgc.TangentialEstimate(20.0, observer=False)},
-            {"force_filter": 60.0, "contact_loss": True, "tangential": None},
+             "tangential": kdgc.TangentialEstimate(20.0, observer=False),
+             "normal": kdgc.NormalEstimate(3.0)},
+            {"force_filter": 60.0, "contact_loss": True, "tangential": None,
+             "normal": kdgc.NormalEstimate(2.0)},
             {"torque_limit": 30.0, "force_filter": 60.0,
-             "tangential": kdgc.TangentialEstimate(5.0, observer=True)})
-#: call times: one period apart (the tangential observer runs, then predicts), a gap (it
+             "tangential": kdgc.TangentialEstimate(5.0, observer=True)},
+            {"contact_loss": True, "normal": kdgc.NormalEstimate(1.0)})
+#: call times: one period apart (the force observer runs, then predicts), a gap (it
 #: falls back to the sensor and restarts), one period apart again
 TIMES = (0.0, 1e-3, 2e-3, 0.2, 0.201, 0.202)
 
@@ -147,7 +150,7 @@ def build_pair(case, law, ref_kind, null_kind, policy):
                 force = (kdgc.LSPB([5.0], [15.0], 1.0, 0.2) if k == 1 else
                          kdgc.Constant(np.r_[[4.0, -3.0, 2.0], np.zeros(robot.task_dim - 3)]))
             cl = kdgc.ContactLoss() if (policy.get("contact_loss") and k) else None
-            tan = {"tangential": policy["tangential"]} if "tangential" in policy else {}
+            tan = {key: policy[key] for key in ("tangential", "normal") if key in policy}
             return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
                                          force=force, null=null, contact_loss=cl,
                                          backend=backend, **tan, **kw)
@@ -203,7 +206,7 @@ def test_compiled_step_equals_reference(case, law, ref, null, policy):
     for z in ("z_P", "z_F", "z_n"):
         np.testing.assert_allclose(getattr(compiled, z), getattr(numpy_ctrl, z), rtol=1e-9,
                                    atol=1e-12)
-    b_np, b_c = numpy_ctrl._buf, compiled._buf  # the tangential observer's state
+    b_np, b_c = numpy_ctrl._buf, compiled._buf  # the force observer's state
     np.testing.assert_allclose(b_c.obs, b_np.obs, rtol=1e-9,
                                atol=1e-9 * (1 + np.abs(b_np.obs).max(initial=0)))
     for attr in ("R_hold", "f_filtered", "f_tangential", "in_contact"):

@@ -52,7 +52,8 @@ def _end_force_error(res, window=0.05):
     coordinates), the table's normal is −z; diagnostics["f_F_d"] is the reference. (The
     metric "f_err_end" is one sample of the error; with a noisy sensor the true force
     itself ripples by ~0.4 N in the last 0.05 s, driven by the noise through the force
-    loop K_F(f_d − f_meas), which the tangential estimate does not touch.)"""
+    loop K_F(f_d − f_meas), which the tangential estimate does not touch; the normal
+    estimate, kdgc.NormalEstimate, does: tests/test_normal_estimate.py.)"""
     f_true = -res.f[:, 2]
     late = res.t >= res.t[-1] - window + 1e-12
     return abs(float(np.mean(f_true[late] - np.asarray(res.diagnostics["f_F_d"]).ravel()[late])))
@@ -206,8 +207,10 @@ def test_sensor_noise_is_kept_out_of_the_motion(friction):
     at most 6.0e-6 and 7.2e-6 m; the raw law 5.8e-5-8.1e-5 m). End force error
     (_end_force_error, the mean error over the last 0.05 s): ≤ 0.1 N on average over the
     seeds, ≤ 0.15 N each. Seed 2 exceeds 0.1 N (0.113 N at μ = 0, 0.132 N at μ = 0.3)
-    as it does with the raw law (0.112, 0.126 N): the force loop (untouched) follows the
-    noise below its bandwidth; the other seeds 0.000-0.066 N."""
+    as it does with the raw law (0.112, 0.126 N): the force loop (untouched by the
+    tangential estimate) follows the noise below its bandwidth; the other seeds
+    0.000-0.066 N. The issue's end force item is met by the normal estimate
+    (tests/test_normal_estimate.py::test_sensor_noise_is_kept_out_of_the_force)."""
     errs = []
     for seed in range(5):
         res = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=seed),

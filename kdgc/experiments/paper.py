@@ -68,7 +68,8 @@ def wall_static_force(K_F: float, x_virtual: np.ndarray) -> np.ndarray:
 def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto",
                 friction: float = 0.0, gains=None, stiffness: float = K_ENV,
                 damping: float = D_ENV, force=(10.0, 50.0), virtual=(0.41, 0.46),
-                dt: float = 1e-3, force_filter=None, robot=None, tangential=None):
+                dt: float = 1e-3, force_filter=None, robot=None, tangential=None,
+                normal=None):
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
@@ -85,6 +86,8 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         tangential: the hybrid law's tangential force estimate (None: the paper's eq. 22,
             the measured force fed through; ``kdgc.controllers.TANGENTIAL`` is the
             controllers' default observer, docs/conventions.md §2.12).
+        normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`, §2.13)
+            or None (the paper's force loop, which reads the sensor).
 
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
@@ -102,7 +105,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
             position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
             force=LSPB(start=[force[0], 0.0], goal=[force[1], 0.0], duration=1.0, blend=0.2),
             null=null, dt=dt, backend=backend, force_filter=force_filter,
-            tangential=tangential)
+            tangential=tangential, normal=normal)
     else:
         x_virtual = LSPB(start=[virtual[0]], goal=[virtual[1]], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(
@@ -114,7 +117,8 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
 
 def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0,
                progress: bool = False, substeps: int = 10, friction: float = 0.0,
-               sensor=None, engine="kdgc", tangential=None) -> SimulationResult:
+               sensor=None, engine="kdgc", tangential=None,
+               normal=None) -> SimulationResult:
     """Run the paper's wall experiment.
 
     Args:
@@ -130,12 +134,15 @@ def paper_wall(kind: str = "hybrid", duration: float = 1.5, kappa: float = 100.0
             :data:`ACCEPTANCE_MUJOCO`.
         tangential: the hybrid law's tangential estimate (None: the paper's eq. 22; see
             :func:`paper_setup`).
+        normal: the hybrid law's normal force estimate (None: the paper's force loop; see
+            :func:`paper_setup`).
 
     Returns:
         The :class:`SimulationResult`; ``meta["metrics"]`` holds the metrics and
         ``meta["acceptance"]`` the comparison with the thresholds.
     """
-    robot, ctrl, contact = paper_setup(kind, kappa, friction=friction, tangential=tangential)
+    robot, ctrl, contact = paper_setup(kind, kappa, friction=friction, tangential=tangential,
+                                       normal=normal)
     res = simulate(robot, ctrl, contact, q0=robot.q0, duration=duration, dt=1e-3,
                    substeps=substeps, progress=progress, sensor=sensor, engine=engine)
     on_mujoco = res.meta.get("engine") == "mujoco"

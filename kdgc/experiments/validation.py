@@ -86,7 +86,7 @@ def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
 def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
                 q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0), gains=None,
                 stiffness: float = K_ENV, damping: float = D_ENV, friction: float = 0.0,
-                dt: float = 1e-3, force_filter=None):
+                dt: float = 1e-3, force_filter=None, normal=None):
     """The table experiment before it runs: (controller, contact, q0, f_desired(t) or None).
 
     The table is at the tool's initial height, material below (normal −z).
@@ -105,6 +105,8 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
         gains: HybridGains / ImpedanceParams (None: the defaults).
         stiffness, damping, friction: the table's K [N/m], D [N s/m] and μ.
         dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
+        normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`) or
+            None (the force loop reads the sensor, the default).
     """
     if robot.position_dim != 3:
         raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
@@ -123,7 +125,7 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
                                 position=HoldOrientation(pos, s.R) if robot.task == "pose"
                                 else pos,
                                 force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
-                                dt=dt, force_filter=force_filter)
+                                dt=dt, force_filter=force_filter, normal=normal)
         return ctrl, contact, q0, None
     params = ImpedanceParams() if gains is None else gains
     k_eff = params.K_F * stiffness / (params.K_F + stiffness)
@@ -145,7 +147,7 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
                      q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
                      duration: float = 1.5, progress: bool = False,
                      name: str | None = None, friction: float = 0.0,
-                     sensor=None, engine="kdgc") -> SimulationResult:
+                     sensor=None, engine="kdgc", normal=None) -> SimulationResult:
     """Any 3-D arm slides on a horizontal table while pressing on it
     (:func:`table_setup`), simulated and judged against the acceptance thresholds.
 
@@ -161,9 +163,11 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
         friction: Coulomb coefficient μ of the table (0: frictionless).
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
         engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (:func:`kdgc.simulate`).
+        normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`) or
+            None (the default: the force loop reads the sensor).
     """
     ctrl, contact, q0, f_of_t = table_setup(robot, controller, kappa, q0, slide, force,
-                                            friction=friction)
+                                            friction=friction, normal=normal)
     if controller == "hybrid":
         acc = dict(ACCEPTANCE["table"])
         if robot.task == "pose":
@@ -182,7 +186,8 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
 
 def panda_table(task: str = "position", controller: str = "hybrid",
                 kappa: float = PANDA_KAPPA, progress: bool = False, friction: float = 0.0,
-                sensor=None, slide=(0.0, 0.2, 0.0), engine="kdgc") -> SimulationResult:
+                sensor=None, slide=(0.0, 0.2, 0.0), engine="kdgc",
+                normal=None) -> SimulationResult:
     """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N
     (docs/conventions.md §4).
 
@@ -194,13 +199,15 @@ def panda_table(task: str = "position", controller: str = "hybrid",
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
         slide: displacement of the tip along the table [m], world frame.
         engine: "kdgc", "mujoco" or :class:`kdgc.MuJoCo` options (:func:`kdgc.simulate`).
+        normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`) or
+            None (the default: the force loop reads the sensor).
     """
     if task not in ("position", "pose"):
         raise ConfigurationError(f"task must be 'position' or 'pose', got {task!r}")
     robot = load_robot("panda", task=task)
     return table_experiment(robot, controller, kappa, progress=progress, slide=slide,
                             name=f"panda_table/{task}/{controller}", friction=friction,
-                            sensor=sensor, engine=engine)
+                            sensor=sensor, engine=engine, normal=normal)
 
 
 def planar_arc(use_Edot: bool = True, kappa: float = 100.0,

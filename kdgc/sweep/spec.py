@@ -57,7 +57,8 @@ ENGINES = ("kdgc", "mujoco")
 RANGES = {"duration": (0.0, False), "dt": (0.0, False), "substeps": (1, True),
           "contact.stiffness": (0.0, True), "contact.damping": (0.0, True),
           "contact.friction": (0.0, True), "sensor.noise_std": (0.0, True),
-          "sensor.delay_steps": (0, True), "sensor.filter": (0.0, True), "kappa": (0.0, True)}
+          "sensor.delay_steps": (0, True), "sensor.filter": (0.0, True),
+          "normal.cutoff": (0.0, True), "kappa": (0.0, True)}
 
 
 def _reserved() -> tuple:

@@ -37,14 +37,15 @@ UNITS = {
     "gains.M_P": "kg", "gains.M_F": "kg", "gains.D_F": "N s/m", "gains.D_n": "-",
     "contact.stiffness": "N/m", "contact.damping": "N s/m", "contact.friction": "-",
     "sensor.noise_std": "N", "sensor.bias": "N", "sensor.delay_steps": "samples",
-    "sensor.filter": "Hz", "dt": "s", "substeps": "-", "kappa": "-", "duration": "s",
+    "sensor.filter": "Hz", "normal.cutoff": "Hz", "dt": "s", "substeps": "-", "kappa": "-",
+    "duration": "s",
     "slide_speed": "m/s", "force.start": "N", "force.end": "N", "virtual.start": "m",
     "virtual.end": "m",
 }
 
 #: settings swept over decades: drawn on log axes
 LOG_SCALE = ("contact.stiffness", "contact.damping", "gains.K_F", "gains.I_F", "gains.K_P",
-             "gains.D_v", "sensor.noise_std", "sensor.filter", "dt")
+             "gains.D_v", "sensor.noise_std", "sensor.filter", "normal.cutoff", "dt")
 
 
 def _gain_defaults(cls, values=None) -> dict:
@@ -92,7 +93,7 @@ def _paper_task(law: str) -> Task:
     if law == "hybrid":
         gains = _gain_defaults(HybridGains, dict(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10,
                                                  K_n=100, I_n=0))
-        extra = {"force.start": 10.0, "force.end": 50.0}
+        extra = {"force.start": 10.0, "force.end": 50.0, "normal.cutoff": 0.0}
     else:
         gains = _gain_defaults(ImpedanceParams, dict(K_P=1000, D_P=22, M_P=1, K_F=1000,
                                                      D_F=100, M_F=5, K_n=100, D_n=1))
@@ -112,7 +113,8 @@ def _table_task(law: str) -> Task:
     suffix = "" if law == "hybrid" else "-impedance"
     return Task(f"panda-table{suffix}", law,
                 {**gains, **_COMMON, "kappa": PANDA_KAPPA, "slide_speed": 0.2,
-                 "force.start": 10.0, "force.end": 30.0, "arm": "panda", "task": "position"},
+                 "force.start": 10.0, "force.end": 30.0, "arm": "panda", "task": "position",
+                 **({"normal.cutoff": 0.0} if law == "hybrid" else {})},
                 {"arm": ("panda", "xarm7"), "task": ("position", "pose"),
                  "engine": ("kdgc", "mujoco")},
                 "tangent_err_max",
@@ -223,6 +225,12 @@ def build(task: Task, s: dict, seed: int) -> Setup:
     :func:`kdgc.experiments.validation.table_setup`) with the point's settings."""
     dt = float(s["dt"])
     ff = float(s["sensor.filter"]) or None
+    # the hybrid law's normal force estimate: its cutoff [Hz], 0 = off (the sensor)
+    nrm = {}
+    if task.law == "hybrid" and float(s["normal.cutoff"]) > 0.0:
+        from ..policies import NormalEstimate
+
+        nrm = {"normal": NormalEstimate(float(s["normal.cutoff"]))}
     gains = _gains(task, s)
     contact_kw = {"stiffness": float(s["contact.stiffness"]),
                   "damping": float(s["contact.damping"]),
@@ -232,7 +240,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
 
         robot, ctrl, contact = paper_setup(
             task.law, kappa=float(s["kappa"]), gains=gains, dt=dt, force_filter=ff,
-            robot=_robot(s["arm"]), **contact_kw,
+            robot=_robot(s["arm"]), **contact_kw, **nrm,
             **({"force": (float(s["force.start"]), float(s["force.end"]))}
                if task.law == "hybrid" else
                {"virtual": (float(s["virtual.start"]), float(s["virtual.end"]))}))
@@ -247,7 +255,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
             robot, task.law, kappa=float(s["kappa"]),
             slide=(0.0, float(s["slide_speed"]) * 1.0, 0.0),  # [m] in the 1 s quintic
             force=(float(s["force.start"]), float(s["force.end"])), gains=gains, dt=dt,
-            force_filter=ff, **contact_kw)
+            force_filter=ff, **contact_kw, **nrm)
     return Setup(robot, ctrl, contact, _sensor(s, seed), q0, float(s["duration"]), dt,
                  int(s["substeps"]), str(s["engine"]), int(s["sensor.delay_steps"]))
 
