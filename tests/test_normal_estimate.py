@@ -201,3 +201,17 @@ def test_the_price_an_unmodelled_tip_mass():
         raw, contact, q0, _ = validation.table_setup(robot)
         res = kdgc.simulate(plant, raw, contact, q0=q0, duration=1.5)
         assert np.sqrt(np.mean(_true_force_error(res)[res.t >= 0.1] ** 2)) <= 0.2
+
+
+@pytest.mark.parametrize(("name", "cutoff"), [("panda-table", 1.0), ("paper-hybrid", 2.0),
+                                              ("panda-table", 0.0)])
+def test_a_sweep_sets_the_cutoff(name, cutoff):
+    """``normal.cutoff`` [Hz] of the hybrid sweep tasks (0: the sensor loop, the default)."""
+    from kdgc.sweep import tasks
+
+    task = tasks.builtin(name)
+    assert task.defaults["normal.cutoff"] == 0.0
+    setup = tasks.build(task, {**task.defaults, "normal.cutoff": cutoff}, seed=0)
+    got = setup.controller.normal
+    assert (got is None) if cutoff == 0.0 else (got.cutoff == cutoff)
+    assert "normal.cutoff" not in tasks.builtin("panda-table-impedance").defaults
