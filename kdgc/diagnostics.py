@@ -13,7 +13,8 @@ key               shape   meaning                                               
 ================  ======  =====================================================  =========
 e_P               (l,)    motion-controlled error E_Pᵀ(p_d − p)                  m; rad
 tangent_err       ()      ‖E_P E_Pᵀ e‖ over the position rows                    m
-f_F               (k,)    measured force along E_F, E_Fᵀf (after the filter)     N
+f_F               (k,)    force along E_F the force loop read, E_Fᵀf (after the  N
+                          filter; the estimate f̂_F with a NormalEstimate)
 phi               (k,)    constraint values φ(p) (> 0: penetration)              m
 null_err          ()      ‖P_null(g − q̇)‖ = ‖N(q̇_null,d − q̇_null)‖ (basis-free)  rad/s
 damping           ()      damping λ of the damped least squares (0: exact law)   as J
