@@ -144,16 +144,7 @@ class LowPass:
         nyquist = 0.5 / dt
         how = (f"give a cutoff frequency in Hz in (0, {nyquist:g}] (the Nyquist frequency "
                f"1/(2 dt) of dt = {dt:g} s), or None to switch the filter off")
-        if isinstance(cutoff, bool | np.bool_):
-            raise ConfigurationError(f"{name} must be a number [Hz], got {cutoff!r}; {how}")
-        try:
-            cutoff = as_scalar(cutoff, name)
-        except KdgcError as exc:
-            raise ConfigurationError(f"{name} must be a finite number [Hz], got {cutoff!r}; "
-                                     f"{how}") from exc
-        if not 0.0 < cutoff <= nyquist:
-            raise ConfigurationError(f"{name} must be in (0, {nyquist:g}] [Hz], got {cutoff:g};"
-                                     f" {how}")
+        cutoff = _cutoff(cutoff, name, how, upper=nyquist)
         self.cutoff = cutoff
         self.alpha = float(np.exp(-2.0 * np.pi * cutoff * dt))
 
@@ -202,7 +193,7 @@ class TangentialEstimate:
     observer: bool = True
 
     def __post_init__(self):
-        object.__setattr__(self, "cutoff", _estimate_cutoff(
+        object.__setattr__(self, "cutoff", _cutoff(
             self.cutoff, "TangentialEstimate.cutoff",
             "give TangentialEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz "
             "(e.g. 0.02 with the observer, 5.0 for the low-pass alone), or pass "
@@ -261,7 +252,7 @@ class NormalEstimate:
     cutoff: float = 1.0
 
     def __post_init__(self):
-        object.__setattr__(self, "cutoff", _estimate_cutoff(
+        object.__setattr__(self, "cutoff", _cutoff(
             self.cutoff, "NormalEstimate.cutoff",
             "give NormalEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz (e.g. "
             "1.0), or pass normal=None to the controller for the paper's force loop"))
@@ -275,9 +266,9 @@ class NormalEstimate:
         return LowPass(self.cutoff, dt, "normal cutoff (NormalEstimate.cutoff)").alpha
 
 
-def _estimate_cutoff(cutoff, name: str, how: str) -> float:
-    """A force estimate's cutoff f_c [Hz]: a finite number > 0 (else a ConfigurationError
-    naming ``name`` and saying ``how`` to fix it)."""
+def _cutoff(cutoff, name: str, how: str, upper: float | None = None) -> float:
+    """A cutoff frequency f_c [Hz]: a finite number > 0, at most ``upper`` when given (else
+    a ConfigurationError naming ``name`` and saying ``how`` to fix it)."""
     if isinstance(cutoff, bool | np.bool_):
         raise ConfigurationError(f"{name} must be a number [Hz], got {cutoff!r}; {how}")
     try:
@@ -285,6 +276,9 @@ def _estimate_cutoff(cutoff, name: str, how: str) -> float:
     except KdgcError as exc:
         raise ConfigurationError(f"{name} must be a finite number [Hz], got {cutoff!r}; "
                                  f"{how}") from exc
+    if upper is not None and not 0.0 < cutoff <= upper:
+        raise ConfigurationError(f"{name} must be in (0, {upper:g}] [Hz], got {cutoff:g};"
+                                 f" {how}")
     if not cutoff > 0.0:
         raise ConfigurationError(f"{name} must be > 0 [Hz], got {cutoff:g}; {how}")
     return cutoff
