@@ -212,7 +212,8 @@ def _client(workers: int | None, scheduler: str | None):
 
 def _quiet_distributed():
     """Silence distributed's loggers (until the function returned is called)."""
-    loggers = [logging.getLogger(n) for n in ("distributed", "distributed.client")]
+    loggers = [logging.getLogger(n) for n in ("distributed", "distributed.client",
+                                              "distributed.batched")]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.CRITICAL + 1)
@@ -319,6 +320,11 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
     startup = compute = 0.0
     n_threads = 0
     quiet = None
+    # distributed logs a closed connection with its traceback at INFO ("Batched Comm
+    # Closed"), possibly before the sweep sees the scheduler lost: not the user's error
+    batched = logging.getLogger("distributed.batched")
+    batched_level = batched.level
+    batched.setLevel(logging.WARNING)
     try:
         if serial:
             startup = time.perf_counter() - t_start
@@ -390,6 +396,7 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
         store.close()
         if quiet is not None:
             quiet()
+        batched.setLevel(batched_level)
     figures = []
     if plots:
         from .plots import write_all
