@@ -465,36 +465,37 @@ def _data_views(model, data, fid):
     return views if ok else None
 
 
+def _estimate(value, cls, name: str, form: str, none_means: str, number_hint: str,
+              dt: float):
+    """The validated ``tangential`` or ``normal`` argument of the hybrid controller: None,
+    or an instance of the estimate class ``cls`` whose cutoff is below the Nyquist
+    frequency of dt (``number_hint`` formats a number given instead: ``{}`` is the value)."""
+    if value is None:
+        return None
+    if not isinstance(value, cls):
+        hint = ""
+        if isinstance(value, int | float | np.number) and not isinstance(value, bool):
+            hint = number_hint.format(repr(value))
+        raise ConfigurationError(f"{name} must be a kdgc.{form} or None ({none_means}), got "
+                                 f"{value!r}{hint}")
+    value.alpha(dt)  # the cutoff is below the Nyquist frequency of dt
+    return value
+
+
 def _tangential(tangential, dt: float) -> TangentialEstimate | None:
     """The validated ``tangential`` argument of the hybrid controller."""
-    if tangential is None:
-        return None
-    if not isinstance(tangential, TangentialEstimate):
-        hint = ""
-        if isinstance(tangential, int | float | np.number) and not isinstance(tangential, bool):
-            hint = (f" (a cutoff alone: kdgc.TangentialEstimate(cutoff={tangential!r}, "
-                    "observer=False) is the low-pass on the sensor alone)")
-        raise ConfigurationError(
-            f"tangential must be a kdgc.TangentialEstimate(cutoff=f_c [Hz], observer=True or "
-            f"False) or None (the measured tangential force fed through, the paper's law), "
-            f"got {tangential!r}{hint}")
-    tangential.alpha(dt)  # the cutoff is below the Nyquist frequency of dt
-    return tangential
+    return _estimate(tangential, TangentialEstimate, "tangential",
+                     "TangentialEstimate(cutoff=f_c [Hz], observer=True or False)",
+                     "the measured tangential force fed through, the paper's law",
+                     " (a cutoff alone: kdgc.TangentialEstimate(cutoff={}, observer=False) "
+                     "is the low-pass on the sensor alone)", dt)
 
 
 def _normal(normal, dt: float) -> NormalEstimate | None:
     """The validated ``normal`` argument of the hybrid controller."""
-    if normal is None:
-        return None
-    if not isinstance(normal, NormalEstimate):
-        hint = ""
-        if isinstance(normal, int | float | np.number) and not isinstance(normal, bool):
-            hint = f" (a cutoff: kdgc.NormalEstimate(cutoff={normal!r}))"
-        raise ConfigurationError(
-            f"normal must be a kdgc.NormalEstimate(cutoff=f_c [Hz]) or None (the force loop "
-            f"reads the measured force, the paper's law), got {normal!r}{hint}")
-    normal.alpha(dt)  # the cutoff is below the Nyquist frequency of dt
-    return normal
+    return _estimate(normal, NormalEstimate, "normal", "NormalEstimate(cutoff=f_c [Hz])",
+                     "the force loop reads the measured force, the paper's law",
+                     " (a cutoff: kdgc.NormalEstimate(cutoff={}))", dt)
 
 
 def _flag(x, name: str) -> bool:
