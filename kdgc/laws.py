@@ -92,25 +92,18 @@ def fused_estimate(E, f, f_pr, s_prev, alpha):
     return E.dot(E.T.dot(f_pr)) + s, s
 
 
-def tangential_estimate(E_P, f, s_prev, alpha, f_obs=None, f_obs_prev=None):
-    """The tangential force estimate f̂_P (m,) [N] of the hybrid law and its low-pass
-    state s (m,) [N], world/task axes (docs/conventions.md §2.12).
-
-    Without an observer (``f_obs`` None) a first-order low-pass on the E_P components of
-    the measured force f (m,) [N], re-projected on the current tangent space (E_P rotates
-    on a curved surface): f̂_P,k = s_k = E_PE_Pᵀ(α s_k−1 + (1 − α) f_k),
-    α = exp(−2π f_c dt), with s_0 = E_PE_Pᵀf_0 (``s_prev`` None: the first step).
-
-    With the observer's f_obs,k (:func:`tangential_observer`), predicted by
-    :func:`observer_prediction` and fused with the sensor by :func:`fused_estimate`
-    along E_P: the sensor below f_c, the observer above.
+def tangential_lowpass(E_P, f, s_prev, alpha):
+    """The tangential force estimate f̂_P (m,) [N] of the hybrid law without its observer
+    (``TangentialEstimate(observer=False)``, docs/conventions.md §2.12), world/task axes: a
+    first-order low-pass on the E_P components of the measured force f (m,) [N],
+    re-projected on the current tangent space (E_P rotates on a curved surface),
+    f̂_P,k = E_PE_Pᵀ(α f̂_P,k−1 + (1 − α) f_k), α = exp(−2π f_c dt), with f̂_P,0 = E_PE_Pᵀf_0
+    (``s_prev`` None: the first step). (With the observer the estimate is
+    :func:`fused_estimate` along E_P.)
     """
-    if f_obs is None:
-        if s_prev is not None:
-            f = alpha * s_prev + (1.0 - alpha) * f
-        f_P = E_P.dot(E_P.T.dot(f))
-        return f_P, f_P
-    return fused_estimate(E_P, f, observer_prediction(f_obs, f_obs_prev), s_prev, alpha)
+    if s_prev is not None:
+        f = alpha * s_prev + (1.0 - alpha) * f
+    return E_P.dot(E_P.T.dot(f))
 
 
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
@@ -140,7 +133,8 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
             leaves eqs. (24)-(26) unchanged; it restores the damping of the
             contact mode that a measurement delay removes (0 in the paper).
         f_P: the tangential force fed back (m,) [N], world/task axes, in the span of
-            E_P: an estimate of E_PE_Pᵀf (:func:`tangential_estimate`), or None for the
+            E_P: an estimate of E_PE_Pᵀf (:func:`fused_estimate`, :func:`tangential_lowpass`),
+            or None for the
             measured E_PE_Pᵀf itself (the paper's law).
 
     Returns:

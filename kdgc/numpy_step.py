@@ -13,8 +13,9 @@ step (:mod:`kdgc._compiled`) to. It reads the same description
    :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its force
    estimates when the controller has them: the observer
    (:func:`kdgc.laws.tangential_observer`, :func:`kdgc.laws.observer_prediction`), the
-   tangential estimate fed through (:func:`kdgc.laws.tangential_estimate`) and the normal
-   one its force loop reads (:func:`kdgc.laws.fused_estimate` along E_F);
+   tangential estimate fed through (:func:`kdgc.laws.fused_estimate` along E_P, or
+   :func:`kdgc.laws.tangential_lowpass`) and the normal one its force loop reads
+   (:func:`kdgc.laws.fused_estimate` along E_F);
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -35,7 +36,7 @@ from .laws import (
     hybrid_torque,
     impedance_torque,
     observer_prediction,
-    tangential_estimate,
+    tangential_lowpass,
     tangential_observer,
 )
 from .model import task_split
@@ -177,7 +178,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             else:  # the first call, or not one period after the last: the sensor alone
                 s_new = buf.obs_s.copy()  # held: the observer's slowly varying bias
         if mode == L.TAN_LOWPASS:
-            f_P, s_tan = tangential_estimate(
+            f_P = tangential_lowpass(
                 ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None, spec.tangential_alpha)
         elif mode == L.TAN_OBSERVER:
             if f_pr is not None:
