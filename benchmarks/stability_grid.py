@@ -1,4 +1,4 @@
-"""The stability model (kdgc.stability) against simulation over a grid.
+"""The stability model (kdgc.control.stability) against simulation over a grid.
 
 Run on demand (a few minutes; not part of the test suite):
 
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import kdgc
-from kdgc import stability
+from kdgc.control import stability
 from kdgc.experiments.arms import light_planar
 
 
@@ -63,7 +63,8 @@ def task(robot, K_F, stiffness, delay, dt=1e-3):
     gains = kdgc.HybridGains(K_F=K_F, I_F=K_F)
     ctrl = kdgc.HybridController(robot, surface, gains, position=kdgc.Quintic(s.p, s.p + slide,
                                                                               1.0),
-                                 force=kdgc.Constant([10.0]), null=kdgc.Manipulability(10.0),
+                                 force=kdgc.ConstantReference([10.0]),
+                                 null=kdgc.Manipulability(10.0),
                                  dt=dt, singularity="damped")
     contact = kdgc.SpringDamperContact(surface, stiffness=stiffness, damping=100.0)
     sensor = kdgc.ForceSensor(delay_steps=delay) if delay else None

@@ -3,14 +3,35 @@
 Implements the kinematically decomposed and geometrically compatible (KDGC)
 model of a redundant arm and, on top of it, a hybrid position/force controller
 and an impedance controller with explicit control of the null motion.
+
+Layout (docs/architecture.md): the arm and its geometry at the top level
+(:mod:`kdgc.robot`, :mod:`kdgc.decomposition`, :mod:`kdgc.task_space`,
+:mod:`kdgc.surfaces`, :mod:`kdgc.kdgc_model`), :mod:`kdgc.control` (laws, controllers,
+gains, policies, references, null objectives, the step, stability),
+:mod:`kdgc.simulation` (the loop, results, contacts, sensors, engines), and
+:mod:`kdgc.experiments`, :mod:`kdgc.sweep`, :mod:`kdgc.viz`, imported when first used.
 """
 
-from . import experiments  # noqa: F401
-from .contact import Contacts, SpringDamperContact
-from .controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
-from .decomposition import Damping, JointSplit, NullBasisContinuation, decompose
-from .engines import MuJoCo
-from .errors import (
+from kdgc import _moved
+from kdgc.control.controllers import HybridController, ImpedanceController
+from kdgc.control.gains import HybridGains, ImpedanceParams
+from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
+from kdgc.control.policies import (
+    ContactLoss,
+    NormalEstimate,
+    SingularityPolicy,
+    TangentialEstimate,
+)
+from kdgc.control.references import (
+    LSPB,
+    Arc,
+    ConstantReference,
+    HoldOrientation,
+    Quintic,
+    StackedReference,
+)
+from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinuation, decompose
+from kdgc.errors import (
     CheckFailed,
     ConfigurationError,
     KdgcError,
@@ -22,30 +43,55 @@ from .errors import (
     SingularConfiguration,
     SurfaceMismatch,
     UnknownFrameError,
+    UnnormalizedConfiguration,
     URDFError,
 )
-from .model import KDGCModel, kdgc_model, task_split
-from .null_space import JointPosture, Manipulability, NullObjective
-from .policies import ContactLoss, NormalEstimate, SingularityPolicy, TangentialEstimate
-from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
-from .registry import ROBOTS, RobotDescription, load_robot
-from .robot import Robot, Snapshot
-from .sensing import ForceSensor
-from .simulation import SimulationResult, simulate
-from .surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
-from .task_space import TaskSplit
+from kdgc.kdgc_model import KDGCModel, kdgc_model, task_split
+from kdgc.registry import ROBOTS, RobotDescription, load_robot
+from kdgc.robot import Robot, Snapshot
+from kdgc.simulation import (
+    Contacts,
+    ForceSensor,
+    MuJoCo,
+    SimulationResult,
+    SpringDamperContact,
+    simulate,
+)
+from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
+from kdgc.task_space import TaskSplit
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ModelMismatch", "MuJoCo", "NormalEstimate", "TangentialEstimate",
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "Constant", "ContactLoss",
-    "Contacts", "Cylinder", "Damping", "ForceSensor", "HoldOrientation", "HybridController",
-    "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
-    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability",
-    "NonFiniteError", "NullBasisContinuation", "NullObjective", "Plane", "Quintic", "Robot",
-    "RobotDescription", "ShapeError", "SimulationDiverged", "SimulationResult",
-    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
-    "Stack", "Surface", "SurfaceMismatch", "TaskSplit", "URDFError", "UnknownFrameError",
-    "decompose", "kdgc_model", "load_robot", "simulate", "task_split",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "ConstantReference",
+    "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares", "ForceSensor",
+    "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController",
+    "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture", "JointSplit",
+    "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability", "ModelMismatch", "MuJoCo",
+    "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective", "Plane",
+    "Quintic", "Robot", "RobotDescription", "ShapeError", "SimulationDiverged",
+    "SimulationResult", "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere",
+    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch",
+    "TangentialEstimate", "TaskSplit", "URDFError", "UnknownFrameError",
+    "UnnormalizedConfiguration", "decompose", "kdgc_model", "load_robot", "simulate",
+    "task_split",
 ]
+
+#: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded
+#: until a sweep, a replay or an experiment needs them)
+_LAZY = ("experiments", "sweep", "viz")
+_moved.install()
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"kdgc.{name}")
+    if name in _moved.NAMES:
+        return _moved.name(name)
+    raise AttributeError(f"module 'kdgc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

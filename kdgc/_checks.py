@@ -6,7 +6,7 @@ import operator
 
 import numpy as np
 
-from .errors import ConfigurationError, NonFiniteError, ShapeError
+from kdgc.errors import ConfigurationError, NonFiniteError, ShapeError
 
 
 def as_array(x, shape: tuple, name: str) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The shipped surfaces' constraints for compiled code: one encoding, one function.
 
-Both compiled users of a surface — the control step (:mod:`kdgc._compiled`, the
-controller's surface) and the simulator's contact (:mod:`kdgc.plant`, the
+Both compiled users of a surface — the control step (:mod:`kdgc.control._compiled`, the
+controller's surface) and the simulator's contact (:mod:`kdgc.simulation.engines.kdgc_engine`, the
 environment's) — encode each constraint of a :class:`Plane`, :class:`Sphere`
 or :class:`Cylinder` (an :class:`Intersection` flattened by
 :func:`kdgc.surfaces.primitives`) as one block of ``BLOCK`` floats and evaluate
@@ -34,7 +34,7 @@ RHO_MIN = 1e-12
 
 def encode(surfaces, d: int) -> np.ndarray:
     """The blocks (len(surfaces) · BLOCK,) of shipped surfaces in d = 2 or 3 dimensions."""
-    from .surfaces import Plane, Sphere
+    from kdgc.surfaces import Plane, Sphere
 
     out = np.zeros(BLOCK * len(surfaces))
     for a, s in enumerate(surfaces):

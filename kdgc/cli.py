@@ -65,7 +65,7 @@ def _command_table() -> str:
 
 def _write_runs(runs: dict, out: Path, title_of, html: bool = True,
                 replay_speed: float = 0.5) -> bool:
-    from .experiments import format_table, plot_run
+    from kdgc.experiments import format_table, plot_run
 
     out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / "metrics.json"
@@ -88,8 +88,8 @@ def _write_runs(runs: dict, out: Path, title_of, html: bool = True,
 
 def _write_replay(res, path: Path, title: str, speed: float) -> None:
     """The meshcat HTML replay of one run (skipped with a note if it cannot be drawn)."""
-    from . import viz
-    from .errors import KdgcError
+    from kdgc import viz
+    from kdgc.errors import KdgcError
 
     if getattr(res, "robot", None) is None:
         print(f"  replay skipped: the result carries no robot ({path.name})")
@@ -106,7 +106,7 @@ def _output_dir(out) -> Path:
     """Create the --out folder (and check it is writable) before any simulation runs."""
     import tempfile
 
-    from .errors import ConfigurationError
+    from kdgc.errors import ConfigurationError
 
     out = Path(out)
     try:
@@ -121,7 +121,7 @@ def _output_dir(out) -> Path:
 
 
 def _html_opts(args) -> dict:
-    from .errors import ConfigurationError
+    from kdgc.errors import ConfigurationError
 
     if not args.replay_speed > 0:
         raise ConfigurationError(f"--replay-speed must be > 0, got {args.replay_speed}")
@@ -129,7 +129,7 @@ def _html_opts(args) -> dict:
 
 
 def cmd_paper(args) -> int:
-    from .experiments import paper_wall
+    from kdgc.experiments import paper_wall
 
     opts = _html_opts(args)
     out = _output_dir(args.out)
@@ -151,7 +151,7 @@ def _title(titles: dict, name: str) -> str:
 
 
 def cmd_panda(args) -> int:
-    from .experiments.validation import panda_table
+    from kdgc.experiments.validation import panda_table
 
     opts = _html_opts(args)
     out = _output_dir(args.out)
@@ -175,7 +175,7 @@ def cmd_panda(args) -> int:
 
 
 def cmd_curved(args) -> int:
-    from .experiments.validation import (
+    from kdgc.experiments.validation import (
         ablation_acceptance,
         other_arm_table,
         panda_sphere,
@@ -206,9 +206,9 @@ def cmd_view(args) -> int:
     """The robot at its start configuration in meshcat (live, or an HTML file)."""
     import time
 
-    from . import viz
-    from .errors import ConfigurationError
-    from .registry import load_robot
+    from kdgc import viz
+    from kdgc.errors import ConfigurationError
+    from kdgc.registry import load_robot
 
     if args.open and args.no_wait:
         raise ConfigurationError(
@@ -249,7 +249,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_robots(args) -> int:
-    from .registry import ROBOTS
+    from kdgc.registry import ROBOTS
 
     for name, d in ROBOTS.items():
         print(f"{name:<10} task={d.task:<9} tip={d.tip_frame:<16} {d.doc}")
@@ -258,8 +258,8 @@ def cmd_robots(args) -> int:
 
 def cmd_summary(args) -> int:
     """Registry and a decomposition summary per robot."""
-    from . import decompose, load_robot
-    from .registry import ROBOTS
+    from kdgc import decompose, load_robot
+    from kdgc.registry import ROBOTS
 
     for name in ROBOTS:
         r = load_robot(name, load_visuals=False)
@@ -283,14 +283,14 @@ def _add_engine_arg(p) -> None:
 
 def _engine(args):
     """The engine of --engine / --collisions ("kdgc" or kdgc.MuJoCo options)."""
-    from .errors import ConfigurationError
+    from kdgc.errors import ConfigurationError
 
     if args.engine == "kdgc":
         if args.collisions != "tip":
             raise ConfigurationError("--collisions all needs --engine mujoco (kdgc's engine "
                                      "has a contact at the tip only)")
         return "kdgc"
-    from .engines import MuJoCo
+    from kdgc.simulation.engines import MuJoCo
 
     return MuJoCo(collisions=args.collisions)
 
@@ -398,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_robots)
     p = add("summary")
     p.set_defaults(func=cmd_summary)
-    from .sweep import cli as sweep_cli  # (light: dask is imported when a sweep runs)
+    from kdgc.sweep import cli as sweep_cli  # (light: dask is imported when a sweep runs)
 
     p = add("sweep", argparse.RawDescriptionHelpFormatter, sweep_cli.DESCRIPTION)
     sweep_cli.add_arguments(p)
@@ -409,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .errors import KdgcError
+    from kdgc.errors import KdgcError
 
     try:
         return args.func(args)

@@ -21,8 +21,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ._checks import as_array, as_scalar
-from .errors import (
+from kdgc._checks import as_array, as_scalar
+from kdgc.errors import (
     CheckFailed,
     ConfigurationError,
     KdgcError,
@@ -153,7 +153,7 @@ def _nrm(a: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
-class Damping:
+class DampedLeastSquares:
     """Damped least squares near singularities, blended in smoothly.
 
     With ρ = σ_min/σ_max, below ``blend`` the pseudo-inverse becomes
@@ -176,12 +176,12 @@ class Damping:
     max_factor: float = 0.05
 
     def __post_init__(self):
-        blend = as_scalar(self.blend, "Damping.blend")
-        max_factor = as_scalar(self.max_factor, "Damping.max_factor")
+        blend = as_scalar(self.blend, "DampedLeastSquares.blend")
+        max_factor = as_scalar(self.max_factor, "DampedLeastSquares.max_factor")
         if not (0.0 < blend < 1.0 and max_factor > 0.0):
             raise ConfigurationError(
-                f"Damping needs 0 < blend < 1 and max_factor > 0, got blend = {blend}, "
-                f"max_factor = {max_factor}; e.g. Damping(blend=0.05, max_factor=0.05)")
+                f"DampedLeastSquares needs 0 < blend < 1 and max_factor > 0, got blend = {blend}, "
+                f"max_factor = {max_factor}; e.g. DampedLeastSquares(blend=0.05, max_factor=0.05)")
         object.__setattr__(self, "blend", blend)
         object.__setattr__(self, "max_factor", max_factor)
 
@@ -194,7 +194,7 @@ class Damping:
 
 
 def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
-              damping: Damping | None = None) -> JointSplit:
+              damping: DampedLeastSquares | None = None) -> JointSplit:
     """Split the joint space of a Jacobian (paper eqs. 1-9).
 
     Args:
@@ -204,7 +204,7 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
         Jdot: its time derivative (m, n) [1/s], or None (no derivatives).
         with_R: also form R and Ṙ (not needed by the control laws).
         tol: J counts as singular when σ_min < tol · σ_max (ignored with damping).
-        damping: a :class:`Damping` policy: near singularities J⁺ becomes the
+        damping: a :class:`DampedLeastSquares` policy: near singularities J⁺ becomes the
             damped least-squares inverse instead of raising; the applied λ is
             ``JointSplit.damping``.
 
@@ -222,9 +222,10 @@ def decompose(J, Jdot=None, *, with_R: bool = True, tol: float = SINGULAR_TOL,
     J = as_array(J, (None, None), "J")
     if not isinstance(with_R, bool | np.bool_):
         raise ConfigurationError(f"with_R must be True or False, got {with_R!r}")
-    if damping is not None and not isinstance(damping, Damping):
+    if damping is not None and not isinstance(damping, DampedLeastSquares):
         raise ConfigurationError(
-            f"damping must be a kdgc.Damping (e.g. Damping(blend=0.05)) or None, got "
+            f"damping must be a kdgc.DampedLeastSquares (e.g. DampedLeastSquares(blend=0.05)) or "
+            f"None, got "
             f"{type(damping).__name__}")
     tol = as_scalar(tol, "tol")
     if not 0.0 <= tol <= 1.0:
@@ -289,7 +290,7 @@ def _unrepresentable(S: np.ndarray) -> KdgcError:
         return SingularConfiguration(
             S[-1], S[0], "J",
             hint="(J J^T)^-1 is not representable in floating point here; move away from the "
-                 "singular configuration, raise 'tol' or pass damping=Damping()")
+                 "singular configuration, raise 'tol' or pass damping=DampedLeastSquares()")
     size = "small" if S[0] < 1e-150 else "large"
     return ConfigurationError(
         f"J is too {size} to decompose: sigma_max = {S[0]:.3e}, sigma_min = {S[-1]:.3e}, so "

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import as_array
-from .decomposition import decompose
-from .errors import KdgcError
-from .robot import Robot
+from kdgc._checks import as_array
+from kdgc.decomposition import decompose
+from kdgc.errors import KdgcError
+from kdgc.robot import Robot
 
 
 def solve_position(robot: Robot, p_target, q_init=None, tol: float = 1e-12,

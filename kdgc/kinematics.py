@@ -20,8 +20,8 @@ from functools import cache
 
 import numpy as np
 
-from .errors import ConfigurationError
-from .robot import Snapshot
+from kdgc.errors import ConfigurationError
+from kdgc.robot import Snapshot
 
 
 def check_one_dof_joints(model) -> None:

@@ -18,8 +18,8 @@ from types import MappingProxyType
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigurationError, KdgcError
-from .robot import Robot, _lock_spec
+from kdgc.errors import ConfigurationError, KdgcError
+from kdgc.robot import Robot, _lock_spec
 
 #: keyword arguments of :meth:`Robot.from_urdf` that :func:`load_robot` passes on
 #: (``task`` and ``gravity`` are arguments of load_robot itself)

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_array, as_scalar
-from .errors import (
+from kdgc._checks import as_array, as_scalar
+from kdgc.errors import (
     ConfigurationError,
     KdgcError,
     ShapeError,
@@ -33,7 +33,7 @@ from .errors import (
     UnnormalizedConfiguration,
     URDFError,
 )
-from .urdf import mimic_joints, validate_urdf
+from kdgc.urdf import mimic_joints, validate_urdf
 
 #: rows of the 6-D LOCAL_WORLD_ALIGNED frame Jacobian used by each task kind
 TASK_ROWS = {"xy": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}

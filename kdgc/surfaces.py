@@ -18,9 +18,9 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._checks import _real_array, as_array, as_int, as_scalar
-from .errors import ConfigurationError, ShapeError, SurfaceMismatch
-from .task_space import TaskSplit, split_from_constraint
+from kdgc._checks import _real_array, as_array, as_int, as_scalar
+from kdgc.errors import ConfigurationError, ShapeError, SurfaceMismatch
+from kdgc.task_space import TaskSplit, split_from_constraint
 
 
 class Surface(ABC):

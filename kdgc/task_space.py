@@ -24,8 +24,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._checks import as_int
-from .errors import SurfaceMismatch
+from kdgc._checks import as_int
+from kdgc.errors import SurfaceMismatch
 
 #: smallest admissible ‖∇φ‖ (and singular value of J_φ for k > 1)
 GRAD_TOL = 1e-10

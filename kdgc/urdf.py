@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import URDFError
+from kdgc.errors import URDFError
 
 #: joint types that move (and so need a non-zero <axis>)
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")

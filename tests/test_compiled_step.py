@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import kdgc
-from kdgc import _layout
+from kdgc.control import _layout
 
 
 def planar(**kw):
@@ -97,7 +97,8 @@ def test_a_surface_without_gradient_at_the_tip_is_a_surface_mismatch():
     p0 = robot.compute(robot.q0, np.zeros(3)).p
     ball = kdgc.Sphere(p0, 0.2)  # the tip at the centre: no normal
     for backend in ("numba", "numpy"):
-        ctrl = kdgc.HybridController(robot, ball, position=kdgc.Constant(p0), backend=backend)
+        ctrl = kdgc.HybridController(robot, ball, position=kdgc.ConstantReference(p0),
+                                     backend=backend)
         with pytest.raises(kdgc.SurfaceMismatch, match="center"):
             ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))
 
@@ -119,7 +120,7 @@ def test_retuning_gains_keeps_the_state_and_acts(backend):
     assert not np.allclose(tau, tau_old)
     np.testing.assert_allclose(tau, ref(0.001, q, v, f), rtol=1e-10)
     with pytest.raises(kdgc.ConfigurationError, match="fixed at construction"):
-        ctrl.position = kdgc.Constant([0.4, 0.0])
+        ctrl.position = kdgc.ConstantReference([0.4, 0.0])
     with pytest.raises(kdgc.ConfigurationError, match="HybridGains"):
         ctrl.gains = {"K_F": 3.0}
     with pytest.raises(kdgc.ConfigurationError, match="no setting 'params'"):
@@ -145,7 +146,7 @@ def test_state_properties_and_reset():
 
 
 def test_diagnostics_keys_are_documented():
-    import kdgc.diagnostics as D
+    import kdgc.control.diagnostics as D
 
     _, hyb = planar()
     hyb(0.0, hyb.robot.q0, np.zeros(3), np.zeros(2))
@@ -164,7 +165,7 @@ def test_defect1_numpy_backend_at_a_singular_pose_raises_or_damps():
     taus = {}
     for backend in ("numpy", "numba"):
         for mode in ("raise", "damped"):
-            ctrl = kdgc.HybridController(robot, None, position=kdgc.Constant([0.5, 0.0]),
+            ctrl = kdgc.HybridController(robot, None, position=kdgc.ConstantReference([0.5, 0.0]),
                                          null=kdgc.Manipulability(10.0), diagnostics=False,
                                          singularity=mode, backend=backend)
             if mode == "raise":
@@ -176,7 +177,7 @@ def test_defect1_numpy_backend_at_a_singular_pose_raises_or_damps():
     np.testing.assert_allclose(taus["numba"], taus["numpy"], rtol=1e-10)
 
 
-class Offset(kdgc.Constant):
+class Offset(kdgc.ConstantReference):
     def __call__(self, t):
         p, pd, pdd = super().__call__(t)
         return p + 0.05, pd, pdd
@@ -190,11 +191,12 @@ def test_defect2_a_subclass_of_a_shipped_reference_is_honoured():
     taus = [kdgc.HybridController(robot, None, position=ref, diagnostics=d, backend=b)(
         0.0, q, np.zeros(3), np.zeros(2))
         for ref, d, b in ((Offset(p0), False, "numba"), (Offset(p0), True, "numba"),
-                          (Offset(p0), True, "numpy"), (kdgc.Constant(p0 + 0.05), True, "numpy"))]
+                          (Offset(p0), True, "numpy"),
+                          (kdgc.ConstantReference(p0 + 0.05), True, "numpy"))]
     for tau in taus[1:]:
         np.testing.assert_allclose(taus[0], tau, rtol=1e-10)
-    stacked = kdgc.HybridController(robot, None, diagnostics=False, position=kdgc.Stack(
-        Offset(p0[:1]), kdgc.Constant(p0[1:] + 0.05)))(0.0, q, np.zeros(3), np.zeros(2))
+    stacked = kdgc.HybridController(robot, None, diagnostics=False, position=kdgc.StackedReference(
+        Offset(p0[:1]), kdgc.ConstantReference(p0[1:] + 0.05)))(0.0, q, np.zeros(3), np.zeros(2))
     np.testing.assert_allclose(stacked, taus[0], rtol=1e-10)
 
 
@@ -202,7 +204,7 @@ def test_defect3_two_controllers_on_one_robot_in_two_threads():
     """The fast paths read robot.data, which the other thread overwrote."""
     robot = kdgc.load_robot("panda", task="position", load_visuals=False)
     s0 = robot.compute(robot.q0, np.zeros(7))
-    ctrls = [kdgc.HybridController(robot, None, position=kdgc.Constant(s0.p + dp),
+    ctrls = [kdgc.HybridController(robot, None, position=kdgc.ConstantReference(s0.p + dp),
                                    null=kdgc.Manipulability(10.0))
              for dp in (0.0, 0.05)]
     rng = np.random.default_rng(5)
@@ -248,7 +250,7 @@ def test_defect4_controllers_deepcopy_and_pickle_and_continue_alike():
 @pytest.mark.parametrize("kind", ["readonly", "column", "float32", "list", "fortran"])
 def test_defect5_inputs_of_any_layout_are_converted_not_compiled_for(kind):
     """np.frombuffer (read-only) or a column slice made numba compile again (6-12 s)."""
-    from kdgc.fast import compiled_step
+    from kdgc.control.backend import compiled_step
 
     robot, ctrl = planar()
     q = robot.q0
@@ -278,7 +280,7 @@ def test_a_stale_cached_step_is_recompiled(monkeypatch, capsys):
     ctrl.reset()
     ctrl._I[_layout.I_STAMP] += 1  # as if the cached machine code had another stamp
     calls = []
-    monkeypatch.setattr("kdgc.controllers.recompile_stale",
+    monkeypatch.setattr("kdgc.control.controllers.recompile_stale",
                         lambda: (calls.append(1), ctrl._I.__setitem__(_layout.I_STAMP,
                                                                       _layout.LAYOUT_STAMP)))
     np.testing.assert_array_equal(ctrl(0.0, q, np.zeros(3), np.zeros(2)), tau)
@@ -288,6 +290,6 @@ def test_a_stale_cached_step_is_recompiled(monkeypatch, capsys):
 @pytest.mark.filterwarnings("ignore:overflow encountered", "ignore:invalid value encountered")
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_a_force_reference_that_overflows_the_torque_is_named(backend):
-    robot, ctrl = planar(force=kdgc.Constant([1e308]), backend=backend)
+    robot, ctrl = planar(force=kdgc.ConstantReference([1e308]), backend=backend)
     with pytest.raises(kdgc.NonFiniteError, match="force reference's value"):
         ctrl(0.0, robot.q0, np.zeros(3), np.zeros(2))

@@ -5,7 +5,7 @@ run, the joint acceleration the plant actually had,
 q̈ = ABA(q, v, τ − Jᵀf) (``robot.forward_dynamics``), and compares the
 resulting task/null accelerations with the outer-loop commands computed here
 from the references, the gains and the sample history, independently of
-``kdgc.laws``:
+``kdgc.control.laws``:
 
 * (a) free space: p̈ = u_P (eq. 24 with E = I) and N q̈_null = N u_null
   (eq. 26, written with the projector of numpy's pinv so it is gauge free);
@@ -20,7 +20,7 @@ from the references, the gains and the sample history, independently of
 
 The integrators are sums of the sampled errors (rectangular rule, current
 sample included) kept in world/joint axes, as documented in
-:func:`kdgc.laws.hybrid_torque`; the tests rebuild them from the samples.
+:func:`kdgc.control.laws.hybrid_torque`; the tests rebuild them from the samples.
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-import kdgc.numpy_step
+import kdgc.control.numpy_step
 from kdgc.decomposition import decompose
-from kdgc.simulation import _Plant
+from kdgc.simulation.engines import Plant as _Plant
 
 SEED = 9127
 DT = 1e-3
@@ -308,7 +308,7 @@ def test_impedance_targets_hold_in_contact(robots, record_property):
     """The paper's impedance run on the wall: (28)-(29) with the measured force."""
     robot = robots["planar3"]
     wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
-    ref = kdgc.Stack(kdgc.LSPB(0.41, 0.46, 1.0, 0.2), kdgc.Quintic(-0.4, 0.4, 1.0))
+    ref = kdgc.StackedReference(kdgc.LSPB(0.41, 0.46, 1.0, 0.2), kdgc.Quintic(-0.4, 0.4, 1.0))
     params = kdgc.ImpedanceParams()
     null = kdgc.Manipulability(kappa=100.0).bind(robot)
     ctrl = kdgc.ImpedanceController(robot, wall, params=params, position=ref, null=null, dt=DT)
@@ -462,7 +462,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         null_errs.append(plain.diagnostics["null_err"])
     # the numpy reference with LAPACK's null basis rotated at random, against the
     # compiled step (which never forms N)
-    orig = kdgc.numpy_step._split
+    orig = kdgc.control.numpy_step._split
     qrng = np.random.default_rng(SEED + 4)
 
     def rotated(*args, **kwargs):
@@ -471,7 +471,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         # the projector rebuilt from the new basis (equal up to rounding)
         return dataclasses.replace(js, P_null=js.N @ js.N.T)
 
-    monkeypatch.setattr(kdgc.numpy_step, "_split", rotated)
+    monkeypatch.setattr(kdgc.control.numpy_step, "_split", rotated)
     patched = build(backend="numpy")
     worst = 0.0
     for i, (q, v, f) in enumerate(states):
@@ -672,7 +672,8 @@ def test_bad_controller_settings(robots):
     with pytest.raises(kdgc.ShapeError, match="q_ref"):
         kdgc.HybridController(robot, wall, position=ref, null=kdgc.JointPosture(np.zeros(7)))
     with pytest.raises(kdgc.ConfigurationError, match="force reference has shape"):
-        kdgc.HybridController(robot, wall, position=ref, force=kdgc.Constant([1.0, 2.0, 3.0]))
+        kdgc.HybridController(robot, wall, position=ref,
+                              force=kdgc.ConstantReference([1.0, 2.0, 3.0]))
     with pytest.raises(kdgc.ConfigurationError, match="does not match"):
         kdgc.simulate(robot, kdgc.HybridController(robot, wall, position=ref), None,
                       duration=0.01, dt=2e-3)

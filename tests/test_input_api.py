@@ -11,7 +11,7 @@ import pytest
 
 import kdgc
 from kdgc._checks import as_array, as_scalar
-from kdgc.policies import torque_limits
+from kdgc.control.policies import torque_limits
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 
@@ -75,13 +75,13 @@ def test_singularity_policy_threshold_message_gives_the_range():
 def test_singularity_policy_damping_must_be_a_damping():
     _, msg = raises(kdgc.ConfigurationError, kdgc.SingularityPolicy, mode="damped",
                     damping=0.1)
-    assert "kdgc.Damping" in msg
+    assert "kdgc.DampedLeastSquares" in msg
 
 
 def test_damping_blend_of_the_wrong_type():
-    _, msg = raises(kdgc.KdgcError, kdgc.Damping, blend="x")
-    assert "Damping.blend" in msg and "text" in msg
-    _, msg = raises(kdgc.ConfigurationError, kdgc.Damping, blend=2.0)
+    _, msg = raises(kdgc.KdgcError, kdgc.DampedLeastSquares, blend="x")
+    assert "DampedLeastSquares.blend" in msg and "text" in msg
+    _, msg = raises(kdgc.ConfigurationError, kdgc.DampedLeastSquares, blend=2.0)
     assert "0 < blend < 1" in msg and "blend = 2.0" in msg
 
 
@@ -105,12 +105,13 @@ def test_arc_with_a_1d_center():
 
 
 def test_empty_stack():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.Stack)
+    _, msg = raises(kdgc.ConfigurationError, kdgc.StackedReference)
     assert "at least one reference" in msg
 
 
 def test_stack_of_a_non_reference():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.Stack, kdgc.Constant([1.0]), 3.0)
+    _, msg = raises(kdgc.ConfigurationError, kdgc.StackedReference,
+                    kdgc.ConstantReference([1.0]), 3.0)
     assert "part 1" in msg
 
 
@@ -257,7 +258,7 @@ def test_decompose_of_a_badly_scaled_jacobian(scale):
 
 def test_decompose_of_a_badly_scaled_jacobian_with_damping():
     J = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.3]]) * 1e200
-    raises(kdgc.ConfigurationError, kdgc.decompose, J, damping=kdgc.Damping())
+    raises(kdgc.ConfigurationError, kdgc.decompose, J, damping=kdgc.DampedLeastSquares())
 
 
 def test_decompose_without_tolerance_at_an_exact_singularity():
@@ -310,7 +311,7 @@ def test_complex_state_into_a_controller_is_refused(planar3):
 
 
 @pytest.mark.parametrize("make", [
-    lambda: kdgc.Constant([1.0 + 1j]),
+    lambda: kdgc.ConstantReference([1.0 + 1j]),
     lambda: kdgc.Quintic(np.array([0.0, 1.0 + 0j]), [1.0, 2.0], 1.0),
     lambda: kdgc.LSPB([0.0], [1.0], 1.0 + 0j),
     lambda: kdgc.Arc([0.1, 0.2j], 0.1, 0.0, 1.0, 1.0),
@@ -321,7 +322,7 @@ def test_complex_reference_is_refused(make):
 
 
 def test_user_reference_returning_complex_is_refused():
-    from kdgc.references import evaluate
+    from kdgc.control.references import evaluate
 
     _, msg = raises(kdgc.ShapeError, evaluate,
                     lambda t: ([1.0 + 1j, 0.0], [0.0, 0.0], [0.0, 0.0]), 0.0, (2,), "position")

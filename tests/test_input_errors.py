@@ -14,6 +14,8 @@ import kdgc
 from kdgc import errors
 from kdgc._checks import as_array, as_scalar
 from kdgc.cli import main
+from kdgc.control.policies import torque_limits
+from kdgc.control.references import evaluate
 from kdgc.experiments import (
     check_acceptance,
     compute_metrics,
@@ -24,8 +26,6 @@ from kdgc.experiments import (
 from kdgc.experiments import metrics as metrics_mod
 from kdgc.experiments import paper as paper_mod
 from kdgc.experiments import validation as validation_mod
-from kdgc.policies import torque_limits
-from kdgc.references import evaluate
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 
@@ -382,9 +382,9 @@ REFERENCES = [
     lambda: kdgc.Quintic([0.0, 0.0], [1.0, 1.0], 1.0),
     lambda: kdgc.LSPB([0.0], [1.0], 1.0, 0.2),
     lambda: kdgc.Arc([0.0, 0.0], 1.0, 0.0, 1.0, 1.0),
-    lambda: kdgc.Constant([1.0, 2.0]),
-    lambda: kdgc.Stack(kdgc.Constant([1.0]), kdgc.Constant([2.0])),
-    lambda: kdgc.HoldOrientation(kdgc.Constant([0.1, 0.2, 0.3]), np.eye(3)),
+    lambda: kdgc.ConstantReference([1.0, 2.0]),
+    lambda: kdgc.StackedReference(kdgc.ConstantReference([1.0]), kdgc.ConstantReference([2.0])),
+    lambda: kdgc.HoldOrientation(kdgc.ConstantReference([0.1, 0.2, 0.3]), np.eye(3)),
 ]
 
 

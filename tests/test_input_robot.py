@@ -150,8 +150,8 @@ def test_joint_angles_in_a_controller_get_a_hint(continuous):
     """The controllers' checked path calls robot.check_state(q, v)."""
     wall = kdgc.Plane([2.5, 0.0], [1.0, 0.0])
     ctrl = kdgc.HybridController(
-        continuous, wall, position=kdgc.Constant([2.5, 0.5]),
-        force=kdgc.Constant([1.0]), null=kdgc.Manipulability(1.0))
+        continuous, wall, position=kdgc.ConstantReference([2.5, 0.5]),
+        force=kdgc.ConstantReference([1.0]), null=kdgc.Manipulability(1.0))
     _, msg = raises(kdgc.ShapeError, ctrl, 0.0, np.array([0.3, -0.4, 0.5]), np.zeros(3),
                     np.zeros(2))
     assert "robot.configuration(θ)" in msg

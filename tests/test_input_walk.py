@@ -93,13 +93,13 @@ def env() -> SimpleNamespace:
     E.force = kdgc.LSPB([10.0, 0.0], [50.0, 0.0], 1.0, 0.2)
     E.quintic, E.lspb = kdgc.Quintic([0.0], [1.0], 1.0), kdgc.LSPB([0.0], [1.0], 1.0, 0.2)
     E.arc = kdgc.Arc([0.4, 0.0], 0.1, 0.0, 1.0, 1.0)
-    E.constant = kdgc.Constant([1.0, 2.0])
-    E.stack = kdgc.Stack(kdgc.Constant([0.4]), kdgc.Quintic(-0.4, 0.4, 1.0))
-    E.hold = kdgc.HoldOrientation(kdgc.Constant([0.1, 0.2, 0.3]), np.eye(3))
+    E.constant = kdgc.ConstantReference([1.0, 2.0])
+    E.stack = kdgc.StackedReference(kdgc.ConstantReference([0.4]), kdgc.Quintic(-0.4, 0.4, 1.0))
+    E.hold = kdgc.HoldOrientation(kdgc.ConstantReference([0.1, 0.2, 0.3]), np.eye(3))
     E.hybrid = kdgc.HybridController(E.r, E.wall, position=E.position, force=E.force,
                                      null=kdgc.Manipulability(100.0))
     E.impedance = kdgc.ImpedanceController(
-        E.r, E.wall, position=kdgc.Stack(kdgc.LSPB(0.41, 0.46, 1.0, 0.2),
+        E.r, E.wall, position=kdgc.StackedReference(kdgc.LSPB(0.41, 0.46, 1.0, 0.2),
                                           kdgc.Quintic(-0.4, 0.4, 1.0)))
     E.contact = kdgc.SpringDamperContact(E.wall)
     E.sensor = kdgc.ForceSensor(noise_std=0.1, seed=1)
@@ -241,12 +241,12 @@ SPECS = [
                 "radius": [("zero", 0.0), ("negative", -1.0)],
                 "u": [("not unit", [2.0, 0.0])], "w": [("parallel", [1.0, 0.0])],
                 "duration": [("zero", 0.0)]}),
-    Spec("Constant", lambda E: kdgc.Constant, {"value": [1.0, 2.0]},
+    Spec("ConstantReference", lambda E: kdgc.ConstantReference, {"value": [1.0, 2.0]},
          # a constant of any shape is a constant
          skip={"value": _s("longer", "matrix")}),
-    Spec("Stack", lambda E: lambda a, b: kdgc.Stack(a, b),
+    Spec("StackedReference", lambda E: lambda a, b: kdgc.StackedReference(a, b),
          {"a": lazy("quintic"), "b": lazy("constant")}),
-    Spec("Stack(*)", lambda E: lambda parts: kdgc.Stack(*parts),
+    Spec("StackedReference(*)", lambda E: lambda parts: kdgc.StackedReference(*parts),
          {"parts": Lazy(lambda E: (E.quintic,))}, only_extra=_s("parts"),
          extra={"parts": [("none", ())]}),
     Spec("HoldOrientation", lambda E: kdgc.HoldOrientation,
@@ -256,11 +256,11 @@ SPECS = [
     *(Spec(f"{name}(t)", lambda E, a=attr: getattr(E, a), {"t": 0.5},
            extra={"t": [("vector", [0.0, 1.0])]})
       for name, attr in (("Quintic", "quintic"), ("LSPB", "lspb"), ("Arc", "arc"),
-                         ("Constant", "constant"), ("Stack", "stack"),
+                         ("ConstantReference", "constant"), ("StackedReference", "stack"),
                          ("HoldOrientation", "hold"))),
     # ----------------------------------------------------------- policies
     Spec("SingularityPolicy", lambda E: kdgc.SingularityPolicy,
-         {"mode": "damped", "threshold": 0.01, "damping": kdgc.Damping()},
+         {"mode": "damped", "threshold": 0.01, "damping": kdgc.DampedLeastSquares()},
          extra={"mode": [("unknown", "exact")],
                 "threshold": [("zero", 0.0), ("one", 1.0), ("negative", -0.1)]}),
     Spec("ContactLoss", lambda E: kdgc.ContactLoss,
@@ -275,7 +275,7 @@ SPECS = [
     Spec("NormalEstimate", lambda E: kdgc.NormalEstimate, {"cutoff": 1.0},
          extra={"cutoff": [("zero", 0.0), ("negative", -1.0), ("NaN", NAN), ("inf", INF),
                            ("bool", True), ("vector", [1.0, 2.0])]}),
-    Spec("Damping", lambda E: kdgc.Damping, {"blend": 0.05, "max_factor": 0.05},
+    Spec("DampedLeastSquares", lambda E: kdgc.DampedLeastSquares, {"blend": 0.05, "max_factor": 0.05},
          extra={"blend": [("zero", 0.0), ("one", 1.0)],
                 "max_factor": [("zero", 0.0), ("negative", -1.0)]}),
     # -------------------------------------------------------------- gains
@@ -290,7 +290,7 @@ SPECS = [
     # ----------------------------------------------------- decomposition
     Spec("decompose", lambda E: kdgc.decompose,
          {"J": np.eye(2, 3), "Jdot": np.zeros((2, 3)), "with_R": True, "tol": 1e-8,
-          "damping": kdgc.Damping()},
+          "damping": kdgc.DampedLeastSquares()},
          none_ok=_s("Jdot", "damping"),  # no derivatives; exact pseudo-inverse
          extra={"J": [("wide", np.ones((3, 2))), ("no rows", np.zeros((0, 3))),
                       ("1-D", [1.0, 0.0, 0.0]), ("zero", np.zeros((2, 3))),
@@ -421,8 +421,8 @@ SPECS = [
                     "force_filter", "contact_loss", "tangential", "normal"),
          extra={"robot": [("not a robot", lazy("wall"))],
                 "surface": [("3-D", lazy("wall3"))],
-                "position": [("wrong size", kdgc.Constant([0.4, 0.0, 0.0]))],
-                "force": [("wrong size", kdgc.Constant([1.0, 2.0, 3.0]))],
+                "position": [("wrong size", kdgc.ConstantReference([0.4, 0.0, 0.0]))],
+                "force": [("wrong size", kdgc.ConstantReference([1.0, 2.0, 3.0]))],
                 "dt": [("zero", 0.0), ("negative", -1e-3)],
                 "torque_limit": [("negative", -1.0), ("two joints", [1.0, 2.0]),
                                  ("unknown", "max")],
@@ -440,7 +440,8 @@ SPECS = [
           "use_Edot": False, "singularity": None, "torque_limit": None,
           "force_filter": None, "backend": "auto"},
          none_ok=_s("surface", "params", "null", "singularity", "torque_limit", "force_filter"),
-         extra={"dt": [("zero", 0.0)], "position": [("wrong size", kdgc.Constant([0.4]))]}),
+         extra={"dt": [("zero", 0.0)],
+                "position": [("wrong size", kdgc.ConstantReference([0.4]))]}),
     *(Spec(f"{name}(t, q, v, f)", lambda E, a=attr: getattr(E, a),
            {"t": 0.0, "q": Q0, "v": V0, "f": [0.0, 0.0]})
       for name, attr in (("HybridController", "hybrid"), ("ImpedanceController", "impedance"))),
@@ -496,7 +497,7 @@ def _saved_result():
 #: (callable name, argument, label or "*") -> why the case fails where the author of this
 #: walk may not edit (another engineer fixes those modules)
 _ROBOT = "kdgc/robot.py, fixed by another engineer"
-_CONTACT = "kdgc/contact.py, outside this change"
+_CONTACT = "kdgc/simulation/contact.py, outside this change"
 XFAIL: dict[tuple[str, str, str], str] = {
 }
 

@@ -9,10 +9,10 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-from kdgc.engines import MuJoCo, check_dynamics
-from kdgc.engines.mujoco_model import build_spec, compile_model
 from kdgc.experiments.paper import ACCEPTANCE_MUJOCO, paper_setup, paper_wall
 from kdgc.experiments.validation import panda_table
+from kdgc.simulation.engines import MuJoCo, check_dynamics
+from kdgc.simulation.engines.mujoco_model import build_spec, compile_model
 
 CARTESIAN = """<?xml version="1.0"?>
 <robot name="cartesian">
@@ -319,7 +319,7 @@ def test_curved_surfaces_press_alike_on_both_engines(kind):
     down = np.array([0.0, 0.0, -1.0])
     surface = (kdgc.Sphere(p + 0.25 * down, 0.25) if kind == "sphere"
                else kdgc.Cylinder(p + 0.25 * down, [1.0, 0.0, 0.0], 0.25))
-    ctrl = kdgc.HybridController(robot, surface, position=kdgc.Constant(p),
+    ctrl = kdgc.HybridController(robot, surface, position=kdgc.ConstantReference(p),
                                  force=kdgc.LSPB([10.0], [30.0], 0.3, 0.1),
                                  null=kdgc.Manipulability(10.0))
     contact = kdgc.SpringDamperContact(surface, 1e5, 100.0)

@@ -21,7 +21,7 @@ import pytest
 
 import kdgc
 import kdgc.experiments.validation as validation
-from kdgc.laws import fused_estimate, observer_prediction
+from kdgc.control.laws import fused_estimate, observer_prediction
 
 NOISE = 0.5  # [N], the ForceSensor(noise_std=0.5)
 NORMAL = kdgc.NormalEstimate()  # 1 Hz
@@ -42,13 +42,13 @@ def test_default_is_off_and_documented():
     robot = _panda()
     s0 = robot.compute(robot.q0, np.zeros(robot.nv))
     table = kdgc.Plane(s0.p, [0.0, 0.0, -1.0])
-    ctrl = kdgc.HybridController(robot, table, position=kdgc.Constant(s0.p))
+    ctrl = kdgc.HybridController(robot, table, position=kdgc.ConstantReference(s0.p))
     assert ctrl.normal is None and ctrl._buf.spec.normal_fused is False
     assert NORMAL.cutoff == 1.0
-    on = kdgc.HybridController(robot, table, position=kdgc.Constant(s0.p), normal=NORMAL)
+    on = kdgc.HybridController(robot, table, position=kdgc.ConstantReference(s0.p), normal=NORMAL)
     assert on.normal is NORMAL and on._buf.spec.normal_fused
     assert on._buf.spec.normal_alpha == pytest.approx(np.exp(-2 * np.pi * 1.0 * 1e-3))
-    free = kdgc.HybridController(robot, None, position=kdgc.Constant(s0.p), normal=NORMAL)
+    free = kdgc.HybridController(robot, None, position=kdgc.ConstantReference(s0.p), normal=NORMAL)
     assert not free._buf.spec.normal_fused and not free._buf.spec.observing
 
 
@@ -63,12 +63,12 @@ def test_bad_argument_is_refused_with_a_hint():
     s0 = robot.compute(robot.q0, np.zeros(robot.nv))
     table = kdgc.Plane(s0.p, [0.0, 0.0, -1.0])
     with pytest.raises(kdgc.ConfigurationError, match=r"NormalEstimate\(cutoff=1.0\)"):
-        kdgc.HybridController(robot, table, position=kdgc.Constant(s0.p), normal=1.0)
+        kdgc.HybridController(robot, table, position=kdgc.ConstantReference(s0.p), normal=1.0)
     with pytest.raises(kdgc.ConfigurationError, match="Nyquist"):
-        kdgc.HybridController(robot, table, position=kdgc.Constant(s0.p),
+        kdgc.HybridController(robot, table, position=kdgc.ConstantReference(s0.p),
                               normal=kdgc.NormalEstimate(600.0))
     with pytest.raises(kdgc.ConfigurationError, match="fixed at construction"):
-        kdgc.HybridController(robot, table, position=kdgc.Constant(s0.p)).normal = NORMAL
+        kdgc.HybridController(robot, table, position=kdgc.ConstantReference(s0.p)).normal = NORMAL
 
 
 def test_fused_estimate_is_the_documented_recursion():
@@ -96,7 +96,8 @@ def test_the_force_loop_reads_the_estimate(backend):
     robot = _panda()
     s0 = robot.compute(robot.q0, np.zeros(robot.nv))
     table = kdgc.Plane(s0.p, [0.0, 0.0, -1.0])
-    kw = dict(position=kdgc.Constant(s0.p), force=kdgc.Constant([10.0]), backend=backend,
+    kw = dict(position=kdgc.ConstantReference(s0.p), force=kdgc.ConstantReference([10.0]),
+              backend=backend,
               tangential=None)
     ctrl = kdgc.HybridController(robot, table, normal=NORMAL, **kw)
     alpha = ctrl._buf.spec.normal_alpha

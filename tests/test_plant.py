@@ -1,4 +1,5 @@
-"""The simulated plant (kdgc.plant): the compiled contact force and RK4 stage.
+"""The simulated plant (kdgc.simulation.engines.kdgc_engine): the compiled contact force and
+RK4 stage.
 
 * the compiled contact force equals ``SpringDamperContact.force`` (≤ 1e-12
   relative) at seeded random points in and out of contact, for every shipped
@@ -19,7 +20,7 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-from kdgc.plant import Plant, encode_contact, fast_contact_force
+from kdgc.simulation.engines.kdgc_engine import Plant, encode_contact, fast_contact_force
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 SEED = 4186

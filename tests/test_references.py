@@ -1,5 +1,5 @@
-"""Reference trajectories t ↦ (value, d/dt, d²/dt²): Quintic, LSPB, Stack,
-HoldOrientation, Constant, and their input validation."""
+"""Reference trajectories t ↦ (value, d/dt, d²/dt²): Quintic, LSPB, StackedReference,
+HoldOrientation, ConstantReference, and their input validation."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-from kdgc.references import evaluate, evaluate_pose
+from kdgc.control.references import evaluate, evaluate_pose
 
 #: central-difference step [s] and tolerance (relative to the derivative's scale)
 H = 1e-6
@@ -186,13 +186,13 @@ def test_bad_arc(kwargs, err):
 def test_stack_concatenates_parts():
     x_ref = kdgc.LSPB(0.41, 0.46, 1.0, 0.2)
     y_ref = kdgc.Quintic(-0.4, 0.4, 1.0)
-    stack = kdgc.Stack(x_ref, y_ref)
+    stack = kdgc.StackedReference(x_ref, y_ref)
     for t in (0.0, 0.15, 0.5, 0.9, 1.2):
         out = stack(t)
         for i in range(3):
             assert out[i].shape == (2,)
             assert out[i][0] == x_ref(t)[i][0] and out[i][1] == y_ref(t)[i][0]
-    three = kdgc.Stack(kdgc.Constant([1.0, 2.0]), y_ref)
+    three = kdgc.StackedReference(kdgc.ConstantReference([1.0, 2.0]), y_ref)
     x, xd, xdd = three(0.3)
     assert x.shape == (3,) and np.array_equal(x[:2], [1.0, 2.0])
     assert np.all(xd[:2] == 0) and np.all(xdd[:2] == 0)
@@ -201,14 +201,14 @@ def test_stack_concatenates_parts():
 
 
 def test_stack_with_a_bad_part():
-    with pytest.raises(kdgc.KdgcError, match="Stack part 1"):
-        kdgc.Stack(kdgc.Constant([1.0]), "not a reference")(0.0)
+    with pytest.raises(kdgc.KdgcError, match="StackedReference part 1"):
+        kdgc.StackedReference(kdgc.ConstantReference([1.0]), "not a reference")(0.0)
     with pytest.raises(kdgc.KdgcError, match="tuple"):
-        kdgc.Stack(kdgc.Constant([1.0]), lambda t: np.zeros(1))(0.0)
+        kdgc.StackedReference(kdgc.ConstantReference([1.0]), lambda t: np.zeros(1))(0.0)
 
 
 def test_constant():
-    c = kdgc.Constant([1.0, -2.0])
+    c = kdgc.ConstantReference([1.0, -2.0])
     x, xd, xdd = c(5.0)
     assert np.array_equal(x, [1.0, -2.0]) and np.all(xd == 0) and np.all(xdd == 0)
     x[0] = 99.0  # the returned value is a copy

@@ -1,4 +1,4 @@
-"""The health report of a run (kdgc.report, SimulationResult.report) and simulate's
+"""The health report of a run (kdgc.simulation.report, SimulationResult.report) and simulate's
 end-of-run warning: purpose-built runs of the planar arm against the paper's wall,
 each putting one checked value out of bounds; every value is held to the number
 computed here from the run's own arrays."""
@@ -13,7 +13,7 @@ import pytest
 
 import kdgc
 from kdgc.ik import solve_position
-from kdgc.report import DEFAULT_BOUNDS, UNITS, HealthReport, health_report
+from kdgc.simulation.report import DEFAULT_BOUNDS, UNITS, HealthReport, health_report
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 DT = 1e-3
@@ -65,13 +65,14 @@ def _after(res, window=WINDOW):
 
 
 def _first_contact(res):
-    return int(np.flatnonzero(res.diagnostics["f_F"][:, 0] > kdgc.report.CONTACT_THRESHOLD)[0])
+    threshold = kdgc.simulation.report.CONTACT_THRESHOLD
+    return int(np.flatnonzero(res.diagnostics["f_F"][:, 0] > threshold)[0])
 
 
 def _lost_time(res):
     """Samples after the first contact with f_F,d > 0 and f_F <= threshold, times dt."""
     D = res.diagnostics
-    lost = (D["f_F_d"][:, 0] > 0) & (D["f_F"][:, 0] <= kdgc.report.CONTACT_THRESHOLD)
+    lost = (D["f_F_d"][:, 0] > 0) & (D["f_F"][:, 0] <= kdgc.simulation.report.CONTACT_THRESHOLD)
     lost[:_first_contact(res)] = False
     return lost.sum() * DT
 
@@ -101,7 +102,8 @@ def approach(planar3):
     """From 2 cm off the wall toward it under ContactLoss (0.05 m/s): the tip touches at
     t ≈ 0.42 s and bounces off once."""
     q0 = solve_position(planar3, [0.38, -0.4])
-    ctrl = _hybrid(planar3, position=kdgc.Constant([0.4, -0.4]), force=kdgc.Constant([10.0, 0.0]),
+    ctrl = _hybrid(planar3, position=kdgc.ConstantReference([0.4, -0.4]),
+                   force=kdgc.ConstantReference([10.0, 0.0]),
                    contact_loss=kdgc.ContactLoss(approach_speed=0.05))
     return _warned(planar3, ctrl, _wall(), q0=q0, duration=0.6)
 
@@ -192,10 +194,11 @@ def test_the_warning_names_the_joint_over_its_limit_after_the_window(over_limit)
     other = dataclasses.replace(res, robot=_robot(lim))
     rep = other.report()
     assert rep.flags == ("effort_limit",)
-    msg = kdgc.report.warning_message(other, rep)
+    msg = kdgc.simulation.report.warning_message(other, rep)
     names = res.robot.joint_names
     assert f"joint '{names[1]}'" in msg and f"'{names[2]}'" not in msg
-    assert kdgc.report.warning_message(res, res.report(bounds={"effort_limit": None})) is None
+    report = res.report(bounds={"effort_limit": None})
+    assert kdgc.simulation.report.warning_message(res, report) is None
 
 
 def test_saturating_at_the_limit_is_not_over_it():
@@ -249,11 +252,11 @@ def test_a_small_measured_force_is_no_contact(wall_removed):
     D = dict(res.diagnostics)
     f_F = D["f_F"].copy()
     off = res.t >= 0.2 - 1e-12
-    f_F[off] = 0.5 * kdgc.report.CONTACT_THRESHOLD  # a sensor offset, say
+    f_F[off] = 0.5 * kdgc.simulation.report.CONTACT_THRESHOLD  # a sensor offset, say
     D["f_F"] = f_F
     assert dataclasses.replace(res, diagnostics=D).report().values["contact_lost"] == \
         pytest.approx(0.101, abs=1e-12)
-    f_F[off] = 2.0 * kdgc.report.CONTACT_THRESHOLD
+    f_F[off] = 2.0 * kdgc.simulation.report.CONTACT_THRESHOLD
     assert dataclasses.replace(res, diagnostics=D).report().values["contact_lost"] == 0.0
 
 
@@ -347,7 +350,7 @@ def test_null_error_at_the_end(planar3):
     """A null velocity of 1 rad/s and K_n = 0: nothing removes it."""
     js = kdgc.decompose(planar3.compute(planar3.q0, np.zeros(3)))
     ctrl = kdgc.HybridController(planar3, None, kdgc.HybridGains(K_n=0.0),
-                                 position=kdgc.Constant([0.4, -0.4]), null=None, dt=DT)
+                                 position=kdgc.ConstantReference([0.4, -0.4]), null=None, dt=DT)
     res = _quiet(planar3, ctrl, None, q0=planar3.q0, v0=js.N[:, 0], duration=0.05)
     rep = res.report()
     assert rep.values["null_err_end"] == pytest.approx(res.diagnostics["null_err"][-1],

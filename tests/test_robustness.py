@@ -59,20 +59,20 @@ def test_singularity_policy_validation():
     with pytest.raises(kdgc.ConfigurationError, match="raise, damped"):
         kdgc.SingularityPolicy(mode="ignore")
     with pytest.raises(kdgc.ConfigurationError, match="blend"):
-        kdgc.Damping(blend=1.5)
+        kdgc.DampedLeastSquares(blend=1.5)
 
 
 def test_damping_matches_the_exact_pseudo_inverse_away_from_singularities(planar3):
     s = planar3.compute(planar3.q0, np.zeros(3))
     exact = kdgc.decompose(s)
-    damped = kdgc.decompose(s.J, s.Jdot, damping=kdgc.Damping())
+    damped = kdgc.decompose(s.J, s.Jdot, damping=kdgc.DampedLeastSquares())
     assert damped.damping == 0.0
     np.testing.assert_allclose(damped.J_pinv, exact.J_pinv, atol=1e-14)
 
 
 def test_damped_pseudo_inverse_is_bounded():
     J = np.array([[1.0, 0.0, 0.0], [0.0, 1e-9, 0.0]])
-    pol = kdgc.Damping(blend=0.05, max_factor=0.2)
+    pol = kdgc.DampedLeastSquares(blend=0.05, max_factor=0.2)
     js = kdgc.decompose(J, np.zeros_like(J), damping=pol)
     assert js.damping == pytest.approx(0.2, rel=1e-6)
     assert np.linalg.norm(js.J_pinv, 2) <= 1.0 / (2 * js.damping) + 1e-12
@@ -242,7 +242,7 @@ def test_controller_never_returns_nan(arms, seed, scale, mode):
     rng = np.random.default_rng(seed)
     q = rng.uniform(-np.pi, np.pi, robot.nq) * scale
     s = robot.compute(q, np.zeros(robot.nv))
-    ctrl = kdgc.HybridController(robot, None, position=kdgc.Constant(s.p),
+    ctrl = kdgc.HybridController(robot, None, position=kdgc.ConstantReference(s.p),
                                  null=kdgc.Manipulability(10.0), singularity=mode)
     try:
         tau = ctrl(0.0, q, rng.normal(size=7), np.zeros(3))
@@ -267,7 +267,7 @@ def test_panda_10s_periodic_run_does_not_drift():
         return (p0 + [0.0, amp * (1 - c) / 2, 0.0], np.array([0.0, amp * w * sn / 2, 0.0]),
                 np.array([0.0, amp * w * w * c / 2, 0.0]))
 
-    ctrl = kdgc.HybridController(robot, table, position=wave, force=kdgc.Constant([20.0]),
+    ctrl = kdgc.HybridController(robot, table, position=wave, force=kdgc.ConstantReference([20.0]),
                                  null=kdgc.Manipulability(10.0))
     res = kdgc.simulate(robot, ctrl, kdgc.SpringDamperContact(table), duration=10.0)
     t, D = res.t, res.diagnostics

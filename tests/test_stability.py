@@ -1,4 +1,4 @@
-"""The stability model of the sampled loops (kdgc.stability, docs/stability.md), fitted
+"""The stability model of the sampled loops (kdgc.control.stability, docs/stability.md), fitted
 gains on arms outside the paper, and the checks simulate runs before a run starts."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import kdgc
-from kdgc import stability as S
+from kdgc.control import stability as S
 from kdgc.experiments.arms import light_planar
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
@@ -131,7 +131,7 @@ def _light_run(gains=None, **kw):
     contact = kdgc.SpringDamperContact(kw.pop("contact_surface", wall), 1e5, 100.0)
     ctrl = kdgc.HybridController(robot, kw.pop("surface", wall), gains,
                                  position=kdgc.Quintic(s.p, s.p + [0.0, 0.1], 1.0),
-                                 force=kw.pop("force", kdgc.Constant([10.0])),
+                                 force=kw.pop("force", kdgc.ConstantReference([10.0])),
                                  null=kdgc.Manipulability(10.0))
     return robot, ctrl, contact, wall
 
@@ -173,14 +173,14 @@ def test_a_flipped_controller_surface_is_refused():
 
 def test_a_force_reference_that_pulls_is_refused():
     gains = kdgc.HybridGains(K_F=1.0, I_F=1.0)
-    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.Constant([-5.0]))
+    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.ConstantReference([-5.0]))
     with pytest.raises(kdgc.ConfigurationError, match="pulls"):
         kdgc.simulate(robot, ctrl, contact, duration=0.01)
 
 
 def test_a_tangential_force_reference_is_a_warning():
     gains = kdgc.HybridGains(K_F=1.0, I_F=1.0)
-    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.Constant([10.0, 3.0]))
+    robot, ctrl, contact, wall = _light_run(gains, force=kdgc.ConstantReference([10.0, 3.0]))
     with pytest.warns(kdgc.KdgcWarning, match="tangential component of 3 N"):
         kdgc.simulate(robot, ctrl, contact, duration=0.01)
 

@@ -18,7 +18,7 @@ import pytest
 from cases import STEP_CASES
 
 import kdgc
-from kdgc.diagnostics import LAZY
+from kdgc.control.diagnostics import LAZY
 
 
 class ShiftedQuintic(kdgc.Quintic):
@@ -110,7 +110,7 @@ def reference(robot, kind):
     s0 = robot.compute(robot.q0, np.zeros(robot.nv))
     start, goal = s0.p, s0.p + 0.05
     if kind == "shipped":
-        pos = kdgc.Stack(kdgc.LSPB(start[:1], goal[:1], 1.0, 0.3),
+        pos = kdgc.StackedReference(kdgc.LSPB(start[:1], goal[:1], 1.0, 0.3),
                          kdgc.Quintic(start[1:], goal[1:], 1.0))
         return kdgc.HoldOrientation(pos, s0.R) if robot.task == "pose" else pos
     if kind == "subclass":
@@ -148,7 +148,8 @@ def build_pair(case, law, ref_kind, null_kind, policy):
             force = None
             if k:  # along E_F for k = 1, in task coordinates for k = 2
                 force = (kdgc.LSPB([5.0], [15.0], 1.0, 0.2) if k == 1 else
-                         kdgc.Constant(np.r_[[4.0, -3.0, 2.0], np.zeros(robot.task_dim - 3)]))
+                         kdgc.ConstantReference(
+                             np.r_[[4.0, -3.0, 2.0], np.zeros(robot.task_dim - 3)]))
             cl = kdgc.ContactLoss() if (policy.get("contact_loss") and k) else None
             tan = {key: policy[key] for key in ("tangential", "normal") if key in policy}
             return kdgc.HybridController(robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0),
@@ -233,7 +234,7 @@ def test_singular_poses(pose, mode, law, null):
 
     def build(backend):
         if law == "hybrid":
-            return kdgc.HybridController(robot, wall, force=kdgc.Constant([10.0]),
+            return kdgc.HybridController(robot, wall, force=kdgc.ConstantReference([10.0]),
                                          backend=backend, **kw)
         return kdgc.ImpedanceController(robot, wall, backend=backend, **kw)
 
@@ -270,7 +271,7 @@ def test_rejected_inputs_leave_the_state_unchanged(backend):
     s0 = robot.compute(robot.q0, np.zeros(robot.nv))
     ctrl = kdgc.HybridController(robot, kdgc.Sphere([0.3, 0, 0.2], 0.3),
                                  position=kdgc.Quintic(s0.p, s0.p + 0.05, 1.0),
-                                 force=kdgc.Constant([5.0]), force_filter=50.0,
+                                 force=kdgc.ConstantReference([5.0]), force_filter=50.0,
                                  null=kdgc.Manipulability(5.0), backend=backend)
     assert ctrl.tangential.observer  # the default: its state must be left unchanged too
     v, f = np.zeros(robot.nv), np.zeros(6)

@@ -24,7 +24,7 @@ import pytest
 import kdgc
 import kdgc.experiments.paper as paper
 import kdgc.experiments.validation as validation
-from kdgc.controllers import TANGENTIAL
+from kdgc.control.controllers import TANGENTIAL
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 LOW_PASS_5HZ = kdgc.TangentialEstimate(cutoff=5.0, observer=False)
@@ -71,11 +71,11 @@ def _planar(backend, tangential, **kw):
 # ------------------------------------------------------------------ the settings
 def test_default_is_documented():
     robot = kdgc.load_robot("planar3", load_visuals=False)
-    ctrl = kdgc.HybridController(robot, WALL, position=kdgc.Constant([0.4, 0.0]))
+    ctrl = kdgc.HybridController(robot, WALL, position=kdgc.ConstantReference([0.4, 0.0]))
     assert TANGENTIAL == kdgc.TangentialEstimate(cutoff=0.02, observer=True)
     assert kdgc.TangentialEstimate() == TANGENTIAL and ctrl.tangential is TANGENTIAL
     assert ctrl.f_tangential is None
-    raw = kdgc.HybridController(robot, WALL, position=kdgc.Constant([0.4, 0.0]),
+    raw = kdgc.HybridController(robot, WALL, position=kdgc.ConstantReference([0.4, 0.0]),
                                 tangential=None)
     raw(0.0, robot.q0, np.zeros(3), np.array([5.0, 1.0]))
     assert raw.tangential is None and raw.f_tangential is None
@@ -89,7 +89,7 @@ def test_bad_settings_say_how_to_fix():
         with pytest.raises(kdgc.ConfigurationError, match="observer must be True"):
             kdgc.TangentialEstimate(observer=bad)
     robot = kdgc.load_robot("planar3", load_visuals=False)
-    ref = kdgc.Constant([0.4, 0.0])
+    ref = kdgc.ConstantReference([0.4, 0.0])
     with pytest.raises(kdgc.ConfigurationError, match=r"TangentialEstimate\(cutoff=5.0, "
                                                       r"observer=False\)"):
         kdgc.HybridController(robot, WALL, position=ref, tangential=5.0)
@@ -174,7 +174,7 @@ def test_estimate_is_reprojected_on_a_curved_surface(observer):
     ball = kdgc.Sphere(s0.p + [0.0, 0.0, -0.3], 0.3)
     tan = kdgc.TangentialEstimate(5.0, observer=observer)
     kw = dict(position=kdgc.Quintic(s0.p, s0.p + [0.0, 0.05, 0.0], 1.0),
-              force=kdgc.Constant([10.0]), null=kdgc.Manipulability(5.0), tangential=tan)
+              force=kdgc.ConstantReference([10.0]), null=kdgc.Manipulability(5.0), tangential=tan)
     ctrls = [kdgc.HybridController(robot, ball, backend=b, **kw) for b in ("numpy", "numba")]
     alpha = tan.alpha(1e-3)
     rng = np.random.default_rng(4)

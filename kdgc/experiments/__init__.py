@@ -1,9 +1,15 @@
 """Experiments: the paper's wall runs, the validation runs, their metrics and figures."""
 
-from .metrics import check_acceptance, compute_metrics, format_table
-from .paper import ACCEPTANCE, paper_setup, paper_wall
-from .plots import plot_run
-from .validation import other_arm_table, panda_sphere, panda_table, planar_arc, table_experiment
+from kdgc.experiments.metrics import check_acceptance, compute_metrics, format_table
+from kdgc.experiments.paper import ACCEPTANCE, paper_setup, paper_wall
+from kdgc.experiments.plots import plot_run
+from kdgc.experiments.validation import (
+           other_arm_table,
+           panda_sphere,
+           panda_table,
+           planar_arc,
+           table_experiment,
+)
 
 __all__ = ["ACCEPTANCE", "check_acceptance", "compute_metrics", "format_table",
            "other_arm_table", "panda_sphere", "panda_table", "paper_setup", "paper_wall",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..robot import Robot
+from kdgc.robot import Robot
 
 _URDF = """<?xml version="1.0"?>
 <robot name="light{n}">

@@ -16,32 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import as_array
-from ..errors import ConfigurationError, ShapeError
-from ..result import SimulationResult
+from kdgc._checks import as_array
+from kdgc.errors import ConfigurationError, ShapeError
+from kdgc.simulation.result import SimulationResult
+from kdgc.simulation.samples import max_or_nan as _max
+from kdgc.simulation.samples import peak_abs as _peak
+from kdgc.simulation.samples import rms_or_nan as _rms
+from kdgc.simulation.samples import window_mask as _window
 
 Y_WINDOW = (0.05, 1.0)
 F_WINDOW = (0.1, 1.0)
 NULL_FROM = 0.1
-
-
-def _window(t, lo, hi=np.inf):
-    return (t >= lo - 1e-12) & (t <= hi + 1e-12)
-
-
-def _rms(x):
-    """RMS of the samples, nan when there are none."""
-    return float(np.sqrt(np.mean(np.square(x)))) if x.size else float("nan")
-
-
-def _max(x):
-    """Largest sample, nan when there are none."""
-    return float(x.max()) if x.size else float("nan")
-
-
-def _peak(tau):
-    """Per-joint peak |τ| (n,), nan where no sample."""
-    return np.abs(tau).max(axis=0) if len(tau) else np.full(tau.shape[1], np.nan)
 
 
 #: the controller diagnostics the metrics and figures read

@@ -16,15 +16,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contact import SpringDamperContact
-from ..controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
-from ..errors import ConfigurationError
-from ..null_space import Manipulability
-from ..references import LSPB, Quintic, Stack
-from ..registry import load_robot
-from ..simulation import SimulationResult, simulate
-from ..surfaces import Plane
-from .metrics import acceptance_meta, check_acceptance, compute_metrics
+from kdgc.control.controllers import (
+    HybridController,
+    HybridGains,
+    ImpedanceController,
+    ImpedanceParams,
+)
+from kdgc.control.null_objectives import Manipulability
+from kdgc.control.references import LSPB, Quintic, StackedReference
+from kdgc.errors import ConfigurationError
+from kdgc.experiments.metrics import acceptance_meta, check_acceptance, compute_metrics
+from kdgc.registry import load_robot
+from kdgc.simulation import SimulationResult, simulate
+from kdgc.simulation.contact import SpringDamperContact
+from kdgc.surfaces import Plane
 
 WALL_X = 0.4  # [m]
 K_ENV = 1e5  # [N/m]
@@ -84,7 +89,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
         robot: the arm (None: the paper's planar3).
         tangential: the hybrid law's tangential force estimate (None: the paper's eq. 22,
-            the measured force fed through; ``kdgc.controllers.TANGENTIAL`` is the
+            the measured force fed through; ``kdgc.control.controllers.TANGENTIAL`` is the
             controllers' default observer, docs/conventions.md §2.12).
         normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`, §2.13)
             or None (the paper's force loop, which reads the sensor).
@@ -110,7 +115,7 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
         x_virtual = LSPB(start=[virtual[0]], goal=[virtual[1]], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(
             robot, wall, params=PAPER_IMPEDANCE_PARAMS if gains is None else gains,
-            position=Stack(x_virtual, y_ref), null=null, dt=dt, backend=backend,
+            position=StackedReference(x_virtual, y_ref), null=null, dt=dt, backend=backend,
             force_filter=force_filter)
     return robot, ctrl, contact
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import KdgcError
-from ..result import SimulationResult
-from .metrics import require_diagnostics
+from kdgc.errors import KdgcError
+from kdgc.experiments.metrics import require_diagnostics
+from kdgc.simulation.result import SimulationResult
 
 #: the diagnostics the six panels read
 PLOT_DIAGNOSTICS = ("f_F", "tangent_err", "phi", "qdot_null", "qdot_null_d")
@@ -52,7 +52,7 @@ def _vec(v) -> str:
 
 def describe_surface(surface) -> str | None:
     """A short description of a kdgc surface (its kind, placement and material side)."""
-    from ..surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
+    from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
 
     if surface is None:
         return None

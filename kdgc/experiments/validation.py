@@ -11,17 +11,22 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..contact import SpringDamperContact
-from ..controllers import HybridController, HybridGains, ImpedanceController, ImpedanceParams
-from ..errors import ConfigurationError
-from ..ik import solve_position
-from ..null_space import Manipulability
-from ..references import LSPB, Arc, HoldOrientation, Quintic
-from ..registry import load_robot
-from ..robot import Robot
-from ..simulation import SimulationResult, simulate
-from ..surfaces import Plane, Sphere
-from .metrics import acceptance_meta, check_acceptance, compute_metrics
+from kdgc.control.controllers import (
+    HybridController,
+    HybridGains,
+    ImpedanceController,
+    ImpedanceParams,
+)
+from kdgc.control.null_objectives import Manipulability
+from kdgc.control.references import LSPB, Arc, HoldOrientation, Quintic
+from kdgc.errors import ConfigurationError
+from kdgc.experiments.metrics import acceptance_meta, check_acceptance, compute_metrics
+from kdgc.ik import solve_position
+from kdgc.registry import load_robot
+from kdgc.robot import Robot
+from kdgc.simulation import SimulationResult, simulate
+from kdgc.simulation.contact import SpringDamperContact
+from kdgc.surfaces import Plane, Sphere
 
 K_ENV, D_ENV = 1e5, 100.0
 #: κ for the Panda: with κ = 100 the initial null error times K_n exceeds joint 2's
@@ -255,7 +260,7 @@ def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
 def other_arm_table(progress: bool = False, engine="kdgc") -> SimulationResult:
     """The UFactory xArm 7 from example-robot-data runs the table experiment,
     loaded with :meth:`Robot.from_urdf` and nothing arm-specific."""
-    from ..registry import example_robot_data_share
+    from kdgc.registry import example_robot_data_share
 
     share = example_robot_data_share()
     robot = Robot.from_urdf(share / "example-robot-data/robots/xarm_description/urdf/xarm7.urdf",

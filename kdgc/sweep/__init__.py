@@ -10,11 +10,11 @@
 See docs/sweeps.md.
 """
 
-from .runner import SweepResult, rerun, run, spec_of
-from .spec import Spec, SpecError
-from .spec import load as load_spec
-from .table import best, load
-from .worker import METRICS
+from kdgc.sweep.runner import SweepResult, rerun, run, spec_of
+from kdgc.sweep.spec import Spec, SpecError
+from kdgc.sweep.spec import load as load_spec
+from kdgc.sweep.table import best, load
+from kdgc.sweep.worker import METRICS
 
 __all__ = ["METRICS", "Spec", "SpecError", "SweepResult", "best", "load", "load_spec",
            "rerun", "run", "spec_of"]

@@ -27,8 +27,8 @@ class WarmUp(WorkerPlugin):
 
             if threading.current_thread() is threading.main_thread():
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
-        from .tasks import _add_paths
-        from .worker import warm
+        from kdgc.sweep.tasks import _add_paths
+        from kdgc.sweep.worker import warm
 
         _add_paths(self.paths)
         warm(self.task_ref, self.settings, self.paths)

@@ -65,11 +65,11 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    from ..errors import ConfigurationError
-    from . import plots
-    from .runner import rerun, run, spec_of
-    from .spec import load as load_spec
-    from .worker import METRICS
+    from kdgc.errors import ConfigurationError
+    from kdgc.sweep import plots
+    from kdgc.sweep.runner import rerun, run, spec_of
+    from kdgc.sweep.spec import load as load_spec
+    from kdgc.sweep.worker import METRICS
 
     if args.plots_only:
         spec = spec_of(args.out)
@@ -84,7 +84,7 @@ def main(args) -> int:
             print(f"wrote {f}")
         return 0
     if args.rerun is not None:
-        from .table import load
+        from kdgc.sweep.table import load
 
         df = load(args.out)
         if args.rerun not in df.index:
@@ -109,7 +109,7 @@ def main(args) -> int:
                   resume=args.resume, progress=not args.no_progress,
                   plots=not args.no_plots)
     except KeyboardInterrupt:
-        from .store import Store
+        from kdgc.sweep.store import Store
 
         try:
             with Store(args.out, create=False) as store:

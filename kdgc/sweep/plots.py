@@ -8,7 +8,7 @@ with the diverged points marked and the stability model's predicted boundary dra
 * :func:`write_all`: what ``kdgc sweep`` writes at the end (the spec's ``[plots]``).
 
 In both, a thick black line follows the cell edges between points the stability model
-(:func:`kdgc.stability.analyse_controller`, column ``predicted_stable``) finds stable
+(:func:`kdgc.control.stability.analyse_controller`, column ``predicted_stable``) finds stable
 and points it finds unstable.
 """
 
@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigurationError
-from ..report import UNITS as METRIC_UNITS
-from . import tasks as T
-from .table import load, write_tables
+from kdgc.errors import ConfigurationError
+from kdgc.simulation.report import UNITS as METRIC_UNITS
+from kdgc.sweep import tasks as T
+from kdgc.sweep.table import load, write_tables
 
 #: metrics drawn by default after the stability metric of the task
 DEFAULT_METRICS = ("tangent_err_max", "force_err_max", "peak_force", "effort_limit")
@@ -31,8 +31,12 @@ _CLASSES = (("ok", "#4c9f70"), ("health report flagged", "#f2c14e"),
             ("diverged", "#d1495b"), ("raised an error", "#9e9e9e"))
 
 
-def _label(name: str) -> str:
-    unit = T.UNITS.get(name) or METRIC_UNITS.get(name)
+def _label(name: str, df=None) -> str:
+    """``name [unit]``: the unit from the task's table (``df.attrs["units"]``, set by
+    :func:`write_all` from :func:`kdgc.sweep.tasks.units_of`), else the settings' and the
+    metrics' own."""
+    units = (df.attrs.get("units") if df is not None else None) or T.UNITS
+    unit = units.get(name) or METRIC_UNITS.get(name)
     return f"{name} [{unit}]" if unit else name
 
 
@@ -234,9 +238,9 @@ def _frame(ax, df, x, y, facet, fv, xlog, ylog, xt, yt, xc, yc, first):
         ax.set_xticks(xc, xt)
     if yt is not None:
         ax.set_yticks(yc, yt)
-    ax.set_xlabel(_label(x))
+    ax.set_xlabel(_label(x, df))
     if first:
-        ax.set_ylabel(_label(y))
+        ax.set_ylabel(_label(y, df))
     if facet is not None:
         ax.set_title(f"{facet} = {fv:g}" if isinstance(fv, float) else f"{facet} = {fv}",
                      fontsize=10)
@@ -282,7 +286,8 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
                 handles["failed"] = Patch(facecolor="#9e9e9e", label="raised an error")
             if _boundary(ax, xe, ye, P):
                 handles["boundary"] = Line2D([], [], color="black", lw=2.2,
-                                             label="predicted stability boundary (kdgc.stability)")
+                                             label="predicted stability boundary "
+                                                   "(kdgc.control.stability)")
             ax.set_xlim(xe[0], xe[-1])
             ax.set_ylim(ye[0], ye[-1])
         else:
@@ -303,7 +308,7 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
         _frame(ax, df, x, y, facet, fv, xlog, ylog, xt, yt, xc, yc, k == 0)
     if mesh is not None:
         cb = fig.colorbar(mesh, ax=list(axes), shrink=0.92, pad=0.02)
-        cb.set_label(_label(metric) + (" (log scale)" if is_log else ""))
+        cb.set_label(_label(metric, df) + (" (log scale)" if is_log else ""))
     agg = f"; median over {', '.join(others)}" if others else ""
     _suptitle(fig, title or f"{metric} over {x} × {y}{agg}")
     if handles:
@@ -353,7 +358,7 @@ def stability_map(df, x: str, y: str, path=None, facet: str | None = None,
     handles = [Patch(facecolor=c, label=n) for i, (n, c) in enumerate(_CLASSES) if i in seen]
     if drew_boundary:
         handles.append(Line2D([], [], color="black", lw=2.2,
-                              label="predicted stability boundary (kdgc.stability)"))
+                              label="predicted stability boundary (kdgc.control.stability)"))
     others = _others(df, x, y, facet, swept)
     agg = f"; worst over {', '.join(others)}" if others else ""
     _suptitle(fig, title or f"stability map over {x} × {y}{agg}")
@@ -380,8 +385,8 @@ def line_plot(df, x: str, metric: str, path=None, title: str | None = None):
         ax.legend()
     if _log_axis(x, d[x].tolist()):
         ax.set_xscale("log")
-    ax.set_xlabel(_label(x))
-    ax.set_ylabel(_label(metric))
+    ax.set_xlabel(_label(x, df))
+    ax.set_ylabel(_label(metric, df))
     _suptitle(fig, title or f"{metric} against {x}")
     if path is not None:
         fig.savefig(path, dpi=100)
@@ -430,6 +435,7 @@ def write_all(out, spec) -> list:
         return files
     pl = plan(spec, df)
     task = spec.task
+    df.attrs["units"] = T.units_of(task)
     for x, y in pl["pairs"]:
         facet = pl["facet"] if pl["facet"] not in (x, y) else None
         path = out / f"stability__{_slug(x)}__{_slug(y)}.png"

@@ -13,11 +13,11 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import ConfigurationError
-from . import spec as S
-from .store import FILENAME, Store
-from .table import load, write_tables
-from .worker import evaluate_point
+from kdgc.errors import ConfigurationError
+from kdgc.sweep import spec as S
+from kdgc.sweep.store import FILENAME, Store
+from kdgc.sweep.table import load, write_tables
+from kdgc.sweep.worker import evaluate_point
 
 
 @dataclass
@@ -337,7 +337,7 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
         elif todo:
             from dask.distributed import as_completed
 
-            from ._plugin import WarmUp
+            from kdgc.sweep._plugin import WarmUp
 
             if client is None:
                 client, cluster = _client(workers, scheduler)
@@ -399,7 +399,7 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
         batched.setLevel(batched_level)
     figures = []
     if plots:
-        from .plots import write_all
+        from kdgc.sweep.plots import write_all
 
         figures = write_all(out, spec)
     else:

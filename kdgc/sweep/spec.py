@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigurationError
-from . import tasks as T
+from kdgc.errors import ConfigurationError
+from kdgc.sweep import tasks as T
 
 try:
     import tomllib
@@ -64,7 +64,7 @@ RANGES = {"duration": (0.0, False), "dt": (0.0, False), "substeps": (1, True),
 def _reserved() -> tuple:
     """The column names of a row besides the swept settings (a setting cannot be swept
     under one of these names)."""
-    from .worker import COLUMNS, METRICS
+    from kdgc.sweep.worker import COLUMNS, METRICS
 
     return ("index", "seed", "session", *METRICS, *(c for c, _, _ in COLUMNS))
 
@@ -257,7 +257,7 @@ def _reserved_check(name: str, reserved, where: str):
 
 
 def _metric_check(name, where: str):
-    from .worker import METRICS
+    from kdgc.sweep.worker import METRICS
 
     if not isinstance(name, str) or name not in METRICS:
         near = _close(name, METRICS) if isinstance(name, str) else ""

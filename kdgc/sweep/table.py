@@ -7,9 +7,9 @@ import json
 import math
 from pathlib import Path
 
-from ..errors import ConfigurationError
-from .store import Store
-from .worker import COLUMNS, METRICS
+from kdgc.errors import ConfigurationError
+from kdgc.sweep.store import Store
+from kdgc.sweep.worker import COLUMNS, METRICS
 
 #: results written next to the store
 RESULTS_CSV = "results.csv"

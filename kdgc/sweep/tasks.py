@@ -25,16 +25,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import ConfigurationError
+from kdgc.errors import ConfigurationError
 
 #: the built-in task names, in the order they are listed in messages
 BUILTIN = ("paper-hybrid", "paper-impedance", "panda-table", "panda-table-impedance")
 
-#: unit of every built-in setting (axis labels)
+#: unit of every built-in setting but the gains (axis labels); a task's gains carry theirs
+#: as field metadata (:func:`units_of`)
 UNITS = {
-    "gains.K_P": "1/s²", "gains.D_P": "1/s", "gains.I_P": "1/s³", "gains.K_F": "-",
-    "gains.I_F": "1/s", "gains.K_n": "1/s", "gains.I_n": "1/s²", "gains.D_v": "N s/m",
-    "gains.M_P": "kg", "gains.M_F": "kg", "gains.D_F": "N s/m", "gains.D_n": "-",
     "contact.stiffness": "N/m", "contact.damping": "N s/m", "contact.friction": "-",
     "sensor.noise_std": "N", "sensor.bias": "N", "sensor.delay_steps": "samples",
     "sensor.filter": "Hz", "normal.cutoff": "Hz", "dt": "s", "substeps": "-", "kappa": "-",
@@ -46,6 +44,18 @@ UNITS = {
 #: settings swept over decades: drawn on log axes
 LOG_SCALE = ("contact.stiffness", "contact.damping", "gains.K_F", "gains.I_F", "gains.K_P",
              "gains.D_v", "sensor.noise_std", "sensor.filter", "normal.cutoff", "dt")
+
+
+def units_of(task_name: str) -> dict:
+    """Unit of every setting of a task: the gains' from their law's field metadata
+    (:func:`kdgc.control.gains.gain_units`), the others from :data:`UNITS`; a user task's
+    gains have no unit here."""
+    from kdgc.control.gains import GAINS, gain_units
+
+    if task_name not in BUILTIN:
+        return dict(UNITS)
+    law = builtin(task_name).law
+    return {**UNITS, **{f"gains.{k}": u for k, u in gain_units(GAINS[law]).items()}}
 
 
 def _gain_defaults(cls, values=None) -> dict:
@@ -88,7 +98,7 @@ class Task:
 
 
 def _paper_task(law: str) -> Task:
-    from ..controllers import HybridGains, ImpedanceParams
+    from kdgc.control.controllers import HybridGains, ImpedanceParams
 
     if law == "hybrid":
         gains = _gain_defaults(HybridGains, dict(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10,
@@ -106,8 +116,8 @@ def _paper_task(law: str) -> Task:
 
 
 def _table_task(law: str) -> Task:
-    from ..controllers import HybridGains, ImpedanceParams
-    from ..experiments.validation import PANDA_KAPPA
+    from kdgc.control.controllers import HybridGains, ImpedanceParams
+    from kdgc.experiments.validation import PANDA_KAPPA
 
     gains = _gain_defaults(HybridGains if law == "hybrid" else ImpedanceParams)
     suffix = "" if law == "hybrid" else "-impedance"
@@ -182,13 +192,13 @@ def user_defaults(fn) -> dict | None:
 @functools.cache
 def _robot(arm: str, task: str | None = None):
     """The arm, loaded once per process (a Dask worker reuses it for all its points)."""
-    from ..registry import load_robot
+    from kdgc.registry import load_robot
 
     return load_robot(arm, task=task, load_visuals=False)
 
 
 def _sensor(s: dict, seed: int):
-    from ..sensing import ForceSensor
+    from kdgc.simulation.sensing import ForceSensor
 
     if s["sensor.noise_std"] == 0 and s["sensor.bias"] == 0 and s["sensor.delay_steps"] == 0:
         return None
@@ -197,7 +207,7 @@ def _sensor(s: dict, seed: int):
 
 
 def _gains(task: Task, s: dict):
-    from ..controllers import HybridGains, ImpedanceParams
+    from kdgc.control.controllers import HybridGains, ImpedanceParams
 
     cls = HybridGains if task.law == "hybrid" else ImpedanceParams
     return cls(**{f.name: float(s[f"gains.{f.name}"]) for f in fields(cls)})
@@ -228,7 +238,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
     # the hybrid law's normal force estimate: its cutoff [Hz], 0 = off (the sensor)
     nrm = {}
     if task.law == "hybrid" and float(s["normal.cutoff"]) > 0.0:
-        from ..policies import NormalEstimate
+        from kdgc.control.policies import NormalEstimate
 
         nrm = {"normal": NormalEstimate(float(s["normal.cutoff"]))}
     gains = _gains(task, s)
@@ -236,7 +246,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
                   "damping": float(s["contact.damping"]),
                   "friction": float(s["contact.friction"])}
     if task.name.startswith("paper-"):
-        from ..experiments.paper import paper_setup
+        from kdgc.experiments.paper import paper_setup
 
         robot, ctrl, contact = paper_setup(
             task.law, kappa=float(s["kappa"]), gains=gains, dt=dt, force_filter=ff,
@@ -246,7 +256,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
                {"virtual": (float(s["virtual.start"]), float(s["virtual.end"]))}))
         q0 = robot.q0
     else:
-        from ..experiments.validation import table_setup
+        from kdgc.experiments.validation import table_setup
 
         robot = _robot(s["arm"], s["task"])
         if robot.position_dim != 3:
@@ -262,7 +272,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
 
 def simulate_setup(st: Setup):
     """Simulate a built point (``engine`` passed to simulate only when it is not "kdgc")."""
-    from ..simulation import simulate
+    from kdgc.simulation import simulate
 
     kw = {} if st.engine == "kdgc" else {"engine": st.engine}
     return simulate(st.robot, st.controller, st.contact, q0=st.q0, duration=st.duration,
@@ -274,9 +284,9 @@ _CONFIGS: dict = {}
 
 def predicted_stability(task: Task, s: dict, st: Setup) -> tuple[float, float]:
     """(1.0 stable / 0.0 unstable, least damping ratio) of the point by the stability model
-    (:func:`kdgc.stability.analyse_controller`), the configurations along the reference
+    (:func:`kdgc.control.stability.analyse_controller`), the configurations along the reference
     computed once per process and arm/reference."""
-    from ..stability import analyse_controller, configurations_along
+    from kdgc.control.stability import analyse_controller, configurations_along
 
     key = (task.name, s["arm"], s.get("task"), s.get("slide_speed"), s.get("virtual.start"),
            s.get("virtual.end"))

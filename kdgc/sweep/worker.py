@@ -14,7 +14,7 @@ import time
 import traceback
 import warnings
 
-#: the health-report values stored per point (kdgc.report.UNITS, in that order)
+#: the health-report values stored per point (kdgc.simulation.report.UNITS, in that order)
 METRICS = ("tangent_err_max", "force_err_max", "force_err_end", "null_err_max",
            "null_err_end", "peak_force", "impact_speed", "effort_ratio_max", "effort_limit",
            "contact_lost", "saturated_fraction")
@@ -26,7 +26,7 @@ COLUMNS = (
     ("diverged", "-", "kdgc.SimulationDiverged was raised"),
     ("t_diverged", "s", "its time (.t), else NaN"),
     ("error", "-", "the exception of a point that raised (type: message), else empty"),
-    ("predicted_stable", "-", "1/0 by kdgc.stability.analyse_controller, NaN where it "
+    ("predicted_stable", "-", "1/0 by kdgc.control.stability.analyse_controller, NaN where it "
                               "does not apply (a user's task)"),
     ("stability_margin", "-", "the least damping ratio of the stability model"),
     ("wall_time", "s", "time to build and simulate the point"),
@@ -55,9 +55,9 @@ def _fill_report(row: dict, res) -> None:
 
 def evaluate_point(task_ref: str, settings: dict, seed: int, paths=()) -> dict:
     """Run one point and return its row (metrics, divergence, error, wall time)."""
-    from ..errors import SimulationDiverged
-    from ..result import SimulationResult
-    from . import tasks as T
+    from kdgc.errors import SimulationDiverged
+    from kdgc.simulation.result import SimulationResult
+    from kdgc.sweep import tasks as T
 
     row = _empty_row()
     t0 = time.perf_counter()
@@ -102,7 +102,7 @@ def warm(task_ref: str, settings: dict, paths=()) -> None:
     """Import and compile what a point of ``task_ref`` needs, once per process."""
     if task_ref in WARMED:
         return
-    from . import tasks as T
+    from kdgc.sweep import tasks as T
 
     if task_ref in T.BUILTIN:
         task = T.builtin(task_ref)

@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigurationError
-from . import _meshcat, shapes  # noqa: F401  (_meshcat first: imports meshcat quietly)
-from ._window import RecordingWindow, start_server, stop_server
-from .scene import Scene, path_radius_for
+from kdgc.errors import ConfigurationError
+from kdgc.viz import _meshcat, shapes  # noqa: F401  (_meshcat first: imports meshcat quietly)
+from kdgc.viz._window import RecordingWindow, start_server, stop_server
+from kdgc.viz.scene import Scene, path_radius_for
 
 __all__ = ["RecordingWindow", "Scene", "desired_path", "export_html", "replay", "show",
            "start_server", "stop_server", "tip_path", "view"]

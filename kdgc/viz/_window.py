@@ -20,7 +20,7 @@ from pathlib import Path
 
 import umsgpack
 
-from ..errors import KdgcError
+from kdgc.errors import KdgcError
 
 
 def _viewer_js() -> str:

@@ -13,9 +13,9 @@ import meshcat.animation
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_array, as_scalar
-from ..errors import ConfigurationError
-from . import shapes
+from kdgc._checks import as_array, as_scalar
+from kdgc.errors import ConfigurationError
+from kdgc.viz import shapes
 
 #: length of the force arrow for the largest force of a run, by default [m]
 ARROW_LENGTH = 0.25

@@ -22,11 +22,11 @@ import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
-from .._checks import as_array, as_scalar
-from ..errors import ConfigurationError
-from ..robot import require_robot
-from . import meshes, playback, shapes
-from ._window import RecordingWindow, start_server, stop_server
+from kdgc._checks import as_array, as_scalar
+from kdgc.errors import ConfigurationError
+from kdgc.robot import require_robot
+from kdgc.viz import meshes, playback, shapes
+from kdgc.viz._window import RecordingWindow, start_server, stop_server
 
 #: vertical field of view set on meshcat's camera [deg] (meshcat's default, 75°, distorts)
 CAMERA_FOV_DEG = 40.0

@@ -11,8 +11,8 @@ import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ConfigurationError, SurfaceMismatch
-from ..surfaces import Cylinder, Intersection, Plane, Sphere
+from kdgc.errors import ConfigurationError, SurfaceMismatch
+from kdgc.surfaces import Cylinder, Intersection, Plane, Sphere
 
 EY = np.array([0.0, 1.0, 0.0])
 EZ = np.array([0.0, 0.0, 1.0])

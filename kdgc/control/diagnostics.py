@@ -3,7 +3,7 @@
 After each accepted step ``ctrl.diagnostics`` maps these names to values (a
 float, or an array for vector quantities); :func:`kdgc.simulate` stacks them
 into ``res.diagnostics`` with the time as first axis. Both backends write the
-same record (:mod:`kdgc._layout`); the *lazy* keys need a decomposition that
+same record (:mod:`kdgc.control._layout`); the *lazy* keys need a decomposition that
 the step does not (σ of J, the null basis N continued in time, the condition
 of Ã) and are computed from the record when read (for ``ctrl.diagnostics``) or
 once after a run from the stored records (for ``res.diagnostics``).
@@ -47,8 +47,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._layout import RECORD
-from .decomposition import NullBasisContinuation
+from kdgc.control._layout import RECORD
+from kdgc.decomposition import NullBasisContinuation
 
 #: the record's keys of size 1 (read as floats)
 _SCALARS = frozenset(key for key, size, _ in RECORD if size == "1")

@@ -14,13 +14,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_scalar
-from ..contact import Contacts, SpringDamperContact
-from ..errors import ConfigurationError, ModelMismatch
-from ..plant import tip_views
-from ..robot import LWA, Robot
-from .mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
-from .mujoco_model import (
+from kdgc._checks import as_scalar
+from kdgc.errors import ConfigurationError, ModelMismatch
+from kdgc.robot import LWA, Robot
+from kdgc.simulation.contact import Contacts, SpringDamperContact
+from kdgc.simulation.engines.kdgc_engine import tip_views
+from kdgc.simulation.engines.mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
+from kdgc.simulation.engines.mujoco_model import (
     add_link_pairs,
     build_spec,
     check_options,
@@ -48,9 +48,9 @@ class MuJoCo:
             ``meta["link_contacts"]`` and ``diagnostics["link_contact_depth"]``).
         tip_radius: radius of the tip's contact sphere [m].
         impedance: MuJoCo's constraint impedance d ∈ (0, 1) of the contact
-            (:mod:`kdgc.engines.mujoco_contact`).
+            (:mod:`kdgc.simulation.engines.mujoco_contact`).
         friction_damping: slope c [N s/m] of MuJoCo's friction below the cone
-            (None: half the contact's damping, see kdgc.engines.mujoco_contact).
+            (None: half the contact's damping, see kdgc.simulation.engines.mujoco_contact).
         edit: optional callable ``edit(spec)`` that changes the ``mujoco.MjSpec``
             before it is compiled (add scenery, change solver options). The arm's
             dynamics are checked against Pinocchio after it: an edit that changes them
@@ -179,7 +179,8 @@ def check_dynamics(robot: Robot, mjm, parts, rtol: float = MODEL_RTOL, samples: 
 
 
 class MujocoPlant:
-    """The plant of :func:`kdgc.simulate` on MuJoCo (the interface of :class:`kdgc.plant.Plant`).
+    """The plant of :func:`kdgc.simulate` on MuJoCo (the interface of
+    :class:`kdgc.simulation.engines.kdgc_engine.Plant`).
 
     Attributes:
         mjmodel, mjdata: MuJoCo's model and data.

@@ -3,13 +3,13 @@
 ``step(t, q, v, f, J6, J6dot, I, B)`` runs everything after the
 Pinocchio pass — references, the task-space split of the surface, the
 joint-space split, the null field, the law, saturation, the diagnostics record
-and the state update — reading the packed description of :mod:`kdgc.step`
-through the named slots of :mod:`kdgc._layout`. It returns a status code
+and the state update — reading the packed description of :mod:`kdgc.control.step`
+through the named slots of :mod:`kdgc.control._layout`. It returns a status code
 (``_layout.OK`` or the reason the step was rejected; the state is then
 unchanged) and writes τ to the output part of ``B``.
 
-The mathematics is that of the numpy reference, :mod:`kdgc.numpy_step` with
-:mod:`kdgc.laws` (the tests hold the two to 1e-10), written as loops for
+The mathematics is that of the numpy reference, :mod:`kdgc.control.numpy_step` with
+:mod:`kdgc.control.laws` (the tests hold the two to 1e-10), written as loops for
 numba. The pseudo-inverse comes from a Cholesky inverse of J Jᵀ away from
 singularities (J⁺ = Jᵀ(JJᵀ)⁻¹, P_null = I − J⁺J) and from the SVD near them
 (the formulas of :func:`kdgc.decomposition._split`). Private.
@@ -21,7 +21,8 @@ import numpy as np
 from numba import carray, farray, njit, types
 from numba.extending import intrinsic
 
-from ._layout import (
+from kdgc._surface_kernel import compiled as _compiled_constraint
+from kdgc.control._layout import (
     BAD_F,
     BAD_Q,
     BAD_REF,
@@ -164,8 +165,7 @@ from ._layout import (
     F_I_n,
     F_K_n,
 )
-from ._surface_kernel import compiled as _compiled_constraint
-from .task_space import GRAD_TOL
+from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
 
@@ -716,7 +716,7 @@ def _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, mval, kappa, W, Wd, acc
 @njit(cache=True)
 def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
             E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm):
-    """Write the diagnostics record (kdgc.diagnostics) of a successful step."""
+    """Write the diagnostics record (kdgc.control.diagnostics) of a successful step."""
     rec = I[I_REC]
     _mv_to(E_P.T, e, tl)
     for i in range(l):

@@ -1,8 +1,8 @@
 """Backend selection and the compiled step.
 
 ``backend="auto"`` (the controllers' default) and ``"numba"`` run the compiled
-step of :mod:`kdgc._compiled` (numba is a dependency of kdgc); ``"numpy"`` runs
-the numpy reference of :mod:`kdgc.numpy_step`, which is also the fallback where
+step of :mod:`kdgc.control._compiled` (numba is a dependency of kdgc); ``"numpy"`` runs
+the numpy reference of :mod:`kdgc.control.numpy_step`, which is also the fallback where
 numba cannot be imported. The compiled step is compiled once per environment
 on first use (a message says so) and cached on disk by numba.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from functools import lru_cache
 
-from .errors import ConfigurationError
+from kdgc.errors import ConfigurationError
 
 BACKENDS = ("auto", "numpy", "numba")
 
@@ -56,7 +56,7 @@ def compiled_step():
     timer.daemon = True
     timer.start()
     try:
-        from . import _compiled
+        from kdgc.control import _compiled
     finally:
         timer.cancel()
     return _compiled.step

@@ -12,8 +12,8 @@ from collections import deque
 
 import numpy as np
 
-from ._checks import _real_array, as_array, as_int, as_scalar
-from .errors import ConfigurationError, ShapeError
+from kdgc._checks import _real_array, as_array, as_int, as_scalar
+from kdgc.errors import ConfigurationError, ShapeError
 
 
 class ForceSensor:

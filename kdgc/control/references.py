@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ._checks import _real_array, as_array, as_scalar
-from .errors import ConfigurationError, KdgcError, ShapeError
+from kdgc._checks import _real_array, as_array, as_scalar
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
@@ -203,7 +203,7 @@ class Arc:
 
 
 @dataclass(frozen=True, eq=False)
-class Constant:
+class ConstantReference:
     """A constant reference (zero derivatives)."""
 
     value: np.ndarray
@@ -218,11 +218,11 @@ class Constant:
 
 
 @dataclass(frozen=True, eq=False)
-class Stack:
+class StackedReference:
     """Concatenate references coordinate-wise, e.g. an x profile and a y profile.
 
     Example (the paper's impedance run, virtual x by LSPB and y by quintic):
-        ``Stack(LSPB(0.41, 0.46, 1.0, 0.2), Quintic(-0.4, 0.4, 1.0))``
+        ``StackedReference(LSPB(0.41, 0.46, 1.0, 0.2), Quintic(-0.4, 0.4, 1.0))``
     """
 
     parts: tuple = field(default=())
@@ -230,17 +230,20 @@ class Stack:
     def __init__(self, *parts):
         if not parts:
             raise ConfigurationError(
-                "Stack needs at least one reference, e.g. Stack(LSPB(0.41, 0.46, 1.0, 0.2), "
+                "StackedReference needs at least one reference, e.g. "
+                "StackedReference(LSPB(0.41, 0.46, 1.0, 0.2), "
                 "Quintic(-0.4, 0.4, 1.0))")
         for i, r in enumerate(parts):
             if not callable(r):
                 raise ConfigurationError(
-                    f"Stack part {i} must be a reference t -> (value, d/dt, d2/dt2), got "
+                    f"StackedReference part {i} must be a reference t -> (value, d/dt, d2/dt2), "
+                    f"got "
                     f"{type(r).__name__}")
         object.__setattr__(self, "parts", tuple(parts))
 
     def __call__(self, t):
-        outs = [evaluate(r, t, None, f"Stack part {i}") for i, r in enumerate(self.parts)]
+        outs = [evaluate(r, t, None, f"StackedReference part {i}")
+                for i, r in enumerate(self.parts)]
         return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
 
 

@@ -12,7 +12,7 @@ where J⁺(… − J̇q̇ …) + P_null J̇ᵀ(JJᵀ)⁻¹ṗ is M⁻¹(h̃ − 
 Shapes: n joints, m task coordinates; all task vectors are (m,) in task
 coordinates (world axes, LOCAL_WORLD_ALIGNED at the tip).
 
-These functions do no validation: the controllers in :mod:`kdgc.controllers`
+These functions do no validation: the controllers in :mod:`kdgc.control.controllers`
 check their input and call them. A compiled kernel may replace them as long
 as it returns the same τ. Products are written ``A.dot(x)`` rather than ``A @ x``:
 on arrays this small the method call costs half as much.

@@ -20,7 +20,7 @@ damped mode (s = ln λ / dt). The derivation is in docs/stability.md.
 * :func:`force_loop`, :func:`motion_loop`, :func:`null_loop`: ρ of one loop;
 * :func:`analyse`: the verdict of a controller against a contact model
   (:class:`StabilityReport`);
-* :func:`fit_hybrid`, :func:`fit_impedance` (``HybridGains.fit``,
+* :func:`fit_gains` (``HybridGains.fit``,
   ``ImpedanceParams.fit``): gains for stated bandwidths with a stated margin.
 
 The contact is assumed to stay closed (a linearisation about the pressed
@@ -30,14 +30,13 @@ amplitude until the tip bounces off or the run diverges.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import expm
 
-from ._checks import as_array, as_int, as_scalar
-from .errors import ConfigurationError
-from .gains import HybridGains, ImpedanceParams
+from kdgc._checks import as_array, as_int, as_scalar
+from kdgc.errors import ConfigurationError
 
 #: loops reported, in this order
 LOOPS = ("force", "motion", "null")
@@ -55,7 +54,7 @@ def effective_mass(robot, surface, configurations) -> np.ndarray:
         surface: the constraint surface (k ≥ 1 constraints).
         configurations: (N, nq) or one (nq,) configuration [rad].
     """
-    from .model import task_split
+    from kdgc.kdgc_model import task_split
 
     Q = np.atleast_2d(as_array(configurations, (None,) * np.ndim(configurations),
                                "configurations"))
@@ -84,8 +83,8 @@ def configurations_along(robot, reference, samples: int = 8, q_start=None) -> np
     times over its motion (inverse kinematics warm-started from ``q_start``, default
     robot.q0; points out of reach are skipped): the range of the effective mass the arm
     meets along a task. For the "pose" task only the position is followed."""
-    from .ik import solve_position
-    from .references import evaluate_pose
+    from kdgc.control.references import evaluate_pose
+    from kdgc.ik import solve_position
 
     q = robot.q0.copy() if q_start is None else as_array(q_start, (robot.nq,), "q_start")
     out = [q]
@@ -264,11 +263,12 @@ class StabilityReport:
 
 
 def _law_of(gains) -> str:
-    if isinstance(gains, HybridGains):
-        return "hybrid"
-    if isinstance(gains, ImpedanceParams):
-        return "impedance"
-    raise ConfigurationError("gains must be a kdgc.HybridGains or a kdgc.ImpedanceParams")
+    """The law a gains object belongs to (its ``law`` name)."""
+    law = getattr(gains, "law", None)
+    if law not in ("hybrid", "impedance"):
+        raise ConfigurationError("gains must be a kdgc.HybridGains or a kdgc.ImpedanceParams, "
+                                 f"got {type(gains).__name__}")
+    return law
 
 
 def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float = 0.0,
@@ -311,7 +311,7 @@ def analyse_controller(controller, contact, delay: int = 0, configurations=None)
     """:func:`analyse` for a built controller and a :class:`SpringDamperContact`, along
     the controller's position reference (:func:`configurations_along`) unless
     ``configurations`` are given."""
-    gains = getattr(controller, "gains", None) or getattr(controller, "params", None)
+    gains = getattr(controller, "law_gains", None)
     ff = controller.force_filter
     if configurations is None and controller.surface is not None:
         configurations = configurations_along(controller.robot, controller.position)
@@ -336,10 +336,9 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
             continue
         for dv in dvs:  # the least added damping that gives the margin
             if law == "hybrid":
-                g = HybridGains(**{**base.__dict__, "K_F": kf, "I_F": kf, "D_v": dv})
+                g = replace(base, K_F=kf, I_F=kf, D_v=dv)
             else:
-                g = ImpedanceParams(**{**base.__dict__, "K_F": kf * 100.0,
-                                       "D_F": 2.0 * np.sqrt(kf * 100.0 * base.M_F)})
+                g = replace(base, K_F=kf * 100.0, D_F=2.0 * np.sqrt(kf * 100.0 * base.M_F))
             eigs = [force_loop(law, g, m, K, D, dt, delay, alpha) for m in masses]
             if (max(float(np.max(np.abs(e))) for e in eigs) < 1.0
                     and min(damping_ratio(e, dt) for e in eigs) >= margin):
@@ -351,8 +350,29 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
 DEFAULT_FORCE_GAIN = 20.0
 
 
-def _fit(law, robot, surface, contact, dt, delay, configurations, margin,
-         force_bandwidth, motion_bandwidth, force_filter, reference):
+def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
+              configurations=None, margin: float = 0.1, force_bandwidth=None,
+              motion_bandwidth=None, force_filter=None, reference=None):
+    """Gains of the law of ``cls`` (:class:`~kdgc.HybridGains` or
+    :class:`~kdgc.ImpedanceParams`) for this arm and contact (``cls.fit``).
+
+    Motion loop: K_P = ω², D_P = 1.6ω (ζ = 0.8), ω = ``motion_bandwidth`` [rad/s]
+    (default min(31.6, 0.03/dt): the paper's 1000 and 50) capped at 0.15/dt; null loop
+    K_n = min(100, 0.3/dt) [1/s]. Force loop (hybrid): the largest K_F = I_F (at most
+    ``force_bandwidth``, a dimensionless gain, default ``DEFAULT_FORCE_GAIN`` = 20) whose
+    sampled loop, at the smallest and largest effective mass along E_F over
+    ``configurations`` (default: along ``reference``, the position reference of the task,
+    by :func:`configurations_along`, else q0), is stable with its least damped mode at a
+    damping ratio of at least ``margin``, with the least damping D_v [N s/m] that gives it
+    (it offsets the negative damping of a delayed measurement). Impedance: the target
+    stiffness along E_F K_F = 100·k [N/m] for the largest admissible k, critically damped
+    with M_F = 1 kg.
+
+    Raises:
+        ConfigurationError: no force gain keeps the margin (the message says what limits
+            it: the contact's stiffness against the period and the delay).
+    """
+    law = _law_of(cls)
     dt = as_scalar(dt, "dt")
     if dt <= 0:
         raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
@@ -368,9 +388,9 @@ def _fit(law, robot, surface, contact, dt, delay, configurations, margin,
         min(as_scalar(motion_bandwidth, "motion_bandwidth"), 0.15 / dt)
     w_null = min(100.0, 0.3 / dt)
     if law == "hybrid":
-        base = HybridGains(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null)
+        base = cls(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null)
     else:
-        base = ImpedanceParams(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
+        base = cls(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
     if surface is None or K <= 0.0:
         return base
     if configurations is None:
@@ -389,38 +409,3 @@ def _fit(law, robot, surface, contact, dt, delay, configurations, margin,
             f"delay of {delay} samples: the contact is too stiff for this period; lower the "
             "stiffness (a compliant tool), the period or the delay, or ask for a smaller margin")
     return g
-
-
-def fit_hybrid(robot, surface, contact, dt: float = 1e-3, delay: int = 0,
-               configurations=None, margin: float = 0.1, force_bandwidth=None,
-               motion_bandwidth=None, force_filter=None, reference=None) -> HybridGains:
-    """Hybrid gains for this arm and contact (``HybridGains.fit``).
-
-    Motion loop: K_P = ω², D_P = 1.6ω (ζ = 0.8), ω = ``motion_bandwidth`` [rad/s]
-    (default min(31.6, 0.03/dt): the paper's 1000 and 50) capped at 0.15/dt; null loop
-    K_n = min(100, 0.3/dt) [1/s]. Force loop:
-    the largest K_F = I_F (at most ``force_bandwidth``, a dimensionless gain, default
-    ``DEFAULT_FORCE_GAIN`` = 20) whose sampled loop, at the smallest and largest
-    effective mass along E_F over ``configurations`` (default: along ``reference``,
-    the position reference of the task, by :func:`configurations_along`, else q0), is
-    stable with its least damped mode at a damping ratio of at least ``margin``, with
-    the least damping D_v [N s/m] that gives it (it offsets the negative damping of a
-    delayed measurement).
-
-    Raises:
-        ConfigurationError: no force gain keeps the margin (the message says what limits
-            it: the contact's stiffness against the period and the delay).
-    """
-    return _fit("hybrid", robot, surface, contact, dt, delay, configurations, margin,
-                force_bandwidth, motion_bandwidth, force_filter, reference)
-
-
-def fit_impedance(robot, surface, contact, dt: float = 1e-3, delay: int = 0,
-                  configurations=None, margin: float = 0.1, force_bandwidth=None,
-                  motion_bandwidth=None, force_filter=None,
-                  reference=None) -> ImpedanceParams:
-    """Impedance parameters for this arm and contact (``ImpedanceParams.fit``): as
-    :func:`fit_hybrid`, with the target stiffness along E_F K_F = 100·k [N/m] for the
-    largest admissible k, critically damped with M_F = 1 kg."""
-    return _fit("impedance", robot, surface, contact, dt, delay, configurations, margin,
-                force_bandwidth, motion_bandwidth, force_filter, reference)

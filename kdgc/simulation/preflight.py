@@ -7,7 +7,7 @@
   reference with a tangential component, which the hybrid law drops (it controls
   the force along E_F only), is a warning;
 * the gains against the arm and the contact: a loop outside the stable region of
-  the stability model (:mod:`kdgc.stability`) is a warning with its margin and the
+  the stability model (:mod:`kdgc.control.stability`) is a warning with its margin and the
   gains ``fit`` would pick.
 
 Warnings are :class:`kdgc.KdgcWarning`; errors are :class:`kdgc.ConfigurationError`.
@@ -20,14 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import SpringDamperContact
-from .errors import ConfigurationError, KdgcError, KdgcWarning
-from .model import task_split
-from .references import evaluate
+from kdgc.control.references import evaluate
+from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning
+from kdgc.kdgc_model import task_split
+from kdgc.simulation.contact import SpringDamperContact
 
 
 def _is_kdgc_controller(controller) -> bool:
-    from .controllers import HybridController, ImpedanceController
+    from kdgc.control.controllers import HybridController, ImpedanceController
 
     return isinstance(controller, HybridController | ImpedanceController)
 
@@ -65,7 +65,7 @@ def check(robot, controller, contact, q0, sensor=None):
             f"{rep.damping_ratio[rep.limiting]:+.3f}; effective mass along E_F "
             f"{rep.effective_mass[0]:.3g}-{rep.effective_mass[1]:.3g} kg against "
             f"{rep.stiffness:g} N/m at dt = {rep.dt:g} s, delay {rep.delay}); {suggestion}; "
-            "kdgc.stability.analyse gives the same verdict for a real robot",
+            "kdgc.control.stability.analyse gives the same verdict for a real robot",
             KdgcWarning, stacklevel=3)
     return verdict
 
@@ -93,7 +93,7 @@ def _check_force_reference(controller, s) -> None:
     """A one-sided contact can only be pushed; the law uses only the E_F part."""
     ref = controller.force
     ts = task_split(controller.surface, s)
-    from .stability import _span
+    from kdgc.control.stability import _span
 
     times = np.linspace(0.0, _span(ref), 9)
     for t in times:
@@ -128,16 +128,16 @@ class Verdict:
 
 
 def _verdict(controller, contact, sensor) -> Verdict:
-    from . import stability
-    from .sensing import ForceSensor
+    from kdgc.control import stability
+    from kdgc.simulation.sensing import ForceSensor
 
     delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
     rep = stability.analyse_controller(controller, contact, delay=delay)
     if rep.stable:
         return Verdict(rep)
-    fit = stability.fit_hybrid if rep.law == "hybrid" else stability.fit_impedance
     ff = controller.force_filter
     try:
+        fit = type(controller.law_gains).fit
         return Verdict(rep, fit(controller.robot, controller.surface, contact,
                                 dt=controller.dt, delay=delay, reference=controller.position,
                                 force_filter=None if ff is None else ff.cutoff))

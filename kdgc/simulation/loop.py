@@ -8,18 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from . import engines, preflight
-from ._checks import as_array, as_int, as_scalar
-from .contact import Contacts, require_contact_model
-from .diagnostics import from_records
-from .errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
-from .plant import Plant
-from .report import warn_if_unhealthy
-from .result import SimulationResult
-from .robot import Robot, require_robot
-from .surfaces import Surface
-
-_Plant = Plant  # the plant's former name (it moved to kdgc.plant)
+from kdgc._checks import as_array, as_int, as_scalar
+from kdgc.control.diagnostics import from_records
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
+from kdgc.robot import Robot, require_robot
+from kdgc.simulation import engines, preflight
+from kdgc.simulation.contact import Contacts, require_contact_model
+from kdgc.simulation.report import warn_if_unhealthy
+from kdgc.simulation.result import SimulationResult
+from kdgc.surfaces import Surface
 
 
 def _check_controller_robot(robot: Robot, controller) -> None:
@@ -115,7 +112,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             force given to the controller (e.g. :class:`kdgc.ForceSensor` with
             noise, bias, delay); ``res.f`` keeps the true force and
             ``res.diagnostics["f_measured"]`` the measured one.
-        engine: the plant: "kdgc" (kdgc's own simulator, :mod:`kdgc.plant`), "mujoco"
+        engine: the plant: "kdgc" (kdgc's own simulator,
+            :mod:`kdgc.simulation.engines.kdgc_engine`), "mujoco"
             (a MuJoCo model of the same arm with MuJoCo's own contact solver; the
             contact must be a :class:`SpringDamperContact` on a Plane, Sphere, Cylinder
             or Intersection, docs/mujoco.md) or :class:`kdgc.MuJoCo` options (e.g.
@@ -184,7 +182,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     }
     R = np.empty((T, 3, 3)) if robot.task == "pose" else None
     diags: dict[str, list] = {}
-    # a kdgc controller writes one record per step (kdgc.diagnostics): kept row by row
+    # a kdgc controller writes one record per step (kdgc.control.diagnostics): kept row by row
     # in a preallocated array, its lazy keys computed once after the run
     records = getattr(controller, "_records", None)
     records = records() if callable(records) else None

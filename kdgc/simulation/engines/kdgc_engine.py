@@ -25,11 +25,11 @@ import operator
 import numpy as np
 import pinocchio as pin
 
-from ._surface_kernel import BLOCK, compiled, constraint, encode
-from .contact import SpringDamperContact
-from .errors import KdgcError
-from .robot import LWA, Robot
-from .surfaces import Plane, primitives
+from kdgc._surface_kernel import BLOCK, compiled, constraint, encode
+from kdgc.errors import KdgcError
+from kdgc.robot import LWA, Robot
+from kdgc.simulation.contact import SpringDamperContact
+from kdgc.surfaces import Plane, primitives
 
 # ------------------------------------------------------------------ contact encoding
 # The array a SpringDamperContact is compiled to ("spec"): a header, then one block
@@ -404,3 +404,20 @@ class Plant:
         self.contact.force(self.tip_translation[:d].copy(), self._W[_PD, :d].copy(), 0.0)
         raise KdgcError(  # not reached: the model raises SurfaceMismatch there
             f"the contact surface has no gradient at the tip {self.tip_translation[:d]}")
+
+
+class Kdgc:
+    """kdgc's own engine (:class:`kdgc.simulation.engines.kdgc_engine.Plant`); ``engine="kdgc"``."""
+
+    name = "kdgc"
+
+    def plant(self, robot, contact, dt: float, substeps: int):
+        """The :class:`kdgc.simulation.engines.kdgc_engine.Plant` of one run."""
+        return Plant(robot, contact)
+
+    def describe(self) -> dict:
+        """The options, JSON-serialisable (kept in ``SimulationResult.meta``)."""
+        return {"engine": "kdgc"}
+
+    def __repr__(self):
+        return "Kdgc()"

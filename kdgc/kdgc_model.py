@@ -21,12 +21,12 @@ from functools import cached_property
 
 import numpy as np
 
-from ._checks import as_array
-from .decomposition import JointSplit, decompose
-from .errors import ConfigurationError, ShapeError
-from .robot import Robot, Snapshot, require_robot
-from .surfaces import Surface
-from .task_space import TaskSplit, free_space_split
+from kdgc._checks import as_array
+from kdgc.decomposition import JointSplit, decompose
+from kdgc.errors import ConfigurationError, ShapeError
+from kdgc.robot import Robot, Snapshot, require_robot
+from kdgc.surfaces import Surface
+from kdgc.task_space import TaskSplit, free_space_split
 
 
 def _require_surface(surface) -> None:

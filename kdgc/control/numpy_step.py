@@ -1,21 +1,22 @@
 """The reference control step in numpy, in the paper's notation.
 
 This is what ``backend="numpy"`` runs and what the tests hold the compiled
-step (:mod:`kdgc._compiled`) to. It reads the same description
-(:class:`kdgc.step.StepSpec`) and writes the same buffer
-(:class:`kdgc.step.Packed`: state, output, diagnostics record). One step:
+step (:mod:`kdgc.control._compiled`) to. It reads the same description
+(:class:`kdgc.control.step.StepSpec`) and writes the same buffer
+(:class:`kdgc.control.step.Packed`: state, output, diagnostics record). One step:
 
 1. the joint-space split of J (eqs. 1-9): J⁺, P_null = N Nᵀ, J̇⁺ (SVD);
 2. the task-space split of the surface at the tip (eqs. 10-14): E_P, E_F, Ė;
 3. the references: e = p_d − p (and log₃(R_d Rᵀ) for "pose"), ṗ_d, p̈_d, f_d;
 4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
-5. the law, :func:`kdgc.laws.hybrid_torque` (eqs. 22-23, 36-38) or
-   :func:`kdgc.laws.impedance_torque` (eqs. 31-33), the hybrid law with its force
+5. the law, :func:`kdgc.control.laws.hybrid_torque` (eqs. 22-23, 36-38) or
+   :func:`kdgc.control.laws.impedance_torque` (eqs. 31-33), the hybrid law with its force
    estimates when the controller has them: the observer
-   (:func:`kdgc.laws.tangential_observer`, :func:`kdgc.laws.observer_prediction`), the
-   tangential estimate fed through (:func:`kdgc.laws.fused_estimate` along E_P, or
-   :func:`kdgc.laws.tangential_lowpass`) and the normal one its force loop reads
-   (:func:`kdgc.laws.fused_estimate` along E_F);
+   (:func:`kdgc.control.laws.tangential_observer`,
+   :func:`kdgc.control.laws.observer_prediction`), the
+   tangential estimate fed through (:func:`kdgc.control.laws.fused_estimate` along E_P, or
+   :func:`kdgc.control.laws.tangential_lowpass`) and the normal one its force loop reads
+   (:func:`kdgc.control.laws.fused_estimate` along E_F);
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -28,10 +29,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from . import _layout as L
-from .decomposition import JointSplit, _split
-from .errors import ConfigurationError, NonFiniteError, SingularConfiguration
-from .laws import (
+from kdgc.control import _layout as L
+from kdgc.control.laws import (
     fused_estimate,
     hybrid_torque,
     impedance_torque,
@@ -39,10 +38,12 @@ from .laws import (
     tangential_lowpass,
     tangential_observer,
 )
-from .model import task_split
-from .references import evaluate, evaluate_pose
-from .robot import Snapshot
-from .task_space import TaskSplit
+from kdgc.control.references import evaluate, evaluate_pose
+from kdgc.decomposition import JointSplit, _split
+from kdgc.errors import ConfigurationError, NonFiniteError, SingularConfiguration
+from kdgc.kdgc_model import task_split
+from kdgc.robot import Snapshot
+from kdgc.task_space import TaskSplit
 
 _log3 = pin.log3
 

@@ -4,11 +4,11 @@ A controller builds a :class:`StepSpec` at construction: the law, its gains,
 the policies, the surface, the references, the null objective and the
 dimensions, as named fields. Two implementations read it:
 
-* :func:`kdgc.numpy_step.step`, the readable numpy reference in the paper's
+* :func:`kdgc.control.numpy_step.step`, the readable numpy reference in the paper's
   notation (``backend="numpy"``);
-* :func:`kdgc._compiled.step`, one compiled (numba) step for both laws (the
+* :func:`kdgc.control._compiled.step`, one compiled (numba) step for both laws (the
   default), which reads the spec packed by :func:`pack` into named slots
-  (:mod:`kdgc._layout`).
+  (:mod:`kdgc.control._layout`).
 
 Every part has a compiled counterpart or is evaluated in Python each step and
 handed to the compiled step as input (``*_mode`` fields below):
@@ -17,8 +17,8 @@ handed to the compiled step as input (``*_mode`` fields below):
   once; :class:`Sphere`, :class:`Cylinder` and intersections of these natively;
   any other surface (an :class:`ImplicitSurface`, a subclass) gives φ, J_φ and
   ∇²φ from Python;
-* references: the shipped :class:`Quintic`, :class:`LSPB`, :class:`Constant`,
-  :class:`Arc`, :class:`Stack` of these and :class:`HoldOrientation` of these
+* references: the shipped :class:`Quintic`, :class:`LSPB`, :class:`ConstantReference`,
+  :class:`Arc`, :class:`StackedReference` of these and :class:`HoldOrientation` of these
   natively (exact types: a subclass may change ``__call__``); any other callable
   is called in Python and its (value, d/dt, d²/dt²) handed in;
 * null objectives: :class:`Manipulability`, :class:`JointPosture` (vector-space
@@ -35,15 +35,27 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from . import _layout as L
-from ._surface_kernel import BLOCK, encode
-from .gains import HybridGains, ImpedanceParams
-from .model import task_split_at
-from .null_space import JointPosture, Manipulability, NullObjective, ZeroNullVelocity
-from .policies import ContactLoss, SingularityPolicy
-from .references import LSPB, Arc, Constant, HoldOrientation, Quintic, Stack
-from .surfaces import Plane, Surface, primitives
-from .task_space import TaskSplit
+from kdgc._surface_kernel import BLOCK, encode
+from kdgc.control import _layout as L
+from kdgc.control.gains import HybridGains, ImpedanceParams
+from kdgc.control.null_objectives import (
+    JointPosture,
+    Manipulability,
+    NullObjective,
+    ZeroNullVelocity,
+)
+from kdgc.control.policies import ContactLoss, SingularityPolicy
+from kdgc.control.references import (
+    LSPB,
+    Arc,
+    ConstantReference,
+    HoldOrientation,
+    Quintic,
+    StackedReference,
+)
+from kdgc.kdgc_model import task_split_at
+from kdgc.surfaces import Plane, Surface, primitives
+from kdgc.task_space import TaskSplit
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +100,7 @@ class StepSpec:
     #: the observer fused with the sensor), or None (the force loop reads the sensor)
     normal_alpha: float | None
     diagnostics: bool             #: write the diagnostics record at every step
-    # how the compiled step gets each part (kdgc._layout codes)
+    # how the compiled step gets each part (kdgc.control._layout codes)
     surface_mode: int
     constraints: tuple            #: native constraints (kdgc._surface_kernel blocks)
     flat_split: TaskSplit | None  #: constant E_P, E_F of a flat surface (task coordinates)
@@ -112,7 +124,7 @@ class StepSpec:
 
     @property
     def tangential_mode(self) -> int:
-        """How the hybrid law estimates the tangential force (TAN_* of kdgc._layout): in
+        """How the hybrid law estimates the tangential force (TAN_* of kdgc.control._layout): in
         free space (k = 0) the measured force is fed through, whatever the setting."""
         if not self.hybrid or self.tangential_alpha is None or self.k == 0:
             return L.TAN_RAW
@@ -143,7 +155,7 @@ def encode_reference(ref) -> list | None:
     Exact types only: a subclass may override ``__call__``, so it runs in Python.
     """
     cls = type(ref)
-    if cls is Constant:
+    if cls is ConstantReference:
         return [(L.SEG_CONSTANT, ref.value.size, ref.value.ravel())]
     if cls is Quintic:
         return [(L.SEG_QUINTIC, ref.start.size, np.r_[ref.start, ref.goal, ref.duration, ref.t0])]
@@ -154,7 +166,7 @@ def encode_reference(ref) -> list | None:
         return [(L.SEG_ARC, ref.center.size,
                  np.r_[ref.center, ref.radius, ref.start_angle, ref.goal_angle, ref.duration,
                        ref.t0, ref.u, ref.w])]
-    if cls is Stack:  # the parts' segments one after the other, if all are native
+    if cls is StackedReference:  # the parts' segments one after the other, if all are native
         parts = [encode_reference(part) for part in ref.parts]
         return None if None in parts else [seg for segs in parts for seg in segs]
     return None

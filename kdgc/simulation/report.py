@@ -1,7 +1,7 @@
 """Health report of a run: is any number of a :class:`kdgc.SimulationResult` out of bounds?
 
 :func:`health_report` (or ``res.report()``) works for any robot, surface and
-controller. It reads the controller's per-step diagnostics (:mod:`kdgc.diagnostics`)
+controller. It reads the controller's per-step diagnostics (:mod:`kdgc.control.diagnostics`)
 where the run has them, and the run's own arrays (τ, f, ṗ) otherwise; a value whose
 data are missing (a plain callable controller, a run without a surface, an
 impedance run for the force values, a result loaded from a file without its robot)
@@ -46,11 +46,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import as_scalar
-from .errors import ConfigurationError, KdgcError, KdgcWarning
-from .experiments.metrics import _max, _peak, _window
-from .result import SimulationResult
-from .surfaces import Surface
+from kdgc._checks import as_scalar
+from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning
+from kdgc.simulation.samples import max_or_nan as _max
+from kdgc.simulation.samples import peak_abs as _peak
+from kdgc.simulation.samples import window_mask as _window
+from kdgc.surfaces import Surface
 
 #: unit of every value [SI]
 UNITS = {
@@ -91,7 +92,7 @@ WARN_FLAGS = ("effort_limit", "contact_lost", "link_contact_depth")
 
 @dataclass(frozen=True)
 class HealthReport:
-    """The checks of one run (see :mod:`kdgc.report` for every value).
+    """The checks of one run (see :mod:`kdgc.simulation.report` for every value).
 
     Attributes:
         ok: True when no value is out of bounds.
@@ -234,9 +235,16 @@ def _bounds(bounds) -> dict:
 
 
 # ------------------------------------------------------------------ the report
-def health_report(res: SimulationResult, bounds: dict | None = None,
+def _is_result(res) -> bool:
+    """Whether ``res`` is a run's result (the report reads these fields; the report is
+    below :mod:`kdgc.simulation.result` in the import graph, which calls it)."""
+    return all(hasattr(res, name) for name in ("t", "q", "tau", "f", "diagnostics", "meta",
+                                               "robot"))
+
+
+def health_report(res, bounds: dict | None = None,
                   window: float = 0.1) -> HealthReport:
-    """The health report of a run: every value of :mod:`kdgc.report`, flagged where out
+    """The health report of a run: every value of :mod:`kdgc.simulation.report`, flagged where out
     of bounds.
 
     Default bounds (:data:`DEFAULT_BOUNDS`; a value ≤ its bound is ok):
@@ -262,7 +270,7 @@ def health_report(res: SimulationResult, bounds: dict | None = None,
         ConfigurationError: ``res`` is not a SimulationResult, an unknown name or a
             non-numeric bound in ``bounds``, a negative or non-finite ``window``.
     """
-    if not isinstance(res, SimulationResult):
+    if not _is_result(res):
         raise ConfigurationError(
             f"health_report needs a kdgc.SimulationResult (from kdgc.simulate), got "
             f"{type(res).__name__}")
@@ -339,7 +347,7 @@ def _joint_name(res, j: int) -> str:
     return f"'{names[j]}'" if len(names) == res.tau.shape[1] else f"v[{j}]"
 
 
-def warning_message(res: SimulationResult, report: HealthReport) -> str | None:
+def warning_message(res, report: HealthReport) -> str | None:
     """What :func:`kdgc.simulate` warns about at the end of ``res`` (the flags of
     :data:`WARN_FLAGS`), or None."""
     parts = []
@@ -384,11 +392,12 @@ def warning_message(res: SimulationResult, report: HealthReport) -> str | None:
             f"keep the links clear, e.g. with a null objective, or move the surface")
     if not parts:
         return None
-    return ("; ".join(parts) + " (res.report() lists every check; kdgc.report.health_report "
+    return ("; ".join(parts) + " (res.report() lists every check; "
+            "kdgc.simulation.report.health_report "
             "takes other bounds)")
 
 
-def warn_if_unhealthy(res: SimulationResult, stacklevel: int = 2) -> HealthReport:
+def warn_if_unhealthy(res, stacklevel: int = 2) -> HealthReport:
     """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits, lost
     the contact or had links touching the surface (default bounds); return its report.
 

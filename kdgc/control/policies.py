@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import _real_array, as_scalar
-from .decomposition import Damping
-from .errors import ConfigurationError, KdgcError, ShapeError
+from kdgc._checks import _real_array, as_scalar
+from kdgc.decomposition import DampedLeastSquares
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError
 
 SINGULARITY_MODES = ("raise", "damped")
 
@@ -26,12 +26,12 @@ class SingularityPolicy:
             "damped": damped least squares blended in below ``damping.blend``
             (τ stays bounded, ``diagnostics["damped"]`` = 1 while active).
         threshold: relative σ_min/σ_max below which "raise" raises.
-        damping: the :class:`kdgc.decomposition.Damping` of the "damped" mode.
+        damping: the :class:`kdgc.decomposition.DampedLeastSquares` of the "damped" mode.
     """
 
     mode: str = "raise"
     threshold: float = 1e-2
-    damping: Damping = Damping(blend=0.05, max_factor=0.2)
+    damping: DampedLeastSquares = DampedLeastSquares(blend=0.05, max_factor=0.2)
 
     def __post_init__(self):
         if not isinstance(self.mode, str) or self.mode not in SINGULARITY_MODES:
@@ -44,9 +44,10 @@ class SingularityPolicy:
                 f"singularity threshold must be in (0, 1) (a ratio sigma_min/sigma_max), got "
                 f"{threshold}; e.g. 1e-2")
         object.__setattr__(self, "threshold", threshold)
-        if not isinstance(self.damping, Damping):
+        if not isinstance(self.damping, DampedLeastSquares):
             raise ConfigurationError(
-                f"SingularityPolicy.damping must be a kdgc.Damping (e.g. Damping(blend=0.05, "
+                f"SingularityPolicy.damping must be a kdgc.DampedLeastSquares (e.g. "
+                f"DampedLeastSquares(blend=0.05, "
                 f"max_factor=0.2)), got {type(self.damping).__name__}")
 
 
@@ -176,7 +177,7 @@ class TangentialEstimate:
     the observer above (no sensor noise). With ``observer=False``, the low-pass alone on
     the E_P components of f: f̂_P,k = E_PE_Pᵀ (α f̂_P,k−1 + (1 − α) f_k).
 
-    The default, ``TangentialEstimate()``, is :data:`kdgc.controllers.TANGENTIAL`.
+    The default, ``TangentialEstimate()``, is :data:`kdgc.control.controllers.TANGENTIAL`.
 
     Attributes:
         cutoff: f_c [Hz] > 0, at most the Nyquist frequency 1/(2 dt) of the controller

@@ -13,11 +13,11 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._checks import as_array, as_scalar
-from .decomposition import JointSplit
-from .errors import ConfigurationError
-from .kinematics import check_one_dof_joints, manipulability_gradient
-from .robot import Robot, Snapshot
+from kdgc._checks import as_array, as_scalar
+from kdgc.decomposition import JointSplit
+from kdgc.errors import ConfigurationError
+from kdgc.kinematics import check_one_dof_joints, manipulability_gradient
+from kdgc.robot import Robot, Snapshot
 
 
 class NullObjective(ABC):

@@ -1,7 +1,7 @@
 """Named slots of a packed control step, read by both implementations.
 
-A controller describes its step once (:class:`kdgc.step.StepSpec`) and packs it
-into two arrays (:func:`kdgc.step.pack`):
+A controller describes its step once (:class:`kdgc.control.step.StepSpec`) and packs it
+into two arrays (:func:`kdgc.control.step.pack`):
 
 * ``I`` (int64): settings and offsets, read through the ``I_*`` names below;
 * ``B`` (float64), one buffer ``[parameters | inputs | state | output | record | workspace]``:
@@ -13,14 +13,14 @@ into two arrays (:func:`kdgc.step.pack`):
   the diagnostics *record* and a *workspace* for the compiled step's temporaries (no
   allocation per step).
 
-The numpy reference (:mod:`kdgc.numpy_step`) and the compiled step
-(:mod:`kdgc._compiled`) read the same slots, so a setting is added in one
+The numpy reference (:mod:`kdgc.control.numpy_step`) and the compiled step
+(:mod:`kdgc.control._compiled`) read the same slots, so a setting is added in one
 place. Private: only kdgc's own modules use these names.
 
 The compiled step is cached on disk by numba, which freezes these integers into
 the machine code; :data:`LAYOUT_STAMP` is packed into ``I[I_STAMP]`` and checked
 by the compiled step, which is recompiled when a cached copy was built from
-another layout (see :func:`kdgc.fast.compiled_step`).
+another layout (see :func:`kdgc.control.backend.compiled_step`).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHA
     range(11)
 
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
-#: eager keys, written by both implementations at every step (see kdgc.diagnostics for
+#: eager keys, written by both implementations at every step (see kdgc.control.diagnostics for
 #: their meaning and units); keys starting with "_" are raw blocks for the lazy keys
 RECORD = (
     ("e_P", "l", "both"), ("tangent_err", "1", "both"), ("f_F", "k", "both"),

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import KdgcError
-from .robot import Robot
+from kdgc.errors import KdgcError
+from kdgc.robot import Robot
+from kdgc.simulation.report import health_report
 
 
 @dataclass(eq=False, repr=False)
@@ -131,7 +132,7 @@ class SimulationResult:
         return float(self.t[1] - self.t[0])
 
     def report(self, bounds: dict | None = None, window: float = 0.1):
-        """The run's health report (:func:`kdgc.report.health_report`): ``.ok``,
+        """The run's health report (:func:`kdgc.simulation.report.health_report`): ``.ok``,
         ``.flags`` (names of the values out of bounds), ``.values`` [SI units] and
         ``.bounds``; ``print`` shows it as a table.
 
@@ -139,6 +140,4 @@ class SimulationResult:
             bounds: name → bound overriding a default (None: do not check that value).
             window: start-up time excluded from the windowed values [s].
         """
-        from .report import health_report  # (kdgc.report imports this module)
-
         return health_report(self, bounds=bounds, window=window)

@@ -5,9 +5,9 @@ A controller is called once per control period as ``tau = ctrl(t, q, v, f)``
 with f the force the robot applies on the environment in task coordinates
 (m,) [N; N m]. It is a thin facade: it checks the input, runs one Pinocchio
 pass into its own ``pin.Data`` and one step — the compiled step
-(:mod:`kdgc._compiled`, the default) or the numpy reference
-(:mod:`kdgc.numpy_step`, ``backend="numpy"``), both reading the description
-built at construction (:mod:`kdgc.step`). A rejected call raises a
+(:mod:`kdgc.control._compiled`, the default) or the numpy reference
+(:mod:`kdgc.control.numpy_step`, ``backend="numpy"``), both reading the description
+built at construction (:mod:`kdgc.control.step`). A rejected call raises a
 :class:`kdgc.KdgcError` and leaves the state (integrators, filtered force,
 tangential estimate and observer, held orientation) as it was.
 
@@ -21,17 +21,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from . import _layout as L
-from . import numpy_step
-from ._checks import as_array, as_scalar
-from .decomposition import NullBasisContinuation
-from .diagnostics import Diagnostics
-from .errors import ConfigurationError, KdgcError, NonFiniteError, SurfaceMismatch
-from .fast import compiled_step, recompile_stale, resolve_backend
-from .gains import HybridGains, ImpedanceParams
-from .model import task_split_at
-from .null_space import NullObjective, ZeroNullVelocity
-from .policies import (
+from kdgc._checks import as_array, as_scalar
+from kdgc.control import _layout as L
+from kdgc.control import numpy_step
+from kdgc.control.backend import compiled_step, recompile_stale, resolve_backend
+from kdgc.control.diagnostics import Diagnostics
+from kdgc.control.gains import GAINS, HybridGains, ImpedanceParams
+from kdgc.control.null_objectives import NullObjective, ZeroNullVelocity
+from kdgc.control.policies import (
     ContactLoss,
     LowPass,
     NormalEstimate,
@@ -39,10 +36,13 @@ from .policies import (
     TangentialEstimate,
     torque_limits,
 )
-from .references import _check_output, evaluate, evaluate_pose
-from .robot import LWA, require_robot
-from .step import Packed, build
-from .surfaces import Surface
+from kdgc.control.references import _check_output, evaluate, evaluate_pose
+from kdgc.control.step import Packed, build
+from kdgc.decomposition import NullBasisContinuation
+from kdgc.errors import ConfigurationError, KdgcError, NonFiniteError, SurfaceMismatch
+from kdgc.kdgc_model import task_split_at
+from kdgc.robot import LWA, require_robot
+from kdgc.surfaces import Surface
 
 _INF = float("inf")
 _nd = np.ndarray
@@ -80,8 +80,10 @@ def _plain(x: np.ndarray) -> np.ndarray:
 class _KDGCController:
     """What both laws share: input checks, the model pass, the step, the state."""
 
-    #: attribute that may be replaced on a built controller (the gains), with its type
-    _TUNABLE: tuple = ()
+    #: the law's name (a key of :data:`kdgc.control.gains.GAINS`) and the attribute that holds
+    #: its gains, the one setting that may be replaced on a built controller
+    law: str = ""
+    gains_attribute: str = ""
 
     def __setattr__(self, name, value):
         if self.__dict__.get("_ready", False):
@@ -89,9 +91,11 @@ class _KDGCController:
                 raise ConfigurationError(
                     f"{type(self).__name__}.{name} is fixed at construction (the step is "
                     f"built from it); build a new controller")
-            if self._TUNABLE and name == self._TUNABLE[0]:
-                if not isinstance(value, self._TUNABLE[1]):
-                    raise ConfigurationError(f"{name} must be a kdgc.{self._TUNABLE[1].__name__}")
+            if name == self.gains_attribute:
+                cls = GAINS[self.law]
+                if not isinstance(value, cls):
+                    raise ConfigurationError(f"{name} must be a kdgc.{cls.__name__}, got "
+                                             f"{type(value).__name__}")
                 super().__setattr__(name, value)
                 self._buf.set_gains(value)
                 self.__dict__["_spec"] = self._buf.spec
@@ -100,7 +104,7 @@ class _KDGCController:
                 known = sorted(k for k in self.__dict__ if not k.startswith("_"))
                 raise ConfigurationError(
                     f"{type(self).__name__} has no setting {name!r}; its settings are "
-                    f"{', '.join(known)} (only {self._TUNABLE[0]!r} can be changed after "
+                    f"{', '.join(known)} (only {self.gains_attribute!r} can be changed after "
                     "construction)")
         super().__setattr__(name, value)
 
@@ -145,14 +149,12 @@ class _KDGCController:
         self.torque_limit = torque_limits(robot, torque_limit)
         self.force_filter = (None if force_filter is None
                              else LowPass(force_filter, self.dt, "force_filter"))
-        if self._TUNABLE[0] == "gains":  # the hybrid law only
+        if self.law == "hybrid":  # the force estimates are the hybrid law's
             self.tangential = _tangential(tangential, self.dt)
             self.normal = _normal(normal, self.dt)
         self.backend = resolve_backend(backend)
         force_dim = self._check_references()
-        law, gains = ("hybrid", self.gains) if self._TUNABLE[0] == "gains" else \
-            ("impedance", self.params)
-        spec = build(self, law, gains, getattr(self, "force", None), force_dim,
+        spec = build(self, self.law, self.law_gains, getattr(self, "force", None), force_dim,
                      getattr(self, "contact_loss", None))
         self._buf = Packed(spec)
         self.continuation = NullBasisContinuation()
@@ -225,6 +227,11 @@ class _KDGCController:
                                      "when evaluated at t = 0 s") from exc
         return force_dim
 
+    @property
+    def law_gains(self):
+        """The law's gains (``gains`` of the hybrid law, ``params`` of the impedance law)."""
+        return getattr(self, self.gains_attribute)
+
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
         """Clear integrators, the filtered force, the tangential force estimate and its
@@ -283,7 +290,7 @@ class _KDGCController:
 
     @property
     def diagnostics(self) -> Diagnostics | dict:
-        """The last accepted step's diagnostics (every key: :mod:`kdgc.diagnostics`);
+        """The last accepted step's diagnostics (every key: :mod:`kdgc.control.diagnostics`);
         empty before the first step and with ``diagnostics=False``."""
         b = self._buf
         if not b.spec.diagnostics or b.info[L.O_RECORDED] < 0.5:
@@ -522,7 +529,7 @@ class HybridController(_KDGCController):
             None for q̇_null,d = 0.
         dt: control period [s]; the integrators sum at this rate.
         diagnostics: record per-step diagnostics (default): ``self.diagnostics``
-            after each step, every key documented in :mod:`kdgc.diagnostics`.
+            after each step, every key documented in :mod:`kdgc.control.diagnostics`.
         use_Edot: keep the Ė_P, Ė_F terms (default). False drops them, as if the
             surface were flat: an ablation that shows they matter on curved surfaces.
         singularity: "raise" (default), "damped" or a :class:`SingularityPolicy`.
@@ -530,7 +537,7 @@ class HybridController(_KDGCController):
             (n,) [N m]: τ is clipped, ``diagnostics["saturated"]`` counts joints.
         force_filter: cutoff [Hz] of a first-order low-pass on the measured
             force, or None (default). It filters the force loop's feedback too, and
-            can destabilise it (kdgc.stability models it).
+            can destabilise it (kdgc.control.stability models it).
         tangential: how the law estimates the tangential force f̂_P [N] (m,), world/task
             axes, that it feeds forward, f_c = E_FE_Fᵀu_F + f̂_P, so that friction along
             the surface is rejected: a :class:`TangentialEstimate`, default
@@ -571,8 +578,8 @@ class HybridController(_KDGCController):
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
         backend: "auto" (default) or "numba": the compiled step
-            (:mod:`kdgc._compiled`), whatever the other settings; "numpy": the numpy
-            reference (:mod:`kdgc.numpy_step`, the same τ to 1e-10), also used where
+            (:mod:`kdgc.control._compiled`), whatever the other settings; "numpy": the numpy
+            reference (:mod:`kdgc.control.numpy_step`, the same τ to 1e-10), also used where
             numba cannot be imported. ``step_path`` tells which one runs.
     """
 
@@ -598,7 +605,7 @@ class HybridController(_KDGCController):
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend, tangential, normal)
 
-    _TUNABLE = ("gains", HybridGains)
+    law, gains_attribute = "hybrid", "gains"
 
 
 class ImpedanceController(_KDGCController):
@@ -630,4 +637,4 @@ class ImpedanceController(_KDGCController):
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend)
 
-    _TUNABLE = ("params", ImpedanceParams)
+    law, gains_attribute = "impedance", "params"

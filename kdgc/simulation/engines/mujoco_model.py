@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ConfigurationError, KdgcError
-from ..robot import Robot
-from ..surfaces import Cylinder, Intersection, Plane, Sphere, primitives
+from kdgc.errors import ConfigurationError, KdgcError
+from kdgc.robot import Robot
+from kdgc.surfaces import Cylinder, Intersection, Plane, Sphere, primitives
 
 try:  # mujoco is a dependency of kdgc; a clear error if the install lacks it
     import mujoco
@@ -228,7 +228,7 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
         integrator: MuJoCo's integrator name ("RK4", "Euler", "implicit", "implicitfast").
         contact_params: one dict per surface with the MuJoCo contact parameters
             ("solref", "solimp", "solreffriction", "condim", "mu"), see
-            :mod:`kdgc.engines.mujoco_contact`; None: MuJoCo's defaults.
+            :mod:`kdgc.simulation.engines.mujoco_contact`; None: MuJoCo's defaults.
 
     Returns:
         (spec, parts): the specification and its :class:`ModelParts` names.

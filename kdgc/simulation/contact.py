@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from ._checks import as_array, as_scalar
-from .errors import ConfigurationError
-from .surfaces import Plane, Surface
+from kdgc._checks import as_array, as_scalar
+from kdgc.errors import ConfigurationError
+from kdgc.surfaces import Plane, Surface
 
 
 class SpringDamperContact:
@@ -44,10 +44,10 @@ class SpringDamperContact:
         friction: Coulomb coefficient μ ≥ 0 (0: frictionless).
         slip_speed: v_s [m/s] > 0, the speed below which friction is regularised.
 
-    :func:`kdgc.simulate` evaluates this force compiled (:mod:`kdgc.plant`, the same
-    operations) on the shipped surfaces without a schedule, and calls :meth:`force`
-    otherwise (a subclass, an ImplicitSurface, ``active``); the parameters are read
-    when the simulation starts.
+    :func:`kdgc.simulate` evaluates this force compiled
+    (:mod:`kdgc.simulation.engines.kdgc_engine`, the same operations) on the shipped
+    surfaces without a schedule, and calls :meth:`force` otherwise (a subclass, an
+    ImplicitSurface, ``active``); the parameters are read when the simulation starts.
     """
 
     def __init__(self, surface: Surface, stiffness: float = 1e5, damping: float = 100.0,
