@@ -6,13 +6,14 @@ and an impedance controller with explicit control of the null motion.
 
 Layout (docs/architecture.md): the arm and its geometry at the top level
 (:mod:`kdgc.robot`, :mod:`kdgc.decomposition`, :mod:`kdgc.task_space`,
-:mod:`kdgc.surfaces`, :mod:`kdgc.kdgc_model`), :mod:`kdgc.control` (laws, controllers,
+:mod:`kdgc.surfaces`, :mod:`kdgc.dynamics`), :mod:`kdgc.control` (laws, controllers,
 gains, policies, references, null objectives, the step, stability),
 :mod:`kdgc.simulation` (the loop, results, contacts, sensors, engines), and
 :mod:`kdgc.experiments`, :mod:`kdgc.sweep`, :mod:`kdgc.viz`, imported when first used.
 """
 
 from kdgc import _moved
+from kdgc._version import __version__  # noqa: F401 (kdgc.__version__)
 from kdgc.control.controllers import HybridController, ImpedanceController
 from kdgc.control.gains import HybridGains, ImpedanceParams
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
@@ -31,6 +32,7 @@ from kdgc.control.references import (
     StackedReference,
 )
 from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinuation, decompose
+from kdgc.dynamics import KDGCModel, kdgc_model, task_split
 from kdgc.errors import (
     CheckFailed,
     ConfigurationError,
@@ -46,7 +48,6 @@ from kdgc.errors import (
     UnnormalizedConfiguration,
     URDFError,
 )
-from kdgc.kdgc_model import KDGCModel, kdgc_model, task_split
 from kdgc.registry import ROBOTS, RobotDescription, load_robot
 from kdgc.robot import Robot, Snapshot
 from kdgc.simulation import (
@@ -59,8 +60,6 @@ from kdgc.simulation import (
 )
 from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
 from kdgc.task_space import TaskSplit
-
-__version__ = "0.1.0"
 
 __all__ = [
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "ConstantReference",

@@ -18,7 +18,7 @@ import warnings
 
 #: old module path -> new module path
 MODULES = {
-    "kdgc.model": "kdgc.kdgc_model",
+    "kdgc.model": "kdgc.dynamics",
     "kdgc.controllers": "kdgc.control.controllers",
     "kdgc.gains": "kdgc.control.gains",
     "kdgc.policies": "kdgc.control.policies",

@@ -275,7 +275,8 @@ SPECS = [
     Spec("NormalEstimate", lambda E: kdgc.NormalEstimate, {"cutoff": 1.0},
          extra={"cutoff": [("zero", 0.0), ("negative", -1.0), ("NaN", NAN), ("inf", INF),
                            ("bool", True), ("vector", [1.0, 2.0])]}),
-    Spec("DampedLeastSquares", lambda E: kdgc.DampedLeastSquares, {"blend": 0.05, "max_factor": 0.05},
+    Spec("DampedLeastSquares", lambda E: kdgc.DampedLeastSquares,
+         {"blend": 0.05, "max_factor": 0.05},
          extra={"blend": [("zero", 0.0), ("one", 1.0)],
                 "max_factor": [("zero", 0.0), ("negative", -1.0)]}),
     # -------------------------------------------------------------- gains

@@ -39,8 +39,8 @@ from kdgc.control.policies import (
 from kdgc.control.references import _check_output, evaluate, evaluate_pose
 from kdgc.control.step import Packed, build
 from kdgc.decomposition import NullBasisContinuation
+from kdgc.dynamics import task_split_at
 from kdgc.errors import ConfigurationError, KdgcError, NonFiniteError, SurfaceMismatch
-from kdgc.kdgc_model import task_split_at
 from kdgc.robot import LWA, require_robot
 from kdgc.surfaces import Surface
 

@@ -40,8 +40,8 @@ from kdgc.control.laws import (
 )
 from kdgc.control.references import evaluate, evaluate_pose
 from kdgc.decomposition import JointSplit, _split
+from kdgc.dynamics import task_split
 from kdgc.errors import ConfigurationError, NonFiniteError, SingularConfiguration
-from kdgc.kdgc_model import task_split
 from kdgc.robot import Snapshot
 from kdgc.task_space import TaskSplit
 

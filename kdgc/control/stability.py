@@ -54,7 +54,7 @@ def effective_mass(robot, surface, configurations) -> np.ndarray:
         surface: the constraint surface (k ≥ 1 constraints).
         configurations: (N, nq) or one (nq,) configuration [rad].
     """
-    from kdgc.kdgc_model import task_split
+    from kdgc.dynamics import task_split
 
     Q = np.atleast_2d(as_array(configurations, (None,) * np.ndim(configurations),
                                "configurations"))

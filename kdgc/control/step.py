@@ -53,7 +53,7 @@ from kdgc.control.references import (
     Quintic,
     StackedReference,
 )
-from kdgc.kdgc_model import task_split_at
+from kdgc.dynamics import task_split_at
 from kdgc.surfaces import Plane, Surface, primitives
 from kdgc.task_space import TaskSplit
 

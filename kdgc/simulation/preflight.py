@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from kdgc.control.references import evaluate
+from kdgc.dynamics import task_split
 from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning
-from kdgc.kdgc_model import task_split
 from kdgc.simulation.contact import SpringDamperContact
 
 

@@ -110,7 +110,7 @@ class Store:
         stored spec is read and, when there is none, this one is written. Returns the
         identity stored before (None: this call wrote it), so of two clients starting in
         the same fresh folder one writes and the other sees its spec."""
-        from kdgc import __version__
+        from kdgc._version import __version__
 
         items = {"schema": str(SCHEMA), "spec": _json(spec.identity()), "hash": spec.hash,
                  "points": str(len(spec.points())), "swept": _json(spec.swept),
