@@ -14,8 +14,8 @@ gains, policies, references, null objectives, the step, stability),
 
 from kdgc import _moved
 from kdgc._version import __version__  # noqa: F401 (kdgc.__version__)
-from kdgc.control.controllers import HybridController, ImpedanceController
-from kdgc.control.gains import HybridGains, ImpedanceParams
+from kdgc.control.controllers import HybridController, ImpedanceController, OSCHybridController
+from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
 from kdgc.control.policies import (
     ContactLoss,
@@ -67,7 +67,8 @@ __all__ = [
     "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController",
     "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture", "JointSplit",
     "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability", "ModelMismatch", "MuJoCo",
-    "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective", "Plane",
+    "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective", "OSCGains",
+    "OSCHybridController", "Plane",
     "Quintic", "Robot", "RobotDescription", "ShapeError", "SimulationDiverged",
     "SimulationResult", "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere",
     "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch",

@@ -24,6 +24,8 @@ COMMANDS = {
     "panda": ("panda [position|pose|all] --out DIR [--engine mujoco]",
               "the Panda on a table, both controllers"),
     "curved": ("curved --out DIR [--engine mujoco]", "curved surfaces with/without Ė; xArm 7"),
+    "compare": ("compare --out DIR [--engine mujoco]",
+                "the KDGC hybrid law against the operational-space hybrid law"),
     "view": ("view ROBOT [--html PATH] [--no-wait]", "a registry robot at q0 in meshcat"),
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
@@ -172,6 +174,22 @@ def cmd_panda(args) -> int:
                                f"along +y pressing 10 -> 30 N"
                                f"{' (MuJoCo)' if n.endswith('_mujoco') else ''}", **opts)
     return 0 if ok or not args.strict else 1
+
+
+def cmd_compare(args) -> int:
+    from kdgc.experiments import comparison
+
+    out = _output_dir(args.out)
+    engine = _engine(args)
+    df, results = comparison.compare(engine=engine)
+    df.to_csv(out / "comparison.csv", index=False)
+    table = comparison.markdown(df)
+    (out / "comparison.md").write_text(table + "\n")
+    comparison.plot(results, out / "comparison.png")
+    print(table)
+    print(f"written: {out / 'comparison.csv'}, {out / 'comparison.md'}, "
+          f"{out / 'comparison.png'}")
+    return 0
 
 
 def cmd_curved(args) -> int:
@@ -382,6 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_engine_arg(p)
     _add_html_args(p)
     p.set_defaults(func=cmd_curved)
+    p = add("compare")
+    p.add_argument("--out", default="results/compare", help="output folder")
+    _add_engine_arg(p)
+    p.set_defaults(func=cmd_compare)
     p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
     p.add_argument("robot", help="a registry name (see 'kdgc robots')")
     p.add_argument("--task", default=None, help="task kind (default the robot's own)")

@@ -5,8 +5,8 @@ Nothing here simulates: a controller is a callable ``tau = ctrl(t, q, v, f)`` th
 kdgc's engines (:mod:`kdgc.simulation`) and on a robot alike.
 """
 
-from kdgc.control.controllers import HybridController, ImpedanceController
-from kdgc.control.gains import HybridGains, ImpedanceParams
+from kdgc.control.controllers import HybridController, ImpedanceController, OSCHybridController
+from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
 from kdgc.control.policies import (
     ContactLoss,
@@ -17,6 +17,7 @@ from kdgc.control.policies import (
 
 __all__ = [
     "ContactLoss", "HybridController", "HybridGains", "ImpedanceController", "ImpedanceParams",
-    "JointPosture", "Manipulability", "NormalEstimate", "NullObjective", "SingularityPolicy",
+    "JointPosture", "Manipulability", "NormalEstimate", "NullObjective", "OSCGains",
+    "OSCHybridController", "SingularityPolicy",
     "TangentialEstimate",
 ]

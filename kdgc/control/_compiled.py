@@ -113,6 +113,8 @@ from kdgc.control._layout import (
     I_XPOS,
     I_XSURF,
     LAW_HYBRID,
+    LAW_IMPEDANCE,
+    LAW_OSC,
     LAYOUT_STAMP,
     NULL_MANIP,
     NULL_POSTURE,
@@ -165,6 +167,7 @@ from kdgc.control._layout import (
     F_I_n,
     F_K_n,
 )
+from kdgc.control.laws import osc_joint_acceleration
 from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
@@ -733,7 +736,7 @@ def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tm
     B[I[rec + R_TAU_CMD_MAX]] = tmax
     for i in range(pdim):
         B[I[rec + R_P_D] + i] = p_d[i]
-    if law == LAW_HYBRID:
+    if law != LAW_IMPEDANCE:  # the laws that command a force (hybrid, osc)
         all_in = 1.0
         _mv_to(E_F.T, f_d, tk)
         for j in range(k):
@@ -773,6 +776,10 @@ _MAT = types.Array(types.float64, 2, "A", readonly=True)
 STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
                              types.Array(types.int64, 1, "A", readonly=True),
                              types.Array(types.float64, 1, "C"))
+
+
+#: the operational-space law's joint acceleration: the numpy reference's own function
+_osc_joint_acceleration = njit(cache=True)(osc_joint_acceleration)
 
 
 @njit([STEP_SIGNATURE], cache=True)
@@ -987,7 +994,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     zn[:] = B[I[I_SZN]:I[I_SZN] + n]
     f_d[:] = 0.0
     dt = B[F_DT]
-    if law == LAW_HYBRID:
+    if law != LAW_IMPEDANCE:  # the KDGC hybrid law, and the operational-space law (osc)
         frc = I[I_FRC]
         if frc != FRC_NONE:
             fdim = m if frc == FRC_TASK else k
@@ -1086,7 +1093,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for i in range(m):
                 for j in range(l):
                     a[i] += E_P[i, j] * tl[j]
-        f_c[:] = f_tan  # the tangential force fed back (the measured or its estimate)
+        if law == LAW_OSC:  # (the classical law feeds no tangential force through)
+            f_c[:] = 0.0
+        else:  # the tangential force fed back (the measured or its estimate)
+            f_c[:] = f_tan
         for i in range(m):  # u_F of eq. (37)
             tm[i] = f_d[i] + K_F * (f_d[i] - fl[i]) + I_F * zF[i] - D_v * pdot[i]
         v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
@@ -1128,28 +1138,36 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                     a[i] += E_F[i, j] * tk[j]
         f_c[:] = f
         K, In = B[F_K_n] / B[F_D_n], 0.0
-    # ---- q̈_c = J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w, w = ġ + K gv − J̇ᵀJ⁺ᵀgv + I z_n (laws)
-    r, o = _take(W, o, m)
-    for i in range(m):
-        s = a[i]
-        for j in range(n):
-            s -= Jdot[i, j] * v[j]
-        r[i] = s
-    if curved:
-        _mv_to(E_P.T, pdot, tl)
-        _mv_to(E_F.T, pdot, tk)
-        _mv2_to(E_Pd, tl, E_Fd, tk, tm)  # Ė_P E_Pᵀṗ + Ė_F E_Fᵀṗ
-        for i in range(m):
-            r[i] += tm[i]
-    _mv_to(Jp.T, gv, tm)  # J⁺ᵀ gv
-    w, o = _take(W, o, n)
-    for j in range(n):
-        s = gdot[j] + K * gv[j] + In * zn[j]
-        for i in range(m):
-            s -= Jdot[i, j] * tm[i]
-        w[j] = s
     qdd, o = _take(W, o, n)
-    _mv2_to(Jp, r, P, w, qdd)
+    if law == LAW_OSC:
+        # ---- q̈_c = J̄(a − J̇q̇) + (I − J̄J) a0, a0 = ġ + K gv + I z_n: the very function
+        # the numpy reference calls (laws.osc_joint_acceleration)
+        a0, o = _take(W, o, n)
+        for j in range(n):
+            a0[j] = gdot[j] + K * gv[j] + In * zn[j]
+        qdd[:] = _osc_joint_acceleration(M, J, Jdot, v, a, a0)
+    else:
+        # ---- q̈_c = J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w, w = ġ + K gv − J̇ᵀJ⁺ᵀgv + I z_n (laws)
+        r, o = _take(W, o, m)
+        for i in range(m):
+            s = a[i]
+            for j in range(n):
+                s -= Jdot[i, j] * v[j]
+            r[i] = s
+        if curved:
+            _mv_to(E_P.T, pdot, tl)
+            _mv_to(E_F.T, pdot, tk)
+            _mv2_to(E_Pd, tl, E_Fd, tk, tm)  # Ė_P E_Pᵀṗ + Ė_F E_Fᵀṗ
+            for i in range(m):
+                r[i] += tm[i]
+        _mv_to(Jp.T, gv, tm)  # J⁺ᵀ gv
+        w, o = _take(W, o, n)
+        for j in range(n):
+            s = gdot[j] + K * gv[j] + In * zn[j]
+            for i in range(m):
+                s -= Jdot[i, j] * tm[i]
+            w[j] = s
+        _mv2_to(Jp, r, P, w, qdd)
     ot = I[I_OTAU]
     tau = B[ot:ot + n]  # written only below, after the finiteness check
     tmp_tau, o = _take(W, o, n)
@@ -1219,7 +1237,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(3):
                 B[srh + 3 * i + j] = Rd[i, j]
         B[srh + 9] = 1.0
-    if law == LAW_HYBRID:  # the contact mask of this step (ctrl.in_contact)
+    if law != LAW_IMPEDANCE:  # the contact mask of this step (ctrl.in_contact)
         B[oi + O_HYBRID_DONE] = 1.0
         contact[:] = incontact
     return OK

@@ -45,7 +45,10 @@ import zlib
  NI_FIXED) = range(68)
 
 # laws, and how each part of the step is given to the compiled step
-LAW_HYBRID, LAW_IMPEDANCE = 0, 1
+LAW_HYBRID, LAW_IMPEDANCE, LAW_OSC = 0, 1, 2
+#: law name -> code; the laws that command a force along E_F (the hybrid record keys)
+LAWS = {"hybrid": LAW_HYBRID, "impedance": LAW_IMPEDANCE, "osc": LAW_OSC}
+FORCE_LAWS = ("hybrid", "osc")
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
 HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
@@ -73,14 +76,15 @@ OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHA
 
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
 #: eager keys, written by both implementations at every step (see kdgc.control.diagnostics for
-#: their meaning and units); keys starting with "_" are raw blocks for the lazy keys
+#: their meaning and units); keys starting with "_" are raw blocks for the lazy keys; the
+#: laws column: "both" (every law), "force" (the laws of FORCE_LAWS) or one law's name
 RECORD = (
     ("e_P", "l", "both"), ("tangent_err", "1", "both"), ("f_F", "k", "both"),
     ("phi", "k", "both"), ("null_err", "1", "both"), ("damping", "1", "both"),
     ("damped", "1", "both"), ("saturated", "1", "both"), ("tau_cmd_max", "1", "both"),
     ("p_d", "pdim", "both"),
-    ("f_F_d", "k", "hybrid"), ("f_d", "m", "hybrid"), ("in_contact", "1", "hybrid"),
-    ("rdot_F", "k", "hybrid"), ("e_F", "k", "impedance"),
+    ("f_F_d", "k", "force"), ("f_d", "m", "force"), ("in_contact", "1", "force"),
+    ("rdot_F", "k", "force"), ("e_F", "k", "impedance"),
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
 )

@@ -26,7 +26,7 @@ from kdgc.control import _layout as L
 from kdgc.control import numpy_step
 from kdgc.control.backend import compiled_step, recompile_stale, resolve_backend
 from kdgc.control.diagnostics import Diagnostics
-from kdgc.control.gains import GAINS, HybridGains, ImpedanceParams
+from kdgc.control.gains import GAINS, HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import NullObjective, ZeroNullVelocity
 from kdgc.control.policies import (
     ContactLoss,
@@ -638,3 +638,58 @@ class ImpedanceController(_KDGCController):
                          singularity, torque_limit, force_filter, backend)
 
     law, gains_attribute = "impedance", "params"
+
+
+class OSCHybridController(_KDGCController):
+    """The classical operational-space hybrid position/force law (Khatib 1987), the
+    baseline the KDGC laws are compared against (:func:`kdgc.control.laws.osc_torque`):
+
+        τ = JᵀΛ(Ω a* − J̇q̇) + JᵀΩ̃ u_F + (I − JᵀJ̄ᵀ) M a0 + h,   Λ = (J M⁻¹ Jᵀ)⁻¹,
+
+    with the selection Ω = E_PE_Pᵀ of the motion and Ω̃ = E_FE_Fᵀ of the force directions
+    from the surface normal at the tip, the dynamically consistent inverse J̄ = M⁻¹JᵀΛ and
+    null projector I − J̄J, the motion loop a* = p̈_d + K_P e + D_P ė + I_P ∫e, the force loop
+    u_F = f_d + K_F(f_d − f) + I_F ∫(f_d − f) − D_v ṗ and the null loop a0 = ġ + K_n(g − q̇)
+    + I_n ∫P_null(g − q̇), with q̇_null,d = Nᵀg from the same null objectives.
+
+    What it lacks against :class:`HybridController`, by design: no Ė terms (the surface is
+    taken as flat at the tip), no tangential force fed through (friction is not rejected),
+    and Λ couples the motion command into the force directions (the force loop's integral
+    absorbs it). There is no damped mode (``singularity="damped"``) and no force estimate
+    or contact-loss policy: the law as the textbooks state it.
+
+    Args:
+        robot, surface, position, force, null, dt, diagnostics, torque_limit,
+            force_filter, backend: as for :class:`HybridController`.
+        gains: :class:`OSCGains` (the meaning and defaults of :class:`HybridGains`).
+        singularity: "raise" (default) or a :class:`SingularityPolicy` in that mode.
+    """
+
+    def __init__(self, robot, surface=None, gains: OSCGains | None = None, position=None,
+                 force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
+                 singularity=None, torque_limit=None, force_filter=None,
+                 backend: str = "auto"):
+        self.gains = gains or OSCGains()
+        if not isinstance(self.gains, OSCGains):
+            raise ConfigurationError(f"gains must be a kdgc.OSCGains (the meaning and defaults "
+                                     f"of kdgc.HybridGains), got {type(self.gains).__name__}")
+        if position is None:
+            raise ConfigurationError("OSCHybridController needs a position reference")
+        if force is not None and not callable(force):
+            raise ConfigurationError("force must be a reference t -> (value, d/dt, d2/dt2)")
+        if force is not None and surface is None:
+            raise ConfigurationError("a force reference needs a constraint surface: without one "
+                                     "there is no force-controlled direction")
+        mode = getattr(singularity, "mode", singularity)
+        if mode == "damped":
+            raise ConfigurationError(
+                "the operational-space law has no damped mode (Λ = (J M⁻¹ Jᵀ)⁻¹ is exact or "
+                "undefined); use singularity='raise', or the KDGC HybridController for "
+                "singularity='damped'")
+        self.force = force
+        self.contact_loss = None
+        super().__init__(robot, surface, position, null, dt, diagnostics, False,
+                         singularity, torque_limit, force_filter, backend)
+
+    law, gains_attribute = "osc", "gains"
+

@@ -130,5 +130,44 @@ class ImpedanceParams:
                          force_filter=force_filter, reference=reference)
 
 
+@dataclass(frozen=True, repr=False)
+class OSCGains:
+    """Gains of the classical operational-space hybrid law
+    (:class:`~kdgc.OSCHybridController`), with the meaning and defaults of
+    :class:`HybridGains` so that both laws can be compared with the same numbers: K_P,
+    D_P, I_P on the motion error along E_P, K_F, I_F, D_v on the force along E_F, K_n,
+    I_n on the null-velocity error (there through the dynamically consistent projector).
+    """
+
+    law: ClassVar[str] = "osc"
+
+    K_P: float = gain(1000.0, "1/s²", "stiffness of the motion loop on e_P")
+    D_P: float = gain(50.0, "1/s", "damping of the motion loop on ė_P")
+    I_P: float = gain(5.0, "1/s³", "integral of the motion loop on ∫e_P")
+    K_F: float = gain(10.0, "-", "proportional gain of the force loop on f_d − f")
+    I_F: float = gain(10.0, "1/s", "integral gain of the force loop on ∫(f_d − f)")
+    K_n: float = gain(100.0, "1/s", "gain of the null loop on the null-velocity error")
+    I_n: float = gain(0.0, "1/s²", "integral gain of the null loop")
+    D_v: float = gain(0.0, "N s/m", "damping along the force-controlled directions")
+
+    def __post_init__(self):
+        _check(self)
+
+    __repr__, __str__ = _repr, _str
+
+    @classmethod
+    def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0, *,
+            configurations=None, margin: float = 0.1, force_bandwidth=None,
+            motion_bandwidth=None, force_filter=None, reference=None) -> OSCGains:
+        """Gains for this arm and contact with a stated margin, as
+        :meth:`HybridGains.fit` (the loops of both laws are modelled alike)."""
+        from kdgc.control.stability import fit_gains
+
+        return fit_gains(cls, robot, surface, contact, dt=dt, delay=delay,
+                         configurations=configurations, margin=margin,
+                         force_bandwidth=force_bandwidth, motion_bandwidth=motion_bandwidth,
+                         force_filter=force_filter, reference=reference)
+
+
 #: the gains class of each law, by name
-GAINS = {cls.law: cls for cls in (HybridGains, ImpedanceParams)}
+GAINS = {cls.law: cls for cls in (HybridGains, ImpedanceParams, OSCGains)}

@@ -20,6 +20,8 @@ on arrays this small the method call costs half as much.
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w):
     """q̈_c (n,) [rad/s²] of eq. (15): J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w.
@@ -182,3 +184,44 @@ def impedance_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
     w = null_rate(J_pinv, Jdot, g, g_dot, g - v, K_n / D_n)
     qdd = joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w)
     return M.dot(qdd) + h + J.T.dot(f)
+
+
+def osc_joint_acceleration(M, J, Jdot, v, a, a0):
+    """q̈_c (n,) [rad/s²] of the classical operational-space law (Khatib 1987):
+
+        q̈_c = J̄ (a − J̇q̇) + (I − J̄J) a0,   J̄ = M⁻¹Jᵀ Λ,   Λ = (J M⁻¹ Jᵀ)⁻¹,
+
+    with the dynamically consistent (M-weighted) inverse J̄ (n, m) in place of the KDGC
+    laws' J⁺ and the dynamically consistent null projector I − J̄J in place of P_null:
+    M q̈_c = JᵀΛ(a − J̇q̇) + (I − JᵀJ̄ᵀ) M a0. ``a`` (m,) is the task acceleration command
+    (task coordinates, world axes), ``a0`` (n,) the joint acceleration wanted in the null
+    space. Written with numpy calls numba compiles too: the compiled step runs this very
+    function (:mod:`kdgc.control._compiled`).
+    """
+    v, a, a0 = np.ascontiguousarray(v), np.ascontiguousarray(a), np.ascontiguousarray(a0)
+    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))    # M⁻¹Jᵀ (n, m)
+    Lam = np.linalg.inv(J.dot(MiJt))                          # Λ (m, m) [kg; kg m²]
+    Jbar = MiJt.dot(Lam)                                      # J̄ (n, m)
+    return Jbar.dot(a - Jdot.dot(v) - J.dot(a0)) + a0
+
+
+def osc_torque(M, h, J, Jdot, v, pdot, f, E_P, E_F, e, e_dot, a_ff, f_d, g, g_dot,
+               z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n, D_v=0.0):
+    """Classical operational-space hybrid position/force law (Khatib 1987, Raibert-Craig
+    selection), the baseline the KDGC hybrid law is compared against:
+
+        τ = JᵀΛ(Ω a* − J̇q̇) + JᵀΩ̃ u_F + (I − JᵀJ̄ᵀ) M a0 + h,
+        a* = p̈_d + K_P e + D_P ė + I_P z_P,   Ω = E_PE_Pᵀ,   Ω̃ = E_FE_Fᵀ,
+        u_F = f_d + K_F (f_d − f) + I_F z_F − D_v ṗ,   a0 = ġ + K_n (g − q̇) + I_n z_n,
+
+    with the selection Ω, Ω̃ from the surface normal at the tip and no Ė terms (the
+    classical law treats the surface as locally flat) and no feed-through of the
+    tangential force. Same arguments and gains as :func:`hybrid_torque` (task vectors (m,)
+    in task coordinates, world axes; f the force the robot applies [N]; τ (n,) [N m]).
+    """
+    a = E_P.dot(E_P.T.dot(a_ff + K_P * e + D_P * e_dot + I_P * z_P))
+    u_F = f_d + K_F * (f_d - f) + I_F * z_F - D_v * pdot
+    f_c = E_F.dot(E_F.T.dot(u_F))
+    a0 = g_dot + K_n * (g - v) + I_n * z_n
+    qdd = osc_joint_acceleration(M, J, Jdot, v, a, a0)
+    return M.dot(qdd) + h + J.T.dot(f_c)

@@ -35,6 +35,7 @@ from kdgc.control.laws import (
     hybrid_torque,
     impedance_torque,
     observer_prediction,
+    osc_torque,
     tangential_lowpass,
     tangential_observer,
 )
@@ -142,7 +143,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         t: time [s]; s: the Pinocchio pass at (q, v); f_meas: the force the robot
             applies, measured, task coordinates (m,) [N; N m].
     """
-    m, d, hybrid = spec.m, spec.d, spec.hybrid
+    m, d, hybrid = spec.m, spec.d, spec.commands_force
     js = joint_split(spec.singularity, s)
     ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
@@ -204,13 +205,19 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
-        tau = hybrid_torque(
-            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, js.J_pinv, js.P_null,
-            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
-            z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
-            E_Fa=E_Fa if E_Fa.shape[1] else None,
-            v_app=0.0 if cl is None else cl.approach_speed, K_app=0.0 if cl is None else cl.gain,
-            D_v=G.D_v, f_P=f_P)
+        if spec.law == "osc":
+            tau = osc_torque(
+                s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, ts.E_P, ts.E_F, e, e_dot, a_ff, f_d,
+                g, g_dot, z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
+                G.D_v)
+        else:
+            tau = hybrid_torque(
+                s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, js.J_pinv, js.P_null,
+                ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
+                z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
+                E_Fa=E_Fa if E_Fa.shape[1] else None,
+                v_app=0.0 if cl is None else cl.approach_speed,
+                K_app=0.0 if cl is None else cl.gain, D_v=G.D_v, f_P=f_P)
     else:
         tau = impedance_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,

@@ -265,10 +265,12 @@ class StabilityReport:
 def _law_of(gains) -> str:
     """The law a gains object belongs to (its ``law`` name)."""
     law = getattr(gains, "law", None)
-    if law not in ("hybrid", "impedance"):
-        raise ConfigurationError("gains must be a kdgc.HybridGains or a kdgc.ImpedanceParams, "
-                                 f"got {type(gains).__name__}")
-    return law
+    if law not in ("hybrid", "impedance", "osc"):
+        raise ConfigurationError("gains must be a kdgc.HybridGains, kdgc.ImpedanceParams or "
+                                 f"kdgc.OSCGains, got {type(gains).__name__}")
+    # the operational-space law's loops are modelled as the hybrid law's: in rigid contact
+    # both close r̈_P = a*, f_F = u_F and the null loop with the same gains
+    return "hybrid" if law == "osc" else law
 
 
 def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float = 0.0,

@@ -68,7 +68,7 @@ class StepSpec:
     reference (3 for "pose", else m).
     """
 
-    law: str                      #: "hybrid" or "impedance"
+    law: str                      #: "hybrid", "impedance" or "osc" (kdgc.control._layout.LAWS)
     nq: int                       #: size of the configuration vector
     n: int
     m: int
@@ -120,7 +120,14 @@ class StepSpec:
 
     @property
     def hybrid(self) -> bool:
+        """The KDGC hybrid law."""
         return self.law == "hybrid"
+
+    @property
+    def commands_force(self) -> bool:
+        """A law that commands the force along E_F (the KDGC hybrid law, the operational-space
+        law): a force reference, the force and motion integrals, the contact mask."""
+        return self.law in L.FORCE_LAWS
 
     @property
     def tangential_mode(self) -> int:
@@ -387,7 +394,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     rec_offsets = []
     sizes = L.record_sizes(n, m, k, pdim)
     for key, _, laws in L.RECORD:
-        if laws in ("both", spec.law):
+        if laws == "both" or laws == spec.law or (laws == "force" and spec.commands_force):
             rec_offsets.append(o)
             o += sizes[key]
         else:
@@ -395,7 +402,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_W0], I[L.I_NW] = o, L.workspace_size(n, m)
     nb = o + I[L.I_NW]
     I[L.I_STAMP] = L.LAYOUT_STAMP
-    I[L.I_LAW] = L.LAW_HYBRID if spec.hybrid else L.LAW_IMPEDANCE
+    I[L.I_LAW] = L.LAWS[spec.law]
     I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
     I[L.I_NQ] = spec.nq
     I[L.I_POSE], I[L.I_PDIM] = int(spec.pose), pdim

@@ -27,9 +27,9 @@ from kdgc.simulation.contact import SpringDamperContact
 
 
 def _is_kdgc_controller(controller) -> bool:
-    from kdgc.control.controllers import HybridController, ImpedanceController
+    from kdgc.control.controllers import _KDGCController
 
-    return isinstance(controller, HybridController | ImpedanceController)
+    return isinstance(controller, _KDGCController)
 
 
 def check(robot, controller, contact, q0, sensor=None):
