@@ -128,15 +128,20 @@ def test_clean_run_is_ok_and_every_value_is_the_runs_number(clean):
     i = int(np.flatnonzero(fn > 0)[0])
     assert v["impact_speed"] == pytest.approx(abs(res.pdot[i, 0]), rel=1e-9)  # n = x
     lim = 1000.0  # planar3's URDF effort limit [N m]
-    assert v["effort_ratio_max"] == pytest.approx(np.abs(res.tau).max() / lim, rel=1e-12)
-    assert v["effort_limit"] == pytest.approx(np.abs(res.tau[after]).max() / lim, rel=1e-12)
-    assert v["effort_limit"] < v["effort_ratio_max"]  # the window excludes the start
+    # the effort is judged over the whole run, from t = 0 (no settling window)
+    assert v["effort_limit"] == pytest.approx(np.abs(res.tau).max() / lim, rel=1e-12)
+    assert v["effort_ratio_max"] == v["effort_limit"]
+    assert np.abs(res.tau[after]).max() < np.abs(res.tau).max()  # the start is the peak
     assert v["contact_lost"] == 0.0 and v["saturated_fraction"] == 0.0
+    assert v["incomplete"] == 0.0 and res.meta["complete"] is True
     # the bounds used: the defaults, force_err_end max(1 N, 5 % of the demanded force)
     assert rep.bounds["tangent_err_max"] == 1e-3 and rep.bounds["null_err_end"] == 0.1
     assert rep.bounds["effort_limit"] == 1.0 and rep.bounds["contact_lost"] == 0.01
     assert rep.bounds["force_err_end"] == max(1.0, 0.05 * abs(D["f_F_d"][-1, 0]))
-    assert rep.bounds["peak_force"] is None and rep.bounds["impact_speed"] is None
+    # the peak force: max(5 N, 1.5 x the largest force demanded), over the whole run
+    fd_max = np.abs(D["f_F_d"][:, 0]).max()
+    assert rep.bounds["peak_force"] == pytest.approx(max(5.0, 1.5 * fd_max), rel=1e-12)
+    assert rep.bounds["impact_speed"] is None and rep.bounds["incomplete"] == 0.0
     assert rep.window == WINDOW
     assert rep.units["impact_speed"] == "m/s" and rep.units["contact_lost"] == "s"
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -155,17 +160,17 @@ def test_over_limit_torque_is_flagged_and_warned(over_limit):
     lim = 30.0
     rep = res.report()
     assert rep.flags == ("effort_limit",) and not rep.ok
-    ratio = np.abs(res.tau[_after(res)]).max() / lim
+    ratio = np.abs(res.tau).max() / lim
     assert rep.values["effort_limit"] == pytest.approx(ratio, rel=1e-12) and ratio > 1.2
-    assert rep.values["effort_ratio_max"] == pytest.approx(np.abs(res.tau).max() / lim)
+    assert rep.values["effort_ratio_max"] == rep.values["effort_limit"]
     # one warning, at this file's call of simulate, with the numbers and the remedies
     assert len(caught) == 1
     w = caught[0]
     assert w.filename == __file__
     msg = str(w.message)
     assert "effort limits" in msg and f"{ratio:.3g}" in msg
-    j = int(np.abs(res.tau[_after(res)]).max(axis=0).argmax())
-    assert f"'{res.robot.joint_names[j]}'" in msg
+    k, j = np.unravel_index(np.abs(res.tau).argmax(), res.tau.shape)
+    assert f"joint '{res.robot.joint_names[j]}'" in msg and f"at t = {res.t[k]:.4g} s" in msg
     assert "torque_limit='urdf'" in msg and "kdgc.HybridGains.fit" in msg
     assert "lost the contact" not in msg
 
@@ -173,30 +178,38 @@ def test_over_limit_torque_is_flagged_and_warned(over_limit):
 def test_effort_limits_of_inf_or_zero_are_skipped(over_limit):
     res, _ = over_limit
     tau = np.abs(res.tau)
-    other = dataclasses.replace(res, robot=_robot([np.inf, 0.0, 30.0]))
+    other = dataclasses.replace(res, effort_limit=np.array([np.inf, 0.0, 30.0]))
     v = other.report().values
     assert v["effort_ratio_max"] == pytest.approx(tau[:, 2].max() / 30.0, rel=1e-12)
-    assert v["effort_limit"] == pytest.approx(tau[_after(res), 2].max() / 30.0, rel=1e-12)
-    none = dataclasses.replace(res, robot=_robot([np.inf, 0.0, np.inf]))
+    assert v["effort_limit"] == pytest.approx(tau[:, 2].max() / 30.0, rel=1e-12)
+    none = dataclasses.replace(res, robot=_robot([np.inf, 0.0, np.inf]), effort_limit=None)
     rep = none.report()
     assert "effort_limit" not in rep.values and "effort_ratio_max" not in rep.values
     assert rep.ok
 
 
-def test_the_warning_names_the_joint_over_its_limit_after_the_window(over_limit):
+def test_a_start_up_spike_over_the_limit_is_flagged_and_named(over_limit):
+    """Issue 23, item 6: a joint over its limit only in the first 0.1 s (the force step at
+    the start) is flagged (the report used to skip the settling window for the effort),
+    and the warning calls it a start-up spike and says to ramp the force from zero."""
     res, _ = over_limit
     tau = np.abs(res.tau)
     after = _after(res)
-    # limits for which the worst joint over the run (the third, at the start) is not the
-    # worst after the window (the second)
-    lim = np.array([1e4, 0.98 * tau[after, 1].max(), 0.9 * tau[:, 2].max()])
+    # joint 3 exceeds its limit at the start only; joints 1 and 2 never do
+    lim = np.array([1e4, 1.02 * tau[:, 1].max(), 0.9 * tau[:, 2].max()])
     assert tau[after, 2].max() < lim[2] < tau[:, 2].max()
-    other = dataclasses.replace(res, robot=_robot(lim))
+    other = dataclasses.replace(res, effort_limit=lim)
     rep = other.report()
-    assert rep.flags == ("effort_limit",)
+    assert rep.flags == ("effort_limit",) and not rep.ok
+    assert rep.values["effort_limit"] == pytest.approx(1 / 0.9, rel=1e-12)
+    assert rep.span("effort_limit") == "t>=0" and rep.span("tangent_err_max") == "t>=0.1s"
     msg = kdgc.simulation.report.warning_message(other, rep)
     names = res.robot.joint_names
-    assert f"joint '{names[1]}'" in msg and f"'{names[2]}'" not in msg
+    k = int(tau[:, 2].argmax())
+    assert res.t[k] < WINDOW
+    assert f"joint '{names[2]}'" in msg and f"'{names[1]}'" not in msg
+    assert f"at t = {res.t[k]:.4g} s, a start-up spike" in msg
+    assert "ramp the force reference from zero" in msg
     report = res.report(bounds={"effort_limit": None})
     assert kdgc.simulation.report.warning_message(res, report) is None
 
@@ -331,19 +344,22 @@ def test_tangential_error_of_a_wrong_reference(planar3):
 def test_force_error_at_the_end(planar3):
     """0.03 s into a 40 N reference: the force is still rising; 5 % of 40 N > 1 N."""
     ctrl = _hybrid(planar3, force=kdgc.LSPB([40.0, 0.0], [50.0, 0.0], 1.0, 0.2))
-    res = _quiet(planar3, ctrl, _wall(), duration=0.03)
+    res, caught = _warned(planar3, ctrl, _wall(), duration=0.03)
+    # a 40 N force step on the wall: the force overshoots to 72 N, 1.5 x 40 N is 60 N
+    assert len(caught) == 1 and "the contact force peaked at" in str(caught[0].message)
     D = res.diagnostics
     rep = res.report()
     assert rep.values["force_err_end"] == pytest.approx(
         abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]), rel=1e-12)
     assert rep.bounds["force_err_end"] == pytest.approx(0.05 * D["f_F_d"][-1, 0], rel=1e-12)
     assert rep.bounds["force_err_end"] > 1.9
-    assert rep.flags == ("force_err_end",)
-    # the run is shorter than the window: the windowed values are not computed (not nan)
-    for name in ("tangent_err_max", "force_err_max", "null_err_max", "effort_limit"):
+    assert rep.flags == ("force_err_end", "peak_force")
+    # the run is shorter than the window: the windowed values are not computed (not nan);
+    # the effort is judged from t = 0
+    for name in ("tangent_err_max", "force_err_max", "null_err_max"):
         assert name not in rep.values
-    assert "effort_ratio_max" in rep.values
-    assert res.report(bounds={"force_err_end": None}).ok
+    assert "effort_ratio_max" in rep.values and "effort_limit" in rep.values
+    assert res.report(bounds={"force_err_end": None, "peak_force": None}).ok
 
 
 def test_null_error_at_the_end(planar3):
@@ -367,14 +383,15 @@ def test_null_error_at_the_end(planar3):
 def test_missing_diagnostics_are_not_computed(planar3, clean, tmp_path):
     res = _quiet(planar3, lambda t, q, v, f: np.zeros(3), None, duration=0.2, dt=DT)
     rep = res.report()
-    assert set(rep.values) == {"effort_ratio_max", "effort_limit"} and rep.ok
+    assert set(rep.values) == {"incomplete", "effort_ratio_max", "effort_limit"} and rep.ok
     assert rep.values["effort_limit"] == 0.0
-    # a loaded result has no robot and no surface
+    # a loaded result has no robot and no surface (but its effort limits: see below)
     loaded = kdgc.SimulationResult.load(clean.save(tmp_path / "run.npz"))
     a, b = loaded.report().values, clean.report().values
-    assert set(a) == set(b) - {"effort_ratio_max", "effort_limit"}
+    assert set(a) == set(b)
     assert all(a[k] == b[k] for k in a)
-    empty = dataclasses.replace(res, diagnostics={}, robot=None, surface=None)
+    empty = dataclasses.replace(res, diagnostics={}, robot=None, surface=None,
+                                effort_limit=None, meta={})
     rep = empty.report()
     assert rep.values == {} and rep.ok
     assert "no value could be computed" in str(rep)
@@ -400,20 +417,114 @@ def test_report_prints_as_a_table(over_limit):
     rep = res.report()
     text = str(rep)
     lines = text.splitlines()
-    assert lines[0] == "health report (window 0.1 s): FLAGGED: effort_limit"
-    assert lines[1].split() == ["name", "value", "unit", "bound", "status"]
+    assert lines[0] == "health report (settling window 0.1 s): FLAGGED: effort_limit"
+    assert lines[1].split() == ["name", "value", "unit", "over", "bound", "status"]
     rows = {line.split()[0]: line.split() for line in lines[2:]}
     assert list(rows) == list(rep.values)
     for name, val in rep.values.items():
         row = rows[name]
         assert float(row[1]) == pytest.approx(val, rel=1e-3, abs=1e-12)
         assert row[2] == UNITS[name]
+        # the span each value is taken over: the settling window for the tracking errors
+        # only, named in the table
+        assert row[3] == {"tangent_err_max": "t>=0.1s", "force_err_max": "t>=0.1s",
+                          "null_err_max": "t>=0.1s", "force_err_end": "t=end",
+                          "null_err_end": "t=end"}.get(name, "t>=0")
         bound = rep.bounds[name]
         if bound is None:
-            assert row[3:] == ["-", "-"]
+            assert row[4:] == ["-", "-"]
         else:
-            assert row[3] == "<=" and float(row[4]) == pytest.approx(bound, rel=1e-3)
-            assert row[5] == ("FLAG" if name in rep.flags else "ok")
-    assert rows["effort_limit"][5] == "FLAG" and rows["tangent_err_max"][5] == "ok"
+            assert row[4] == "<=" and float(row[5]) == pytest.approx(bound, rel=1e-3)
+            assert row[6] == ("FLAG" if name in rep.flags else "ok")
+    assert rows["effort_limit"][6] == "FLAG" and rows["tangent_err_max"][6] == "ok"
     ok = str(res.report(bounds={"effort_limit": None})).splitlines()[0]
-    assert ok == "health report (window 0.1 s): ok"
+    assert ok == "health report (settling window 0.1 s): ok"
+    assert "t>=0.05s" in str(res.report(window=0.05))
+
+
+# ------------------------------------------------------------------ runs that did not end
+def _nan_after(ctrl, t_stop):
+    """``ctrl`` until ``t_stop`` [s], then NaN torques (a controller blowing up)."""
+    def call(t, q, v, f):
+        tau = ctrl(t, q, v, f)
+        return np.full_like(tau, np.nan) if t >= t_stop - 1e-12 else tau
+    call.dt = ctrl.dt
+    return call
+
+
+def test_a_run_that_diverged_at_t0_is_not_ok(planar3):
+    """Issue 23, item 4: a controller returning NaN at t = 0; the report said ok."""
+    with pytest.raises(kdgc.SimulationDiverged) as exc:
+        kdgc.simulate(planar3, lambda t, q, v, f: np.full(3, np.nan), _wall(), dt=DT,
+                      duration=0.2)
+    res = exc.value.result
+    assert len(res.t) == 0 and res.meta["complete"] is False
+    rep = res.report()
+    assert not rep.ok and rep.flags == ("incomplete",)
+    assert rep.values["incomplete"] == pytest.approx(0.2, abs=1e-12)  # nothing simulated
+    assert "did not reach its end" in str(rep)
+    assert res.dt == DT  # from meta (item 17): no sample to take it from
+
+
+def test_a_run_that_stopped_midway_is_not_ok(planar3):
+    """A kdgc controller blowing up at t = 0.15 s of a 0.3 s run: the samples so far are
+    judged (in bounds) and the run is still not ok."""
+    ctrl = _hybrid(planar3)
+    with pytest.raises(kdgc.SimulationDiverged) as exc:
+        kdgc.simulate(planar3, _nan_after(ctrl, 0.15), _wall(), duration=0.3)
+    res = exc.value.result
+    assert res.meta["complete"] is False and res.t[-1] == pytest.approx(0.149)
+    rep = res.report()
+    assert rep.flags == ("incomplete",) and not rep.ok
+    assert rep.values["incomplete"] == pytest.approx(0.3 - 0.149, abs=1e-12)
+    assert res.report(bounds={"incomplete": None}).ok  # the rest of the run was fine
+    # the flag does not depend on the duration being known
+    meta = {k: v for k, v in res.meta.items() if k != "duration"}
+    again = dataclasses.replace(res, meta=meta).report()
+    assert again.flags == ("incomplete",) and np.isnan(again.values["incomplete"])
+
+
+def test_a_result_without_samples_is_judged_not_raised(clean):
+    """Issue 23, item 17: a 0-sample result (with a kdgc controller's diagnostics) raised
+    IndexError in .report() and in .dt."""
+    empty = dataclasses.replace(
+        clean, **{k: getattr(clean, k)[:0] for k in kdgc.SimulationResult._ARRAYS
+                  if getattr(clean, k) is not None},
+        diagnostics={k: v[:0] for k, v in clean.diagnostics.items()},
+        meta=dict(clean.meta, complete=False))
+    rep = empty.report()
+    assert not rep.ok and rep.flags == ("incomplete",)
+    assert rep.values == {"incomplete": pytest.approx(0.3, abs=1e-12)}
+    assert empty.dt == DT and "0 samples" in repr(empty)
+    bare = dataclasses.replace(empty, meta={})  # built by hand: nothing known
+    assert bare.report().flags == ("incomplete",) and not bare.report().ok
+    with pytest.raises(kdgc.KdgcError, match=r"0 sample\(s\) and no meta\['dt'\]"):
+        bare.dt
+    one = dataclasses.replace(clean, **{k: getattr(clean, k)[:1] for k in ("t", "q", "v",
+                              "tau", "p", "pdot", "f", "energy")}, meta={})
+    with pytest.raises(kdgc.KdgcError, match=r"1 sample\(s\)"):
+        one.dt
+
+
+# ------------------------------------------------------------------ saved and loaded
+def test_a_loaded_run_keeps_its_effort_limits(over_limit, tmp_path):
+    """Issue 23, item 5: the report of a loaded run lost effort_limit (no robot is saved):
+    a run flagged only for its effort became ok."""
+    res, _ = over_limit
+    path = res.save(tmp_path / "over.npz")
+    loaded = kdgc.SimulationResult.load(path)
+    assert loaded.robot is None
+    np.testing.assert_array_equal(loaded.effort_limit, [30.0, 30.0, 30.0])
+    a, b = loaded.report(), res.report()
+    assert a.flags == b.flags == ("effort_limit",) and not a.ok
+    assert a.values == b.values and a.bounds == b.bounds
+    # a result built without limits takes its robot's, and saves them
+    bare = dataclasses.replace(res, effort_limit=None)
+    again = kdgc.SimulationResult.load(bare.save(tmp_path / "bare.npz"))
+    np.testing.assert_array_equal(again.effort_limit, res.robot.effort_limit)
+    # a file written without them still loads (the effort is then not judged)
+    with np.load(path) as z:
+        kept = {k: z[k] for k in z.files if k != "effort_limit"}
+    np.savez(tmp_path / "old.npz", **kept)
+    old = kdgc.SimulationResult.load(tmp_path / "old.npz")
+    assert old.effort_limit is None and "effort_limit" not in old.report().values

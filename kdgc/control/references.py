@@ -29,6 +29,10 @@ def _vec(x, name):
     if x is None:
         raise ShapeError(name, ("k",), None, hint=f"pass a number or an array for '{name}'")
     a = _real_array(x, ("k",), name)  # (np.shape of a ragged list would raise)
+    if a.ndim > 1:  # a (1, k) start would make every value, velocity and acceleration (1, k)
+        raise ShapeError(name, ("k",), a.shape,
+                         hint=f"a reference's '{name}' is a number or a vector (k,); give "
+                              f"np.ravel({name}) if its entries are meant")
     return np.atleast_1d(as_array(a, a.shape, name)).astype(float)
 
 

@@ -213,7 +213,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         return SimulationResult(**o, R=None if R is None else R[:n], diagnostics=diag,
                                 meta=meta,
                                 robot=robot, surface=getattr(contact, "surface", None),
-                                reference=getattr(controller, "position", None))
+                                reference=getattr(controller, "position", None),
+                                effort_limit=robot.effort_limit.copy())
 
     it = range(T)
     if progress:

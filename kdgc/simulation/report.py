@@ -7,25 +7,46 @@ data are missing (a plain callable controller, a run without a surface, an
 impedance run for the force values, a result loaded from a file without its robot)
 is not computed and not flagged.
 
-=====================  ======  ==========================================================
-name                   unit    value
-=====================  ======  ==========================================================
-tangent_err_max        m       max ‖E_P E_Pᵀ e‖ (diagnostic ``tangent_err``) for t ≥ window
-force_err_max          N       max ‖f_F − f_F,d‖ (``f_F`` against ``f_F_d``) for t ≥ window
-force_err_end          N       ‖f_F − f_F,d‖ at the last sample
-null_err_max           rad/s   max ‖P_null(g − q̇)‖ (``null_err``) for t ≥ window
-null_err_end           rad/s   ``null_err`` at the last sample
-peak_force             N       max ‖f‖ of the contact force the robot applies (``res.f``)
-impact_speed           m/s     speed along the contact normal at the first sample with a
-                               contact force (‖``rdot_F``‖ there, else ‖n_φᵀṗ‖ with the
-                               unit normals n_φ of ``res.surface`` at ``res.p``)
-effort_ratio_max       —       max over joints and samples of |τ| / URDF effort limit
-effort_limit           —       the same for t ≥ window
-contact_lost           s       time with a force demanded (``f_F_d`` > 0) while the
-                               force measured along E_F (``f_F``) is ≤
-                               :data:`CONTACT_THRESHOLD`, after the first contact
-saturated_fraction     —       share of samples where the controller clipped τ
-=====================  ======  ==========================================================
+=====================  ======  =======  ===================================================
+name                   unit    over     value
+=====================  ======  =======  ===================================================
+incomplete             s       run      time of the run not simulated: ``meta["duration"]``
+                                        − the last sample's t (0 for a complete run; the
+                                        whole duration for a run that stopped at t = 0;
+                                        nan, flagged, where neither is known)
+tangent_err_max        m       t>=win   max ‖E_P E_Pᵀ e‖ (diagnostic ``tangent_err``)
+force_err_max          N       t>=win   max ‖f_F − f_F,d‖ (``f_F`` against ``f_F_d``)
+force_err_end          N       t=end    ‖f_F − f_F,d‖ at the last sample
+null_err_max           rad/s   t>=win   max ‖P_null(g − q̇)‖ (``null_err``)
+null_err_end           rad/s   t=end    ``null_err`` at the last sample
+peak_force             N       t>=0     max ‖f‖ of the contact force the robot applies
+                                        (``res.f``), from the first sample
+impact_speed           m/s     t>=0     speed along the contact normal at the first sample
+                                        with a contact force (‖``rdot_F``‖ there, else
+                                        ‖n_φᵀṗ‖ with the unit normals n_φ of
+                                        ``res.surface`` at ``res.p``)
+effort_ratio_max       —       t>=0     max over joints and samples of |τ| / effort limit
+effort_limit           —       t>=0     the same, checked (≤ 1: within the limits)
+contact_lost           s       t>=0     time with a force demanded (``f_F_d`` > 0) while
+                                        the force measured along E_F (``f_F``) is ≤
+                                        :data:`CONTACT_THRESHOLD`, after the first contact
+saturated_fraction     —       t>=0     share of samples where the controller clipped τ
+=====================  ======  =======  ===================================================
+
+"over" is the span of samples a value is taken over (:data:`SPANS`; the printed table
+shows it): the tracking errors' ``*_max`` skip the *settling window* (``window``, 0.1 s
+by default: the start-up transient of the errors, which start wherever the arm is),
+``*_end`` is the last sample, and everything that can hurt the arm or its environment
+— the effort, the peak force, the impact — is judged over the whole run from t = 0: a
+start-up spike of the torques or of the force is as real as a late one (the usual cause:
+a force reference that starts above zero with the tip already on the surface, a force
+step; ramp the force reference from zero). ``effort_ratio_max`` is the same number as
+``effort_limit`` (earlier releases took ``effort_limit`` after the window only); it is kept,
+unchecked, so that tables written before keep their column.
+
+A run that did not reach its end (``meta["complete"]`` False: it diverged, or a
+controller or sensor raised; ``exc.result`` of :class:`kdgc.SimulationDiverged`) is
+never ok: ``incomplete`` is flagged. So is a result without any sample.
 
 The force values are those of the hybrid controller (``f_F_d``; kdgc's impedance
 controller has no force reference). ``f_F`` is the force the controller used: the
@@ -36,7 +57,9 @@ every force direction is in contact: a run that never touched the surface has no
 ``contact_lost`` value.
 
 The windowed values share the windows of :mod:`kdgc.experiments.metrics` (a sample at
-t counts when t ≥ window − 1e-12 s) and its per-joint peak |τ|.
+t counts when t ≥ window − 1e-12 s) and its per-joint peak |τ|. The effort limits are the
+result's ``effort_limit`` (the robot's, saved with the result, so that a loaded run is
+judged like the run itself), else its robot's.
 """
 
 from __future__ import annotations
@@ -55,7 +78,7 @@ from kdgc.surfaces import Surface
 
 #: unit of every value [SI]
 UNITS = {
-    "tangent_err_max": "m", "force_err_max": "N", "force_err_end": "N",
+    "incomplete": "s", "tangent_err_max": "m", "force_err_max": "N", "force_err_end": "N",
     "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
     "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
     "contact_lost": "s", "saturated_fraction": "-", "link_contact_depth": "m",
@@ -65,15 +88,16 @@ UNITS = {
 #: ``force_err_end``: None here stands for max(:data:`FORCE_ERR_END_ABS`,
 #: :data:`FORCE_ERR_END_REL` · ‖f_F,d‖ at the end), computed per run.
 DEFAULT_BOUNDS = {
+    "incomplete": 0.0,          # [s] a run that stopped before its end is never ok
     "tangent_err_max": 1e-3,    # [m]
     "force_err_max": None,      # [N] (impacts and force steps make it large by design)
     "force_err_end": None,      # [N] see FORCE_ERR_END_ABS, FORCE_ERR_END_REL
     "null_err_max": None,       # [rad/s]
     "null_err_end": 0.1,        # [rad/s]
-    "peak_force": None,         # [N]
+    "peak_force": None,         # [N] see PEAK_FORCE_ABS, PEAK_FORCE_REL
     "impact_speed": None,       # [m/s]
-    "effort_ratio_max": None,   # [-] the first window holds the start-up transient
-    "effort_limit": 1.0,        # [-] |τ| at most the URDF effort limit after the window
+    "effort_ratio_max": None,   # [-] the same as effort_limit, not checked
+    "effort_limit": 1.0,        # [-] |τ| at most the URDF effort limit, from t = 0
     "contact_lost": 0.01,       # [s]
     "saturated_fraction": None,  # [-]
     "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
@@ -83,11 +107,28 @@ DEFAULT_BOUNDS = {
 FORCE_ERR_END_ABS = 1.0  # [N]
 FORCE_ERR_END_REL = 0.05  # [-]
 
+#: default bound of ``peak_force`` in a run with a force reference: the larger of 5 N and
+#: 1.5 times the largest force demanded, max_t ‖f_F,d‖ (the paper's wall run: 50.0 N against
+#: 75 N; its start, a force step to 10 N by design, peaks at 18.1 N); without a force
+#: reference (an impedance run, free space) the peak force is reported, not checked
+PEAK_FORCE_ABS = 5.0  # [N]
+PEAK_FORCE_REL = 1.5  # [-]
+
+#: name → the samples a value is taken over: "window" (t ≥ the settling window), "end"
+#: (the last sample) or "run" (every sample from t = 0); the table prints it
+SPANS = {
+    "incomplete": "run", "tangent_err_max": "window", "force_err_max": "window",
+    "force_err_end": "end", "null_err_max": "window", "null_err_end": "end",
+    "peak_force": "run", "impact_speed": "run", "effort_ratio_max": "run",
+    "effort_limit": "run", "contact_lost": "run", "saturated_fraction": "run",
+    "link_contact_depth": "run",
+}
+
 #: a force direction is in contact while the force measured along it exceeds this [N]
 CONTACT_THRESHOLD = 0.1
 
 #: the flags :func:`kdgc.simulate` warns about at the end of a run
-WARN_FLAGS = ("effort_limit", "contact_lost", "link_contact_depth")
+WARN_FLAGS = ("effort_limit", "peak_force", "contact_lost", "link_contact_depth")
 
 
 @dataclass(frozen=True)
@@ -100,7 +141,9 @@ class HealthReport:
         values: name → value [SI units, see :data:`UNITS`] of every value computed.
         bounds: name → the bound the value was checked against (value ≤ bound is
             ok), or None where it is only reported.
-        window: the start-up time excluded from the windowed values [s].
+        window: the settling window [s]: the start-up time excluded from the tracking
+            errors' ``*_max`` values (:data:`SPANS`; the effort and the force are judged
+            from t = 0).
     """
 
     ok: bool
@@ -114,10 +157,16 @@ class HealthReport:
         """name → unit of every value computed."""
         return {name: UNITS[name] for name in self.values}
 
+    def span(self, name: str) -> str:
+        """The samples value ``name`` is taken over, as printed: "t>=0" (the whole run),
+        "t>=<window>s" (after the settling window) or "t=end" (the last sample)."""
+        kind = SPANS.get(name, "run")
+        return {"window": f"t>={self.window:g}s", "end": "t=end"}.get(kind, "t>=0")
+
     def __str__(self) -> str:
         head = "ok" if self.ok else "FLAGGED: " + ", ".join(self.flags)
-        lines = [f"health report (window {self.window:g} s): {head}",
-                 f"  {'name':<20}{'value':>12}  {'unit':<7}{'bound':<14}status"]
+        lines = [f"health report (settling window {self.window:g} s): {head}",
+                 f"  {'name':<20}{'value':>12}  {'unit':<7}{'over':<10}{'bound':<14}status"]
         for name, val in self.values.items():
             bound = self.bounds.get(name)
             if bound is None:
@@ -126,7 +175,10 @@ class HealthReport:
                 sbound = f"<= {bound:.4g}"
                 status = "FLAG" if name in self.flags else "ok"
             lines.append(f"  {name:<20}{val:>12.4g}  {self.units.get(name, ''):<7}"
-                         f"{sbound:<14}{status}")
+                         f"{self.span(name):<10}{sbound:<14}{status}")
+        if "incomplete" in self.flags:
+            lines.append("  (the run did not reach its end: meta['complete'] is not True; the "
+                         "values cover the samples it has)")
         if not self.values:
             lines.append("  (no value could be computed from this run)")
         return "\n".join(lines)
@@ -147,20 +199,20 @@ def _force_pair(res):
     f_F, f_d = _diag(res, "f_F"), _diag(res, "f_F_d")
     if f_F is None or f_d is None or f_F.size != f_d.size:
         return None
-    T = len(res.t)
-    f_F, f_d = f_F.reshape(T, -1), f_d.reshape(T, -1)
+    T = len(res.t)  # (T, k) by the trailing shape: reshape(0, -1) cannot infer k
+    f_F = f_F.reshape(T, int(np.prod(f_F.shape[1:], dtype=int)))
+    f_d = f_d.reshape(T, f_F.shape[1])
     return (f_F, f_d) if f_F.shape[1] > 0 else None
 
 
 def _effort_ratios(res, after: np.ndarray):
     """Per-joint peak |τ|/effort limit over the run and for ``after`` (n,) each, nan where
-    the joint has no limit (inf or 0) or ``after`` holds no sample; None without a robot
-    or without any limit."""
-    robot = getattr(res, "robot", None)
-    if robot is None:
+    the joint has no limit (inf or 0) or ``after`` holds no sample; None without limits
+    (neither the result's nor a robot's) or without any finite one."""
+    lim = _effort_limits(res)
+    if lim is None:
         return None
     tau = np.asarray(res.tau, dtype=float)
-    lim = robot.effort_limit
     if tau.ndim != 2 or lim.shape != (tau.shape[1],) or len(tau) == 0:
         return None
     has = np.isfinite(lim) & (lim > 0)
@@ -170,6 +222,35 @@ def _effort_ratios(res, after: np.ndarray):
     run = np.where(has, _peak(tau) / safe, np.nan)
     aft = np.where(has, _peak(tau[after]) / safe, np.nan)
     return run, aft
+
+
+def _effort_limits(res) -> np.ndarray | None:
+    """The joint effort limits [N m] the run is judged by: the result's (saved with it),
+    else its robot's, else None."""
+    lim = getattr(res, "effort_limit", None)
+    if lim is None:
+        robot = getattr(res, "robot", None)
+        lim = None if robot is None else robot.effort_limit
+    return None if lim is None else np.asarray(lim, dtype=float).ravel()
+
+
+def _incomplete(res, t: np.ndarray) -> float | None:
+    """Time of the run not simulated [s] (0 for a complete run), nan where a run stopped
+    (or has no sample) and its duration is unknown, None where nothing says (a result
+    built by hand, without ``meta["complete"]``, with samples)."""
+    meta = res.meta if isinstance(getattr(res, "meta", None), dict) else {}
+    complete = meta.get("complete")
+    if complete is True and len(t):
+        return 0.0
+    if complete is None and len(t):
+        return None
+    try:
+        duration = float(meta.get("duration", np.nan))
+    except (TypeError, ValueError):
+        duration = float("nan")
+    missing = duration - float(t[-1]) if len(t) else duration
+    # a stopped run (or one without samples) is never ok, whatever its last time says
+    return missing if missing > 0.0 else float("nan")
 
 
 def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
@@ -249,22 +330,28 @@ def health_report(res, bounds: dict | None = None,
 
     Default bounds (:data:`DEFAULT_BOUNDS`; a value ≤ its bound is ok):
 
+    * ``incomplete`` ≤ 0 [s]: the run reached its end (``meta["complete"]``); a run that
+      diverged or stopped, or a result without samples, is never ok;
     * ``tangent_err_max`` ≤ 1e-3 [m];
     * ``force_err_end`` ≤ max(1 N, 5 % of ‖f_F,d‖ at the end) [N];
     * ``null_err_end`` ≤ 0.1 [rad/s];
-    * ``effort_limit`` ≤ 1.0 [-]: |τ| within the URDF effort limits after the window;
+    * ``effort_limit`` ≤ 1.0 [-]: |τ| within the URDF effort limits over the whole run,
+      from t = 0;
+    * ``peak_force`` ≤ max(5 N, 1.5 max_t ‖f_F,d‖) [N] over the whole run, in a run with a
+      force reference (:data:`PEAK_FORCE_ABS`, :data:`PEAK_FORCE_REL`);
     * ``contact_lost`` ≤ 0.01 [s];
     * ``link_contact_depth`` ≤ 0 [m]: no link but the tool inside the surface (MuJoCo
       engine with ``collisions="all"``);
-    * ``force_err_max``, ``null_err_max``, ``peak_force``, ``impact_speed``,
-      ``effort_ratio_max``, ``saturated_fraction``: reported, not checked.
+    * ``force_err_max``, ``null_err_max``, ``impact_speed``, ``effort_ratio_max``,
+      ``saturated_fraction``: reported, not checked.
 
     Args:
         res: the run (from :func:`kdgc.simulate` or :meth:`SimulationResult.load`).
         bounds: name → bound overriding a default (None: do not check that value),
             e.g. ``{"effort_limit": 1.5, "peak_force": 100.0}``.
-        window: start-up time excluded from the ``*_max`` values and
-            ``effort_limit`` [s] ≥ 0.
+        window: the settling window [s] ≥ 0: start-up time excluded from the tracking
+            errors' ``*_max`` values (``tangent_err_max``, ``force_err_max``,
+            ``null_err_max``); nothing else is windowed.
 
     Raises:
         ConfigurationError: ``res`` is not a SimulationResult, an unknown name or a
@@ -289,6 +376,9 @@ def health_report(res, bounds: dict | None = None,
     after = _window(t, window)
     has_after = bool(after.any())
     values: dict[str, float] = {}
+    missing = _incomplete(res, t)
+    if missing is not None:
+        values["incomplete"] = missing
 
     tang = _diag(res, "tangent_err")
     if tang is not None and has_after:
@@ -299,17 +389,21 @@ def health_report(res, bounds: dict | None = None,
         fe = np.linalg.norm(f_F - f_d, axis=1)
         if has_after:
             values["force_err_max"] = _max(fe[after])
-        values["force_err_end"] = float(fe[-1])
-        if bounds is None or "force_err_end" not in bounds:
-            bnd["force_err_end"] = max(FORCE_ERR_END_ABS,
-                                       FORCE_ERR_END_REL * float(np.linalg.norm(f_d[-1])))
+        if T:
+            values["force_err_end"] = float(fe[-1])
+            if bounds is None or "force_err_end" not in bounds:
+                bnd["force_err_end"] = max(FORCE_ERR_END_ABS,
+                                           FORCE_ERR_END_REL * float(np.linalg.norm(f_d[-1])))
+            if bounds is None or "peak_force" not in bounds:
+                bnd["peak_force"] = max(PEAK_FORCE_ABS, PEAK_FORCE_REL * float(
+                    np.linalg.norm(f_d, axis=1).max()))
     null = _diag(res, "null_err")
-    if null is not None:
+    if null is not None and T:
         if has_after:
             values["null_err_max"] = _max(null[after])
         values["null_err_end"] = float(null[-1])
     f = np.asarray(res.f, dtype=float)
-    d = np.asarray(res.p).shape[1]
+    d = np.asarray(res.p).shape[1] if np.ndim(res.p) == 2 else 0
     fn = np.linalg.norm(f[:, :d], axis=1) if T else np.zeros(0)
     if T and (getattr(res, "surface", None) is not None or fn.any()):
         values["peak_force"] = float(fn.max())
@@ -317,10 +411,8 @@ def health_report(res, bounds: dict | None = None,
         if speed is not None:
             values["impact_speed"] = speed
     ratios = _effort_ratios(res, after)
-    if ratios is not None:
-        values["effort_ratio_max"] = float(np.nanmax(ratios[0]))
-        if has_after:
-            values["effort_limit"] = float(np.nanmax(ratios[1]))
+    if ratios is not None:  # over the whole run: a start-up spike counts (SPANS)
+        values["effort_ratio_max"] = values["effort_limit"] = float(np.nanmax(ratios[0]))
     if pair is not None and T > 1:
         lost = _contact_lost(res, *pair)
         if lost is not None:
@@ -343,8 +435,15 @@ def health_report(res, bounds: dict | None = None,
 
 # ------------------------------------------------------------ end-of-run warning
 def _joint_name(res, j: int) -> str:
-    names = res.robot.joint_names
+    names = getattr(getattr(res, "robot", None), "joint_names", ())
     return f"'{names[j]}'" if len(names) == res.tau.shape[1] else f"v[{j}]"
+
+
+#: the remedy for a start-up spike, in the end-of-run warning
+_START_UP = ("typically a force reference that starts above zero with the tip already on the "
+             "surface, a force step the force loop answers with its full gain; ramp the force "
+             "reference from zero (e.g. kdgc.LSPB(start=[0.0], goal=[f], duration=..., "
+             "blend=...))")
 
 
 def warning_message(res, report: HealthReport) -> str | None:
@@ -352,16 +451,30 @@ def warning_message(res, report: HealthReport) -> str | None:
     :data:`WARN_FLAGS`), or None."""
     parts = []
     if "effort_limit" in report.flags:
-        run, aft = _effort_ratios(res, _window(res.t, report.window))
-        j = int(np.nanargmax(aft))
+        lim = _effort_limits(res)
+        ratio = np.abs(res.tau) / np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
+        k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        when = f"at t = {res.t[k]:.4g} s"
+        if res.t[k] < report.window - 1e-12:
+            late = ratio[_window(res.t, report.window)]
+            when += (f", a start-up spike ({late.max() if late.size else float('nan'):.3g} "
+                     f"after t = {report.window:g} s): {_START_UP}")
         parts.append(
             f"the joint torques exceeded the URDF effort limits: max |tau|/effort limit = "
-            f"{report.values['effort_limit']:.3g} after t = {report.window:g} s (joint "
-            f"{_joint_name(res, j)}: {np.abs(res.tau[:, j]).max():.4g} N m against "
-            f"{res.robot.effort_limit[j]:.4g} N m), {report.values['effort_ratio_max']:.3g} "
-            f"over the run; the real arm cannot apply these torques: saturate them with "
-            f"torque_limit='urdf' on the controller, or use gains fitted to this arm and "
-            f"contact (kdgc.HybridGains.fit / kdgc.ImpedanceParams.fit)")
+            f"{report.values['effort_limit']:.3g} {when} (joint {_joint_name(res, j)}: "
+            f"{abs(res.tau[k, j]):.4g} N m against {lim[j]:.4g} N m); the real arm cannot "
+            f"apply these torques: saturate them with torque_limit='urdf' on the controller, "
+            f"or use gains fitted to this arm and contact (kdgc.HybridGains.fit / "
+            f"kdgc.ImpedanceParams.fit)")
+    if "peak_force" in report.flags:
+        fn = np.linalg.norm(np.asarray(res.f, dtype=float)[:, :res.p.shape[1]], axis=1)
+        k = int(np.argmax(fn))
+        start = f": {_START_UP}" if res.t[k] < report.window - 1e-12 else ""
+        parts.append(
+            f"the contact force peaked at {report.values['peak_force']:.4g} N at t = "
+            f"{res.t[k]:.4g} s, above its bound {report.bounds['peak_force']:.4g} N "
+            f"(max({PEAK_FORCE_ABS:g} N, {PEAK_FORCE_REL:g} x the largest force demanded) "
+            f"unless bounds= says otherwise){start}")
     if "contact_lost" in report.flags:
         lost, first = _contact_lost(res, *_force_pair(res))
         idx = np.flatnonzero(lost)
@@ -412,6 +525,5 @@ def warn_if_unhealthy(res, stacklevel: int = 2) -> HealthReport:
 
 
 __all__ = ["CONTACT_THRESHOLD", "DEFAULT_BOUNDS", "FORCE_ERR_END_ABS", "FORCE_ERR_END_REL",
-           "UNITS", "WARN_FLAGS", "HealthReport", "health_report", "warn_if_unhealthy",
-           "warning_message"]
-
+           "PEAK_FORCE_ABS", "PEAK_FORCE_REL", "SPANS", "UNITS", "WARN_FLAGS", "HealthReport",
+           "health_report", "warn_if_unhealthy", "warning_message"]

@@ -34,6 +34,9 @@ class SimulationResult:
             diagnostics (errors, null velocities, conditioning, ...).
         meta: run description and metrics (JSON-serialisable).
         robot: the simulated :class:`Robot` (not saved to npz).
+        effort_limit: the joint effort limits (n,) [N m] the health report judges |τ|
+            by (inf or 0: no limit), saved to npz; None: the robot's (``simulate`` copies
+            the robot's here, so a loaded run keeps them).
         surface: the contact surface, or None (not saved to npz).
         reference: the position reference of the controller, or None (not saved).
     """
@@ -52,6 +55,7 @@ class SimulationResult:
     robot: Robot | None = field(default=None, repr=False)
     surface: object = field(default=None, repr=False)
     reference: object = field(default=None, repr=False)
+    effort_limit: np.ndarray | None = field(default=None, repr=False)
 
     _ARRAYS = ("t", "q", "v", "tau", "p", "pdot", "f", "energy", "R")
 
@@ -59,8 +63,12 @@ class SimulationResult:
         robot = self.meta.get("robot") or getattr(self.robot, "name", "?")
         n = len(self.t)
         span = f"t = 0 to {self.t[-1]:g} s" if n else "no samples"
+        try:
+            dt = self.dt
+        except KdgcError:
+            dt = float("nan")
         return (f"SimulationResult({robot!r}, task={self.meta.get('task')!r}, {n} samples, "
-                f"{span}, dt = {self.dt if n > 1 else float('nan'):g} s, "
+                f"{span}, dt = {dt:g} s, "
                 f"{len(self.diagnostics)} diagnostics)")
 
     def save(self, path) -> Path:
@@ -79,6 +87,11 @@ class SimulationResult:
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
         arrays.update({f"diag_{k}": v for k, v in self.diagnostics.items()})
+        limits = self.effort_limit
+        if limits is None and self.robot is not None:
+            limits = self.robot.effort_limit
+        if limits is not None:  # the report's effort check needs them (no robot is saved)
+            arrays["effort_limit"] = np.asarray(limits, dtype=float)
         arrays["meta"] = np.array(json.dumps(self.meta))
         np.savez_compressed(path, **arrays)
         return path
@@ -115,6 +128,8 @@ class SimulationResult:
                                 f"{', '.join(missing)} are missing; {fix}")
             try:
                 kw = {k: z[k] for k in cls._ARRAYS if k in z.files}
+                if "effort_limit" in z.files:  # (files of earlier versions have none)
+                    kw["effort_limit"] = z["effort_limit"]
                 diag = {k[5:]: z[k] for k in z.files if k.startswith("diag_")}
                 meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
             except (OSError, ValueError, EOFError, zipfile.BadZipFile,
@@ -128,7 +143,22 @@ class SimulationResult:
 
     @property
     def dt(self) -> float:
-        """Control period [s]."""
+        """Control period [s]: ``meta["dt"]`` (what the run was simulated at), else the
+        spacing of the first two samples.
+
+        Raises:
+            KdgcError: neither is known (a result with fewer than two samples and no
+                ``meta["dt"]``).
+        """
+        dt = self.meta.get("dt") if isinstance(self.meta, dict) else None
+        if isinstance(dt, int | float) and not isinstance(dt, bool) and np.isfinite(dt) \
+                and dt > 0:
+            return float(dt)
+        if len(self.t) < 2:
+            raise KdgcError(
+                f"this SimulationResult has {len(self.t)} sample(s) and no meta['dt']: its "
+                f"control period is unknown; a result of kdgc.simulate records it in "
+                f"meta['dt'] (give meta={{'dt': ...}} [s] to a result built by hand)")
         return float(self.t[1] - self.t[0])
 
     def report(self, bounds: dict | None = None, window: float = 0.1):
@@ -138,6 +168,7 @@ class SimulationResult:
 
         Args:
             bounds: name → bound overriding a default (None: do not check that value).
-            window: start-up time excluded from the windowed values [s].
+            window: the settling window [s]: start-up time excluded from the tracking
+                errors' ``*_max`` values (the effort and the force are judged from t = 0).
         """
         return health_report(self, bounds=bounds, window=window)
