@@ -243,3 +243,125 @@ def test_fit_gains_pass_the_table_task_on_five_arms(arm, kinova_urdf):
     assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.05
     assert D["tangent_err"][res.t >= 0.1].max() <= 1e-4
     assert res.report().values["effort_limit"] <= 1.0
+
+
+# ------------------------------------------------ issue 23: pre-flight and gain fitting
+def _singular_planar3():
+    """The paper's arm with its q0 stretched out along the wall normal (singular along
+    E_F of the paper's wall), and the paper's q0."""
+    paper_robot = kdgc.load_robot("planar3", load_visuals=False)
+    return kdgc.Robot(paper_robot.model, "tip", task="xy", q0=np.zeros(3)), paper_robot.q0
+
+
+def test_the_preflight_check_judges_the_q0_given_to_simulate():
+    """A robot whose q0 is singular, run from another q0: the check followed robot.q0 and
+    warned of an unstable motion loop at an infinite effective mass, with numpy warnings;
+    it now judges the run's start, and a run started at the singular q0 is told that its
+    loops are not checked (and why) instead of judged at an infinite mass."""
+    singular, q_run = _singular_planar3()
+    robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid", robot=singular)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any KdgcWarning or numpy RuntimeWarning
+        res = kdgc.simulate(robot, ctrl, contact, q0=q_run, duration=0.02)
+    assert res.meta["complete"]
+    verdict = kdgc.simulation.preflight.check(robot, ctrl, contact, q_run)
+    m = S.effective_mass(robot, WALL, q_run)[0, 0]
+    assert verdict.report.effective_mass[0] <= m <= verdict.report.effective_mass[1]
+    assert np.isfinite(verdict.report.effective_mass).all()
+    with pytest.warns(kdgc.KdgcWarning, match="not checked.*singular configuration"):
+        kdgc.simulation.preflight.check(robot, ctrl, contact, singular.q0)
+
+
+@pytest.mark.parametrize("cls", [kdgc.HybridGains, kdgc.ImpedanceParams])
+def test_fit_at_a_singular_configuration_says_so(cls):
+    """At a configuration where the tip cannot move along E_F, HybridGains.fit blamed the
+    contact's stiffness and ImpedanceParams.fit raised numpy's LinAlgError."""
+    singular, _ = _singular_planar3()
+    s = singular.compute(singular.q0, np.zeros(3))
+    wall = kdgc.Plane(s.p, [1.0, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(kdgc.SingularConfiguration, match="singular configuration") as e:
+            cls.fit(singular, wall, kdgc.SpringDamperContact(wall))
+    assert "too stiff" not in str(e.value)
+    with pytest.raises(kdgc.SingularConfiguration):
+        S.effective_mass(singular, wall, singular.q0)
+
+
+def _fit_case():
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    return robot, WALL, kdgc.SpringDamperContact(WALL)
+
+
+_CONTACTS = {
+    "Contacts": lambda: kdgc.Contacts(kdgc.SpringDamperContact(WALL),
+                                      kdgc.SpringDamperContact(WALL)),
+    "a surface": lambda: WALL,
+    "None": lambda: None,
+}
+
+
+@pytest.mark.parametrize("cls", [kdgc.HybridGains, kdgc.ImpedanceParams])
+@pytest.mark.parametrize("arg, bad, match", [
+    ("contact", "Contacts", "kdgc.Contacts of 2"),
+    ("contact", "a surface", "a surface"),
+    ("contact", "None", "contact must be"),
+    ("force_bandwidth", NAN := float("nan"), "force_bandwidth"),
+    ("force_bandwidth", 0.0, "force_bandwidth"),
+    ("force_bandwidth", -1.0, "force_bandwidth"),
+    ("force_bandwidth", True, "force_bandwidth"),
+    ("motion_bandwidth", 0.0, "motion_bandwidth"),
+    ("motion_bandwidth", -5.0, "motion_bandwidth"),
+    ("motion_bandwidth", 1e4, "motion_bandwidth"),
+    ("motion_bandwidth", NAN, "motion_bandwidth"),
+    ("force_filter", 1e9, "force_filter"),
+    ("force_filter", 0.0, "force_filter"),
+    ("force_filter", True, "force_filter"),
+    ("reference", "x", "reference"),
+    ("reference", kdgc.ConstantReference([0.4, 0.0, 0.0]), "reference"),
+    ("configurations", np.zeros((0, 3)), "configurations"),
+    ("configurations", np.zeros((2, 4)), "configurations"),
+    ("robot", "planar3", "robot must be a kdgc.Robot.*load_robot"),
+    ("surface", "wall", "surface must be"),
+    ("dt", True, "dt"),
+])
+def test_fit_refuses_bad_arguments_by_name(cls, arg, bad, match):
+    """Each of these returned the unfitted gains without a word (a Contacts or a surface
+    as the contact, a reference that is not one), fitted nonsense (force_bandwidth=nan:
+    K_F = 200; motion_bandwidth=0: K_P = D_P = 0; force_filter=1e9), blamed the contact
+    (force_bandwidth <= 0) or raised a raw exception (no configurations, a robot name)."""
+    robot, wall, contact = _fit_case()
+    kwargs = {"robot": robot, "surface": wall, "contact": contact}
+    kwargs[arg] = _CONTACTS[bad]() if arg == "contact" else bad
+    with pytest.raises(kdgc.ConfigurationError, match=match) as e:
+        cls.fit(**kwargs)
+    assert "too stiff" not in str(e.value)
+
+
+def test_fit_says_what_it_does():
+    """fit sets every gain: at dt = 1e-3 s the motion loop is K_P = 900, D_P = 48, I_P = 0
+    (not the paper's 1000, 50, 5); its docstrings say so and document every argument
+    (`reference`, the one the README uses, was missing), and the README and
+    docs/stability.md do not claim it keeps the paper's motion loop."""
+    import inspect
+    from pathlib import Path
+
+    robot, wall, contact = _fit_case()
+    g = kdgc.HybridGains.fit(robot, wall, contact)
+    assert (g.K_P, g.D_P, g.I_P, g.K_n, g.I_n) == pytest.approx((900.0, 48.0, 0.0, 100.0, 0.0))
+    p = kdgc.ImpedanceParams.fit(robot, wall, contact)
+    assert (p.K_P, p.D_P, p.M_P, p.M_F, p.K_n, p.D_n) == pytest.approx(
+        (900.0, 48.0, 1.0, 1.0, 100.0, 1.0))
+    for fn in (kdgc.HybridGains.fit, kdgc.ImpedanceParams.fit, S.fit_gains):
+        doc = inspect.getdoc(fn)
+        for name in inspect.signature(fn).parameters:
+            if name != "cls":
+                assert name in doc, (fn.__qualname__, name)
+        assert "900" in doc and "48" in doc, fn.__qualname__
+        assert fn.__qualname__ == "ImpedanceParams.fit" or "I_P = 0" in doc, fn.__qualname__
+    root = Path(__file__).resolve().parents[1]
+    for page in ("README.md", "docs/stability.md"):
+        text = " ".join((root / page).read_text().split())
+        assert "keep the paper's motion" not in text and "keeps the motion and null loops " \
+            "of the paper" not in text, page
+        assert "K_P = 900" in text, page

@@ -85,8 +85,27 @@ class HybridGains:
             configurations=None, margin: float = 0.1, force_bandwidth=None,
             motion_bandwidth=None, force_filter=None, reference=None) -> HybridGains:
         """Gains for this arm and contact with a stated margin
-        (:func:`kdgc.control.stability.fit_gains`, which documents every argument and
-        which gains it changes)."""
+        (:func:`kdgc.control.stability.fit_gains` documents every argument).
+
+        Every gain is set, none kept from the paper's: the motion loop is a PD at
+        ζ = 0.8 of bandwidth ω = min(31.6, 0.03/dt) [rad/s] (K_P = ω², D_P = 1.6ω,
+        I_P = 0: at dt = 1e-3 s K_P = 900 [1/s²], D_P = 48 [1/s], I_P = 0), the null loop
+        K_n = min(100, 0.3/dt) [1/s], I_n = 0, and the force loop the largest K_F = I_F
+        up to ``force_bandwidth`` (default 20) keeping a damping ratio of ``margin`` at the
+        effective masses along E_F met along ``reference`` (the task's position
+        reference; else at robot.q0 or the given ``configurations``), with the least
+        D_v [N s/m] that gives it.
+
+        Args:
+            robot, surface, contact: the arm, the task's surface and its
+                :class:`kdgc.SpringDamperContact`; dt [s], delay [samples].
+            configurations, margin, force_bandwidth, motion_bandwidth [rad/s],
+            force_filter [Hz], reference: see ``fit_gains``.
+
+        Raises:
+            ConfigurationError: a bad argument, or no force gain keeps the margin.
+            SingularConfiguration: the tip cannot move along E_F at a configuration.
+        """
         from kdgc.control.stability import fit_gains
 
         return fit_gains(cls, robot, surface, contact, dt=dt, delay=delay,
@@ -121,7 +140,26 @@ class ImpedanceParams:
             configurations=None, margin: float = 0.1, force_bandwidth=None,
             motion_bandwidth=None, force_filter=None, reference=None) -> ImpedanceParams:
         """Parameters for this arm and contact with a stated margin
-        (:func:`kdgc.control.stability.fit_gains`)."""
+        (:func:`kdgc.control.stability.fit_gains` documents every argument).
+
+        Every parameter is set, none kept from the paper's: along E_P K_P = ω² [N/m],
+        D_P = 1.6ω [N s/m], M_P = 1 [kg] with ω = min(31.6, 0.03/dt) [rad/s] (at
+        dt = 1e-3 s: 900, 48, 1); along E_F M_F = 1 [kg], K_F = 100·k [N/m] for the largest
+        k up to ``force_bandwidth`` (default 20) keeping a damping ratio of ``margin`` at
+        the effective masses along E_F met along ``reference`` (else at robot.q0 or the
+        given ``configurations``), D_F = 2√(K_F M_F) [N s/m]; the null loop
+        K_n = min(100, 0.3/dt), D_n = 1.
+
+        Args:
+            robot, surface, contact: the arm, the task's surface and its
+                :class:`kdgc.SpringDamperContact`; dt [s], delay [samples].
+            configurations, margin, force_bandwidth, motion_bandwidth [rad/s],
+            force_filter [Hz], reference: see ``fit_gains``.
+
+        Raises:
+            ConfigurationError: a bad argument, or no force gain keeps the margin.
+            SingularConfiguration: the tip cannot move along E_F at a configuration.
+        """
         from kdgc.control.stability import fit_gains
 
         return fit_gains(cls, robot, surface, contact, dt=dt, delay=delay,

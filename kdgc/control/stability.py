@@ -36,7 +36,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from kdgc._checks import as_array, as_int, as_scalar
-from kdgc.errors import ConfigurationError
+from kdgc.errors import ConfigurationError, KdgcError, SingularConfiguration
 
 #: loops reported, in this order
 LOOPS = ("force", "motion", "null")
@@ -56,15 +56,45 @@ def effective_mass(robot, surface, configurations) -> np.ndarray:
     """
     from kdgc.kdgc_model import task_split
 
-    Q = np.atleast_2d(as_array(configurations, (None,) * np.ndim(configurations),
-                               "configurations"))
+    Q = _configurations(robot, configurations)
     out = []
     for q in Q:
         s = robot.compute(q, np.zeros(robot.nv))
         E_F = task_split(surface, s).E_F
-        G = E_F.T @ s.J @ np.linalg.solve(s.M, s.J.T @ E_F)
-        out.append(1.0 / np.linalg.eigvalsh(G)[::-1])
+        A = s.J @ np.linalg.solve(s.M, s.J.T)  # J M⁻¹ Jᵀ [1/kg], world axes
+        lam = np.linalg.eigvalsh(E_F.T @ A @ E_F)
+        scale = float(np.linalg.norm(A, 2))
+        if not lam[0] > SINGULAR_RATIO * scale:
+            raise SingularConfiguration(
+                max(float(lam[0]), 0.0), scale,
+                what=f"E_Fᵀ J M⁻¹ Jᵀ E_F [1/kg] (against the largest of J M⁻¹ Jᵀ) at the "
+                     f"configuration q = {np.round(q, 4).tolist()}",
+                hint="the arm is at a singular configuration there: its tip cannot move "
+                     "along the surface normal E_F (an infinite effective mass), so no force "
+                     "loop can be judged or fitted; move q0 (or the configurations, or the "
+                     "position reference followed from q0) away from the singularity")
+        out.append(1.0 / lam[::-1])
     return np.array(out)
+
+
+#: E_Fᵀ J M⁻¹ Jᵀ E_F is taken as singular where its smallest eigenvalue is below this
+#: fraction of the largest of J M⁻¹ Jᵀ (an effective mass 1e10 times the lightest)
+SINGULAR_RATIO = 1e-10
+
+
+def _configurations(robot, configurations) -> np.ndarray:
+    """``configurations`` as an (N, nq) array with N ≥ 1 [rad], or a ConfigurationError."""
+    if configurations is None or isinstance(configurations, str | bytes | dict):
+        raise ConfigurationError(
+            f"configurations must be one configuration ({robot.nq},) or an (N, {robot.nq}) "
+            f"array of them [rad], got {configurations!r:.60}")
+    Q = np.atleast_2d(as_array(configurations, (None,) * max(np.ndim(configurations), 1),
+                               "configurations"))
+    if Q.ndim != 2 or Q.shape[1] != robot.nq or Q.shape[0] < 1:
+        raise ConfigurationError(
+            f"configurations must be one configuration ({robot.nq},) or an (N, {robot.nq}) "
+            f"array of them with N >= 1 [rad], got shape {np.shape(configurations)}")
+    return Q
 
 
 def _span(ref) -> float:
@@ -83,22 +113,39 @@ def configurations_along(robot, reference, samples: int = 8, q_start=None) -> np
     times over its motion (inverse kinematics warm-started from ``q_start``, default
     robot.q0; points out of reach are skipped): the range of the effective mass the arm
     meets along a task. For the "pose" task only the position is followed."""
-    from kdgc.control.references import evaluate_pose
     from kdgc.ik import solve_position
 
+    samples = as_int(samples, "samples", minimum=1)
     q = robot.q0.copy() if q_start is None else as_array(q_start, (robot.nq,), "q_start")
+    _position_of(robot, reference, 0.0)  # a reference that is not one fails here, named
     out = [q]
     for t in np.linspace(0.0, _span(reference), samples)[1:]:
+        p = _position_of(robot, reference, float(t))
         try:
-            if robot.task == "pose":
-                p = evaluate_pose(reference, t, np.eye(3))[0]
-            else:
-                p = reference(t)[0][:robot.position_dim]
             q = solve_position(robot, p, q_init=q, tol=1e-9)
-        except Exception:  # noqa: BLE001 (a point out of reach, or a reference erring)
+        except KdgcError:  # a point out of reach
             continue
         out.append(q)
     return np.array(out)
+
+
+def _position_of(robot, reference, t: float) -> np.ndarray:
+    """The tip position [m] a position reference asks for at t (world axes), or a
+    ConfigurationError naming ``reference``."""
+    from kdgc.control.references import evaluate, evaluate_pose
+
+    if not callable(reference):
+        raise ConfigurationError(
+            f"reference must be the task's position reference (a callable t -> (value, "
+            f"d/dt, d²/dt²), e.g. kdgc.Quintic), got {reference!r:.60}")
+    try:
+        if robot.task == "pose":
+            return evaluate_pose(reference, t, np.eye(3))[0]
+        return evaluate(reference, t, (robot.task_dim,), "reference")[0][:robot.position_dim]
+    except Exception as exc:  # a KdgcError of the checks, or a user callable failing
+        raise ConfigurationError(
+            f"reference is not a position reference of the {robot.task!r} task of "
+            f"{robot.name!r} at t = {t:g} s: {exc}") from exc
 
 
 def _contact_plant(m: float, stiffness: float, damping: float, dt: float):
@@ -349,6 +396,10 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
 #: the largest force gain K_F that fit picks unless asked for another (twice the paper's)
 DEFAULT_FORCE_GAIN = 20.0
 
+#: the motion loop's bandwidth ω [rad/s] fit picks by default: min(PAPER_OMEGA,
+#: DEFAULT_OMEGA_DT/dt); a requested one is at most MAX_OMEGA_DT/dt
+PAPER_OMEGA, DEFAULT_OMEGA_DT, MAX_OMEGA_DT = 31.6, 0.03, 0.15
+
 
 def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
               configurations=None, margin: float = 0.1, force_bandwidth=None,
@@ -356,39 +407,101 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
     """Gains of the law of ``cls`` (:class:`~kdgc.HybridGains` or
     :class:`~kdgc.ImpedanceParams`) for this arm and contact (``cls.fit``).
 
-    Motion loop: K_P = ω², D_P = 1.6ω (ζ = 0.8), ω = ``motion_bandwidth`` [rad/s]
-    (default min(31.6, 0.03/dt): the paper's 1000 and 50) capped at 0.15/dt; null loop
-    K_n = min(100, 0.3/dt) [1/s]. Force loop (hybrid): the largest K_F = I_F (at most
-    ``force_bandwidth``, a dimensionless gain, default ``DEFAULT_FORCE_GAIN`` = 20) whose
-    sampled loop, at the smallest and largest effective mass along E_F over
-    ``configurations`` (default: along ``reference``, the position reference of the task,
-    by :func:`configurations_along`, else q0), is stable with its least damped mode at a
-    damping ratio of at least ``margin``, with the least damping D_v [N s/m] that gives it
-    (it offsets the negative damping of a delayed measurement). Impedance: the target
-    stiffness along E_F K_F = 100·k [N/m] for the largest admissible k, critically damped
-    with M_F = 1 kg.
+    Every gain is set, none is kept from ``cls``'s defaults (the paper's values):
+
+    * motion loop, designed as a PD at a damping ratio ζ = 0.8: K_P = ω², D_P = 2ζω =
+      1.6ω with ω = ``motion_bandwidth`` [rad/s], by default min(31.6, 0.03/dt) (the
+      paper's ω = √1000 at most, and ω dt ≤ 0.03); I_P = 0, as the laws make
+      r̈_P = u_P exactly on the model and a PD then leaves no steady error (an integral
+      would add a third, slow pole the design does not place; add one with
+      ``dataclasses.replace`` where a load is not modelled, :func:`analyse` judges it).
+      At dt = 1e-3 s: ω = 30 rad/s, K_P = 900 [1/s²], D_P = 48 [1/s], I_P = 0, not the
+      paper's 1000, 50, 5. Impedance: K_P = ω² [N/m], D_P = 1.6ω [N s/m], M_P = 1 [kg].
+    * null loop: K_n = min(100, 0.3/dt) [1/s] (the paper's 100 at 1 kHz), I_n = 0
+      (hybrid); K_n = min(100, 0.3/dt), D_n = 1 (impedance: the rate K_n/D_n).
+    * force loop (hybrid): the largest K_F = I_F (a dimensionless gain [-] and [1/s], at
+      most ``force_bandwidth``, default ``DEFAULT_FORCE_GAIN`` = 20, twice the paper's
+      10; picked on a grid of 60 values from 0.05 to 200, so 18.3 for 20) whose sampled
+      loop is stable with its least damped mode at a damping ratio of at least
+      ``margin`` at the smallest and the largest effective mass m_F along E_F over
+      ``configurations``, with the least damping D_v [N s/m] that gives it (0 without a
+      delay; it offsets the negative damping of a delayed measurement). Impedance: the
+      target stiffness along E_F K_F = 100·k [N/m] for the largest admissible k (at most
+      ``force_bandwidth``), D_F = 2√(K_F M_F) [N s/m] (critically damped) with
+      M_F = 1 [kg] (the paper's 1000, 100, 5).
+
+    In free space (``surface=None``) or against a contact without stiffness, the force
+    loop is not fitted: K_F, I_F, D_v (hybrid) or K_F, D_F (impedance) keep the class's
+    defaults (M_F is 1 kg as above).
+
+    Args:
+        cls: :class:`~kdgc.HybridGains` or :class:`~kdgc.ImpedanceParams`.
+        robot: the arm (a :class:`kdgc.Robot`).
+        surface: the constraint surface of the task (a :class:`kdgc.Surface`), or None.
+        contact: the :class:`kdgc.SpringDamperContact` the force loop meets (its
+            stiffness [N/m] and damping [N s/m]; for a real robot, as measured), or None
+            with ``surface=None``.
+        dt: control period [s] > 0.
+        delay: force-measurement delay [samples] >= 0.
+        configurations: (N, nq) or (nq,) configurations [rad] the force loop is judged
+            at; default: along ``reference`` (:func:`configurations_along`, inverse
+            kinematics from robot.q0), else robot.q0.
+        margin: the least damping ratio of the force loop, in (0, 1).
+        force_bandwidth: the largest force gain K_F [-] (hybrid) or k (impedance, K_F =
+            100·k [N/m]) fit may pick, >= 0.05; default 20.
+        motion_bandwidth: ω [rad/s] of the motion loop, in (0, 0.15/dt].
+        force_filter: the controller's force-filter cutoff [Hz] in (0, 1/(2 dt)], or None.
+        reference: the task's position reference (as given to the controller's
+            ``position``), used for the default ``configurations``.
 
     Raises:
-        ConfigurationError: no force gain keeps the margin (the message says what limits
-            it: the contact's stiffness against the period and the delay).
+        ConfigurationError: a bad argument (named in the message), or no force gain
+            keeps the margin (the message says what limits it: the contact's stiffness
+            against the period and the delay).
+        SingularConfiguration: a configuration where the tip cannot move along E_F (an
+            infinite effective mass).
     """
+    from kdgc.control.policies import LowPass
+
     law = _law_of(cls)
-    dt = as_scalar(dt, "dt")
-    if dt <= 0:
+    robot = _require_robot(robot)
+    dt = _number(dt, "dt", "s")
+    if not dt > 0:
         raise ConfigurationError(f"dt must be > 0 [s], got {dt}")
     delay = as_int(delay, "delay", minimum=0)
-    margin = as_scalar(margin, "margin")
+    margin = _number(margin, "margin", "-")
     if not 0.0 < margin < 1.0:
         raise ConfigurationError(f"margin (a damping ratio) must be in (0, 1), got {margin}")
-    K = as_scalar(getattr(contact, "stiffness", 0.0), "contact stiffness")
-    D = as_scalar(getattr(contact, "damping", 0.0), "contact damping")
-    # the motion loop: ω², 2ζω with ζ = 0.8 (the paper's K_P, D_P for ω = 31.6 rad/s),
-    # ω capped by the period; the null loop: K_n = min(100, 0.3/dt)
-    w = min(31.6, 0.03 / dt) if motion_bandwidth is None else \
-        min(as_scalar(motion_bandwidth, "motion_bandwidth"), 0.15 / dt)
+    surface = _check_surface(robot, surface)
+    K, D = _check_contact(surface, contact)
+    w_max = MAX_OMEGA_DT / dt
+    if motion_bandwidth is None:
+        w = min(PAPER_OMEGA, DEFAULT_OMEGA_DT / dt)
+    else:
+        w = _number(motion_bandwidth, "motion_bandwidth", "rad/s")
+        if not 0.0 < w <= w_max:
+            raise ConfigurationError(
+                f"motion_bandwidth must be in (0, {w_max:g}] [rad/s] (ω dt <= "
+                f"{MAX_OMEGA_DT:g} at dt = {dt:g} s), got {w:g}; None picks "
+                f"min({PAPER_OMEGA:g}, {DEFAULT_OMEGA_DT:g}/dt)")
+    if force_bandwidth is None:
+        force_bandwidth = DEFAULT_FORCE_GAIN
+    else:
+        force_bandwidth = _number(force_bandwidth, "force_bandwidth", "-")
+        if not force_bandwidth >= _K_F_GRID[0]:
+            raise ConfigurationError(
+                f"force_bandwidth (the largest force gain fit may pick [-]) must be >= "
+                f"{_K_F_GRID[0]:g}, the smallest gain it tries, got {force_bandwidth:g}; "
+                f"None picks at most {DEFAULT_FORCE_GAIN:g}")
+    alpha = None if force_filter is None else LowPass(force_filter, dt, "force_filter").alpha
+    if reference is not None:
+        _position_of(robot, reference, 0.0)
+    if configurations is not None:
+        configurations = _configurations(robot, configurations)
+    # the motion loop: ω², 2ζω with ζ = 0.8; the null loop: K_n = min(100, 0.3/dt)
     w_null = min(100.0, 0.3 / dt)
     if law == "hybrid":
-        base = cls(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null)
+        base = cls(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null, I_n=0.0)
     else:
         base = cls(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
     if surface is None or K <= 0.0:
@@ -398,14 +511,73 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
                           else configurations_along(robot, reference))
     m = effective_mass(robot, surface, configurations)
     masses = (float(m.min()), float(m.max()))
-    if force_bandwidth is None:
-        force_bandwidth = DEFAULT_FORCE_GAIN
-    alpha = None if force_filter is None else float(np.exp(-2 * np.pi * force_filter * dt))
     g = _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, force_bandwidth)
     if g is None:
         raise ConfigurationError(
-            f"no force gain keeps a damping ratio of {margin:g} for an effective mass of "
-            f"{masses[0]:.3g}-{masses[1]:.3g} kg against {K:g} N/m at dt = {dt:g} s with a "
-            f"delay of {delay} samples: the contact is too stiff for this period; lower the "
-            "stiffness (a compliant tool), the period or the delay, or ask for a smaller margin")
+            f"no force gain up to {force_bandwidth:g} keeps a damping ratio of {margin:g} for "
+            f"an effective mass of {masses[0]:.3g}-{masses[1]:.3g} kg against {K:g} N/m at "
+            f"dt = {dt:g} s with a delay of {delay} samples: the contact is too stiff for this "
+            "period; lower the stiffness (a compliant tool), the period or the delay, or ask "
+            "for a smaller margin")
     return g
+
+
+def _number(x, name: str, unit: str) -> float:
+    """``x`` as a finite float, or a ConfigurationError naming ``name`` [unit]."""
+    try:
+        return as_scalar(x, name)
+    except KdgcError as exc:
+        raise ConfigurationError(f"{name} must be a finite number [{unit}], got {x!r:.60}"
+                                 ) from exc
+
+
+def _require_robot(robot):
+    """``robot`` if it is a :class:`kdgc.Robot`, else a ConfigurationError naming it."""
+    from kdgc.robot import Robot
+
+    if isinstance(robot, Robot):
+        return robot
+    how = (f"load it first: kdgc.load_robot({robot!r})" if isinstance(robot, str)
+           else "build one with kdgc.load_robot(name) or kdgc.Robot.from_urdf(path, ...)")
+    raise ConfigurationError(f"robot must be a kdgc.Robot, got {type(robot).__name__} "
+                             f"{robot!r:.60}; {how}")
+
+
+def _check_surface(robot, surface):
+    """``surface`` if it is None or a surface of the robot's task dimension."""
+    from kdgc.surfaces import Surface
+
+    if surface is None:
+        return None
+    if not isinstance(surface, Surface):
+        raise ConfigurationError(
+            f"surface must be the task's constraint surface (a kdgc.Surface, e.g. "
+            f"kdgc.Plane) or None for free space, got {type(surface).__name__} "
+            f"{surface!r:.60}")
+    surface.check_dim(robot.position_dim)
+    return surface
+
+
+def _check_contact(surface, contact) -> tuple[float, float]:
+    """(stiffness [N/m], damping [N s/m]) of the contact fit is asked to meet."""
+    from kdgc.simulation.contact import Contacts, SpringDamperContact
+    from kdgc.surfaces import Surface
+
+    if isinstance(contact, SpringDamperContact):
+        return contact.stiffness, contact.damping
+    if contact is None and surface is None:
+        return 0.0, 0.0
+    if contact is None:
+        how = "give the contact the force loop meets"
+    elif isinstance(contact, Contacts):
+        how = (f"it is a kdgc.Contacts of {len(contact.models)} contact models; give the "
+               "one on the task's surface")
+    elif isinstance(contact, Surface):
+        how = (f"it is a surface ({type(contact).__name__}); give the contact model on it, "
+               "kdgc.SpringDamperContact(surface, stiffness=..., damping=...)")
+    else:
+        how = f"got {type(contact).__name__} {contact!r:.60}"
+    raise ConfigurationError(
+        "contact must be a kdgc.SpringDamperContact (its stiffness [N/m] and damping "
+        f"[N s/m]; a real robot's as measured){' or None in free space' if surface is None else ''}"
+        f": {how}")

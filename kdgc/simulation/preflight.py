@@ -7,8 +7,10 @@
   reference with a tangential component, which the hybrid law drops (it controls
   the force along E_F only), is a warning;
 * the gains against the arm and the contact: a loop outside the stable region of
-  the stability model (:mod:`kdgc.control.stability`) is a warning with its margin and the
-  gains ``fit`` would pick.
+  the stability model (:mod:`kdgc.control.stability`), judged along the position reference
+  followed from the run's q0 (not robot.q0), is a warning with its margin and the gains
+  ``fit`` would pick; a configuration there at which the tip cannot move along E_F (a
+  singular one) is a warning that the loops are not checked.
 
 Warnings are :class:`kdgc.KdgcWarning`; errors are :class:`kdgc.ConfigurationError`.
 """
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kdgc.control.references import evaluate
-from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning
+from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning, SingularConfiguration
 from kdgc.kdgc_model import task_split
 from kdgc.simulation.contact import SpringDamperContact
 
@@ -54,7 +56,9 @@ def check(robot, controller, contact, q0, sensor=None):
     _check_surfaces(surf, contact.surface, s)
     if getattr(controller, "force", None) is not None:
         _check_force_reference(controller, s)
-    verdict = _verdict(controller, contact, sensor)
+    verdict = _verdict(controller, contact, sensor, q0)
+    if verdict is None:
+        return None
     rep = verdict.report
     if not rep.stable:
         suggestion = (f"the gains fit would pick: {verdict.gains!r}" if verdict.gains is not None
@@ -127,19 +131,28 @@ class Verdict:
     fit_error: str | None = None
 
 
-def _verdict(controller, contact, sensor) -> Verdict:
+def _verdict(controller, contact, sensor, q0) -> Verdict | None:
+    """The verdict along the controller's position reference followed from the run's q0
+    (None, with a warning, where a configuration on it is singular along E_F)."""
     from kdgc.control import stability
     from kdgc.simulation.sensing import ForceSensor
 
     delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
-    rep = stability.analyse_controller(controller, contact, delay=delay)
+    Q = stability.configurations_along(controller.robot, controller.position, q_start=q0)
+    try:
+        rep = stability.analyse_controller(controller, contact, delay=delay, configurations=Q)
+    except SingularConfiguration as exc:
+        warnings.warn(
+            f"the stability of the run's loops is not checked: {exc}", KdgcWarning,
+            stacklevel=4)
+        return None
     if rep.stable:
         return Verdict(rep)
     ff = controller.force_filter
     try:
         fit = type(controller.law_gains).fit
         return Verdict(rep, fit(controller.robot, controller.surface, contact,
-                                dt=controller.dt, delay=delay, reference=controller.position,
+                                dt=controller.dt, delay=delay, configurations=Q,
                                 force_filter=None if ff is None else ff.cutoff))
     except KdgcError as exc:
         return Verdict(rep, fit_error=str(exc))
