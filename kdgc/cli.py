@@ -24,7 +24,8 @@ COMMANDS = {
     "panda": ("panda [position|pose|all] --out DIR [--engine mujoco]",
               "the Panda on a table, both controllers"),
     "curved": ("curved --out DIR [--engine mujoco]", "curved surfaces with/without Ė; xArm 7"),
-    "view": ("view ROBOT [--html PATH] [--no-wait]", "a registry robot at q0 in meshcat"),
+    "view": ("view ROBOT|URDF [--tip FRAME] [--html PATH] [--no-wait]",
+             "a registry robot or a URDF at q0 in meshcat"),
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
     "sweep": ("sweep SPEC.toml --out DIR", "a task over a grid of gains/contacts on Dask"),
@@ -46,12 +47,23 @@ Run 'kdgc COMMAND --help' for the options of a command.
 """
 
 VIEW_DESCRIPTION = """\
-Show a registry robot at its start configuration q0 in meshcat.
+Show a registry robot at its start configuration q0, or any URDF arm at its
+neutral configuration, in meshcat.
 
   kdgc view ROBOT                        a live viewer (a local web server) that
                                          stays up until Ctrl-C
   kdgc view ROBOT --html PATH --no-wait  a self-contained HTML page (no server)
   kdgc view ROBOT --html PATH            the page, then the live viewer
+  kdgc view arm.urdf --tip tool0         your own arm, loaded as
+                                         kdgc.Robot.from_urdf(path, tip_frame=...,
+                                         locked_joints="auto")
+
+ROBOT is a registry name ('kdgc robots') or the path of a URDF file. For a
+URDF, --tip names the task frame (default: the end of the longest chain, which
+is printed with the other chain ends), the joints that do not move it are
+locked (--lock), and package:// mesh paths are looked up in --package-dir
+(default: the URDF's folder and the folders above it). kdgc prints the tip
+frame, the joints and which joints it locked.
 
 With --no-wait and no --html, the live viewer is started and stopped again at
 once (a check that it works): its URL is not served once kdgc has exited.
@@ -202,20 +214,117 @@ def cmd_curved(args) -> int:
     return 0 if ok or not args.strict else 1
 
 
+#: how many folders above a URDF's own ``kdgc view`` searches for package:// meshes
+PACKAGE_DIR_LEVELS = 5
+
+
+def _chain_ends(model) -> list[tuple[str, int]]:
+    """(name, joints on its chain) of the body frames no other body frame hangs below,
+    most joints first (ties in the model's frame order)."""
+    import pinocchio as pin
+
+    def dofs(frame):
+        return sum(model.joints[j].nv for j in model.supports[frame.parentJoint] if j > 0)
+
+    bodies = [f for f in model.frames if f.type == pin.FrameType.BODY]
+    parents = {f.parentFrame for f in model.frames}
+    ids = {f.name: i for i, f in enumerate(model.frames)}
+    ends = [f for f in bodies if ids[f.name] not in parents and dofs(f) > 0]
+    return sorted(((f.name, dofs(f)) for f in ends), key=lambda e: -e[1])
+
+
+def _view_urdf(args):
+    """The Robot of ``kdgc view PATH.urdf`` (tip frame, locks and package dirs from the
+    options), and the lines that say what was loaded."""
+    import pinocchio as pin
+
+    from kdgc.errors import ConfigurationError, URDFError
+    from kdgc.robot import Robot
+    from kdgc.urdf import validate_urdf
+
+    path = validate_urdf(args.robot)
+    if args.package_dir:
+        dirs = [Path(d) for d in args.package_dir]
+    else:
+        dirs = [path.resolve().parent, *path.resolve().parents[1:PACKAGE_DIR_LEVELS + 1]]
+    lock = _lock_arg("auto" if args.lock is None else args.lock)
+    lines = []
+    tip = args.tip
+    if tip is None:
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError
+            raise URDFError(path, f"Pinocchio could not build the model: {exc}") from exc
+        ends = _chain_ends(model)
+        if not ends:
+            raise ConfigurationError(
+                f"{path.name}: no link is moved by a joint, so there is no tip frame to "
+                "choose; pass --tip FRAME")
+        tip = ends[0][0]
+        others = ", ".join(f"{n} ({k} joints)" for n, k in ends[1:6])
+        lines.append(f"tip frame '{tip}' (the end of the longest chain, {ends[0][1]} "
+                     f"joints; choose another with --tip FRAME"
+                     + (f"; other chain ends: {others})" if others else ")"))
+    robot = Robot.from_urdf(path, tip_frame=tip, task=args.task or "position",
+                            package_dirs=[str(d) for d in dirs if d.is_dir()],
+                            locked_joints=lock)
+    lines.append(f"{robot.name}: {robot.nv} joints ({', '.join(robot.joint_names)}), "
+                 f"tip frame '{robot.tip_frame}', task '{robot.task}'")
+    if robot.locked_joints:
+        how = "do not move the tip" if lock == "auto" else "were given with --lock"
+        lines.append(f"locked {len(robot.locked_joints)} joints that {how}: "
+                     + ", ".join(robot.locked_joints))
+    else:
+        lines.append("no joint locked")
+    return robot, lines
+
+
+def _lock_arg(text: str):
+    """``--lock``: "auto", "none" (no joint) or joint names separated by commas."""
+    if text == "none":
+        return ()
+    if text == "auto":
+        return text
+    return [j.strip() for j in text.split(",") if j.strip()]
+
+
+def _is_urdf_path(text: str) -> bool:
+    """Whether the ROBOT argument of ``kdgc view`` names a file rather than a registry robot."""
+    import os
+
+    return text.lower().endswith(".urdf") or os.sep in text or Path(text).is_file()
+
+
 def cmd_view(args) -> int:
     """The robot at its start configuration in meshcat (live, or an HTML file)."""
     import time
 
     from kdgc import viz
     from kdgc.errors import ConfigurationError
-    from kdgc.registry import load_robot
+    from kdgc.registry import ROBOTS, load_robot
 
     if args.open and args.no_wait:
         raise ConfigurationError(
             "--open needs a live viewer that stays up, and --no-wait stops it at once; drop "
             "--no-wait (Ctrl-C stops the viewer), or write a page with --html PATH and open "
             "that file in a browser")
-    robot = load_robot(args.robot, task=args.task)
+    if args.robot not in ROBOTS and _is_urdf_path(args.robot):
+        robot, lines = _view_urdf(args)
+        for line in lines:
+            print(line)
+    elif args.robot not in ROBOTS:
+        raise ConfigurationError(
+            f"unknown robot {args.robot!r}: not a registry robot ({', '.join(ROBOTS)}) nor "
+            "a URDF file; give a registry name or the path of a .urdf file")
+    else:
+        extra = {}
+        if args.tip is not None:
+            extra["tip_frame"] = args.tip
+        if args.lock is not None:
+            extra["locked_joints"] = _lock_arg(args.lock)
+        if args.package_dir:
+            extra["package_dirs"] = args.package_dir
+        robot = load_robot(args.robot, task=args.task, **extra)
     if args.html:
         path = viz.show(robot).save_html(args.html, title=f"{robot.name} at q0")
         print(f"wrote {path} (open it in a browser; no server needed)")
@@ -383,8 +492,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_html_args(p)
     p.set_defaults(func=cmd_curved)
     p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
-    p.add_argument("robot", help="a registry name (see 'kdgc robots')")
-    p.add_argument("--task", default=None, help="task kind (default the robot's own)")
+    p.add_argument("robot", help="a registry name (see 'kdgc robots') or the path of a URDF")
+    p.add_argument("--task", default=None,
+                   help="task kind (default the robot's own; for a URDF 'position')")
+    p.add_argument("--tip", metavar="FRAME", default=None,
+                   help="tip frame (default: the registry's; for a URDF the end of the "
+                        "longest chain)")
+    p.add_argument("--lock", metavar="auto|none|J1,J2", default=None,
+                   help="joints to lock: 'auto' (those that do not move the tip; the default "
+                        "for a URDF), 'none', or names separated by commas")
+    p.add_argument("--package-dir", metavar="DIR", action="append", default=None,
+                   help="folder resolving package:// mesh paths (repeatable; default for a "
+                        "URDF: its folder and the folders above it)")
     p.add_argument("--html", metavar="PATH", default=None,
                    help="write a self-contained HTML page of the scene (no server)")
     p.add_argument("--no-wait", action="store_true",

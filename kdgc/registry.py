@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc.errors import ConfigurationError, KdgcError
-from kdgc.robot import Robot, _lock_spec
+from kdgc.robot import AUTO_LOCK, Robot, _lock_spec, auto_locked_joints
 
 #: keyword arguments of :meth:`Robot.from_urdf` that :func:`load_robot` passes on
 #: (``task`` and ``gravity`` are arguments of load_robot itself)
@@ -122,7 +122,11 @@ class RobotDescription:
         relock = "locked_joints" in kwargs and "q0" not in kwargs
         if relock:  # the registry's q0 is for its own locks: re-place it by joint name
             start = self._start_positions()
-            locks = _lock_spec(kwargs["locked_joints"])
+            locks = kwargs["locked_joints"]
+            if isinstance(locks, str) and locks == AUTO_LOCK:  # resolved here, by name
+                locks = auto_locked_joints(pin.buildModelFromUrdf(str(self.urdf_path())),
+                                           kwargs.get("tip_frame", self.tip_frame))
+            locks = _lock_spec(locks)
             kwargs["locked_joints"] = {j: start.get(j) if v is None else v
                                        for j, v in locks.items()}
             kwargs["q0"] = None
@@ -201,7 +205,10 @@ def load_robot(name: str | None = None, /, task: str | None = None, gravity="def
             ``name`` and ``load_visuals`` (e.g. ``load_visuals=False``). When
             ``locked_joints`` is given without ``q0``, the registry's start angles are
             kept for the joints that remain, and the newly locked joints are held at
-            their start angle (unless a dict gives their position).
+            their start angle (unless a dict gives their position); with
+            ``locked_joints="auto"`` (every joint that does not move the tip, see
+            :meth:`Robot.from_urdf`) those without a start angle are held where
+            ``"auto"`` holds them.
 
     Raises:
         ConfigurationError: unknown name (the valid names are listed), task or keyword

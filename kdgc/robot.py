@@ -107,6 +107,11 @@ class Robot:
             robots with continuous joints, whose nq > n).
         visual_model: Pinocchio geometry model for display, or None.
         name: a short name.
+        locked_joints: the joints of the URDF that were locked when loading, name →
+            the position they are held at [rad or m] (None for a joint with more than
+            one degree of freedom, held at its neutral configuration); empty when none
+            were. With ``from_urdf(..., locked_joints="auto")`` these are the joints
+            that do not move the tip.
     """
 
     model: pin.Model
@@ -118,6 +123,7 @@ class Robot:
     name: str = "robot"
     urdf_path: str | None = None
     package_dirs: tuple = ()
+    locked_joints: dict = field(default_factory=dict)
     data: pin.Data = field(init=False, repr=False)
     #: the URDF's viscous joint damping D (n,) [N m s/rad] (``<dynamics damping>``), or
     #: None when zero: part of h(q, v) = C(q, v) v + g(q) + D v here and in the plant
@@ -170,8 +176,10 @@ class Robot:
         nv = getattr(model, "nv", "?")
         m = len(TASK_ROWS.get(self.task, ())) if isinstance(self.task, str) else "?"
         r = nv - m if isinstance(nv, int) and isinstance(m, int) else "?"
+        locked = len(getattr(self, "locked_joints", None) or ())
         return (f"Robot({self.name!r}, task={self.task!r}, nq={nq}, nv={nv}, "
-                f"tip_frame={self.tip_frame!r}, m={m}, r={r},\n"
+                f"tip_frame={self.tip_frame!r}, m={m}, r={r}"
+                f"{f', locked={locked}' if locked else ''},\n"
                 f"      urdf_path={self.urdf_path!r})")
 
     def _support_dofs(self, frame_id: int) -> int:
@@ -272,7 +280,14 @@ class Robot:
             locked_joints: names of joints to lock at their neutral position
                 (e.g. gripper fingers; one name may be given as a str), or a dict
                 name → position [rad or m] (None: neutral). A continuous joint's
-                position is its angle θ [rad].
+                position is its angle θ [rad]. ``"auto"`` locks every joint that does
+                not move the tip frame (not on the chain from the base to it: gripper
+                fingers, a head, another arm), each at its neutral position, or at its
+                nearest joint limit when the neutral position is outside the limits;
+                :attr:`locked_joints` of the robot says which (name → position), and a
+                dict of them with other positions can be passed instead. Joints on the
+                chain are never locked by ``"auto"`` (a finger stays free when the tip
+                frame is on that finger).
             gravity: gravity vector (3,) [m/s²] in the world frame; None keeps
                 Pinocchio's default (0, 0, −9.81).
             q0: start configuration (nq,) of the reduced model; default neutral. A
@@ -295,15 +310,19 @@ class Robot:
         p = validate_urdf(path)
         if name is not None and not isinstance(name, str):
             raise ConfigurationError(f"name must be a str, got {name!r}")
-        lock_pos = _lock_spec(locked_joints)
+        auto = isinstance(locked_joints, str) and locked_joints == AUTO_LOCK
+        lock_pos = {} if auto else _lock_spec(locked_joints)
         try:
             model = pin.buildModelFromUrdf(str(p))
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError
             raise URDFError(p, f"Pinocchio could not build the model: {exc}") from exc
+        if auto:
+            lock_pos = auto_locked_joints(model, tip_frame)
         names = list(model.names)[1:]
         for jn in lock_pos:
             if jn not in names:
                 raise UnknownFrameError(jn, names, kind="joint")
+        held = _held_positions(model, lock_pos)
         mimics = {j: m for j, m in mimic_joints(p).items() if j not in lock_pos}
         if mimics:
             items = ", ".join(f"'{j}' (mimics '{m}')" for j, m in mimics.items())
@@ -386,12 +405,14 @@ class Robot:
             name=name or p.stem,
             urdf_path=str(p),
             package_dirs=tuple(dirs),
+            locked_joints=held,
         )
 
     def with_task(self, task: str) -> Robot:
         """The same arm with another task kind (shares the Pinocchio model)."""
         return Robot(self.model, self.tip_frame, task, self.q0.copy(), self.visual_model,
-                     self.collision_model, self.name, self.urdf_path, self.package_dirs)
+                     self.collision_model, self.name, self.urdf_path, self.package_dirs,
+                     dict(self.locked_joints))
 
     # ------------------------------------------------------------ properties
     @property
@@ -579,6 +600,57 @@ class Robot:
         q = self._check_q(q, "q")
         dq = as_array(dq, (self.nv,), "dq")
         return pin.integrate(self.model, q, dq)
+
+
+#: the ``locked_joints`` value of :meth:`Robot.from_urdf` that locks every joint not moving
+#: the tip
+AUTO_LOCK = "auto"
+
+
+def auto_locked_joints(model: pin.Model, tip_frame: str) -> dict:
+    """The joints of ``model`` that do not move frame ``tip_frame``: name → position to
+    hold them at [rad or m] (None: the neutral configuration), in the model's order.
+
+    A joint moves the tip when it is on the chain from the base to the tip frame's
+    parent joint (Pinocchio's ``model.supports``); every other joint (gripper fingers,
+    a head, the other arm of a two-armed robot) is returned. A one-degree-of-freedom
+    joint whose neutral position 0 lies outside its finite joint limits is held at the
+    nearest limit, so that no locked joint sits outside its range.
+
+    Raises:
+        ConfigurationError, UnknownFrameError: ``tip_frame`` is not the name of a frame.
+    """
+    frames = [f.name for f in model.frames]
+    if not isinstance(tip_frame, str):
+        raise ConfigurationError(
+            f"tip_frame must be the name (str) of a frame, got {tip_frame!r}; "
+            f"valid frames are: {', '.join(frames)}")
+    if not model.existFrame(tip_frame):
+        raise UnknownFrameError(tip_frame, frames)
+    chain = set(model.supports[model.frames[model.getFrameId(tip_frame)].parentJoint])
+    out = {}
+    for jid in range(1, model.njoints):
+        if jid in chain:
+            continue
+        joint, val = model.joints[jid], None
+        if joint.nq == 1 and joint.nv == 1:
+            lo = float(model.lowerPositionLimit[joint.idx_q])
+            hi = float(model.upperPositionLimit[joint.idx_q])
+            if np.isfinite(lo) and np.isfinite(hi) and lo <= hi and not lo <= 0.0 <= hi:
+                val = lo if lo > 0.0 else hi
+        out[model.names[jid]] = val
+    return out
+
+
+def _held_positions(model: pin.Model, lock_pos: dict) -> dict:
+    """Locked joint name → the position it is held at [rad or m], for the full ``model``
+    (a joint given as None is at its neutral position, 0; one of several degrees of
+    freedom keeps None)."""
+    out = {}
+    for jn, val in lock_pos.items():
+        one = model.joints[model.getJointId(jn)].nv == 1
+        out[jn] = (0.0 if val is None else float(val)) if one else None
+    return out
 
 
 def _lock_spec(locked_joints) -> dict:
