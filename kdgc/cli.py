@@ -132,6 +132,18 @@ def _output_dir(out) -> Path:
     return out
 
 
+def _progress(args) -> bool:
+    """Whether to draw progress bars: not with --no-progress, and only when stderr is a
+    terminal (in a log or a pipe a bar's carriage-return redraws are not erased, and its
+    lines end up inside the metrics tables printed on stdout)."""
+    if args.no_progress:
+        return False
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced or closed stderr
+        return False
+
+
 def _html_opts(args) -> dict:
     from kdgc.errors import ConfigurationError
 
@@ -147,7 +159,7 @@ def cmd_paper(args) -> int:
     out = _output_dir(args.out)
     kinds = ["hybrid", "impedance"] if args.kind == "all" else [args.kind]
     runs = _run_engines(args, lambda engine: {
-        k: paper_wall(k, progress=not args.no_progress, engine=engine) for k in kinds})
+        k: paper_wall(k, progress=_progress(args), engine=engine) for k in kinds})
     titles = {"hybrid": "Paper, Fig. 3: hybrid position/force control, planar 3-DOF arm, wall "
                         "x = 0.4 m",
               "impedance": "Paper, Fig. 4: impedance control, planar 3-DOF arm, wall x = 0.4 m"}
@@ -173,7 +185,7 @@ def cmd_panda(args) -> int:
         runs = {}
         for task in tasks:
             for law in ("hybrid", "impedance"):
-                runs[f"{task}_{law}"] = panda_table(task, law, progress=not args.no_progress,
+                runs[f"{task}_{law}"] = panda_table(task, law, progress=_progress(args),
                                                     engine=engine)
         return runs
 
@@ -196,7 +208,7 @@ def cmd_curved(args) -> int:
 
     opts = _html_opts(args)
     out = _output_dir(args.out)
-    progress = not args.no_progress
+    progress = _progress(args)
 
     def make(engine):
         runs = {"planar_arc": planar_arc(True, progress=progress, engine=engine),
@@ -469,7 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("paper")
     p.add_argument("kind", nargs="?", default="all", choices=["hybrid", "impedance", "all"])
     p.add_argument("--out", default="results/paper", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
     _add_engine_arg(p)
     _add_html_args(p)
@@ -477,14 +490,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("panda")
     p.add_argument("task", nargs="?", default="all", choices=["position", "pose", "all"])
     p.add_argument("--out", default="results/panda", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
     _add_engine_arg(p)
     _add_html_args(p)
     p.set_defaults(func=cmd_panda)
     p = add("curved")
     p.add_argument("--out", default="results/curved", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 if a threshold is missed (the runs without Ė must show a "
                         "y_err_max at least 5x that of the runs with Ė)")

@@ -173,3 +173,39 @@ def test_simulation_result_repr_is_short():
     res = kdgc.simulate(robot, ctrl, contact, duration=0.05)
     text = repr(res)
     assert len(text) < 200 and "planar3" in text and "51 samples" in text
+
+
+# ---------------------------------------------------------------------- progress bars
+class _Stop(Exception):
+    pass
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("command, runner", [("paper", "paper_wall"),
+                                             ("panda", "validation.panda_table")])
+@pytest.mark.parametrize("tty, flag, expected", [(False, [], False), (True, [], True),
+                                                 (True, ["--no-progress"], False)])
+def test_progress_bars_only_on_a_terminal(command, runner, tty, flag, expected, tmp_path,
+                                          monkeypatch):
+    """Off a terminal (make demo into a log or a pipe) a bar's redraws would end up inside
+    the metrics tables: the commands draw bars only when stderr is a terminal."""
+    import kdgc.experiments
+    import kdgc.experiments.validation
+
+    seen = []
+
+    def fake(*args, progress, **kwargs):
+        seen.append(progress)
+        raise _Stop
+
+    module = kdgc.experiments.validation if "." in runner else kdgc.experiments
+    monkeypatch.setattr(module, runner.split(".")[-1], fake)
+    if tty:
+        monkeypatch.setattr("sys.stderr", _Terminal())
+    with pytest.raises(_Stop):
+        cli.main([command, "--out", str(tmp_path), *flag])
+    assert seen == [expected]

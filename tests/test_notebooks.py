@@ -3,6 +3,7 @@ they show) and is stored without outputs."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -29,6 +30,23 @@ def test_stored_without_outputs(path):
         if cell.cell_type == "code":
             assert cell.outputs == [] and cell.execution_count is None, cell.source[:60]
     assert any("assert" in c.source for c in nb.cells if c.cell_type == "code")
+
+
+#: a name bound to a clock reading (t0 = time.perf_counter(), dt = time.time() - t0, ...)
+CLOCK = re.compile(r"^\s*(\w+)\s*=\s*.*\btime\.(?:perf_counter|time|monotonic|process_time)"
+                   r"(?:_ns)?\(\)", re.M)
+
+
+@pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
+def test_no_assertion_on_the_notebook_s_own_run_time(path):
+    """How long a notebook takes depends on the machine and its load: it may print it,
+    but an assertion on it fails on a busy machine with nothing wrong."""
+    nb = nbformat.read(path, as_version=4)
+    code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    clocks = set(CLOCK.findall(code))
+    for line in code.splitlines():
+        if line.lstrip().startswith("assert"):
+            assert not clocks & set(re.findall(r"\w+", line)), line
 
 
 @pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
