@@ -5,10 +5,15 @@ Run on demand (not part of the test suite):
     python benchmarks/bench_step.py [--json out.json] [--repeat 3000]
 
 Every controller is built with its default arguments (diagnostics on, the
-compiled step, singularity "raise", no policies) and the manipulability null
-objective of the paper (κ = 10 on the Panda). In one run, in interleaved warm
-blocks, it measures the median/p90/p99 time of one call ``ctrl(t, q, v, f)``
-and of the "Pinocchio floor" — crba, nonLinearEffects, the frame Jacobian and
+compiled step, singularity "raise", no policies, the default tangential
+estimate) and the manipulability null objective of the paper (κ = 10 on the
+Panda). Each controller is timed as it runs in a loop: every call
+``ctrl(t, q, v, f)`` is one control period after the previous one (t advances
+by the controller's dt), so the default tangential observer runs as in a
+simulation; at a repeated t it would restart on the force sensor in every
+timed call (and a controller may refuse a t that does not advance). In one
+run, in interleaved warm blocks, it measures the median/p90/p99 time of one
+call and of the "Pinocchio floor" — crba, nonLinearEffects, the frame Jacobian and
 its time variation called from Python, the terms any controller needs — and
 prints the ratio step / floor:
 
@@ -27,6 +32,7 @@ substeps, diagnostics on), best of three, as a real-time factor.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 
@@ -61,6 +67,28 @@ def _stats(fns, repeat, block=200, warmup=20):
         out[k] = {"median_us": float(np.median(ts)), "p90_us": float(np.percentile(ts, 90)),
                   "p99_us": float(np.percentile(ts, 99))}
     return out
+
+
+def stepper(ctrl, q, v, f, t0: float):
+    """A callable making one call of ``ctrl`` as in a control loop: the k-th call is at
+    t = t0 + k·dt [s] (dt = ctrl.dt), with the state q, v and the force f held."""
+    dt = ctrl.dt
+    times = (t0 + k * dt for k in itertools.count(1))
+    return lambda: ctrl(next(times), q, v, f)
+
+
+def step_fns(cases, q, v, t0: float = 0.5) -> tuple[dict, dict]:
+    """name -> timed callable for each case of :func:`panda_cases` (each controller
+    called once at ``t0`` first, to compile or load its step), and name -> the name of
+    the user callable's own timing to subtract."""
+    fns, own = {}, {}
+    for name, (ctrl, f, callable_time) in cases.items():
+        ctrl(t0, q, v, f)  # compile (or load the cache) before timing
+        fns[name] = stepper(ctrl, q, v, f, t0)
+        if callable_time is not None:
+            fns[name + " (the callable alone)"] = callable_time
+            own[name] = name + " (the callable alone)"
+    return fns, own
 
 
 def floor_fn(robot, q, v):
@@ -122,22 +150,16 @@ def main(argv=None):
     q = robot.q0 + 0.05 * rng.standard_normal(robot.nv)
     v = 0.1 * rng.standard_normal(robot.nv)
     fns = {"pinocchio floor": floor_fn(robot, q, v)}
-    own = {}
-    for name, (ctrl, f, callable_time) in cases.items():
-        ctrl(0.5, q, v, f)  # compile (or load the cache) before timing
-        fns[name] = lambda c=ctrl, f=f: c(0.5, q, v, f)
-        if callable_time is not None:
-            fns[name + " (the callable alone)"] = callable_time
-            own[name] = name + " (the callable alone)"
+    steps, own = step_fns(cases, q, v)
+    fns.update(steps)
     planar = kdgc.load_robot("planar3", load_visuals=False)
     pc = kdgc.HybridController(planar, kdgc.Plane([0.4, 0.0], [1.0, 0.0]),
                                position=kdgc.Quintic([0.4, -0.4], [0.4, 0.4], 1.0),
                                force=kdgc.LSPB([10.0], [50.0], 1.0, 0.2),
                                null=kdgc.Manipulability(100.0))
     qp, vp = planar.q0, np.array([0.1, -0.2, 0.3])
-    pc(0.5, qp, vp, np.zeros(2))
     fns["planar3 floor"] = floor_fn(planar, qp, vp)
-    fns["planar3 hybrid xy (paper)"] = lambda: pc(0.5, qp, vp, np.zeros(2))
+    fns.update(step_fns({"planar3 hybrid xy (paper)": (pc, np.zeros(2), None)}, qp, vp)[0])
     rows = _stats(fns, args.repeat)
     print(f"{'case':<50}{'median us':>10}{'p90':>8}{'p99':>8}{'x floor':>9}")
     for name, st in rows.items():
