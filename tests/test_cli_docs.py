@@ -209,3 +209,20 @@ def test_progress_bars_only_on_a_terminal(command, runner, tty, flag, expected, 
     with pytest.raises(_Stop):
         cli.main([command, "--out", str(tmp_path), *flag])
     assert seen == [expected]
+
+
+# ---------------------------------------------------------------------- README robustness
+@pytest.mark.slow
+def test_readme_robustness_example_prints_the_numbers_the_text_gives():
+    """The force error the Robustness section quotes is what its own snippet prints."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("\n## Robustness\n"):]
+    section = section[:section.index("\n## ", 1)]
+    code, shown = re.findall(r"```python\n(.*?)```\s*```\n(.*?)```", section, flags=re.S)[0]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, "README.md", "exec"), {})
+    assert out.getvalue() == shown
+    fmax, frms = re.findall(r"(\d+\.\d+) N", shown)
+    assert f"true force error of {fmax} N max and {frms} N rms over 0.1-1 s" in \
+        " ".join(section.split())
