@@ -157,6 +157,10 @@ def test_simulate_warns_before_an_unstable_run_and_the_suggestion_works():
     robot, ctrl, contact, wall = _light_run(gains)
     with warnings.catch_warnings():
         warnings.simplefilter("error", kdgc.KdgcWarning)
+        # (the run steps its force to 10 N at t = 0 with the tip on the wall: the health
+        # report flags that start-up peak, which is not the stability model's business)
+        warnings.filterwarnings("ignore", message="the contact force peaked",
+                                category=kdgc.KdgcWarning)
         res = kdgc.simulate(robot, ctrl, contact, duration=0.5)
     assert abs(res.diagnostics["f_F"][-1, 0] - 10.0) < 0.5
 

@@ -561,17 +561,20 @@ def _check_surface(robot, surface):
 
 
 def _check_contact(surface, contact) -> tuple[float, float]:
-    """(stiffness [N/m], damping [N s/m]) of the contact fit is asked to meet."""
-    from kdgc.simulation.contact import Contacts, SpringDamperContact
+    """(stiffness [N/m], damping [N s/m]) of the contact fit is asked to meet: a contact
+    model with a ``stiffness`` and a ``damping`` (:class:`kdgc.SpringDamperContact`; read by
+    name, the control layer does not import the simulation's contact models)."""
     from kdgc.surfaces import Surface
 
-    if isinstance(contact, SpringDamperContact):
-        return contact.stiffness, contact.damping
+    if (not isinstance(contact, Surface) and hasattr(contact, "stiffness")
+            and hasattr(contact, "damping") and not hasattr(contact, "models")):
+        return as_scalar(contact.stiffness, "contact stiffness"), \
+            as_scalar(contact.damping, "contact damping")
     if contact is None and surface is None:
         return 0.0, 0.0
     if contact is None:
         how = "give the contact the force loop meets"
-    elif isinstance(contact, Contacts):
+    elif hasattr(contact, "models"):
         how = (f"it is a kdgc.Contacts of {len(contact.models)} contact models; give the "
                "one on the task's surface")
     elif isinstance(contact, Surface):
