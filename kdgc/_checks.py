@@ -91,11 +91,21 @@ def _real_array(x, shape: tuple, name: str) -> np.ndarray:
 
 
 def as_scalar(x, name: str) -> float:
-    """Return ``x`` as a finite float."""
+    """Return ``x`` as a finite float.
+
+    Raises:
+        ShapeError: not a single real number.
+        ConfigurationError: True or False (NumPy would read them as 1 and 0:
+            ``tip_radius=True`` is not a radius of 1 m).
+        NonFiniteError: NaN or inf.
+    """
     if type(x) is float:  # fast path: a Python float is its own value
         if x - x == 0.0:  # finite (inf - inf and NaN - NaN are NaN)
             return x
         raise NonFiniteError(name, [0])
+    if isinstance(x, bool | np.bool_):
+        raise ConfigurationError(f"'{name}' must be a number, got {x!r} (a bool, which NumPy "
+                                 "would read as 1 or 0); give the value as a number")
     return float(as_array(x, (), name))
 
 

@@ -350,3 +350,26 @@ def test_nested_intersection_and_massless_links_build(tmp_path):
     robot = kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
     spec, parts = build_spec(robot)
     check_dynamics(robot, compile_model(spec, parts), parts)
+
+
+# ------------------------------------------------------------------ issue 23: its options
+def test_a_timestep_mujoco_cannot_step_is_refused_by_name():
+    """MuJoCo(timestep=1e-15) raised mj_step's raw TypeError (1e12 steps per period);
+    it is now a ConfigurationError naming the timestep and the bound."""
+    from kdgc.simulation.engines.mujoco_plant import MAX_STEPS_PER_PERIOD
+
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    hold = kdgc.ConstantReference(robot.compute(robot.q0, np.zeros(3)).p)
+    ctrl = kdgc.HybridController(robot, None, position=hold, diagnostics=False)
+    with pytest.raises(kdgc.ConfigurationError, match=r"timestep 1e-15 s makes 1e\+12"):
+        kdgc.simulate(robot, ctrl, None, duration=0.002, engine=MuJoCo(timestep=1e-15))
+    ok = kdgc.simulate(robot, ctrl, None, duration=0.002,
+                       engine=MuJoCo(timestep=1e-3 / MAX_STEPS_PER_PERIOD * 1e3))
+    assert ok.meta["complete"]
+
+
+@pytest.mark.parametrize("arg", ["timestep", "tip_radius", "impedance", "friction_damping"])
+def test_mujoco_options_refuse_a_bool(arg):
+    """MuJoCo(tip_radius=True) was a 1 m tip ball, timestep=True a 1 s step."""
+    with pytest.raises(kdgc.ConfigurationError, match=f"'{arg}' must be a number.*bool"):
+        MuJoCo(**{arg: True})

@@ -33,13 +33,18 @@ from kdgc.simulation.engines.mujoco_model import (
 #: relative tolerance of the start-up comparison of M(q) and h(q, v) with Pinocchio
 MODEL_RTOL = 1e-6
 
+#: the most MuJoCo steps per control period a run takes (a timestep of 1e-15 s would ask
+#: mj_step for 1e12 steps per period, more than it can count, and would never finish)
+MAX_STEPS_PER_PERIOD = 10**6
+
 
 class MuJoCo:
     """Options of the MuJoCo engine; ``simulate(..., engine=kdgc.MuJoCo(...))``
     (``engine="mujoco"`` is ``MuJoCo()``).
 
     Args:
-        timestep: MuJoCo's step [s] (None: the control period / ``substeps``).
+        timestep: MuJoCo's step [s] (None: the control period / ``substeps``); a whole
+            number of them, at most ``MAX_STEPS_PER_PERIOD`` (1e6), per control period.
         integrator: "RK4" (default, as kdgc's engine), "Euler", "implicit" or
             "implicitfast".
         collisions: "tip" (only the tip touches the surface) or "all" (the links'
@@ -228,6 +233,13 @@ class MujocoPlant:
             raise ConfigurationError(
                 f"MuJoCo's timestep {self.timestep:g} s does not divide the control period "
                 f"dt = {dt:g} s; give MuJoCo(timestep=dt / N) for a whole N")
+        if self._nstep > MAX_STEPS_PER_PERIOD:
+            raise ConfigurationError(
+                f"MuJoCo's timestep {self.timestep:g} s makes {self._nstep:.3g} MuJoCo steps "
+                f"per control period dt = {dt:g} s, more than {MAX_STEPS_PER_PERIOD:.0e} "
+                f"(kdgc.simulation.engines.mujoco_plant.MAX_STEPS_PER_PERIOD); give "
+                f"MuJoCo(timestep=...) of at least {dt / MAX_STEPS_PER_PERIOD:g} s (the "
+                f"default, dt / substeps, is 1e-4 s at 1 kHz with 10 substeps)")
         self.mjdata = mj.MjData(self.mjmodel)
         self._mj = mj
         self.model, self.data = robot.model, robot.model.createData()
