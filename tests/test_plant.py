@@ -357,3 +357,42 @@ def test_the_hybrid_law_rejects_friction(planar3):
     assert D["tangent_err"][res.t >= 0.1].max() <= 5e-5
     assert abs(D["f_F"][-1, 0] - D["f_F_d"][-1, 0]) <= 0.01
     assert np.abs(res.f[res.t > 0.3, 1]).max() > 1.0  # friction really acted
+
+
+# ------------------------------------------------------- issue 23: what the plant cannot step
+def test_a_divergence_from_the_friction_names_the_friction():
+    """friction=1e9 on the paper's wall diverged at 3 ms with advice about the gains and
+    the stiffness; the message now names the friction, its regularised slope μ f_n / v_s
+    against the tip's tangential mass, and what changes it."""
+    from kdgc.experiments.paper import paper_setup
+
+    robot, ctrl, contact = paper_setup("hybrid", friction=1e9)
+    with pytest.raises(kdgc.SimulationDiverged) as e:
+        kdgc.simulate(robot, ctrl, contact, duration=0.01)
+    msg = str(e.value)
+    assert "friction" in msg and "μ f_n / v_s = 1e+09 × 10 N / 0.001 m/s = 1e+13 N s/m" in msg
+    assert "slip_speed" in msg and "substeps" in msg and "reduce the gains" not in msg
+    assert e.value.result is not None and not e.value.result.meta["complete"]
+
+
+def test_the_plant_names_only_what_its_step_cannot_integrate(planar3):
+    """step_limit is silent on the paper's wall (RK4 at h = 1e-4 s is far inside its
+    bounds) and names the stiffness when h ω exceeds 2√2."""
+    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
+    q, v = planar3.q0, np.zeros(3)
+    f = np.array([[10.0, 0.0]])
+    assert Plant(planar3, kdgc.SpringDamperContact(wall, friction=0.3)).step_limit(
+        q, v, 1e-4, f, 10.0) is None
+    m_n = _normal_mass(planar3, wall, q)
+    K = (3.0 / 1e-3) ** 2 * m_n  # h ω = 3 at h = 1e-3 s
+    said = Plant(planar3, kdgc.SpringDamperContact(wall, stiffness=K)).step_limit(
+        q, v, 1e-3, f, 10.0)
+    assert said is not None and "stiffness" in said and "h ω = 3 " in said
+    assert Plant(planar3, kdgc.SpringDamperContact(wall, stiffness=K)).step_limit(
+        q, v, 0.9e-3, f, 10.0) is None
+
+
+def _normal_mass(robot, surface, q):
+    from kdgc.control.stability import effective_mass
+
+    return float(effective_mass(robot, surface, q)[0, 0])

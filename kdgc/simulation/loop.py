@@ -72,6 +72,19 @@ def _check_run_size(robot: Robot, controller, sensor, duration: float, dt: float
             f"(or diagnostics=False on the controller)")
 
 
+def _force_demand(controller, times) -> float:
+    """The largest force [N] the controller's force reference asks for at ``times`` (0
+    without one, or where it cannot be evaluated)."""
+    ref = getattr(controller, "force", None)
+    if ref is None or not callable(ref):
+        return 0.0
+    try:
+        return max(float(np.linalg.norm(np.asarray(ref(float(t))[0], dtype=float)))
+                   for t in times)
+    except Exception:  # a user reference failing: no demand to report
+        return 0.0
+
+
 def _controller_output(tau, n: int, t: float) -> np.ndarray:
     """τ (n,) from the controller, or ShapeError / SimulationDiverged."""
     try:
@@ -260,8 +273,13 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         q, v = plant.advance(q, v, tau, h, t, substeps)
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             said = getattr(plant, "warnings", None)  # (MuJoCo) what the engine reported
+            # (kdgc's plant) a contact term its RK4 step cannot integrate, else the model's
+            limit = getattr(plant, "step_limit", None)
+            limit = None if limit is None or contact is None else \
+                limit(out["q"][k], out["v"][k], h, out["f"][:k + 1],
+                      _force_demand(controller, out["t"][:k + 2]))
             exc = SimulationDiverged(t, f"MuJoCo: {said[-1].strip()}" if said else "",
-                                     cause=preflight.divergence_cause(verdict))
+                                     cause=limit or preflight.divergence_cause(verdict))
             exc.result = finish(k + 1)
             raise exc
     res = finish(T)

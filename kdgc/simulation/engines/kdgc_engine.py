@@ -64,6 +64,11 @@ def encode_contact(contact, d: int) -> np.ndarray | None:
     return spec
 
 
+#: RK4's stability bounds on h |λ| for an undamped oscillating mode (2√2) and a real
+#: decaying one (Plant.step_limit)
+RK4_OSCILLATING, RK4_DECAYING = 2.0 * np.sqrt(2.0), 2.785
+
+
 # ------------------------------------------------------------------ compiled kernels
 # Plain functions here, compiled by _kernels() (numba is imported there, so that
 # `import kdgc` does not load it). They repeat SpringDamperContact.force, the
@@ -397,6 +402,82 @@ class Plant:
                 a = aba(model, data, cfg, rvs, rts if damping is None else rts - damping * rvs)
         stage(W, a, self._J0, p, self._none, _FINISH, h)
         return rq.copy(), rows[_V].copy()
+
+    def step_limit(self, q, v, h: float, forces, demand: float = 0.0) -> str | None:
+        """What of the contact the RK4 step h [s] cannot integrate at the state (q, v),
+        for the message of a run that diverged, or None.
+
+        Along each contact normal n (world axes) the tip meets the contact's stiffness K
+        and damping D through its effective mass m_n = (nᵀ J M⁻¹ Jᵀ n)⁻¹ [kg]; along the
+        tangent plane the regularised friction μ f_n v_t / √(‖v_t‖² + v_s²) is, near
+        v_t = 0, a damping of slope c = μ f_n / v_s [N s/m] against the lightest
+        tangential mass m_t. RK4 is stable for h ω ≤ 2√2 on an oscillating mode
+        (ω = √(K/m_n)) and h λ ≤ 2.785 on a decaying one (λ = D/m_n, c/m_t).
+
+        Args:
+            q, v: the last finite state [rad, rad/s].
+            h: the RK4 step [s] (dt / substeps).
+            forces: (N, ≥ d) forces the robot applied at the samples so far [N] (world
+                axes, task coordinates).
+            demand: the largest normal force the controller asked for so far [N] (a
+                contact made and lost within a period leaves no sample): f_n is the
+                largest of it and the sampled forces along n.
+        """
+        from kdgc.simulation.contact import Contacts
+
+        contact = self.contact
+        models = contact.models if isinstance(contact, Contacts) else (contact,)
+        d = self.d
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)[:d]
+        M = pin.crba(self.model, self.data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        A = J @ np.linalg.solve(M, J.T)  # J M⁻¹ Jᵀ [1/kg]
+        p = self.tip_translation[:d].copy()
+        F = np.asarray(forces, dtype=float)[:, :d]
+        said, fixes = [], set()
+        for model in models:
+            if not isinstance(model, SpringDamperContact):
+                continue
+            try:
+                N = np.atleast_2d(model.surface.jacobian(p))
+            except KdgcError:
+                continue
+            N = N / np.linalg.norm(N, axis=1, keepdims=True)
+            P = np.eye(d) - N.T @ np.linalg.pinv(N.T)  # onto the tangent plane
+            for n in N:
+                m_n = 1.0 / float(n @ A @ n)
+                if h * np.sqrt(model.stiffness / m_n) > RK4_OSCILLATING:
+                    said.append(
+                        f"the contact's stiffness {model.stiffness:g} N/m against the tip's "
+                        f"effective mass of {m_n:.3g} kg along its normal (h ω = "
+                        f"{h * np.sqrt(model.stiffness / m_n):.3g} > {RK4_OSCILLATING:.3f})")
+                    fixes.add("soften the contact")
+                if h * model.damping / m_n > RK4_DECAYING:
+                    said.append(
+                        f"the contact's damping {model.damping:g} N s/m against {m_n:.3g} kg "
+                        f"(h D/m = {h * model.damping / m_n:.3g} > {RK4_DECAYING})")
+                    fixes.add("lower the contact's damping")
+            mu = model.friction
+            lam_t = float(np.linalg.eigvalsh(P @ A @ P)[-1])
+            if not mu or lam_t <= 0.0:
+                continue
+            m_t = 1.0 / lam_t
+            f_n = max(float(np.max(np.abs(F @ N.T), initial=0.0)), float(demand))
+            c = mu * f_n / model.slip_speed
+            if h * c / m_t > RK4_DECAYING:
+                said.append(
+                    f"the contact's friction: its regularised slope μ f_n / v_s = {mu:g} × "
+                    f"{f_n:.3g} N / {model.slip_speed:g} m/s = {c:.3g} N s/m against the "
+                    f"tip's tangential effective mass of {m_t:.3g} kg (h c/m = "
+                    f"{h * c / m_t:.3g} > {RK4_DECAYING}; RK4 integrates this friction up "
+                    f"to a normal force of {RK4_DECAYING * m_t * model.slip_speed / (mu * h):.3g}"
+                    f" N)")
+                fixes.add("lower the friction coefficient or raise slip_speed")
+        if not said:
+            return None
+        how = ", ".join(["increase 'substeps' (a smaller h)", *sorted(fixes)])
+        return (f"kdgc's plant cannot integrate, at its RK4 step h = dt/substeps = {h:g} s, "
+                f"{'; nor '.join(said)}; {how}")
 
     def _raise_no_gradient(self):
         """The compiled force met a ∇φ that does not exist: raise the Python model's error."""
