@@ -6,7 +6,7 @@ import numpy as np
 
 from kdgc._checks import as_array
 from kdgc.decomposition import decompose
-from kdgc.errors import KdgcError
+from kdgc.errors import ConfigurationError, KdgcError
 from kdgc.robot import Robot
 
 
@@ -30,9 +30,14 @@ def solve_position(robot: Robot, p_target, q_init=None, tol: float = 1e-12,
             joints with finite limits) instead of returning it (default).
 
     Raises:
+        ConfigurationError: ``within_limits`` is not a bool.
         KdgcError: no convergence (target out of reach or singular), or a solution
             outside the joint limits (the joints and their limits are named).
     """
+    if not isinstance(within_limits, bool | np.bool_):
+        raise ConfigurationError(
+            f"within_limits must be True (refuse a solution outside the joint limits) or "
+            f"False, got {within_limits!r}")
     d = robot.position_dim
     p_target = as_array(p_target, (d,), "p_target")
     q = as_array(robot.q0 if q_init is None else q_init, (robot.nq,), "q_init").copy()

@@ -290,7 +290,8 @@ class Robot:
                 frame is on that finger).
             gravity: gravity vector (3,) [m/s²] in the world frame; None keeps
                 Pinocchio's default (0, 0, −9.81).
-            q0: start configuration (nq,) of the reduced model; default neutral. A
+            q0: start configuration (nq,) of the reduced model (its joints in the
+                order of :attr:`joint_names`); default neutral. A
                 robot with continuous joints has nq > n (each is stored as
                 (cos θ, sin θ)); joint angles (n,) are refused with a ShapeError, build
                 the configuration with :meth:`configuration` instead.

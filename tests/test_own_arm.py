@@ -228,3 +228,10 @@ def test_readme_own_arm_recipe_prints_what_it_shows():
     assert lines[1].startswith("12 locked: head_pan") and "right_w2" in lines[1]
     ratio = float(re.search(r"limit (\d+\.\d+)", lines[-1]).group(1))
     assert "report ok: True" in lines[-1] and ratio < 1.0
+
+
+@pytest.mark.parametrize("flag", ["yes", 1, None])
+def test_ik_within_limits_must_be_a_bool(flag):
+    robot = kdgc.load_robot("planar3", load_visuals=False)
+    with pytest.raises(kdgc.ConfigurationError, match="within_limits must be True"):
+        solve_position(robot, [0.4, -0.4], within_limits=flag)
