@@ -1,4 +1,5 @@
-"""Run metrics (SI units) with the windows fixed by the project's issues.
+"""Run metrics (SI units) over fixed windows: the tracking errors skip the start-up
+ringing of the force step (0.05 s for the motion, 0.1 s for the force and the null motion).
 
 * ``y_err_*``: tangential position error |E_Pᵀ(p_d − p)| [m] over 0.05 ≤ t ≤ 1.0 s;
 * ``f_err_*``: |f_F − f_F,d| [N] over 0.1 ≤ t ≤ 1.0 s; ``f_err_end``, ``f_end`` at

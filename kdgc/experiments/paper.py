@@ -41,7 +41,7 @@ PAPER_HYBRID_GAINS = HybridGains(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10, K_n=10
 PAPER_IMPEDANCE_PARAMS = ImpedanceParams(K_P=1000, D_P=22, M_P=1, K_F=1000, D_F=100, M_F=5,
                                          K_n=100, D_n=1)
 
-#: thresholds of the project's acceptance criteria, checked by the tests and printed by the CLI
+#: the bounds each shipped run is held to (checked by the tests, printed by the CLI)
 ACCEPTANCE = {
     "hybrid": {
         "y_err_max": ("<=", 5e-5), "y_err_rms": ("<=", 2e-5),
