@@ -97,7 +97,12 @@ def test_the_panda_impedance_figure_shows_its_virtual_trajectory(runs, figures):
     np.testing.assert_allclose(target.get_ydata(), expect, rtol=0, atol=1e-9)
     K_F = 1000.0  # kdgc.ImpedanceParams() default, used by table_experiment
     k_eff = K_F * K_ENV / (K_F + K_ENV)
-    assert target.get_ydata()[0] == pytest.approx(10.0 / k_eff * 1e3, rel=1e-6)
+    # the force ramps from zero (no force step at t = 0), 0 → 30 N (LSPB), so does the depth
+    depth = target.get_ydata()
+    assert depth[0] == pytest.approx(0.0, abs=1e-9) and depth[-1] > 0.0
+    assert np.all(np.diff(depth) >= -1e-12)
+    f_ramp = kdgc.LSPB([0.0], [30.0], 1.0, 0.2)
+    assert depth[-1] == pytest.approx(f_ramp(res.t[-1])[0][0] / k_eff * 1e3, rel=1e-6)
     # labelled: in the legend and on the right axis
     legend = [a.get_legend() for a in group if a.get_legend() is not None]
     assert len(legend) == 1
@@ -228,3 +233,36 @@ def test_the_error_axis_has_no_zero_tick(runs, figures, name):
     err = runs[name].diagnostics["tangent_err"] * 1e6
     big = err > ERROR_FLOOR_UM
     np.testing.assert_allclose(y[big], err[big])
+
+
+# ------------------------------------------------------------------ torque panel
+def test_the_torque_panel_shows_the_effort_limits(runs, figures):
+    """Issue 23, item 22: panel (e) did not show the effort limits. Limits within 3x the
+    run's peak |τ| are dotted lines ±τ_max in their joint's colour; the others are named
+    in the title with the largest |τ|/τ_max."""
+    res, fig = runs["panda_impedance"], figures["panda_impedance"]
+    ax = panel(fig, "e")
+    lim, tau = res.effort_limit, np.abs(res.tau)
+    near = lim <= 3.0 * tau.max()
+    assert near.any() and not near.all()  # the Panda: 12 N m wrist joints, 87 N m others
+    torques = [ln for ln in ax.get_lines() if ln.get_label().startswith("τ")]
+    dotted = [ln for ln in ax.get_lines() if ln.get_linestyle() == ":"]
+    assert sorted(float(ln.get_ydata()[0]) for ln in dotted) == pytest.approx(
+        sorted([s * lim[j] for j in np.flatnonzero(near) for s in (1.0, -1.0)]))
+    for ln in dotted:  # in the colour of its joint (one of the joints with that limit)
+        joints = [j for j in np.flatnonzero(near) if abs(abs(ln.get_ydata()[0]) - lim[j]) < 1e-9]
+        assert ln.get_color() in {torques[j].get_color() for j in joints}
+    assert len({ln.get_color() for ln in dotted}) == near.sum()
+    ratio = (tau.max(axis=0) / lim)
+    j = int(ratio.argmax())
+    title = ax.get_title()
+    assert "effort limits (dotted)" in title
+    assert f"max |τ|/τ_max = {ratio[j]:.2g} (τ{j + 1})" in title
+    assert f"limits {lim[~near].min():.3g} N m off the axis" in title
+    # every limit line is inside the axis
+    lo, hi = ax.get_ylim()
+    assert all(lo <= ln.get_ydata()[0] <= hi for ln in dotted)
+    # the paper's arm (1000 N m): no line, the limits named
+    paper = panel(figures["paper_hybrid"], "e")
+    assert not [ln for ln in paper.get_lines() if ln.get_linestyle() == ":"]
+    assert "limits 1e+03 N m off the axis" in paper.get_title()

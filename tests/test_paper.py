@@ -55,6 +55,30 @@ def test_samples_and_initial_state(runs):
     assert res.diagnostics["f_F_d"][0, 0] == pytest.approx(10.0)
 
 
+def test_the_papers_force_step_is_kept_and_judged_from_t0(runs):
+    """The paper starts its force at 10 N with the tip on the wall (Figs. 3-4): a force
+    step, kept. The health report judges the effort and the peak force from t = 0 and
+    finds both runs in bounds (docs/conventions.md §3)."""
+    res = runs["hybrid"]
+    rep = res.report()
+    assert rep.ok, str(rep)
+    assert rep.span("effort_limit") == rep.span("peak_force") == "t>=0"
+    fn, start = np.abs(res.f[:, 0]), res.t < 0.1
+    assert res.diagnostics["f_F_d"][0, 0] == pytest.approx(10.0)
+    assert 17.5 < fn[start].max() < 18.5  # the step's overshoot, at t = 10 ms
+    assert res.t[start][fn[start].argmax()] == pytest.approx(0.01, abs=1.5e-3)
+    assert rep.values["peak_force"] == pytest.approx(fn.max()) == pytest.approx(50.0, abs=0.01)
+    assert rep.bounds["peak_force"] == pytest.approx(75.0, abs=0.01)
+    tau = np.abs(res.tau) / res.effort_limit
+    assert rep.values["effort_limit"] == pytest.approx(tau.max()) and tau.max() < 0.06
+    assert tau[start].max() < 0.05
+    imp = runs["impedance"].report()
+    assert imp.ok, str(imp)
+    assert imp.values["peak_force"] == pytest.approx(60.3, abs=0.1)
+    assert imp.bounds["peak_force"] == pytest.approx(1.5 * wall_static_force(1000.0, 0.46),
+                                                     rel=1e-9)
+
+
 def test_force_ringing_decays(runs):
     """The initial force step rings at about 47-50 Hz and decays within ~0.2 s
     (docs/conventions.md §3)."""

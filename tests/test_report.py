@@ -499,11 +499,11 @@ def test_a_result_without_samples_is_judged_not_raised(clean):
     bare = dataclasses.replace(empty, meta={})  # built by hand: nothing known
     assert bare.report().flags == ("incomplete",) and not bare.report().ok
     with pytest.raises(kdgc.KdgcError, match=r"0 sample\(s\) and no meta\['dt'\]"):
-        bare.dt
+        _ = bare.dt
     one = dataclasses.replace(clean, **{k: getattr(clean, k)[:1] for k in ("t", "q", "v",
                               "tau", "p", "pdot", "f", "energy")}, meta={})
     with pytest.raises(kdgc.KdgcError, match=r"1 sample\(s\)"):
-        one.dt
+        _ = one.dt
 
 
 # ------------------------------------------------------------------ saved and loaded
@@ -528,3 +528,45 @@ def test_a_loaded_run_keeps_its_effort_limits(over_limit, tmp_path):
     np.savez(tmp_path / "old.npz", **kept)
     old = kdgc.SimulationResult.load(tmp_path / "old.npz")
     assert old.effort_limit is None and "effort_limit" not in old.report().values
+
+
+# ------------------------------------------------------------------ start-up spikes
+@pytest.fixture(scope="module")
+def ur10():
+    from kdgc.registry import example_robot_data_share
+
+    share = example_robot_data_share()
+    return kdgc.Robot.from_urdf(
+        share / "example-robot-data/robots/ur_description/urdf/ur10_robot.urdf",
+        tip_frame="tool0", task="position", package_dirs=[share],
+        q0=[0.0, -1.2, 1.6, -1.97, -1.57, 0.0], load_visuals=False)
+
+
+def test_a_force_step_on_the_surface_is_flagged_and_the_ramp_is_not(ur10):
+    """Issue 23, item 6: a UR10 wiping a table at 15 N, the tip on the table at t = 0 and
+    the force reference starting at 15 N: the force overshoots to 25.6 N within 1 ms,
+    which the report hid (it skipped the first 0.1 s and did not bound the peak force);
+    the table experiment's default ramp from zero (kdgc.experiments.validation) has no
+    spike."""
+    from kdgc.experiments.validation import table_setup
+
+    ctrl, contact, q0, _ = table_setup(ur10, force=(15.0, 15.0), slide=(0.0, 0.1, 0.0))
+    res, caught = _warned(ur10, ctrl, contact, q0=q0, duration=0.3)
+    rep = res.report()
+    fn = np.linalg.norm(res.f, axis=1)
+    k = int(fn.argmax())
+    assert res.t[k] < 0.01 and fn[k] > 1.5 * 15.0  # the start-up spike
+    assert rep.flags == ("peak_force",) and rep.values["peak_force"] == pytest.approx(fn[k])
+    assert rep.bounds["peak_force"] == pytest.approx(22.5)
+    assert len(caught) == 1
+    msg = str(caught[0].message)
+    assert f"peaked at {fn[k]:.4g} N at t = {res.t[k]:.4g} s" in msg
+    assert "ramp the force reference from zero" in msg
+    # the recipe: the same wipe ramped from zero (table_setup's default start)
+    ctrl, contact, q0, _ = table_setup(ur10, force=(0.0, 15.0), slide=(0.0, 0.1, 0.0))
+    res = _quiet(ur10, ctrl, contact, q0=q0, duration=0.3)
+    rep = res.report()
+    assert rep.ok, str(rep)
+    ramp = np.linalg.norm(res.f, axis=1)
+    assert ramp.max() <= 1.05 * np.abs(res.diagnostics["f_F_d"]).max()
+    assert rep.values["effort_limit"] < 0.3

@@ -257,7 +257,9 @@ def test_export_html_is_self_contained_and_animated(short_run, tmp_path):
     # no external resource: no script/link/img pointing at http(s), no src= at all
     assert not re.search(r"<script[^>]*\ssrc\s*=", html)
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
-    assert "<title>paper_wall/hybrid</title>" in html
+    # the title names the run: its name, then the robot, the law and the surface
+    assert "<title>paper_wall/hybrid · planar3 (3 joints, task xy) · hybrid position/force " \
+        "control · plane x = 0.4 m" in html
     cmds = commands(html)
     kinds = [c["type"] for c in cmds]
     assert kinds[-1] == "set_animation" and kinds.count("set_animation") == 1

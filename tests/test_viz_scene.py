@@ -226,6 +226,57 @@ def test_ball_is_drawn_as_a_cap_around_the_path():
 
 
 # ---------------------------------------------------------------- 3. page size
+def _in_view(scene, points, aspect=1.25):
+    """Whether every point (k, 3) [m] is inside the camera's view (vertical field of view
+    CAMERA_FOV_DEG, the frame's aspect), and the view's half-height at the target [m]."""
+    from kdgc.viz.scene import CAMERA_FOV_DEG
+
+    target, position = (np.asarray(x, dtype=float) for x in scene._camera)
+    u = (position - target) / np.linalg.norm(position - target)
+    right = np.cross(-u, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -u)
+    rel = np.asarray(points, dtype=float) - position
+    depth = rel @ -u
+    tan = np.tan(np.radians(CAMERA_FOV_DEG) / 2)
+    inside = (depth > 0) & (np.abs(rel @ up) <= tan * depth + 1e-9) & \
+        (np.abs(rel @ right) <= aspect * tan * depth + 1e-9)
+    return bool(inside.all()), tan * float(np.linalg.norm(position - target))
+
+
+def test_the_replay_frames_the_task_not_the_whole_arm(table_run):
+    """Issue 23, item 22: the camera framed the whole arm, leaving a small task a spot.
+    Now it fits the tip's path, the table patch and the force arrow at every sample."""
+    task = viz.replay(table_run, fps=10)
+    whole = viz.replay(table_run, fps=10, framing="all")
+    try:
+        tips = viz.tip_path(table_run, table_run.robot)
+        from kdgc.viz.playback import default_force_scale
+
+        scale = default_force_scale(table_run.f, 3)
+        arrows = tips + scale * table_run.f[:, :3]
+        ok_tips, half_task = _in_view(task, tips)
+        ok_arrows, _ = _in_view(task, arrows)
+        assert ok_tips and ok_arrows  # the force arrow stays in view
+        _, half_whole = _in_view(whole, tips)
+        # the task fills the view: about half as tall as the view of the whole arm
+        assert half_task < 0.6 * half_whole
+        span = np.ptp(np.vstack([tips, arrows]), axis=0).max()
+        assert half_task < 2.0 * span
+        # the target is inside the task's box
+        lo, hi = np.vstack([tips, arrows]).min(axis=0), np.vstack([tips, arrows]).max(axis=0)
+        assert np.all(task._camera[0] >= lo - 0.1) and np.all(task._camera[0] <= hi + 0.1)
+        # inline() re-frames for its aspect on the same task points
+        task.inline(aspect=2.0)
+        assert task._framing[2] is not None and _in_view(task, tips)[0]
+        assert "panda_table/position/hybrid · panda (7 joints, task position)" in task.title
+    finally:
+        task.close()
+        whole.close()
+    with pytest.raises(kdgc.ConfigurationError, match="framing must be 'task'"):
+        viz.replay(table_run, framing="arm")
+
+
 def test_panda_replay_page_size(table_run, tmp_path):
     page = viz.export_html(table_run, tmp_path / "table.html")
     size = page.stat().st_size

@@ -299,9 +299,56 @@ def _panel_error(ax, res, D):
     ax.set_title("(b) tangential position error")
 
 
+#: panel (e) draws a joint's effort limit as a line when it is at most this many times the
+#: largest |τ| of the run (a farther limit would flatten the torques; it is written instead)
+LIMIT_IN_VIEW = 3.0
+
+
+def _effort_limits(res: SimulationResult) -> np.ndarray | None:
+    lim = getattr(res, "effort_limit", None)
+    if lim is None and getattr(res, "robot", None) is not None:
+        lim = res.robot.effort_limit
+    if lim is None:
+        return None
+    lim = np.asarray(lim, dtype=float).ravel()
+    return lim if lim.shape == (res.tau.shape[1],) else None
+
+
+def _panel_torque(ax, res: SimulationResult) -> None:
+    """(e): the joint torques and their effort limits ±τ_max (dotted, the joint's colour)
+    where they are within :data:`LIMIT_IN_VIEW` times the peak |τ|; the largest
+    |τ|/τ_max of the run is written in the panel."""
+    t, tau = res.t, res.tau
+    lines = [ax.plot(t, tau[:, j], label=f"τ{j + 1}")[0] for j in range(tau.shape[1])]
+    ax.set_ylabel("joint torque [N m]")
+    ax.set_title("(e) joint torques")
+    lim = _effort_limits(res)
+    has = np.zeros(tau.shape[1], bool) if lim is None else np.isfinite(lim) & (lim > 0)
+    if not has.any():
+        return
+    peak = np.abs(tau).max(axis=0) if len(t) else np.zeros(tau.shape[1])
+    ratio = np.where(has, peak / np.where(has, lim, 1.0), np.nan)
+    shown = has & (lim <= LIMIT_IN_VIEW * max(float(peak.max()), 1e-300))
+    label = "effort limits ±τ_max"
+    for j in np.flatnonzero(shown):
+        for sign in (1.0, -1.0):
+            ax.axhline(sign * lim[j], color=lines[j].get_color(), ls=":", lw=1.2,
+                       label=label)
+            label = None
+    j = int(np.nanargmax(ratio))
+    note = f"max |τ|/τ_max = {ratio[j]:.2g} (τ{j + 1})"
+    if not shown.all():
+        off = lim[has & ~shown]
+        note += (f"; limits {off.min():.3g}" + (f"–{off.max():.3g}" if off.max() > off.min()
+                                                 else "") + " N m off the axis")
+    head = "(e) joint torques and effort limits (dotted)" if shown.any() else "(e) joint torques"
+    ax.set_title(f"{head}\n{note}", fontsize=9)
+
+
 def plot_run(res: SimulationResult, path=None, title: str | None = None):
     """Six panels: force vs its target, tangential position error, penetration,
-    null velocity vs desired, joint torques, joint velocities (time in s).
+    null velocity vs desired, joint torques with their effort limits, joint velocities
+    (time in s).
 
     Panel (a) draws the force's target: the desired force of a hybrid run, the rest
     force of an impedance run that records it (``diagnostics["f_F_d"]``, as
@@ -368,12 +415,8 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     ax.set_title(r"(d) null velocity vs desired (continued basis $N$)")
     legends.append((ax, [ax], (1, 2, 3)))
 
-    ax = axs[2, 0]
-    for j in range(res.tau.shape[1]):
-        ax.plot(t, res.tau[:, j], label=f"τ{j + 1}")
-    ax.set_ylabel("joint torque [N m]")
-    ax.set_title("(e) joint torques")
-    legends.append((ax, [ax], (2, 4)))
+    _panel_torque(axs[2, 0], res)
+    legends.append((axs[2, 0], [axs[2, 0]], (2, 4)))
 
     ax = axs[2, 1]
     for j in range(res.v.shape[1]):

@@ -4,6 +4,13 @@ surfaces in closed loop, and any other URDF arm through the same code.
 All runs press on a frictionless spring-damper surface (K_env = 1e5 N/m,
 D_env = 100 N s/m) while sliding along it, with the null motion maximising
 manipulability, 1 kHz control, RK4 with 10 substeps.
+
+Every run starts with the tip on the surface and no force, and its force reference
+ramps from zero (an LSPB from 0 N): a reference that starts above zero is a force step,
+which the force loop answers at once with its full gain, (1 + K_F) times the step at
+the tip, and which drove the joint torques of the first milliseconds to 65 % (Panda)
+and 122 % (xArm 7) of the effort limits with a 10 N start (docs/conventions.md §4).
+The torques are judged against the effort limits over the whole run, from t = 0.
 """
 
 from __future__ import annotations
@@ -53,7 +60,7 @@ ABLATION_FACTOR = 5.0
 def _finish(res: SimulationResult, robot: Robot, name: str, acceptance: dict,
             f_desired=None, **meta) -> SimulationResult:
     m = compute_metrics(res, f_desired=f_desired, effort_limit=robot.effort_limit,
-                        tau_from=0.01)
+                        tau_from=0.0)  # the whole run: the force ramps from zero
     m["tau_limit_ratio_after_max"] = float(np.max(m["tau_limit_ratio_after"]))
     if res.R is not None:
         ang = np.degrees([np.linalg.norm(pin.log3(res.R[0].T @ R)) for R in res.R])
@@ -89,14 +96,16 @@ def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
 
 
 def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
-                q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0), gains=None,
+                q0=None, slide=(0.0, 0.2, 0.0), force=(0.0, 30.0), gains=None,
                 stiffness: float = K_ENV, damping: float = D_ENV, friction: float = 0.0,
                 dt: float = 1e-3, force_filter=None, normal=None):
     """The table experiment before it runs: (controller, contact, q0, f_desired(t) or None).
 
     The table is at the tool's initial height, material below (normal −z).
     Position: quintic over ``slide`` [m] in 1 s; force: LSPB ``force`` [N] along E_F
-    (blend 0.2 s); the "pose" task holds the start orientation. The impedance law's
+    (blend 0.2 s), from zero by default (a start above zero is a force step at t = 0,
+    a start-up spike of the torques: see the module's docstring); the "pose" task holds
+    the start orientation. The impedance law's
     virtual z is below the table so that its rest force follows the same profile
     (``f_desired(t)`` [N]).
 
@@ -106,7 +115,7 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
         kappa: manipulability gain κ.
         q0: start configuration (default robot.q0).
         slide: displacement of the tip along the table [m], world frame.
-        force: start and end of the pressing force reference [N].
+        force: start and end of the pressing force reference [N] (default 0 → 30 N).
         gains: HybridGains / ImpedanceParams (None: the defaults).
         stiffness, damping, friction: the table's K [N/m], D [N s/m] and μ.
         dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
@@ -149,7 +158,7 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
 
 
 def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
-                     q0=None, slide=(0.0, 0.2, 0.0), force=(10.0, 30.0),
+                     q0=None, slide=(0.0, 0.2, 0.0), force=(0.0, 30.0),
                      duration: float = 1.5, progress: bool = False,
                      name: str | None = None, friction: float = 0.0,
                      sensor=None, engine="kdgc", normal=None) -> SimulationResult:
@@ -163,7 +172,8 @@ def table_experiment(robot: Robot, controller: str = "hybrid", kappa: float = PA
         kappa: manipulability gain κ.
         q0: start configuration (default robot.q0).
         slide: displacement of the tip along the table [m], world frame.
-        force: start and end of the pressing force reference [N].
+        force: start and end of the pressing force reference [N] (default 0 → 30 N,
+            ramped from zero).
         duration: simulated time [s].
         friction: Coulomb coefficient μ of the table (0: frictionless).
         sensor: optional force sensor model (e.g. :class:`kdgc.ForceSensor`).
@@ -193,7 +203,7 @@ def panda_table(task: str = "position", controller: str = "hybrid",
                 kappa: float = PANDA_KAPPA, progress: bool = False, friction: float = 0.0,
                 sensor=None, slide=(0.0, 0.2, 0.0), engine="kdgc",
                 normal=None) -> SimulationResult:
-    """The Panda slides 0.2 m along +y on a table while pressing 10 → 30 N
+    """The Panda slides 0.2 m along +y on a table while pressing 0 → 30 N
     (docs/conventions.md §4).
 
     Args:
@@ -221,7 +231,7 @@ def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
 
     Disc obstacle: center (0.7, 0) m, radius 0.3 m; the tip goes from the
     angle π + 0.5 to π − 0.5 rad (through (0.4, 0) m) in 1 s (quintic), pressing
-    10 → 50 N. ``use_Edot=False`` drops the Ė terms (ablation).
+    0 → 50 N (ramped from zero). ``use_Edot=False`` drops the Ė terms (ablation).
     """
     robot = load_robot("planar3")
     c, R = np.array([0.7, 0.0]), 0.3
@@ -229,7 +239,7 @@ def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
     arc = Arc(center=c, radius=R, start_angle=np.pi + 0.5, goal_angle=np.pi - 0.5, duration=1.0)
     q0 = solve_position(robot, arc(0.0)[0], robot.q0)
     ctrl = HybridController(robot, disc, HybridGains(), position=arc,
-                            force=LSPB([10.0], [50.0], 1.0, 0.2), null=Manipulability(kappa),
+                            force=LSPB([0.0], [50.0], 1.0, 0.2), null=Manipulability(kappa),
                             use_Edot=use_Edot)
     res = simulate(robot, ctrl, SpringDamperContact(disc, K_ENV, D_ENV), q0=q0, duration=1.5,
                    progress=progress, engine=engine)
@@ -240,7 +250,8 @@ def planar_arc(use_Edot: bool = True, kappa: float = 100.0,
 def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
                  progress: bool = False, engine="kdgc") -> SimulationResult:
     """The Panda ("position") slides over the top of a ball of radius 0.3 m
-    along a great-circle arc (0.6 rad, ≈ 0.17 m along +y) pressing 10 → 30 N."""
+    along a great-circle arc (0.6 rad, ≈ 0.17 m along +y) pressing 0 → 30 N (ramped
+    from zero)."""
     robot = load_robot("panda", task="position")
     s = robot.compute(robot.q0, np.zeros(robot.nv))
     R = 0.3
@@ -249,7 +260,7 @@ def panda_sphere(use_Edot: bool = True, kappa: float = PANDA_KAPPA,
     arc = Arc(center=c, radius=R, start_angle=np.pi / 2, goal_angle=np.pi / 2 - 0.6,
               duration=1.0, u=[0.0, 1.0, 0.0], w=[0.0, 0.0, 1.0])
     ctrl = HybridController(robot, ball, HybridGains(), position=arc,
-                            force=LSPB([10.0], [30.0], 1.0, 0.2), null=Manipulability(kappa),
+                            force=LSPB([0.0], [30.0], 1.0, 0.2), null=Manipulability(kappa),
                             use_Edot=use_Edot)
     res = simulate(robot, ctrl, SpringDamperContact(ball, K_ENV, D_ENV), duration=1.5,
                    progress=progress, engine=engine)

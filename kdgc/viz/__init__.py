@@ -39,8 +39,8 @@ from kdgc.viz import _meshcat, shapes  # noqa: F401  (_meshcat first: imports me
 from kdgc.viz._window import RecordingWindow, start_server, stop_server
 from kdgc.viz.scene import Scene, path_radius_for
 
-__all__ = ["RecordingWindow", "Scene", "desired_path", "export_html", "replay", "show",
-           "start_server", "stop_server", "tip_path", "view"]
+__all__ = ["RecordingWindow", "Scene", "desired_path", "export_html", "replay", "run_title",
+           "show", "start_server", "stop_server", "tip_path", "view"]
 
 
 def show(robot, q=None, **kwargs) -> Scene:
@@ -98,7 +98,8 @@ def tip_path(res, robot) -> np.ndarray:
 def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0,
            fps: float = 30.0, force_scale: float | None = None, live: bool = False,
            title: str | None = None, robot_visible: bool = True, loop: bool = True,
-           surface_extent: float | None = None, geometry: str = "visual") -> Scene:
+           surface_extent: float | None = None, geometry: str = "visual",
+           framing: str = "task") -> Scene:
     """A scene replaying a run: robot, surface, desired path, tip trajectory, force arrow.
 
     Args:
@@ -110,7 +111,9 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         fps: animation frames per second of playback.
         force_scale: arrow length per newton [m/N]; default 0.25 m for the largest force.
         live: also mirror the scene to a live viewer (local server).
-        title: caption of the HTML page (default from ``res.meta["experiment"]``).
+        title: caption of the HTML page (default: the run's name,
+            ``res.meta["experiment"]``, and what it is: robot, law, surface, as the
+            figures' titles (:func:`kdgc.experiments.plots.describe_run`)).
         robot_visible: False draws everything but the robot.
         loop: repeat the animation.
         surface_extent: size of a drawn plane / cylinder [m]; by default a plane
@@ -120,6 +123,10 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
             the tip trajectory plus 0.2 m (planar) or 0.25 m (3-D), at least 0.3 m.
             Giving it draws planes as squares of that side and balls whole.
         geometry: "visual" or "collision" meshes.
+        framing: what the camera is fitted to: "task" (default) the tip's path, the
+            desired path, the drawn surface and the force arrow over the whole run
+            (the arrow stays in view), so that the task fills the view however large
+            the arm; "all": everything drawn, the whole arm included.
 
     Raises:
         ConfigurationError: no robot, a result that does not match the robot, a
@@ -130,6 +137,10 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         raise ConfigurationError(
             "the result carries no robot (results loaded from npz do not); pass robot=, e.g. "
             f"kdgc.load_robot({res.meta.get('robot', 'name')!r})")
+    if framing not in ("task", "all"):
+        raise ConfigurationError(f"framing must be 'task' (the tip's path, the surface and "
+                                 f"the force arrow) or 'all' (the whole scene), got "
+                                 f"{framing!r}")
     scene = Scene(robot, q=np.asarray(res.q)[0], live=live, robot_visible=robot_visible,
                   geometry=geometry)
     try:
@@ -146,8 +157,12 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
             fit = surface_extent is None  # planes and balls drawn around the tip path only
             if fit:
                 surface_extent = max(0.3, span + (0.2 if robot.position_dim == 2 else 0.25))
+            drawn = len(scene._points)
             scene.draw_surface(surface, center=0.5 * (tips.min(axis=0) + tips.max(axis=0)),
                                extent=surface_extent, path=tips if fit else None)
+            task_points = scene._points[drawn:]
+        else:
+            task_points = []
         desired = desired_path(res, reference, d=robot.position_dim)
         # the tip trajectory is a translucent tube around the (thinner, dark) desired path,
         # so both show where they coincide
@@ -158,12 +173,44 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
                         label="tip trajectory", opacity=0.45)
         scene.animate(res, speed=speed, fps=fps, loop=loop, force_scale=force_scale,
                       desired=desired)
-        scene.frame()
-        scene.title = title or str(res.meta.get("experiment", "kdgc run"))
+        if framing == "task":
+            scene.frame(points=_task_points(scene, res, tips, desired, task_points,
+                                            force_scale))
+        else:
+            scene.frame()
+        scene.title = title or run_title(res)
     except Exception:
         scene.close()
         raise
     return scene
+
+
+def _task_points(scene, res, tips, desired, surface_points, force_scale) -> np.ndarray:
+    """What the task camera fits [m], world frame: the tip's path (as a tube), the desired
+    path, the drawn surface and the tip of the force arrow at every sample."""
+    from kdgc.viz import playback
+
+    r = scene.path_radius
+    pts = [tips - r, tips + r] + [np.atleast_2d(p) for p in surface_points]
+    if desired is not None:
+        pts.append(shapes.lift(np.asarray(desired, dtype=float)[:, :scene.d], scene.plane_z))
+    f = np.asarray(res.f, dtype=float)
+    scale = playback.default_force_scale(f, scene.d) if force_scale is None else force_scale
+    if scale is not None:
+        arrows = np.array([scene._force3(fk) for fk in f])
+        pts.append(tips + float(scale) * arrows)
+    return np.vstack(pts)
+
+
+def run_title(res) -> str:
+    """A replay's caption: the run's name (``res.meta["experiment"]``) and what it is
+    (robot, law, surface: :func:`kdgc.experiments.plots.describe_run`)."""
+    from kdgc.experiments.plots import describe_run
+
+    parts = describe_run(res)  # ends with "run <experiment>" when the run has a name
+    if res.meta.get("experiment"):
+        parts = [str(res.meta["experiment"])] + parts[:-1]
+    return " · ".join(parts) or "kdgc simulation"
 
 
 def export_html(res, path, title: str | None = None, **kwargs) -> Path:

@@ -386,8 +386,10 @@ class Scene:
         self._camera = (target, position)
         self._framing = None  # a camera set by hand is kept as it is
 
-    def frame(self, direction=None, margin: float = 1.2, aspect: float = 1.25) -> None:
-        """Point the camera at everything drawn so far (robot, surface, paths).
+    def frame(self, direction=None, margin: float = 1.2, aspect: float = 1.25,
+              points=None) -> None:
+        """Point the camera at everything drawn so far (robot, surface, paths), or at
+        ``points``.
 
         The view is fitted to the points' extent seen from ``direction``.
 
@@ -396,6 +398,9 @@ class Scene:
                 oblique top view for planar tasks, an isometric view in 3-D.
             margin: ≥ 1, extra room around the fitted extent.
             aspect: width / height of the picture assumed for the fit.
+            points: the points (k, 3) [m], world frame, to fit, e.g. the task's (the tip's
+                path, the surface, the force arrow: :func:`kdgc.viz.replay` frames those);
+                None: everything drawn, the robot included.
         """
         if direction is None:
             direction = VIEW_PLANAR if self.d == 2 else VIEW_3D
@@ -407,7 +412,12 @@ class Scene:
         if margin < 1 or aspect <= 0:
             raise ConfigurationError("margin must be >= 1 and aspect > 0")
         u = u / np.linalg.norm(u)
-        pts = np.vstack([self._robot_points] + [np.atleast_2d(p) for p in self._points])
+        if points is None:
+            pts = np.vstack([self._robot_points] + [np.atleast_2d(p) for p in self._points])
+        else:
+            pts = as_array(points, (None, 3), "points")
+            if pts.shape[0] == 0:
+                raise ConfigurationError("points must hold at least one point (k, 3) [m]")
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         if self.grid:
             z = 0.0 if self.d == 3 else min(0.0, self.plane_z - 0.03)
@@ -425,7 +435,7 @@ class Scene:
         tan = math.tan(math.radians(CAMERA_FOV_DEG) / 2)
         dist = margin * max(hy / tan, hx / (aspect * tan)) + 0.5 * float(depth.max() - depth.min())
         self.set_camera(target, target + dist * u)
-        self._framing = (u, margin)
+        self._framing = (u, margin, None if points is None else pts)
 
     # ------------------------------------------------------------ animation
     def animate(self, res, speed: float = 1.0, fps: float = 30.0, loop: bool = True,
@@ -525,7 +535,8 @@ class Scene:
 
         saved = self._camera, self._framing
         if self._framing is not None:
-            self.frame(self._framing[0], self._framing[1], aspect=aspect)
+            self.frame(self._framing[0], self._framing[1], aspect=aspect,
+                       points=self._framing[2])
         try:
             doc = self.html(title).replace("&", "&amp;").replace('"', "&quot;")
         finally:
