@@ -208,7 +208,8 @@ def test_a_start_up_spike_over_the_limit_is_flagged_and_named(over_limit):
     k = int(tau[:, 2].argmax())
     assert res.t[k] < WINDOW
     assert f"joint '{names[2]}'" in msg and f"'{names[1]}'" not in msg
-    assert f"at t = {res.t[k]:.4g} s, a start-up spike" in msg
+    assert f"at t = {res.t[k]:.4g} s (joint '{names[2]}'" in msg
+    assert "; a start-up spike (" in msg
     assert "ramp the force reference from zero" in msg
     report = res.report(bounds={"effort_limit": None})
     assert kdgc.simulation.report.warning_message(res, report) is None

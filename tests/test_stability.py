@@ -96,7 +96,7 @@ def test_fit_gains_on_the_light_arm_are_stable_and_track(law):
         assert S.analyse(robot, gains, wall, 1e5, 100.0, configurations=[robot.q0]).stable
         assert not S.analyse(robot, kdgc.HybridGains(), wall, 1e5, 100.0).stable
         ctrl = kdgc.HybridController(robot, wall, gains, position=ref,
-                                     force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                     force=kdgc.LSPB([0.0], [30.0], 1.0, 0.2),
                                      null=kdgc.Manipulability(10.0))
     else:
         params = kdgc.ImpedanceParams.fit(robot, wall, contact, reference=ref)
@@ -198,7 +198,7 @@ def test_the_kinova_pressing_on_a_ball_warns_and_completes_with_fit_gains(kinova
 
     def controller(gains):
         return kdgc.HybridController(robot, ball, gains, position=ref,
-                                     force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                     force=kdgc.LSPB([0.0], [30.0], 1.0, 0.2),
                                      null=kdgc.Manipulability(10.0))
 
     with pytest.warns(kdgc.KdgcWarning, match="force loop is unstable"):
@@ -215,9 +215,10 @@ def test_the_kinova_pressing_on_a_ball_warns_and_completes_with_fit_gains(kinova
 
 @pytest.mark.parametrize("arm", ["planar3", "panda", "xarm7", "kinova", "light4"])
 def test_fit_gains_pass_the_table_task_on_five_arms(arm, kinova_urdf):
-    """A plane at the start tip, slide 0.1 m, press 10 -> 30 N: with fit's gains the force
-    error at the end is ≤ 0.05 N, the tangential error ≤ 1e-4 m, and no effort limit is
-    exceeded after the first 10 ms (the initial force step)."""
+    """A plane at the start tip, slide 0.1 m, press 0 -> 30 N (ramped from zero: a 10 N
+    start, a force step, took the Kinova to 104 % of an effort limit at 1 ms): with fit's
+    gains the force error at the end is ≤ 0.05 N, the tangential error ≤ 1e-4 m, and no
+    effort limit is exceeded over the whole run."""
     if arm == "kinova":
         robot = kdgc.Robot.from_urdf(kinova_urdf, "j2s6s200_end_effector", task="position",
                                      load_visuals=False)
@@ -234,7 +235,7 @@ def test_fit_gains_pass_the_table_task_on_five_arms(arm, kinova_urdf):
     ref = kdgc.Quintic(s.p, s.p + ([0.0, 0.1] if planar else [0.0, 0.1, 0.0]), 1.0)
     gains = kdgc.HybridGains.fit(robot, surface, contact, reference=ref)
     ctrl = kdgc.HybridController(robot, surface, gains, position=ref,
-                                 force=kdgc.LSPB([10.0], [30.0], 1.0, 0.2),
+                                 force=kdgc.LSPB([0.0], [30.0], 1.0, 0.2),
                                  null=kdgc.Manipulability(10.0), singularity="damped")
     with warnings.catch_warnings():
         warnings.simplefilter("error", kdgc.KdgcWarning)

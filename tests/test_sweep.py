@@ -94,7 +94,8 @@ def test_serial_sweep_table_and_pictures(reference):
     row = df[(df["gains.K_F"] == 10.0) & (df["contact.stiffness"] == 1e5)
              & (df["sensor.noise_std"] == 0.0)].iloc[0]
     for m, v in paper.items():
-        assert row[m] == v, m
+        if m in sweep.METRICS:  # (the report's "incomplete" is 0 for every filled row)
+            assert row[m] == v, m
     # a stiff contact with a large K_F is flagged, and predicted unstable
     stiff = df[(df["contact.stiffness"] == 3e5) & (df["gains.K_F"] == 80.0)]
     assert not stiff["ok"].any() and (stiff["predicted_stable"] == 0.0).all()

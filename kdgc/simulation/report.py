@@ -454,18 +454,18 @@ def warning_message(res, report: HealthReport) -> str | None:
         lim = _effort_limits(res)
         ratio = np.abs(res.tau) / np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
         k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-        when = f"at t = {res.t[k]:.4g} s"
+        spike = ""
         if res.t[k] < report.window - 1e-12:
             late = ratio[_window(res.t, report.window)]
-            when += (f", a start-up spike ({late.max() if late.size else float('nan'):.3g} "
+            spike = (f"; a start-up spike ({late.max() if late.size else float('nan'):.3g} "
                      f"after t = {report.window:g} s): {_START_UP}")
         parts.append(
             f"the joint torques exceeded the URDF effort limits: max |tau|/effort limit = "
-            f"{report.values['effort_limit']:.3g} {when} (joint {_joint_name(res, j)}: "
-            f"{abs(res.tau[k, j]):.4g} N m against {lim[j]:.4g} N m); the real arm cannot "
-            f"apply these torques: saturate them with torque_limit='urdf' on the controller, "
-            f"or use gains fitted to this arm and contact (kdgc.HybridGains.fit / "
-            f"kdgc.ImpedanceParams.fit)")
+            f"{report.values['effort_limit']:.3g} at t = {res.t[k]:.4g} s (joint "
+            f"{_joint_name(res, j)}: {abs(res.tau[k, j]):.4g} N m against {lim[j]:.4g} N m)"
+            f"{spike}; the real arm cannot apply these torques: saturate them with "
+            f"torque_limit='urdf' on the controller, or use gains fitted to this arm and "
+            f"contact (kdgc.HybridGains.fit / kdgc.ImpedanceParams.fit)")
     if "peak_force" in report.flags:
         fn = np.linalg.norm(np.asarray(res.f, dtype=float)[:, :res.p.shape[1]], axis=1)
         k = int(np.argmax(fn))

@@ -20,8 +20,9 @@ point p_d(t) (a translucent cyan ball) and the tip (a dark purple ball), both
 drawn over the robot, and the force the robot applies on the environment as
 a red arrow from the tip into the environment, its length proportional to |f|.
 Planes and balls are drawn only around the tip trajectory (a patch, a cap),
-so the robot stays visible. COLLADA meshes are embedded in a compact form
-(:mod:`kdgc.viz.meshes`).
+so the robot stays visible. The camera frames the task (the tip's path, the surface
+and the force arrow over the run), not the whole arm, and the caption names the run.
+COLLADA meshes are embedded in a compact form (:mod:`kdgc.viz.meshes`).
 
 Nothing here starts a process unless a live viewer is requested (``live=True``,
 :func:`view`); HTML export needs no server. Importing this module needs no
