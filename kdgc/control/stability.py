@@ -53,6 +53,12 @@ def effective_mass(robot, surface, configurations) -> np.ndarray:
         robot: the arm.
         surface: the constraint surface (k ≥ 1 constraints).
         configurations: (N, nq) or one (nq,) configuration [rad].
+
+    Raises:
+        SingularConfiguration: at a configuration the tip cannot move along E_F
+            (E_Fᵀ J M⁻¹ Jᵀ E_F below ``SINGULAR_RATIO`` of the largest of J M⁻¹ Jᵀ: an
+            infinite effective mass).
+        ConfigurationError: configurations of another shape, or none.
     """
     from kdgc.kdgc_model import task_split
 
@@ -331,6 +337,9 @@ def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float =
         configurations: (N, nq) configurations the arm passes through [rad] (default
             its q0); the force loop is judged at the smallest and largest m_F.
         filter_alpha: the force filter's α (``LowPass.alpha``), or None.
+
+    Raises:
+        SingularConfiguration: a configuration where the tip cannot move along E_F.
     """
     law = _law_of(gains)
     dt = as_scalar(dt, "dt")
