@@ -122,6 +122,19 @@ def test_a_row_rerun_alone_gives_the_same_metrics(reference):
     assert "same metrics" in r.stdout
 
 
+def test_rerun_refuses_a_bool_index(reference):
+    """rerun(out, True) ran point 1 (a bool is an int to isinstance); a NumPy integer, as
+    indexing a table gives, is an index."""
+    import numpy as np
+
+    out, res = reference
+    for bad in (True, False, 1.0, -1, len(res.table)):
+        with pytest.raises(kdgc.ConfigurationError, match="has points 0 to"):
+            sweep.rerun(out, bad)
+    assert _same(sweep.rerun(out, np.int64(7))["force_err_max"],
+                 res.table.at[7, "force_err_max"])
+
+
 def test_random_sample_and_failing_points_are_rows(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # (the inline spec text has no folder: the cwd's module)
     (tmp_path / "mytask.py").write_text(

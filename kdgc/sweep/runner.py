@@ -13,6 +13,8 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from kdgc.errors import ConfigurationError
 from kdgc.sweep import spec as S
 from kdgc.sweep.store import FILENAME, Store
@@ -414,8 +416,10 @@ def rerun(out, index: int) -> dict:
     its row (its metrics equal the stored ones: the seeds are per point)."""
     spec = spec_of(out)
     n = len(spec.points())
-    if not isinstance(index, int) or not 0 <= index < n:
+    # (True is not point 1: a bool is refused, as every integer argument)
+    if isinstance(index, bool | np.bool_) or not isinstance(index, int | np.integer) \
+            or not 0 <= index < n:
         raise ConfigurationError(f"the sweep in '{out}' has points 0 to {n - 1}, got "
-                                 f"index {index!r}")
+                                 f"index {index!r}; give the point's index, an integer")
     return evaluate_point(spec.task, spec.settings(spec.points()[index]), spec.seed_of(index),
                           spec.paths())
