@@ -20,8 +20,10 @@ Left out on purpose:
   ROBOTS mapping (see NOT_WALKED; a new public name must be added to one or the other);
 * conversions that are documented, listed in ``skip`` next to each callable (an
   integral float where an integer is asked for, a number of any shape where any shape
-  is documented, ...). Booleans are not given to numeric arguments: NumPy reads them
-  as 0 and 1.
+  is documented, ...).
+
+A number is never a bool: every argument whose valid value is a float is also given
+True (NumPy would read it as 1: ``MuJoCo(tip_radius=True)`` was a 1 m tip ball).
 
 Cases that fail in a module outside this change (another engineer fixes it) are
 marked ``xfail(strict=False)`` with the reason (see XFAIL).
@@ -158,7 +160,7 @@ def _numeric_extras(value):
     if isinstance(value, int):
         return [("nan", NAN), ("fraction", 1.5)]
     if isinstance(value, float):
-        return [("nan", NAN), ("inf", INF), ("vector", [value, value])]
+        return [("nan", NAN), ("inf", INF), ("vector", [value, value]), ("bool", True)]
     if isinstance(value, list | tuple | np.ndarray):
         try:
             a = np.asarray(value, dtype=float)
@@ -275,7 +277,8 @@ SPECS = [
     Spec("NormalEstimate", lambda E: kdgc.NormalEstimate, {"cutoff": 1.0},
          extra={"cutoff": [("zero", 0.0), ("negative", -1.0), ("NaN", NAN), ("inf", INF),
                            ("bool", True), ("vector", [1.0, 2.0])]}),
-    Spec("DampedLeastSquares", lambda E: kdgc.DampedLeastSquares, {"blend": 0.05, "max_factor": 0.05},
+    Spec("DampedLeastSquares", lambda E: kdgc.DampedLeastSquares,
+         {"blend": 0.05, "max_factor": 0.05},
          extra={"blend": [("zero", 0.0), ("one", 1.0)],
                 "max_factor": [("zero", 0.0), ("negative", -1.0)]}),
     # -------------------------------------------------------------- gains
@@ -287,6 +290,31 @@ SPECS = [
          {k: 1.0 for k in ("K_P", "D_P", "M_P", "K_F", "D_F", "M_F", "K_n", "D_n")},
          extra={k: [("negative", -1.0)] + ([("zero", 0.0)] if k in ("M_P", "M_F", "D_n") else [])
                 for k in ("K_P", "D_P", "M_P", "K_F", "D_F", "M_F", "K_n", "D_n")}),
+    *(Spec(f"{cls.__name__}.fit", lambda E, c=cls: c.fit,
+           {"robot": lazy("r"), "surface": lazy("wall"), "contact": lazy("contact"),
+            "dt": 1e-3, "delay": 0, "configurations": [Q0], "margin": 0.1,
+            "force_bandwidth": 10.0, "motion_bandwidth": 20.0, "force_filter": 300.0,
+            "reference": lazy("position")},
+           # surface=None: free space (the contact is then not used); the others: defaults
+           none_ok=_s("surface", "configurations", "force_bandwidth", "motion_bandwidth",
+                      "force_filter", "reference"),
+           extra={"robot": [("a name", "planar3"), ("another robot", lazy("other_robot"))],
+                  "surface": [("3-D", lazy("wall3"))],
+                  "contact": [("a surface", lazy("wall")),
+                              ("Contacts", Lazy(lambda E: kdgc.Contacts(E.contact, E.contact)))],
+                  "dt": [("zero", 0.0), ("negative", -1e-3)],
+                  "delay": [("negative", -1)],
+                  "configurations": [("none", np.zeros((0, 3))), ("other nq", np.zeros((2, 4))),
+                                     ("one number", 0.5)],
+                  "margin": [("zero", 0.0), ("one", 1.0)],
+                  "force_bandwidth": [("zero", 0.0), ("negative", -1.0),
+                                      ("below the smallest gain", 0.01)],
+                  "motion_bandwidth": [("zero", 0.0), ("negative", -1.0),
+                                       ("above 0.15/dt", 1e4)],
+                  "force_filter": [("zero", 0.0), ("above Nyquist", 1e9)],
+                  "reference": [("wrong size", kdgc.ConstantReference([0.4, 0.0, 0.0]))]},
+           )
+      for cls in (kdgc.HybridGains, kdgc.ImpedanceParams)),
     # ----------------------------------------------------- decomposition
     Spec("decompose", lambda E: kdgc.decompose,
          {"J": np.eye(2, 3), "Jdot": np.zeros((2, 3)), "with_R": True, "tol": 1e-8,
@@ -460,6 +488,12 @@ SPECS = [
                              ("1e7 s", 1e7), ("1e300 s", 1e300)],
                 "dt": [("other than the controller's", 2e-3), ("zero", 0.0)],
                 "substeps": [("zero", 0)]}),
+    Spec("simulate(engine)", lambda E: kdgc.simulate,
+         {"robot": lazy("r"), "controller": lazy("hybrid"), "contact": lazy("contact"),
+          "duration": 0.002, "engine": "kdgc"}, walk=("engine",),
+         extra={"engine": [("unknown", "bullet"),
+                           ("MuJoCo, 1e12 steps per period",
+                            Lazy(lambda E: kdgc.MuJoCo(timestep=1e-15)))]}),
     Spec("SimulationResult.save", lambda E: _result().save,
          {"path": Lazy(lambda E: _result_folder() / "saved.npz")},
          skip={"path": _s("str")}),  # any string is a path (and would write a file here)
