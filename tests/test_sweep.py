@@ -145,24 +145,25 @@ def test_random_sample_and_failing_points_are_rows(tmp_path, monkeypatch):
     assert len(df) == 2 and df.at[0, "error"] == "" and df.at[0, "force_err_end"] >= 0
     assert df.at[1, "error"] == "ValueError: negative gain"
     assert math.isnan(df.at[1, "force_err_end"]) and not df.at[1, "diverged"]
-    # built-in points that raise (0.2 s is not a multiple of dt = 3 ms) or diverge are
-    # rows; the random sample is reproducible
+    # built-in points that raise (a force filter above the 500 Hz Nyquist frequency of
+    # the 1 ms step) or diverge are rows; the random sample is reproducible
     spec = {"task": "paper-hybrid", "duration": 0.2,
-            "grid": {"dt": [1e-3, 3e-3]},
+            "grid": {"sensor.filter": [0.0, 1000.0]},
             "fixed": {"gains.K_F": 80.0, "contact.stiffness": 1e6, "sensor.delay_steps": 1},
             "random": {"samples": 2, "seed": 3, "contact.friction": [0.0, 0.1]}}
     res = sweep.run(spec, tmp_path / "r", workers=0, progress=False, plots=False)
     df = res.table
-    assert len(df) == 4 and list(df.columns[:2]) == ["dt", "contact.friction"]
+    assert len(df) == 4 and list(df.columns[:2]) == ["sensor.filter", "contact.friction"]
     assert df["contact.friction"].between(0.0, 0.1).all()
-    unstable = df[df["dt"] == 1e-3]  # each ends in a divergence or a singular arm
+    unstable = df[df["sensor.filter"] == 0.0]  # each ends in a divergence or a singular arm
     assert unstable["diverged"].any() and (unstable["error"] != "").all()
     assert (unstable[unstable["diverged"]]["t_diverged"] > 0.05).all()
-    assert df[df["dt"] == 3e-3]["error"].str.startswith("ConfigurationError").all()
+    assert df[df["sensor.filter"] == 1000.0]["error"].str.startswith(
+        "ConfigurationError").all()
     from kdgc.sweep import plots
 
-    plots.heatmap(df, "dt", "contact.friction", "force_err_max", tmp_path / "h.png")
-    plots.stability_map(df, "contact.friction", "dt", tmp_path / "s.png")  # all failed
+    plots.heatmap(df, "sensor.filter", "contact.friction", "force_err_max", tmp_path / "h.png")
+    plots.stability_map(df, "contact.friction", "sensor.filter", tmp_path / "s.png")
     assert (tmp_path / "h.png").stat().st_size > 1000
     again = sweep.load_spec(spec).points()
     assert [p["contact.friction"] for p in again] == df["contact.friction"].tolist()
@@ -535,3 +536,97 @@ def test_scatter_uses_values_and_one_setting_falls_back_to_a_line_plot():
                             "plots": {"x": "gains.K_F"}})
     one = pd.DataFrame({"gains.K_F": [5.0, 10.0], "force_err_max": [0.1, 0.2]})
     assert plots.plan(spec, one)["pairs"] == []
+
+
+# ------------------------------------------------------------------ issue 23 (items 11-15)
+def test_a_huge_spec_is_refused_from_its_count_before_a_point_is_built(tmp_path,
+                                                                       monkeypatch):
+    axes = {f"gains.{g}": [float(v) for v in range(60)]
+            for g in ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v")}
+    with pytest.raises(sweep.SpecError) as exc:
+        sweep.load_spec({"task": "paper-hybrid", "grid": axes})
+    msg = str(exc.value)
+    assert f"{60 ** 8:,} points" in msg and "60 values of gains.K_P" in msg
+    assert "max_points = 1,000,000" in msg and f"max_points = {60 ** 8} at the top" in msg
+    with pytest.raises(sweep.SpecError, match=r"1,000,000,000,000 points \(1000000000000 "
+                                              r"random samples\)"):
+        sweep.load_spec({"task": "paper-hybrid", "random": {
+            "samples": 10**12, "contact.friction": [0.0, 0.5]}})
+    spec = tmp_path / "huge.toml"
+    spec.write_text('task = "paper-hybrid"\n[random]\nsamples = 1000000000000\n'
+                    '"contact.friction" = [0.0, 0.5]\n')
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "0")
+    assert r.returncode == 2 and "max_points" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+    # the limit is the user's to raise; it does not define the points (nor the hash)
+    small = {"task": "paper-hybrid", "duration": 0.01,
+             "grid": {"gains.K_F": [5.0, 10.0, 20.0], "contact.stiffness": [1e4, 1e5]}}
+    with pytest.raises(sweep.SpecError, match="6 points .* more than max_points = 5"):
+        sweep.load_spec({**small, "max_points": 5})
+    with pytest.raises(sweep.SpecError, match="max_points must be an integer >= 1"):
+        sweep.load_spec({**small, "max_points": 0})
+    assert sweep.load_spec({**small, "max_points": 6}).hash == sweep.load_spec(small).hash
+    # a sweep run with a raised limit reads back from its folder (rerun, --plots-only)
+    monkeypatch.setattr(sweep.spec, "MAX_POINTS", 4)
+    with pytest.raises(sweep.SpecError, match="more than max_points = 4"):
+        sweep.load_spec(small)
+    out = tmp_path / "raised"
+    res = sweep.run({**small, "max_points": 6}, out, workers=0, progress=False, plots=False)
+    assert res.ran == 6
+    assert sweep.spec_of(out).count == 6
+    assert sweep.rerun(out, 5)["peak_force"] == res.table.at[5, "peak_force"]
+
+
+def test_a_folder_of_other_files_is_not_overwritten(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "results.csv").write_text("my,own\n1,2\n")
+    (mine / "best.md").write_text("my notes\n")
+    spec = {"task": "paper-hybrid", "duration": 0.01, "grid": {"gains.K_F": [5.0, 10.0]}}
+    for resume in (False, True):
+        with pytest.raises(kdgc.ConfigurationError) as exc:
+            sweep.run(spec, mine, workers=0, progress=False, resume=resume)
+        msg = str(exc.value)
+        assert "is not empty (best.md, results.csv)" in msg and "holds no sweep" in msg
+        assert "new or empty folder" in msg
+    assert (mine / "results.csv").read_text() == "my,own\n1,2\n"
+    assert sorted(p.name for p in mine.iterdir()) == ["best.md", "results.csv"]
+    toml = tmp_path / "s.toml"
+    toml.write_text('task = "paper-hybrid"\nduration = 0.01\n[grid]\n"gains.K_F" = [5.0]\n')
+    r = _cli(toml, "--out", mine, "--workers", "0", "--no-progress")
+    assert r.returncode == 2 and "holds no sweep" in r.stderr, r.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = sweep.run(spec, empty, workers=0, progress=False, plots=False)
+    assert res.ran == 2 and (empty / "results.csv").exists()
+
+
+def test_spec_refuses_durations_that_are_not_whole_periods_and_bad_gains():
+    base = {"task": "paper-hybrid", "grid": {"gains.K_F": [5.0, 10.0]}}
+    _refused({**base, "duration": 0.25, "grid": {"dt": [1e-3, 0.1]}},
+             r"point 1: duration = 0.25 s \(duration at the top of the spec\) with dt = 0.1 s "
+             r"\(\[grid\] 'dt'\): duration 0.25 s is not a multiple of dt = 0.1 s; every such "
+             r"point would be an error row.*\(e.g. 0.2 s\)")
+    _refused({**base, "fixed": {"dt": 7e-3}},  # the task's 1.5 s
+             r"duration = 1.5 s \(the task's default duration\) with dt = 0.007 s "
+             r"\(\[fixed\] 'dt'\)")
+    _refused({**base, "grid": {"duration": [0.1, 0.1005]}}, r"\[grid\] 'duration'")
+    _refused({**base, "random": {"samples": 3, "duration": [0.1, 0.2]}},
+             r"\[random\] 'duration'.*not a multiple")
+    _refused({**base, "duration": 5e-4}, r"0.0005 s is not a multiple of dt = 0.001 s")
+    _refused({"task": "panda-table", "random": {"samples": 2, "dt": [1e-3, 2e-3]}},
+             "not a multiple")
+    # gains: the gains class's own range, in every section
+    _refused({**base, "grid": {"gains.K_F": [5.0, -1.0]}},
+             r"\[grid\] 'gains.K_F': -1.0 is out of range: HybridGains.K_F must be >= 0")
+    _refused({**base, "fixed": {"gains.D_P": -50.0}}, r"\[fixed\] 'gains.D_P'.*>= 0 \[1/s\]")
+    _refused({**base, "random": {"samples": 2, "gains.I_F": [-1.0, 1.0]}},
+             r"\[random\] 'gains.I_F'")
+    _refused({"task": "paper-impedance", "grid": {"gains.M_P": [1.0, 0.0]}},
+             r"ImpedanceParams.M_P must be > 0 \[kg\]")
+    _refused({"task": "panda-table-impedance", "random": {
+        "samples": 2, "gains.D_n": {"choices": [1.0, -2.0]}}}, "D_n must be > 0")
+    # what divides is accepted (0.3 s is 300 periods of 1 ms and 100 of 3 ms)
+    ok = sweep.load_spec({**base, "duration": 0.3, "grid": {"dt": [1e-3, 3e-3],
+                                                            "gains.K_F": [0.0, 5.0]}})
+    assert ok.count == 4

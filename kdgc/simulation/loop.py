@@ -72,6 +72,23 @@ def _check_run_size(robot: Robot, controller, sensor, duration: float, dt: float
             f"(or diagnostics=False on the controller)")
 
 
+def control_steps(duration: float, dt: float) -> int:
+    """The number of control periods of ``dt`` [s] in ``duration`` [s] (both > 0).
+
+    Raises:
+        ConfigurationError: ``duration`` is not a whole number of periods (to 1e-9 s), or
+            is shorter than one period.
+    """
+    steps = int(round(duration / dt))
+    if abs(steps * dt - duration) > 1e-9:
+        raise ConfigurationError(f"duration {duration} s is not a multiple of dt = {dt} s")
+    if steps < 1:
+        raise ConfigurationError(
+            f"duration {duration} s is shorter than one control period dt = {dt} s; simulate "
+            f"at least one period")
+    return steps
+
+
 def _controller_output(tau, n: int, t: float) -> np.ndarray:
     """τ (n,) from the controller, or ShapeError / SimulationDiverged."""
     try:
@@ -156,13 +173,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     if duration <= 0:
         raise ConfigurationError(f"duration must be > 0 [s], got {duration}")
     _check_run_size(robot, controller, sensor, duration, dt)
-    steps = int(round(duration / dt))
-    if abs(steps * dt - duration) > 1e-9:
-        raise ConfigurationError(f"duration {duration} s is not a multiple of dt = {dt} s")
-    if steps < 1:
-        raise ConfigurationError(
-            f"duration {duration} s is shorter than one control period dt = {dt} s; simulate "
-            f"at least one period")
+    steps = control_steps(duration, dt)
     q = as_array(robot.q0 if q0 is None else q0, (robot.nq,), "q0").copy()
     v = as_array(np.zeros(robot.nv) if v0 is None else v0, (robot.nv,), "v0").copy()
     if hasattr(controller, "reset"):

@@ -96,13 +96,24 @@ def _check_stored(spec: S.Spec, out, resume: bool, store: Store, stored) -> None
 
 def check_out(spec: S.Spec, out, resume: bool) -> set:
     """The checks of :func:`open_store`, without creating anything (run before the
-    cluster starts, so that a refused folder costs no cluster start). Returns the
-    indices stored."""
+    cluster starts, so that a refused folder costs no cluster start), and the refusal of
+    a non-empty folder that holds no sweep. Returns the indices stored."""
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise ConfigurationError(f"'{out}' is a file, not a folder; give --out a folder "
                                  f"(it is created when missing)")
     if not (path / FILENAME).is_file():
+        # a folder of the user's own files: the sweep's tables and pictures would replace
+        # theirs (results.csv, best.md, ...)
+        others = sorted(p.name for p in path.iterdir()) if path.is_dir() else []
+        if others:
+            shown = ", ".join(others[:5]) + (f" and {len(others) - 5} more"
+                                             if len(others) > 5 else "")
+            raise ConfigurationError(
+                f"'{out}' is not empty ({shown}) and holds no sweep (no {FILENAME}): a sweep "
+                f"writes its store, results.csv, best.csv, best.md and pictures into its "
+                f"folder and would overwrite files of the same names; give --out a new or "
+                f"empty folder")
         return set()
     with Store(out, create=False) as store:
         _check_stored(spec, out, resume, store, store.spec_identity())
@@ -133,6 +144,8 @@ def spec_of(out) -> S.Spec:
         meta = store.meta()
     ident = json.loads(meta["spec"])
     data = {k: ident[k] for k in ("task", "seed", "engine") if ident.get(k) is not None}
+    # (the limit is not part of the identity: the stored sweep's own count passes it)
+    data["max_points"] = max(S.MAX_POINTS, int(meta.get("points") or 0))
     if ident.get("duration") is not None:
         data["duration"] = ident["duration"]
     data["fixed"] = ident.get("fixed", {})
@@ -274,7 +287,8 @@ def run(spec, out, workers: int | None = None, scheduler: str | None = None,
     Raises:
         SpecError: a bad spec (see :func:`kdgc.sweep.spec.parse`).
         ConfigurationError: ``out`` holds a sweep (and not ``resume``), or another spec's
-            sweep (with ``resume``); the scheduler cannot be reached.
+            sweep (with ``resume``), or other files and no sweep; the scheduler cannot be
+            reached.
         KeyboardInterrupt: after the rows finished so far are stored and the cluster is
             closed (continue with ``resume=True``).
     """

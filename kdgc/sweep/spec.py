@@ -3,6 +3,7 @@ to run (docs/sweeps.md).
 
     task = "paper-hybrid"          # or "package.module:function"
     duration = 0.4                 # [s], overrides the task's
+    max_points = 1000000           # optional: the most points a spec may have
     seed = 0                       # base of the per-point seeds
     [fixed]                        # settings held for every point
     "sensor.noise_std" = 0.1
@@ -47,9 +48,13 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-TOP_KEYS = ("task", "duration", "seed", "engine", "fixed", "grid", "random", "plots", "best")
+TOP_KEYS = ("task", "duration", "seed", "engine", "max_points", "fixed", "grid", "random",
+            "plots", "best")
 PLOT_KEYS = ("x", "y", "facet", "metrics", "pairs")
 BEST_KEYS = ("metric", "n")
+#: the most points a spec may have unless it says ``max_points = N``: the points are
+#: built in memory (a dict each) before anything runs, and each is a simulation and a row
+MAX_POINTS = 1_000_000
 #: the plants of kdgc.simulate(engine=...)
 ENGINES = ("kdgc", "mujoco")
 #: settings whose values must lie in a range (every section; built-in names, and
@@ -110,6 +115,8 @@ class Spec:
         grid: name -> list of values (Cartesian product).
         random: name -> distribution ({"min", "max", "log"} or {"choices"}).
         samples: number of random samples; random_seed: their generator's seed.
+        max_points: the most points the spec may have (:data:`MAX_POINTS` unless the spec
+            gives ``max_points``); not part of its identity.
         plots, best: the picture and best-table options.
         source: the spec file (its folder is importable for a user's task), or None.
     """
@@ -126,6 +133,7 @@ class Spec:
     plots: dict = field(default_factory=dict)
     best: dict = field(default_factory=dict)
     source: str | None = None
+    max_points: int = MAX_POINTS
     defaults: dict | None = None  # the task's settings (None: a user's task without them)
     _points: list | None = field(default=None, repr=False)
 
@@ -157,9 +165,31 @@ class Spec:
         return out
 
     # -------------------------------------------------------------- points
+    @property
+    def count(self) -> int:
+        """The number of points, from the spec alone (nothing is built)."""
+        return math.prod(len(v) for v in self.grid.values()) * (
+            self.samples if self.random else 1)
+
     def points(self) -> list:
-        """One dict name -> value per point, in index order (deterministic)."""
+        """One dict name -> value per point, in index order (deterministic).
+
+        Raises:
+            SpecError: the spec has more than ``max_points`` points (refused before any
+                is built).
+        """
         if self._points is None:
+            n = self.count
+            if n > self.max_points:
+                parts = [f"{len(v)} values of {k}" for k, v in self.grid.items()]
+                if self.random:
+                    parts.append(f"{self.samples} random samples")
+                raise SpecError(
+                    f"the spec has {n:,} points ({' × '.join(parts)}), more than "
+                    f"max_points = {self.max_points:,}: each point is one simulation and one "
+                    f"stored row, and the points are built in memory before the sweep "
+                    f"starts; sweep fewer values, or raise the limit with max_points = {n} "
+                    f"at the top of the spec")
             grid = [dict(zip(self.grid, combo, strict=True))
                     for combo in itertools.product(*self.grid.values())] or [{}]
             samples = [{}]
@@ -241,13 +271,52 @@ def _check_value(name: str, value, kind, choices, where: str):
     return float(value)
 
 
-def _check_range(name: str, value, where: str):
-    if name in RANGES and isinstance(value, int | float) and not isinstance(value, bool):
+def _check_range(name: str, value, where: str, gains=None):
+    """``value`` within the range of setting ``name``: :data:`RANGES`, and for a gain
+    (``gains.X``, ``gains`` the task's gains class) the class's own check."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return value
+    if name in RANGES:
         lo, inclusive = RANGES[name]
         if value < lo or (value == lo and not inclusive):
             raise SpecError(f"{where} {name!r}: {value!r} is out of range; it must be "
                             f"{'>=' if inclusive else '>'} {lo}")
+    elif gains is not None and name.startswith("gains."):
+        try:
+            gains(**{name[len("gains."):]: value})
+        except ConfigurationError as exc:
+            raise SpecError(f"{where} {name!r}: {value!r} is out of range: {exc}") from None
     return value
+
+
+def _origin(spec: Spec, name: str) -> str:
+    """Where the spec sets ``name`` (for messages)."""
+    for section in ("grid", "random", "fixed"):
+        if name in getattr(spec, section):
+            return f"[{section}] {name!r}"
+    if name == "duration" and spec.duration is not None:
+        return "duration at the top of the spec"
+    return f"the task's default {name}"
+
+
+def _check_periods(spec: Spec) -> None:
+    """Every point's duration a whole number of its control periods dt (as
+    :func:`kdgc.simulate` requires): checked once per distinct (duration, dt) pair."""
+    from kdgc.simulation.loop import control_steps
+
+    base = spec.settings({})
+    pairs: dict = {}
+    for i, p in enumerate(spec.points()):
+        pairs.setdefault((p.get("duration", base["duration"]), p.get("dt", base["dt"])), i)
+    for (duration, dt), i in pairs.items():
+        try:
+            control_steps(float(duration), float(dt))
+        except ConfigurationError as exc:
+            raise SpecError(
+                f"point {i}: duration = {duration:g} s ({_origin(spec, 'duration')}) with "
+                f"dt = {dt:g} s ({_origin(spec, 'dt')}): {exc}; every such point would be "
+                f"an error row: give durations that are whole multiples of every dt swept "
+                f"(e.g. {max(1, round(duration / dt)) * dt:g} s)") from None
 
 
 def _reserved_check(name: str, reserved, where: str):
@@ -276,8 +345,10 @@ def parse(data: dict, source=None) -> Spec:
     """Check a parsed spec (the dict of a TOML file) and resolve its task.
 
     Raises:
-        SpecError: an unknown task, section, setting or option, a value of the wrong type,
-            a user function that cannot be imported.
+        SpecError: an unknown task, section, setting or option, a value of the wrong type
+            or out of range (a gain its class refuses), a user function that cannot be
+            imported, more points than ``max_points`` (counted before any is built), a
+            built-in task's point whose duration is not a whole number of its periods dt.
     """
     if not isinstance(data, dict):
         raise SpecError(f"a sweep spec is a TOML table (a dict), got {type(data).__name__}")
@@ -309,16 +380,23 @@ def parse(data: dict, source=None) -> Spec:
     valid = None if spec.defaults is None else set(spec.defaults) | {"duration"}
     kind = spec._kind
     builtin_task = task in T.BUILTIN
+    gains = None
+    if builtin_task:
+        from kdgc.control.gains import GAINS
+
+        gains = GAINS[T.builtin(task).law]
 
     def check(name, value, where):
         v = _check_value(name, value, kind(name), choices.get(name), where)
-        return _check_range(name, v, where) if builtin_task or name == "duration" else v
+        return _check_range(name, v, where, gains) if builtin_task or name == "duration" \
+            else v
 
     if "duration" in data:
         spec.duration = _check_value("duration", data["duration"], float, None, "")
         if spec.duration <= 0:
             raise SpecError(f"duration must be > 0 [s], got {spec.duration}")
     spec.seed = _int(data.get("seed", 0), "seed")
+    spec.max_points = _int(data.get("max_points", MAX_POINTS), "max_points", minimum=1)
     engine = data.get("engine", "kdgc")
     if not isinstance(engine, str) or engine not in ENGINES:
         raise SpecError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got "
@@ -351,7 +429,7 @@ def parse(data: dict, source=None) -> Spec:
             d = _dist(name, dist, kind(name), choices.get(name))
             if builtin_task or name == "duration":
                 for v in d.get("choices", [d.get("min"), d.get("max")]):
-                    _check_range(name, v, "[random]")
+                    _check_range(name, v, "[random]", gains)
             spec.random[name] = d
         if not spec.random:
             raise SpecError("[random] draws no setting: add e.g. \"contact.friction\" = "
@@ -376,6 +454,8 @@ def parse(data: dict, source=None) -> Spec:
     spec.best = _best(data.get("best", {}))
     if not spec.points():
         raise SpecError("the spec has no points")
+    if builtin_task:
+        _check_periods(spec)
     return spec
 
 
