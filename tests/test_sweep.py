@@ -630,3 +630,24 @@ def test_spec_refuses_durations_that_are_not_whole_periods_and_bad_gains():
     ok = sweep.load_spec({**base, "duration": 0.3, "grid": {"dt": [1e-3, 3e-3],
                                                             "gains.K_F": [0.0, 5.0]}})
     assert ok.count == 4
+
+
+def test_a_task_calling_sys_exit_is_an_error_row_of_a_serial_sweep(tmp_path):
+    (tmp_path / "exiting.py").write_text(
+        "import sys\n"
+        "import kdgc\n"
+        "from kdgc.experiments.paper import paper_setup\n"
+        "def run(settings, seed):\n"
+        "    if settings['gain'] < 0:\n"
+        "        sys.exit(3)\n"
+        "    robot, ctrl, contact = paper_setup('hybrid')\n"
+        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n")
+    spec = tmp_path / "s.toml"
+    spec.write_text('task = "exiting:run"\nduration = 0.02\n[grid]\ngain = [-1.0, 1.0]\n')
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "0", "--no-progress")
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    assert "2 run now (serial)" in r.stdout and "1 raised" in r.stdout
+    df = sweep.load(tmp_path / "o")
+    assert df.at[0, "error"] == "SystemExit: 3 (the task called sys.exit(3))"
+    assert df.at[1, "error"] == "" and df.at[1, "peak_force"] > 0
+    assert sweep.rerun(tmp_path / "o", 0)["error"] == df.at[0, "error"]

@@ -1,7 +1,8 @@
 """What a Dask worker (or the client, for a serial sweep) runs: one point -> one row.
 
-:func:`evaluate_point` never raises for a point: a run that diverges or raises is a row
-with ``diverged`` / ``error`` set. :func:`warm` is what the worker plugin runs once per
+:func:`evaluate_point` never raises for a point: a run that diverges or raises (also
+``SystemExit``; only ``KeyboardInterrupt`` stops the sweep) is a row with ``diverged`` /
+``error`` set. :func:`warm` is what the worker plugin runs once per
 worker process: it imports kdgc, loads the arm and runs a few steps, so the compiled
 (Numba) kernels are loaded from their disk cache once per worker, not once per point.
 """
@@ -84,8 +85,14 @@ def evaluate_point(task_ref: str, settings: dict, seed: int, paths=()) -> dict:
             row["diverged"] = True
             row["t_diverged"] = float(exc.t)
             row["error"] = f"SimulationDiverged: {exc}"
-        except Exception as exc:  # noqa: BLE001 (a point that raises is a row, not the end)
+        except KeyboardInterrupt:  # (stops the sweep: the rows so far are stored)
+            raise
+        except BaseException as exc:  # noqa: BLE001 (a point that raises is a row, not the end)
+            # (SystemExit too: a task's sys.exit() must not end a serial sweep silently,
+            # nor take a Dask worker down)
             row["error"] = f"{type(exc).__name__}: {exc}"
+            if isinstance(exc, SystemExit):
+                row["error"] += f" (the task called sys.exit({exc.code!r}))"
             if os.environ.get("KDGC_SWEEP_TRACEBACK"):
                 row["error"] += "\n" + traceback.format_exc()
     row["wall_time"] = time.perf_counter() - t0
