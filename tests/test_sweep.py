@@ -539,25 +539,47 @@ def test_scatter_uses_values_and_one_setting_falls_back_to_a_line_plot():
 
 
 # ------------------------------------------------------------------ issue 23 (items 11-15)
+def _cli_limited(*args, memory=4 * 2**30, timeout=180):
+    """``kdgc sweep ARGS`` with its address space limited to ``memory`` [bytes]: a spec
+    built point by point fails fast with a MemoryError instead of taking the machine's
+    memory."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+
+    return subprocess.run([KDGC, "sweep", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=limit)
+
+
 def test_a_huge_spec_is_refused_from_its_count_before_a_point_is_built(tmp_path,
                                                                        monkeypatch):
-    axes = {f"gains.{g}": [float(v) for v in range(60)]
-            for g in ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v")}
+    # (just over the limit: on a spec that is not refused, 10^6 points build in seconds)
+    axes = {"gains.K_F": [float(v) for v in range(1001)],
+            "contact.stiffness": [float(v) for v in range(1000)]}
     with pytest.raises(sweep.SpecError) as exc:
         sweep.load_spec({"task": "paper-hybrid", "grid": axes})
     msg = str(exc.value)
-    assert f"{60 ** 8:,} points" in msg and "60 values of gains.K_P" in msg
-    assert "max_points = 1,000,000" in msg and f"max_points = {60 ** 8} at the top" in msg
-    with pytest.raises(sweep.SpecError, match=r"1,000,000,000,000 points \(1000000000000 "
-                                              r"random samples\)"):
-        sweep.load_spec({"task": "paper-hybrid", "random": {
-            "samples": 10**12, "contact.friction": [0.0, 0.5]}})
-    spec = tmp_path / "huge.toml"
-    spec.write_text('task = "paper-hybrid"\n[random]\nsamples = 1000000000000\n'
-                    '"contact.friction" = [0.0, 0.5]\n')
-    r = _cli(spec, "--out", tmp_path / "o", "--workers", "0")
-    assert r.returncode == 2 and "max_points" in r.stderr and "Traceback" not in r.stderr
-    assert not (tmp_path / "o").exists()
+    assert "1,001,000 points (1001 values of gains.K_F × 1000 values of contact.stiffness)" \
+        in msg
+    assert "max_points = 1,000,000" in msg and "max_points = 1001000 at the top" in msg
+    # 8 settings of 60 values, 10^12 samples: refused by the CLI (in a process whose
+    # memory is limited to 4 GiB), nothing created
+    names = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v")
+    grid = "".join(f'"gains.{g}" = [{", ".join(f"{v}.0" for v in range(60))}]\n'
+                   for g in names)
+    for name, text, count in (
+            ("grid", f'task = "paper-hybrid"\n[grid]\n{grid}', f"{60 ** 8:,} points (60 "
+                                                                f"values of gains.K_P × "),
+            ("random", 'task = "paper-hybrid"\n[random]\nsamples = 1000000000000\n'
+                       '"contact.friction" = [0.0, 0.5]\n',
+             "1,000,000,000,000 points (1000000000000 random samples)")):
+        spec = tmp_path / f"{name}.toml"
+        spec.write_text(text)
+        r = _cli_limited(spec, "--out", tmp_path / name, "--workers", "0")
+        assert r.returncode == 2, r.stderr[-2000:]
+        assert count in r.stderr and "max_points" in r.stderr
+        assert "Traceback" not in r.stderr and not (tmp_path / name).exists()
     # the limit is the user's to raise; it does not define the points (nor the hash)
     small = {"task": "paper-hybrid", "duration": 0.01,
              "grid": {"gains.K_F": [5.0, 10.0, 20.0], "contact.stiffness": [1e4, 1e5]}}
@@ -651,3 +673,91 @@ def test_a_task_calling_sys_exit_is_an_error_row_of_a_serial_sweep(tmp_path):
     assert df.at[0, "error"] == "SystemExit: 3 (the task called sys.exit(3))"
     assert df.at[1, "error"] == "" and df.at[1, "peak_force"] > 0
     assert sweep.rerun(tmp_path / "o", 0)["error"] == df.at[0, "error"]
+
+
+def test_a_local_cluster_sweep_loads_the_cached_step_quietly_and_keeps_sys_exit_a_row(
+        tmp_path):
+    """Workers that load the compiled step from numba's cache say nothing about compiling
+    (before, a load slower than 1 s, as when workers start together, printed "compiling"
+    once per worker); a task's sys.exit() on a worker is the same row as in a serial
+    sweep."""
+    from kdgc.control.backend import compiled_step
+
+    compiled_step()  # (the cache is written: the workers only load it)
+    (tmp_path / "exiting.py").write_text(
+        "import sys\n"
+        "import kdgc\n"
+        "from kdgc.experiments.paper import paper_setup\n"
+        "def run(settings, seed):\n"
+        "    if settings['gain'] < 0:\n"
+        "        sys.exit(3)\n"
+        "    robot, ctrl, contact = paper_setup('hybrid')\n"
+        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n")
+    spec = tmp_path / "s.toml"
+    spec.write_text('task = "exiting:run"\nduration = 0.02\n'
+                    '[grid]\ngain = [-1.0, 1.0, 2.0, -2.0]\n')
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "2", "--no-progress", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert "4 run now (2 workers)" in r.stdout and "2 raised" in r.stdout
+    assert "compiling the control step" not in r.stderr, r.stderr
+    df = sweep.load(tmp_path / "o")
+    assert df["error"].tolist() == ["SystemExit: 3 (the task called sys.exit(3))", "", "",
+                                    "SystemExit: 3 (the task called sys.exit(3))"]
+
+
+def test_the_compile_notice_is_printed_when_numba_compiles_only(capsys):
+    from numba import njit
+
+    from kdgc.control.backend import _compile_notice
+
+    with _compile_notice():
+        pass  # nothing compiled (a load from the disk cache compiles nothing either)
+    assert capsys.readouterr().err == ""
+    with _compile_notice():
+        assert njit(lambda x: x + 1)(1) == 2  # compiled now
+        assert njit(lambda x: x + 2)(1) == 3
+    err = capsys.readouterr().err
+    assert err.count("kdgc: compiling the control step") == 1
+
+
+def _tick_labels(axis):
+    return [t.get_text() for t in axis.get_ticklabels()]
+
+
+def test_grid_axes_have_a_tick_at_every_value():
+    import numpy as np
+    import pandas as pd
+
+    from kdgc.sweep import plots
+
+    kf = [1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 50.0, 70.0, 100.0, 150.0, 200.0]
+    k = [1e3, 1e4, 1e5, 1e6]
+    df = pd.DataFrame([{"gains.K_F": a, "contact.stiffness": b, "force_err_max": a * 1e-6 * b,
+                        "predicted_stable": 1.0, "diverged": False, "error": "", "ok": True}
+                       for a in kf for b in k])
+    for fig in (plots.stability_map(df, "contact.stiffness", "gains.K_F"),
+                plots.heatmap(df, "contact.stiffness", "gains.K_F", "force_err_max")):
+        ax = fig.axes[0]
+        assert ax.get_yscale() == "log" and ax.get_xscale() == "log"
+        assert np.allclose(ax.get_yticks(), kf) and np.allclose(ax.get_xticks(), k)
+        assert _tick_labels(ax.yaxis) == [f"{v:g}" for v in kf]  # every row says its K_F
+        assert _tick_labels(ax.xaxis) == ["1000", "1e4", "1e5", "1e6"]
+        assert len(ax.yaxis.get_minorticklocs()) == 0  # (no 6×10^1 between the values)
+    # less than a decade: the values, not matplotlib's 3×10^1, 4×10^1, 6×10^1
+    sub = df[df["gains.K_F"].between(20.0, 70.0)]
+    ax = plots.heatmap(sub, "contact.stiffness", "gains.K_F", "force_err_max").axes[0]
+    assert _tick_labels(ax.yaxis) == ["20", "30", "50", "70"]
+    assert len(ax.yaxis.get_minorticklocs()) == 0
+    # a long axis: a tick at each of its 60 values, every third labelled
+    many = pd.DataFrame([{"gains.K_F": float(a), "contact.stiffness": b,
+                          "force_err_max": 1.0, "predicted_stable": 1.0, "diverged": False,
+                          "error": "", "ok": True} for a in range(1, 61) for b in k])
+    ax = plots.stability_map(many, "contact.stiffness", "gains.K_F").axes[0]
+    labels = _tick_labels(ax.yaxis)
+    assert len(ax.get_yticks()) == 60 and labels[::3] == [f"{v:g}" for v in range(1, 61, 3)]
+    assert set(labels) - set(labels[::3]) == {""}
+    # one swept setting: the line plot's ticks at its values too
+    one = pd.DataFrame({"gains.K_F": kf, "force_err_max": np.linspace(0, 1, len(kf)),
+                        "diverged": False})
+    ax = plots.line_plot(one, "gains.K_F", "force_err_max").axes[0]
+    assert _tick_labels(ax.xaxis) == [f"{v:g}" for v in kf]

@@ -43,22 +43,36 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
+def _compile_notice():
+    """A numba event listener that prints, at the first compilation it sees, that the
+    step is being compiled (numba emits "numba:compile" only when it compiles, not when it
+    loads a function from its disk cache)."""
+    from numba.core import event
+
+    class Notice(event.Listener):
+        said = False
+
+        def on_start(self, ev):
+            if not self.said:
+                self.said = True
+                print("kdgc: compiling the control step (once per environment, about half a "
+                      "minute; numba caches it on disk)", file=sys.stderr, flush=True)
+
+        def on_end(self, ev):
+            pass
+
+    return event.install_listener("numba:compile", Notice())
+
+
 @lru_cache(maxsize=1)
 def compiled_step():
     """The compiled step function: imports numba and compiles the step, or loads it from
-    numba's on-disk cache. A message says so if that takes more than a second (the
-    first time in an environment it takes about half a minute)."""
-    import threading
-
-    timer = threading.Timer(1.0, lambda: print(
-        "kdgc: compiling the control step (once per environment, about half a minute; "
-        "numba caches it on disk)", file=sys.stderr, flush=True))
-    timer.daemon = True
-    timer.start()
-    try:
+    numba's on-disk cache. A message says so when numba compiles it (the first time in
+    an environment: about half a minute); loading it from the cache prints nothing,
+    however long it takes (a second or more while other processes start too, e.g. the
+    workers of a sweep)."""
+    with _compile_notice():
         from kdgc.control import _compiled
-    finally:
-        timer.cancel()
     return _compiled.step
 
 

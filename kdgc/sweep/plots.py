@@ -64,18 +64,30 @@ def _edges(centers: np.ndarray, log: bool) -> np.ndarray:
     return 10.0 ** e if log else e
 
 
+def _value_label(v) -> str:
+    """A grid value as a tick label: 5000, 2e4, 1.5e5, 0.001, 1e-5 (short enough for the
+    ten values of a decade-spanning axis side by side)."""
+    text = f"{v:.4g}"
+    if "e" in text:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}e{int(exponent)}"
+    return text
+
+
 def _axis(df, name):
-    """(positions of the unique values, edges, log, tick labels or None, value -> position)."""
+    """(positions of the unique values, edges, log, tick labels, value -> position) of a
+    grid axis: a tick at every value, labelled with it (:func:`_ticks`)."""
     vals = list(dict.fromkeys(df[name].tolist()))
     if _numeric(vals):
         vals = sorted(vals)
         log = _log_axis(name, vals)
         centers = np.asarray(vals, dtype=float)
+        labels = [_value_label(v) for v in vals]
         steps = np.diff(np.log10(centers) if log else centers)
         if len(vals) < 3 or steps.max() <= (3.0 if log else 1.6) * steps.min():  # ~even
-            return centers, _edges(centers, log), log, None, \
+            return centers, _edges(centers, log), log, labels, \
                 {v: i for i, v in enumerate(vals)}
-        labels = [f"{v:g}" for v in vals]  # unevenly spaced: one column per value
+        # unevenly spaced: one evenly spaced column per value
     else:
         labels = [str(v) for v in vals]
     centers = np.arange(len(vals), dtype=float)
@@ -229,15 +241,39 @@ def _annotate(ax, xc, yc, Z, norm, xlog, ylog) -> None:
                     color="black" if light else "white", zorder=6)
 
 
+#: most tick labels on an axis: on a longer grid axis every k-th value is labelled
+MAX_TICK_LABELS = 20
+
+
+def _ticks(axis, positions, labels) -> None:
+    """Ticks at ``positions`` (a grid's values or columns) labelled ``labels``, and no
+    minor ticks (a log axis would label its own, e.g. 6×10^1, between the values)."""
+    from matplotlib.ticker import NullLocator
+
+    k = -(-len(labels) // MAX_TICK_LABELS)  # (ceil)
+    axis.set_ticks(positions, [lab if i % k == 0 else "" for i, lab in enumerate(labels)])
+    axis.set_minor_locator(NullLocator())
+    axis.set_tick_params(labelsize=8)
+
+
+def _plain_log(axis) -> None:
+    """Plain numbers (60, not 6×10^1) on a log axis of scattered values."""
+    from matplotlib.ticker import LogFormatter
+
+    axis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+    axis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
+
+
 def _frame(ax, df, x, y, facet, fv, xlog, ylog, xt, yt, xc, yc, first):
     if xlog:
         ax.set_xscale("log")
     if ylog:
         ax.set_yscale("log")
-    if xt is not None:
-        ax.set_xticks(xc, xt)
-    if yt is not None:
-        ax.set_yticks(yc, yt)
+    for axis, log, ticks, labels in ((ax.xaxis, xlog, xc, xt), (ax.yaxis, ylog, yc, yt)):
+        if labels is not None:
+            _ticks(axis, ticks, labels)
+        elif log:
+            _plain_log(axis)
     ax.set_xlabel(_label(x, df))
     if first:
         ax.set_ylabel(_label(y, df))
@@ -275,8 +311,7 @@ def heatmap(df, x: str, y: str, metric: str, path=None, facet: str | None = None
             mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), norm=norm, cmap="viridis",
                                  shading="flat")
             if Z.size <= 64:
-                _annotate(ax, xc if xt is None else np.arange(len(xc)),
-                          yc if yt is None else np.arange(len(yc)), Z, norm, xlog, ylog)
+                _annotate(ax, xc, yc, Z, norm, xlog, ylog)
             if _mark(ax, xe, ye, C, 2, facecolor="#d1495b", edgecolor="black", hatch="xx",
                      linewidth=0.0, alpha=0.85):
                 handles["diverged"] = Patch(facecolor="#d1495b", edgecolor="black",
@@ -385,6 +420,11 @@ def line_plot(df, x: str, metric: str, path=None, title: str | None = None):
         ax.legend()
     if _log_axis(x, d[x].tolist()):
         ax.set_xscale("log")
+    vals = sorted(dict.fromkeys(d[x].tolist()))
+    if len(vals) <= MAX_TICK_LABELS and _numeric(vals):  # (a grid: a tick at every value)
+        _ticks(ax.xaxis, np.asarray(vals, dtype=float), [_value_label(v) for v in vals])
+    elif ax.get_xscale() == "log":
+        _plain_log(ax.xaxis)
     ax.set_xlabel(_label(x, df))
     ax.set_ylabel(_label(metric, df))
     _suptitle(fig, title or f"{metric} against {x}")
