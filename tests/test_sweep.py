@@ -159,24 +159,25 @@ def test_random_sample_and_failing_points_are_rows(tmp_path, monkeypatch):
     assert len(df) == 2 and df.at[0, "error"] == "" and df.at[0, "force_err_end"] >= 0
     assert df.at[1, "error"] == "ValueError: negative gain"
     assert math.isnan(df.at[1, "force_err_end"]) and not df.at[1, "diverged"]
-    # built-in points that raise (0.2 s is not a multiple of dt = 3 ms) or diverge are
-    # rows; the random sample is reproducible
+    # built-in points that raise (a force filter above the 500 Hz Nyquist frequency of
+    # the 1 ms step) or diverge are rows; the random sample is reproducible
     spec = {"task": "paper-hybrid", "duration": 0.2,
-            "grid": {"dt": [1e-3, 3e-3]},
+            "grid": {"sensor.filter": [0.0, 1000.0]},
             "fixed": {"gains.K_F": 80.0, "contact.stiffness": 1e6, "sensor.delay_steps": 1},
             "random": {"samples": 2, "seed": 3, "contact.friction": [0.0, 0.1]}}
     res = sweep.run(spec, tmp_path / "r", workers=0, progress=False, plots=False)
     df = res.table
-    assert len(df) == 4 and list(df.columns[:2]) == ["dt", "contact.friction"]
+    assert len(df) == 4 and list(df.columns[:2]) == ["sensor.filter", "contact.friction"]
     assert df["contact.friction"].between(0.0, 0.1).all()
-    unstable = df[df["dt"] == 1e-3]  # each ends in a divergence or a singular arm
+    unstable = df[df["sensor.filter"] == 0.0]  # each ends in a divergence or a singular arm
     assert unstable["diverged"].any() and (unstable["error"] != "").all()
     assert (unstable[unstable["diverged"]]["t_diverged"] > 0.05).all()
-    assert df[df["dt"] == 3e-3]["error"].str.startswith("ConfigurationError").all()
+    assert df[df["sensor.filter"] == 1000.0]["error"].str.startswith(
+        "ConfigurationError").all()
     from kdgc.sweep import plots
 
-    plots.heatmap(df, "dt", "contact.friction", "force_err_max", tmp_path / "h.png")
-    plots.stability_map(df, "contact.friction", "dt", tmp_path / "s.png")  # all failed
+    plots.heatmap(df, "sensor.filter", "contact.friction", "force_err_max", tmp_path / "h.png")
+    plots.stability_map(df, "contact.friction", "sensor.filter", tmp_path / "s.png")
     assert (tmp_path / "h.png").stat().st_size > 1000
     again = sweep.load_spec(spec).points()
     assert [p["contact.friction"] for p in again] == df["contact.friction"].tolist()
@@ -549,3 +550,228 @@ def test_scatter_uses_values_and_one_setting_falls_back_to_a_line_plot():
                             "plots": {"x": "gains.K_F"}})
     one = pd.DataFrame({"gains.K_F": [5.0, 10.0], "force_err_max": [0.1, 0.2]})
     assert plots.plan(spec, one)["pairs"] == []
+
+
+# ------------------------------------------------------------------ issue 23 (items 11-15)
+def _cli_limited(*args, memory=4 * 2**30, timeout=180):
+    """``kdgc sweep ARGS`` with its address space limited to ``memory`` [bytes]: a spec
+    built point by point fails fast with a MemoryError instead of taking the machine's
+    memory."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+
+    return subprocess.run([KDGC, "sweep", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=limit)
+
+
+def test_a_huge_spec_is_refused_from_its_count_before_a_point_is_built(tmp_path,
+                                                                       monkeypatch):
+    # (just over the limit: on a spec that is not refused, 10^6 points build in seconds)
+    axes = {"gains.K_F": [float(v) for v in range(1001)],
+            "contact.stiffness": [float(v) for v in range(1000)]}
+    with pytest.raises(sweep.SpecError) as exc:
+        sweep.load_spec({"task": "paper-hybrid", "grid": axes})
+    msg = str(exc.value)
+    assert "1,001,000 points (1001 values of gains.K_F × 1000 values of contact.stiffness)" \
+        in msg
+    assert "max_points = 1,000,000" in msg and "max_points = 1001000 at the top" in msg
+    # 8 settings of 60 values, 10^12 samples: refused by the CLI (in a process whose
+    # memory is limited to 4 GiB), nothing created
+    names = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v")
+    grid = "".join(f'"gains.{g}" = [{", ".join(f"{v}.0" for v in range(60))}]\n'
+                   for g in names)
+    for name, text, count in (
+            ("grid", f'task = "paper-hybrid"\n[grid]\n{grid}', f"{60 ** 8:,} points (60 "
+                                                                f"values of gains.K_P × "),
+            ("random", 'task = "paper-hybrid"\n[random]\nsamples = 1000000000000\n'
+                       '"contact.friction" = [0.0, 0.5]\n',
+             "1,000,000,000,000 points (1000000000000 random samples)")):
+        spec = tmp_path / f"{name}.toml"
+        spec.write_text(text)
+        r = _cli_limited(spec, "--out", tmp_path / name, "--workers", "0")
+        assert r.returncode == 2, r.stderr[-2000:]
+        assert count in r.stderr and "max_points" in r.stderr
+        assert "Traceback" not in r.stderr and not (tmp_path / name).exists()
+    # the limit is the user's to raise; it does not define the points (nor the hash)
+    small = {"task": "paper-hybrid", "duration": 0.01,
+             "grid": {"gains.K_F": [5.0, 10.0, 20.0], "contact.stiffness": [1e4, 1e5]}}
+    with pytest.raises(sweep.SpecError, match="6 points .* more than max_points = 5"):
+        sweep.load_spec({**small, "max_points": 5})
+    with pytest.raises(sweep.SpecError, match="max_points must be an integer >= 1"):
+        sweep.load_spec({**small, "max_points": 0})
+    assert sweep.load_spec({**small, "max_points": 6}).hash == sweep.load_spec(small).hash
+    # a sweep run with a raised limit reads back from its folder (rerun, --plots-only)
+    monkeypatch.setattr(sweep.spec, "MAX_POINTS", 4)
+    with pytest.raises(sweep.SpecError, match="more than max_points = 4"):
+        sweep.load_spec(small)
+    out = tmp_path / "raised"
+    res = sweep.run({**small, "max_points": 6}, out, workers=0, progress=False, plots=False)
+    assert res.ran == 6
+    assert sweep.spec_of(out).count == 6
+    assert sweep.rerun(out, 5)["peak_force"] == res.table.at[5, "peak_force"]
+
+
+def test_a_folder_of_other_files_is_not_overwritten(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "results.csv").write_text("my,own\n1,2\n")
+    (mine / "best.md").write_text("my notes\n")
+    spec = {"task": "paper-hybrid", "duration": 0.01, "grid": {"gains.K_F": [5.0, 10.0]}}
+    for resume in (False, True):
+        with pytest.raises(kdgc.ConfigurationError) as exc:
+            sweep.run(spec, mine, workers=0, progress=False, resume=resume)
+        msg = str(exc.value)
+        assert "is not empty (best.md, results.csv)" in msg and "holds no sweep" in msg
+        assert "new or empty folder" in msg
+    assert (mine / "results.csv").read_text() == "my,own\n1,2\n"
+    assert sorted(p.name for p in mine.iterdir()) == ["best.md", "results.csv"]
+    toml = tmp_path / "s.toml"
+    toml.write_text('task = "paper-hybrid"\nduration = 0.01\n[grid]\n"gains.K_F" = [5.0]\n')
+    r = _cli(toml, "--out", mine, "--workers", "0", "--no-progress")
+    assert r.returncode == 2 and "holds no sweep" in r.stderr, r.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = sweep.run(spec, empty, workers=0, progress=False, plots=False)
+    assert res.ran == 2 and (empty / "results.csv").exists()
+
+
+def test_spec_refuses_durations_that_are_not_whole_periods_and_bad_gains():
+    base = {"task": "paper-hybrid", "grid": {"gains.K_F": [5.0, 10.0]}}
+    _refused({**base, "duration": 0.25, "grid": {"dt": [1e-3, 0.1]}},
+             r"point 1: duration = 0.25 s \(duration at the top of the spec\) with dt = 0.1 s "
+             r"\(\[grid\] 'dt'\): duration 0.25 s is not a multiple of dt = 0.1 s; every such "
+             r"point would be an error row.*\(e.g. 0.2 s\)")
+    _refused({**base, "fixed": {"dt": 7e-3}},  # the task's 1.5 s
+             r"duration = 1.5 s \(the task's default duration\) with dt = 0.007 s "
+             r"\(\[fixed\] 'dt'\)")
+    _refused({**base, "grid": {"duration": [0.1, 0.1005]}}, r"\[grid\] 'duration'")
+    _refused({**base, "random": {"samples": 3, "duration": [0.1, 0.2]}},
+             r"\[random\] 'duration'.*not a multiple")
+    _refused({**base, "duration": 5e-4}, r"0.0005 s is not a multiple of dt = 0.001 s")
+    _refused({"task": "panda-table", "random": {"samples": 2, "dt": [1e-3, 2e-3]}},
+             "not a multiple")
+    # gains: the gains class's own range, in every section
+    _refused({**base, "grid": {"gains.K_F": [5.0, -1.0]}},
+             r"\[grid\] 'gains.K_F': -1.0 is out of range: HybridGains.K_F must be >= 0")
+    _refused({**base, "fixed": {"gains.D_P": -50.0}}, r"\[fixed\] 'gains.D_P'.*>= 0 \[1/s\]")
+    _refused({**base, "random": {"samples": 2, "gains.I_F": [-1.0, 1.0]}},
+             r"\[random\] 'gains.I_F'")
+    _refused({"task": "paper-impedance", "grid": {"gains.M_P": [1.0, 0.0]}},
+             r"ImpedanceParams.M_P must be > 0 \[kg\]")
+    _refused({"task": "panda-table-impedance", "random": {
+        "samples": 2, "gains.D_n": {"choices": [1.0, -2.0]}}}, "D_n must be > 0")
+    # what divides is accepted (0.3 s is 300 periods of 1 ms and 100 of 3 ms)
+    ok = sweep.load_spec({**base, "duration": 0.3, "grid": {"dt": [1e-3, 3e-3],
+                                                            "gains.K_F": [0.0, 5.0]}})
+    assert ok.count == 4
+
+
+def test_a_task_calling_sys_exit_is_an_error_row_of_a_serial_sweep(tmp_path):
+    (tmp_path / "exiting.py").write_text(
+        "import sys\n"
+        "import kdgc\n"
+        "from kdgc.experiments.paper import paper_setup\n"
+        "def run(settings, seed):\n"
+        "    if settings['gain'] < 0:\n"
+        "        sys.exit(3)\n"
+        "    robot, ctrl, contact = paper_setup('hybrid')\n"
+        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n")
+    spec = tmp_path / "s.toml"
+    spec.write_text('task = "exiting:run"\nduration = 0.02\n[grid]\ngain = [-1.0, 1.0]\n')
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "0", "--no-progress")
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    assert "2 run now (serial)" in r.stdout and "1 raised" in r.stdout
+    df = sweep.load(tmp_path / "o")
+    assert df.at[0, "error"] == "SystemExit: 3 (the task called sys.exit(3))"
+    assert df.at[1, "error"] == "" and df.at[1, "peak_force"] > 0
+    assert sweep.rerun(tmp_path / "o", 0)["error"] == df.at[0, "error"]
+
+
+def test_a_local_cluster_sweep_loads_the_cached_step_quietly_and_keeps_sys_exit_a_row(
+        tmp_path):
+    """Workers that load the compiled step from numba's cache say nothing about compiling
+    (before, a load slower than 1 s, as when workers start together, printed "compiling"
+    once per worker); a task's sys.exit() on a worker is the same row as in a serial
+    sweep."""
+    from kdgc.control.backend import compiled_step
+
+    compiled_step()  # (the cache is written: the workers only load it)
+    (tmp_path / "exiting.py").write_text(
+        "import sys\n"
+        "import kdgc\n"
+        "from kdgc.experiments.paper import paper_setup\n"
+        "def run(settings, seed):\n"
+        "    if settings['gain'] < 0:\n"
+        "        sys.exit(3)\n"
+        "    robot, ctrl, contact = paper_setup('hybrid')\n"
+        "    return kdgc.simulate(robot, ctrl, contact, duration=settings['duration'])\n")
+    spec = tmp_path / "s.toml"
+    spec.write_text('task = "exiting:run"\nduration = 0.02\n'
+                    '[grid]\ngain = [-1.0, 1.0, 2.0, -2.0]\n')
+    r = _cli(spec, "--out", tmp_path / "o", "--workers", "2", "--no-progress", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert "4 run now (2 workers)" in r.stdout and "2 raised" in r.stdout
+    assert "compiling the control step" not in r.stderr, r.stderr
+    df = sweep.load(tmp_path / "o")
+    assert df["error"].tolist() == ["SystemExit: 3 (the task called sys.exit(3))", "", "",
+                                    "SystemExit: 3 (the task called sys.exit(3))"]
+
+
+def test_the_compile_notice_is_printed_when_numba_compiles_only(capsys):
+    from numba import njit
+
+    from kdgc.control.backend import _compile_notice
+
+    with _compile_notice():
+        pass  # nothing compiled (a load from the disk cache compiles nothing either)
+    assert capsys.readouterr().err == ""
+    with _compile_notice():
+        assert njit(lambda x: x + 1)(1) == 2  # compiled now
+        assert njit(lambda x: x + 2)(1) == 3
+    err = capsys.readouterr().err
+    assert err.count("kdgc: compiling the control step") == 1
+
+
+def _tick_labels(axis):
+    return [t.get_text() for t in axis.get_ticklabels()]
+
+
+def test_grid_axes_have_a_tick_at_every_value():
+    import numpy as np
+    import pandas as pd
+
+    from kdgc.sweep import plots
+
+    kf = [1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 50.0, 70.0, 100.0, 150.0, 200.0]
+    k = [1e3, 1e4, 1e5, 1e6]
+    df = pd.DataFrame([{"gains.K_F": a, "contact.stiffness": b, "force_err_max": a * 1e-6 * b,
+                        "predicted_stable": 1.0, "diverged": False, "error": "", "ok": True}
+                       for a in kf for b in k])
+    for fig in (plots.stability_map(df, "contact.stiffness", "gains.K_F"),
+                plots.heatmap(df, "contact.stiffness", "gains.K_F", "force_err_max")):
+        ax = fig.axes[0]
+        assert ax.get_yscale() == "log" and ax.get_xscale() == "log"
+        assert np.allclose(ax.get_yticks(), kf) and np.allclose(ax.get_xticks(), k)
+        assert _tick_labels(ax.yaxis) == [f"{v:g}" for v in kf]  # every row says its K_F
+        assert _tick_labels(ax.xaxis) == ["1000", "1e4", "1e5", "1e6"]
+        assert len(ax.yaxis.get_minorticklocs()) == 0  # (no 6×10^1 between the values)
+    # less than a decade: the values, not matplotlib's 3×10^1, 4×10^1, 6×10^1
+    sub = df[df["gains.K_F"].between(20.0, 70.0)]
+    ax = plots.heatmap(sub, "contact.stiffness", "gains.K_F", "force_err_max").axes[0]
+    assert _tick_labels(ax.yaxis) == ["20", "30", "50", "70"]
+    assert len(ax.yaxis.get_minorticklocs()) == 0
+    # a long axis: a tick at each of its 60 values, every third labelled
+    many = pd.DataFrame([{"gains.K_F": float(a), "contact.stiffness": b,
+                          "force_err_max": 1.0, "predicted_stable": 1.0, "diverged": False,
+                          "error": "", "ok": True} for a in range(1, 61) for b in k])
+    ax = plots.stability_map(many, "contact.stiffness", "gains.K_F").axes[0]
+    labels = _tick_labels(ax.yaxis)
+    assert len(ax.get_yticks()) == 60 and labels[::3] == [f"{v:g}" for v in range(1, 61, 3)]
+    assert set(labels) - set(labels[::3]) == {""}
+    # one swept setting: the line plot's ticks at its values too
+    one = pd.DataFrame({"gains.K_F": kf, "force_err_max": np.linspace(0, 1, len(kf)),
+                        "diverged": False})
+    ax = plots.line_plot(one, "gains.K_F", "force_err_max").axes[0]
+    assert _tick_labels(ax.xaxis) == [f"{v:g}" for v in kf]
