@@ -4,10 +4,11 @@ The same tasks, gains and null objective for both laws (:class:`~kdgc.HybridCont
 and :class:`~kdgc.OSCHybridController` with the numbers of :class:`~kdgc.HybridGains`), on
 four surfaces, with and without friction:
 
-* ``"wall"``: the paper's planar 3-DOF arm along the wall x = 0.4 m, 10 → 50 N;
-* ``"table"``: the Panda ("position") sliding 0.2 m along +y on a table, 10 → 30 N;
-* ``"arc"``: the planar arm along an arc of a disc of radius 0.3 m, 10 → 50 N;
-* ``"ball"``: the Panda over a ball of radius 0.3 m along a great circle, 10 → 30 N.
+* ``"wall"``: the paper's planar 3-DOF arm along the wall x = 0.4 m, 10 → 50 N (the
+  paper's force step at t = 0);
+* ``"table"``: the Panda ("position") sliding 0.2 m along +y on a table, 0 → 30 N;
+* ``"arc"``: the planar arm along an arc of a disc of radius 0.3 m, 0 → 50 N;
+* ``"ball"``: the Panda over a ball of radius 0.3 m along a great circle, 0 → 30 N.
 
 The geometry is that of :mod:`kdgc.experiments.paper` and
 :mod:`kdgc.experiments.validation`. What tells the laws apart: the KDGC law feeds the
@@ -72,7 +73,7 @@ def setup(scenario: str, law: str, friction: float = 0.0):
                                  "or 'osc' (the operational-space hybrid law)")
     if scenario in ("wall", "arc"):
         robot = load_robot("planar3")
-        force = LSPB([10.0], [50.0], 1.0, 0.2)
+        force = LSPB([10.0 if scenario == "wall" else 0.0], [50.0], 1.0, 0.2)
         kappa = 100.0
         if scenario == "wall":
             surface = Plane(point=[0.4, 0.0], normal=[1.0, 0.0])
@@ -86,7 +87,7 @@ def setup(scenario: str, law: str, friction: float = 0.0):
             q0 = solve_position(robot, position(0.0)[0], robot.q0)
     else:
         robot = load_robot("panda", task="position")
-        force = LSPB([10.0], [30.0], 1.0, 0.2)
+        force = LSPB([0.0], [30.0], 1.0, 0.2)
         kappa = 10.0
         q0 = robot.q0
         p0 = robot.compute(q0, np.zeros(robot.nv)).p

@@ -14,6 +14,8 @@ frictionless wall at x = 0.4 m while pressing on it (docs/conventions.md §3).
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 
 from kdgc.control.controllers import (
@@ -21,7 +23,9 @@ from kdgc.control.controllers import (
     HybridGains,
     ImpedanceController,
     ImpedanceParams,
+    OSCHybridController,
 )
+from kdgc.control.gains import OSCGains
 from kdgc.control.null_objectives import Manipulability
 from kdgc.control.references import LSPB, Quintic, StackedReference
 from kdgc.errors import ConfigurationError
@@ -35,6 +39,8 @@ WALL_X = 0.4  # [m]
 K_ENV = 1e5  # [N/m]
 D_ENV = 100.0  # [N s/m]
 KINDS = ("hybrid", "impedance")
+#: what paper_setup builds: the paper's two laws, and the operational-space baseline
+SETUP_KINDS = (*KINDS, "osc")
 
 #: the paper's gains of the hybrid law (eqs. 36-38) and target impedances (eqs. 28-30)
 PAPER_HYBRID_GAINS = HybridGains(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10, K_n=100, I_n=0)
@@ -78,7 +84,9 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
     """The paper's wall experiment before it runs: (robot, controller, contact).
 
     Args:
-        kind: "hybrid" (Fig. 3) or "impedance" (Fig. 4).
+        kind: "hybrid" (Fig. 3), "impedance" (Fig. 4) or "osc" (the operational-space
+            baseline, :class:`kdgc.OSCHybridController`, with the hybrid run's references
+            and gain numbers).
         kappa: manipulability gain κ of eq. (35).
         backend: the controller's backend ("auto", "numpy" or "numba").
         friction: Coulomb coefficient μ of the wall (0: the paper's frictionless wall).
@@ -97,8 +105,9 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
     The controller records diagnostics (the figures need them); simulate it with
     ``kdgc.simulate(robot, ctrl, contact, duration=1.5, dt=1e-3, substeps=10)``.
     """
-    if kind not in KINDS:
-        raise ConfigurationError(f"unknown experiment '{kind}'; choose one of {', '.join(KINDS)}")
+    if kind not in SETUP_KINDS:
+        raise ConfigurationError(f"unknown experiment '{kind}'; choose one of "
+                                 f"{', '.join(SETUP_KINDS)}")
     robot = load_robot("planar3") if robot is None else robot
     wall = Plane(point=[WALL_X, 0.0], normal=[1.0, 0.0])
     contact = SpringDamperContact(wall, stiffness=stiffness, damping=damping, friction=friction)
@@ -111,6 +120,12 @@ def paper_setup(kind: str = "hybrid", kappa: float = 100.0, backend: str = "auto
             force=LSPB(start=[force[0], 0.0], goal=[force[1], 0.0], duration=1.0, blend=0.2),
             null=null, dt=dt, backend=backend, force_filter=force_filter,
             tangential=tangential, normal=normal)
+    elif kind == "osc":  # the operational-space baseline, with the paper's gain numbers
+        ctrl = OSCHybridController(
+            robot, wall, gains=OSCGains(**asdict(PAPER_HYBRID_GAINS)) if gains is None else gains,
+            position=Quintic(start=[0.4, -0.4], goal=[0.4, 0.4], duration=1.0),
+            force=LSPB(start=[force[0], 0.0], goal=[force[1], 0.0], duration=1.0, blend=0.2),
+            null=null, dt=dt, backend=backend, force_filter=force_filter)
     else:
         x_virtual = LSPB(start=[virtual[0]], goal=[virtual[1]], duration=1.0, blend=0.2)
         ctrl = ImpedanceController(

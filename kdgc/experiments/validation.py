@@ -23,7 +23,9 @@ from kdgc.control.controllers import (
     HybridGains,
     ImpedanceController,
     ImpedanceParams,
+    OSCHybridController,
 )
+from kdgc.control.gains import OSCGains
 from kdgc.control.null_objectives import Manipulability
 from kdgc.control.references import LSPB, Arc, HoldOrientation, Quintic
 from kdgc.errors import ConfigurationError
@@ -111,7 +113,8 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
 
     Args:
         robot: a robot with task "position" or "pose".
-        controller: "hybrid" or "impedance".
+        controller: "hybrid", "impedance" or "osc" (:class:`kdgc.OSCHybridController`, the
+            operational-space baseline, with the hybrid run's references).
         kappa: manipulability gain κ.
         q0: start configuration (default robot.q0).
         slide: displacement of the tip along the table [m], world frame.
@@ -124,8 +127,9 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
     """
     if robot.position_dim != 3:
         raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
-    if controller not in ("hybrid", "impedance"):
-        raise ConfigurationError(f"controller must be 'hybrid' or 'impedance', got {controller!r}")
+    if controller not in ("hybrid", "impedance", "osc"):
+        raise ConfigurationError(f"controller must be 'hybrid', 'impedance' or 'osc', got "
+                                 f"{controller!r}")
     q0 = robot.q0 if q0 is None else np.asarray(q0, dtype=float)
     s = robot.compute(q0, np.zeros(robot.nv))
     p0 = s.p.copy()
@@ -140,6 +144,13 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
                                 else pos,
                                 force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
                                 dt=dt, force_filter=force_filter, normal=normal)
+        return ctrl, contact, q0, None
+    if controller == "osc":  # the operational-space baseline: the same references and gains
+        pos = Quintic(p0, p0 + slide, 1.0)
+        ctrl = OSCHybridController(robot, table, OSCGains() if gains is None else gains,
+                                   position=HoldOrientation(pos, s.R) if robot.task == "pose"
+                                   else pos, force=LSPB([force[0]], [force[1]], 1.0, 0.2),
+                                   null=null, dt=dt, force_filter=force_filter)
         return ctrl, contact, q0, None
     params = ImpedanceParams() if gains is None else gains
     k_eff = params.K_F * stiffness / (params.K_F + stiffness)

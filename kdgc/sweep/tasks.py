@@ -28,7 +28,8 @@ import numpy as np
 from kdgc.errors import ConfigurationError
 
 #: the built-in task names, in the order they are listed in messages
-BUILTIN = ("paper-hybrid", "paper-impedance", "panda-table", "panda-table-impedance")
+BUILTIN = ("paper-hybrid", "paper-impedance", "paper-osc", "panda-table",
+           "panda-table-impedance", "panda-table-osc")
 
 #: unit of every built-in setting but the gains (axis labels); a task's gains carry theirs
 #: as field metadata (:func:`units_of`)
@@ -77,7 +78,7 @@ class Task:
 
     Attributes:
         name: the name a spec gives (``task = "paper-hybrid"``).
-        law: "hybrid" or "impedance".
+        law: "hybrid", "impedance" or "osc" (a key of kdgc.control.gains.GAINS).
         defaults: dotted name -> default value (the type of the default is the type a
             value must have: int, float or str).
         choices: name -> the values a str setting can take.
@@ -98,12 +99,13 @@ class Task:
 
 
 def _paper_task(law: str) -> Task:
-    from kdgc.control.controllers import HybridGains, ImpedanceParams
+    from kdgc.control.gains import GAINS, ImpedanceParams
 
-    if law == "hybrid":
-        gains = _gain_defaults(HybridGains, dict(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10,
-                                                 K_n=100, I_n=0))
-        extra = {"force.start": 10.0, "force.end": 50.0, "normal.cutoff": 0.0}
+    if law in ("hybrid", "osc"):  # (the operational-space baseline: the same numbers)
+        gains = _gain_defaults(GAINS[law], dict(K_P=1000, D_P=50, I_P=5, K_F=10, I_F=10,
+                                                K_n=100, I_n=0))
+        extra = {"force.start": 10.0, "force.end": 50.0,
+                 **({"normal.cutoff": 0.0} if law == "hybrid" else {})}
     else:
         gains = _gain_defaults(ImpedanceParams, dict(K_P=1000, D_P=22, M_P=1, K_F=1000,
                                                      D_F=100, M_F=5, K_n=100, D_n=1))
@@ -111,16 +113,16 @@ def _paper_task(law: str) -> Task:
     return Task(f"paper-{law}", law, {**gains, **_COMMON, **extra, "kappa": 100.0,
                                       "arm": "planar3"},
                 {"arm": ("planar3",), "engine": ("kdgc", "mujoco")},
-                "force_err_max" if law == "hybrid" else "tangent_err_max",
+                "force_err_max" if law != "impedance" else "tangent_err_max",
                 f"the paper's {law} run: planar 3-DOF arm along the wall x = 0.4 m")
 
 
 def _table_task(law: str) -> Task:
-    from kdgc.control.controllers import HybridGains, ImpedanceParams
+    from kdgc.control.gains import GAINS
     from kdgc.experiments.validation import PANDA_KAPPA
 
-    gains = _gain_defaults(HybridGains if law == "hybrid" else ImpedanceParams)
-    suffix = "" if law == "hybrid" else "-impedance"
+    gains = _gain_defaults(GAINS[law])
+    suffix = "" if law == "hybrid" else f"-{law}"
     return Task(f"panda-table{suffix}", law,
                 {**gains, **_COMMON, "kappa": PANDA_KAPPA, "slide_speed": 0.2,
                  "force.start": 10.0, "force.end": 30.0, "arm": "panda", "task": "position",
@@ -136,7 +138,7 @@ def builtin(name: str) -> Task:
     """The built-in task ``name`` (one of :data:`BUILTIN`)."""
     if name.startswith("paper-"):
         return _paper_task(name[len("paper-"):])
-    return _table_task("hybrid" if name == "panda-table" else "impedance")
+    return _table_task("hybrid" if name == "panda-table" else name[len("panda-table-"):])
 
 
 # ------------------------------------------------------------------ user tasks
@@ -207,9 +209,9 @@ def _sensor(s: dict, seed: int):
 
 
 def _gains(task: Task, s: dict):
-    from kdgc.control.controllers import HybridGains, ImpedanceParams
+    from kdgc.control.gains import GAINS
 
-    cls = HybridGains if task.law == "hybrid" else ImpedanceParams
+    cls = GAINS[task.law]
     return cls(**{f.name: float(s[f"gains.{f.name}"]) for f in fields(cls)})
 
 
@@ -252,7 +254,7 @@ def build(task: Task, s: dict, seed: int) -> Setup:
             task.law, kappa=float(s["kappa"]), gains=gains, dt=dt, force_filter=ff,
             robot=_robot(s["arm"]), **contact_kw, **nrm,
             **({"force": (float(s["force.start"]), float(s["force.end"]))}
-               if task.law == "hybrid" else
+               if task.law != "impedance" else
                {"virtual": (float(s["virtual.start"]), float(s["virtual.end"]))}))
         q0 = robot.q0
     else:
