@@ -463,6 +463,13 @@ SPECS = [
     Spec("SimulationResult.save", lambda E: _result().save,
          {"path": Lazy(lambda E: _result_folder() / "saved.npz")},
          skip={"path": _s("str")}),  # any string is a path (and would write a file here)
+    Spec("SimulationResult.report", lambda E: _result().report,
+         {"bounds": {"peak_force": 100.0, "incomplete": None}, "window": 0.1},
+         none_ok=_s("bounds"),  # the default bounds
+         extra={"bounds": [("unknown name", {"peak": 1.0}), ("bool bound", {"peak_force": True}),
+                           ("text bound", {"effort_limit": "1"}),
+                           ("nan bound", {"incomplete": NAN})],
+                "window": [("negative", -0.1), ("bool", True)]}),
     Spec("SimulationResult.load", lambda E: kdgc.SimulationResult.load,
          {"path": Lazy(lambda E: _saved_result())},
          extra={"path": [("missing", "/nonexistent/run.npz"), ("a URDF", lazy("urdf"))]}),

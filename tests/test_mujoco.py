@@ -132,7 +132,8 @@ def test_pose_task_force_has_the_moment_about_the_tip():
     res = panda_table("pose", "hybrid", engine="mujoco", friction=0.3)
     late = (res.t > 0.3) & (res.t < 0.9)  # sliding along +y
     f, depth = res.f[late], res.diagnostics["phi"][late, 0]
-    assert np.abs(f[:, 2]).min() > 9.0 and np.abs(f[:, 1]).min() > 1.0
+    # the force ramps 0 -> 30 N (LSPB): 7.5 N at t = 0.3 s
+    assert np.abs(f[:, 2]).min() > 7.0 and np.abs(f[:, 1]).min() > 1.0
     # the contact point is (r − δ/2) below the tip (n = −z): moment (r − δ/2) n × f
     lever = MuJoCo().tip_radius - depth / 2
     np.testing.assert_allclose(f[:, 3], lever * f[:, 1], rtol=0.02, atol=1e-6)

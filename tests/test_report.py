@@ -529,6 +529,11 @@ def test_a_loaded_run_keeps_its_effort_limits(over_limit, tmp_path):
     np.savez(tmp_path / "old.npz", **kept)
     old = kdgc.SimulationResult.load(tmp_path / "old.npz")
     assert old.effort_limit is None and "effort_limit" not in old.report().values
+    # limits that do not fit the run are refused, not skipped
+    for bad in ([30.0, 30.0], [30.0, np.nan, 30.0], [30.0, -1.0, 30.0]):
+        np.savez(tmp_path / "bad.npz", **dict(kept, effort_limit=np.array(bad)))
+        with pytest.raises(kdgc.KdgcError, match="effort_limit has shape"):
+            kdgc.SimulationResult.load(tmp_path / "bad.npz")
 
 
 # ------------------------------------------------------------------ start-up spikes

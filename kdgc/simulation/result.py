@@ -139,6 +139,13 @@ class SimulationResult:
         if not isinstance(meta, dict):
             raise KdgcError(f"'{path}' is not a simulation result: its 'meta' is not a JSON "
                             f"object; {fix}")
+        lim = kw.get("effort_limit")
+        n = kw["tau"].shape[1] if kw["tau"].ndim == 2 else None
+        if lim is not None and (lim.shape != (n,) or np.isnan(lim).any()
+                                or (lim < 0).any()):
+            raise KdgcError(f"'{path}' is damaged: its effort_limit has shape {lim.shape} "
+                            f"(expected ({n},), one limit >= 0 [N m] per joint, inf for "
+                            f"none) or NaN or negative entries; {fix}")
         return cls(**kw, diagnostics=diag, meta=meta)
 
     @property
