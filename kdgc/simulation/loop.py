@@ -266,7 +266,7 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             exc.result = finish(k + 1)
             raise exc
     res = finish(T)
-    # one KdgcWarning, at the caller, if the run exceeded the effort limits, lost the
-    # contact or had links touching the surface
+    # one KdgcWarning, at the caller, if the run exceeded the effort limits or the peak
+    # force bound, lost the contact or had links touching the surface
     warn_if_unhealthy(res, stacklevel=2)
     return res

@@ -10,7 +10,7 @@ is not computed and not flagged.
 =====================  ======  =======  ===================================================
 name                   unit    over     value
 =====================  ======  =======  ===================================================
-incomplete             s       run      time of the run not simulated: ``meta["duration"]``
+incomplete             s       t>=0     time of the run not simulated: ``meta["duration"]``
                                         − the last sample's t (0 for a complete run; the
                                         whole duration for a run that stopped at t = 0;
                                         nan, flagged, where neither is known)
@@ -20,7 +20,9 @@ force_err_end          N       t=end    ‖f_F − f_F,d‖ at the last sample
 null_err_max           rad/s   t>=win   max ‖P_null(g − q̇)‖ (``null_err``)
 null_err_end           rad/s   t=end    ``null_err`` at the last sample
 peak_force             N       t>=0     max ‖f‖ of the contact force the robot applies
-                                        (``res.f``), from the first sample
+                                        (``res.f``), from the first sample; checked
+                                        against max(5 N, 1.5 max_t ‖f_F,d‖) in a run
+                                        with a force reference
 impact_speed           m/s     t>=0     speed along the contact normal at the first sample
                                         with a contact force (‖``rdot_F``‖ there, else
                                         ‖n_φᵀṗ‖ with the unit normals n_φ of
@@ -44,9 +46,9 @@ step; ramp the force reference from zero). ``effort_ratio_max`` is the same numb
 ``effort_limit`` (earlier releases took ``effort_limit`` after the window only); it is kept,
 unchecked, so that tables written before keep their column.
 
-A run that did not reach its end (``meta["complete"]`` False: it diverged, or a
-controller or sensor raised; ``exc.result`` of :class:`kdgc.SimulationDiverged`) is
-never ok: ``incomplete`` is flagged. So is a result without any sample.
+A run that did not reach its end (``meta["complete"]`` False: the samples up to a
+divergence, ``exc.result`` of :class:`kdgc.SimulationDiverged`) is never ok:
+``incomplete`` is flagged. So is a result without any sample.
 
 The force values are those of the hybrid controller (``f_F_d``; kdgc's impedance
 controller has no force reference). ``f_F`` is the force the controller used: the
@@ -511,8 +513,9 @@ def warning_message(res, report: HealthReport) -> str | None:
 
 
 def warn_if_unhealthy(res, stacklevel: int = 2) -> HealthReport:
-    """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits, lost
-    the contact or had links touching the surface (default bounds); return its report.
+    """Issue one :class:`kdgc.KdgcWarning` if ``res`` exceeded the effort limits or the
+    peak force bound, lost the contact or had links touching the surface (default bounds,
+    :data:`WARN_FLAGS`); return its report.
 
     ``stacklevel`` as for :func:`warnings.warn`, counted from the caller of this function
     (2: the warning points at the caller's caller).
