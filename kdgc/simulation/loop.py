@@ -275,9 +275,12 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             said = getattr(plant, "warnings", None)  # (MuJoCo) what the engine reported
             # (kdgc's plant) a contact term its RK4 step cannot integrate, else the model's
             limit = getattr(plant, "step_limit", None)
-            limit = None if limit is None or contact is None else \
-                limit(out["q"][k], out["v"][k], h, out["f"][:k + 1],
-                      _force_demand(controller, out["t"][:k + 2]))
+            try:
+                limit = None if limit is None or contact is None else \
+                    limit(out["q"][k], out["v"][k], h, out["f"][:k + 1],
+                          _force_demand(controller, out["t"][:k + 2]))
+            except Exception:  # (a diagnosis failing must not hide the divergence)
+                limit = None
             exc = SimulationDiverged(t, f"MuJoCo: {said[-1].strip()}" if said else "",
                                      cause=limit or preflight.divergence_cause(verdict))
             exc.result = finish(k + 1)

@@ -445,7 +445,10 @@ class Plant:
             N = N / np.linalg.norm(N, axis=1, keepdims=True)
             P = np.eye(d) - N.T @ np.linalg.pinv(N.T)  # onto the tangent plane
             for n in N:
-                m_n = 1.0 / float(n @ A @ n)
+                inv_m = float(n @ A @ n)
+                if not inv_m > 0.0:  # (a singular configuration: no motion along n)
+                    continue
+                m_n = 1.0 / inv_m
                 if h * np.sqrt(model.stiffness / m_n) > RK4_OSCILLATING:
                     said.append(
                         f"the contact's stiffness {model.stiffness:g} N/m against the tip's "
@@ -459,7 +462,7 @@ class Plant:
                     fixes.add("lower the contact's damping")
             mu = model.friction
             lam_t = float(np.linalg.eigvalsh(P @ A @ P)[-1])
-            if not mu or lam_t <= 0.0:
+            if not mu or not lam_t > 0.0:
                 continue
             m_t = 1.0 / lam_t
             f_n = max(float(np.max(np.abs(F @ N.T), initial=0.0)), float(demand))
