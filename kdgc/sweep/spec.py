@@ -305,9 +305,12 @@ def _check_periods(spec: Spec) -> None:
     from kdgc.simulation.loop import control_steps
 
     base = spec.settings({})
-    pairs: dict = {}
-    for i, p in enumerate(spec.points()):
-        pairs.setdefault((p.get("duration", base["duration"]), p.get("dt", base["dt"])), i)
+    pairs: dict = {(base["duration"], base["dt"]): 0}
+    if {"duration", "dt"} & set(spec.swept):  # (else every point has the base pair)
+        pairs = {}
+        for i, p in enumerate(spec.points()):
+            pairs.setdefault((p.get("duration", base["duration"]), p.get("dt", base["dt"])),
+                             i)
     for (duration, dt), i in pairs.items():
         try:
             control_steps(float(duration), float(dt))
