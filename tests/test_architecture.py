@@ -20,9 +20,9 @@ ROOT = Path(kdgc.__file__).resolve().parent
 #: (the package's face, kdgc/__init__.py and the command line, sits above all of them)
 LAYERS = {
     "geometry": 0,     # kdgc/*.py: the arm, its split, surfaces, the KDGC model, errors
-    "viz": 1,          # kdgc/viz: scenes and replays of robots and runs
     "control": 1,      # kdgc/control: laws, controllers, the step, stability
     "simulation": 2,   # kdgc/simulation: the loop, results, contacts, engines
+    "viz": 3,          # kdgc/viz: scenes of robots, and replays of runs
     "experiments": 3,  # kdgc/experiments: the paper's and the validation runs
     "sweep": 4,        # kdgc/sweep: parameter sweeps on Dask
     "face": 5,         # kdgc/__init__.py, kdgc/cli.py

@@ -228,6 +228,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         meta = {"robot": getattr(robot, "name", ""), "task": robot.task, "dt": dt,
                 "substeps": substeps, "duration": duration, "complete": n == T,
                 **engine.describe()}
+        if isinstance(getattr(controller, "law", None), str) and controller.law:
+            meta["law"] = controller.law  # (a kdgc controller's; the figures name it)
         report = getattr(plant, "contact_report", None)
         if report is not None:  # (MuJoCo, collisions="all") the links' contacts
             extra_diag, extra_meta = report(o["t"])

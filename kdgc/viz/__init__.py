@@ -114,7 +114,7 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         live: also mirror the scene to a live viewer (local server).
         title: caption of the HTML page (default: the run's name,
             ``res.meta["experiment"]``, and what it is: robot, law, surface, as the
-            figures' titles (:func:`kdgc.experiments.plots.describe_run`)).
+            figures' titles (:func:`kdgc.simulation.describe.describe_run`)).
         robot_visible: False draws everything but the robot.
         loop: repeat the animation.
         surface_extent: size of a drawn plane / cylinder [m]; by default a plane
@@ -206,7 +206,7 @@ def _task_points(scene, res, tips, desired, surface_points, force_scale) -> np.n
 def run_title(res) -> str:
     """A replay's caption: the run's name (``res.meta["experiment"]``) and what it is
     (robot, law, surface: :func:`kdgc.experiments.plots.describe_run`)."""
-    from kdgc.experiments.plots import describe_run
+    from kdgc.simulation.describe import describe_run
 
     parts = describe_run(res)  # ends with "run <experiment>" when the run has a name
     if res.meta.get("experiment"):
