@@ -267,6 +267,10 @@ def test_the_preflight_check_judges_the_q0_given_to_simulate():
     robot, ctrl, contact = kdgc.experiments.paper_setup("hybrid", robot=singular)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any KdgcWarning or numpy RuntimeWarning
+        # (but the health report's: the paper's 10 N step at t = 0 peaks at 18 N in these
+        # 20 ms, above 1.5 times what they demand)
+        warnings.filterwarnings("ignore", message="the contact force peaked",
+                                category=kdgc.KdgcWarning)
         res = kdgc.simulate(robot, ctrl, contact, q0=q_run, duration=0.02)
     assert res.meta["complete"]
     verdict = kdgc.simulation.preflight.check(robot, ctrl, contact, q_run)
