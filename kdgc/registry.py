@@ -74,6 +74,8 @@ class RobotDescription:
         locked_joints: joints locked at zero (e.g. gripper fingers).
         gravity: default gravity [m/s²] in the world frame, None for Pinocchio's.
         doc: one line on what it is.
+        meshes: "package/folder" of an installed Python package holding the meshes the
+            URDF names relative to itself (not shipped with kdgc), or "".
     """
 
     name: str
@@ -86,6 +88,7 @@ class RobotDescription:
     gravity: tuple | None = None
     doc: str = ""
     tasks: tuple = field(default=("xy", "position", "pose"))
+    meshes: str = ""
 
     def urdf_path(self) -> Path:
         """Absolute path of the URDF file."""
@@ -96,7 +99,7 @@ class RobotDescription:
     def package_dirs(self) -> list[str]:
         """Directories resolving the URDF's ``package://`` mesh paths."""
         if self.source == "kdgc":
-            return [str(robots_dir())]
+            return [str(robots_dir())] + _mesh_dirs(self.meshes)
         return [str(example_robot_data_share())]
 
     def load(self, task: str | None = None, gravity="default", **kwargs) -> Robot:
@@ -144,7 +147,35 @@ class RobotDescription:
         return dict(zip(free, self.q0, strict=True))
 
 
+def _mesh_dirs(where: str) -> list[str]:
+    """[the folder ``where`` = "package/folder" of an installed package], or [] when the
+    package is not installed (the robot then loads without its visual geometry)."""
+    if not where:
+        return []
+    import importlib.util
+
+    package, _, folder = where.partition("/")
+    spec = importlib.util.find_spec(package)  # (does not import the package)
+    if spec is None or not spec.origin:
+        return []
+    path = Path(spec.origin).parent / folder
+    return [str(path)] if path.is_dir() else []
+
+
 _DESCRIPTIONS = [
+    RobotDescription(
+        name="fr3",
+        urdf="fr3/fr3.urdf",
+        source="kdgc",
+        tip_frame="fr3_hand_tcp",
+        task="position",
+        q0=(0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785),
+        locked_joints=("fr3_finger_joint1", "fr3_finger_joint2"),
+        gravity=None,
+        doc="Franka Research 3, 7 joints with its hand (fingers locked), tool pointing down; "
+            "the model franky-sim serves (robots/fr3/README.md)",
+        meshes="franky_sim/assets",
+    ),
     RobotDescription(
         name="panda",
         urdf="panda_description/urdf/panda.urdf",

@@ -399,7 +399,9 @@ def test_report_prints_as_a_table(over_limit):
     res, _ = over_limit
     rep = res.report()
     text = str(rep)
-    lines = text.splitlines()
+    table, timing = text.split("\ntiming (")  # the loop's timing follows the table
+    assert timing.startswith(f"{len(res.t)} cycles")
+    lines = table.splitlines()
     assert lines[0] == "health report (window 0.1 s): FLAGGED: effort_limit"
     assert lines[1].split() == ["name", "value", "unit", "bound", "status"]
     rows = {line.split()[0]: line.split() for line in lines[2:]}

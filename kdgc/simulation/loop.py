@@ -1,16 +1,23 @@
 """Closed-loop simulation: Pinocchio forward dynamics (ABA) with the contact
 force at the tip, a zero-order-hold controller at ``dt`` and RK4 with
 ``substeps`` steps per control period.
+
+The loop is the one robots run on (:mod:`kdgc.hardware.loop`), with the plant behind the
+robot interface (:class:`kdgc.hardware.SimulatedRobot`) and the pass-through safety
+(:meth:`kdgc.hardware.Safety.off`): a simulation's torque is applied as the controller
+computed it (the effort limits are reported by the health report, not clipped), and a
+non-finite torque raises :class:`SimulationDiverged` at once.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from kdgc._checks import as_array, as_int, as_scalar
-from kdgc.control.diagnostics import from_records
-from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
+from kdgc.errors import ConfigurationError
+from kdgc.hardware.loop import loop
+from kdgc.hardware.safety import Safety
+from kdgc.hardware.simulated import SimulatedRobot
 from kdgc.robot import Robot, require_robot
 from kdgc.simulation import engines, preflight
 from kdgc.simulation.contact import Contacts, require_contact_model
@@ -70,22 +77,6 @@ def _check_run_size(robot: Robot, controller, sensor, duration: float, dt: float
             f"bytes per sample), more than simulate accepts ({MAX_SAMPLES:.0e} samples, "
             f"{MAX_RESULT_BYTES / 2**30:g} GiB); simulate a shorter duration or use a larger dt "
             f"(or diagnostics=False on the controller)")
-
-
-def _controller_output(tau, n: int, t: float) -> np.ndarray:
-    """τ (n,) from the controller, or ShapeError / SimulationDiverged."""
-    try:
-        tau = np.asarray(tau, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError("tau (controller output)", (n,), (type(tau).__name__,),
-                         hint="the controller must return n joint torques [N m]") from exc
-    if tau.shape != (n,):
-        raise ShapeError("tau (controller output)", (n,), tau.shape,
-                         hint=f"the controller must return one torque per joint ({n} values "
-                              "[N m])")
-    if not np.all(np.isfinite(tau)):
-        raise SimulationDiverged(t, "the controller returned non-finite tau")
-    return tau
 
 
 def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration: float = 1.5,
@@ -172,99 +163,12 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
     # what would make the run go wrong: a flipped surface, a pulling force reference
     # (errors), a tangential force reference, gains outside the stable region (warnings)
     verdict = preflight.check(robot, controller, contact, q, sensor)
-    plant = engine.plant(robot, contact, dt, substeps)
-    m, d = robot.task_dim, robot.position_dim
-    T = steps + 1
-    out = {
-        "t": np.arange(T) * dt, "q": np.empty((T, robot.nq)), "v": np.empty((T, robot.nv)),
-        "tau": np.empty((T, robot.nv)), "p": np.empty((T, d)), "pdot": np.empty((T, m)),
-        "f": np.zeros((T, m)), "energy": np.empty(T),
-    }
-    R = np.empty((T, 3, 3)) if robot.task == "pose" else None
-    diags: dict[str, list] = {}
-    # a kdgc controller writes one record per step (kdgc.control.diagnostics): kept row by row
-    # in a preallocated array, its lazy keys computed once after the run
-    records = getattr(controller, "_records", None)
-    records = records() if callable(records) else None
-    if records is not None:
-        rec_spec, rec_view, rec_at = records
-        rec_rows = np.empty((T, rec_view.shape[0]))
-    h = dt / substeps
-
-    def finish(n: int) -> SimulationResult:
-        """The result of the first n samples (all of them, or a run that stopped)."""
-        o = {key: val[:n] for key, val in out.items()}
-        model, data = robot.model, plant.data
-        o["energy"] = np.array([pin.computeKineticEnergy(model, data, qk, vk)
-                                + pin.computePotentialEnergy(model, data, qk)
-                                for qk, vk in zip(o["q"], o["v"], strict=True)])
-        diag = {key: np.asarray(vals[:n], dtype=float) for key, vals in diags.items()
-                if len(vals) >= n}
-        if records is not None:
-            diag.update(from_records(rec_spec, rec_rows[:n], rec_at))
-        meta = {"robot": getattr(robot, "name", ""), "task": robot.task, "dt": dt,
-                "substeps": substeps, "duration": duration, "complete": n == T,
-                **engine.describe()}
-        report = getattr(plant, "contact_report", None)
-        if report is not None:  # (MuJoCo, collisions="all") the links' contacts
-            extra_diag, extra_meta = report(o["t"])
-            diag.update(extra_diag)
-            meta.update(extra_meta)
-        return SimulationResult(**o, R=None if R is None else R[:n], diagnostics=diag,
-                                meta=meta,
-                                robot=robot, surface=getattr(contact, "surface", None),
-                                reference=getattr(controller, "position", None))
-
-    it = range(T)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"simulate {getattr(robot, 'name', '')}", unit="step",
-                  leave=False)
-    for k in it:
-        t = k * dt
-        # one Pinocchio pass: the contact force, the tip placement and Jacobian at q_k
-        f_pos, J6 = plant.observe(q, v, t)
-        f = np.zeros(m)
-        if contact is not None:  # (the compiled contact force needs no check)
-            if plant.trusted_force:
-                f[:f_pos.shape[0]] = f_pos
-            else:
-                f[:d] = as_array(f_pos, (d,), "contact force")
-        try:
-            if sensor is None:
-                f_meas = f
-            else:
-                f_meas = as_array(sensor(t, f), (m,), "sensor output (measured force)")
-                diags.setdefault("f_measured", []).append(f_meas)
-            tau = _controller_output(controller(t, q, v, f_meas), robot.nv, t)
-        except KdgcError as exc:
-            # SimulationDiverged already reports the time in its message
-            if isinstance(exc, SimulationDiverged):
-                exc.result = finish(k)
-            elif hasattr(exc, "add_note"):
-                exc.add_note(f"raised at t = {t:.4f} s of the simulation")
-            raise
-        out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = q, v, tau, f
-        out["p"][k] = plant.tip_translation[:d]
-        if R is not None:
-            R[k] = plant.tip_rotation
-        out["pdot"][k] = J6[robot.rows] @ v
-        if records is not None:
-            rec_rows[k] = rec_view
-        else:
-            for key, val in getattr(controller, "diagnostics", {}).items():
-                diags.setdefault(key, []).append(val)
-        if k == steps:
-            break
-        q, v = plant.advance(q, v, tau, h, t, substeps)
-        if not (np.isfinite(q).all() and np.isfinite(v).all()):
-            said = getattr(plant, "warnings", None)  # (MuJoCo) what the engine reported
-            exc = SimulationDiverged(t, f"MuJoCo: {said[-1].strip()}" if said else "",
-                                     cause=preflight.divergence_cause(verdict))
-            exc.result = finish(k + 1)
-            raise exc
-    res = finish(T)
+    # the plant as a robot interface, on the loop robots run on (kdgc.hardware.loop) with
+    # the pass-through safety: the torque is applied as computed, a fault raises at once
+    plant = SimulatedRobot(robot, contact, engine, dt, substeps, q, v)
+    plant.verdict = verdict
+    res = loop(plant, controller, robot, steps, dt, Safety.off(), progress=progress,
+               sensor=sensor, meta={"duration": duration}, check_first=False)
     # one KdgcWarning, at the caller, if the run exceeded the effort limits, lost the
     # contact or had links touching the surface
     warn_if_unhealthy(res, stacklevel=2)

@@ -51,6 +51,7 @@ from kdgc.errors import ConfigurationError, KdgcError, KdgcWarning
 from kdgc.simulation.samples import max_or_nan as _max
 from kdgc.simulation.samples import peak_abs as _peak
 from kdgc.simulation.samples import window_mask as _window
+from kdgc.simulation.timing import format_timing
 from kdgc.surfaces import Surface
 
 #: unit of every value [SI]
@@ -101,6 +102,8 @@ class HealthReport:
         bounds: name → the bound the value was checked against (value ≤ bound is
             ok), or None where it is only reported.
         window: the start-up time excluded from the windowed values [s].
+        timing: the control loop's timing (``meta["timing"]``, kdgc.simulation.timing),
+            printed after the table, or None.
     """
 
     ok: bool
@@ -108,6 +111,7 @@ class HealthReport:
     values: dict
     bounds: dict
     window: float = 0.1
+    timing: dict | None = None
 
     @property
     def units(self) -> dict:
@@ -129,6 +133,8 @@ class HealthReport:
                          f"{sbound:<14}{status}")
         if not self.values:
             lines.append("  (no value could be computed from this run)")
+        if self.timing:
+            lines.append(format_timing(self.timing))
         return "\n".join(lines)
 
 
@@ -337,8 +343,9 @@ def health_report(res, bounds: dict | None = None,
     used = {name: bnd[name] for name in values}
     flags = tuple(name for name, val in values.items()
                   if used[name] is not None and not val <= used[name])  # nan is flagged
+    timing = res.meta.get("timing") if isinstance(getattr(res, "meta", None), dict) else None
     return HealthReport(ok=not flags, flags=flags, values=values, bounds=used,
-                        window=window)
+                        window=window, timing=timing if isinstance(timing, dict) else None)
 
 
 # ------------------------------------------------------------ end-of-run warning

@@ -1,0 +1,392 @@
+"""The control loop: one for robots and simulations.
+
+:func:`run` drives a controller on any :class:`~kdgc.hardware.RobotInterface` through
+the safety layer (:mod:`kdgc.hardware.safety`); :func:`kdgc.simulate` is this same loop
+on :class:`~kdgc.hardware.SimulatedRobot` with the pass-through safety
+(:meth:`Safety.off`), so both return the same :class:`kdgc.SimulationResult`.
+
+Every cycle k: read the state (t_k, q_k, v_k, the wrench), τ_k = controller(t_k, q_k,
+v_k, f_k), log, take g(q_k) off where the robot adds gravity, the safety layer, write.
+The last state read (t = duration) is logged and followed by the interface's ``stop()``
+instead of a write.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from kdgc._checks import as_array, as_scalar
+from kdgc.control.diagnostics import from_records
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
+from kdgc.hardware.interface import check_state, require_interface
+from kdgc.hardware.safety import HardwareError, Safety, SafetyStop
+from kdgc.robot import LWA, Robot
+from kdgc.simulation import preflight
+from kdgc.simulation.result import SimulationResult
+from kdgc.simulation.timing import timing_summary
+
+
+def _controller_output(tau, n: int, t: float) -> np.ndarray:
+    """τ (n,) from the controller, or ShapeError / SimulationDiverged."""
+    try:
+        tau = np.asarray(tau, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError("tau (controller output)", (n,), (type(tau).__name__,),
+                         hint="the controller must return n joint torques [N m]") from exc
+    if tau.shape != (n,):
+        raise ShapeError("tau (controller output)", (n,), tau.shape,
+                         hint=f"the controller must return one torque per joint ({n} values "
+                              "[N m])")
+    if not np.all(np.isfinite(tau)):
+        raise SimulationDiverged(t, "the controller returned non-finite tau")
+    return tau
+
+
+def _records_of(controller):
+    records = getattr(controller, "_records", None)
+    return records() if callable(records) else None
+
+
+def _fault_cause(exc: BaseException) -> str:
+    """The sentence a SafetyStop gives for an exception of the controller."""
+    if isinstance(exc, SimulationDiverged):
+        return "the controller returned a non-finite torque"
+    return f"the controller raised {type(exc).__name__}: {exc}"
+
+
+def run(interface, controller, duration: float, safety: Safety | None = None,
+        progress: bool = False) -> SimulationResult:
+    """Drive ``controller`` on a robot (or a simulated one) for ``duration`` seconds.
+
+    Args:
+        interface: a :class:`kdgc.hardware.RobotInterface` (e.g.
+            :class:`kdgc.hardware.Franka`, :class:`kdgc.hardware.SimulatedRobot`).
+        controller: a kdgc controller or any callable (t, q, v, f) -> τ [N m] (with
+            gravity: the loop takes g(q) off where the robot adds it itself); its
+            ``reset()`` is called first; its ``dt`` must be the interface's period.
+        duration: the run's length [s], a whole number of periods.
+        safety: the safety layer (None: :class:`Safety`'s defaults, on).
+        progress: show a tqdm progress bar.
+
+    Returns:
+        a :class:`kdgc.SimulationResult`: the samples (t from the robot's clock), the
+        controller's diagnostics, ``diagnostics["tau_written"]`` (the torque written
+        each cycle, as sent: without gravity where the robot adds it; the last sample
+        repeats the torque held at the stop), ``diagnostics["compute_time"]`` [s],
+        ``diagnostics["tau_measured"]`` where the robot measures it, and
+        ``meta["timing"]`` (printed by ``res.report()``) and ``meta["interface"]``.
+
+    Raises:
+        SafetyStop: the safety layer stopped the run (raised after the damped stop).
+        HardwareError: the robot or its connection failed (with ``.result``).
+        ConfigurationError: a bad argument; the pre-flight checks of :func:`kdgc.simulate`
+            on the measured start state (a flipped surface, a pulling force reference).
+    """
+    require_interface(interface)
+    safety = Safety() if safety is None else safety
+    if not isinstance(safety, Safety):
+        raise ConfigurationError(f"safety must be a kdgc.hardware.Safety, got "
+                                 f"{type(safety).__name__}; Safety.off() is the pass-through")
+    if not callable(controller):
+        raise ConfigurationError("controller must be callable (t, q, v, f) -> tau")
+    if not isinstance(progress, bool | np.bool_):
+        raise ConfigurationError(f"progress must be True or False, got {progress!r}")
+    robot = interface.robot
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(f"the interface's robot must be a kdgc.Robot (the model of "
+                                 f"the arm it drives), got {type(robot).__name__}")
+    dt = as_scalar(interface.dt, "interface.dt")
+    cdt = getattr(controller, "dt", None)
+    if cdt is not None and abs(as_scalar(cdt, "controller.dt") - dt) > 1e-12 * dt:
+        raise ConfigurationError(f"the controller's dt = {cdt} s is not the interface's period "
+                                 f"{dt} s; build the controller with dt={dt}")
+    duration = as_scalar(duration, "duration")
+    steps = int(round(duration / dt))
+    if duration <= 0 or steps < 1 or abs(steps * dt - duration) > 1e-9:
+        raise ConfigurationError(f"duration must be a whole number (>= 1) of the interface's "
+                                 f"period {dt} s, got {duration} s")
+    if hasattr(controller, "reset"):
+        controller.reset()
+    return loop(interface, controller, robot, steps, dt, safety, progress=progress,
+                meta={"duration": duration}, preflight_contact=getattr(interface, "contact",
+                                                                      None))
+
+
+def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Safety,
+         progress: bool = False, sensor=None, meta: dict | None = None,
+         preflight_contact=None, check_first: bool = True) -> SimulationResult:
+    """The loop of :func:`run` and :func:`kdgc.simulate` (arguments checked by them).
+
+    Args:
+        preflight_contact: the contact model of :mod:`kdgc.simulation.preflight`'s checks on
+            the first state, or None (kdgc.simulate runs them itself, before the plant).
+        check_first: check the first state's shapes and frame.
+    """
+    n, m, d = robot.nv, robot.task_dim, robot.position_dim
+    rows = robot.rows
+    guard = safety.enabled
+    effort, step, damping, budget = safety.limits(robot, interface, dt)
+    adds_gravity = bool(getattr(interface, "adds_gravity", False))
+    max_force = safety.max_force
+    max_missed = safety.max_missed
+    gdata = robot.model.createData() if (adds_gravity or guard) else None
+
+    def gravity(q):
+        return pin.computeGeneralizedGravity(robot.model, gdata, q)
+
+    T = steps + 1
+    out = {"t": np.empty(T), "q": np.empty((T, robot.nq)), "v": np.empty((T, n)),
+           "tau": np.empty((T, n)), "f": np.zeros((T, m))}
+    kin = {"p": np.empty((T, d)), "pdot": np.empty((T, m))}
+    R = np.empty((T, 3, 3)) if robot.task == "pose" else None
+    compute = np.zeros(T)
+    log_written = guard or adds_gravity
+    written = np.zeros((T, n)) if log_written else None
+    measured = None
+    diags: dict[str, list] = {}
+    records = _records_of(controller)
+    if records is not None:
+        rec_spec, rec_view, rec_at = records
+        rec_rows = np.empty((T, rec_view.shape[0]))
+    counts = {"late": 0, "missed": 0, "run": 0, "longest": 0}
+    stop_info: dict = {}
+    done = {"stopped": False}
+    has_kin = [True]  # the interface gives p, pdot (and R): a simulated plant
+    # the surface of the result: a simulation's contact's, else the controller's (a robot)
+    surface = (getattr(interface.contact, "surface", None) if hasattr(interface, "contact")
+               else getattr(controller, "surface", None))
+
+    def finish(k: int) -> SimulationResult:
+        """The result of the first k samples."""
+        o = {key: val[:k] for key, val in out.items()}
+        model, data = robot.model, robot.model.createData()
+        if has_kin[0]:
+            o.update({key: val[:k] for key, val in kin.items()})
+            Rk = None if R is None else R[:k]
+        else:  # a robot: the tip from q, v after the run
+            o["p"], o["pdot"] = np.empty((k, d)), np.empty((k, m))
+            Rk = None if R is None else np.empty((k, 3, 3))
+            for i in range(k):
+                J = pin.computeFrameJacobian(model, data, o["q"][i], robot.tip_id, LWA)
+                o["p"][i] = data.oMf[robot.tip_id].translation[:d]
+                o["pdot"][i] = J[rows] @ o["v"][i]
+                if Rk is not None:
+                    Rk[i] = data.oMf[robot.tip_id].rotation
+        o["energy"] = np.array([pin.computeKineticEnergy(model, data, qk, vk)
+                                + pin.computePotentialEnergy(model, data, qk)
+                                for qk, vk in zip(o["q"], o["v"], strict=True)])
+        diag = {key: np.asarray(vals[:k], dtype=float) for key, vals in diags.items()
+                if len(vals) >= k}
+        if records is not None:
+            diag.update(from_records(rec_spec, rec_rows[:k], rec_at))
+        if written is not None:
+            diag["tau_written"] = written[:k].copy()
+        if measured is not None:
+            diag["tau_measured"] = measured[:k].copy()
+        diag["compute_time"] = compute[:k].copy()
+        timing = timing_summary(compute[:k], budget, counts["late"], counts["missed"],
+                                counts["longest"])
+        info = {"robot": getattr(robot, "name", ""), "task": robot.task, "dt": dt,
+                **(meta or {}), "complete": k == T}
+        describe = getattr(interface, "describe", None)
+        info.update(describe() if callable(describe) else
+                    {"interface": type(interface).__name__})
+        info["timing"] = timing
+        if guard:
+            info["safety"] = {"effort": None if effort is None else effort.tolist(),
+                              "rate": None if step is None else (step / dt).tolist(),
+                              "max_force": max_force, "budget": budget,
+                              "max_missed": max_missed}
+        if stop_info:
+            info["stop"] = dict(stop_info)
+        report = getattr(interface, "contact_report", None)
+        if report is not None:  # (MuJoCo, collisions="all") the links' contacts
+            extra_diag, extra_meta = report(o["t"])
+            diag.update(extra_diag)
+            info.update(extra_meta)
+        return SimulationResult(**o, R=Rk, diagnostics=diag, meta=info, robot=robot,
+                                surface=surface,
+                                reference=getattr(controller, "position", None))
+
+    def limited(tau_w, prev):
+        """The safety layer's bounds on the torque to write (effort, then rate)."""
+        if effort is not None:
+            tau_w = np.clip(tau_w, -effort, effort)
+        if step is not None:
+            tau_w = np.clip(tau_w, prev - step, prev + step)
+        return tau_w
+
+    def hardware_error(exc, k: int, t: float):
+        """A kdgc HardwareError of an interface failure, with the run up to it."""
+        res = finish(k)
+        if isinstance(exc, HardwareError):
+            exc.result = exc.result or res
+            return exc
+        err = HardwareError(f"the robot interface failed at t = {t:.4f} s: "
+                            f"{type(exc).__name__}: {exc}", t=t, result=res,
+                            log=getattr(exc, "log", None))
+        err.__cause__ = exc
+        return err
+
+    def stop_interface():
+        done["stopped"] = True
+        try:
+            interface.stop()
+        except Exception:  # noqa: BLE001 (stopping after a fault: the fault is the error)
+            pass
+
+    def damped_stop(state, prev, cause: str, k: int, exc=None):
+        """Damp the arm (τ = g(q) − D v, rate-limited), stop the interface, raise."""
+        t_fault = state.t
+        res = finish(k)
+        t_end = state.t + safety.stop_time
+        cycles = 0
+        try:
+            while True:
+                q, v = np.asarray(state.q), np.asarray(state.v)
+                tau_w = -damping * v if adds_gravity else gravity(q) - damping * v
+                prev = limited(tau_w, prev)
+                interface.write(prev)
+                state = interface.read_state()
+                cycles += 1
+                if np.max(np.abs(state.v)) <= safety.stop_speed or state.t >= t_end:
+                    break
+        except Exception as failure:  # the connection failed while damping
+            stop_interface()
+            raise hardware_error(failure, k, state.t) from exc
+        stop_interface()
+        stop_info.update({"cause": cause, "t": float(t_fault), "damping_cycles": cycles,
+                          "speed_at_stop": float(np.max(np.abs(state.v)))})
+        res.meta["stop"] = dict(stop_info)
+        err = SafetyStop(cause, t_fault, result=res)
+        if exc is not None:
+            raise err from exc
+        raise err
+
+    it = range(T)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"run {getattr(robot, 'name', '')}", unit="cycle", leave=False)
+    clock = time.perf_counter
+    # the last torque written: the first command ramps from what the arm applies at the
+    # start, zero where the robot adds gravity itself (a Franka), g(q0) where it does not
+    # (a simulated arm starts held against gravity); set at the first state
+    prev = np.zeros(n)
+    t_prev = 0.0
+    state = None
+    try:
+        for k in it:
+            try:
+                state = interface.read_state()
+            except KdgcError as exc:  # the interface's own (a simulation's refusal, ...)
+                if not isinstance(exc, HardwareError):
+                    raise
+                stop_interface()
+                raise hardware_error(exc, k, t_prev) from None
+            except Exception as exc:
+                stop_interface()
+                raise hardware_error(exc, k, t_prev) from exc
+            c0 = clock()
+            t, q, v = state.t, state.q, state.v
+            if k == 0:
+                if check_first:
+                    check_state(state, robot.nq, n)
+                    if state.tau_measured is not None:
+                        measured = np.empty((T, n))
+                has_kin[0] = state.p is not None
+                if guard and not adds_gravity:
+                    prev = gravity(np.asarray(q)).copy()
+                if preflight_contact is not None:
+                    preflight.check(robot, controller, preflight_contact, np.asarray(q))
+            elif guard:  # the watchdog: periods without a state
+                gap = int(round((t - t_prev) / dt)) - 1
+                if gap > 0:
+                    counts["missed"] += gap
+                    counts["run"] += gap
+                    counts["longest"] = max(counts["longest"], counts["run"])
+                    if counts["run"] > max_missed:
+                        out["t"][k], out["q"][k], out["v"][k] = t, q, v
+                        damped_stop(state, prev, f"the watchdog: {counts['run']} periods in a "
+                                    f"row missed or late (more than max_missed = "
+                                    f"{max_missed})", k)
+            t_prev = t
+            f = np.zeros(m)
+            wrench = state.wrench
+            if wrench is not None:
+                f[:] = wrench[rows]
+            try:
+                if sensor is None:
+                    f_meas = f
+                else:
+                    f_meas = as_array(sensor(t, f), (m,), "sensor output (measured force)")
+                    diags.setdefault("f_measured", []).append(f_meas)
+                tau = _controller_output(controller(t, q, v, f_meas), n, t)
+            except Exception as exc:
+                if not guard:
+                    if isinstance(exc, SimulationDiverged):
+                        exc.result = finish(k)
+                    elif isinstance(exc, KdgcError) and hasattr(exc, "add_note"):
+                        exc.add_note(f"raised at t = {t:.4f} s of the simulation")
+                    raise
+                out["t"][k], out["q"][k], out["v"][k] = t, q, v
+                damped_stop(state, prev, _fault_cause(exc), k, exc)
+            out["t"][k], out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = t, q, v, tau, f
+            if has_kin[0]:
+                kin["p"][k], kin["pdot"][k] = state.p, state.pdot
+                if R is not None:
+                    R[k] = state.R
+            if measured is not None:
+                measured[k] = state.tau_measured
+            if records is not None:
+                rec_rows[k] = rec_view
+            else:
+                for key, val in getattr(controller, "diagnostics", {}).items():
+                    diags.setdefault(key, []).append(val)
+            if guard and max_force is not None:
+                fn = float(np.sqrt(f_meas[:d] @ f_meas[:d]))
+                if fn > max_force:
+                    damped_stop(state, prev, f"the contact force {fn:.4g} N is beyond the "
+                                f"bound max_force = {max_force:g} N", k + 1)
+            if k == steps:  # the last state: no write, the interface's stop
+                if written is not None:
+                    written[k] = prev
+                compute[k] = clock() - c0
+                break
+            tau_w = tau - gravity(q) if adds_gravity else tau
+            if guard:
+                tau_w = limited(tau_w, prev)
+            if written is not None:
+                written[k] = tau_w
+            prev = tau_w
+            c1 = clock()
+            compute[k] = c1 - c0
+            if guard:
+                if c1 - c0 > budget:
+                    counts["late"] += 1
+                    counts["run"] += 1
+                    counts["longest"] = max(counts["longest"], counts["run"])
+                else:
+                    counts["run"] = 0
+            try:
+                interface.write(tau_w)
+            except SimulationDiverged as exc:
+                exc.result = finish(k + 1)
+                raise
+            except KdgcError as exc:
+                if not isinstance(exc, HardwareError):
+                    raise
+                stop_interface()
+                raise hardware_error(exc, k + 1, t) from None
+            except Exception as exc:
+                stop_interface()
+                raise hardware_error(exc, k + 1, t) from exc
+        done["stopped"] = True
+        interface.stop()
+    finally:
+        if not done["stopped"]:  # an error raised above (a SafetyStop has stopped already)
+            stop_interface()
+    return finish(T)

@@ -1,0 +1,160 @@
+"""The safety layer of :func:`kdgc.hardware.run`: what stands between the controller
+and every torque an interface writes (docs/hardware.md).
+
+Every cycle, on the torque to be written (kdgc's τ, less g(q) where the robot adds
+gravity itself):
+
+* a non-finite τ, or an exception from the controller → a damped stop;
+* the effort limits: τ clipped to the tighter of the URDF's and the robot's own [N m];
+* the rate limit: |τ_k − τ_{k−1}| ≤ rate·dt per joint [N m/s], the first command
+  ramping up from what the arm applies at the start: zero where the robot adds gravity
+  itself (τ_{−1} = 0, a Franka), g(q_0) where it does not (a simulated arm, held
+  against gravity at its start);
+* the watchdog: a state older than one period (missed periods) or a compute longer than
+  the budget (a late cycle) is counted; more than ``max_missed`` periods in a row →
+  a damped stop;
+* the contact force: ‖f‖ (force part) beyond ``max_force`` [N] → a damped stop.
+
+A damped stop writes τ = g(q) − D v (less g(q) where the robot adds it), rate-limited,
+until every |v| ≤ ``stop_speed`` or for ``stop_time``, then calls the interface's
+``stop()``, and only then raises :class:`SafetyStop`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kdgc._checks import as_scalar
+from kdgc.errors import ConfigurationError, KdgcError
+
+
+class SafetyStop(KdgcError):
+    """The safety layer stopped a run: the robot was damped and stopped before this was
+    raised.
+
+    Attributes:
+        cause: what triggered the stop (a sentence).
+        t: the time of the fault [s].
+        result: the :class:`kdgc.SimulationResult` of the run up to the fault (the
+            damped stop is in ``result.meta["stop"]``).
+    """
+
+    def __init__(self, cause: str, t: float, result=None):
+        self.cause, self.t, self.result = cause, float(t), result
+        super().__init__(f"safety stop at t = {t:.4f} s: {cause}; the robot was damped and "
+                         f"stopped (res = err.result holds the run up to the fault)")
+
+
+class HardwareError(KdgcError):
+    """The robot or its connection failed (a network loss, a reflex, a real-time
+    violation): no damped stop could be commanded.
+
+    Attributes:
+        t: the time of the failure [s] (nan before the first state).
+        result: the run up to the failure (a :class:`kdgc.SimulationResult`) or None.
+        log: the robot's own log, where it gives one (e.g. libfranka's), else [].
+    """
+
+    def __init__(self, message: str, t: float = float("nan"), result=None, log=None):
+        self.t, self.result, self.log = float(t), result, list(log or [])
+        super().__init__(message)
+
+
+def _per_joint(value, name: str, n: int | None):
+    if value is None or isinstance(value, str):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or (arr.ndim == 1 and n is not None and arr.shape != (n,)):
+        raise ConfigurationError(f"Safety's {name} must be a number or one value per joint, "
+                                 f"got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ConfigurationError(f"Safety's {name} must be finite and > 0, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Safety:
+    """The safety layer's settings (on by default; :meth:`off` is the pass-through that
+    :func:`kdgc.simulate` uses).
+
+    Args:
+        effort: the bound on |τ| written [N m]: "urdf" (the robot model's effort limits),
+            a number or one per joint, or None (only the robot's own bound).
+        rate: the bound on the written torque's rate [N m/s], a number or one per joint
+            (default 1000, Franka's), or None; the first command ramps from zero.
+        damping: the damped stop's joint damping D [N m s/rad] (number or per joint).
+        stop_speed: the damped stop ends when every |v| ≤ this [rad/s].
+        stop_time: the damped stop's longest duration [s].
+        budget: the compute budget of one cycle [s] (None: half the period): a cycle
+            computed later is counted as late.
+        max_missed: periods in a row that may be missed or late before a damped stop.
+        max_force: the bound on the contact force's magnitude ‖f‖ [N], or None.
+        enabled: False for the pass-through (no clipping, no stop; faults raise).
+    """
+
+    effort: object = "urdf"
+    rate: object = 1000.0
+    damping: object = 5.0
+    stop_speed: float = 0.05
+    stop_time: float = 1.0
+    budget: float | None = None
+    max_missed: int = 20
+    max_force: float | None = 100.0
+    enabled: bool = True
+
+    def __post_init__(self):
+        if self.effort is not None and not isinstance(self.effort, str):
+            _per_joint(self.effort, "effort", None)
+        elif isinstance(self.effort, str) and self.effort != "urdf":
+            raise ConfigurationError(f"Safety's effort must be 'urdf', a bound [N m] or None, "
+                                     f"got {self.effort!r}")
+        for name in ("rate", "damping"):
+            _per_joint(getattr(self, name), name, None)
+        if self.damping is None:
+            raise ConfigurationError("Safety's damping must be > 0 [N m s/rad], got None")
+        for name in ("stop_speed", "stop_time"):
+            if not as_scalar(getattr(self, name), f"Safety's {name}") > 0:
+                raise ConfigurationError(f"Safety's {name} must be > 0, got "
+                                         f"{getattr(self, name)!r}")
+        if self.budget is not None and not as_scalar(self.budget, "Safety's budget") > 0:
+            raise ConfigurationError(f"Safety's budget must be > 0 [s] or None, got "
+                                     f"{self.budget!r}")
+        if self.max_force is not None and not as_scalar(self.max_force,
+                                                        "Safety's max_force") > 0:
+            raise ConfigurationError(f"Safety's max_force must be > 0 [N] or None, got "
+                                     f"{self.max_force!r}")
+        if isinstance(self.max_missed, bool) or not isinstance(self.max_missed, int | np.integer) \
+                or self.max_missed < 0:
+            raise ConfigurationError(f"Safety's max_missed must be an integer >= 0, got "
+                                     f"{self.max_missed!r}")
+
+    @classmethod
+    def off(cls) -> Safety:
+        """The pass-through: τ is written as computed, nothing is counted against a bound
+        and a fault raises at once (kdgc.simulate's, where nothing can get hurt)."""
+        return cls(effort=None, rate=None, max_force=None, enabled=False)
+
+    def limits(self, robot, interface, dt: float):
+        """(effort bound (n,) or None [N m], largest step per period (n,) or None [N m],
+        damping (n,) [N m s/rad], budget [s]) for this robot and interface."""
+        n = robot.nv
+        effort = None
+        if self.effort == "urdf":
+            effort = robot.effort_limit
+            effort = np.where(np.isfinite(effort) & (effort > 0), effort, np.inf)
+        elif self.effort is not None:
+            effort = np.broadcast_to(_per_joint(self.effort, "effort", n), (n,)).astype(float)
+        own = getattr(interface, "effort_limit", None)
+        if own is not None and self.enabled:
+            effort = np.asarray(own, float) if effort is None else np.minimum(effort, own)
+        rate = None if self.rate is None else np.broadcast_to(
+            _per_joint(self.rate, "rate", n), (n,)).astype(float)
+        own = getattr(interface, "rate_limit", None)
+        if own is not None and self.enabled:
+            rate = np.asarray(own, float) if rate is None else np.minimum(rate, own)
+        step = None if rate is None else rate * dt
+        damping = np.broadcast_to(_per_joint(self.damping, "damping", n), (n,)).astype(float)
+        budget = 0.5 * dt if self.budget is None else float(self.budget)
+        return effort, step, damping, budget

@@ -1,0 +1,284 @@
+"""The control loop of kdgc.hardware and its safety layer, on kdgc's own engine behind the
+robot interface (kdgc.hardware.SimulatedRobot): fast, no network. The Franka over
+pylibfranka against franky-sim is in tests/test_franka.py."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import kdgc
+from kdgc.hardware import HardwareError, RobotState, Safety, SafetyStop, SimulatedRobot, run
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return kdgc.load_robot("panda", task="position", load_visuals=False)
+
+
+def _hold(robot, move=(0.0, 0.0, 0.0), duration=0.5):
+    """An impedance controller moving the tip by ``move`` [m] from the start."""
+    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
+    ref = kdgc.Quintic(s0.p, s0.p + np.asarray(move), duration)
+    return kdgc.ImpedanceController(robot, None, position=ref,
+                                    null=kdgc.JointPosture(robot.q0, 2.0))
+
+
+class Recording(SimulatedRobot):
+    """A simulated robot that records the calls in order, and can fail or skip periods."""
+
+    def __init__(self, *args, fail_read_at=None, skip_at=None, skip=0, adds_gravity=False,
+                 **kw):
+        super().__init__(*args, **kw)
+        self.events: list[str] = []
+        self.fail_read_at, self.skip_at, self.skip = fail_read_at, skip_at, skip
+        self.adds_gravity = adds_gravity
+        self._g = self.robot.model.createData()
+        self.reads = 0
+
+    def read_state(self):
+        if self.fail_read_at is not None and self.reads == self.fail_read_at:
+            raise ConnectionResetError("the robot's connection was closed")
+        if self.skip_at is not None and self.reads == self.skip_at:
+            self._k += self.skip  # the robot's clock moved on by `skip` periods unseen
+        self.reads += 1
+        self.events.append("read")
+        return super().read_state()
+
+    def write(self, tau):
+        self.events.append("write")
+        if self.adds_gravity:  # like a Franka: the robot adds g(q) to what is written
+            tau = tau + pin.computeGeneralizedGravity(self.robot.model, self._g, self.q)
+        super().write(tau)
+
+    def stop(self):
+        self.events.append("stop")
+
+
+def _steps_ok(res, rate=1000.0, adds_gravity=False):
+    """Every written torque within the rate limit from the first one, which ramps from
+    zero on a robot that adds gravity, from g(q0) on one that does not."""
+    tw = res.diagnostics["tau_written"]
+    start = np.zeros(tw.shape[1]) if adds_gravity else pin.computeGeneralizedGravity(
+        res.robot.model, res.robot.model.createData(), res.q[0])
+    steps = np.abs(np.diff(np.vstack([start, tw]), axis=0))
+    return steps.max() <= rate * res.dt * (1 + 1e-12)
+
+
+def test_run_defaults_log_written_torque_timing_and_meta(panda):
+    res = run(Recording(panda), _hold(panda, (0, 0.03, 0)), 0.3)
+    assert isinstance(res, kdgc.SimulationResult) and res.meta["complete"]
+    assert len(res.t) == 301 and np.allclose(np.diff(res.t), 1e-3)
+    assert res.diagnostics["tau_written"].shape == (301, 7)
+    assert _steps_ok(res)
+    effort = panda.effort_limit
+    assert np.all(np.abs(res.diagnostics["tau_written"]) <= effort + 1e-12)
+    timing = res.meta["timing"]
+    assert timing["cycles"] == 301 and timing["compute_p50"] > 0
+    assert timing["compute_p50"] <= timing["compute_p99"] <= timing["compute_max"]
+    assert res.meta["interface"] if "interface" in res.meta else res.meta["engine"] == "kdgc"
+    assert "timing (301 cycles" in str(res.report())
+
+
+def test_first_command_ramps_from_zero(panda):
+    """On a robot that adds gravity the controller's first τ − g(q) jumps (a 2 cm step of
+    the reference): the writes climb 1 N m a cycle from zero. A robot that does not add
+    gravity starts from g(q0), what holds it."""
+    s0 = panda.compute(panda.q0, np.zeros(panda.nv))
+    ctrl = kdgc.ImpedanceController(panda, None, position=kdgc.ConstantReference(
+        s0.p + [0.0, 0.02, 0.0]), null=kdgc.JointPosture(panda.q0, 2.0))
+    res = run(Recording(panda, adds_gravity=True), ctrl, 0.1)
+    tw = res.diagnostics["tau_written"]
+    data = panda.model.createData()
+    g0 = pin.computeGeneralizedGravity(panda.model, data, panda.q0)
+    assert np.abs(tw[0]).max() == pytest.approx(1.0)
+    assert np.abs(res.tau[0] - g0).max() > 5.0  # the controller asked for more at once
+    assert _steps_ok(res, adds_gravity=True)
+    res = run(Recording(panda), ctrl, 0.1)
+    first = res.diagnostics["tau_written"][0]
+    assert np.abs(first - g0).max() == pytest.approx(1.0)
+
+
+def test_rate_and_effort_limits_bound_what_is_written(panda):
+    safety = Safety(rate=200.0, effort=5.0)
+    res = run(Recording(panda, adds_gravity=True), _hold(panda, (0, 0.05, 0), 0.1), 0.05,
+              safety=safety)
+    tw = res.diagnostics["tau_written"]
+    assert np.abs(tw).max() <= 5.0 + 1e-12
+    assert np.abs(res.tau).max() > 5.0 and np.abs(tw).max() == pytest.approx(5.0)
+    assert _steps_ok(res, rate=200.0, adds_gravity=True)
+
+
+def test_gravity_is_taken_off_where_the_robot_adds_it(panda):
+    """A robot that adds g(q) itself gets τ − g(q): the tip holds its place. Counting
+    gravity twice (writing τ) or forgetting it (writing τ − 2g) would drop or lift it."""
+    ctrl = _hold(panda)
+    res = run(Recording(panda, adds_gravity=True), ctrl, 0.6)
+    data = panda.model.createData()
+    g = np.array([pin.computeGeneralizedGravity(panda.model, data, q).copy() for q in res.q])
+    tw = res.diagnostics["tau_written"]
+    late = res.t > 0.1  # after the ramp from zero
+    assert np.allclose(tw[late][:-1], (res.tau - g)[late][:-1], atol=1e-9)
+    assert np.linalg.norm(res.p[-1] - res.p[0]) < 2e-3
+    # the same run on a robot that does not add gravity holds as well: the torque is τ
+    res2 = run(Recording(panda), ctrl, 0.6)
+    assert np.allclose(res2.diagnostics["tau_written"][late][:-1], res2.tau[late][:-1])
+
+
+class _NaNAfter:
+    """A reference that returns NaN from t_bad on (a user's bug)."""
+
+    def __init__(self, inner, t_bad):
+        self.inner, self.t_bad = inner, t_bad
+        self.dim = getattr(inner, "dim", None)
+
+    def __call__(self, t):
+        p, v, a = self.inner(t)
+        if t >= self.t_bad:
+            return np.full_like(p, np.nan), v, a
+        return p, v, a
+
+
+def test_nan_reference_is_a_safety_stop_after_the_damped_stop(panda):
+    s0 = panda.compute(panda.q0, np.zeros(panda.nv))
+    ref = _NaNAfter(kdgc.Quintic(s0.p, s0.p + [0.0, 0.05, 0.0], 0.5), 0.25)
+    ctrl = kdgc.ImpedanceController(panda, None, position=ref,
+                                    null=kdgc.JointPosture(panda.q0, 2.0))
+    arm = Recording(panda)
+    with pytest.raises(SafetyStop) as err:
+        run(arm, ctrl, 0.5)
+    e = err.value
+    assert e.t == pytest.approx(0.25)
+    assert "position reference" in e.cause  # the NonFiniteError names the reference
+    # damped and stopped before the error reached us: stop was the last call
+    assert arm.events[-1] == "stop" and arm.events.count("stop") == 1
+    assert np.abs(arm.v).max() <= 0.05 + 1e-12
+    assert e.result.meta["stop"]["damping_cycles"] >= 1
+    assert len(e.result.t) == 250 and e.result.t[-1] == pytest.approx(0.249)
+    assert np.all(np.isfinite(e.result.tau))
+
+
+def test_controller_exception_is_a_safety_stop(panda):
+    inner = _hold(panda)
+
+    def ctrl(t, q, v, f):
+        if t >= 0.1:
+            raise RuntimeError("a bug in the user's controller")
+        return inner(t, q, v, f)
+
+    ctrl.dt = 1e-3
+    arm = Recording(panda)
+    with pytest.raises(SafetyStop, match="RuntimeError: a bug") as err:
+        run(arm, ctrl, 0.3)
+    assert isinstance(err.value.__cause__, RuntimeError)
+    assert arm.events[-1] == "stop"
+    assert len(err.value.result.t) == 100
+
+
+def test_stall_once_is_counted_late_and_the_run_goes_on(panda):
+    inner = _hold(panda)
+    stalled = []
+
+    def ctrl(t, q, v, f):
+        if t >= 0.05 and not stalled:
+            stalled.append(t)
+            time.sleep(5e-3)
+        return inner(t, q, v, f)
+
+    ctrl.dt = 1e-3
+    res = run(Recording(panda), ctrl, 0.1)
+    assert res.meta["complete"] and res.meta["timing"]["late"] >= 1
+    assert res.diagnostics["compute_time"].max() >= 5e-3
+
+
+def test_missed_periods_are_counted_and_too_many_stop(panda):
+    calm = Safety(budget=1.0)  # (no late cycle on a loaded machine: only the misses count)
+    res = run(Recording(panda, skip_at=30, skip=4), _hold(panda), 0.1, safety=calm)
+    assert res.meta["timing"]["missed"] == 4 and res.meta["timing"]["longest_missed_run"] == 4
+    arm = Recording(panda, skip_at=30, skip=30)
+    with pytest.raises(SafetyStop, match="watchdog: 30 periods"):
+        run(arm, _hold(panda), 0.2, safety=calm)
+    assert arm.events[-1] == "stop"
+
+
+def test_contact_force_beyond_the_bound_stops():
+    robot = kdgc.load_robot("planar3")
+    s0 = robot.compute(robot.q0, np.zeros(robot.nv))
+    wall = kdgc.Plane([s0.p[0] + 0.002, 0.0], [1.0, 0.0])
+    contact = kdgc.SpringDamperContact(wall, stiffness=5e3, damping=50.0)
+    ctrl = kdgc.HybridController(robot, wall, position=kdgc.ConstantReference(s0.p),
+                                 force=kdgc.LSPB([5.0], [40.0], 0.5, 0.1))
+    arm = Recording(robot, contact)
+    with pytest.raises(SafetyStop, match="contact force .* beyond the bound max_force = 20 N"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", kdgc.KdgcWarning)
+            run(arm, ctrl, 1.0, safety=Safety(max_force=20.0))
+    assert arm.events[-1] == "stop"
+
+
+def test_interface_failure_is_a_hardware_error_with_the_log(panda):
+    arm = Recording(panda, fail_read_at=40)
+    with pytest.raises(HardwareError, match="ConnectionResetError") as err:
+        run(arm, _hold(panda), 0.1)
+    assert len(err.value.result.t) == 40
+    assert arm.events[-1] == "stop"
+
+
+def test_simulate_is_the_loop_with_the_pass_through_safety():
+    """kdgc.simulate and run(SimulatedRobot, safety=Safety.off()) are one loop: the
+    same samples bit for bit; with the defaults on the paper's hybrid run (its torques
+    stay within the planar arm's limits and rates) nothing is clipped either."""
+    from kdgc.experiments.paper import paper_setup
+
+    robot, ctrl, contact = paper_setup("hybrid")
+    a = kdgc.simulate(robot, ctrl, contact, duration=0.2, dt=1e-3, substeps=10)
+    b = run(SimulatedRobot(robot, contact, dt=1e-3, substeps=10), ctrl, 0.2,
+            safety=Safety.off())
+    for key in ("q", "v", "tau", "p", "pdot", "f", "energy"):
+        assert np.array_equal(getattr(a, key), getattr(b, key)), key
+    assert "tau_written" not in a.diagnostics and "timing" in a.meta
+    assert a.diagnostics["compute_time"].shape == (201,)
+
+
+def test_simulate_keeps_raising_simulation_diverged_on_nan_torque():
+    robot = kdgc.load_robot("planar3")
+
+    def ctrl(t, q, v, f):
+        return np.full(3, np.nan) if t >= 0.01 else np.zeros(3)
+
+    with pytest.raises(kdgc.SimulationDiverged) as err:
+        kdgc.simulate(robot, ctrl, duration=0.05, dt=1e-3)
+    assert len(err.value.result.t) == 10
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(rate=-1.0), "rate must be finite and > 0"),
+    (dict(effort="max"), "effort must be 'urdf'"),
+    (dict(max_force=0.0), "max_force must be > 0"),
+    (dict(max_missed=1.5), "max_missed must be an integer"),
+    (dict(damping=[1.0, np.nan]), "damping must be finite"),
+])
+def test_bad_safety_settings_are_refused(kw, match):
+    with pytest.raises(kdgc.ConfigurationError, match=match):
+        Safety(**kw)
+
+
+def test_bad_run_arguments_are_refused(panda):
+    with pytest.raises(kdgc.ConfigurationError, match="robot interface"):
+        run(object(), _hold(panda), 0.1)
+    with pytest.raises(kdgc.ConfigurationError, match="whole number"):
+        run(Recording(panda), _hold(panda), 0.0105)
+    with pytest.raises(kdgc.ConfigurationError, match="safety must be"):
+        run(Recording(panda), _hold(panda), 0.1, safety={"rate": 1.0})
+
+    class Wrong(Recording):
+        def read_state(self):
+            s = super().read_state()
+            return RobotState(s.t, s.q, s.v, None, np.zeros(6), "tool")
+
+    with pytest.raises(kdgc.ConfigurationError, match="frame 'tool'"):
+        run(Wrong(panda), _hold(panda), 0.1)
