@@ -3,10 +3,11 @@ interface it drives (:class:`RobotInterface`, :class:`RobotState`), kdgc's simul
 plants behind it (:class:`SimulatedRobot`) and a Franka through pylibfranka
 (:class:`Franka`, the ``kdgc[franka]`` extra). docs/hardware.md has the conventions."""
 
+from kdgc.hardware.franka import Franka
 from kdgc.hardware.interface import RobotInterface, RobotState
 from kdgc.hardware.loop import run
 from kdgc.hardware.safety import HardwareError, Safety, SafetyStop
 from kdgc.hardware.simulated import SimulatedRobot
 
-__all__ = ["HardwareError", "RobotInterface", "RobotState", "Safety", "SafetyStop",
+__all__ = ["Franka", "HardwareError", "RobotInterface", "RobotState", "Safety", "SafetyStop",
            "SimulatedRobot", "run"]

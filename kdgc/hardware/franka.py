@@ -1,0 +1,248 @@
+"""A Franka (FR3) through pylibfranka, Franka Robotics' own Python client of libfranka
+(``pip install kdgc[franka]``), as a :class:`kdgc.hardware.RobotInterface`.
+
+Conventions (docs/hardware.md):
+
+* **gravity**: the robot adds g(q) to every torque it is sent, so the loop writes kdgc's
+  τ − g(q) (``adds_gravity = True``); ``res.diagnostics["tau_written"]`` is that, as sent;
+* **limits**: 1000 N m/s torque rate and 87 N m (joints 1–4) / 12 N m (joints 5–7)
+  effort, Franka's, applied by the safety layer before anything is sent;
+* **force** ``"robot"``: the robot's own estimate ``O_F_ext_hat_K`` is the wrench the
+  **environment applies on the robot**, in the base frame, at the stiffness frame K (the
+  TCP by default); kdgc's f is the force the **robot applies**: the state's wrench is
+  −O_F_ext_hat_K;
+* **collision thresholds**: set to :data:`CONTACT_THRESHOLDS` (100 N m, 100 N: the
+  values of Franka's own force-control examples), so that a deliberate contact does not
+  trip the robot's reflex; the safety layer's ``max_force`` bounds the force instead.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from kdgc._checks import as_scalar
+from kdgc.errors import ConfigurationError, ModelMismatch
+from kdgc.hardware.interface import RobotState
+from kdgc.hardware.safety import HardwareError
+
+#: Franka's torque rate limit [N m/s] per joint
+RATE_LIMIT = 1000.0
+#: Franka's effort limits [N m] (joints 1–4, 5–7)
+EFFORT_LIMIT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+#: collision thresholds for contact work: (lower, upper) torque [N m], (lower, upper) force
+#: [N] (Franka's force-control examples)
+CONTACT_THRESHOLDS = ((100.0,) * 7, (100.0,) * 7, (100.0,) * 6, (100.0,) * 6)
+#: default tolerance of the start-up model check: ‖M_kdgc − M_robot‖ / ‖M_robot‖ [-]
+MODEL_RTOL = 0.01
+#: absolute tolerance of the gravity and Coriolis checks [N m]
+MODEL_ATOL = 0.5
+
+
+def _pylibfranka():
+    try:
+        import pylibfranka
+    except ImportError as exc:
+        raise ConfigurationError(
+            "kdgc.hardware.Franka needs pylibfranka: pip install 'kdgc[franka]'") from exc
+    return pylibfranka
+
+
+def _robot_errors(plf) -> tuple:
+    return (plf.ControlException, plf.NetworkException, plf.RealtimeException,
+            plf.CommandException, plf.FrankaException, plf.InvalidOperationException)
+
+
+class Franka:
+    """A Franka arm at ``address`` (real, or a simulator speaking its protocol).
+
+    Connects, sets the collision thresholds and checks the model at construction; the
+    torque control starts at the first :meth:`read_state` (kdgc.hardware.run).
+
+    Args:
+        address: the robot's host name or IP address.
+        robot: the kdgc model of the arm (None: ``kdgc.load_robot("fr3")``).
+        force: the wrench handed to the controller: "robot" (−O_F_ext_hat_K, the robot's
+            estimate, base frame), a callable (t [s], q, v) -> (6,) wrench the robot
+            applies [N, N m], world (a user's force-torque sensor turned into that
+            convention), or None (no force: zero).
+        realtime: "ignore" (pylibfranka's RealtimeConfig.kIgnore: any kernel) or "enforce"
+            (a real-time kernel required; use it on a real robot).
+        check_model: compare kdgc's M(q), Coriolis and gravity with the robot's
+            ``load_model()`` at the measured start state and refuse a difference.
+        rtol: the mass matrix's tolerance (relative, Frobenius norm) [-].
+        thresholds: the collision thresholds (lower τ (7,), upper τ (7,) [N m], lower f
+            (6,), upper f (6,) [N]), or None to leave the robot's own.
+
+    Raises:
+        ConfigurationError: a bad argument, or pylibfranka missing.
+        ModelMismatch: kdgc's model differs from the robot's (the numbers are given).
+        HardwareError: the robot cannot be reached.
+    """
+
+    dt = 1e-3
+    adds_gravity = True
+
+    def __init__(self, address: str, robot=None, force="robot", realtime: str = "ignore",
+                 check_model: bool = True, rtol: float = MODEL_RTOL,
+                 thresholds=CONTACT_THRESHOLDS):
+        from kdgc.registry import load_robot
+        from kdgc.robot import require_robot
+
+        if not isinstance(address, str) or not address:
+            raise ConfigurationError(f"address must be the robot's host name or IP address "
+                                     f"(a str), got {address!r}")
+        if not (force is None or force == "robot" or callable(force)):
+            raise ConfigurationError(
+                f"force must be 'robot' (the robot's estimate O_F_ext_hat_K), a callable "
+                f"(t, q, v) -> wrench (6,) [N, N m] the robot applies, world, or None; got "
+                f"{force!r}")
+        if realtime not in ("ignore", "enforce"):
+            raise ConfigurationError(f"realtime must be 'ignore' or 'enforce' (a real-time "
+                                     f"kernel, on a real robot), got {realtime!r}")
+        self.robot = load_robot("fr3") if robot is None else require_robot(robot)
+        if self.robot.nv != 7:
+            raise ConfigurationError(f"a Franka has 7 joints, the robot model "
+                                     f"'{self.robot.name}' has {self.robot.nv}")
+        self.address, self.force, self.realtime = address, force, realtime
+        self.rtol = as_scalar(rtol, "rtol")
+        self.effort_limit = np.array(EFFORT_LIMIT)
+        self.rate_limit = np.full(7, RATE_LIMIT)
+        self._plf = plf = _pylibfranka()
+        self._errors = _robot_errors(plf)
+        self._data = self.robot.model.createData()
+        self._ctrl = None
+        self._pending = False
+        self._last = np.zeros(7)
+        self._t = 0.0
+        self.read_wait: list[float] = []  # time spent in readOnce per cycle [s]
+        config = (plf.RealtimeConfig.kIgnore if realtime == "ignore"
+                  else plf.RealtimeConfig.kEnforce)
+        try:
+            self._franka = plf.Robot(address, config)
+            if thresholds is not None:
+                self._franka.set_collision_behavior(*[list(x) for x in thresholds])
+            self.model_check = self._check_model() if check_model else None
+        except self._errors as exc:
+            raise HardwareError(f"cannot use the Franka at {address!r}: "
+                                f"{type(exc).__name__}: {exc}") from exc
+
+    # ------------------------------------------------------------ start-up
+    def _check_model(self) -> dict:
+        """Compare kdgc's dynamics with the robot's ``load_model()`` at the measured state."""
+        state = self._franka.read_once()
+        model = self._franka.load_model()
+        q, v = np.array(state.q), np.array(state.dq)
+        M_r = np.array(model.mass(state)).reshape(7, 7, order="F")
+        c_r, g_r = np.array(model.coriolis(state)), np.array(model.gravity(state))
+        rm, data = self.robot.model, self._data
+        M = pin.crba(rm, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        c = pin.computeCoriolisMatrix(rm, data, q, v) @ v
+        g = pin.computeGeneralizedGravity(rm, data, q).copy()
+        eM = float(np.linalg.norm(M - M_r) / np.linalg.norm(M_r))
+        ec = float(np.abs(c - c_r).max())
+        if np.all(g_r == 0.0) and float(np.abs(v).max()) < 1e-2:
+            # the robot's model gives no gravity (a simulator's): the measured torque at
+            # rest is the gravity torque
+            g_r, g_source = np.array(state.tau_J), "tau_J at rest"
+        else:
+            g_source = "load_model().gravity"
+        eg = float(np.abs(g - g_r).max())
+        check = {"mass_rel": eM, "coriolis_abs": ec, "gravity_abs": eg,
+                 "gravity_from": g_source, "rtol": self.rtol, "atol": MODEL_ATOL}
+        if eM > self.rtol or ec > MODEL_ATOL or eg > MODEL_ATOL:
+            j = int(np.argmax(np.abs(g - g_r)))
+            raise ModelMismatch(
+                f"kdgc's model '{self.robot.name}' is not the robot's at {self.address}: at the "
+                f"measured q the mass matrix differs by {eM:.3g} (relative, Frobenius; "
+                f"tolerance {self.rtol:g}), the Coriolis torque by {ec:.3g} N m and the "
+                f"gravity torque by {eg:.3g} N m (tolerance {MODEL_ATOL:g} N m; joint {j + 1}: "
+                f"kdgc {g[j]:.4g}, robot {g_r[j]:.4g} N m, from {g_source}); M(q) diagonal "
+                f"kdgc {np.round(np.diag(M), 4).tolist()}, robot "
+                f"{np.round(np.diag(M_r), 4).tolist()} kg m²; load the robot's own model "
+                f"(kdgc.load_robot('fr3') for an FR3, with its load)")
+        return check
+
+    # ------------------------------------------------------------ the interface
+    def read_state(self) -> RobotState:
+        """The robot's next state (blocks in readOnce until it comes, 1 ms)."""
+        try:
+            if self._ctrl is None:
+                self._ctrl = self._franka.start_torque_control()
+                self._t = 0.0
+            w0 = time.perf_counter()
+            s, d = self._ctrl.readOnce()
+            self.read_wait.append(time.perf_counter() - w0)
+        except self._errors as exc:
+            self._ctrl, self._pending = None, False
+            raise HardwareError(f"the Franka at {self.address!r} failed: "
+                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+        self._pending = True
+        self._t += d.to_sec()
+        q, v = np.array(s.q), np.array(s.dq)
+        force = self.force
+        if force == "robot":
+            wrench = -np.array(s.O_F_ext_hat_K)  # the environment on the robot → the robot's
+        elif force is None:
+            wrench = None
+        else:
+            wrench = np.asarray(force(self._t, q, v), dtype=float)
+        return RobotState(self._t, q, v, np.array(s.tau_J), wrench, "world")
+
+    def write(self, tau) -> None:
+        """Send τ (7,) [N m], without gravity (the robot adds it), for the next 1 ms."""
+        try:
+            self._ctrl.writeOnce(self._plf.Torques(tau.tolist()))
+        except self._errors as exc:
+            self._ctrl, self._pending = None, False
+            raise HardwareError(f"the Franka at {self.address!r} failed: "
+                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+        self._last = tau
+        self._pending = False
+
+    def stop(self) -> None:
+        """End the torque control: the last torque again, with ``motion_finished`` (the
+        robot then holds its position with its own controller)."""
+        ctrl, self._ctrl = self._ctrl, None
+        if ctrl is None:
+            return
+        if not self._pending:  # libfranka expects a command after every read
+            ctrl.readOnce()
+        cmd = self._plf.Torques(np.asarray(self._last, dtype=float).tolist())
+        cmd.motion_finished = True
+        ctrl.writeOnce(cmd)
+        self._pending = False
+
+    def read_once(self) -> RobotState:
+        """One state outside a run (no control), t = 0."""
+        s = self._franka.read_once()
+        return RobotState(0.0, np.array(s.q), np.array(s.dq), np.array(s.tau_J),
+                          -np.array(s.O_F_ext_hat_K), "world")
+
+    def close(self) -> None:
+        """Disconnect (the robot accepts one client at a time); the object is unusable
+        after it."""
+        if self._ctrl is not None:
+            try:
+                self.stop()
+            except self._errors:
+                pass
+        self._ctrl, self._franka = None, None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def describe(self) -> dict:
+        """The interface (kept in ``SimulationResult.meta``)."""
+        return {"interface": "franka", "address": self.address,
+                "force": self.force if self.force in (None, "robot") else "callable",
+                "realtime": self.realtime, "model_check": self.model_check}
+
+    def __repr__(self):
+        return f"Franka({self.address!r}, robot={self.robot.name!r}, force={self.force!r})"

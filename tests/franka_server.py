@@ -1,0 +1,150 @@
+"""A franky-sim server for kdgc's Franka tests: franky-sim's FR3 in MuJoCo, speaking
+libfranka's network protocol, run as its own process (``python tests/franka_server.py``;
+pylibfranka's blocking calls starve a server thread in the client's process).
+
+What it adds to franky-sim's scene (``--table Z``):
+
+* a tip sphere of radius ``--radius`` [m] centred on the hand's TCP (``fr3_hand_tcp``,
+  0.1034 m along the hand's z axis), and a table whose top is at height Z [m];
+* one contact between them (an explicit MuJoCo pair: nothing else touches the table),
+  with MuJoCo's solref/solimp from kdgc's mapping of a :class:`kdgc.SpringDamperContact`
+  of stiffness ``--stiffness`` [N/m] and damping ``--damping`` [N s/m]
+  (:func:`kdgc.simulation.engines.mujoco_contact.contact_params`), so the table behaves
+  as kdgc's spring-damper on the plane z = Z + radius seen by the TCP;
+* **a stand-in for the robot's estimate**: franky-sim leaves ``O_F_ext_hat_K`` at zero
+  (a real FR3 estimates it from its joint torques); this server reports the tip's
+  MuJoCo contact wrench there instead, in Franka's convention: the wrench the
+  environment applies on the robot, base frame, moment about the TCP.
+
+The first line it prints is ``kdgc-franka-server <address>`` once it listens; then,
+each time the robot's motion ends, nothing; on SIGTERM it exits. With ``--state FILE``
+it writes the server's own q and tip contact force to FILE (JSON) every 100 ms and at
+exit, for the tests to measure the run from the server's side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+
+def _table_scene(sim, z: float, radius: float, stiffness: float, damping: float):
+    """Add the tip sphere, the table and their contact to franky-sim's scene (before
+    the server starts); returns a function that turns MuJoCo's contact into the wrench."""
+    import mujoco
+
+    import kdgc
+    from kdgc.simulation.engines.mujoco_contact import contact_params
+
+    hand = next(b for b in sim.worldbody.iter("body") if b.get("name") == "robot0_hand")
+    ET.SubElement(hand, "geom", name="kdgc_tip", type="sphere", size=f"{radius}",
+                  pos="0 0 0.1034", contype="0", conaffinity="0", rgba="0.9 0.2 0.2 1",
+                  mass="0")
+    ET.SubElement(sim.worldbody, "geom", name="kdgc_table", type="box",
+                  size="0.6 0.6 0.05", pos=f"0.5 0 {z - 0.05}", contype="0",
+                  conaffinity="0", rgba="0.6 0.5 0.4 1")
+    # Â of the hand (MuJoCo's inverse effective mass at qpos0) from a first compile
+    first = mujoco.MjModel.from_xml_string(ET.tostring(sim.scene, encoding="unicode"))
+    inv_weight = float(first.body_invweight0[first.body("robot0_hand").id][0])
+    plane = kdgc.Plane([0.0, 0.0, z + radius], [0.0, 0.0, -1.0])
+    params = contact_params(kdgc.SpringDamperContact(plane, stiffness, damping), inv_weight)
+    contact = sim.scene.find("contact")
+    ET.SubElement(contact, "pair", geom1="kdgc_tip", geom2="kdgc_table", condim="1",
+                  solref=" ".join(f"{x:.10g}" for x in params["solref"]),
+                  solimp=" ".join(f"{x:.10g}" for x in params["solimp"]))
+
+
+def _tip_wrench(mjm, mjd, tip: int, tcp) -> np.ndarray:
+    """O_F_ext_hat_K's stand-in: the wrench the table applies on the robot (6,), base
+    frame, moment about the TCP."""
+    import mujoco
+
+    w = np.zeros(6)
+    f6 = np.zeros(6)
+    for i in range(mjd.ncon):
+        con = mjd.contact[i]
+        if tip not in (con.geom[0], con.geom[1]):
+            continue
+        mujoco.mj_contactForce(mjm, mjd, i, f6)
+        on_geom2 = con.frame.reshape(3, 3).T @ f6[:3]  # geom1 on geom2, world
+        on_robot = on_geom2 if con.geom[1] == tip else -on_geom2
+        w[:3] += on_robot
+        w[3:] += np.cross(con.pos - tcp, on_robot)
+    return w
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--table", type=float, default=None, help="table top height [m]")
+    ap.add_argument("--radius", type=float, default=0.005, help="tip sphere radius [m]")
+    ap.add_argument("--stiffness", type=float, default=1e4, help="table stiffness [N/m]")
+    ap.add_argument("--damping", type=float, default=100.0, help="table damping [N s/m]")
+    ap.add_argument("--state", default=None, help="file the server's state is written to")
+    ap.add_argument("--hostname", default="127.0.0.1")
+    args = ap.parse_args(argv)
+
+    import franky_sim
+    from franky_sim.mujoco_simulator import FrankaMujocoRobot, MujocoSimulator
+
+    sim = MujocoSimulator()
+    holder: dict = {}
+
+    class TableRobot(FrankaMujocoRobot):
+        """franky-sim's FR3 reporting the tip's contact wrench as O_F_ext_hat_K."""
+
+        @property
+        def state(self):
+            st = super().state
+            w = holder.get("wrench")
+            return st if w is None else st.replace(O_F_ext_hat_K=tuple(w.tolist()))
+
+    def write_state(robot, tcp):
+        w = holder.get("wrench")
+        with open(args.state + ".tmp", "w") as fh:
+            json.dump({"q": [float(x) for x in robot.inner_state.q],
+                       "dq": [float(x) for x in robot.inner_state.dq], "tcp": tcp.tolist(),
+                       "steps": holder["n"], "wrench": None if w is None else w.tolist()}, fh)
+        os.replace(args.state + ".tmp", args.state)
+
+    with sim:
+        robot = sim.add_robot()
+        robot.__class__ = TableRobot  # (franky-sim's add_robot builds its own class)
+        if args.table is not None:
+            _table_scene(sim, args.table, args.radius, args.stiffness, args.damping)
+
+        def after_step(s):
+            mjm, mjd = s.model, s.data
+            if "hand" not in holder:
+                holder["tip"] = mjm.geom("kdgc_tip").id if args.table is not None else None
+                holder["hand"] = mjm.body("robot0_hand").id
+                holder["n"] = 0
+            rot = mjd.xmat[holder["hand"]].reshape(3, 3)
+            tcp = mjd.xpos[holder["hand"]] + rot @ np.array([0.0, 0.0, 0.1034])
+            if holder["tip"] is not None:
+                holder["wrench"] = _tip_wrench(mjm, mjd, holder["tip"], tcp)
+            holder["n"] += 1
+            holder["tcp"] = tcp
+            if args.state and holder["n"] % 50 == 0:
+                write_state(robot, tcp)
+
+        sim.register_post_step_callback(after_step)
+        with franky_sim.SimulationServer(sim, hostname_candidates=[args.hostname]) as server:
+            def bye(*_):
+                server.running = False
+
+            signal.signal(signal.SIGTERM, bye)
+            print(f"kdgc-franka-server {robot.hostname}", flush=True)
+            server.run_forever()
+            if args.state and "tcp" in holder:
+                write_state(robot, holder["tcp"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

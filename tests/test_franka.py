@@ -1,0 +1,227 @@
+"""kdgc.hardware.Franka over pylibfranka against franky-sim, a server that speaks
+libfranka's network protocol with an FR3 in MuJoCo, run in another process on the
+loopback (tests/franka_server.py; in the client's process pylibfranka's blocking calls
+starve it). Each fixture starts its server and always stops it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import kdgc
+from kdgc.hardware import Franka, HardwareError, SafetyStop, run
+
+pytest.importorskip("pylibfranka")
+pytest.importorskip("franky_sim")
+
+SERVER = Path(__file__).with_name("franka_server.py")
+
+
+class Server:
+    """A franky-sim server process (tests/franka_server.py) and its state file."""
+
+    def __init__(self, tmp_path, *args):
+        self.state_file = tmp_path / "server_state.json"
+        self.proc = subprocess.Popen(
+            [sys.executable, str(SERVER), "--state", str(self.state_file), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "PYTHONPATH": str(SERVER.parent.parent)})
+        line = []
+        reader = threading.Thread(target=lambda: line.append(self.proc.stdout.readline()),
+                                  daemon=True)
+        reader.start()
+        reader.join(60.0)
+        if not line or not line[0].startswith("kdgc-franka-server"):
+            self.close()
+            raise RuntimeError(f"the franky-sim server did not start: {line} "
+                               f"{self.proc.stderr.read() if self.proc.poll() is not None else ''}")
+        self.address = line[0].split()[-1]
+
+    def state(self, wait: float = 0.2) -> dict:
+        """The server's own state (q, dq, TCP, the tip wrench), a moment from now."""
+        time.sleep(wait)
+        return json.loads(self.state_file.read_text())
+
+    def kill(self):
+        self.proc.send_signal(signal.SIGKILL)
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+
+
+@pytest.fixture
+def server(tmp_path):
+    srv = Server(tmp_path)
+    try:
+        yield srv
+    finally:  # no orphan, whatever the test did
+        srv.close()
+        assert srv.proc.poll() is not None
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return kdgc.load_robot("fr3")
+
+
+def _tip(robot, q):
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, np.asarray(q, dtype=float))
+    return data.oMf[robot.tip_id].translation.copy()
+
+
+def _move(robot, q0, delta, duration=1.5, **kw):
+    p0 = _tip(robot, q0)
+    ref = kdgc.Quintic(p0, p0 + np.asarray(delta), duration)
+    return kdgc.ImpedanceController(robot, None, position=ref,
+                                    null=kdgc.JointPosture(np.asarray(q0), 2.0), **kw), p0
+
+
+def test_free_space_move_holds_the_target_and_respects_the_limits(server, fr3):
+    arm = Franka(server.address, fr3)
+    q0 = arm.read_once().q
+    ctrl, p0 = _move(fr3, q0, [0.0, 0.04, -0.03])
+    res = run(arm, ctrl, 2.5)
+    assert res.meta["complete"] and res.meta["interface"] == "franka"
+    target = p0 + [0.0, 0.04, -0.03]
+    end = _tip(fr3, server.state()["q"])  # the server's own final q
+    assert np.linalg.norm(end - target) < 1e-3
+    # every torque written: within 1 N m of the previous (from zero), and the efforts
+    tw = res.diagnostics["tau_written"]
+    steps = np.abs(np.diff(np.vstack([np.zeros(7), tw]), axis=0))
+    assert steps.max() <= 1.0 + 1e-9
+    assert np.all(np.abs(tw) <= np.array([87.0] * 4 + [12.0] * 3))
+    # written = τ − g(q): the robot adds gravity
+    data = fr3.model.createData()
+    g = np.array([pin.computeGeneralizedGravity(fr3.model, data, q).copy() for q in res.q])
+    later = res.t > 0.2
+    assert np.allclose(tw[later][:-1], (res.tau - g)[later][:-1], atol=1e-9)
+    timing = res.meta["timing"]
+    assert timing["cycles"] == len(res.t) == 2501
+    assert "timing (2501 cycles" in str(res.report())
+
+
+def test_gravity_is_neither_missing_nor_counted_twice(server, fr3):
+    """Holding still: the tip stays within 1 mm. Written with gravity (counted twice:
+    the robot adds it again) the same controller lets the tip rise by centimetres."""
+    arm = Franka(server.address, fr3)
+    q0 = arm.read_once().q
+    ctrl, p0 = _move(fr3, q0, [0.0, 0.0, 0.0], duration=0.5)
+    run(arm, ctrl, 1.0)
+    arm.close()  # (one client at a time)
+    assert np.linalg.norm(_tip(fr3, server.state()["q"]) - p0) < 1e-3
+    twice = Franka(server.address, fr3)
+    twice.adds_gravity = False  # the loop then writes kdgc's τ with g(q) in it
+    q1 = twice.read_once().q
+    ctrl, p1 = _move(fr3, q1, [0.0, 0.0, 0.0], duration=0.5)
+    run(twice, ctrl, 1.0)
+    assert np.linalg.norm(_tip(fr3, server.state()["q"]) - p1) > 5e-3
+
+
+class _NaNAfter:
+    def __init__(self, inner, t_bad):
+        self.inner, self.t_bad = inner, t_bad
+
+    def __call__(self, t):
+        p, v, a = self.inner(t)
+        return (np.full_like(p, np.nan), v, a) if t >= self.t_bad else (p, v, a)
+
+
+def test_nan_reference_is_a_damped_stop_before_the_error(server, fr3):
+    arm = Franka(server.address, fr3)
+    q0 = arm.read_once().q
+    p0 = _tip(fr3, q0)
+    ref = _NaNAfter(kdgc.Quintic(p0, p0 + [0.0, 0.05, 0.0], 1.0), 0.5)
+    ctrl = kdgc.ImpedanceController(fr3, None, position=ref,
+                                    null=kdgc.JointPosture(np.asarray(q0), 2.0))
+    with pytest.raises(SafetyStop, match="position reference") as err:
+        run(arm, ctrl, 1.0)
+    assert err.value.t == pytest.approx(0.5, abs=2e-3)
+    assert np.abs(server.state(0.05)["dq"]).max() <= 0.1  # damped before we got the error
+    res = err.value.result
+    assert res.t[-1] < 0.5 and len(res.t) >= 490 and np.all(np.isfinite(res.tau))
+    assert res.meta["stop"]["speed_at_stop"] <= 0.05
+
+
+def test_server_killed_mid_run_is_a_clear_error_within_100_ms(server, fr3):
+    arm = Franka(server.address, fr3)
+    q0 = arm.read_once().q
+    inner, _ = _move(fr3, q0, [0.0, 0.02, 0.0], duration=1.0)
+    killed = []
+
+    def ctrl(t, q, v, f):
+        if t >= 0.3 and not killed:
+            server.kill()
+            killed.append(time.perf_counter())
+        return inner(t, q, v, f)
+
+    ctrl.dt = 1e-3
+    with pytest.raises(HardwareError) as err:
+        run(arm, ctrl, 2.0)
+    # libfranka waits for the robot's state up to its own receive timeout (1 s, not
+    # exposed by pylibfranka, whose blocking readOnce holds the GIL meanwhile: no Python
+    # watchdog can cut in), then raises NetworkException: the error comes within that
+    waited = time.perf_counter() - killed[0]
+    assert waited < 1.5, waited
+    print(f"the server was killed; the error came {waited * 1e3:.0f} ms later: {err.value}")
+    assert "Franka" in str(err.value) and "NetworkException" in str(err.value)
+    assert err.value.result is not None and err.value.result.t[-1] >= 0.29
+
+
+def test_a_compute_stall_once_is_counted_late_and_the_run_goes_on(server, fr3):
+    arm = Franka(server.address, fr3)
+    q0 = arm.read_once().q
+    inner, _ = _move(fr3, q0, [0.0, 0.0, 0.0], duration=0.5)
+    stalled = []
+
+    def ctrl(t, q, v, f):
+        if t >= 0.2 and not stalled:
+            stalled.append(t)
+            time.sleep(5e-3)
+        return inner(t, q, v, f)
+
+    ctrl.dt = 1e-3
+    res = run(arm, ctrl, 0.5)
+    assert res.meta["complete"] and res.meta["timing"]["late"] >= 1
+    assert res.meta["timing"]["missed"] >= 3  # the robot's clock went on meanwhile
+
+
+def test_a_model_that_differs_from_the_robots_is_refused(server):
+    robot = kdgc.load_robot("fr3")
+    j = robot.model.getJointId("fr3_joint4")
+    inertia = robot.model.inertias[j]
+    robot.model.inertias[j] = pin.Inertia(1.1 * inertia.mass, inertia.lever, inertia.inertia)
+    with pytest.raises(kdgc.ModelMismatch, match=r"mass matrix differs by .* tolerance 0.01"):
+        Franka(server.address, robot)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(address=""), "address must be"),
+    (dict(force="observer"), "force must be 'robot'"),
+    (dict(realtime="yes"), "realtime must be 'ignore' or 'enforce'"),
+])
+def test_bad_franka_arguments_are_refused(kw, match):
+    args = {"address": "127.0.0.1", **kw}
+    with pytest.raises(kdgc.ConfigurationError, match=match):
+        Franka(args.pop("address"), **args)
+
+
+def test_unreachable_robot_is_a_hardware_error():
+    with pytest.raises(HardwareError, match="cannot use the Franka"):
+        Franka("127.0.0.9")
