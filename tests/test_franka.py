@@ -19,7 +19,7 @@ import pinocchio as pin
 import pytest
 
 import kdgc
-from kdgc.hardware import Franka, HardwareError, SafetyStop, run
+from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, run
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
@@ -225,3 +225,42 @@ def test_bad_franka_arguments_are_refused(kw, match):
 def test_unreachable_robot_is_a_hardware_error():
     with pytest.raises(HardwareError, match="cannot use the Franka"):
         Franka("127.0.0.9")
+
+
+@pytest.fixture
+def table_server(tmp_path, fr3):
+    """A server whose table top is 5 mm below the start TCP: the tip sphere (5 mm) touches
+    it at the start; the contact a spring of 1e4 N/m, 100 N s/m (kdgc's MuJoCo mapping)."""
+    z0 = _tip(fr3, fr3.q0)[2]
+    srv = Server(tmp_path, "--table", f"{z0 - 0.005:.6f}", "--stiffness", "1e4",
+                 "--damping", "100")
+    try:
+        yield srv
+    finally:
+        srv.close()
+        assert srv.proc.poll() is not None
+
+
+def test_the_force_is_the_robots_on_the_table_the_opposite_of_O_F_ext_hat_K(table_server,
+                                                                            fr3):
+    """The server reports, standing in for the FR3's own estimate, the tip's MuJoCo contact
+    wrench as O_F_ext_hat_K: the table pushes the robot up (+z). kdgc's f, the force the
+    robot applies, points down: f = −O_F_ext_hat_K (docs/hardware.md)."""
+    arm = Franka(table_server.address, fr3)
+    q0 = arm.read_once().q
+    ctrl, p0 = _move(fr3, q0, [0.0, 0.0, -0.01], duration=0.5)
+    res = run(arm, ctrl, 1.0)
+    server = table_server.state(0.0)["wrench"]  # (taken after the run)
+    assert res.f[-1][2] < -5.0  # pressing down [N]
+    assert server[2] > 5.0  # the table on the robot, upwards
+    assert res.f[-1][2] == pytest.approx(-server[2], rel=0.2)
+
+
+def test_a_contact_force_beyond_the_bound_stops_the_run(table_server, fr3):
+    arm = Franka(table_server.address, fr3)
+    q0 = arm.read_once().q
+    ctrl, _ = _move(fr3, q0, [0.0, 0.0, -0.02], duration=0.5)
+    with pytest.raises(SafetyStop, match="contact force .* max_force = 5 N") as err:
+        run(arm, ctrl, 1.0, safety=Safety(max_force=5.0))
+    assert err.value.result.meta["stop"]["speed_at_stop"] <= 0.05
+    assert np.abs(table_server.state(0.05)["dq"]).max() <= 0.1
