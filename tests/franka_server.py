@@ -28,10 +28,55 @@ import argparse
 import json
 import os
 import signal
+import subprocess
 import sys
+import threading
+import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
+
+SERVER = Path(__file__).resolve()
+
+
+class Server:
+    """This server as a process (started here, stopped by :meth:`close`) and its state
+    file: what the tests and benchmarks/bench_hardware.py run against."""
+
+    def __init__(self, tmp_path, *args):
+        self.state_file = tmp_path / "server_state.json"
+        self.proc = subprocess.Popen(
+            [sys.executable, str(SERVER), "--state", str(self.state_file), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "PYTHONPATH": str(SERVER.parent.parent)})
+        line = []
+        reader = threading.Thread(target=lambda: line.append(self.proc.stdout.readline()),
+                                  daemon=True)
+        reader.start()
+        reader.join(60.0)
+        if not line or not line[0].startswith("kdgc-franka-server"):
+            self.close()
+            raise RuntimeError(f"the franky-sim server did not start: {line} "
+                               f"{self.proc.stderr.read() if self.proc.poll() is not None else ''}")
+        self.address = line[0].split()[-1]
+
+    def state(self, wait: float = 0.2) -> dict:
+        """The server's own state (q, dq, TCP, the tip wrench), a moment from now."""
+        time.sleep(wait)
+        return json.loads(self.state_file.read_text())
+
+    def kill(self):
+        self.proc.send_signal(signal.SIGKILL)
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
 
 
 def _table_scene(sim, z: float, radius: float, stiffness: float, damping: float):

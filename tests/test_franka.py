@@ -5,65 +5,18 @@ starve it). Each fixture starts its server and always stops it."""
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from franka_server import Server
 
 import kdgc
 from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, run
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
-
-SERVER = Path(__file__).with_name("franka_server.py")
-
-
-class Server:
-    """A franky-sim server process (tests/franka_server.py) and its state file."""
-
-    def __init__(self, tmp_path, *args):
-        self.state_file = tmp_path / "server_state.json"
-        self.proc = subprocess.Popen(
-            [sys.executable, str(SERVER), "--state", str(self.state_file), *args],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env={**os.environ, "PYTHONPATH": str(SERVER.parent.parent)})
-        line = []
-        reader = threading.Thread(target=lambda: line.append(self.proc.stdout.readline()),
-                                  daemon=True)
-        reader.start()
-        reader.join(60.0)
-        if not line or not line[0].startswith("kdgc-franka-server"):
-            self.close()
-            raise RuntimeError(f"the franky-sim server did not start: {line} "
-                               f"{self.proc.stderr.read() if self.proc.poll() is not None else ''}")
-        self.address = line[0].split()[-1]
-
-    def state(self, wait: float = 0.2) -> dict:
-        """The server's own state (q, dq, TCP, the tip wrench), a moment from now."""
-        time.sleep(wait)
-        return json.loads(self.state_file.read_text())
-
-    def kill(self):
-        self.proc.send_signal(signal.SIGKILL)
-
-    def close(self):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-
 
 @pytest.fixture
 def server(tmp_path):

@@ -117,7 +117,11 @@ class Franka:
         self._pending = False
         self._last = np.zeros(7)
         self._t = 0.0
-        self.read_wait: list[float] = []  # time spent in readOnce per cycle [s]
+        # perf_counter() when each readOnce was called and returned [s]: the wait for the
+        # robot's state is between them, the loop's own time between a return and the next
+        # call (benchmarks/bench_hardware.py)
+        self.read_calls: list[float] = []
+        self.read_returns: list[float] = []
         config = (plf.RealtimeConfig.kIgnore if realtime == "ignore"
                   else plf.RealtimeConfig.kEnforce)
         try:
@@ -175,7 +179,8 @@ class Franka:
                 self._t = 0.0
             w0 = time.perf_counter()
             s, d = self._ctrl.readOnce()
-            self.read_wait.append(time.perf_counter() - w0)
+            self.read_calls.append(w0)
+            self.read_returns.append(time.perf_counter())
         except self._errors as exc:
             self._ctrl, self._pending = None, False
             raise HardwareError(f"the Franka at {self.address!r} failed: "

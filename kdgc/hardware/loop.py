@@ -13,6 +13,7 @@ instead of a write.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -211,12 +212,18 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                 surface=surface,
                                 reference=getattr(controller, "position", None))
 
+    neg_effort = None if effort is None else -effort
+    maximum, minimum = np.maximum, np.minimum
+
     def limited(tau_w, prev):
-        """The safety layer's bounds on the torque to write (effort, then rate)."""
+        """The safety layer's bounds on the torque to write (effort, then rate), a new
+        array (np.minimum/np.maximum: a third of np.clip's time on 7 joints)."""
         if effort is not None:
-            tau_w = np.clip(tau_w, -effort, effort)
+            tau_w = minimum(maximum(tau_w, neg_effort), effort)
         if step is not None:
-            tau_w = np.clip(tau_w, prev - step, prev + step)
+            tau_w = minimum(maximum(tau_w, prev - step), prev + step)
+        elif effort is None:
+            tau_w = tau_w.copy()
         return tau_w
 
     def hardware_error(exc, k: int, t: float):
@@ -314,10 +321,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                     f"row missed or late (more than max_missed = "
                                     f"{max_missed})", k)
             t_prev = t
-            f = np.zeros(m)
             wrench = state.wrench
-            if wrench is not None:
-                f[:] = wrench[rows]
+            f = np.zeros(m) if wrench is None else wrench[rows]
             try:
                 if sensor is None:
                     f_meas = f
@@ -346,8 +351,9 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             else:
                 for key, val in getattr(controller, "diagnostics", {}).items():
                     diags.setdefault(key, []).append(val)
-            if guard and max_force is not None:
-                fn = float(np.sqrt(f_meas[:d] @ f_meas[:d]))
+            if guard and max_force is not None and wrench is not None:
+                fd = f_meas[:d]
+                fn = math.sqrt(fd.dot(fd))
                 if fn > max_force:
                     damped_stop(state, prev, f"the contact force {fn:.4g} N is beyond the "
                                 f"bound max_force = {max_force:g} N", k + 1)
@@ -369,7 +375,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     counts["late"] += 1
                     counts["run"] += 1
                     counts["longest"] = max(counts["longest"], counts["run"])
-                else:
+                elif counts["run"]:
                     counts["run"] = 0
             try:
                 interface.write(tau_w)
