@@ -28,6 +28,8 @@ COMMANDS = {
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
     "sweep": ("sweep SPEC.toml --out DIR", "a task over a grid of gains/contacts on Dask"),
+    "franka": ("franka ADDRESS [--task table|hold] --out DIR",
+               "the table task on a Franka at an address (real or simulated)"),
 }
 
 DESCRIPTION = """\
@@ -340,6 +342,43 @@ def _add_html_args(p) -> None:
                    help="playback speed of the HTML replays (1 = real time; default 0.5)")
 
 
+def cmd_franka(args) -> int:
+    """The table task (or a hold) on a Franka through kdgc.hardware (docs/hardware.md)."""
+    import numpy as np
+
+    from kdgc.experiments.validation import table_setup
+    from kdgc.hardware import Franka, SafetyStop, run
+    from kdgc.registry import load_robot
+
+    robot = load_robot("fr3")
+    arm = Franka(args.address, robot, realtime=args.realtime)
+    q0 = arm.read_once().q
+    if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 10 -> 30 N
+        ctrl, _, _, _ = table_setup(robot, "hybrid", q0=q0, slide=(0.0, 0.1, 0.0),
+                                    force=(10.0, 30.0))
+    else:
+        from kdgc.control.controllers import ImpedanceController
+        from kdgc.control.null_objectives import JointPosture
+        from kdgc.control.references import ConstantReference
+
+        p0 = robot.compute(q0, np.zeros(robot.nv)).p
+        ctrl = ImpedanceController(robot, None, position=ConstantReference(p0),
+                                   null=JointPosture(q0, 2.0))
+    out = _output_dir(args.out)
+    try:
+        res = run(arm, ctrl, args.duration, progress=not args.no_progress)
+        code = 0
+    except SafetyStop as exc:
+        print(f"kdgc: {exc}", file=sys.stderr)
+        res, code = exc.result, 1
+    finally:
+        arm.close()
+    path = res.save(out / f"franka_{args.task}.npz")
+    print(res.report())
+    print(f"wrote {path}")
+    return code
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``kdgc`` argument parser (one subparser per row of :data:`COMMANDS`)."""
     parser = argparse.ArgumentParser(
@@ -403,6 +442,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("sweep", argparse.RawDescriptionHelpFormatter, sweep_cli.DESCRIPTION)
     sweep_cli.add_arguments(p)
     p.set_defaults(func=sweep_cli.main)
+    p = add("franka")
+    p.add_argument("address", help="the robot's host name or IP address (franky-sim: 127.0.0.1)")
+    p.add_argument("--task", default="table", choices=["table", "hold"],
+                   help="table: a plane at the start tip, slide 0.1 m pressing 10 -> 30 N "
+                        "(hybrid law); hold: the impedance law holding the start tip")
+    p.add_argument("--duration", type=float, default=1.5, help="run length [s]")
+    p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],
+                   help="enforce on a real robot (a real-time kernel)")
+    p.add_argument("--out", default="results/franka", help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_franka)
     return parser
 
 

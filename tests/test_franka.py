@@ -218,3 +218,14 @@ def test_a_contact_force_beyond_the_bound_stops_the_run(table_server, fr3):
         run(arm, ctrl, 1.0, safety=Safety(max_force=5.0))
     assert err.value.result.meta["stop"]["speed_at_stop"] <= 0.05
     assert np.abs(table_server.state(0.05)["dq"]).max() <= 0.1
+
+
+def test_the_cli_holds_a_franka_and_writes_the_run(server, tmp_path, capsys):
+    from kdgc import cli
+
+    code = cli.main(["franka", server.address, "--task", "hold", "--duration", "0.3",
+                     "--out", str(tmp_path), "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0 and "timing (301 cycles" in out
+    res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
+    assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
