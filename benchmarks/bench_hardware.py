@@ -10,8 +10,10 @@ prints, per cycle, p50 and p99 of
   conversion, the controller, the safety layer, the logging, the command; the wait in
   readOnce is excluded;
 * the controller step alone, timed in the same run;
-* the overhead, own − step (the target: p99 of the own time <= 100 us, overhead <= 2x
-  the step; CI does not gate on timing).
+* the overhead, own − step, split into the loop's part (the safety layer, the logging:
+  ``diagnostics["compute_time"]`` less the step) and the interface's (the state's
+  conversion to numpy, the command object, writeOnce). The target: p99 of the own
+  time <= 100 us, overhead <= 2x the step; CI does not gate on timing.
 """
 
 from __future__ import annotations
@@ -67,11 +69,14 @@ def main(seconds: float = 10.0) -> None:
     own = (calls[1:] - returns[:-1])[100:]  # (the first 0.1 s warms the caches)
     step = np.array(timed.times)[100:len(own) + 100]
     wait = (returns - calls)[100:]
+    loop_part = res.diagnostics["compute_time"][100:len(own) + 100]  # read → write call
     us = 1e6
     print(f"FR3 on franky-sim, {seconds:g} s at 1 kHz, {len(own)} cycles "
           f"(pylibfranka, impedance controller, diagnostics on)")
     for name, x in (("loop's own time", own), ("controller step", step),
-                    ("overhead (own - step)", own - step), ("wait in readOnce", wait)):
+                    ("overhead (own - step)", own - step),
+                    ("  in the loop", loop_part - step),
+                    ("  in the interface", own - loop_part), ("wait in readOnce", wait)):
         print(f"  {name:<22} p50 {np.percentile(x, 50) * us:7.1f} us   "
               f"p99 {np.percentile(x, 99) * us:7.1f} us")
     ratio = np.percentile(own - step, 50) / np.percentile(step, 50)

@@ -41,8 +41,8 @@ def _controller_output(tau, n: int, t: float) -> np.ndarray:
         raise ShapeError("tau (controller output)", (n,), tau.shape,
                          hint=f"the controller must return one torque per joint ({n} values "
                               "[N m])")
-    if not np.all(np.isfinite(tau)):
-        raise SimulationDiverged(t, "the controller returned non-finite tau")
+    if not math.isfinite(tau.sum()):  # NaN and ±inf reach the sum (a third of np.isfinite's
+        raise SimulationDiverged(t, "the controller returned non-finite tau")  # time)
     return tau
 
 
