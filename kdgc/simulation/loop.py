@@ -110,6 +110,11 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
             or Intersection, docs/mujoco.md) or :class:`kdgc.MuJoCo` options (e.g.
             ``kdgc.MuJoCo(collisions="all")``). ``meta["engine"]`` records it.
 
+    The loop is :mod:`kdgc.hardware.loop`'s (the one robots run on) with the pass-through
+    safety: ``diagnostics["compute_time"]`` [s] and ``meta["timing"]`` hold the loop's own
+    time per control step (the controller and the logging; the engine's integration is
+    not in it), printed by ``res.report()``.
+
     Raises:
         ConfigurationError: a bad setting (a surface instead of a contact model, a
             controller built for another robot, a non-integer ``substeps``, ...).
