@@ -9,7 +9,8 @@ Layout (docs/architecture.md): the arm and its geometry at the top level
 :mod:`kdgc.surfaces`, :mod:`kdgc.dynamics`), :mod:`kdgc.control` (laws, controllers,
 gains, policies, references, null objectives, the step, stability),
 :mod:`kdgc.simulation` (the loop, results, contacts, sensors, engines), and
-:mod:`kdgc.experiments`, :mod:`kdgc.sweep`, :mod:`kdgc.viz`, imported when first used.
+:mod:`kdgc.hardware`, :mod:`kdgc.experiments`, :mod:`kdgc.sweep`, :mod:`kdgc.viz`,
+imported when first used.
 """
 
 from kdgc import _moved
@@ -58,28 +59,27 @@ from kdgc.simulation import (
     SpringDamperContact,
     simulate,
 )
+from kdgc.simulation.safety import HardwareError, SafetyStop
 from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
 from kdgc.task_space import TaskSplit
 
 __all__ = [
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "ConstantReference",
-    "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares", "ForceSensor",
-    "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController",
-    "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture", "JointSplit",
-    "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability", "ModelMismatch", "MuJoCo",
-    "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective", "OSCGains",
-    "OSCHybridController", "Plane",
-    "Quintic", "Robot", "RobotDescription", "ShapeError", "SimulationDiverged",
+    "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares", "ForceSensor", "HardwareError",
+    "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController", "ImpedanceParams",
+    "ImplicitSurface", "Intersection", "JointPosture", "JointSplit", "KDGCModel", "KdgcError",
+    "KdgcWarning", "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
+    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "Plane",
+    "Quintic", "Robot", "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged",
     "SimulationResult", "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere",
-    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch",
-    "TangentialEstimate", "TaskSplit", "URDFError", "UnknownFrameError",
-    "UnnormalizedConfiguration", "decompose", "kdgc_model", "load_robot", "simulate",
-    "task_split",
+    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate",
+    "TaskSplit", "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose",
+    "kdgc_model", "load_robot", "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded
 #: until a sweep, a replay or an experiment needs them)
-_LAZY = ("experiments", "sweep", "viz")
+_LAZY = ("experiments", "hardware", "sweep", "viz")
 _moved.install()
 
 

@@ -23,6 +23,7 @@ LAYERS = {
     "control": 1,      # kdgc/control: laws, controllers, the step, stability
     "simulation": 2,   # kdgc/simulation: the loop, results, contacts, engines
     "viz": 3,          # kdgc/viz: scenes of robots, and replays of runs
+    "hardware": 3,     # kdgc/hardware: the robots (a Franka) the control loop drives
     "experiments": 3,  # kdgc/experiments: the paper's and the validation runs
     "sweep": 4,        # kdgc/sweep: parameter sweeps on Dask
     "face": 5,         # kdgc/__init__.py, kdgc/cli.py

@@ -302,7 +302,7 @@ def _origin(spec: Spec, name: str) -> str:
 def _check_periods(spec: Spec) -> None:
     """Every point's duration a whole number of its control periods dt (as
     :func:`kdgc.simulate` requires): checked once per distinct (duration, dt) pair."""
-    from kdgc.simulation.loop import control_steps
+    from kdgc.simulation.control_loop import control_steps
 
     base = spec.settings({})
     pairs: dict = {(base["duration"], base["dt"]): 0}
