@@ -33,6 +33,7 @@ from kdgc.control.references import (
 from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinuation, decompose
 from kdgc.errors import (
     CheckFailed,
+    ConcurrentCallError,
     ConfigurationError,
     KdgcError,
     KdgcWarning,
@@ -63,7 +64,8 @@ from kdgc.task_space import TaskSplit
 __version__ = "0.1.0"
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "ConstantReference",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
+    "ConstantReference",
     "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares", "ForceSensor",
     "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController",
     "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture", "JointSplit",

@@ -121,6 +121,14 @@ class ConfigurationError(KdgcError, ValueError):
     """An invalid setting (task kind, gain, robot name, reference, ...)."""
 
 
+class ConcurrentCallError(KdgcError, RuntimeError):
+    """A controller was called while another thread was inside a call of the same
+    controller. One controller is one control loop: its state (integrators, force
+    estimates, Pinocchio data) advances with each call, so two threads calling it at once
+    would interleave two loops' steps. The second call is refused, the first one is not
+    disturbed; give each thread its own controller (``copy.deepcopy(ctrl)``)."""
+
+
 class UnnormalizedConfiguration(ConfigurationError):
     """A configuration q is not on the joints' manifolds: the (cos θ, sin θ) pair of a
     continuous joint (or the quaternion of a spherical/floating joint) is not a unit vector.

@@ -17,6 +17,7 @@ Frames and conventions (written once, here):
 from __future__ import annotations
 
 import os
+import threading
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -143,6 +144,8 @@ class Robot:
         self.tip_id = self.model.getFrameId(self.tip_frame)
         self.rows = np.array(TASK_ROWS[self.task])
         self.data = self.model.createData()
+        # the robot's own Pinocchio data is shared by its methods: one thread at a time
+        self._lock = threading.RLock()
         damping = np.asarray(self.model.damping, dtype=float)
         self.joint_damping = damping.copy() if np.any(damping) else None
         # (joint name, q slice) of the unit-vector coordinates (continuous joints: cos, sin)
@@ -488,13 +491,26 @@ class Robot:
 
         Returns:
             A :class:`Snapshot` with M, h, J, J̇, p, ṗ (LOCAL_WORLD_ALIGNED at the tip).
+
+        Thread-safe: the pass runs in the robot's own Pinocchio data, one thread at a
+        time (a lock; the other methods that use it, :meth:`tip_placement`,
+        :meth:`forward_dynamics` and the energies, take it too). Controllers have their
+        own data and do not wait for it.
         """
         q, v = self.check_state(q, v)
         return self._compute(q, v)
 
     def _compute(self, q: np.ndarray, v: np.ndarray) -> Snapshot:
         """:meth:`compute` without input validation (q, v already checked)."""
-        return self._snapshot(q, v, *self._kinematics(q, v))
+        with self._lock:  # the robot's data: one pass at a time (thread-safe)
+            return self._snapshot(q, v, *self._kinematics(q, v))
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_lock"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._lock = threading.RLock()
 
     def _snapshot(self, q, v, M, h, J6, J6dot, oMf) -> Snapshot:
         """A Snapshot (owning copies) from the arrays of one Pinocchio pass."""
@@ -525,8 +541,9 @@ class Robot:
     def tip_placement(self, q) -> pin.SE3:
         """Placement of the tip frame in the world (pin.SE3) at q."""
         q = self._check_q(q, "q")
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return self.data.oMf[self.tip_id].copy()
+        with self._lock:
+            pin.framesForwardKinematics(self.model, self.data, q)
+            return self.data.oMf[self.tip_id].copy()
 
     def forward_dynamics(self, q, v, tau, f=None) -> np.ndarray:
         """Joint acceleration q̈ (n,) [rad/s²] under torque τ and tip force f.
@@ -540,24 +557,27 @@ class Robot:
         """
         q, v = self.check_state(q, v)
         tau = as_array(tau, (self.nv,), "tau")
-        if f is not None:
-            f = as_array(f, (self.task_dim,), "f")
-            pin.computeJointJacobians(self.model, self.data, q)
-            J = pin.getFrameJacobian(self.model, self.data, self.tip_id, LWA)[self.rows]
-            tau = tau - J.T @ f
-        if self.joint_damping is not None:
-            tau = tau - self.joint_damping * v
-        return pin.aba(self.model, self.data, q, v, tau).copy()
+        with self._lock:
+            if f is not None:
+                f = as_array(f, (self.task_dim,), "f")
+                pin.computeJointJacobians(self.model, self.data, q)
+                J = pin.getFrameJacobian(self.model, self.data, self.tip_id, LWA)[self.rows]
+                tau = tau - J.T @ f
+            if self.joint_damping is not None:
+                tau = tau - self.joint_damping * v
+            return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def kinetic_energy(self, q, v) -> float:
         """Kinetic energy ½ vᵀ M v [J] at q (nq,) [rad], v (n,) [rad/s]."""
         q, v = self.check_state(q, v)
-        return float(pin.computeKineticEnergy(self.model, self.data, q, v))
+        with self._lock:
+            return float(pin.computeKineticEnergy(self.model, self.data, q, v))
 
     def potential_energy(self, q) -> float:
         """Gravitational potential energy [J] at q (nq,) [rad] (zero when gravity is off)."""
         q = self._check_q(q, "q")
-        return float(pin.computePotentialEnergy(self.model, self.data, q))
+        with self._lock:
+            return float(pin.computePotentialEnergy(self.model, self.data, q))
 
     def difference(self, q0, q1) -> np.ndarray:
         """Tangent vector (n,) [rad] taking q0 to q1 (pin.difference).

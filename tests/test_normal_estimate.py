@@ -21,7 +21,7 @@ import pytest
 
 import kdgc
 import kdgc.experiments.validation as validation
-from kdgc.control.laws import fused_estimate, observer_prediction
+from kdgc.control.laws import fused_estimate, normal_band, observer_prediction
 
 NOISE = 0.5  # [N], the issue's ForceSensor(noise_std=0.5)
 NORMAL = kdgc.NormalEstimate()  # 1 Hz
@@ -117,6 +117,7 @@ def test_the_force_loop_reads_the_estimate(backend):
             f_obs = J_pinv.T @ (tau0 - 0.5 * (h + h0) - 0.5 * (s.M + M0) @ (v - v0) / 1e-3)
             f_pr = observer_prediction(f_obs, f_obs_prev)
             est, s_state = fused_estimate(E_F, f, f_pr, s_state, alpha)
+            est = normal_band(E_F, est, f, NORMAL.band)  # within its band of the sensor
             f_obs_prev = f_obs
             np.testing.assert_allclose(ctrl.diagnostics["f_F"], E_F.T @ est, rtol=1e-8)
             assert abs(ctrl.diagnostics["f_F"][0] - E_F.T @ f) > 1e-6  # not the sensor
@@ -188,17 +189,18 @@ def _with_tip_mass(mass):
 def test_the_price_an_unmodelled_tip_mass():
     """The observer's error δm·(tip acceleration) enters the loop with the gain K_F = 10:
     0.1 kg unknown at the tip still runs (true force RMS after 0.1 s 0.16 N, the sensor loop
-    0.05 N); 0.3 kg diverges with the estimate and runs with the sensor loop."""
+    0.05 N); 0.3 kg diverged within 30 ms before the estimate was kept within its band of
+    the sensor (docs/conventions.md §2.14): it now runs with the estimate on the band, the
+    force spoilt (0.62 N RMS), and runs with the sensor loop."""
     robot = _panda()
-    for mass, diverges in ((0.1, False), (0.3, True)):
+    for mass, rms in ((0.1, 0.3), (0.3, 1.0)):
         plant = _with_tip_mass(mass)
         ctrl, contact, q0, _ = validation.table_setup(robot, normal=NORMAL)
-        if diverges:
-            with pytest.raises(kdgc.SimulationDiverged):
-                kdgc.simulate(plant, ctrl, contact, q0=q0, duration=0.2)
-        else:
-            res = kdgc.simulate(plant, ctrl, contact, q0=q0, duration=1.5)
-            assert np.sqrt(np.mean(_true_force_error(res)[res.t >= 0.1] ** 2)) <= 0.3
+        res = kdgc.simulate(plant, ctrl, contact, q0=q0, duration=1.5)
+        err = np.sqrt(np.mean(_true_force_error(res)[res.t >= 0.1] ** 2))
+        assert err <= rms
+        if mass == 0.3:
+            assert err > 0.3  # (the price: worse than the sensor loop's below)
         raw, contact, q0, _ = validation.table_setup(robot)
         res = kdgc.simulate(plant, raw, contact, q0=q0, duration=1.5)
         assert np.sqrt(np.mean(_true_force_error(res)[res.t >= 0.1] ** 2)) <= 0.2

@@ -25,6 +25,7 @@ import kdgc
 import kdgc.experiments.paper as paper
 import kdgc.experiments.validation as validation
 from kdgc.control.controllers import TANGENTIAL
+from kdgc.control.laws import friction_cone
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 LOW_PASS_5HZ = kdgc.TangentialEstimate(cutoff=5.0, observer=False)
@@ -137,6 +138,9 @@ def test_observer_is_the_documented_recursion(backend):
             est, f_obs_prev = P @ f_pr + s, f_obs
         else:  # the first call and the one after the gap: the sensor alone
             est, f_obs_prev = P @ f, None
+        # inside the friction cone of the measured normal force (docs/conventions.md §2.14)
+        est = friction_cone(est, np.array([[1.0], [0.0]]), f, TANGENTIAL.mu_max,
+                            TANGENTIAL.radius, 2)
         np.testing.assert_allclose(on.f_tangential, est, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(t_on - t_off, J.T @ (est - P @ f), rtol=1e-8, atol=1e-8)
         np.testing.assert_array_equal(on.z_F, off.z_F)
@@ -161,7 +165,10 @@ def test_observer_uses_the_saturated_torque(backend):
     r = tau0 - 0.5 * (s0.h + s1.h) - s1.M @ (v1 - v0) / 1e-3
     f_obs = np.linalg.solve(s1.J @ s1.J.T, s1.J @ r)
     s = (1 - TANGENTIAL.alpha(1e-3)) * (1.0 - f_obs[1])
-    np.testing.assert_allclose(ctrl.f_tangential, [0.0, f_obs[1] + s], rtol=1e-9)
+    est = friction_cone(np.array([0.0, f_obs[1] + s]), np.array([[1.0], [0.0]]),
+                        np.array([20.0, 1.0]), TANGENTIAL.mu_max, TANGENTIAL.radius, 2)
+    assert abs(f_obs[1] + s) > 20.0  # (outside the cone: scaled back onto μ_max·20 N)
+    np.testing.assert_allclose(ctrl.f_tangential, est, rtol=1e-9)
 
 
 @pytest.mark.parametrize("observer", [True, False])

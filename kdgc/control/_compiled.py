@@ -29,6 +29,7 @@ from kdgc.control._layout import (
     BAD_SHAPE,
     BAD_SURFACE,
     BAD_T,
+    BAD_T_ORDER,
     BAD_TAU,
     BAD_V,
     F_CL_GAIN,
@@ -46,11 +47,16 @@ from kdgc.control._layout import (
     F_M_F,
     F_M_P,
     F_NRM_ALPHA,
+    F_NRM_BAND,
     F_POSTURE_GAIN,
     F_SING_BLEND,
     F_SING_MAX_FACTOR,
     F_SING_THRESHOLD,
+    F_STUCK_FORCE,
+    F_STUCK_STEPS,
     F_TAN_ALPHA,
+    F_TAN_MU,
+    F_TAN_RADIUS,
     FRC_NONE,
     FRC_TASK,
     HOLD_FIRST,
@@ -78,6 +84,7 @@ from kdgc.control._layout import (
     I_NW,
     I_ODAMP,
     I_OEF,
+    I_OEFF,
     I_OEP,
     I_OINFO,
     I_OLIM,
@@ -114,6 +121,7 @@ from kdgc.control._layout import (
     I_XSURF,
     LAW_HYBRID,
     LAYOUT_STAMP,
+    NSOB,
     NULL_MANIP,
     NULL_POSTURE,
     NULL_PYTHON,
@@ -124,8 +132,10 @@ from kdgc.control._layout import (
     O_RECORDED,
     O_SMAX,
     O_SMIN,
+    O_STUCK_NEW,
     O_TMAX,
     OK,
+    OK_STUCK,
     R_DAMPED,
     R_DAMPING,
     R_E_F,
@@ -135,6 +145,7 @@ from kdgc.control._layout import (
     R_F_D,
     R_F_F,
     R_F_F_D,
+    R_F_UNEXPLAINED,
     R_G,
     R_IN_CONTACT,
     R_J,
@@ -144,6 +155,7 @@ from kdgc.control._layout import (
     R_PHI,
     R_RDOT_F,
     R_SATURATED,
+    R_STUCK,
     R_TANGENT_ERR,
     R_TAU_CMD_MAX,
     R_V,
@@ -151,9 +163,14 @@ from kdgc.control._layout import (
     SEG_CONSTANT,
     SEG_QUINTIC,
     SINGULAR,
+    SOB_CLOCK_SET,
+    SOB_CLOCK_T,
     SOB_FLAG_OBS,
     SOB_FLAG_PREV,
+    SOB_STUCK,
+    SOB_STUCK_N,
     SOB_T,
+    SOB_WARNED,
     STALE,
     SURF_FLAT,
     SURF_NATIVE,
@@ -196,9 +213,9 @@ def _data_views(I, n):
 
 @njit(cache=True, inline="always")
 def _observer_slots(sob, m, n):
-    """Offsets in B of the force observer's state after its 3 scalars: the fusion
+    """Offsets in B of the force observer's state after its NSOB scalars: the fusion
     state s (m), the last f_obs (m), v (n), τ (n), h (n) and M (n × n) of the last call."""
-    o_s = sob + 3
+    o_s = sob + NSOB
     o_f = o_s + m
     o_v = o_f + m
     o_tau = o_v + n
@@ -254,6 +271,25 @@ def _all_finite(x):
         if not np.isfinite(x[i]):
             return False
     return True
+
+
+@njit(cache=True)
+def _friction_cone(f_P, E_F, f, mu, radius, d, tk):
+    """f_P (m,) scaled back into the friction cone of f in place, as laws.friction_cone
+    (tk: k floats)."""
+    _mv_to(E_F.T, f, tk)
+    f_n = _norm(tk)
+    m = f_P.shape[0]
+    for lo, hi, bound in ((0, d, mu * f_n), (d, m, mu * radius * f_n)):
+        if hi > lo:
+            s = 0.0
+            for i in range(lo, hi):
+                s += f_P[i] * f_P[i]
+            size = np.sqrt(s)
+            if size > bound:
+                c = bound / size
+                for i in range(lo, hi):
+                    f_P[i] = f_P[i] * c
 
 
 # ------------------------------------------------------------------ joint-space split
@@ -715,7 +751,7 @@ def _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, mval, kappa, W, Wd, acc
 
 @njit(cache=True)
 def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm):
+            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual):
     """Write the diagnostics record (kdgc.control.diagnostics) of a successful step."""
     rec = I[I_REC]
     _mv_to(E_P.T, e, tl)
@@ -746,6 +782,8 @@ def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tm
         for i in range(m):
             B[I[rec + R_F_D] + i] = f_d[i]
         B[I[rec + R_IN_CONTACT]] = all_in
+        B[I[rec + R_STUCK]] = 1.0 if stuck else 0.0
+        B[I[rec + R_F_UNEXPLAINED]] = residual
     else:
         _mv_to(E_F.T, e, tk)
         for j in range(k):
@@ -798,6 +836,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         return BAD_V
     if not _all_finite(f_in):
         return BAD_F
+    sob_ = I[I_SOB]  # t must not go backwards (a repeated t is a step at the same instant)
+    if B[sob_ + SOB_CLOCK_SET] > 0.5 and t < B[sob_ + SOB_CLOCK_T]:
+        return BAD_T_ORDER
     if I[I_DAMP] != 0:  # the URDF's joint damping: h + D v, into data.nle (fresh each call)
         od = I[I_ODAMP]
         for j in range(n_):
@@ -974,6 +1015,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     fl, o = _take(W, o, m)  # the force the force loop reads (hybrid law)
     fl[:] = f
     obs_ok = False
+    stuck = False
+    residual = 0.0
     tk, o = _take(W, o, max(k, 1))
     tl, o = _take(W, o, max(l, 1))
     tm, o = _take(W, o, m)
@@ -1013,9 +1056,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         nrm = I[I_NRM] != 0
         alpha_t, alpha_n = B[F_TAN_ALPHA], B[F_NRM_ALPHA]
         dt_k = t - B[sob + SOB_T]
-        if (tan == TAN_OBSERVER or nrm) and B[sob + SOB_FLAG_PREV] > 0.5:
+        observing = tan == TAN_OBSERVER or nrm
+        if observing and B[sob + SOB_FLAG_PREV] > 0.5:
             obs_ok = 0.5 * dt <= dt_k <= 2.0 * dt  # one period after the last call
         o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
+        stuck_n = B[sob + SOB_STUCK_N] if observing else 0.0  # the stuck-arm detector
         if obs_ok:
             for i in range(n):
                 dv[i] = (v[i] - B[o_v + i]) / dt_k
@@ -1025,11 +1070,19 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                     s += (M[i, j] + B[o_M + i * n + j]) * dv[j]
                 rob[i] = B[o_tau + i] - 0.5 * (h[i] + B[o_h + i]) - 0.5 * s
             _mv_to(Jp.T, rob, fob)  # f_obs = J⁺ᵀ r
+            s = 0.0  # ‖f_obs − f‖: what the observer sees that the sensor does not
+            for i in range(m):
+                s += (fob[i] - f[i]) ** 2
+            residual = np.sqrt(s)
+            stuck_n = stuck_n + 1.0 if residual > B[F_STUCK_FORCE] else 0.0
+        stuck = observing and stuck_n >= B[F_STUCK_STEPS]
+        fuse = obs_ok and not stuck  # (a stuck arm: the sensor alone, s held)
+        if fuse:
             pred = B[sob + SOB_FLAG_OBS] > 0.5
             for i in range(m):  # predicted half a period ahead
                 fpr[i] = 2.0 * fob[i] - B[o_f + i] if pred else fob[i]
             snew[:] = 0.0
-        if tan == TAN_OBSERVER and obs_ok:  # fused with the sensor along E_P
+        if tan == TAN_OBSERVER and fuse:  # fused with the sensor along E_P
             for i in range(m):
                 tm[i] = alpha_t * B[o_s + i] + (1.0 - alpha_t) * (f[i] - fpr[i])
             _proj_to(E_P, tm, tl, snew)
@@ -1042,15 +1095,27 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             _proj_to(E_P, tm, tl, f_tan)
         else:
             _proj_to(E_P, f, tl, f_tan)
-        if nrm and obs_ok:  # fused with the sensor along E_F (a and f_c: scratch here)
+        if tan != 0:  # a tangential force is friction: inside the cone (laws.friction_cone)
+            _friction_cone(f_tan, E_F, f, B[F_TAN_MU], B[F_TAN_RADIUS], d, tk)
+        if nrm and fuse:  # fused with the sensor along E_F (a and f_c: scratch here)
             for i in range(m):
                 tm[i] = alpha_n * B[o_s + i] + (1.0 - alpha_n) * (f[i] - fpr[i])
             _proj_to(E_F, tm, tk, a)
             _proj_to(E_F, fpr, tk, tm)
-            _proj_to(E_F, f, tk, f_c)
             for i in range(m):
                 snew[i] += a[i]
-                fl[i] = f[i] - f_c[i] + tm[i] + a[i]
+                tm[i] += a[i]  # f̂_F, then within ±band of the sensor (laws.normal_band)
+            _mv_to(E_F.T, f, tk)
+            band = B[F_NRM_BAND]
+            for j in range(k):
+                s = 0.0
+                for i in range(m):
+                    s += E_F[i, j] * tm[i]
+                tk[j] += min(max(s - tk[j], -band), band)
+            _mv_to(E_F, tk, a)  # the band-limited f̂_F
+            _proj_to(E_F, f, tk, f_c)
+            for i in range(m):
+                fl[i] = f[i] - f_c[i] + a[i]
         all_in = True
         _mv_to(E_F.T, fl, tk)  # E_Fᵀ f, as the force loop reads it
         for j in range(k):
@@ -1061,9 +1126,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         if not all_in:
             zF[:] = 0.0  # anti-windup: the force integral restarts from zero
         # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
-        _proj_to(E_P, e, tl, tm)
-        for i in range(m):
-            zP[i] += dt * tm[i]
+        if not stuck:  # (anti-windup: held while the arm is stuck)
+            _proj_to(E_P, e, tl, tm)
+            for i in range(m):
+                zP[i] += dt * tm[i]
         for j in range(k):
             if incontact[j] > 0.5:
                 s = 0.0
@@ -1162,6 +1228,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         tmp_tau[i] = s
     B[oi + O_SMIN], B[oi + O_SMAX], B[oi + O_LAMBDA] = smin, smax, lam
     if not _all_finite(tmp_tau):
+        bits = 0.0  # which entries (a bit mask, for the error's message)
+        for i in range(n):
+            if not np.isfinite(tmp_tau[i]):
+                bits += 2.0 ** i
+        B[oi + O_DETAIL] = bits
         return BAD_TAU
     # ---- saturation, output, record, state
     nsat = 0
@@ -1170,8 +1241,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     for i in range(n):
         ti = tmp_tau[i]
         tmax = max(tmax, abs(ti))
-        if sat:
-            lim = B[I[I_OLIM] + i]
+        if sat or stuck:  # (a stuck arm: within the URDF's effort limits too)
+            lim = B[I[I_OLIM] + i] if sat else np.inf
+            if stuck:
+                lim = min(lim, B[I[I_OEFF] + i])
             if ti > lim:
                 ti = lim
                 nsat += 1
@@ -1182,9 +1255,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     B[oi + O_NSAT] = nsat
     B[oi + O_TMAX] = tmax
     B[oi + O_DETAIL] = 0.0
+    B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:
         _record(I, B, law, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm)
+                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -1200,10 +1274,17 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if law == LAW_HYBRID and (I[I_TAN] == TAN_OBSERVER or I[I_NRM] != 0):
         sob = I[I_SOB]
         o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
-        if obs_ok:  # (else the low-pass state is held and the prediction restarts)
+        if fuse:  # (else the low-pass state is held)
             for i in range(m):
                 B[o_s + i] = snew[i]
+        if obs_ok:  # (else the prediction restarts)
+            for i in range(m):
                 B[o_f + i] = fob[i]
+        B[sob + SOB_STUCK_N] = stuck_n
+        B[sob + SOB_STUCK] = 1.0 if stuck else 0.0
+        if stuck and not B[sob + SOB_WARNED] > 0.5:  # the first time: the controller warns
+            B[sob + SOB_WARNED] = 1.0
+            B[oi + O_STUCK_NEW] = 1.0
         B[sob + SOB_FLAG_OBS] = 1.0 if obs_ok else 0.0
         B[sob + SOB_FLAG_PREV] = 1.0
         B[sob + SOB_T] = t
@@ -1222,4 +1303,6 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if law == LAW_HYBRID:  # the contact mask of this step (ctrl.in_contact)
         B[oi + O_HYBRID_DONE] = 1.0
         contact[:] = incontact
-    return OK
+    B[sob_ + SOB_CLOCK_T] = t
+    B[sob_ + SOB_CLOCK_SET] = 1.0
+    return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 else OK

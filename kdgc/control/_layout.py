@@ -42,7 +42,8 @@ import zlib
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
- NI_FIXED) = range(68)
+ I_OEFF,                                     # offset (in B) of the effort limits
+ NI_FIXED) = range(69)
 
 # laws, and how each part of the step is given to the compiled step
 LAW_HYBRID, LAW_IMPEDANCE = 0, 1
@@ -61,15 +62,21 @@ GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_
 (F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
  F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
  F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
- NF_SCALAR) = range(25)
+ F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS,
+ NF_SCALAR) = range(30)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
+#: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
+#: O_STUCK_NEW: 1 on the step the stuck-arm detector fired for the first time (else 0)
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
- NO_INFO) = range(9)
+ O_STUCK_NEW, NO_INFO) = range(10)
 
 # --- status codes of a step ------------------------------------------------------------------
 OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHAPE, STALE = \
     range(11)
+#: t before the previous accepted call's (rejected); OK_STUCK: accepted, and the stuck-arm
+#: detector fired for the first time since construction or reset() (the controller warns)
+BAD_T_ORDER, OK_STUCK = 11, 12
 
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
 #: eager keys, written by both implementations at every step (see kdgc.control.diagnostics for
@@ -81,13 +88,14 @@ RECORD = (
     ("p_d", "pdim", "both"),
     ("f_F_d", "k", "hybrid"), ("f_d", "m", "hybrid"), ("in_contact", "1", "hybrid"),
     ("rdot_F", "k", "hybrid"), ("e_F", "k", "impedance"),
+    ("stuck", "1", "hybrid"), ("f_unexplained", "1", "hybrid"),
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
- R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F,
- R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(22)
+ R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
+ R_F_UNEXPLAINED, R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(24)
 
 assert NR == len(RECORD)
 
@@ -105,19 +113,23 @@ def workspace_size(n: int, m: int) -> int:
 
 def observer_size(n: int, m: int) -> int:
     """Floats of the force observer's state (:data:`SOB_*` offsets within it)."""
-    return 2 * m + 3 + 3 * n + n * n
+    return 2 * m + NSOB + 3 * n + n * n
 
 
-#: the force observer's state at B[I[I_SOB] + ...]: the fusion state s (m, world axes: its
-#: E_P part for the tangential estimate, its E_F part for the normal one), the
-#: previous observer output f_obs (m), its "set" flag, the previous call's "set" flag and
-#: t, then v (n), τ (n, after saturation), h (n) and M (n×n, row-major) of that call
-(SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T) = (0, 1, 2)
+#: the force observer's state at B[I[I_SOB] + ...]: the previous observer output's "set"
+#: flag, the previous call's "set" flag and t (written by the observing steps), the last
+#: accepted call's t and its "set" flag (every controller: t must not go backwards), the
+#: stuck-arm detector's count of observer steps in a row above its threshold, its flag and
+#: whether it has warned; then the fusion state s (m, world axes: its E_P part for the
+#: tangential estimate, its E_F part for the normal one), the previous observer output
+#: f_obs (m), then v (n), τ (n, after saturation), h (n) and M (n×n, row-major) of that call
+(SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T, SOB_CLOCK_T, SOB_CLOCK_SET, SOB_STUCK_N, SOB_STUCK,
+ SOB_WARNED, NSOB) = range(9)
 
 
 def observer_offsets(n: int, m: int) -> dict:
     """Offsets of the observer's state parts (relative to I[I_SOB])."""
-    o = 3
+    o = NSOB
     out = {"flag_obs": SOB_FLAG_OBS, "flag_prev": SOB_FLAG_PREV, "t": SOB_T}
     for name, size in (("s", m), ("f_obs", m), ("v", n), ("tau", n), ("h", n), ("M", n * n)):
         out[name] = o

@@ -12,11 +12,21 @@ built at construction (:mod:`kdgc.control.step`). A rejected call raises a
 tangential estimate and observer, held orientation) as it was.
 
 A controller owns its Pinocchio data, so two controllers on one robot can run
-in two threads; one controller must not be called from two threads at once.
+in two threads. One controller is one control loop: a call made while another
+thread is inside a call of the same controller is refused with
+:class:`kdgc.ConcurrentCallError` (a non-blocking lock; the running call is not
+disturbed). Time must not go backwards: a call with t before the previous accepted
+call's raises :class:`kdgc.ConfigurationError` (``reset()`` starts again); a repeated
+t is another step at the same instant (the integrators advance by dt again, the
+force observer uses the sensor alone for it, as for any call not one period after
+the last).
 Controllers deep-copy and pickle; a copy continues exactly like the original.
 """
 
 from __future__ import annotations
+
+import threading
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -39,7 +49,14 @@ from kdgc.control.policies import (
 from kdgc.control.references import _check_output, evaluate, evaluate_pose
 from kdgc.control.step import Packed, build
 from kdgc.decomposition import NullBasisContinuation
-from kdgc.errors import ConfigurationError, KdgcError, NonFiniteError, SurfaceMismatch
+from kdgc.errors import (
+    ConcurrentCallError,
+    ConfigurationError,
+    KdgcError,
+    KdgcWarning,
+    NonFiniteError,
+    SurfaceMismatch,
+)
 from kdgc.kdgc_model import task_split_at
 from kdgc.robot import LWA, require_robot
 from kdgc.surfaces import Surface
@@ -190,12 +207,14 @@ class _KDGCController:
         # the hot path leaves q to Pinocchio's checks, which do not see a non-unit (cos, sin)
         # pair of a continuous joint: such robots take the checked path
         hot_step = step if robot.nq == robot.nv else None
-        d["_hot"] = (model, data, fid, hot_step, b.I, b.B, b.tau, b.spec.python_parts)
+        d["_lock"] = threading.Lock()  # one call at a time (ConcurrentCallError)
+        d["_hot"] = (model, data, fid, hot_step, b.I, b.B, b.tau, b.spec.python_parts,
+                     d["_lock"])
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items()
                 if k not in ("_model", "_data", "_step", "_I", "_B", "_tau", "_spec", "_hot",
-                             "_views", "_x3")}
+                             "_views", "_x3", "_lock")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -313,38 +332,60 @@ class _KDGCController:
         """Joint torque τ (n,) [N m] at time t [s], state q (nq,) [rad], v (n,) [rad/s]
         and the measured force the robot applies f (m,) [N; N m], task coordinates.
 
+        Calls must come in time order: t equal to the previous call's is accepted (another
+        step at the same instant: the integrators advance by dt again and the force
+        observer uses the sensor alone), t before it is refused.
+
         Raises:
             ShapeError, NonFiniteError: bad input (the state is then unchanged).
+            ConfigurationError: t before the previous accepted call's t (the message
+                names both).
+            ConcurrentCallError: another thread is inside a call of this controller.
             SingularConfiguration: σ_min/σ_max of J below the singularity policy's
                 threshold (with ``singularity="raise"``).
             SurfaceMismatch: the surface's split is undefined at the tip.
+
+        Warns:
+            KdgcWarning: the first time since construction or ``reset()`` that the arm
+                does not move as commanded (the stuck-arm detector, docs/conventions.md
+                §2.14).
         """
         # the hot path: Pinocchio and the compiled step check shapes, dtypes and
         # finiteness themselves; anything unusual goes to the checked path below
-        model, data, fid, step, I, B, tau, python_parts = self._hot
-        if step is not None and type(t) is float:
-            try:  # Robot._kinematics, inlined (a call costs a tenth of the floor here)
-                _jjtv(model, data, q, v)
-                M = _crba(model, data, q)
-                h = _nle(model, data, q, v)
-                oMf = _ufp(model, data, fid)
-                J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
-            except Exception:  # not arrays of the robot's sizes: say what is wrong below
-                return self._checked_call(t, q, v, f)
-            if python_parts:
-                if not -_INF < t < _INF:
+        model, data, fid, step, I, B, tau, python_parts, lock = self._hot
+        if not lock.acquire(False):  # one call at a time (a non-blocking test, ~50 ns)
+            raise self._concurrent()
+        try:
+            if step is not None and type(t) is float:
+                try:  # Robot._kinematics, inlined (a call costs a tenth of the floor here)
+                    _jjtv(model, data, q, v)
+                    M = _crba(model, data, q)
+                    h = _nle(model, data, q, v)
+                    oMf = _ufp(model, data, fid)
+                    J6, J6dot = _gfj(model, data, fid, LWA), _gfjtv(model, data, fid, LWA)
+                except Exception:  # not arrays of the robot's sizes: say what is wrong below
                     return self._checked_call(t, q, v, f)
-                self._python_inputs(t, q, v, M, h if self._damping is None
-                                    else h + self._damping * v, J6, J6dot, oMf)
-            try:
-                status = step(t, q, v, f, J6, J6dot, I, B)
-            except TypeError:  # not float64 arrays
-                status = -1
-            if not status:
                 if python_parts:
-                    self._commit_held()
-                return tau.copy()
-        return self._checked_call(t, q, v, f)
+                    if not -_INF < t < _INF:
+                        return self._checked_call(t, q, v, f)
+                    self._python_inputs(t, q, v, M, h if self._damping is None
+                                        else h + self._damping * v, J6, J6dot, oMf)
+                try:
+                    status = step(t, q, v, f, J6, J6dot, I, B)
+                except TypeError:  # not float64 arrays
+                    status = -1
+                if not status:
+                    if python_parts:
+                        self._commit_held()
+                    return tau.copy()
+                if status == L.OK_STUCK:  # accepted; the stuck-arm detector fired
+                    if python_parts:
+                        self._commit_held()
+                    self._warn_stuck(t)
+                    return tau.copy()
+            return self._checked_call(t, q, v, f)
+        finally:
+            lock.release()
 
     def _checked_call(self, t, q, v, f):
         """The step with every input checked first (and the errors of a rejected step)."""
@@ -356,18 +397,43 @@ class _KDGCController:
         step = self._step
         if step is None:
             s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
-            return numpy_step.step(self._spec, self._buf, t, s, f).copy()
+            tau = numpy_step.step(self._spec, self._buf, t, s, f).copy()
+            if self._buf.info[L.O_STUCK_NEW] > 0.5:
+                self._warn_stuck(t)
+            return tau
         if self._python_parts:
             self._python_inputs(t, q, v, M, h, J6, J6dot, oMf)
         status = step(t, q, v, f, J6, J6dot, self._I, self._B)
         if status == L.STALE:
             recompile_stale()
             status = step(t, q, v, f, J6, J6dot, self._I, self._B)
-        if status:
+        if status and status != L.OK_STUCK:
             self._held_pending = False
             raise self._rejection(status, t, q, v, f, J6, oMf)
         self._commit_held()
+        if status == L.OK_STUCK:
+            self._warn_stuck(t)
         return self._tau.copy()
+
+    def _concurrent(self) -> ConcurrentCallError:
+        """The error of a call made while another thread is inside a call."""
+        return ConcurrentCallError(
+            f"{type(self).__name__} called from a second thread while a call is running: one "
+            "controller is one control loop, its state advances with every call; give each "
+            "thread its own controller (copy.deepcopy(ctrl) before the threads start)")
+
+    def _warn_stuck(self, t: float) -> None:
+        """The warning of the first step the stuck-arm detector fired (docs/conventions.md
+        §2.14)."""
+        spec = self._spec
+        warnings.warn(
+            f"the arm does not move as commanded (t = {t:g} s): for {spec.stuck_steps} "
+            f"control periods the force observer has seen more than {spec.stuck_force:g} N "
+            f"(now {self._buf.rec.get('f_unexplained', [np.nan])[0]:.3g} N) that the force "
+            "sensor does not: a joint blocked, brakes on, drives off, or an obstacle the "
+            "model does not know. The force estimates read the sensor while it lasts "
+            "(diagnostics['stuck'] = 1); check the arm before going on", KdgcWarning,
+            stacklevel=3)
 
     def _commit_held(self) -> None:
         """After an accepted step with a position-only Python reference on "pose": hold
@@ -430,6 +496,8 @@ class _KDGCController:
             return NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
         if status == L.SINGULAR:
             return numpy_step.singular_error(spec.singularity, info[L.O_SMIN], info[L.O_SMAX])
+        if status == L.BAD_T_ORDER:
+            return numpy_step.time_order_error(t, float(self._buf.obs[L.SOB_CLOCK_T]))
         try:
             if status == L.BAD_SURFACE:
                 d = spec.d
@@ -446,7 +514,9 @@ class _KDGCController:
         except KdgcError as exc:
             return exc
         R_hold = numpy_step.held_rotation(self._buf, oMf.rotation) if spec.pose else None
-        return numpy_step.nonfinite_torque(spec, t, R_hold, [])
+        bits = int(info[L.O_DETAIL])  # the non-finite entries of τ, as a bit mask
+        return numpy_step.nonfinite_torque(spec, t, R_hold,
+                                           [i for i in range(spec.n) if bits >> i & 1])
 
     def _records(self):
         """(spec, record view, record layout) for the simulator, or None."""

@@ -27,6 +27,13 @@ f_d               (m,)    hybrid: desired force in task coordinates             
 in_contact        ()      hybrid: 1 when every force direction is in contact     —
 rdot_F            (k,)    hybrid: velocity along E_F, E_Fᵀṗ                      m/s
 e_F               (k,)    impedance: error along E_F, E_Fᵀ(p_v − p)              m
+stuck             ()      hybrid: 1 while the force observer's stuck-arm         —
+                          detector is on (the arm does not move as commanded:
+                          ‖f_obs − f‖ > STUCK_FORCE for STUCK_TIME, see
+                          kdgc.control.policies; the force estimates then read
+                          the sensor), else 0 (always 0 without an observer)
+f_unexplained     ()      hybrid: ‖f_obs − f‖, the force the observer sees that  N; N m
+                          the sensor does not (0 where the observer did not run)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

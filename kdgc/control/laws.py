@@ -20,6 +20,8 @@ on arrays this small the method call costs half as much.
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w):
     """q̈_c (n,) [rad/s²] of eq. (15): J⁺(a − J̇q̇ + ĖEᵀṗ) + P_null w.
@@ -92,6 +94,34 @@ def fused_estimate(E, f, f_pr, s_prev, alpha):
     return E.dot(E.T.dot(f_pr)) + s, s
 
 
+def friction_cone(f_P, E_F, f, mu_max, radius, d):
+    """The tangential estimate f̂_P (m,) [N; N m] kept inside the friction cone of the
+    measured force f (m,) [N], world/task axes (docs/conventions.md §2.14): with the normal
+    force f_n = ‖E_Fᵀf‖ [N], the force rows are scaled back to ‖f̂_P[:d]‖ ≤ μ_max f_n and
+    the moment rows (the "pose" task, m > d) to ‖f̂_P[d:]‖ ≤ μ_max r f_n (friction over a
+    patch of radius r [m]). A tangential contact force is friction: an estimate outside
+    the cone is not a contact force (an arm that cannot move shows its blocking torque
+    there)."""
+    f_n = np.linalg.norm(E_F.T.dot(f))
+    out = f_P
+    for lo, hi, bound in ((0, d, mu_max * f_n), (d, f_P.shape[0], mu_max * radius * f_n)):
+        if hi > lo:
+            size = np.linalg.norm(f_P[lo:hi])
+            if size > bound:
+                if out is f_P:
+                    out = f_P.copy()
+                out[lo:hi] = f_P[lo:hi] * (bound / size)
+    return out
+
+
+def normal_band(E_F, f_F, f, band):
+    """The normal estimate f̂_F (m,) [N], in the span of E_F (m, k), kept within ± ``band``
+    [N] of the measured force f (m,) along each force direction: E_F(c + clip(E_Fᵀf̂_F −
+    c, −band, band)), c = E_Fᵀf (docs/conventions.md §2.14)."""
+    c = E_F.T.dot(f)
+    return E_F.dot(c + np.clip(E_F.T.dot(f_F) - c, -band, band))
+
+
 def tangential_lowpass(E_P, f, s_prev, alpha):
     """The tangential force estimate f̂_P (m,) [N] of the hybrid law without its observer
     (``TangentialEstimate(observer=False)``, docs/conventions.md §2.12), world/task axes: a
@@ -109,7 +139,7 @@ def tangential_lowpass(E_P, f, s_prev, alpha):
 def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
                   E_P, E_P_dot, E_F, E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
                   z_P, z_F, z_n, K_P, D_P, I_P, K_F, I_F, K_n, I_n,
-                  E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0, f_P=None):
+                  E_Fa=None, v_app=0.0, K_app=0.0, D_v=0.0, f_P=None, E_Fc=None):
     """Hybrid position/force law, eqs. (22)-(23) with the outer loops (36)-(38).
 
     Args:
@@ -128,6 +158,9 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
         E_Fa: force directions currently out of contact (m, ka), a subset of
             E_F, or None: there the force loop is replaced by the approach
             velocity loop r̈_F = K_app (v_app − E_Faᵀṗ) [m/s², with v_app in m/s].
+        E_Fc: with E_Fa, the force directions in contact (m, k − ka), the other columns
+            of E_F: the force command is E_FcE_Fcᵀu_F there (not E_FE_Fᵀu_F −
+            E_FaE_Faᵀu_F, which cancels large terms in floating point).
         D_v: damping along the force-controlled directions [N s/m]: the force
             command gets −D_v ṙ_F. Zero under assumption (19) (ṙ_F = 0), so it
             leaves eqs. (24)-(26) unchanged; it restores the damping of the
@@ -150,10 +183,11 @@ def hybrid_torque(M, h, J, Jdot, v, pdot, f, J_pinv, P_null,
         u_F = u_F - D_v * pdot
     if f_P is None:
         f_P = E_P.dot(E_P.T.dot(f))
-    f_c = E_F.dot(E_F.T.dot(u_F)) + f_P
     if E_Fa is not None and E_Fa.shape[1]:
-        f_c = f_c - E_Fa.dot(E_Fa.T.dot(u_F))
+        f_c = E_Fc.dot(E_Fc.T.dot(u_F)) + f_P
         a = a + E_Fa.dot(K_app * (v_app - E_Fa.T.dot(pdot)))
+    else:
+        f_c = E_F.dot(E_F.T.dot(u_F)) + f_P
     w = null_rate(J_pinv, Jdot, g, g_dot, g - v, K_n, z_n, I_n)
     qdd = joint_acceleration(J_pinv, P_null, Jdot, v, E_P, E_P_dot, E_F, E_F_dot, pdot, a, w)
     return M.dot(qdd) + h + J.T.dot(f_c)

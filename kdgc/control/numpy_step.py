@@ -31,9 +31,11 @@ import pinocchio as pin
 
 from kdgc.control import _layout as L
 from kdgc.control.laws import (
+    friction_cone,
     fused_estimate,
     hybrid_torque,
     impedance_torque,
+    normal_band,
     observer_prediction,
     tangential_lowpass,
     tangential_observer,
@@ -122,8 +124,17 @@ def nonfinite_torque(spec, t: float, R_hold, indices) -> NonFiniteError:
     for name, values in outs:
         if any(np.abs(x).max(initial=0.0) > OVERFLOW for x in values):
             return NonFiniteError(f"tau (controller output): the {name}'s value at t = {t:g} s "
-                                  "is too large and overflows it", list(indices))
-    return NonFiniteError("tau (controller output)", list(indices))
+                                  "is too large and overflows it", [int(i) for i in indices])
+    return NonFiniteError("tau (controller output)", [int(i) for i in indices])
+
+
+def time_order_error(t: float, t_prev: float) -> ConfigurationError:
+    """The error of a call whose t is before the previous accepted call's."""
+    return ConfigurationError(
+        f"t = {float(t)!r} s is before the previous call's t = {float(t_prev)!r} s: time "
+        "must not go "
+        "backwards (the integrators and the force observer advance with it); call reset() "
+        "to start again from an earlier time")
 
 
 def held_rotation(buf, R: np.ndarray) -> np.ndarray:
@@ -143,6 +154,9 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             applies, measured, task coordinates (m,) [N; N m].
     """
     m, d, hybrid = spec.m, spec.d, spec.hybrid
+    clock = buf.obs
+    if clock[L.SOB_CLOCK_SET] > 0.5 and t < clock[L.SOB_CLOCK_T]:
+        raise time_order_error(t, float(clock[L.SOB_CLOCK_T]))
     js = joint_split(spec.singularity, s)
     ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
@@ -167,17 +181,24 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         f_P = f_obs = f_pr = None  # f_P: the measured E_PE_Pᵀf, or its estimate
         f_loop, s_new = f, None
         mode = spec.tangential_mode
+        stuck_n, stuck, residual = 0.0, False, 0.0  # the stuck-arm detector (§2.14)
         if spec.observing:
             ob = buf.obs
             dt_k = t - ob[L.SOB_T]
+            stuck_n = ob[L.SOB_STUCK_N]
             if ob[L.SOB_FLAG_PREV] > 0.5 and 0.5 * spec.dt <= dt_k <= 2.0 * spec.dt:
                 f_obs = tangential_observer(js.J_pinv, s.M, buf.obs_M, s.h, buf.obs_h, s.v,
                                             buf.obs_v, buf.obs_tau, dt_k)
+                # what the observer sees that the sensor does not
+                residual = float(np.linalg.norm(f_obs - f))
+                stuck_n = stuck_n + 1.0 if residual > spec.stuck_force else 0.0
+            stuck = stuck_n >= spec.stuck_steps
+            if f_obs is not None and not stuck:
                 f_pr = observer_prediction(f_obs, buf.obs_f if ob[L.SOB_FLAG_OBS] > 0.5
                                            else None)
                 s_new = np.zeros(m)
-            else:  # the first call, or not one period after the last: the sensor alone
-                s_new = buf.obs_s.copy()  # held: the observer's slowly varying bias
+            else:  # the first call, not one period after the last, or a stuck arm: the
+                s_new = buf.obs_s.copy()  # sensor alone; s held (the observer's bias)
         if mode == L.TAN_LOWPASS:
             f_P = tangential_lowpass(
                 ts.E_P, f, buf.f_tan[:m] if buf.f_tan[m] > 0.5 else None, spec.tangential_alpha)
@@ -187,10 +208,13 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
                 s_new = s_new + s_P
             else:
                 f_P = ts.E_P.dot(ts.E_P.T.dot(f))
+        if f_P is not None:  # a tangential force is friction: inside the cone
+            f_P = friction_cone(f_P, ts.E_F, f, spec.tangential_mu, spec.tangential_radius, d)
         if spec.normal_fused:
             if f_pr is not None:
                 f_F, s_F = fused_estimate(ts.E_F, f, f_pr, buf.obs_s, spec.normal_alpha)
                 s_new = s_new + s_F
+                f_F = normal_band(ts.E_F, f_F, f, spec.normal_band)  # near the sensor
                 f_loop = f - ts.E_F.dot(ts.E_F.T.dot(f)) + f_F
             if f_P is None:
                 f_P = ts.E_P.dot(ts.E_P.T.dot(f))
@@ -200,7 +224,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
         z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
         dt = spec.dt
-        z_P = buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
+        # (anti-windup: the motion integral is held while the arm is stuck)
+        z_P = buf.z_P if stuck else buf.z_P + dt * ts.E_P.dot(ts.E_P.T.dot(e))
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
@@ -210,7 +235,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
             E_Fa=E_Fa if E_Fa.shape[1] else None,
             v_app=0.0 if cl is None else cl.approach_speed, K_app=0.0 if cl is None else cl.gain,
-            D_v=G.D_v, f_P=f_P)
+            D_v=G.D_v, f_P=f_P, E_Fc=E_Fc)
     else:
         tau = impedance_torque(
             s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
@@ -219,6 +244,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(tau)):
         raise nonfinite_torque(spec, t, R_hold, np.flatnonzero(~np.isfinite(tau)))
     tau_cmd, lim = tau, spec.torque_limit
+    if hybrid and stuck and spec.effort_limit is not None:  # a stuck arm: the URDF's limits
+        lim = spec.effort_limit if lim is None else np.minimum(lim, spec.effort_limit)
     n_sat = 0
     if lim is not None:
         n_sat = int(np.count_nonzero(np.abs(tau) > lim))
@@ -247,6 +274,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             rec["f_d"][:] = f_d
             rec["in_contact"][0] = float(contact.all())
             rec["rdot_F"][:] = ts.E_F.T.dot(s.pdot)
+            rec["stuck"][0] = float(stuck)
+            rec["f_unexplained"][0] = residual
         else:
             rec["e_F"][:] = ts.E_F.T.dot(e)
         rec["_J"][:] = s.J.ravel()
@@ -265,8 +294,12 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         buf.f_filt[:m], buf.f_filt[m] = f, 1.0
     if hybrid and mode != L.TAN_RAW:
         buf.f_tan[:m], buf.f_tan[m] = f_P, 1.0
+    info[L.O_STUCK_NEW] = 0.0
     if hybrid and spec.observing:
         ob = buf.obs
+        ob[L.SOB_STUCK_N], ob[L.SOB_STUCK] = stuck_n, float(stuck)
+        if stuck and not ob[L.SOB_WARNED] > 0.5:  # the first time: the controller warns
+            ob[L.SOB_WARNED], info[L.O_STUCK_NEW] = 1.0, 1.0
         buf.obs_s[:] = s_new
         if f_obs is not None:
             buf.obs_f[:], ob[L.SOB_FLAG_OBS] = f_obs, 1.0
@@ -276,4 +309,5 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         buf.obs_v[:], buf.obs_tau[:], buf.obs_h[:], buf.obs_M[:] = s.v, tau, s.h, s.M
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
+    clock[L.SOB_CLOCK_T], clock[L.SOB_CLOCK_SET] = t, 1.0
     return tau

@@ -177,21 +177,38 @@ class TangentialEstimate:
     the observer above (no sensor noise). With ``observer=False``, the low-pass alone on
     the E_P components of f: f̂_P,k = E_PE_Pᵀ (α f̂_P,k−1 + (1 − α) f_k).
 
+    **The estimate stays physical.** A tangential contact force is friction, so f̂_P is
+    kept inside the friction cone of the measured normal force f_n = ‖E_Fᵀf‖ [N] (after
+    the force filter): its force rows ‖f̂_P[:d]‖ ≤ μ_max f_n [N] and, on the "pose" task,
+    its moment rows ‖f̂_P[d:]‖ ≤ μ_max r f_n [N m] (friction over a contact patch of radius
+    at most r); a larger estimate is scaled back onto the cone. Without it an arm that
+    cannot move (brakes, drives off, an obstacle the model does not know) runs away: the
+    observer reads the blocking torque as a tangential force and the law feeds it through
+    (a loop of gain one). The observer's stuck-arm detector (docs/conventions.md §2.14)
+    switches both estimates to the sensor while the arm does not move as commanded.
+
     The default, ``TangentialEstimate()``, is :data:`kdgc.control.controllers.TANGENTIAL`.
 
     Attributes:
         cutoff: f_c [Hz] > 0, at most the Nyquist frequency 1/(2 dt) of the controller
             (default 0.02 Hz, set by the sensor noise it passes: docs/conventions.md §2.12).
         observer: True: the observer fused with the sensor; False: the low-pass alone.
+        mu_max: μ_max ≥ 0, the largest friction coefficient the estimate may show
+            (default 1.0, above the dry friction of the usual tool/material pairs,
+            μ ≈ 0.1-0.8); 0 feeds no tangential force through.
+        radius: r [m] ≥ 0, the radius of the contact patch that bounds the moment rows
+            of the "pose" task (default 0.05 m; unused by the other tasks).
 
     Raises:
-        ConfigurationError: a cutoff that is not a finite number > 0 [Hz], or an observer
-            flag that is not True or False (the Nyquist bound is checked by the controller,
-            which knows dt).
+        ConfigurationError: a cutoff that is not a finite number > 0 [Hz], an observer
+            flag that is not True or False, or a μ_max or radius that is not a finite
+            number ≥ 0 (the Nyquist bound is checked by the controller, which knows dt).
     """
 
     cutoff: float = 0.02
     observer: bool = True
+    mu_max: float = 1.0
+    radius: float = 0.05
 
     def __post_init__(self):
         object.__setattr__(self, "cutoff", _cutoff(
@@ -205,6 +222,14 @@ class TangentialEstimate:
                 f"with the sensor) or False (the low-pass on the sensor alone), got "
                 f"{self.observer!r}")
         object.__setattr__(self, "observer", bool(self.observer))
+        object.__setattr__(self, "mu_max", _nonnegative(
+            self.mu_max, "TangentialEstimate.mu_max", "",
+            "give the largest friction coefficient the tangential estimate may show, e.g. "
+            "TangentialEstimate(mu_max=1.0)"))
+        object.__setattr__(self, "radius", _nonnegative(
+            self.radius, "TangentialEstimate.radius", " [m]",
+            "give the radius of the contact patch that bounds the estimate's moments on the "
+            "'pose' task, e.g. TangentialEstimate(radius=0.05)"))
 
     def alpha(self, dt: float) -> float:
         """The low-pass coefficient α = exp(−2π f_c dt) at the control period dt [s].
@@ -238,25 +263,45 @@ class NormalEstimate:
     K_F: an unmodelled mass δm at the tip makes f_obs wrong by δm·(tip acceleration), which
     K_F turns into a negative mass K_F·δm along E_F; the loop is lost once that exceeds the
     arm's own effective mass there (the Panda table, K_F = 10, Λ_F = 4.0 kg: an unmodelled
-    0.1 kg runs, 0.2 kg diverges within 70 ms, where the paper's loop takes 1 kg). Use it
+    0.1 kg runs, 0.2 kg diverged within 70 ms before the band below and now spoils the
+    force, 0.63 N RMS, where the paper's loop takes 1 kg at 0.05 N). Use it
     with an identified payload and tool, exact joint velocities, and a sensor whose noise
     matters more than that.
+
+    **The estimate stays physical**: along each force direction it is kept within ± ``band``
+    [N] of the measured force, |E_Fᵀ(f̂_F − f)| ≤ band: the observer may remove the sensor's
+    noise, not contradict the sensor. (Without the bound an arm that cannot move turns the
+    loop's own command into its feedback, f̂_F,k+1 ≈ 2u_F,k − u_F,k−1, a loop of gain
+    −2K_F that reaches NaN within a second.) The stuck-arm detector (docs/conventions.md
+    §2.14) switches the estimate to the sensor while the arm does not move as commanded.
 
     Attributes:
         cutoff: f_c [Hz] > 0, at most the Nyquist frequency 1/(2 dt) of the controller
             (default 1 Hz: docs/conventions.md §2.13 has the measured trade-off).
+        band: the largest deviation from the measured force [N] > 0 (default 5 N, ten
+            times the 0.5 N sensor noise of §2.13).
 
     Raises:
-        ConfigurationError: a cutoff that is not a finite number > 0 [Hz].
+        ConfigurationError: a cutoff that is not a finite number > 0 [Hz], or a band that
+            is not a finite number > 0 [N].
     """
 
     cutoff: float = 1.0
+    band: float = 5.0
 
     def __post_init__(self):
         object.__setattr__(self, "cutoff", _cutoff(
             self.cutoff, "NormalEstimate.cutoff",
             "give NormalEstimate(cutoff=f_c) a finite cutoff frequency f_c > 0 in Hz (e.g. "
             "1.0), or pass normal=None to the controller for the paper's force loop"))
+        band = _nonnegative(self.band, "NormalEstimate.band", " [N]",
+                            "give the largest deviation of the estimate from the measured "
+                            "force in N, e.g. NormalEstimate(band=5.0)")
+        if not band > 0.0:
+            raise ConfigurationError(f"NormalEstimate.band must be > 0 [N], got {band:g}; give "
+                                     "the largest deviation of the estimate from the measured "
+                                     "force in N, e.g. NormalEstimate(band=5.0)")
+        object.__setattr__(self, "band", band)
 
     def alpha(self, dt: float) -> float:
         """The fusion coefficient α = exp(−2π f_c dt) at the control period dt [s].
@@ -283,3 +328,30 @@ def _cutoff(cutoff, name: str, how: str, upper: float | None = None) -> float:
     if not cutoff > 0.0:
         raise ConfigurationError(f"{name} must be > 0 [Hz], got {cutoff:g}; {how}")
     return cutoff
+
+
+def _nonnegative(x, name: str, unit: str, how: str) -> float:
+    """A finite number ≥ 0 (else a ConfigurationError naming ``name`` and saying ``how`` to
+    fix it)."""
+    if isinstance(x, bool | np.bool_):
+        raise ConfigurationError(f"{name} must be a number{unit}, got {x!r}; {how}")
+    try:
+        x = as_scalar(x, name)
+    except KdgcError as exc:
+        raise ConfigurationError(f"{name} must be a finite number{unit}, got {x!r}; "
+                                 f"{how}") from exc
+    if not x >= 0.0:
+        raise ConfigurationError(f"{name} must be >= 0{unit}, got {x:g}; {how}")
+    return x
+
+
+#: the stuck-arm detector of the force observer (docs/conventions.md §2.14): the arm is
+#: stuck when, at every observer step for STUCK_TIME [s] in a row, the force the observer
+#: sees exceeds the measured one by more than STUCK_FORCE [N; N m], ‖f_obs − f‖ >
+#: STUCK_FORCE. f_obs − f = J⁺ᵀM̄(q̈_c − q̈) + (f_c − f) when the model is right: the commanded
+#: acceleration not realised, and the commanded force the sensor does not see, which is
+#: what an arm that cannot move shows (brakes on, drives off, a joint or the tool blocked
+#: by something the model does not know). While stuck both force estimates read the sensor
+#: (the paper's law) and ``diagnostics["stuck"]`` is 1; the first time, a KdgcWarning.
+STUCK_FORCE = 20.0
+STUCK_TIME = 0.02

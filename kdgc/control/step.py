@@ -44,7 +44,7 @@ from kdgc.control.null_objectives import (
     NullObjective,
     ZeroNullVelocity,
 )
-from kdgc.control.policies import ContactLoss, SingularityPolicy
+from kdgc.control.policies import STUCK_FORCE, STUCK_TIME, ContactLoss, SingularityPolicy
 from kdgc.control.references import (
     LSPB,
     Arc,
@@ -88,6 +88,9 @@ class StepSpec:
     singularity: SingularityPolicy
     contact_loss: ContactLoss | None
     torque_limit: np.ndarray | None  #: per-joint limits [N m], or None
+    #: the URDF's effort limits (n,) [N m] (inf where it gives none), or None (none at all):
+    #: the torque of a stuck arm is clipped to them (docs/conventions.md §2.14)
+    effort_limit: np.ndarray | None
     #: the URDF's viscous joint damping D (n,) [N m s/rad] added to h (h + D v), or None
     joint_damping: np.ndarray | None
     filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
@@ -99,6 +102,16 @@ class StepSpec:
     #: fusion coefficient α of the hybrid law's normal force estimate (the force loop reads
     #: the observer fused with the sensor), or None (the force loop reads the sensor)
     normal_alpha: float | None
+    #: the tangential estimate's friction cone: μ_max and the patch radius r [m] of the
+    #: moment rows (TangentialEstimate.mu_max, .radius; 0 without an estimate)
+    tangential_mu: float
+    tangential_radius: float
+    #: the normal estimate's largest deviation from the sensor [N] (NormalEstimate.band)
+    normal_band: float
+    #: the stuck-arm detector: the threshold [N; N m] on ‖f_obs − f‖ and the number of
+    #: observer steps in a row above it (kdgc.control.policies.STUCK_FORCE, STUCK_TIME)
+    stuck_force: float
+    stuck_steps: int
     diagnostics: bool             #: write the diagnostics record at every step
     # how the compiled step gets each part (kdgc.control._layout codes)
     surface_mode: int
@@ -239,12 +252,15 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         if fsegs is None or sum(s[1] for s in fsegs) != force_dim:
             fmode_ref, fsegs = L.REF_PYTHON, ()
     nmode, from_state = null_mode(ctrl.null, robot.nq, n)
+    tan = ctrl.tangential if law == "hybrid" else None
+    nrm = ctrl.normal if law == "hybrid" else None
     return StepSpec(
         law=law, nq=robot.nq, n=n, m=m, d=d, k=k, pdim=pdim, pose=pose,
         rows=tuple(robot.rows.tolist()),
         dt=ctrl.dt, gains=gains, surface=surf, use_Edot=ctrl.use_Edot, position=ctrl.position,
         force=force, force_dim=force_dim, null=ctrl.null, singularity=ctrl.singularity,
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
+        effort_limit=_effort_limits(robot),
         joint_damping=robot.joint_damping,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
         tangential_alpha=(None if law != "hybrid" or ctrl.tangential is None
@@ -253,10 +269,23 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
                              and ctrl.tangential.observer),
         normal_alpha=(None if law != "hybrid" or ctrl.normal is None
                       else ctrl.normal.alpha(ctrl.dt)),
+        tangential_mu=0.0 if tan is None else tan.mu_max,
+        tangential_radius=0.0 if tan is None else tan.radius,
+        normal_band=0.0 if nrm is None else nrm.band,
+        stuck_force=STUCK_FORCE, stuck_steps=max(1, int(round(STUCK_TIME / ctrl.dt))),
         diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
         flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
         hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
         null_mode=nmode, null_from_state=from_state)
+
+
+def _effort_limits(robot) -> np.ndarray | None:
+    """The URDF's finite, positive effort limits (n,) [N m], inf elsewhere; None if none."""
+    lim = np.asarray(robot.effort_limit, dtype=float)
+    if lim.shape != (robot.nv,):
+        return None
+    ok = np.isfinite(lim) & (lim > 0)
+    return np.where(ok, lim, np.inf) if ok.any() else None
 
 
 # ------------------------------------------------------------------ packing
@@ -352,6 +381,9 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
     F[L.F_TAN_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
     F[L.F_NRM_ALPHA] = 0.0 if spec.normal_alpha is None else spec.normal_alpha
+    F[L.F_TAN_MU], F[L.F_TAN_RADIUS] = spec.tangential_mu, spec.tangential_radius
+    F[L.F_NRM_BAND] = spec.normal_band
+    F[L.F_STUCK_FORCE], F[L.F_STUCK_STEPS] = spec.stuck_force, float(spec.stuck_steps)
 
     def put(arr) -> int:
         off = len(F)
@@ -363,6 +395,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_OEP] = put(fs.E_P if fs is not None else np.zeros(0))
     I[L.I_OEF] = put(fs.E_F if fs is not None else np.zeros(0))
     I[L.I_OLIM] = put(spec.torque_limit if spec.torque_limit is not None else np.zeros(n))
+    I[L.I_OEFF] = put(spec.effort_limit if spec.effort_limit is not None
+                      else np.full(n, np.inf))
     I[L.I_OQREF] = put(null.q_ref if spec.null_mode == L.NULL_POSTURE else np.zeros(n))
     I[L.I_ODAMP] = put(spec.joint_damping if spec.joint_damping is not None else np.zeros(n))
     I[L.I_ORFIX] = put(spec.hold_rotation if spec.hold_rotation is not None else np.eye(3))

@@ -25,6 +25,8 @@ contact_lost           s       time with a force demanded (``f_F_d`` > 0) while 
                                force measured along E_F (``f_F``) is ≤
                                :data:`CONTACT_THRESHOLD`, after the first contact
 saturated_fraction     —       share of samples where the controller clipped τ
+stuck_time             s       time the controller's stuck-arm detector was on
+                               (diagnostic ``stuck``: the arm did not move as commanded)
 =====================  ======  ==========================================================
 
 The force values are those of the hybrid controller (``f_F_d``; kdgc's impedance
@@ -59,6 +61,7 @@ UNITS = {
     "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
     "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
     "contact_lost": "s", "saturated_fraction": "-", "link_contact_depth": "m",
+    "stuck_time": "s",
 }
 
 #: default bounds (a value above its bound is flagged; None: reported, not checked).
@@ -77,6 +80,7 @@ DEFAULT_BOUNDS = {
     "contact_lost": 0.01,       # [s]
     "saturated_fraction": None,  # [-]
     "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
+    "stuck_time": 0.0,          # [s] the arm did not move as commanded (a blocked joint)
 }
 
 #: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
@@ -256,6 +260,8 @@ def health_report(res, bounds: dict | None = None,
     * ``contact_lost`` ≤ 0.01 [s];
     * ``link_contact_depth`` ≤ 0 [m]: no link but the tool inside the surface (MuJoCo
       engine with ``collisions="all"``);
+    * ``stuck_time`` ≤ 0 [s]: the stuck-arm detector of the controller's force observer
+      never fired (docs/conventions.md §2.14);
     * ``force_err_max``, ``null_err_max``, ``peak_force``, ``impact_speed``,
       ``effort_ratio_max``, ``saturated_fraction``: reported, not checked.
 
@@ -332,6 +338,10 @@ def health_report(res, bounds: dict | None = None,
     link_depth = _diag(res, "link_contact_depth")  # (MuJoCo engine, collisions="all")
     if link_depth is not None and T:
         values["link_contact_depth"] = float(link_depth.max())
+
+    stuck = _diag(res, "stuck")  # (a hybrid controller with a force observer)
+    if stuck is not None and T > 1:
+        values["stuck_time"] = float(np.sum(stuck > 0.5)) * float(t[1] - t[0])
 
     values = {name: values[name] for name in UNITS if name in values}
     used = {name: bnd[name] for name in values}
