@@ -287,3 +287,84 @@ def test_rejected_inputs_leave_the_state_unchanged(backend):
         with pytest.raises(err):
             ctrl(*args)
         np.testing.assert_array_equal(np.r_[ctrl._buf.state, ctrl._buf.record], before)
+
+
+# ------------------------------------------------- every policy × estimate × surface
+#: one case per shipped surface (the hybrid law's force estimates act on a surface only)
+SHIPPED_SURFACES = {
+    "Plane": ("planar3", "xy", lambda: kdgc.Plane([0.4, 0.0], [1.0, 0.0])),
+    "Sphere": ("panda", "pose", lambda: kdgc.Sphere([0.3, 0, 0.2], 0.3)),
+    "Cylinder": ("panda", "position", lambda: kdgc.Cylinder([0.5, 0, 0], [0, 0, 1], 0.3)),
+    "Intersection": ("xarm7", "position", lambda: kdgc.Intersection(
+        kdgc.Plane([0, 0, 0.4], [0, 0, -1]), kdgc.Sphere([0.4, 0, 0.4], 0.3))),
+    "ImplicitSurface": ("planar3", "xy", lambda: implicit_sphere([0.7, 0.0], 0.3)),
+}
+#: every combination: singularity × torque_limit × force_filter × contact_loss × the
+#: tangential estimate (none, low-pass, observer) × the normal estimate (none, fused)
+POLICY_PRODUCT = list(itertools.product(
+    ("raise", "damped"), (None, 30.0), (None, 60.0), (False, True),
+    (None, kdgc.TangentialEstimate(5.0, observer=False), kdgc.TangentialEstimate()),
+    (None, kdgc.NormalEstimate(5.0))))
+#: one period apart (the observer runs and predicts), a gap, one period apart again
+PRODUCT_TIMES = tuple(1e-3 * k for k in range(8)) + (0.2, 0.201, 0.202, 0.203)
+
+
+def _hybrid_pair(name, task, surf_f, sing, lim, filt, cl, tan, nrm):
+    robot = robot_for(name, task)
+    surf = surf_f()
+    force = (kdgc.ConstantReference([5.0]) if surf.k == 1 else
+             kdgc.ConstantReference(np.r_[[4.0, -3.0, 2.0], np.zeros(robot.task_dim - 3)]))
+    pos = reference(robot, "shipped")
+
+    def build(backend):
+        return kdgc.HybridController(
+            robot, surf, kdgc.HybridGains(I_n=3.0, D_v=100.0), position=pos, force=force,
+            singularity=sing, torque_limit=lim, force_filter=filt,
+            contact_loss=kdgc.ContactLoss(threshold=2.0) if cl else None, tangential=tan,
+            normal=nrm, backend=backend)
+
+    return robot, build("numpy"), build("numba")
+
+
+def _same_steps(robot, a, b, rng, times, scale=0.15):
+    """Both controllers on the same random states: τ to 1e-10 relative or the same error."""
+    for t in times:
+        q = robot.q0 + scale * rng.normal(size=robot.nq)
+        v = rng.normal(size=robot.nv)
+        f = 5.0 * rng.normal(size=robot.task_dim)
+        out = []
+        for ctrl in (a, b):
+            try:
+                out.append(ctrl(t, q, v, f))
+            except kdgc.KdgcError as exc:
+                out.append(type(exc))
+        ta, tb = out
+        if isinstance(ta, type) or isinstance(tb, type):
+            assert ta == tb, (t, ta, tb)
+            continue
+        assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta), (t, ta, tb)
+        assert_same_diagnostics(a, b)
+
+
+@pytest.mark.filterwarnings("ignore::kdgc.KdgcWarning")  # (a random state looks stuck)
+@pytest.mark.parametrize("surface", list(SHIPPED_SURFACES))
+def test_every_policy_and_estimate_on_every_shipped_surface(surface):
+    name, task, surf_f = SHIPPED_SURFACES[surface]
+    rng = np.random.default_rng(77)
+    for combo in POLICY_PRODUCT:
+        robot, a, b = _hybrid_pair(name, task, surf_f, *combo)
+        _same_steps(robot, a, b, rng, PRODUCT_TIMES)
+        np.testing.assert_allclose(b._buf.obs, a._buf.obs, rtol=1e-9,
+                                   atol=1e-9 * (1 + np.abs(a._buf.obs).max(initial=0)))
+
+
+@pytest.mark.filterwarnings("ignore::kdgc.KdgcWarning")
+def test_the_fuzzed_contact_loss_filter_normal_estimate_sphere_case():
+    """The issue's case: Panda "pose", Sphere, ContactLoss(threshold=2), force_filter=100,
+    NormalEstimate(5), tangential=None, random steps one period apart. On main the normal
+    estimate blew up (1e14 N) and the steps out of contact disagreed by 1e-5 relative (the
+    numpy law subtracted E_FaE_Faᵀu_F of a huge u_F from E_FE_Fᵀu_F)."""
+    robot, a, b = _hybrid_pair("panda", "pose", SHIPPED_SURFACES["Sphere"][2], "raise", None,
+                               100.0, True, None, kdgc.NormalEstimate(5.0))
+    _same_steps(robot, a, b, np.random.default_rng(0), [1e-3 * k for k in range(200)])
+    assert np.abs(a._buf.obs).max() < 1e6  # the estimate stayed physical
