@@ -368,3 +368,23 @@ def test_the_fuzzed_contact_loss_filter_normal_estimate_sphere_case():
                                100.0, True, None, kdgc.NormalEstimate(5.0))
     _same_steps(robot, a, b, np.random.default_rng(0), [1e-3 * k for k in range(200)])
     assert np.abs(a._buf.obs).max() < 1e6  # the estimate stayed physical
+
+
+@pytest.mark.filterwarnings("ignore::kdgc.KdgcWarning", "ignore:overflow encountered",
+                            "ignore:invalid value encountered")
+@pytest.mark.parametrize("size", [1e20, 1e68, 1e160, 1e300])
+@pytest.mark.parametrize("estimates", ["tangential", "normal", "both"])
+def test_a_blown_up_observer_state_is_handled_alike(size, estimates):
+    """An observer state as large as a blown-up estimate leaves (written into both
+    buffers): the same τ to 1e-10, or the same error, on both steps. (On main the compiled
+    step returned τ ≈ 1e68 where the numpy step raised.)"""
+    tan = kdgc.TangentialEstimate() if estimates != "normal" else None
+    nrm = kdgc.NormalEstimate(5.0) if estimates != "tangential" else None
+    robot, a, b = _hybrid_pair("panda", "pose", SHIPPED_SURFACES["Sphere"][2], "raise", None,
+                               100.0, True, tan, nrm)
+    rng = np.random.default_rng(3)
+    _same_steps(robot, a, b, rng, (0.0, 1e-3))
+    for c in (a, b):
+        c._buf.obs_s[:] = size * np.linspace(-1.0, 1.0, robot.task_dim)
+        c._buf.obs_f[:] = -size * np.linspace(1.0, 2.0, robot.task_dim)
+    _same_steps(robot, a, b, rng, (2e-3, 3e-3, 4e-3))
