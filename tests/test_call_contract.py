@@ -45,13 +45,13 @@ def test_a_call_from_a_second_thread_while_one_runs_is_refused(backend):
     q, v, f = robot.q0, np.zeros(7), np.zeros(3)
     tau = ctrl(0.0, q, v, f)
     before = ctrl._buf.B.copy()
-    ctrl._lock.acquire()  # as if another thread were inside a call
+    token = ctrl._token.pop()  # as if another thread were inside a call
     try:
         with pytest.raises(kdgc.ConcurrentCallError, match="own controller"):
             ctrl(1e-3, q, v, f)
         assert issubclass(kdgc.ConcurrentCallError, kdgc.KdgcError)
     finally:
-        ctrl._lock.release()
+        ctrl._token.append(token)
     np.testing.assert_array_equal(ctrl._buf.B[:ctrl._buf.I[kdgc.control._layout.I_W0]],
                                   before[:ctrl._buf.I[kdgc.control._layout.I_W0]])
     np.testing.assert_array_equal(ctrl(1e-3, q, v, f), tau)  # released: it runs again

@@ -14,18 +14,18 @@ tangential estimate and observer, held orientation) as it was.
 A controller owns its Pinocchio data, so two controllers on one robot can run
 in two threads. One controller is one control loop: a call made while another
 thread is inside a call of the same controller is refused with
-:class:`kdgc.ConcurrentCallError` (a non-blocking lock; the running call is not
-disturbed). Time must not go backwards: a call with t before the previous accepted
-call's raises :class:`kdgc.ConfigurationError` (``reset()`` starts again); a repeated
-t is another step at the same instant (the integrators advance by dt again, the
-force observer uses the sensor alone for it, as for any call not one period after
-the last).
+:class:`kdgc.ConcurrentCallError` (a non-blocking test: the call takes the
+controller's one token; the running call is not disturbed). Time must not go
+backwards: a call with t before the previous accepted call's raises
+:class:`kdgc.ConfigurationError` (``reset()`` starts again); a repeated t is
+another step at the same instant (the integrators advance by dt again, the force
+observer uses the sensor alone for it, as for any call not one period after the
+last).
 Controllers deep-copy and pickle; a copy continues exactly like the original.
 """
 
 from __future__ import annotations
 
-import threading
 import warnings
 
 import numpy as np
@@ -207,14 +207,17 @@ class _KDGCController:
         # the hot path leaves q to Pinocchio's checks, which do not see a non-unit (cos, sin)
         # pair of a continuous joint: such robots take the checked path
         hot_step = step if robot.nq == robot.nv else None
-        d["_lock"] = threading.Lock()  # one call at a time (ConcurrentCallError)
+        # one call at a time (ConcurrentCallError): a call takes the one token of this list
+        # and gives it back; list.pop and list.append are atomic (one C call under the GIL,
+        # a per-object lock without it), and cost a sixth of a Lock's acquire and release
+        token = d["_token"] = [True]
         d["_hot"] = (model, data, fid, hot_step, b.I, b.B, b.tau, b.spec.python_parts,
-                     d["_lock"])
+                     token.pop, token.append)
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items()
                 if k not in ("_model", "_data", "_step", "_I", "_B", "_tau", "_spec", "_hot",
-                             "_views", "_x3", "_lock")}
+                             "_views", "_x3", "_token")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -352,9 +355,11 @@ class _KDGCController:
         """
         # the hot path: Pinocchio and the compiled step check shapes, dtypes and
         # finiteness themselves; anything unusual goes to the checked path below
-        model, data, fid, step, I, B, tau, python_parts, lock = self._hot
-        if not lock.acquire(False):  # one call at a time (a non-blocking test, ~50 ns)
-            raise self._concurrent()
+        model, data, fid, step, I, B, tau, python_parts, take, give = self._hot
+        try:  # one call at a time: take the controller's one token (atomic, ~25 ns)
+            take()
+        except IndexError:
+            raise self._concurrent() from None
         try:
             if step is not None and type(t) is float:
                 try:  # Robot._kinematics, inlined (a call costs a tenth of the floor here)
@@ -385,7 +390,7 @@ class _KDGCController:
                     return tau.copy()
             return self._checked_call(t, q, v, f)
         finally:
-            lock.release()
+            give(True)
 
     def _checked_call(self, t, q, v, f):
         """The step with every input checked first (and the errors of a rejected step)."""
