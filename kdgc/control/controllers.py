@@ -636,7 +636,11 @@ class HybridController(_KDGCController):
             is in f_obs until the sensor has corrected it (time constant 1/(2π f_c) ≈
             8 s); with perfect sensing it is not bit-for-bit the paper's law, only
             close (docs/conventions.md §2.12). ``TangentialEstimate(f_c,
-            observer=False)`` is a low-pass on the sensor alone. The force loop (E_F),
+            observer=False)`` is a low-pass on the sensor alone. Either estimate is kept in
+            the friction cone of the measured normal force (‖f̂_P‖ ≤ μ_max‖E_Fᵀf‖,
+            ``TangentialEstimate.mu_max``), and while the arm does not move as commanded
+            (the stuck-arm detector, docs/conventions.md §2.14) the observer's estimate is
+            replaced by the sensor's. The force loop (E_F),
             its integral, ``force_filter`` and ``contact_loss`` are untouched.
             ``f_tangential`` is the estimate of the last step.
         normal: how the force loop reads the normal force f̂_F [N] (along E_F, world/task
@@ -648,7 +652,9 @@ class HybridController(_KDGCController):
             end error 0.03-0.92 N against at most 0.015 N) but passes the
             model's errors into the force loop with the gain K_F (an unmodelled tip mass
             δm acts as a negative mass K_F δm along E_F; docs/conventions.md §2.13). The
-            force integral, the contact-loss test and ``diagnostics["f_F"]`` read f̂_F.
+            estimate is kept within ±``NormalEstimate.band`` [N] of the measured force
+            (§2.14). The force integral, the contact-loss test and ``diagnostics["f_F"]``
+            read f̂_F.
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
