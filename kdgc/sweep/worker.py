@@ -17,7 +17,7 @@ import warnings
 #: the health-report values stored per point (kdgc.simulation.report.UNITS, in that order)
 METRICS = ("tangent_err_max", "force_err_max", "force_err_end", "null_err_max",
            "null_err_end", "peak_force", "impact_speed", "effort_ratio_max", "effort_limit",
-           "contact_lost", "saturated_fraction")
+           "contact_lost", "saturated_fraction", "stuck_time")
 
 #: the other values of a row: (name, unit, meaning)
 COLUMNS = (
