@@ -16,7 +16,9 @@ step (:mod:`kdgc.control._compiled`) to. It reads the same description
    :func:`kdgc.control.laws.observer_prediction`), the
    tangential estimate fed through (:func:`kdgc.control.laws.fused_estimate` along E_P, or
    :func:`kdgc.control.laws.tangential_lowpass`) and the normal one its force loop reads
-   (:func:`kdgc.control.laws.fused_estimate` along E_F);
+   (:func:`kdgc.control.laws.fused_estimate` along E_F), kept physical
+   (:func:`kdgc.control.laws.friction_cone`, :func:`kdgc.control.laws.normal_band`) and
+   switched to the sensor while the stuck-arm detector is on (docs/conventions.md §2.14);
 6. saturation, the record, and the state update (only after the step succeeded,
    so a rejected call leaves the state unchanged).
 
@@ -132,9 +134,8 @@ def time_order_error(t: float, t_prev: float) -> ConfigurationError:
     """The error of a call whose t is before the previous accepted call's."""
     return ConfigurationError(
         f"t = {float(t)!r} s is before the previous call's t = {float(t_prev)!r} s: time "
-        "must not go "
-        "backwards (the integrators and the force observer advance with it); call reset() "
-        "to start again from an earlier time")
+        "must not go backwards (the integrators and the force observer advance with it); "
+        "call reset() to start again from an earlier time")
 
 
 def held_rotation(buf, R: np.ndarray) -> np.ndarray:
