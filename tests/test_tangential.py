@@ -171,6 +171,7 @@ def test_observer_uses_the_saturated_torque(backend):
     np.testing.assert_allclose(ctrl.f_tangential, est, rtol=1e-9)
 
 
+@pytest.mark.filterwarnings("ignore:the arm does not move as commanded")  # random states
 @pytest.mark.parametrize("observer", [True, False])
 def test_estimate_is_reprojected_on_a_curved_surface(observer):
     """On a ball E_P rotates with the tip: the estimate stays in the current tangent
