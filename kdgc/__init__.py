@@ -36,6 +36,7 @@ from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinua
 from kdgc.dynamics import KDGCModel, kdgc_model, task_split
 from kdgc.errors import (
     CheckFailed,
+    ConcurrentCallError,
     ConfigurationError,
     KdgcError,
     KdgcWarning,
@@ -64,17 +65,18 @@ from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
 from kdgc.task_space import TaskSplit
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConfigurationError", "ConstantReference",
-    "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares", "ForceSensor", "HardwareError",
-    "HoldOrientation", "HybridController", "HybridGains", "ImpedanceController", "ImpedanceParams",
-    "ImplicitSurface", "Intersection", "JointPosture", "JointSplit", "KDGCModel", "KdgcError",
-    "KdgcWarning", "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
-    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "Plane",
-    "Quintic", "Robot", "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged",
-    "SimulationResult", "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere",
-    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate",
-    "TaskSplit", "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose",
-    "kdgc_model", "load_robot", "simulate", "task_split",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
+    "ConstantReference", "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares",
+    "ForceSensor", "HardwareError", "HoldOrientation", "HybridController", "HybridGains",
+    "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture",
+    "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability", "ModelMismatch",
+    "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective",
+    "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot", "RobotDescription",
+    "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult", "SingularConfiguration",
+    "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact", "StackedReference",
+    "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit", "URDFError",
+    "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model", "load_robot",
+    "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded
