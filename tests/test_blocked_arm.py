@@ -94,7 +94,10 @@ def test_the_panda_blocked_on_its_table(backend, torque_limit):
     """The Panda of the table experiment held at q0 while its reference slides (main: 17 →
     1258 N m in 0.1 s)."""
     robot = kdgc.load_robot("panda", load_visuals=False)
-    ctrl, _, _, _ = validation.table_setup(robot)
+    # the issue's run: its force starts at 10 N (the experiment now ramps it from zero:
+    # then, with no torque_limit, τ reaches 1.11 times a limit at 19 ms, 1 ms before the
+    # detector holds it; torque_limit="urdf" bounds it from the first step)
+    ctrl, _, _, _ = validation.table_setup(robot, force=(10.0, 30.0))
     ctrl = kdgc.HybridController(robot, ctrl.surface, ctrl.gains, position=ctrl.position,
                                  force=ctrl.force, null=ctrl.null, backend=backend,
                                  torque_limit=torque_limit)
@@ -132,7 +135,10 @@ class _Locked:
 def test_a_simulated_joint_locked_by_a_stiff_spring(torque_limit):
     """The Panda table run with its shoulder (joint 2) locked by a 1e5 N m/rad spring."""
     robot = kdgc.load_robot("panda", load_visuals=False)
-    ctrl, contact, q0, _ = validation.table_setup(robot)
+    # the issue's run, its force starting at 10 N (ramped from zero, the unexplained force
+    # stays below the detector's 20 N until the slide's acceleration grows: flagged at
+    # 0.40 s, the torques within the limits all along)
+    ctrl, contact, q0, _ = validation.table_setup(robot, force=(10.0, 30.0))
     ctrl = kdgc.HybridController(robot, ctrl.surface, ctrl.gains, position=ctrl.position,
                                  force=ctrl.force, null=ctrl.null, torque_limit=torque_limit)
     locked = _Locked(ctrl, 1, q0)
