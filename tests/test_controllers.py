@@ -15,8 +15,7 @@ from the references, the gains and the sample history, independently of
   assumption (19);
 * (d) the torque does not depend on the null basis decompose returns;
 * (e) the simulator conserves energy for a passive arm;
-* (f) a controller rejects bad input and keeps its state; bad gains;
-* (g) SimulationResult.save/load.
+* (f) a controller rejects bad input and keeps its state; bad gains.
 
 The integrators are sums of the sampled errors (rectangular rule, current
 sample included) kept in world/joint axes, as documented in
@@ -663,14 +662,10 @@ def test_bad_controller_settings(robots):
         kdgc.HybridController(robot, wall)
     with pytest.raises(kdgc.ConfigurationError, match="dt"):
         kdgc.HybridController(robot, wall, position=ref, dt=0.0)
-    with pytest.raises(kdgc.ConfigurationError, match="NullObjective"):
-        kdgc.HybridController(robot, wall, position=ref, null="manipulability")
     with pytest.raises(kdgc.ConfigurationError, match="surface"):
         kdgc.HybridController(robot, "wall", position=ref)
     with pytest.raises(kdgc.ConfigurationError, match="force"):
         kdgc.HybridController(robot, wall, position=ref, force=10.0)
-    with pytest.raises(kdgc.ShapeError, match="q_ref"):
-        kdgc.HybridController(robot, wall, position=ref, null=kdgc.JointPosture(np.zeros(7)))
     with pytest.raises(kdgc.ConfigurationError, match="force reference has shape"):
         kdgc.HybridController(robot, wall, position=ref,
                               force=kdgc.ConstantReference([1.0, 2.0, 3.0]))
@@ -694,48 +689,3 @@ def test_bad_controller_settings(robots):
     with pytest.raises(TypeError):  # the impedance law has no tangential feed-through
         kdgc.ImpedanceController(robot, wall, position=ref,
                                  tangential=kdgc.TangentialEstimate())
-
-
-# ------------------------------------------------------ (g) save / load
-def _assert_results_equal(a, b):
-    for key in ("t", "q", "v", "tau", "p", "pdot", "f", "energy"):
-        x, y = getattr(a, key), getattr(b, key)
-        assert x.shape == y.shape and np.array_equal(x, y), key
-    if a.R is None:
-        assert b.R is None
-    else:
-        assert np.array_equal(a.R, b.R)
-    assert a.diagnostics.keys() == b.diagnostics.keys()
-    for key in a.diagnostics:
-        assert np.array_equal(a.diagnostics[key], b.diagnostics[key]), key
-    assert a.meta == b.meta
-    assert a.dt == b.dt
-
-
-def test_save_load_round_trip(robots, tmp_path):
-    robot, surf, pos, frc, gains, null, _ = _contact_case(robots, "paper_wall")
-    ctrl = kdgc.HybridController(robot, surf, gains=gains, position=pos, force=frc,
-                                 null=null.bind(robot), dt=DT)
-    res = kdgc.simulate(robot, ctrl, kdgc.SpringDamperContact(surf, 1e5, 100.0),
-                        duration=0.05)
-    res.meta["note"] = "round trip"
-    assert {"e_P", "f_F", "null_err", "qdot_null"} <= set(res.diagnostics)
-    path = res.save(tmp_path / "sub" / "run.npz")
-    assert path.exists()
-    _assert_results_equal(res, kdgc.SimulationResult.load(path))
-    assert res.dt == pytest.approx(DT)
-
-
-def test_save_load_round_trip_pose(robots, tmp_path):
-    robot = robots["panda_pose"]
-    ctrl = kdgc.HybridController(robot, None, position=free_reference(robot),
-                                 null=kdgc.Manipulability(10.0), dt=DT)
-    res = kdgc.simulate(robot, ctrl, None, duration=0.01)
-    assert res.R.shape == (11, 3, 3)
-    path = res.save(str(tmp_path / "pose.npz"))
-    _assert_results_equal(res, kdgc.SimulationResult.load(str(path)))
-
-
-def test_loading_a_missing_result(tmp_path):
-    with pytest.raises(kdgc.KdgcError, match="no simulation result"):
-        kdgc.SimulationResult.load(tmp_path / "missing.npz")

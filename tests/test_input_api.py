@@ -1,17 +1,17 @@
-"""Bad input to the public API found in review (second round): each case raises a
-KdgcError whose message says how to fix it, instead of a raw numpy/Python exception
-or a silent, wrong acceptance."""
+"""Bad input to surfaces, references, the model, decompose, simulate and the state: each
+case raises a KdgcError whose message says how to fix it, instead of a raw numpy/Python
+exception or a silent, wrong acceptance. (That every public argument refuses a value of
+the wrong type, shape or range at all: tests/test_input_walk.py; the policies' and the
+sensor's bad input: tests/test_policies.py, tests/test_sensing.py; SimulationResult.load:
+tests/test_result.py.)"""
 
 from __future__ import annotations
-
-import zipfile
 
 import numpy as np
 import pytest
 
 import kdgc
 from kdgc._checks import as_array, as_scalar
-from kdgc.control.policies import torque_limits
 
 WALL = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
 
@@ -61,43 +61,6 @@ def test_intersection_of_a_non_surface():
     assert "argument 1" in msg and "kdgc surface" in msg and "int" in msg
 
 
-@pytest.mark.parametrize("threshold", [None, "a"])
-def test_singularity_policy_threshold_of_the_wrong_type(threshold):
-    _, msg = raises(kdgc.KdgcError, kdgc.SingularityPolicy, threshold=threshold)
-    assert "threshold" in msg
-
-
-def test_singularity_policy_threshold_message_gives_the_range():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.SingularityPolicy, threshold=2.0)
-    assert "(0, 1)" in msg and "got 2.0" in msg
-
-
-def test_singularity_policy_damping_must_be_a_damping():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.SingularityPolicy, mode="damped",
-                    damping=0.1)
-    assert "kdgc.DampedLeastSquares" in msg
-
-
-def test_damping_blend_of_the_wrong_type():
-    _, msg = raises(kdgc.KdgcError, kdgc.DampedLeastSquares, blend="x")
-    assert "DampedLeastSquares.blend" in msg and "text" in msg
-    _, msg = raises(kdgc.ConfigurationError, kdgc.DampedLeastSquares, blend=2.0)
-    assert "0 < blend < 1" in msg and "blend = 2.0" in msg
-
-
-@pytest.mark.parametrize("seed", [-1, "x", 1.5])
-def test_force_sensor_bad_seed(seed):
-    _, msg = raises(kdgc.ConfigurationError, kdgc.ForceSensor, seed=seed)
-    assert "seed" in msg and "integer >= 0" in msg
-
-
-def test_force_sensor_seed_none_and_integral_still_work():
-    assert kdgc.ForceSensor(seed=None).seed is None
-    a, b = kdgc.ForceSensor(noise_std=1.0, seed=3), kdgc.ForceSensor(noise_std=1.0,
-                                                                      seed=np.int64(3))
-    np.testing.assert_array_equal(a(0.0, np.zeros(2)), b(0.0, np.zeros(2)))
-
-
 def test_arc_with_a_1d_center():
     err, msg = raises(kdgc.ShapeError, kdgc.Arc, center=[0.0], radius=1.0, start_angle=0.0,
                       goal_angle=1.0, duration=1.0)
@@ -135,7 +98,6 @@ def test_reference_called_with_a_bad_time():
     ref = kdgc.Quintic([0.0], [1.0], 1.0)
     _, msg = raises(kdgc.ShapeError, ref, None)
     assert "'t' is None" in msg
-    raises(kdgc.ShapeError, ref, "a")
 
 
 def test_kdgc_model_of_a_non_surface(planar3):
@@ -155,9 +117,7 @@ def test_kdgc_model_with_a_non_snapshot(planar3):
     assert "robot.compute(q, v)" in msg
 
 
-def test_task_split_of_a_non_surface_or_non_snapshot(planar3):
-    s = planar3.compute(planar3.q0, np.zeros(3))
-    raises(kdgc.ConfigurationError, kdgc.task_split, "wall", s)
+def test_task_split_of_a_non_snapshot_names_robot_compute():
     _, msg = raises(kdgc.ConfigurationError, kdgc.task_split, WALL, {"p": [0.4, 0.0]})
     assert "Snapshot" in msg and "robot.compute(q, v)" in msg
 
@@ -197,36 +157,6 @@ def test_simulate_duration_below_one_period(planar3):
     assert "one control period" in msg
 
 
-def _saved(planar3, tmp_path):
-    return kdgc.simulate(planar3, _Idle(), duration=0.005).save(tmp_path / "run.npz")
-
-
-@pytest.mark.parametrize("cut", [10, 0.5, -1])
-def test_load_truncated_npz(planar3, tmp_path, cut):
-    data = _saved(planar3, tmp_path).read_bytes()
-    bad = tmp_path / "cut.npz"
-    bad.write_bytes(data[:cut if isinstance(cut, int) else int(len(data) * cut)])
-    with pytest.raises(zipfile.BadZipFile):  # what numpy raises, wrapped below
-        np.load(bad)
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, bad)
-    assert "SimulationResult.save" in msg
-
-
-def test_load_npz_with_a_corrupt_member(planar3, tmp_path):
-    path = _saved(planar3, tmp_path)
-    data = bytearray(path.read_bytes())
-    data[100:300] = bytes(200)  # inside the first compressed member
-    path.write_bytes(bytes(data))
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, path)
-    assert "damaged" in msg and "SimulationResult.save" in msg
-
-
-def test_load_file_starting_like_a_zip(tmp_path):
-    bad = tmp_path / "pk.npz"
-    bad.write_bytes(b"PK\x03\x04garbage")
-    raises(kdgc.KdgcError, kdgc.SimulationResult.load, bad)
-
-
 # ------------------------------------------ 2. accepted although invalid
 def test_plane_with_a_huge_normal_is_normalised():
     plane = kdgc.Plane([0.0, 0.0], [1e308, 1e308])
@@ -256,20 +186,14 @@ def test_decompose_of_a_badly_scaled_jacobian(scale):
     assert "SI units" in msg
 
 
-def test_decompose_of_a_badly_scaled_jacobian_with_damping():
-    J = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.3]]) * 1e200
-    raises(kdgc.ConfigurationError, kdgc.decompose, J, damping=kdgc.DampedLeastSquares())
-
-
 def test_decompose_without_tolerance_at_an_exact_singularity():
     J = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
     raises(kdgc.SingularConfiguration, kdgc.decompose, J, tol=0.0)
 
 
-@pytest.mark.parametrize("kw", [{"tol": -1.0}, {"tol": "a"}, {"with_R": "yes"},
-                                {"damping": 0.05}])
-def test_decompose_bad_options(kw):
-    raises(kdgc.KdgcError, kdgc.decompose, np.eye(2, 3), **kw)
+def test_decompose_damping_given_as_a_number():
+    # (tol and with_R of the wrong type or range: tests/test_input_walk.py, "decompose-*")
+    raises(kdgc.KdgcError, kdgc.decompose, np.eye(2, 3), damping=0.05)
 
 
 def test_decompose_at_ordinary_scales_is_finite():
@@ -299,7 +223,6 @@ def test_implicit_surface_good_dims():
 def test_complex_state_is_refused(planar3):
     _, msg = raises(kdgc.ShapeError, planar3.compute, planar3.q0 + 1j, np.zeros(3))
     assert "'q' is complex" in msg and "np.real" in msg
-    raises(kdgc.ShapeError, planar3.compute, planar3.q0, [0.0, 1j, 0.0])
 
 
 def test_complex_state_into_a_controller_is_refused(planar3):
@@ -354,45 +277,3 @@ def test_as_array_fast_path_returns_the_input():
     y = np.arange(3)  # ints are converted, as before
     assert as_array(y, (3,), "y").dtype == np.float64
     assert as_scalar(0.25, "t") == 0.25 and as_scalar(np.float32(0.5), "t") == 0.5
-
-
-# ---------------------------------------- 3. URDF without effort limits
-NO_LIMITS_URDF = """<?xml version="1.0"?>
-<robot name="nolimits">
-  <link name="base"/>
-{links}
-  <link name="tip"/>
-  <joint name="j1" type="continuous"><parent link="base"/><child link="l1"/>
-    <axis xyz="0 0 1"/></joint>
-  <joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/>
-    <origin xyz="0.5 0 0"/><axis xyz="0 0 1"/></joint>
-  <joint name="j3" type="continuous"><parent link="l2"/><child link="l3"/>
-    <origin xyz="0.5 0 0"/><axis xyz="0 0 1"/></joint>
-  <joint name="jt" type="fixed"><parent link="l3"/><child link="tip"/>
-    <origin xyz="0.2 0 0"/></joint>
-</robot>
-"""
-_LINK = ('  <link name="{}"><inertial><origin xyz="0.2 0 0"/><mass value="1"/><inertia '
-         'ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"/></inertial></link>')
-
-
-def test_torque_limit_urdf_without_effort_limits(tmp_path):
-    path = tmp_path / "nolimits.urdf"
-    path.write_text(NO_LIMITS_URDF.format(
-        links="\n".join(_LINK.format(f"l{i}") for i in (1, 2, 3))))
-    robot = kdgc.Robot.from_urdf(path, tip_frame="tip", task="xy", load_visuals=False)
-    assert not np.any(np.isfinite(robot.effort_limit))
-    _, msg = raises(kdgc.ConfigurationError, torque_limits, robot, "urdf")
-    assert "no (finite, positive) effort limit" in msg and "j1, j2, j3" in msg
-    assert "torque_limit=[...] in N m" in msg and "3 values" in msg
-    np.testing.assert_array_equal(torque_limits(robot, [1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
-
-
-def test_torque_limit_urdf_with_effort_limits_still_works(planar3):
-    np.testing.assert_array_equal(torque_limits(planar3, "urdf"), planar3.effort_limit)
-
-
-@pytest.mark.parametrize("lim", [True, [1.0, 2.0 + 1j, 3.0], {"a": 1}])
-def test_torque_limit_of_the_wrong_type(planar3, lim):
-    _, msg = raises(kdgc.ConfigurationError, torque_limits, planar3, lim)
-    assert "3 numbers (one per joint)" in msg

@@ -1,5 +1,7 @@
-"""Bad input found in review: every case raises a KdgcError that says how to fix it
-(never a numpy/Boost/Pinocchio error, a KeyError or a silent truncation)."""
+"""Bad input to simulate, the metrics, the plots, the robot's methods, the references,
+decompose and the CLI: every case raises a KdgcError that says how to fix it (never a
+numpy/Boost/Pinocchio error, a KeyError or a silent truncation). (That every public argument
+refuses a value of the wrong type, shape or range at all: tests/test_input_walk.py.)"""
 
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ import kdgc
 from kdgc import errors
 from kdgc._checks import as_array, as_scalar
 from kdgc.cli import main
-from kdgc.control.policies import torque_limits
 from kdgc.control.references import evaluate
 from kdgc.experiments import (
     check_acceptance,
@@ -79,25 +80,6 @@ def test_simulate_contact_surface_of_the_wrong_dimension(planar3):
     _, msg = raises(kdgc.SurfaceMismatch, kdgc.simulate, planar3, _hybrid(planar3), contact,
                     duration=0.01)
     assert "3-D" in msg and "2 position coordinates" in msg
-
-
-def test_simulate_wrong_dimension_inside_contacts(planar3):
-    good = kdgc.SpringDamperContact(WALL)
-    bad = kdgc.SpringDamperContact(kdgc.Plane([0.0, 0.5, 0.0], [0.0, 1.0, 0.0]))
-    raises(kdgc.SurfaceMismatch, kdgc.simulate, planar3, _hybrid(planar3),
-           kdgc.Contacts(good, bad), duration=0.01)
-
-
-def test_simulate_with_a_surface_instead_of_a_contact_model(planar3):
-    _, msg = raises(kdgc.ConfigurationError, kdgc.simulate, planar3, _hybrid(planar3), WALL,
-                    duration=0.01)
-    assert "contact model" in msg and "kdgc.SpringDamperContact(surface" in msg
-
-
-def test_simulate_with_an_object_without_force(planar3):
-    _, msg = raises(kdgc.ConfigurationError, kdgc.simulate, planar3, _hybrid(planar3),
-                    object(), duration=0.01)
-    assert "force(p, pdot, t)" in msg
 
 
 def test_simulate_controller_built_for_another_arm(planar3, panda_position):
@@ -176,53 +158,6 @@ def test_sensor_output_of_the_wrong_shape(planar3):
     assert "sensor output" in err.name  # caught at the sensor, not later by the controller
 
 
-# ------------------------------------------------------------ 2. torque limit
-def test_torque_limit_of_the_wrong_length(planar3):
-    err, msg = raises(kdgc.ShapeError, torque_limits, planar3, [1.0, 2.0])
-    assert err.expected == (3,) and err.got == (2,)
-    assert "3 values" in msg and "'torque_limit'" in msg
-    raises(kdgc.ShapeError, _hybrid, planar3, torque_limit=[1, 2])
-
-
-def test_torque_limit_not_numeric(planar3):
-    _, msg = raises(kdgc.ConfigurationError, torque_limits, planar3, [1.0, "x", 2.0])
-    assert "torque_limit" in msg and "3 numbers" in msg
-
-
-def test_torque_limit_scalar_and_per_joint_still_work(planar3):
-    np.testing.assert_array_equal(torque_limits(planar3, 5.0), [5.0, 5.0, 5.0])
-    np.testing.assert_array_equal(torque_limits(planar3, [1, 2, 3]), [1.0, 2.0, 3.0])
-
-
-# -------------------------------------------------------------- 3. sensor
-def test_force_sensor_bias_not_numeric():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.ForceSensor, bias="a")
-    assert "bias" in msg and "'a'" in msg
-
-
-def test_force_sensor_bias_matrix():
-    raises(kdgc.ConfigurationError, kdgc.ForceSensor, bias=np.zeros((2, 2)))
-
-
-def test_force_sensor_bias_of_another_length_than_the_force():
-    sensor = kdgc.ForceSensor(bias=[1.0, 2.0, 3.0])
-    err, msg = raises(kdgc.ShapeError, sensor, 0.0, np.zeros(2))
-    assert err.name == "bias" and err.expected == (2,) and err.got == (3,)
-    assert "scalar bias or one value per coordinate" in msg
-    np.testing.assert_array_equal(sensor(0.0, np.zeros(3)), [1.0, 2.0, 3.0])
-
-
-@pytest.mark.parametrize("delay", [1.5, -1, "1"])
-def test_force_sensor_delay_must_be_a_non_negative_integer(delay):
-    _, msg = raises(kdgc.ConfigurationError, kdgc.ForceSensor, delay_steps=delay)
-    assert "delay_steps must be an integer >= 0" in msg
-
-
-def test_force_sensor_call_is_documented():
-    doc = kdgc.ForceSensor.__call__.__doc__
-    assert doc and "[N]" in doc
-
-
 # ------------------------------------------------------------- 4. metrics
 def test_metrics_of_a_run_without_diagnostics(run_without_diagnostics):
     _, msg = raises(kdgc.ConfigurationError, compute_metrics, run_without_diagnostics)
@@ -296,50 +231,6 @@ def test_plot_run_without_diagnostics(run_without_diagnostics, tmp_path):
     assert not (tmp_path / "x.png").exists()
 
 
-# ------------------------------------------------------------- 6. load
-def test_load_a_text_file(tmp_path):
-    path = tmp_path / "notes.npz"
-    path.write_text("not an archive")
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, path)
-    assert str(path) in msg and "SimulationResult.save" in msg
-
-
-def test_load_a_npy_file(tmp_path):
-    path = tmp_path / "a.npy"
-    np.save(path, np.zeros(3))
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, path)
-    assert str(path) in msg and "SimulationResult.save" in msg
-
-
-def test_load_a_foreign_npz(tmp_path):
-    path = tmp_path / "other.npz"
-    np.savez(path, x=np.zeros(3))
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, path)
-    assert str(path) in msg and "missing" in msg
-
-
-def test_load_a_directory(tmp_path):
-    _, msg = raises(kdgc.KdgcError, kdgc.SimulationResult.load, tmp_path)
-    assert str(tmp_path) in msg
-
-
-def test_load_still_reads_what_save_wrote(short_run, tmp_path):
-    res = kdgc.SimulationResult.load(short_run.save(tmp_path / "r.npz"))
-    np.testing.assert_array_equal(res.tau, short_run.tau)
-
-
-# ------------------------------------------------------------- 7. Contacts
-def test_contacts_of_a_surface():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.Contacts, WALL)
-    assert "kdgc.SpringDamperContact(surface" in msg
-
-
-def test_contacts_of_a_surface_after_a_model():
-    _, msg = raises(kdgc.ConfigurationError, kdgc.Contacts, kdgc.SpringDamperContact(WALL),
-                    WALL)
-    assert "argument 1" in msg
-
-
 # ----------------------------------------------------------- 8. robot
 def test_energies_accept_lists(planar3):
     q, v = [0.1, 0.2, 0.3], [1.0, 0.0, -0.5]
@@ -359,10 +250,6 @@ def test_energies_accept_lists(planar3):
 def test_robot_methods_validate_sizes(planar3, call, name):
     err, msg = raises(kdgc.ShapeError, call, planar3)
     assert err.name == name and err.expected == (3,)
-
-
-def test_robot_methods_reject_non_finite(planar3):
-    raises(kdgc.NonFiniteError, planar3.integrate, [0.0, np.nan, 0.0], np.zeros(3))
 
 
 def test_difference_and_integrate_with_lists(planar3):

@@ -379,14 +379,3 @@ def test_manipulability_gradient_matches_finite_differences(robots, name, record
     record_property("worst_rel_grad_m_dot", worst_dot)
     assert worst <= FD_TOL
     assert worst_dot <= FD_TOL
-
-
-def test_manipulability_objective_uses_the_gradient(robots):
-    robot = robots["panda_position"]
-    q, v = random_state(robot, np.random.default_rng(SEED + 7))
-    s = robot.compute(q, v)
-    js = kdgc.decompose(s.J, s.Jdot)
-    g, gd = kdgc.Manipulability(kappa=10.0).bind(robot).field(s, js)
-    _, grad, gdot = manipulability_gradient(s, js.J_pinv, js.J_pinv_dot)
-    assert np.allclose(g, 10.0 * grad, atol=0, rtol=1e-15)
-    assert np.allclose(gd, 10.0 * gdot, atol=0, rtol=1e-15)

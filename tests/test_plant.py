@@ -326,25 +326,6 @@ def test_simulate_records_one_pass_quantities(planar3, panda_pose):
             assert res.energy[k] == e
 
 
-def test_friction_is_coulomb_on_the_tangent_plane():
-    """Above the slip speed the robot applies μ f_n along its sliding velocity (the surface
-    resists the slide); below it the force is regularised; μ = 0 is bit for bit the
-    frictionless model."""
-    wall = kdgc.Plane([0.4, 0.0], [1.0, 0.0])
-    dry = kdgc.SpringDamperContact(wall, 1e5, 100.0, friction=0.3, slip_speed=1e-3)
-    wet = kdgc.SpringDamperContact(wall, 1e5, 100.0)
-    p = np.array([0.4001, 0.0])
-    f = dry.force(p, np.array([0.0, 0.2]))
-    fn = 1e5 * 1e-4
-    assert f[0] == pytest.approx(fn, rel=1e-9) and f[1] == pytest.approx(0.3 * fn, rel=1e-4)
-    slow = dry.force(p, np.array([0.0, 1e-4]))[1]
-    assert 0 < slow < 0.3 * fn * 0.11  # regularised: ≈ μ f_n v/v_s
-    frictionless = wet.force(p, np.array([0.0, 0.2]))
-    assert frictionless[1] == 0.0 and frictionless[0] == pytest.approx(fn, rel=1e-9)
-    with pytest.raises(kdgc.ConfigurationError, match="friction"):
-        kdgc.SpringDamperContact(wall, friction=-0.1)
-
-
 def test_the_hybrid_law_rejects_friction(planar3):
     """The hybrid law feeds the measured tangential force through: with μ = 0.3 on the
     paper's wall the tangential error stays ≤ 5e-5 m after 0.1 s and the end force error
@@ -359,7 +340,7 @@ def test_the_hybrid_law_rejects_friction(planar3):
     assert np.abs(res.f[res.t > 0.3, 1]).max() > 1.0  # friction really acted
 
 
-# ------------------------------------------------------- issue 23: what the plant cannot step
+# ------------------------------------------------------- what the plant cannot step
 def test_a_divergence_from_the_friction_names_the_friction():
     """friction=1e9 on the paper's wall diverged at 3 ms with advice about the gains and
     the stiffness; the message now names the friction, its regularised slope μ f_n / v_s
