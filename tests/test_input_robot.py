@@ -1,4 +1,4 @@
-"""Bad robot input found in review (Robot, Robot.from_urdf, load_robot): every case
+"""Bad robot input (Robot, Robot.from_urdf, load_robot): every case
 raises a KdgcError that says how to fix it, or is accepted and gives the right
 answer (never a Boost/Pinocchio/Python error, nor a silently wrong model).
 

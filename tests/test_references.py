@@ -250,7 +250,7 @@ def test_hold_orientation():
     (lambda: kdgc.Quintic([0.0], [1.0], np.inf), kdgc.NonFiniteError, "duration"),
     (lambda: kdgc.LSPB([0.0], [1.0], 1.0, blend=np.nan), kdgc.NonFiniteError, "blend"),
     (lambda: kdgc.Quintic(["a"], [1.0], 1.0), kdgc.ShapeError, "start"),
-    # issue 23, item 17: a 2-D start gave (1, 2)-shaped values
+    # a 2-D start (one row) is refused, not evaluated to (1, 2)-shaped values
     (lambda: kdgc.Quintic([[0.4, -0.4]], [[0.4, 0.4]], 1.0), kdgc.ShapeError,
      r"'start' has shape \(1, 2\), expected shape \('k',\); .*np.ravel\(start\)"),
     (lambda: kdgc.Quintic([0.4, -0.4], [[0.4, 0.4]], 1.0), kdgc.ShapeError, "'goal'"),
