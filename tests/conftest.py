@@ -121,3 +121,21 @@ def sample_state():
     """The function :func:`random_state` (robot, rng, ...) -> (q, v)."""
     return random_state
 
+
+
+@pytest.fixture(scope="session")
+def experiment_run():
+    """A shipped experiment's run, simulated once per session: ``experiment_run(name,
+    *args, **kwargs)`` is ``kdgc.experiments.<name>(*args, **kwargs)``, shared by every
+    test module that reads the same run (the tests read results, none modifies one)."""
+    import kdgc.experiments
+
+    cache = {}
+
+    def run(name, *args, **kwargs):
+        key = (name, args, tuple(sorted(kwargs.items())))
+        if key not in cache:
+            cache[key] = getattr(kdgc.experiments, name)(*args, **kwargs)
+        return cache[key]
+
+    return run

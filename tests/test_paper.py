@@ -70,8 +70,21 @@ def test_force_ringing_decays(runs):
     assert 35.0 < freq < 65.0
 
 
-def test_cli_writes_outputs(tmp_path, capsys):
+def test_cli_writes_outputs(runs, tmp_path, capsys, monkeypatch):
+    """What ``kdgc paper hybrid`` writes, for the run paper_wall("hybrid") gives: that run is
+    the module's (its numbers are checked above), handed to the CLI instead of being
+    simulated a second time; the CLI's call is checked."""
+    import kdgc.experiments
+
+    calls = []
+
+    def same_run(kind, progress=True, engine=None):
+        calls.append((kind, progress, engine))
+        return runs[kind]
+
+    monkeypatch.setattr(kdgc.experiments, "paper_wall", same_run)
     assert main(["paper", "hybrid", "--out", str(tmp_path), "--no-progress", "--strict"]) == 0
+    assert calls == [("hybrid", False, "kdgc")]
     out = capsys.readouterr().out
     assert "y_err_max" in out and "<= 5e-05" in out
     metrics = json.loads((tmp_path / "metrics.json").read_text())

@@ -11,7 +11,6 @@ from kdgc.cli import main
 from kdgc.experiments.validation import (
     other_arm_table,
     panda_sphere,
-    panda_table,
     planar_arc,
 )
 
@@ -22,9 +21,16 @@ def _window(res, lo, hi=np.inf):
     return (res.t >= lo - 1e-12) & (res.t <= hi + 1e-12)
 
 
-@pytest.fixture(scope="module", params=["position", "pose"])
-def panda_run(request):
-    return panda_table(request.param, "hybrid")
+@pytest.fixture(scope="module")
+def panda_runs(experiment_run):
+    """panda_table(task, law), each run simulated once for the session (the position
+    hybrid run is also tests/test_viz_scene.py's)."""
+    return lambda task, law: experiment_run("panda_table", task, law)
+
+
+@pytest.fixture(params=["position", "pose"])
+def panda_run(request, panda_runs):
+    return panda_runs(request.param, "hybrid")
 
 
 def test_panda_table_hybrid(panda_run):
@@ -52,8 +58,8 @@ def test_panda_table_hybrid(panda_run):
         assert m["ori_err_deg_max_all"] < 0.1  # the force step at t = 0 tilts the tool briefly
 
 
-def test_panda_table_impedance():
-    res = panda_table("position", "impedance")
+def test_panda_table_impedance(panda_runs):
+    res = panda_runs("position", "impedance")
     m = res.meta["metrics"]
     assert m["y_err_max"] <= 5e-5 and m["null_err_max"] <= 5e-3
     assert abs(m["f_end"] - 30.0) < 0.5  # rest force of the virtual depth
@@ -70,8 +76,9 @@ def test_curved_planar_arc_needs_Edot():
     assert fe[-1] < 0.01
 
 
-def test_curved_panda_sphere_needs_Edot():
-    with_e, without = panda_sphere(True), panda_sphere(False)
+def test_curved_panda_sphere_needs_Edot(experiment_run):
+    # (the run with Ė is also the one tests/test_viz_scene.py draws)
+    with_e, without = experiment_run("panda_sphere", True), panda_sphere(False)
     a, b = with_e.meta["metrics"]["y_err_max"], without.meta["metrics"]["y_err_max"]
     assert a <= 2e-4
     assert b >= 5.0 * a, (a, b)  # measured ~14x
@@ -90,8 +97,21 @@ def test_other_arm_xarm7(tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["xarm7"]["f_err_end"] <= 0.05
 
 
-def test_cli_panda(tmp_path):
+def test_cli_panda(panda_runs, tmp_path, monkeypatch):
+    """``kdgc panda pose`` writes the runs panda_table gives (the module's runs, handed to
+    the CLI instead of simulating the pose hybrid run a second time; the calls are
+    checked)."""
+    import kdgc.experiments.validation
+
+    calls = []
+
+    def same_run(task, law, progress=True, engine=None):
+        calls.append((task, law, progress, engine))
+        return panda_runs(task, law)
+
+    monkeypatch.setattr(kdgc.experiments.validation, "panda_table", same_run)
     assert main(["panda", "pose", "--out", str(tmp_path), "--no-progress", "--strict"]) == 0
+    assert calls == [("pose", "hybrid", False, "kdgc"), ("pose", "impedance", False, "kdgc")]
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert set(metrics) == {"pose_hybrid", "pose_impedance"}
     assert "tau_limit_ratio" in metrics["pose_hybrid"]

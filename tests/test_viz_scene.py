@@ -22,7 +22,6 @@ import umsgpack
 
 import kdgc
 from kdgc import viz
-from kdgc.experiments import panda_sphere, panda_table, paper_wall
 from kdgc.registry import example_robot_data_share
 from kdgc.viz import meshes, shapes
 
@@ -69,13 +68,15 @@ def distance_to_polyline(p: np.ndarray, line: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def wall_run():
-    return paper_wall("hybrid", duration=0.3)
+def wall_run(experiment_run):
+    """The paper's hybrid run, 0.3 s (the run tests/test_figures.py draws)."""
+    return experiment_run("paper_wall", "hybrid", duration=0.3)
 
 
 @pytest.fixture(scope="module")
-def table_run():
-    return panda_table(task="position")
+def table_run(experiment_run):
+    """The Panda's hybrid run on the table (the one tests/test_validation.py checks)."""
+    return experiment_run("panda_table", "position", "hybrid")
 
 
 @pytest.fixture(scope="module")
@@ -199,8 +200,8 @@ def test_panda_table_patch_stays_clear_of_the_robot(table_run):
             assert not np.any(np.all(np.abs(local) <= half, axis=1)), g.name
 
 
-def test_ball_is_drawn_as_a_cap_around_the_path():
-    run = panda_sphere()
+def test_ball_is_drawn_as_a_cap_around_the_path(experiment_run):
+    run = experiment_run("panda_sphere", True)  # (checked by tests/test_validation.py)
     scene = viz.replay(run)
     objs = objects(scene.html())
     cap = objs["/meshcat/kdgc/surface/sphere"]
