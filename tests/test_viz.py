@@ -307,13 +307,18 @@ def test_replay_errors(short_run, tmp_path):
         viz.show(short_run.robot).play(short_run)
 
 
-def test_cli_write_runs_adds_replays(short_run, tmp_path, capsys):
+def test_cli_write_runs_adds_replays(short_run, tmp_path, capsys, monkeypatch):
     _write_runs({"hybrid": short_run}, tmp_path, lambda n: f"title {n}")
     out = capsys.readouterr().out
     html = (tmp_path / "hybrid.html").read_text(encoding="utf-8")
     assert "replay:" in out and "<title>title hybrid</title>" in html
     assert commands(html)[-1]["type"] == "set_animation"
+    # html=False: no replay (the figure, drawn above, is not drawn a second time)
+    import kdgc.experiments
+
+    monkeypatch.setattr(kdgc.experiments, "plot_run", lambda res, path, title=None: None)
     _write_runs({"again": short_run}, tmp_path / "no", str, html=False)
+    assert (tmp_path / "no" / "again.npz").is_file()
     assert not (tmp_path / "no" / "again.html").exists()
 
 
