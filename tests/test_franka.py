@@ -229,3 +229,40 @@ def test_the_cli_holds_a_franka_and_writes_the_run(server, tmp_path, capsys):
     assert code == 0 and "timing (301 cycles" in out
     res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
     assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
+
+
+def test_the_table_task_on_the_fr3_matches_its_mujoco_simulation(table_server, fr3):
+    """The hybrid table task (a plane at the start tip, slide 0.1 m along +y in 1 s, the
+    force ramped 0 → 30 N, held to 2.5 s) through pylibfranka against franky-sim at 1 kHz,
+    Franka's rate limit on: it completes, the rate-limited start is no stuck arm (the loop
+    tells the controller the torque it let through), the end force from the server's own
+    contact is within 0.1 N of 30 N, and the tangential error after 0.1 s, from the q the
+    server sent, is within 2× that of the same task in kdgc.simulate(engine="mujoco") with
+    the same contact (1e4 N/m, 100 N s/m). Measured: tangential 1.5 mm on both — above
+    the issue's 1e-4 m: the FR3's URDF gives every joint 0.2 N m of Coulomb friction,
+    which MuJoCo models and kdgc's dynamics do not (on kdgc's own engine the task tracks to
+    4e-6 m) —; end force error 0.046 N on the server, 0.017 N in the simulation (the force
+    integral's time constant is (1 + K_F)/I_F = 1.1 s)."""
+    from kdgc.experiments.validation import table_setup
+
+    arm = Franka(table_server.address, fr3)
+    q0 = np.asarray(arm.read_once().q)
+    kw = dict(q0=q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4, damping=100.0)
+    ctrl, contact, _, _ = table_setup(fr3, "hybrid", **kw)
+    res = run(arm, ctrl, 2.5)
+    assert res.meta["complete"] and "stop" not in res.meta
+    written = res.diagnostics["tau_written"]
+    assert np.abs(np.diff(written, axis=0)).max() <= 1.0 + 1e-9  # 1000 N m/s at 1 kHz
+    # the server's contact at the last cycle (its O_F_ext_hat_K stand-in, the table on the
+    # robot, +z): the robot presses 30 N down
+    assert abs(-res.f[-1, 2] - 30.0) <= 0.1
+    assert not res.diagnostics["stuck"].any()  # (the rate-limited start is no stuck arm)
+    ref = ctrl.position
+    after = res.t >= 0.1
+    err = [np.linalg.norm((_tip(fr3, q) - ref(t)[0])[:2]) for t, q in
+           zip(res.t[after], res.q[after], strict=True)]
+    ctrl_sim, contact, _, _ = table_setup(fr3, "hybrid", **kw)
+    sim = kdgc.simulate(fr3, ctrl_sim, contact, q0=q0, duration=2.5, engine="mujoco")
+    err_sim = sim.diagnostics["tangent_err"][sim.t >= 0.1]
+    assert max(err) <= 2.0 * err_sim.max(), (max(err), err_sim.max())
+    assert abs(sim.diagnostics["f_F"][-1, 0] - 30.0) <= 0.1

@@ -249,6 +249,17 @@ class _KDGCController:
                                      "when evaluated at t = 0 s") from exc
         return force_dim
 
+    def applied(self, tau) -> None:
+        """Tell the controller the joint torque τ (n,) [N m] the arm actually receives over
+        the period after its last call, where a safety layer clipped or rate-limited its
+        output (:func:`kdgc.hardware.run` calls it every cycle): the force observer reads it
+        as τ_prev. Without it the observer would read the clipped part as a contact force
+        (and could call a rate-limited start a stuck arm). No effect without an observer or
+        before the first call."""
+        b = self._buf
+        if b.spec.observing and b.obs[L.SOB_FLAG_PREV] > 0.5:
+            b.obs_tau[:] = as_array(tau, (self.robot.nv,), "applied torque")
+
     @property
     def law_gains(self):
         """The law's gains (``gains`` of the hybrid law, ``params`` of the impedance law)."""

@@ -298,6 +298,10 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
 
         it = tqdm(it, desc=f"run {getattr(robot, 'name', '')}", unit="cycle", leave=False)
     clock = time.perf_counter
+    # a kdgc controller is told the torque the safety layer let through (its force observer
+    # reads the torque of the last period; the clipped part is no contact force)
+    applied = getattr(controller, "applied", None) if guard else None
+    applied = applied if callable(applied) else None
     # the last torque written: the first command ramps from what the arm applies at the
     # start, zero where the robot adds gravity itself (a Franka), g(q0) where it does not
     # (a simulated arm starts held against gravity); set at the first state
@@ -381,9 +385,12 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     written[k] = prev
                 compute[k] = clock() - c0
                 break
-            tau_w = tau - gravity(q) if adds_gravity else tau
+            g_q = gravity(q) if adds_gravity else None
+            tau_w = tau - g_q if adds_gravity else tau
             if guard:
                 tau_w = limited(tau_w, prev)
+                if applied is not None:  # what the arm gets, for the force observer
+                    applied(tau_w + g_q if adds_gravity else tau_w)
             if written is not None:
                 written[k] = tau_w
             prev = tau_w

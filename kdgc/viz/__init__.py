@@ -127,7 +127,8 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         framing: what the camera is fitted to: "task" (default) the tip's path, the
             desired path, the drawn surface and the force arrow over the whole run
             (the arrow stays in view), so that the task fills the view however large
-            the arm; "all": everything drawn, the whole arm included.
+            the arm — with the whole arm too where it is not much larger than the task
+            (:data:`ARM_IN_VIEW`); "all": everything drawn, the whole arm included.
 
     Raises:
         ConfigurationError: no robot, a result that does not match the robot, a
@@ -175,8 +176,11 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         scene.animate(res, speed=speed, fps=fps, loop=loop, force_scale=force_scale,
                       desired=desired)
         if framing == "task":
-            scene.frame(points=_task_points(scene, res, tips, desired, task_points,
-                                            force_scale))
+            pts = _task_points(scene, res, tips, desired, task_points, force_scale)
+            both = np.vstack([pts, scene._robot_points])
+            if _diagonal(both) <= ARM_IN_VIEW * _diagonal(pts):  # a small arm stays whole
+                pts = both
+            scene.frame(points=pts)
         else:
             scene.frame()
         scene.title = title or run_title(res)
@@ -184,6 +188,16 @@ def replay(res, robot=None, surface="auto", reference="auto", speed: float = 1.0
         scene.close()
         raise
     return scene
+
+
+#: the task camera keeps the whole arm in view when the box of the arm and the task is at
+#: most this many times the task's own (its diagonal): the paper's planar arm stays whole,
+#: a Panda on its table or a Baxter's task fills the view
+ARM_IN_VIEW = 2.0
+
+
+def _diagonal(points) -> float:
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
 
 
 def _task_points(scene, res, tips, desired, surface_points, force_scale) -> np.ndarray:
