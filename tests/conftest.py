@@ -139,3 +139,13 @@ def experiment_run():
         return cache[key]
 
     return run
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Recorded properties as plain Python numbers (a NumPy scalar does not cross to the
+    controller process of a parallel run, pytest -n)."""
+    outcome = yield
+    rep = outcome.get_result()
+    rep.user_properties = [(k, v.item() if hasattr(v, "item") else v)
+                           for k, v in rep.user_properties]
