@@ -28,7 +28,7 @@ demo: install
 
 test: install-test
 	$(VENV)/bin/ruff check kdgc tests benchmarks
-	$(PY) -m pytest -q -n auto --dist loadfile
+	$(PY) -m pytest -q
 
 bench: install
 	$(PY) benchmarks/bench_step.py

@@ -59,8 +59,8 @@ def test_a_call_from_a_second_thread_while_one_runs_is_refused(backend):
 
 @pytest.mark.usefixtures("fast_switching")
 def test_one_controller_from_two_threads_refuses_or_is_right():
-    """Every τ a thread gets is the one the controller gives alone; the overlapping calls
-    are refused (with a microsecond switch interval some are)."""
+    """Every τ a thread gets is the one the controller gives alone (the overlapping calls,
+    if the scheduler made any, were refused: the next test forces one)."""
     robot, ctrl = _free_panda()
     rng = np.random.default_rng(11)
     states = [(robot.q0 + 0.2 * rng.normal(size=7), rng.normal(size=7)) for _ in range(1500)]
@@ -83,7 +83,43 @@ def test_one_controller_from_two_threads_refuses_or_is_right():
     for th in threads:
         th.join()
     assert wrong == [0, 0]
-    assert sum(refused) > 0
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_a_call_while_another_runs_is_refused(backend):
+    """A second thread calls while the first is inside the step (held there by a user's
+    position reference, evaluated in Python): it is refused with ConcurrentCallError, the
+    running call completes with the τ of a controller called alone."""
+    import threading
+
+    robot = kdgc.load_robot("panda", task="position", load_visuals=False)
+    p0 = robot.compute(robot.q0, np.zeros(7)).p + 0.05
+    inside, release = threading.Event(), threading.Event()
+
+    def reference(t):
+        if t > 0.0:  # (the construction's check at t = 0 runs freely)
+            inside.set()
+            assert release.wait(10.0)
+        return p0, np.zeros(3), np.zeros(3)
+
+    ctrl = kdgc.HybridController(robot, None, kdgc.HybridGains(I_P=0.0), position=reference,
+                                 backend=backend)
+    twin = kdgc.HybridController(robot, None, kdgc.HybridGains(I_P=0.0),
+                                 position=lambda t: (p0, np.zeros(3), np.zeros(3)),
+                                 backend=backend)
+    out = {}
+    first = threading.Thread(target=lambda: out.setdefault("tau", ctrl(1e-3, robot.q0,
+                                                                       np.zeros(7),
+                                                                       np.zeros(3))))
+    first.start()
+    assert inside.wait(10.0)
+    try:
+        with pytest.raises(kdgc.ConcurrentCallError):
+            ctrl(1e-3, robot.q0, np.zeros(7), np.zeros(3))
+    finally:
+        release.set()
+        first.join(10.0)
+    assert np.array_equal(out["tau"], twin(1e-3, robot.q0, np.zeros(7), np.zeros(3)))
 
 
 @pytest.mark.usefixtures("fast_switching")

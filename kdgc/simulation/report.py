@@ -29,7 +29,7 @@ impact_speed           m/s     t>=0     speed along the contact normal at the fi
                                         ``res.surface`` at ``res.p``)
 effort_ratio_max       —       t>=0     max over joints and samples of |τ| / effort limit
 effort_limit           —       t>=0     the same, checked (≤ 1: within the limits)
-contact_lost           s       t>=0     time with a force demanded (``f_F_d`` > 0) while
+contact_lost           s       t>=0     time with a force demanded (``f_F_d`` > 1 N) while
                                         the force measured along E_F (``f_F``) is ≤
                                         :data:`CONTACT_THRESHOLD`, after the first contact
 saturated_fraction     —       t>=0     share of samples where the controller clipped τ
@@ -266,6 +266,11 @@ def _incomplete(res, t: np.ndarray) -> float | None:
     return missing if missing > 0.0 else float("nan")
 
 
+#: the demanded force along E_F [N] above which a sample without contact counts as lost: a
+#: force ramped from zero asks for less at its start than the contact test can see
+LOST_DEMAND = 1.0
+
+
 def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
     """(mask (T,) of the samples out of contact while a force is demanded, index of the
     first contact), or None when no sample is in contact."""
@@ -273,7 +278,7 @@ def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
     full = np.flatnonzero(touching.all(axis=1))
     if full.size == 0:
         return None
-    lost = ((f_d > 0.0) & ~touching).any(axis=1)
+    lost = ((f_d > LOST_DEMAND) & ~touching).any(axis=1)
     lost[:full[0]] = False
     return lost, int(full[0])
 
