@@ -197,7 +197,7 @@ def cmd_panda(args) -> int:
     ok = _write_runs(runs, out,
                      lambda n: f"Panda on a frictionless table, task "
                                f"{n.removesuffix('_mujoco').replace('_', ', ')}: slide 0.2 m "
-                               f"along +y pressing 10 -> 30 N"
+                               f"along +y pressing 0 -> 30 N"
                                f"{' (MuJoCo)' if n.endswith('_mujoco') else ''}", **opts)
     return 0 if ok or not args.strict else 1
 
@@ -492,9 +492,11 @@ def cmd_franka(args) -> int:
     robot = load_robot("fr3")
     arm = Franka(args.address, robot, realtime=args.realtime)
     q0 = arm.read_once().q
-    if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 10 -> 30 N
+    if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
+        # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
+        # the tip, which Franka's 1 N m per cycle rate limit cannot follow)
         ctrl, _, _, _ = table_setup(robot, "hybrid", q0=q0, slide=(0.0, 0.1, 0.0),
-                                    force=(10.0, 30.0))
+                                    force=(0.0, 30.0))
     else:
         from kdgc.control.controllers import ImpedanceController
         from kdgc.control.null_objectives import JointPosture
@@ -601,9 +603,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("franka")
     p.add_argument("address", help="the robot's host name or IP address (franky-sim: 127.0.0.1)")
     p.add_argument("--task", default="table", choices=["table", "hold"],
-                   help="table: a plane at the start tip, slide 0.1 m pressing 10 -> 30 N "
+                   help="table: a plane at the start tip, slide 0.1 m pressing 0 -> 30 N "
                         "(hybrid law); hold: the impedance law holding the start tip")
-    p.add_argument("--duration", type=float, default=1.5, help="run length [s]")
+    p.add_argument("--duration", type=float, default=2.5,
+                   help="run length [s] (the table task: a 1 s slide, then a hold)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],
                    help="enforce on a real robot (a real-time kernel)")
     p.add_argument("--out", default="results/franka", help="output folder")
