@@ -53,18 +53,11 @@ def _str(obj) -> str:
 
 
 @dataclass(frozen=True, repr=False)
-class HybridGains:
-    """Outer-loop gains of eqs. (36)-(38) (the paper's values by default).
-
-    D_v [N s/m]: optional damping along the force-controlled directions (the force
-    command gets −D_v ṙ_F; 0 in the paper). It vanishes under assumption (19) and keeps
-    the contact mode damped when the force measurement is delayed: with a one-step delay
-    the paper's gains are unstable against the 1e5 N/m wall (the delayed force feedback
-    acts as a negative damping of about K_env K_F 1.5 dt ≈ 1500 N s/m, more than the
-    1100 N s/m the loop has).
-    """
-
-    law: ClassVar[str] = "hybrid"
+class _OuterLoopGains:
+    """The outer-loop gains of eqs. (36)-(38), shared by the two hybrid laws (the KDGC
+    law's :class:`HybridGains` and the operational-space law's :class:`OSCGains`:
+    the same fields, units and defaults, so both laws can be run with the same
+    numbers; each class names its own law)."""
 
     K_P: float = gain(1000.0, "1/s²", "stiffness of the motion loop on e_P")
     D_P: float = gain(50.0, "1/s", "damping of the motion loop on ė_P")
@@ -83,7 +76,7 @@ class HybridGains:
     @classmethod
     def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0, *,
             configurations=None, margin: float = 0.1, force_bandwidth=None,
-            motion_bandwidth=None, force_filter=None, reference=None) -> HybridGains:
+            motion_bandwidth=None, force_filter=None, reference=None):
         """Gains for this arm and contact with a stated margin
         (:func:`kdgc.control.stability.fit_gains` documents every argument).
 
@@ -112,6 +105,21 @@ class HybridGains:
                          configurations=configurations, margin=margin,
                          force_bandwidth=force_bandwidth, motion_bandwidth=motion_bandwidth,
                          force_filter=force_filter, reference=reference)
+
+
+@dataclass(frozen=True, repr=False)
+class HybridGains(_OuterLoopGains):
+    """Outer-loop gains of eqs. (36)-(38) (the paper's values by default).
+
+    D_v [N s/m]: optional damping along the force-controlled directions (the force
+    command gets −D_v ṙ_F; 0 in the paper). It vanishes under assumption (19) and keeps
+    the contact mode damped when the force measurement is delayed: with a one-step delay
+    the paper's gains are unstable against the 1e5 N/m wall (the delayed force feedback
+    acts as a negative damping of about K_env K_F 1.5 dt ≈ 1500 N s/m, more than the
+    1100 N s/m the loop has).
+    """
+
+    law: ClassVar[str] = "hybrid"
 
 
 @dataclass(frozen=True, repr=False)
@@ -169,7 +177,7 @@ class ImpedanceParams:
 
 
 @dataclass(frozen=True, repr=False)
-class OSCGains:
+class OSCGains(_OuterLoopGains):
     """Gains of the classical operational-space hybrid law
     (:class:`~kdgc.OSCHybridController`), with the meaning and defaults of
     :class:`HybridGains` so that both laws can be compared with the same numbers: K_P,
@@ -178,33 +186,6 @@ class OSCGains:
     """
 
     law: ClassVar[str] = "osc"
-
-    K_P: float = gain(1000.0, "1/s²", "stiffness of the motion loop on e_P")
-    D_P: float = gain(50.0, "1/s", "damping of the motion loop on ė_P")
-    I_P: float = gain(5.0, "1/s³", "integral of the motion loop on ∫e_P")
-    K_F: float = gain(10.0, "-", "proportional gain of the force loop on f_d − f")
-    I_F: float = gain(10.0, "1/s", "integral gain of the force loop on ∫(f_d − f)")
-    K_n: float = gain(100.0, "1/s", "gain of the null loop on the null-velocity error")
-    I_n: float = gain(0.0, "1/s²", "integral gain of the null loop")
-    D_v: float = gain(0.0, "N s/m", "damping along the force-controlled directions")
-
-    def __post_init__(self):
-        _check(self)
-
-    __repr__, __str__ = _repr, _str
-
-    @classmethod
-    def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0, *,
-            configurations=None, margin: float = 0.1, force_bandwidth=None,
-            motion_bandwidth=None, force_filter=None, reference=None) -> OSCGains:
-        """Gains for this arm and contact with a stated margin, as
-        :meth:`HybridGains.fit` (the loops of both laws are modelled alike)."""
-        from kdgc.control.stability import fit_gains
-
-        return fit_gains(cls, robot, surface, contact, dt=dt, delay=delay,
-                         configurations=configurations, margin=margin,
-                         force_bandwidth=force_bandwidth, motion_bandwidth=motion_bandwidth,
-                         force_filter=force_filter, reference=reference)
 
 
 #: the gains class of each law, by name
