@@ -28,7 +28,8 @@ demo: install
 
 test: install-test
 	$(VENV)/bin/ruff check kdgc tests benchmarks
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile -m 'not robot'
+	$(PY) -m pytest -q -m robot
 
 bench: install
 	$(PY) benchmarks/bench_step.py

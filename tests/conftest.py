@@ -149,3 +149,19 @@ def pytest_runtest_makereport(item, call):
     rep = outcome.get_result()
     rep.user_properties = [(k, v.item() if hasattr(v, "item") else v)
                            for k, v in rep.user_properties]
+
+
+def pytest_configure(config):
+    """In the controller of a parallel run (``pytest -n``), compile the control step and
+    kdgc's plant kernels once, before the workers start: numba caches them on disk and
+    every worker loads them (two workers of a fresh checkout would each compile them)."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    import warnings
+
+    from kdgc.experiments.paper import paper_setup
+
+    robot, ctrl, contact = paper_setup("hybrid")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kdgc.simulate(robot, ctrl, contact, duration=0.002)

@@ -40,6 +40,14 @@ import numpy as np
 SERVER = Path(__file__).resolve()
 
 
+def loopback_address() -> str:
+    """The loopback address this process's servers listen on: 127.0.0.1, or one address
+    per worker of a parallel test run (pytest -n: gw0 -> 127.0.0.20, gw1 -> 127.0.0.21, ...),
+    so that two workers' servers do not contend for libfranka's fixed port."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return f"127.0.0.{20 + int(worker[2:])}" if worker.startswith("gw") else "127.0.0.1"
+
+
 class Server:
     """This server as a process (started here, stopped by :meth:`close`) and its state
     file: what the tests and benchmarks/bench_hardware.py run against."""
@@ -47,7 +55,8 @@ class Server:
     def __init__(self, tmp_path, *args):
         self.state_file = tmp_path / "server_state.json"
         self.proc = subprocess.Popen(
-            [sys.executable, str(SERVER), "--state", str(self.state_file), *args],
+            [sys.executable, str(SERVER), "--state", str(self.state_file),
+             "--hostname", loopback_address(), *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             env={**os.environ, "PYTHONPATH": str(SERVER.parent.parent)})
         line = []

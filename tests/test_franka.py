@@ -18,6 +18,10 @@ from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, run
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
 
+#: a 1 kHz loop against a server in real time: make test runs these alone, after the
+#: parallel run (a loaded machine starves the server or the client and libfranka aborts)
+pytestmark = pytest.mark.robot
+
 @pytest.fixture
 def server(tmp_path):
     srv = Server(tmp_path)
@@ -225,8 +229,8 @@ def test_the_cli_holds_a_franka_and_writes_the_run(server, tmp_path, capsys):
 
     code = cli.main(["franka", server.address, "--task", "hold", "--duration", "0.3",
                      "--out", str(tmp_path), "--no-progress"])
-    out = capsys.readouterr().out
-    assert code == 0 and "timing (301 cycles" in out
+    cap = capsys.readouterr()
+    assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
     assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
 
