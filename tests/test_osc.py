@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import kdgc
-from kdgc.control._layout import GAIN_SLOTS
+from kdgc.control import _layout as L
+from kdgc.control.laws.base import names
 from kdgc.experiments import comparison
 
 pytestmark = pytest.mark.filterwarnings("ignore::kdgc.KdgcWarning")
@@ -112,7 +113,9 @@ def test_bad_settings_are_refused():
     with pytest.raises(kdgc.ConfigurationError, match="kdgc.OSCGains"):
         c.gains = kdgc.HybridGains()
     c.gains = kdgc.OSCGains(K_F=3.0)  # the gains can be retuned, like the other laws'
-    assert c._buf.B[GAIN_SLOTS.index("K_F")] == 3.0 and c.law_gains.K_F == 3.0
+    I, B = c._buf.I, c._buf.B  # the packed block the kernel reads
+    assert B[I[L.I_OGAIN] + names(kdgc.OSCGains).index("K_F")] == 3.0
+    assert c.law_gains.K_F == 3.0
 
 
 @pytest.mark.parametrize("scenario", ["wall", "table"])

@@ -1,4 +1,4 @@
-"""The compiled control step (numba): one function for both laws.
+"""The compiled control step (numba): one function for every law.
 
 ``step(t, q, v, f, J6, J6dot, I, B)`` runs everything after the
 Pinocchio pass — references, the task-space split of the surface, the
@@ -10,7 +10,11 @@ unchanged) and writes τ to the output part of ``B``.
 
 The mathematics is that of the numpy reference, :mod:`kdgc.control.numpy_step` with
 :mod:`kdgc.control.laws` (the tests hold the two to 1e-10), written as loops for
-numba. The pseudo-inverse comes from a Cholesky inverse of J Jᵀ away from
+numba. What is a law's own — its task command from its gains — is its module's
+``kernel`` (:mod:`kdgc.control.laws.hybrid`, ...), compiled in here; the rest (the splits,
+the references, the null field, the force laws' front end: force reference, estimates,
+contact mask, integrals; the joint map of the task command, saturation, the record) is
+the step's. The pseudo-inverse comes from a Cholesky inverse of J Jᵀ away from
 singularities (J⁺ = Jᵀ(JJᵀ)⁻¹, P_null = I − J⁺J) and from the SVD near them
 (the formulas of :func:`kdgc.decomposition._split`). Private.
 """
@@ -35,17 +39,9 @@ from kdgc.control._layout import (
     F_CL_GAIN,
     F_CL_SPEED,
     F_CL_THRESHOLD,
-    F_D_F,
-    F_D_P,
     F_DT,
     F_FILTER_ALPHA,
-    F_I_F,
-    F_I_P,
-    F_K_F,
-    F_K_P,
     F_KAPPA,
-    F_M_F,
-    F_M_P,
     F_NRM_ALPHA,
     F_NRM_BAND,
     F_POSTURE_GAIN,
@@ -67,16 +63,20 @@ from kdgc.control._layout import (
     I_DAMP,
     I_DIAG,
     I_EDOT,
+    I_FEEDTAN,
     I_FILT,
+    I_FORCE,
     I_FRC,
     I_FSEG,
     I_HOLD,
+    I_JMAP,
     I_K,
+    I_KERNEL,
     I_L,
-    I_LAW,
     I_M,
     I_N,
     I_NFSEG,
+    I_NGAIN,
     I_NPSEG,
     I_NQ,
     I_NRM,
@@ -86,6 +86,7 @@ from kdgc.control._layout import (
     I_OEF,
     I_OEFF,
     I_OEP,
+    I_OGAIN,
     I_OINFO,
     I_OLIM,
     I_OMASK,
@@ -119,9 +120,7 @@ from kdgc.control._layout import (
     I_XNULL,
     I_XPOS,
     I_XSURF,
-    LAW_HYBRID,
-    LAW_IMPEDANCE,
-    LAW_OSC,
+    JMAP_CONSISTENT,
     LAYOUT_STAMP,
     NSOB,
     NULL_MANIP,
@@ -179,12 +178,8 @@ from kdgc.control._layout import (
     SURF_NONE,
     TAN_LOWPASS,
     TAN_OBSERVER,
-    F_D_n,
-    F_D_v,
-    F_I_n,
-    F_K_n,
 )
-from kdgc.control.laws import osc_joint_acceleration
+from kdgc.control.laws import KERNELS, osc_joint_acceleration
 from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
@@ -753,7 +748,7 @@ def _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, mval, kappa, W, Wd, acc
 
 
 @njit(cache=True)
-def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
+def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
             E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual):
     """Write the diagnostics record (kdgc.control.diagnostics) of a successful step."""
     rec = I[I_REC]
@@ -772,7 +767,7 @@ def _record(I, B, law, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tm
     B[I[rec + R_TAU_CMD_MAX]] = tmax
     for i in range(pdim):
         B[I[rec + R_P_D] + i] = p_d[i]
-    if law != LAW_IMPEDANCE:  # the laws that command a force (hybrid, osc)
+    if force:  # the laws that command a force (hybrid, osc)
         all_in = 1.0
         _mv_to(E_F.T, f_d, tk)
         for j in range(k):
@@ -818,6 +813,9 @@ STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
 
 #: the operational-space law's joint acceleration: the numpy reference's own function
 _osc_joint_acceleration = njit(cache=True)(osc_joint_acceleration)
+#: the laws' task commands (kdgc.control.laws.KERNELS, the kernels in the laws' modules),
+#: dispatched on I[I_KERNEL] in the step: a law with a kernel of its own adds a line there
+_kernel0, _kernel1 = (njit(cache=True)(kernel) for kernel in KERNELS)
 
 
 @njit([STEP_SIGNATURE], cache=True)
@@ -850,7 +848,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         od = I[I_ODAMP]
         for j in range(n_):
             h[j] += B[od + j] * v[j]
-    law, n, m, d, k, l = I[I_LAW], I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
+    n, m, d, k, l = I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
     pose, pdim = I[I_POSE], I[I_PDIM]
     rows = I[I_ROW0:I_ROW0 + m]
     oi = I[I_OINFO]
@@ -1037,7 +1035,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     zn[:] = B[I[I_SZN]:I[I_SZN] + n]
     f_d[:] = 0.0
     dt = B[F_DT]
-    if law != LAW_IMPEDANCE:  # the KDGC hybrid law, and the operational-space law (osc)
+    force = I[I_FORCE] != 0
+    if force:  # the force front end of the laws that command a force (hybrid, osc)
         frc = I[I_FRC]
         if frc != FRC_NONE:
             fdim = m if frc == FRC_TASK else k
@@ -1149,63 +1148,20 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(n):
                 s += P[i, j] * gv[j]
             zn[i] += dt * s
-        K_P, D_P, I_P = B[F_K_P], B[F_D_P], B[F_I_P]
-        K_F, I_F, D_v = B[F_K_F], B[F_I_F], B[F_D_v]
-        for i in range(m):  # u_P of eq. (36), in task coordinates
-            tm[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
-        _proj_to(E_P, tm, tl, a)  # along E_P, with r̈_P,d = E_Pᵀp̈_d + Ė_Pᵀṗ_d
-        if curved:
-            _mv_to(E_Pd.T, pd_ref, tl)
-            for i in range(m):
-                for j in range(l):
-                    a[i] += E_P[i, j] * tl[j]
-        if law == LAW_OSC:  # (the classical law feeds no tangential force through)
-            f_c[:] = 0.0
-        else:  # the tangential force fed back (the measured or its estimate)
-            f_c[:] = f_tan
-        for i in range(m):  # u_F of eq. (37)
-            tm[i] = f_d[i] + K_F * (f_d[i] - fl[i]) + I_F * zF[i] - D_v * pdot[i]
-        v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
-        for j in range(k):
-            if incontact[j] > 0.5:
-                s = 0.0
-                for i in range(m):
-                    s += E_F[i, j] * tm[i]
-                for i in range(m):
-                    f_c[i] += E_F[i, j] * s
-            else:  # approach velocity loop r̈_F = K_app (v_app − ṙ_F)
-                rd = 0.0
-                for i in range(m):
-                    rd += E_F[i, j] * pdot[i]
-                for i in range(m):
-                    a[i] += E_F[i, j] * K_app * (v_app - rd)
-        K, In = B[F_K_n], B[F_I_n]
+        if I[I_FEEDTAN] == 0:  # (the operational-space law feeds no tangential force)
+            f_tan[:] = 0.0
+    # ---- the law's task command (kdgc.control.laws: the kernel in the law's module): a (m,),
+    # f_c (m,) and the null loop's gains
+    G = B[I[I_OGAIN]:I[I_OGAIN] + I[I_NGAIN]]
+    v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
+    if I[I_KERNEL] == 0:
+        K, In = _kernel0(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
     else:
-        K_P, D_P, M_P = B[F_K_P], B[F_D_P], B[F_M_P]
-        K_F, D_F, M_F = B[F_K_F], B[F_D_F], B[F_M_F]
-        for i in range(m):  # the target impedances (28)-(29) through eq. (32)
-            tm[i] = (D_P * (pd_ref[i] - pdot[i]) + K_P * e[i] - f[i]) / M_P
-        _proj_to(E_P, tm, tl, a)
-        for i in range(m):
-            tm[i] = (D_F * (pd_ref[i] - pdot[i]) + K_F * e[i] - f[i]) / M_F
-        _mv_to(E_F.T, tm, tk)
-        for i in range(m):
-            s = a_ff[i]
-            for j in range(k):
-                s += E_F[i, j] * tk[j]
-            a[i] += s
-        if curved:
-            _mv_to(E_Pd.T, pd_ref, tl)
-            _mv_to(E_Fd.T, pd_ref, tk)
-            for i in range(m):
-                for j in range(l):
-                    a[i] += E_P[i, j] * tl[j]
-                for j in range(k):
-                    a[i] += E_F[i, j] * tk[j]
-        f_c[:] = f
-        K, In = B[F_K_n] / B[F_D_n], 0.0
+        K, In = _kernel1(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
     qdd, o = _take(W, o, n)
-    if law == LAW_OSC:
+    if I[I_JMAP] == JMAP_CONSISTENT:
         # ---- q̈_c = J̄(a − J̇q̇) + (I − J̄J) a0, a0 = ġ + K gv + I z_n: the very function
         # the numpy reference calls (laws.osc_joint_acceleration)
         a0, o = _take(W, o, n)
@@ -1275,7 +1231,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     B[oi + O_DETAIL] = 0.0
     B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:
-        _record(I, B, law, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
+        _record(I, B, force, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
                 E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
@@ -1285,11 +1241,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if I[I_FILT] != 0:
         B[sff:sff + m] = f
         B[sff + m] = 1.0
-    if law == LAW_HYBRID and I[I_TAN] != 0:
+    if I[I_TAN] != 0:
         stf = I[I_STF]
         B[stf:stf + m] = f_tan
         B[stf + m] = 1.0
-    if law == LAW_HYBRID and (I[I_TAN] == TAN_OBSERVER or I[I_NRM] != 0):
+    if I[I_TAN] == TAN_OBSERVER or I[I_NRM] != 0:
         sob = I[I_SOB]
         o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
         if fuse:  # (else the low-pass state is held)
@@ -1318,7 +1274,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(3):
                 B[srh + 3 * i + j] = Rd[i, j]
         B[srh + 9] = 1.0
-    if law != LAW_IMPEDANCE:  # the contact mask of this step (ctrl.in_contact)
+    if force:  # the contact mask of this step (ctrl.in_contact)
         B[oi + O_HYBRID_DONE] = 1.0
         contact[:] = incontact
     B[sob_ + SOB_CLOCK_T] = t

@@ -26,6 +26,7 @@ another layout (see :func:`kdgc.control.backend.compiled_step`).
 from __future__ import annotations
 
 import zlib
+from pathlib import Path
 
 # --- integer settings I[...] ------------------------------------------------------------
 (I_STAMP, I_LAW, I_NQ, I_N, I_M, I_D, I_K, I_L, I_POSE, I_PDIM,
@@ -43,13 +44,14 @@ import zlib
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
  I_OEFF,                                     # offset (in B) of the effort limits
- NI_FIXED) = range(69)
+ I_OGAIN, I_NGAIN,                           # offset (in B) and count of the law's gains
+ I_FORCE, I_FEEDTAN, I_KERNEL, I_JMAP,       # the law's flags (kdgc.control.laws)
+ NI_FIXED) = range(75)
 
-# laws, and how each part of the step is given to the compiled step
-LAW_HYBRID, LAW_IMPEDANCE, LAW_OSC = 0, 1, 2
-#: law name -> code; the laws that command a force along E_F (the hybrid record keys)
-LAWS = {"hybrid": LAW_HYBRID, "impedance": LAW_IMPEDANCE, "osc": LAW_OSC}
-FORCE_LAWS = ("hybrid", "osc")
+# how the law's task command is mapped to the joints (a law's JOINT_MAP)
+JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
+JOINT_MAPS = {"projector": JMAP_PROJECTOR, "dynamically consistent": JMAP_CONSISTENT}
+# how each part of the step is given to the compiled step
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
 HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
@@ -58,15 +60,12 @@ NULL_ZERO, NULL_MANIP, NULL_POSTURE, NULL_PYTHON = 0, 1, 2, 3
 TAN_RAW, TAN_LOWPASS, TAN_OBSERVER = 0, 1, 2           # the hybrid law's tangential estimate
 SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
 
-# --- scalar parameters B[F_*] --------------------------------------------------------------
-#: gains of both laws by field name (HybridGains, ImpedanceParams), packed by name
-GAIN_SLOTS = ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v", "M_P", "D_F", "M_F",
-              "D_n")
-(F_K_P, F_D_P, F_I_P, F_K_F, F_I_F, F_K_n, F_I_n, F_D_v, F_M_P, F_D_F, F_M_F, F_D_n,
- F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
+# --- scalar parameters B[F_*] (the law's gains are a block of their own, at I[I_OGAIN], in
+# the order of the gains' fields: kdgc.control.laws.base.packed) -------------------------------
+(F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
  F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
  F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS,
- NF_SCALAR) = range(30)
+ NF_SCALAR) = range(18)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
@@ -84,7 +83,8 @@ BAD_T_ORDER, OK_STUCK = 11, 12
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
 #: eager keys, written by both implementations at every step (see kdgc.control.diagnostics for
 #: their meaning and units); keys starting with "_" are raw blocks for the lazy keys; the
-#: laws column: "both" (every law), "force" (the laws of FORCE_LAWS) or one law's name
+#: laws column: "both" (every law), "force" (the laws that command a force, a law's FORCE)
+#: or one law's name
 RECORD = (
     ("e_P", "l", "both"), ("tangent_err", "1", "both"), ("f_F", "k", "both"),
     ("phi", "k", "both"), ("null_err", "1", "both"), ("damping", "1", "both"),
@@ -141,11 +141,22 @@ def observer_offsets(n: int, m: int) -> dict:
     return out
 
 
+#: sources compiled into the step from other modules than kdgc/control/_compiled.py (numba
+#: checks only that file's date before loading its cached step): the laws' kernels and the
+#: native surfaces
+_KERNEL_SOURCES = (*sorted((Path(__file__).parent / "laws").glob("*.py")),
+                   Path(__file__).parent.parent / "_surface_kernel.py")
+
+
 def _stamp() -> int:
     names = [name for name in globals() if name.isupper() and isinstance(globals()[name], int)]
     text = ";".join(f"{n}={globals()[n]}" for n in sorted(names)) + repr(RECORD)
-    return zlib.crc32(text.encode()) & 0x7FFFFFFF
+    crc = zlib.crc32(text.encode())
+    for path in _KERNEL_SOURCES:
+        crc = zlib.crc32(path.read_bytes(), crc)
+    return crc & 0x7FFFFFFF
 
 
-#: fingerprint of this layout (numbers above), checked by the compiled step
+#: fingerprint of this layout (numbers above) and of the kernels' sources, checked by the
+#: compiled step (a cached step built from other numbers or sources is recompiled)
 LAYOUT_STAMP = _stamp()

@@ -9,9 +9,12 @@ step (:mod:`kdgc.control._compiled`) to. It reads the same description
 2. the task-space split of the surface at the tip (eqs. 10-14): E_P, E_F, Ė;
 3. the references: e = p_d − p (and log₃(R_d Rᵀ) for "pose"), ṗ_d, p̈_d, f_d;
 4. the null field g (q̇_null,d = Nᵀg) and ġ of the null objective;
-5. the law, :func:`kdgc.control.laws.hybrid_torque` (eqs. 22-23, 36-38) or
-   :func:`kdgc.control.laws.impedance_torque` (eqs. 31-33), the hybrid law with its force
-   estimates when the controller has them: the observer
+5. the law, its module's ``reference`` (:mod:`kdgc.control.laws`:
+   :func:`~kdgc.control.laws.hybrid.hybrid_torque`, eqs. 22-23, 36-38,
+   :func:`~kdgc.control.laws.impedance.impedance_torque`, eqs. 31-33, or
+   :func:`~kdgc.control.laws.osc.osc_torque`), after the front end of the laws that
+   command a force (the force reference, the integrals, the contact mask) and, for the
+   hybrid law, its force estimates when the controller has them: the observer
    (:func:`kdgc.control.laws.tangential_observer`,
    :func:`kdgc.control.laws.observer_prediction`), the
    tangential estimate fed through (:func:`kdgc.control.laws.fused_estimate` along E_P, or
@@ -33,13 +36,11 @@ import pinocchio as pin
 
 from kdgc.control import _layout as L
 from kdgc.control.laws import (
+    LAWS,
     friction_cone,
     fused_estimate,
-    hybrid_torque,
-    impedance_torque,
     normal_band,
     observer_prediction,
-    osc_torque,
     tangential_lowpass,
     tangential_observer,
 )
@@ -155,7 +156,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         t: time [s]; s: the Pinocchio pass at (q, v); f_meas: the force the robot
             applies, measured, task coordinates (m,) [N; N m].
     """
-    m, d, hybrid = spec.m, spec.d, spec.commands_force
+    m, d, force = spec.m, spec.d, spec.commands_force
     clock = buf.obs
     if clock[L.SOB_CLOCK_SET] > 0.5 and t < clock[L.SOB_CLOCK_T]:
         raise time_order_error(t, float(clock[L.SOB_CLOCK_T]))
@@ -173,7 +174,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         f = spec.filter_alpha * buf.f_filt[:m] + (1.0 - spec.filter_alpha) * f_meas
     g, g_dot = spec.null.field(s, js)
     G = spec.gains
-    if hybrid:
+    if force:  # the front end of the laws that command a force
         f_d = np.zeros(m)
         if spec.force is not None:
             val = force_reference(spec, t)
@@ -231,28 +232,17 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
-        if spec.law == "osc":
-            tau = osc_torque(
-                s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, ts.E_P, ts.E_F, e, e_dot, a_ff, f_d,
-                g, g_dot, z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
-                G.D_v)
-        else:
-            tau = hybrid_torque(
-                s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f_loop, js.J_pinv, js.P_null,
-                ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, f_d, g, g_dot,
-                z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n, G.I_n,
-                E_Fa=E_Fa if E_Fa.shape[1] else None,
-                v_app=0.0 if cl is None else cl.approach_speed,
-                K_app=0.0 if cl is None else cl.gain, D_v=G.D_v, f_P=f_P, E_Fc=E_Fc)
+        front = dict(f_d=f_d, f_P=f_P, z_P=z_P, z_F=z_F, z_n=z_n, E_Fa=E_Fa, E_Fc=E_Fc,
+                     v_app=0.0 if cl is None else cl.approach_speed,
+                     K_app=0.0 if cl is None else cl.gain)
     else:
-        tau = impedance_torque(
-            s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, js.J_pinv, js.P_null,
-            ts.E_P, ts.E_P_dot, ts.E_F, ts.E_F_dot, e, e_dot, a_ff, g, g_dot,
-            G.K_P, G.D_P, G.M_P, G.K_F, G.D_F, G.M_F, G.K_n, G.D_n)
+        f_loop, front = f, {}
+    # the law (kdgc.control.laws: the reference in the law's module)
+    tau = LAWS[spec.law].reference(G, s, js, ts, e, e_dot, a_ff, g, g_dot, f_loop, **front)
     if not np.all(np.isfinite(tau)):
         raise nonfinite_torque(spec, t, R_hold, np.flatnonzero(~np.isfinite(tau)))
     tau_cmd, lim = tau, spec.torque_limit
-    if hybrid and stuck and spec.effort_limit is not None:  # a stuck arm: the URDF's limits
+    if force and stuck and spec.effort_limit is not None:  # a stuck arm: the URDF's limits
         lim = spec.effort_limit if lim is None else np.minimum(lim, spec.effort_limit)
     n_sat = 0
     if lim is not None:
@@ -269,7 +259,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         e_P = ts.E_P.T.dot(e)
         rec["e_P"][:] = e_P
         rec["tangent_err"][0] = np.linalg.norm(ts.E_P[:d].dot(e_P))
-        rec["f_F"][:] = ts.E_F.T.dot(f_loop if hybrid else f)
+        rec["f_F"][:] = ts.E_F.T.dot(f_loop)
         rec["phi"][:] = ts.phi
         rec["null_err"][0] = np.linalg.norm(js.P_null.dot(g - s.v))
         rec["damping"][0] = js.damping
@@ -277,7 +267,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         rec["saturated"][0] = n_sat
         rec["tau_cmd_max"][0] = info[L.O_TMAX]
         rec["p_d"][:] = p_d
-        if hybrid:
+        if force:
             rec["f_F_d"][:] = ts.E_F.T.dot(f_d)
             rec["f_d"][:] = f_d
             rec["in_contact"][0] = float(contact.all())
@@ -294,16 +284,16 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         rec["_v"][:] = s.v
         info[L.O_RECORDED] = 1.0
     # ---- state, committed only now that the step succeeded
-    if hybrid:
+    if force:
         buf.z_P[:], buf.z_F[:], buf.z_n[:] = z_P, z_F, z_n
         buf.mask[:] = contact
         info[L.O_HYBRID_DONE] = 1.0
     if spec.filter_alpha is not None:
         buf.f_filt[:m], buf.f_filt[m] = f, 1.0
-    if hybrid and mode != L.TAN_RAW:
+    if force and mode != L.TAN_RAW:
         buf.f_tan[:m], buf.f_tan[m] = f_P, 1.0
     info[L.O_STUCK_NEW] = 0.0
-    if hybrid and spec.observing:
+    if force and spec.observing:
         ob = buf.obs
         ob[L.SOB_STUCK_N], ob[L.SOB_STUCK] = stuck_n, float(stuck)
         if stuck and not ob[L.SOB_WARNED] > 0.5:  # the first time: the controller warns

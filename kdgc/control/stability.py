@@ -30,7 +30,7 @@ amplitude until the tip bounces off or the run diverges.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import expm
@@ -168,15 +168,17 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
                delay: int = 0, filter_alpha: float | None = None) -> np.ndarray:
     """Eigenvalues of the sampled force-controlled loop, one direction, in contact.
 
-    Hybrid law (eq. 37): m ẍ = u − f, f = K x + D ẋ the force the robot applies,
-    u_k = f_d + K_F(f_d − y_k) + I_F z_k − D_v ẋ_k held over the period, with
-    z_k = z_{k−1} + dt (f_d − y_k) and y_k the measured force: f_{k−delay},
-    low-pass filtered (y_k = α y_{k−1} + (1 − α) f_{k−delay}) when α is given.
-    Impedance law (eq. 32): ẍ = a_k + (y_k − f)/m with a_k = −(D_F ẋ_k + K_F x_k +
-    y_k)/M_F (the error measured from the virtual trajectory).
+    m ẍ = u − f, f = K x + D ẋ the force the robot applies, u_k the force the law holds
+    over the period as its module models it (``gains.force_loop``): the hybrid laws
+    (eq. 37) u_k = f_d + K_F(f_d − y_k) + I_F z_k − D_v ẋ_k with z_k = z_{k−1} +
+    dt (f_d − y_k); the impedance law (eq. 32) ẍ = a_k + (y_k − f)/m with a_k =
+    −(D_F ẋ_k + K_F x_k + y_k)/M_F (the error measured from the virtual trajectory). y_k is
+    the measured force: f_{k−delay}, low-pass filtered (y_k = α y_{k−1} + (1 − α) f_{k−delay})
+    when α is given.
 
     Args:
-        law: "hybrid" or "impedance"; gains: its HybridGains / ImpedanceParams.
+        law: the law's name (``gains.law``); gains: its gains (HybridGains,
+            ImpedanceParams, OSCGains).
         m: effective mass along E_F [kg]; stiffness [N/m], damping [N s/m]: contact.
         dt: control period [s]; delay: measurement delay [samples];
         filter_alpha: coefficient of the controller's force filter, or None.
@@ -196,16 +198,9 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
     else:
         fm[3 + d - 1] = 1.0
     y = alpha * np.eye(nz)[iy] + (1.0 - alpha) * fm  # y_k as a row over X_k
-    if law == "hybrid":
-        G = gains
-        z = np.eye(nz)[iz] - dt * y                          # z_k
-        u = -G.K_F * y + G.I_F * z - G.D_v * np.eye(nz)[1]  # u_k (f_d = 0)
-        inp = u
-    else:
-        P = gains
-        a = -(P.D_F * np.eye(nz)[1] + P.K_F * np.eye(nz)[0] + y) / P.M_F
-        inp = m * a + y  # m ẍ = m a_k + y_k − f: the held "force" m a_k + y_k
-        z = np.eye(nz)[iz]
+    z = np.eye(nz)[iz] - dt * y                          # z_k = z_{k−1} + dt (f_d − y_k)
+    # the force the law holds over the period, u_k (f_d = 0): the law's own model
+    inp, integral = gains.force_loop(np.eye(nz)[0], np.eye(nz)[1], y, z, m)
     rows[:2] = Phi @ np.eye(nz)[:2] + np.outer(Gam, inp)
     rows[iz] = z
     if d > 0:  # shift the delay line: f_k becomes f_{(k+1)−1}
@@ -213,7 +208,7 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
         for j in range(1, d):
             rows[3 + j] = np.eye(nz)[3 + j - 1]
     rows[iy] = y
-    if law != "hybrid" or gains.I_F == 0.0:  # no integral: drop the unused z state
+    if not integral:  # no integral: drop the unused z state
         keep = [i for i in range(nz) if i != iz]
         rows = rows[np.ix_(keep, keep)]
     return np.linalg.eigvals(rows)
@@ -221,12 +216,10 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
 
 def motion_loop(law: str, gains, dt: float) -> np.ndarray:
     """Eigenvalues of the sampled loop of one motion-controlled coordinate: r̈ = u held
-    over the period, u_k = −K_P e_k − D_P ė_k − I_P z_k (hybrid, z_k = z_{k−1} + dt e_k) or
-    −(K_P e_k + D_P ė_k)/M_P (impedance, free motion)."""
-    if law == "hybrid":
-        KP, DP, IP = gains.K_P, gains.D_P, gains.I_P
-    else:
-        KP, DP, IP = gains.K_P / gains.M_P, gains.D_P / gains.M_P, 0.0
+    over the period, u_k = −K e_k − D ė_k − I z_k (z_k = z_{k−1} + dt e_k) with the law's
+    (K, D, I) (``gains.motion_loop()``: K_P, D_P, I_P of the hybrid laws, K_P/M_P, D_P/M_P, 0
+    of the impedance law in free motion). ``law`` names it (read from ``gains.law``)."""
+    KP, DP, IP = gains.motion_loop()
     # state (e_k, ė_k, z_{k−1}); z_k = z_{k−1} + dt e_k
     u = np.array([-KP - IP * dt, -DP, -IP])
     Phi = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -238,11 +231,9 @@ def motion_loop(law: str, gains, dt: float) -> np.ndarray:
 
 def null_loop(law: str, gains, dt: float) -> np.ndarray:
     """Eigenvalues of the sampled null-velocity loop: q̈_null = u held, u_k = −K ė_k − I z_k
-    with K = K_n (hybrid) or K_n/D_n (impedance)."""
-    if law == "hybrid":
-        K, I = gains.K_n, gains.I_n
-    else:
-        K, I = gains.K_n / gains.D_n, 0.0
+    with the law's (K, I) (``gains.null_loop()``: K_n, I_n of the hybrid laws, K_n/D_n, 0 of
+    the impedance law)."""
+    K, I = gains.null_loop()
     rows = np.array([[1.0 - dt * (K + I * dt), -dt * I], [dt, 1.0]])  # (ė_k, z_{k−1})
     return np.linalg.eigvals(rows if I != 0.0 else rows[:1, :1])
 
@@ -315,15 +306,18 @@ class StabilityReport:
         return "\n".join(lines)
 
 
+#: what a law's gains provide to be judged and fitted here (kdgc.control.laws.base.Gains)
+_LOOP_MODEL = ("motion_loop", "null_loop", "force_loop", "designed", "with_force_gain")
+
+
 def _law_of(gains) -> str:
-    """The law a gains object belongs to (its ``law`` name)."""
+    """The law a gains object (or class) belongs to (its ``law`` name), which must carry
+    its loop model (the methods of :data:`_LOOP_MODEL`, in the law's module)."""
     law = getattr(gains, "law", None)
-    if law not in ("hybrid", "impedance", "osc"):
+    if not isinstance(law, str) or not law or not all(hasattr(gains, a) for a in _LOOP_MODEL):
         raise ConfigurationError("gains must be a kdgc.HybridGains, kdgc.ImpedanceParams or "
                                  f"kdgc.OSCGains, got {type(gains).__name__}")
-    # the operational-space law's loops are modelled as the hybrid law's: in rigid contact
-    # both close r̈_P = a*, f_F = u_F and the null loop with the same gains
-    return "hybrid" if law == "osc" else law
+    return law
 
 
 def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float = 0.0,
@@ -388,15 +382,10 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
     least ``margin`` at every mass, with the least damping D_v (hybrid) that gives it;
     None if none does."""
     target = np.inf if bandwidth is None else bandwidth
-    dvs = (0.0,) if law == "impedance" else (0.0, *np.geomspace(10.0, 1e4, 13))
     for kf in _K_F_GRID[::-1]:
         if kf > target:
             continue
-        for dv in dvs:  # the least added damping that gives the margin
-            if law == "hybrid":
-                g = replace(base, K_F=kf, I_F=kf, D_v=dv)
-            else:
-                g = replace(base, K_F=kf * 100.0, D_F=2.0 * np.sqrt(kf * 100.0 * base.M_F))
+        for g in base.with_force_gain(kf):  # the law's candidates, in its order of preference
             eigs = [force_loop(law, g, m, K, D, dt, delay, alpha) for m in masses]
             if (max(float(np.max(np.abs(e))) for e in eigs) < 1.0
                     and min(damping_ratio(e, dt) for e in eigs) >= margin):
@@ -511,10 +500,7 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
         configurations = _configurations(robot, configurations)
     # the motion loop: ω², 2ζω with ζ = 0.8; the null loop: K_n = min(100, 0.3/dt)
     w_null = min(100.0, 0.3 / dt)
-    if law == "hybrid":
-        base = cls(K_P=w * w, D_P=1.6 * w, I_P=0.0, K_n=w_null, I_n=0.0)
-    else:
-        base = cls(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
+    base = cls.designed(w, w_null)  # (the law's module: which gains it sets, and how)
     if surface is None or K <= 0.0:
         return base
     if configurations is None:

@@ -31,13 +31,14 @@ and diagnostics record in the same buffer, :class:`Packed`.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from kdgc._surface_kernel import BLOCK, encode
 from kdgc.control import _layout as L
-from kdgc.control.gains import HybridGains, ImpedanceParams
+from kdgc.control.laws import KERNELS, LAWS, code
+from kdgc.control.laws.base import Gains, packed
 from kdgc.control.null_objectives import (
     JointPosture,
     Manipulability,
@@ -68,7 +69,7 @@ class StepSpec:
     reference (3 for "pose", else m).
     """
 
-    law: str                      #: "hybrid", "impedance" or "osc" (kdgc.control._layout.LAWS)
+    law: str                      #: "hybrid", "impedance" or "osc" (kdgc.control.laws.LAWS)
     nq: int                       #: size of the configuration vector
     n: int
     m: int
@@ -78,7 +79,7 @@ class StepSpec:
     pose: bool
     rows: tuple
     dt: float                     #: control period [s]
-    gains: HybridGains | ImpedanceParams
+    gains: Gains                  #: the law's gains (HybridGains, ImpedanceParams, OSCGains)
     surface: Surface | None
     use_Edot: bool                #: keep the Ė_P, Ė_F terms (False: the ablation)
     position: object              #: position (or virtual) reference, t -> (p, ṗ, p̈)
@@ -140,7 +141,7 @@ class StepSpec:
     def commands_force(self) -> bool:
         """A law that commands the force along E_F (the KDGC hybrid law, the operational-space
         law): a force reference, the force and motion integrals, the contact mask."""
-        return self.law in L.FORCE_LAWS
+        return LAWS[self.law].FORCE
 
     @property
     def tangential_mode(self) -> int:
@@ -349,8 +350,8 @@ class Packed:
     def set_gains(self, gains) -> None:
         """Write new gains (same law) into the parameters, keeping the state."""
         self.spec = replace(self.spec, gains=gains)
-        for name, val in asdict(gains).items():
-            self.B[L.GAIN_SLOTS.index(name)] = val
+        o = self.I[L.I_OGAIN]
+        self.B[o:o + self.I[L.I_NGAIN]] = packed(gains)
 
     # pickling: the views are rebuilt from the arrays
     def __getstate__(self):
@@ -373,8 +374,6 @@ def _input_sizes(spec: StepSpec) -> dict:
 def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     n, m, d, k, pdim = spec.n, spec.m, spec.d, spec.k, spec.pdim
     F = [0.0] * L.NF_SCALAR
-    for name, val in asdict(spec.gains).items():
-        F[L.GAIN_SLOTS.index(name)] = float(val)
     pol, cl, null = spec.singularity, spec.contact_loss, spec.null
     F[L.F_DT] = spec.dt
     F[L.F_KAPPA] = float(getattr(null, "kappa", 0.0)) if spec.null_mode == L.NULL_MANIP else 0.0
@@ -398,6 +397,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         return off
 
     I = [0] * L.NI_FIXED
+    gains = packed(spec.gains)
+    I[L.I_OGAIN], I[L.I_NGAIN] = put(gains), len(gains)
     fs = spec.flat_split
     I[L.I_OEP] = put(fs.E_P if fs is not None else np.zeros(0))
     I[L.I_OEF] = put(fs.E_F if fs is not None else np.zeros(0))
@@ -436,7 +437,10 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_W0], I[L.I_NW] = o, L.workspace_size(n, m)
     nb = o + I[L.I_NW]
     I[L.I_STAMP] = L.LAYOUT_STAMP
-    I[L.I_LAW] = L.LAWS[spec.law]
+    law = LAWS[spec.law]
+    I[L.I_LAW] = code(spec.law)
+    I[L.I_FORCE], I[L.I_FEEDTAN] = int(law.FORCE), int(law.FEEDS_TANGENTIAL)
+    I[L.I_KERNEL], I[L.I_JMAP] = KERNELS.index(law.kernel), L.JOINT_MAPS[law.JOINT_MAP]
     I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
     I[L.I_NQ] = spec.nq
     I[L.I_POSE], I[L.I_PDIM] = int(spec.pose), pdim
