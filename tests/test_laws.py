@@ -23,7 +23,8 @@ def test_each_law_module_carries_its_whole_law(name):
     assert law.NAME == name and code(name) == list(LAWS).index(name)
     assert issubclass(law.GAINS, Gains) and law.GAINS.law == name and GAINS[name] is law.GAINS
     assert law.JOINT_MAP in L.JOINT_MAPS and law.kernel in KERNELS
-    assert isinstance(law.FORCE, bool) and isinstance(law.FEEDS_TANGENTIAL, bool)
+    assert inspect.getmodule(law.kernel) is law  # (its own kernel, in its own module)
+    assert isinstance(law.FORCE, bool)
     g = law.GAINS()
     assert packed(g) == [float(getattr(g, f)) for f in names(g)]
     # every field has a unit and a meaning; the loop model is the law's own

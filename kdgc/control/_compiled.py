@@ -63,7 +63,6 @@ from kdgc.control._layout import (
     I_DAMP,
     I_DIAG,
     I_EDOT,
-    I_FEEDTAN,
     I_FILT,
     I_FORCE,
     I_FRC,
@@ -815,7 +814,7 @@ STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
 _osc_joint_acceleration = njit(cache=True)(osc_joint_acceleration)
 #: the laws' task commands (kdgc.control.laws.KERNELS, the kernels in the laws' modules),
 #: dispatched on I[I_KERNEL] in the step: a law with a kernel of its own adds a line there
-_kernel0, _kernel1 = (njit(cache=True)(kernel) for kernel in KERNELS)
+_kernel0, _kernel1, _kernel2 = (njit(cache=True)(kernel) for kernel in KERNELS)
 
 
 @njit([STEP_SIGNATURE], cache=True)
@@ -1148,8 +1147,6 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(n):
                 s += P[i, j] * gv[j]
             zn[i] += dt * s
-        if I[I_FEEDTAN] == 0:  # (the operational-space law feeds no tangential force)
-            f_tan[:] = 0.0
     # ---- the law's task command (kdgc.control.laws: the kernel in the law's module): a (m,),
     # f_c (m,) and the null loop's gains
     G = B[I[I_OGAIN]:I[I_OGAIN] + I[I_NGAIN]]
@@ -1157,8 +1154,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if I[I_KERNEL] == 0:
         K, In = _kernel0(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
                          f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
-    else:
+    elif I[I_KERNEL] == 1:
         K, In = _kernel1(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
+    else:
+        K, In = _kernel2(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
                          f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
     qdd, o = _take(W, o, n)
     if I[I_JMAP] == JMAP_CONSISTENT:

@@ -45,8 +45,8 @@ from pathlib import Path
  I_PM, I_PH, I_PR, I_PP,                     # addresses of M, h, R_tip, p_tip in pin.Data
  I_OEFF,                                     # offset (in B) of the effort limits
  I_OGAIN, I_NGAIN,                           # offset (in B) and count of the law's gains
- I_FORCE, I_FEEDTAN, I_KERNEL, I_JMAP,       # the law's flags (kdgc.control.laws)
- NI_FIXED) = range(75)
+ I_FORCE, I_KERNEL, I_JMAP,                  # the law's flags (kdgc.control.laws)
+ NI_FIXED) = range(74)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1

@@ -439,7 +439,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_STAMP] = L.LAYOUT_STAMP
     law = LAWS[spec.law]
     I[L.I_LAW] = code(spec.law)
-    I[L.I_FORCE], I[L.I_FEEDTAN] = int(law.FORCE), int(law.FEEDS_TANGENTIAL)
+    I[L.I_FORCE] = int(law.FORCE)
     I[L.I_KERNEL], I[L.I_JMAP] = KERNELS.index(law.kernel), L.JOINT_MAPS[law.JOINT_MAP]
     I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
     I[L.I_NQ] = spec.nq

@@ -4,15 +4,16 @@ Each law is one module: its gains (a dataclass of :class:`~kdgc.control.laws.bas
 with the units as field metadata and the law's loop model as methods), its torque in the
 paper's notation with the ``reference`` the numpy step calls, and its compiled ``kernel``
 (the task command, as loops numba compiles into the step), with the flags the step reads:
-``NAME``, ``FORCE`` (it commands a force along E_F), ``FEEDS_TANGENTIAL`` and
-``JOINT_MAP``. What the laws share is in :mod:`kdgc.control.laws.common` (the projector
-form, the force estimates) and :mod:`kdgc.control.laws.base` (the gains' fields).
+``NAME``, ``FORCE`` (it commands a force along E_F) and ``JOINT_MAP``. What the laws share
+is in :mod:`kdgc.control.laws.common` (the projector form, the force estimates) and
+:mod:`kdgc.control.laws.base` (the gains' fields).
 
 * :mod:`kdgc.control.laws.hybrid`: the KDGC hybrid position/force law (eqs. 22-23, 36-38);
 * :mod:`kdgc.control.laws.impedance`: the KDGC impedance law (eqs. 28-33);
 * :mod:`kdgc.control.laws.osc`: the classical operational-space hybrid law (Khatib).
 
-A new law is a new module here and its line in :data:`LAWS` (docs/architecture.md).
+A new law is a new module here, its line in :data:`LAWS`, its controller class and one line
+of the compiled step's dispatch (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -39,9 +40,8 @@ LAWS = {law.NAME: law for law in (hybrid, impedance, osc)}
 #: the gains class of each law, by name
 GAINS = {name: law.GAINS for name, law in LAWS.items()}
 
-#: the distinct compiled task commands, in the order the compiled step dispatches on
-#: (kdgc.control._compiled: one line per kernel; the operational-space law runs the
-#: hybrid law's)
+#: the compiled task commands, in the order the compiled step dispatches on
+#: (kdgc.control._compiled: one line per kernel)
 KERNELS = tuple(dict.fromkeys(law.kernel for law in LAWS.values()))
 
 #: the laws that command a force along E_F

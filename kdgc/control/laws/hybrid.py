@@ -7,7 +7,8 @@ for :mod:`kdgc.control.stability` (the methods of the gains: ``motion_loop``,
 
 The reference and the kernel are written side by side: the kernel as loops numba compiles
 (no allocation, no call), the reference with numpy; ``tests/test_step_parity.py`` holds the
-two steps to 1e-10. The force-commanding laws share the step's front end: the force
+two steps to 1e-10. The kernel feeds the tangential force f_tan through (eq. 20 without
+assuming it is zero). The force-commanding laws share the step's front end: the force
 reference, the force estimates (:mod:`kdgc.control.laws.common`), the contact mask and the
 integrals z_P, z_F, z_n.
 """
@@ -25,8 +26,6 @@ from kdgc.control.laws.common import joint_acceleration, null_rate
 NAME = "hybrid"
 #: the law commands a force along E_F (a force reference, the integrals, the contact mask)
 FORCE = True
-#: the measured (or estimated) tangential force is fed through (eq. 20 without assuming it)
-FEEDS_TANGENTIAL = True
 #: the joint-space inverse of the task command: the KDGC projector form (J⁺, P_null)
 JOINT_MAP = "projector"
 

@@ -19,7 +19,6 @@ from kdgc.control.laws.common import joint_acceleration, null_rate
 NAME = "impedance"
 #: the law sets the force through the target impedance, it commands none along E_F
 FORCE = False
-FEEDS_TANGENTIAL = False
 #: the joint-space inverse of the task command: the KDGC projector form (J⁺, P_null)
 JOINT_MAP = "projector"
 

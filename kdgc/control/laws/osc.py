@@ -3,12 +3,12 @@ selection), the baseline the KDGC laws are compared against, as one unit: its ga
 (:class:`OSCGains`), its torque (:func:`osc_torque`, run by the numpy reference step
 through :func:`reference`), its compiled form and its loop model.
 
-It states its task command as the KDGC hybrid law does (a* along E_P, u_F along E_F, the
-same gains, :func:`kdgc.control.laws.hybrid.kernel`) without feeding the tangential force
-through, and maps it to the joints with the dynamically consistent inverse
-(:func:`osc_joint_acceleration`, one numba-compatible function both steps run). Its loop
-model is the hybrid law's: in rigid contact both close r̈_P = a*, f_F = u_F and the null
-loop with the same gains.
+It states its task command with the KDGC hybrid law's gains (a* along E_P, u_F along E_F:
+:func:`kernel`, its compiled form) without Ė terms or the tangential force fed through, and
+maps it to the joints with the dynamically consistent inverse (:func:`osc_joint_acceleration`,
+one numba-compatible function both steps run). Its loop model is the hybrid law's
+(:class:`~kdgc.control.laws.hybrid.OuterLoopGains`): in rigid contact both close r̈_P = a*,
+f_F = u_F and the null loop with the same gains.
 """
 
 from __future__ import annotations
@@ -23,12 +23,8 @@ from kdgc.control.laws.base import names
 
 NAME = "osc"
 FORCE = True
-#: the classical law feeds no tangential force through
-FEEDS_TANGENTIAL = False
 #: the joint-space inverse: the dynamically consistent J̄ = M⁻¹JᵀΛ and I − J̄J
 JOINT_MAP = "dynamically consistent"
-#: the compiled task command: the hybrid law's (with f_tan = 0)
-kernel = hybrid.kernel
 
 
 @dataclass(frozen=True, repr=False)
@@ -46,7 +42,8 @@ class OSCGains(hybrid.OuterLoopGains):
 #: the law's gains class
 GAINS = OSCGains
 
-assert names(OSCGains) == names(hybrid.HybridGains)  # (the kernel reads them alike)
+#: the order of the gains in the packed block the kernel reads (G[0], G[1], ...)
+assert names(OSCGains) == ("K_P", "D_P", "I_P", "K_F", "I_F", "K_n", "I_n", "D_v")
 
 
 def osc_joint_acceleration(M, J, Jdot, v, a, a0):
@@ -97,3 +94,39 @@ def reference(G, s, js, ts, e, e_dot, a_ff, g, g_dot, f, f_d=None, z_P=None, z_F
     return osc_torque(s.M, s.h, s.J, s.Jdot, s.v, s.pdot, f, ts.E_P, ts.E_F, e, e_dot, a_ff,
                       f_d, g, g_dot, z_P, z_F, z_n, G.K_P, G.D_P, G.I_P, G.K_F, G.I_F, G.K_n,
                       G.I_n, G.D_v)
+
+
+def kernel(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, f, f_d, f_tan,
+           zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk):
+    """The compiled form of the law's task command (the signature of
+    :func:`kdgc.control.laws.hybrid.kernel`; curved, E_Pd, E_Fd, f_tan, incontact, v_app,
+    K_app are not used: no Ė terms, no tangential force fed through, no contact-loss
+    policy): writes a = E_PE_Pᵀa* (m,) and f_c = E_FE_Fᵀu_F (m,) of :func:`osc_torque` and
+    returns the null loop's (K_n, I_n), which the step maps to the joints with
+    :func:`osc_joint_acceleration`."""
+    K_P, D_P, I_P, K_F, I_F, K_n, I_n, D_v = G[0], G[1], G[2], G[3], G[4], G[5], G[6], G[7]
+    for i in range(m):  # a* = p̈_d + K_P e + D_P ė + I_P z_P, along E_P
+        tm[i] = a_ff[i] + K_P * e[i] + D_P * (pd_ref[i] - pdot[i]) + I_P * zP[i]
+    for j in range(l):
+        s = 0.0
+        for i in range(m):
+            s += E_P[i, j] * tm[i]
+        tl[j] = s
+    for i in range(m):
+        s = 0.0
+        for j in range(l):
+            s += E_P[i, j] * tl[j]
+        a[i] = s
+    for i in range(m):  # u_F = f_d + K_F (f_d − f) + I_F z_F − D_v ṗ, along E_F
+        tm[i] = f_d[i] + K_F * (f_d[i] - f[i]) + I_F * zF[i] - D_v * pdot[i]
+    for j in range(k):
+        s = 0.0
+        for i in range(m):
+            s += E_F[i, j] * tm[i]
+        tk[j] = s
+    for i in range(m):
+        s = 0.0
+        for j in range(k):
+            s += E_F[i, j] * tk[j]
+        f_c[i] = s
+    return K_n, I_n
