@@ -8,6 +8,12 @@ A plane at the start tip, slide 0.1 m along +y in 1 s, the force ramped 0 → 30
 2.5 s, Franka's rate limit on; printed beside the same task in
 kdgc.simulate(engine="mujoco") with the same contact (1e4 N/m, 100 N s/m): the end force
 from the server's contact and the tangential error after 0.1 s from the q it sent.
+
+Run twice on the server: without and with the joints' Coulomb friction compensated
+(``kdgc.JointFriction`` at franky-sim's own values, :data:`SERVER_FRICTION`, from its FR3
+MJCF; its joints 1-4 also carry a motor armature of 0.195 kg m² that the model it reports
+through ``load_model()`` leaves out, which kdgc's model check therefore cannot take in);
+the MuJoCo runs compensate the URDF's 0.2 N m.
 """
 
 from __future__ import annotations
@@ -34,22 +40,22 @@ def _tip(robot, q):
     return data.oMf[robot.tip_id].translation.copy()
 
 
-def main() -> int:
-    fr3 = kdgc.load_robot("fr3")
-    z0 = _tip(fr3, fr3.q0)[2]
+#: franky-sim's FR3 joint friction (frictionloss [N m] in franky_sim/assets/fr3.xml)
+SERVER_FRICTION = (1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248)
+
+
+def _on_server(fr3, z0, friction):
     srv = Server(Path(tempfile.mkdtemp()), "--table", f"{z0 - 0.005:.6f}", "--stiffness",
                  "1e4", "--damping", "100")
     try:
         arm = Franka(srv.address, fr3)
         q0 = np.asarray(arm.read_once().q)
-        kw = dict(q0=q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4,
-                  damping=100.0)
-        ctrl, contact, _, _ = table_setup(fr3, "hybrid", **kw)
+        ctrl, _, _, _ = table_setup(fr3, "hybrid", friction_compensation=friction, **_task(q0))
         try:
             res = run(arm, ctrl, 2.5)
         except SafetyStop as exc:
             print(f"franky-sim: {exc}")
-            return 1
+            return None
         finally:
             arm.close()
     finally:
@@ -57,14 +63,37 @@ def main() -> int:
     after = res.t >= 0.1
     err = max(np.linalg.norm((_tip(fr3, q) - ctrl.position(t)[0])[:2])
               for t, q in zip(res.t[after], res.q[after], strict=True))
-    ctrl_sim, contact, _, _ = table_setup(fr3, "hybrid", **kw)
-    sim = kdgc.simulate(fr3, ctrl_sim, contact, q0=q0, duration=2.5, engine="mujoco")
-    err_sim = sim.diagnostics["tangent_err"][sim.t >= 0.1].max()
-    print(f"franky-sim: end force {-res.f[-1, 2]:.4f} N, tangential error {err:.3e} m, "
-          f"stuck {bool(res.diagnostics['stuck'].any())}")
-    print(f"MuJoCo:     end force {sim.diagnostics['f_F'][-1, 0]:.4f} N, tangential error "
-          f"{err_sim:.3e} m; ratio {err / err_sim:.2f}")
-    return 0
+    return q0, res, err
+
+
+def _task(q0):
+    return dict(q0=q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4, damping=100.0)
+
+
+def main() -> int:
+    fr3 = kdgc.load_robot("fr3")
+    z0 = _tip(fr3, fr3.q0)[2]
+    code = 0
+    for label, server, sim in (("no friction compensation", None, None),
+                               ("friction compensated", kdgc.JointFriction(SERVER_FRICTION),
+                                "urdf")):
+        out = _on_server(fr3, z0, server)
+        if out is None:
+            code = 1
+            continue
+        q0, res, err = out
+        ctrl_sim, contact, _, _ = table_setup(fr3, "hybrid", friction_compensation=sim,
+                                              **_task(q0))
+        mj = kdgc.simulate(fr3, ctrl_sim, contact, q0=q0, duration=2.5, engine="mujoco")
+        err_sim = mj.diagnostics["tangent_err"][mj.t >= 0.1].max()
+        f_srv, f_sim = abs(-res.f[-1, 2] - 30.0), abs(mj.diagnostics["f_F"][-1, 0] - 30.0)
+        print(f"{label}:")
+        print(f"  franky-sim: end force error {f_srv:.4f} N, tangential error {err:.3e} m, "
+              f"stuck {bool(res.diagnostics['stuck'].any())}")
+        print(f"  MuJoCo:     end force error {f_sim:.4f} N, tangential error {err_sim:.3e} m; "
+              f"ratios {err / err_sim:.2f} (tangential), {f_srv / max(f_sim, 1e-12):.2f} "
+              "(force)")
+    return code
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
 from kdgc.control.policies import (
     ContactLoss,
+    JointFriction,
     NormalEstimate,
     SingularityPolicy,
     TangentialEstimate,
@@ -68,15 +69,15 @@ __all__ = [
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
     "ConstantReference", "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares",
     "ForceSensor", "HardwareError", "HoldOrientation", "HybridController", "HybridGains",
-    "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointPosture",
-    "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability", "ModelMismatch",
-    "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation", "NullObjective",
-    "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot", "RobotDescription",
-    "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult", "SingularConfiguration",
-    "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact", "StackedReference",
-    "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit", "URDFError",
-    "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model", "load_robot",
-    "simulate", "task_split",
+    "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointFriction",
+    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability",
+    "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation",
+    "NullObjective", "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot",
+    "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
+    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
+    "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit",
+    "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
+    "load_robot", "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded

@@ -276,6 +276,14 @@ SPECS = [
                 "observer": [("int", 1)],
                 **{k: [("negative", -1.0), ("NaN", NAN), ("inf", INF), ("bool", True),
                        ("vector", [1.0, 2.0])] for k in ("mu_max", "radius")}}),
+    Spec("JointFriction", lambda E: kdgc.JointFriction, {"torque": 0.2, "speed": 0.01},
+         extra={"torque": [("negative", -1.0), ("NaN", NAN), ("inf", INF), ("bool", True),
+                           ("unknown", "coulomb"), ("matrix", [[1.0], [2.0]])],
+                "speed": [("zero", 0.0), ("negative", -1.0), ("NaN", NAN), ("inf", INF),
+                          ("bool", True), ("vector", [1.0, 2.0])]},
+         # (a vector is one friction torque per joint: its length is checked against the
+         # robot's when a controller is built, tests/test_friction.py)
+         skip={"torque": {"vector"}}),
     Spec("NormalEstimate", lambda E: kdgc.NormalEstimate, {"cutoff": 1.0, "band": 5.0},
          extra={k: [("zero", 0.0), ("negative", -1.0), ("NaN", NAN), ("inf", INF),
                     ("bool", True), ("vector", [1.0, 2.0])] for k in ("cutoff", "band")}),

@@ -10,6 +10,7 @@ from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
 from kdgc.control.policies import (
     ContactLoss,
+    JointFriction,
     NormalEstimate,
     SingularityPolicy,
     TangentialEstimate,
@@ -17,7 +18,6 @@ from kdgc.control.policies import (
 
 __all__ = [
     "ContactLoss", "HybridController", "HybridGains", "ImpedanceController", "ImpedanceParams",
-    "JointPosture", "Manipulability", "NormalEstimate", "NullObjective", "OSCGains",
-    "OSCHybridController", "SingularityPolicy",
-    "TangentialEstimate",
+    "JointFriction", "JointPosture", "Manipulability", "NormalEstimate", "NullObjective",
+    "OSCGains", "OSCHybridController", "SingularityPolicy", "TangentialEstimate",
 ]

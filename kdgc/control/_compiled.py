@@ -41,6 +41,7 @@ from kdgc.control._layout import (
     F_CL_THRESHOLD,
     F_DT,
     F_FILTER_ALPHA,
+    F_FRIC_SPEED,
     F_KAPPA,
     F_NRM_ALPHA,
     F_NRM_BAND,
@@ -66,6 +67,7 @@ from kdgc.control._layout import (
     I_FILT,
     I_FORCE,
     I_FRC,
+    I_FRIC,
     I_FSEG,
     I_HOLD,
     I_JMAP,
@@ -85,6 +87,7 @@ from kdgc.control._layout import (
     I_OEF,
     I_OEFF,
     I_OEP,
+    I_OFRIC,
     I_OGAIN,
     I_OINFO,
     I_OLIM,
@@ -847,6 +850,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         od = I[I_ODAMP]
         for j in range(n_):
             h[j] += B[od + j] * v[j]
+    if I[I_FRIC] != 0:  # the compensated joint friction: h + F_c tanh(v / v_s)
+        of, vs = I[I_OFRIC], B[F_FRIC_SPEED]
+        for j in range(n_):
+            h[j] += B[of + j] * np.tanh(v[j] / vs)
     n, m, d, k, l = I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
     pose, pdim = I[I_POSE], I[I_PDIM]
     rows = I[I_ROW0:I_ROW0 + m]

@@ -46,7 +46,8 @@ from pathlib import Path
  I_OEFF,                                     # offset (in B) of the effort limits
  I_OGAIN, I_NGAIN,                           # offset (in B) and count of the law's gains
  I_FORCE, I_KERNEL, I_JMAP,                  # the law's flags (kdgc.control.laws)
- NI_FIXED) = range(74)
+ I_FRIC, I_OFRIC,                            # joint friction compensated, offset (in B)
+ NI_FIXED) = range(76)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
@@ -64,8 +65,8 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
 # the order of the gains' fields: kdgc.control.laws.base.packed) -------------------------------
 (F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
  F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
- F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS,
- NF_SCALAR) = range(18)
+ F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS, F_FRIC_SPEED,
+ NF_SCALAR) = range(19)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);

@@ -44,6 +44,7 @@ from kdgc.control.policies import (
     NormalEstimate,
     SingularityPolicy,
     TangentialEstimate,
+    joint_friction,
     torque_limits,
 )
 from kdgc.control.references import _check_output, evaluate, evaluate_pose
@@ -71,7 +72,8 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 #: settings fixed at construction (the step description is built from them)
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
                     "singularity", "torque_limit", "force_filter", "tangential", "normal",
-                    "backend", "use_Edot", "record_diagnostics"))
+                    "backend", "use_Edot", "record_diagnostics", "friction",
+                    "joint_friction", "friction_speed"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
 
 #: the default tangential force estimate of the hybrid law (``HybridController(tangential=
@@ -127,7 +129,7 @@ class _KDGCController:
 
     def __init__(self, robot, surface, position, null, dt, diagnostics=True, use_Edot=True,
                  singularity=None, torque_limit=None, force_filter=None, backend="auto",
-                 tangential=None, normal=None):
+                 tangential=None, normal=None, friction=None):
         self.use_Edot = _flag(use_Edot, "use_Edot")
         if singularity is None:
             singularity = SingularityPolicy()
@@ -141,6 +143,8 @@ class _KDGCController:
         # the URDF's joint damping: the compiled step adds D v to data.nle itself; the
         # Python parts get h + D v
         self._damping = self.robot.joint_damping
+        self.friction = friction  # the compensated joint friction (JointFriction), or None
+        self.joint_friction, self.friction_speed = joint_friction(self.robot, friction)
         if surface is not None:
             if not isinstance(surface, Surface):
                 raise ConfigurationError(
@@ -384,8 +388,7 @@ class _KDGCController:
                 if python_parts:
                     if not -_INF < t < _INF:
                         return self._checked_call(t, q, v, f)
-                    self._python_inputs(t, q, v, M, h if self._damping is None
-                                        else h + self._damping * v, J6, J6dot, oMf)
+                    self._python_inputs(t, q, v, M, self._passive(h, v), J6, J6dot, oMf)
                 try:
                     status = step(t, q, v, f, J6, J6dot, I, B)
                 except TypeError:  # not float64 arrays
@@ -410,6 +413,8 @@ class _KDGCController:
         f = as_array(f, self._shapes[2], "f")
         q, v, f = _plain(q), _plain(v), _plain(f)
         M, h, J6, J6dot, oMf = self.robot._kinematics(q, v, self._data)
+        if self.joint_friction is not None:  # (the compiled step adds it to data.nle itself)
+            h = h + self.joint_friction * np.tanh(v / self.friction_speed)
         step = self._step
         if step is None:
             s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
@@ -459,6 +464,16 @@ class _KDGCController:
             R = self._buf.R_held
             if not R[9] > 0.5:
                 R[:9], R[9] = self._buf.x_pos[self._spec.pdim + 2 * self._spec.m:], 1.0
+
+    def _passive(self, h, v):
+        """h (n,) [N m] with the passive joint torques the controller models: the URDF's
+        damping D v and the compensated friction F_c tanh(v / v_s) (a new array; the
+        compiled step adds both to Pinocchio's data.nle itself)."""
+        if self._damping is not None:
+            h = h + self._damping * v
+        if self.joint_friction is not None:
+            h = h + self.joint_friction * np.tanh(v / self.friction_speed)
+        return h
 
     def _python_inputs(self, t, q, v, M, h, J6, J6dot, oMf) -> None:
         """Evaluate the parts without a compiled counterpart and write them as inputs."""
@@ -673,13 +688,18 @@ class HybridController(_KDGCController):
             (:mod:`kdgc.control._compiled`), whatever the other settings; "numpy": the numpy
             reference (:mod:`kdgc.control.numpy_step`, the same τ to 1e-10), also used where
             numba cannot be imported. ``step_path`` tells which one runs.
+        friction: None (default), "urdf" or a :class:`~kdgc.JointFriction`: compensate the
+            joints' Coulomb friction F_c [N m] in the law's model of the passive torques,
+            h + D v + F_c tanh(v / v_s) (docs/conventions.md §2.15). Off by default: it
+            is for an arm whose joints have that friction (MuJoCo simulates the URDF's;
+            kdgc's own engine does not).
     """
 
     def __init__(self, robot, surface=None, gains: HybridGains | None = None, position=None,
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
                  force_filter=None, contact_loss: ContactLoss | None = None,
-                 backend: str = "auto", tangential=TANGENTIAL, normal=None):
+                 backend: str = "auto", tangential=TANGENTIAL, normal=None, friction=None):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
@@ -695,7 +715,8 @@ class HybridController(_KDGCController):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter, backend, tangential, normal)
+                         singularity, torque_limit, force_filter, backend, tangential, normal,
+                         friction)
 
     law, gains_attribute = "hybrid", "gains"
 
@@ -709,7 +730,7 @@ class ImpedanceController(_KDGCController):
 
     Args:
         robot, surface, null, dt, diagnostics, use_Edot, singularity, torque_limit,
-            force_filter, backend: as for :class:`HybridController`.
+            force_filter, backend, friction: as for :class:`HybridController`.
         params: :class:`ImpedanceParams`.
         position: the *virtual* trajectory p_v(t) (m,) [m] (or a pose
             reference), which sets both the motion- and force-controlled
@@ -720,14 +741,14 @@ class ImpedanceController(_KDGCController):
     def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
                  position=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
-                 force_filter=None, backend: str = "auto"):
+                 force_filter=None, backend: str = "auto", friction=None):
         self.params = params or ImpedanceParams()
         if not isinstance(self.params, ImpedanceParams):
             raise ConfigurationError("params must be a kdgc.ImpedanceParams")
         if position is None:
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
-                         singularity, torque_limit, force_filter, backend)
+                         singularity, torque_limit, force_filter, backend, friction=friction)
 
     law, gains_attribute = "impedance", "params"
 
@@ -752,7 +773,7 @@ class OSCHybridController(_KDGCController):
 
     Args:
         robot, surface, position, force, null, dt, diagnostics, torque_limit,
-            force_filter, backend: as for :class:`HybridController`.
+            force_filter, backend, friction: as for :class:`HybridController`.
         gains: :class:`OSCGains` (the meaning and defaults of :class:`HybridGains`).
         singularity: "raise" (default) or a :class:`SingularityPolicy` in that mode.
     """
@@ -760,7 +781,7 @@ class OSCHybridController(_KDGCController):
     def __init__(self, robot, surface=None, gains: OSCGains | None = None, position=None,
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  singularity=None, torque_limit=None, force_filter=None,
-                 backend: str = "auto"):
+                 backend: str = "auto", friction=None):
         self.gains = gains or OSCGains()
         if not isinstance(self.gains, OSCGains):
             raise ConfigurationError(f"gains must be a kdgc.OSCGains (the meaning and defaults "
@@ -781,7 +802,7 @@ class OSCHybridController(_KDGCController):
         self.force = force
         self.contact_loss = None
         super().__init__(robot, surface, position, null, dt, diagnostics, False,
-                         singularity, torque_limit, force_filter, backend)
+                         singularity, torque_limit, force_filter, backend, friction=friction)
 
     law, gains_attribute = "osc", "gains"
 

@@ -129,6 +129,97 @@ def torque_limits(robot, torque_limit) -> np.ndarray | None:
     return lim
 
 
+#: the default speed scale v_s [rad/s] of the joint-friction compensation's smoothing
+FRICTION_SPEED = 0.01
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Compensation of the joints' Coulomb friction: the controller's model of the passive
+    joint torques becomes h + D v + F_c tanh(v / v_s) (docs/conventions.md §2.15), so the
+    law's τ supplies what the joints' friction takes while they move.
+
+    Args:
+        torque: F_c per joint (n,) [N m], one number for all joints, or "urdf" (the URDF's
+            ``<dynamics friction>``, ``robot.model.friction``).
+        speed: v_s [rad/s] > 0, the speed below which the compensation fades out
+            linearly (tanh): at rest it is zero, as static friction cannot be known
+            from the state (the motion integral I_P removes a static offset).
+
+    Compensate only friction the joints have: F_c above the true friction acts as a
+    negative damping F_c / v_s [N m s/rad] near rest. kdgc's own engine simulates no
+    Coulomb friction; MuJoCo simulates the URDF's (``frictionloss``).
+    """
+
+    torque: object = "urdf"
+    speed: float = FRICTION_SPEED
+
+    def __post_init__(self):
+        speed = _nonnegative(self.speed, "JointFriction.speed", " [rad/s]", "give v_s > 0")
+        if not speed > 0:
+            raise ConfigurationError(f"JointFriction.speed must be > 0 [rad/s], got {speed}")
+        object.__setattr__(self, "speed", speed)
+        t = self.torque
+        if isinstance(t, str):
+            if t != "urdf":
+                raise ConfigurationError(f"JointFriction.torque must be 'urdf', a number or "
+                                         f"one number per joint [N m], got {t!r}")
+            return
+        try:
+            if isinstance(t, bool | np.bool_):
+                raise TypeError("a bool is not a friction torque")
+            F = np.array(_real_array(t, (None,) * np.ndim(t), "JointFriction.torque"),
+                         dtype=float)
+        except (TypeError, KdgcError) as exc:
+            raise ConfigurationError(
+                f"JointFriction.torque must be 'urdf', a number or one number per joint "
+                f"[N m]; got {t!r:.60}") from exc
+        if F.ndim > 1 or not np.all(np.isfinite(F)) or np.any(F < 0):
+            raise ConfigurationError(f"JointFriction.torque must be finite and >= 0 [N m], a "
+                                     f"number or one per joint; got {t!r:.60}")
+        object.__setattr__(self, "torque", F if F.ndim else float(F))
+
+    def torques(self, robot) -> np.ndarray:
+        """F_c (n,) [N m] on ``robot``, finite and >= 0."""
+        if isinstance(self.torque, str):
+            F = np.asarray(robot.model.friction, dtype=float).copy()
+        else:
+            try:
+                if isinstance(self.torque, bool | np.bool_):
+                    raise TypeError("a bool is not a friction torque")
+                F = _real_array(self.torque, (robot.nv,), "JointFriction.torque")
+            except (TypeError, KdgcError) as exc:
+                raise ConfigurationError(
+                    f"JointFriction.torque must be 'urdf', a number or {robot.nv} numbers "
+                    f"(one per joint) [N m]; got {self.torque!r}") from exc
+            F = np.full(robot.nv, float(F)) if F.ndim == 0 else np.asarray(F, dtype=float)
+            if F.shape != (robot.nv,):
+                raise ShapeError("JointFriction.torque", (robot.nv,), F.shape,
+                                 hint=f"give one friction torque per joint ({robot.nv} "
+                                      "values [N m]), one number for all joints, or 'urdf'")
+        if not np.all(np.isfinite(F)) or np.any(F < 0):
+            raise ConfigurationError(f"joint friction torques must be finite and >= 0 [N m], "
+                                     f"got {F}")
+        return F
+
+
+def joint_friction(robot, friction) -> tuple[np.ndarray | None, float]:
+    """(F_c (n,) [N m] or None, v_s [rad/s]) of a controller's ``friction`` setting: None,
+    "urdf" or a :class:`JointFriction`. None also where every F_c is zero."""
+    if friction is None:
+        return None, FRICTION_SPEED
+    if isinstance(friction, str):
+        if friction != "urdf":
+            raise ConfigurationError(f"friction must be None, 'urdf' or a kdgc.JointFriction, "
+                                     f"got {friction!r}")
+        friction = JointFriction("urdf")
+    if not isinstance(friction, JointFriction):
+        raise ConfigurationError(f"friction must be None, 'urdf' or a kdgc.JointFriction, got "
+                                 f"{type(friction).__name__}")
+    F = friction.torques(robot)
+    return (F if np.any(F > 0) else None), friction.speed
+
+
 class LowPass:
     """First-order low-pass filter y ← α y + (1 − α) x, α = exp(−2π f_c dt).
 

@@ -94,6 +94,10 @@ class StepSpec:
     effort_limit: np.ndarray | None
     #: the URDF's viscous joint damping D (n,) [N m s/rad] added to h (h + D v), or None
     joint_damping: np.ndarray | None
+    #: the compensated Coulomb friction F_c (n,) [N m] added to h as F_c tanh(v / v_s), or
+    #: None; v_s = friction_speed [rad/s] (kdgc.control.policies.JointFriction)
+    joint_friction: np.ndarray | None
+    friction_speed: float
     filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
     #: low-pass coefficient α of the hybrid law's tangential force estimate, or None (the
     #: measured E_PE_Pᵀf fed through unfiltered)
@@ -270,6 +274,7 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         contact_loss=contact_loss, torque_limit=ctrl.torque_limit,
         effort_limit=_effort_limits(robot),
         joint_damping=robot.joint_damping,
+        joint_friction=ctrl.joint_friction, friction_speed=ctrl.friction_speed,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
         tangential_alpha=(None if law != "hybrid" or ctrl.tangential is None
                           else ctrl.tangential.alpha(ctrl.dt)),
@@ -390,6 +395,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_TAN_MU], F[L.F_TAN_RADIUS] = spec.tangential_mu, spec.tangential_radius
     F[L.F_NRM_BAND] = spec.normal_band
     F[L.F_STUCK_FORCE], F[L.F_STUCK_STEPS] = spec.stuck_force, float(spec.stuck_steps)
+    F[L.F_FRIC_SPEED] = spec.friction_speed
 
     def put(arr) -> int:
         off = len(F)
@@ -407,6 +413,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
                       else np.full(n, np.inf))
     I[L.I_OQREF] = put(null.q_ref if spec.null_mode == L.NULL_POSTURE else np.zeros(n))
     I[L.I_ODAMP] = put(spec.joint_damping if spec.joint_damping is not None else np.zeros(n))
+    I[L.I_OFRIC] = put(spec.joint_friction if spec.joint_friction is not None else np.zeros(n))
     I[L.I_ORFIX] = put(spec.hold_rotation if spec.hold_rotation is not None else np.eye(3))
     cons, psegs, fsegs = [], [], []
     for block in spec.constraints:
@@ -460,6 +467,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_NRM] = int(spec.normal_fused)
     I[L.I_SAT] = int(spec.torque_limit is not None)
     I[L.I_DAMP] = int(spec.joint_damping is not None)
+    I[L.I_FRIC] = int(spec.joint_friction is not None)
     I[L.I_DIAG] = int(spec.diagnostics)
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0

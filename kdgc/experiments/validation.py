@@ -100,7 +100,8 @@ def ablation_acceptance(ablation: SimulationResult, reference: SimulationResult,
 def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_KAPPA,
                 q0=None, slide=(0.0, 0.2, 0.0), force=(0.0, 30.0), gains=None,
                 stiffness: float = K_ENV, damping: float = D_ENV, friction: float = 0.0,
-                dt: float = 1e-3, force_filter=None, normal=None):
+                dt: float = 1e-3, force_filter=None, normal=None,
+                friction_compensation=None):
     """The table experiment before it runs: (controller, contact, q0, f_desired(t) or None).
 
     The table is at the tool's initial height, material below (normal −z).
@@ -124,6 +125,8 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
         dt: control period [s]; force_filter: the controller's force filter [Hz] or None.
         normal: the hybrid law's normal force estimate (:class:`kdgc.NormalEstimate`) or
             None (the force loop reads the sensor, the default).
+        friction_compensation: the controller's ``friction`` (None, "urdf" or a
+            :class:`kdgc.JointFriction`: the joints' Coulomb friction in the law's model).
     """
     if robot.position_dim != 3:
         raise ConfigurationError("table_experiment needs a 3-D task ('position' or 'pose')")
@@ -143,14 +146,16 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
                                 position=HoldOrientation(pos, s.R) if robot.task == "pose"
                                 else pos,
                                 force=LSPB([force[0]], [force[1]], 1.0, 0.2), null=null,
-                                dt=dt, force_filter=force_filter, normal=normal)
+                                dt=dt, force_filter=force_filter, normal=normal,
+                                friction=friction_compensation)
         return ctrl, contact, q0, None
     if controller == "osc":  # the operational-space baseline: the same references and gains
         pos = Quintic(p0, p0 + slide, 1.0)
         ctrl = OSCHybridController(robot, table, OSCGains() if gains is None else gains,
                                    position=HoldOrientation(pos, s.R) if robot.task == "pose"
                                    else pos, force=LSPB([force[0]], [force[1]], 1.0, 0.2),
-                                   null=null, dt=dt, force_filter=force_filter)
+                                   null=null, dt=dt, force_filter=force_filter,
+                                   friction=friction_compensation)
         return ctrl, contact, q0, None
     params = ImpedanceParams() if gains is None else gains
     k_eff = params.K_F * stiffness / (params.K_F + stiffness)
@@ -164,7 +169,7 @@ def table_setup(robot: Robot, controller: str = "hybrid", kappa: float = PANDA_K
     ctrl = ImpedanceController(robot, table, params,
                                position=HoldOrientation(virtual, s.R)
                                if robot.task == "pose" else virtual, null=null, dt=dt,
-                               force_filter=force_filter)
+                               force_filter=force_filter, friction=friction_compensation)
     return ctrl, contact, q0, lambda t: k_eff * depth(t)[0][0]
 
 
