@@ -153,6 +153,7 @@ from kdgc.control._layout import (
     R_IN_CONTACT,
     R_J,
     R_M,
+    R_M_F,
     R_NULL_ERR,
     R_P_D,
     R_PHI,
@@ -750,8 +751,35 @@ def _manipulability_to(J6, J6dot, rows, Jdot, Jp, Jpdot, mval, kappa, W, Wd, acc
 
 
 @njit(cache=True)
+def _effective_masses(M, J, E_F, n, m, k, Lc, w, out):
+    """out (k,) = (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹ [kg] for the columns e_j of E_F
+    (laws.effective_masses), by a Cholesky factor Lc (n×n) of M; w: n floats."""
+    for i in range(n):  # M = L Lᵀ
+        for j in range(i + 1):
+            s = M[i, j]
+            for c in range(j):
+                s -= Lc[i, c] * Lc[j, c]
+            if i == j:
+                Lc[i, i] = np.sqrt(s) if s > 0.0 else np.nan
+            else:
+                Lc[i, j] = s / Lc[j, j]
+    for c in range(k):  # eᵀJ M⁻¹ Jᵀe = ‖L⁻¹ Jᵀe‖²
+        for i in range(n):
+            s = 0.0
+            for a in range(m):
+                s += J[a, i] * E_F[a, c]
+            for j in range(i):
+                s -= Lc[i, j] * w[j]
+            w[i] = s / Lc[i, i]
+        s = 0.0
+        for i in range(n):
+            s += w[i] * w[i]
+        out[c] = 1.0 / s
+
+
+@njit(cache=True)
 def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual):
+            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual, mF):
     """Write the diagnostics record (kdgc.control.diagnostics) of a successful step."""
     rec = I[I_REC]
     _mv_to(E_P.T, e, tl)
@@ -784,6 +812,8 @@ def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, 
         B[I[rec + R_IN_CONTACT]] = all_in
         B[I[rec + R_STUCK]] = 1.0 if stuck else 0.0
         B[I[rec + R_F_UNEXPLAINED]] = residual
+        for j in range(k):
+            B[I[rec + R_M_F] + j] = mF[j]
     else:
         _mv_to(E_F.T, e, tk)
         for j in range(k):
@@ -1154,19 +1184,24 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(n):
                 s += P[i, j] * gv[j]
             zn[i] += dt * s
+    mF, o = _take(W, o, max(k, 1))  # the effective mass along each force direction
+    if force and k > 0:
+        Lc, o = _take2(W, o, n, n)
+        wv, o = _take(W, o, n)
+        _effective_masses(M, J, E_F, n, m, k, Lc, wv, mF)
     # ---- the law's task command (kdgc.control.laws: the kernel in the law's module): a (m,),
     # f_c (m,) and the null loop's gains
     G = B[I[I_OGAIN]:I[I_OGAIN] + I[I_NGAIN]]
     v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
     if I[I_KERNEL] == 0:
         K, In = _kernel0(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
-                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk)
     elif I[I_KERNEL] == 1:
         K, In = _kernel1(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
-                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk)
     else:
         K, In = _kernel2(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
-                         f_d, f_tan, zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk)
+                         f_d, f_tan, zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk)
     qdd, o = _take(W, o, n)
     if I[I_JMAP] == JMAP_CONSISTENT:
         # ---- q̈_c = J̄(a − J̇q̇) + (I − J̄J) a0, a0 = ġ + K gv + I z_n: the very function
@@ -1239,7 +1274,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:
         _record(I, B, force, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual)
+                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual, mF)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP

@@ -93,14 +93,14 @@ RECORD = (
     ("p_d", "pdim", "both"),
     ("f_F_d", "k", "force"), ("f_d", "m", "force"), ("in_contact", "1", "force"),
     ("rdot_F", "k", "force"), ("e_F", "k", "impedance"),
-    ("stuck", "1", "force"), ("f_unexplained", "1", "force"),
+    ("stuck", "1", "force"), ("f_unexplained", "1", "force"), ("m_F", "k", "force"),
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
- R_F_UNEXPLAINED, R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(24)
+ R_F_UNEXPLAINED, R_M_F, R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(25)
 
 assert NR == len(RECORD)
 

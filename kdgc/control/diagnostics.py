@@ -34,6 +34,9 @@ stuck             ()      hybrid: 1 while the force observer's stuck-arm        
                           the sensor), else 0 (always 0 without an observer)
 f_unexplained     ()      hybrid: ‖f_obs − f‖, the force the observer sees that  N; N m
                           the sensor does not (0 where the observer did not run)
+m_F               (k,)    hybrid: the effective mass along each column of E_F,   kg
+                          (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹, which scheduled force gains
+                          follow (HybridGains.m_F0 > 0)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

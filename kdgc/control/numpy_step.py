@@ -37,6 +37,7 @@ import pinocchio as pin
 from kdgc.control import _layout as L
 from kdgc.control.laws import (
     LAWS,
+    effective_masses,
     friction_cone,
     fused_estimate,
     normal_band,
@@ -232,9 +233,10 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
+        m_F = effective_masses(s.M, s.J, ts.E_F)  # (k,) [kg], the force gains may follow it
         front = dict(f_d=f_d, f_P=f_P, z_P=z_P, z_F=z_F, z_n=z_n, E_Fa=E_Fa, E_Fc=E_Fc,
                      v_app=0.0 if cl is None else cl.approach_speed,
-                     K_app=0.0 if cl is None else cl.gain)
+                     K_app=0.0 if cl is None else cl.gain, m_F=m_F, contact=contact)
     else:
         f_loop, front = f, {}
     # the law (kdgc.control.laws: the reference in the law's module)
@@ -274,6 +276,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             rec["rdot_F"][:] = ts.E_F.T.dot(s.pdot)
             rec["stuck"][0] = float(stuck)
             rec["f_unexplained"][0] = residual
+            rec["m_F"][:] = m_F
         else:
             rec["e_F"][:] = ts.E_F.T.dot(e)
         rec["_J"][:] = s.J.ravel()

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from kdgc._checks import as_array, as_int, as_scalar
+from kdgc.control.laws.base import gain_units
 from kdgc.errors import ConfigurationError, KdgcError, SingularConfiguration
 
 #: loops reported, in this order
@@ -377,7 +378,8 @@ def analyse_controller(controller, contact, delay: int = 0, configurations=None)
 _K_F_GRID = np.geomspace(0.05, 200.0, 60)
 
 
-def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwidth):
+def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwidth,
+                      m_design=None):
     """The largest force gain (≤ ``bandwidth``) whose loop keeps a damping ratio of at
     least ``margin`` at every mass, with the least damping D_v (hybrid) that gives it;
     None if none does."""
@@ -385,7 +387,8 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
     for kf in _K_F_GRID[::-1]:
         if kf > target:
             continue
-        for g in base.with_force_gain(kf):  # the law's candidates, in its order of preference
+        # the law's candidates, in its order of preference (scheduled at m_design)
+        for g in base.with_force_gain(kf, m_design):
             eigs = [force_loop(law, g, m, K, D, dt, delay, alpha) for m in masses]
             if (max(float(np.max(np.abs(e))) for e in eigs) < 1.0
                     and min(damping_ratio(e, dt) for e in eigs) >= margin):
@@ -403,7 +406,7 @@ PAPER_OMEGA, DEFAULT_OMEGA_DT, MAX_OMEGA_DT = 31.6, 0.03, 0.15
 
 def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
               configurations=None, margin: float = 0.1, force_bandwidth=None,
-              motion_bandwidth=None, force_filter=None, reference=None):
+              motion_bandwidth=None, force_filter=None, reference=None, schedule=True):
     """Gains of the law of ``cls`` (:class:`~kdgc.HybridGains` or
     :class:`~kdgc.ImpedanceParams`) for this arm and contact (``cls.fit``).
 
@@ -453,6 +456,11 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
         force_filter: the controller's force-filter cutoff [Hz] in (0, 1/(2 dt)], or None.
         reference: the task's position reference (as given to the controller's
             ``position``), used for the default ``configurations``.
+        schedule: the hybrid law's force gains follow the live effective mass
+            (``HybridGains.m_F0`` set to the smallest m_F over the configurations: at m_F
+            the step uses 1 + K_F, I_F, D_v scaled by m_F/m_F0, docs/stability.md); the
+            margin is judged with the gains scheduled at the smallest and the largest m_F.
+            False: fixed gains. (The other laws' gains are not scheduled.)
 
     Raises:
         ConfigurationError: a bad argument (named in the message), or no force gain
@@ -508,7 +516,9 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
                           else configurations_along(robot, reference))
     m = effective_mass(robot, surface, configurations)
     masses = (float(m.min()), float(m.max()))
-    g = _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, force_bandwidth)
+    m_design = masses[0] if schedule and "m_F0" in gain_units(cls) else None
+    g = _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, force_bandwidth,
+                          m_design)
     if g is None:
         raise ConfigurationError(
             f"no force gain up to {force_bandwidth:g} keeps a damping ratio of {margin:g} for "

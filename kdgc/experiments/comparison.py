@@ -24,7 +24,7 @@ from dataclasses import asdict
 import numpy as np
 
 from kdgc.control.controllers import HybridController, OSCHybridController
-from kdgc.control.gains import HybridGains, OSCGains
+from kdgc.control.gains import HybridGains, OSCGains, gain_units
 from kdgc.control.null_objectives import Manipulability
 from kdgc.control.references import LSPB, Arc, Quintic
 from kdgc.errors import ConfigurationError
@@ -52,7 +52,8 @@ def _controller(law: str, robot, surface, position, force, kappa: float):
     if law == "kdgc":
         return HybridController(robot, surface, gains, position=position, force=force,
                                 null=null)
-    return OSCHybridController(robot, surface, OSCGains(**asdict(gains)), position=position,
+    shared = {k: v for k, v in asdict(gains).items() if k in gain_units(OSCGains)}
+    return OSCHybridController(robot, surface, OSCGains(**shared), position=position,
                                force=force, null=null)
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 from kdgc.control.laws import hybrid, impedance, osc
 from kdgc.control.laws.base import gain, gain_units
 from kdgc.control.laws.common import (
+    effective_masses,
     friction_cone,
     fused_estimate,
     joint_acceleration,
@@ -55,8 +56,8 @@ def code(name: str) -> int:
 
 __all__ = [
     "FORCE_LAWS", "GAINS", "KERNELS", "LAWS", "HybridGains", "ImpedanceParams", "OSCGains", "code",
-    "friction_cone", "fused_estimate", "gain", "gain_units", "hybrid", "hybrid_torque",
-    "impedance", "impedance_torque", "joint_acceleration", "normal_band", "null_rate",
-    "observer_prediction", "osc", "osc_joint_acceleration", "osc_torque",
+    "effective_masses", "friction_cone", "fused_estimate", "gain", "gain_units", "hybrid",
+    "hybrid_torque", "impedance", "impedance_torque", "joint_acceleration", "normal_band",
+    "null_rate", "observer_prediction", "osc", "osc_joint_acceleration", "osc_torque",
     "tangential_lowpass", "tangential_observer",
 ]

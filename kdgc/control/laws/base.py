@@ -76,7 +76,7 @@ class Gains:
     @classmethod
     def fit(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0, *,
             configurations=None, margin: float = 0.1, force_bandwidth=None,
-            motion_bandwidth=None, force_filter=None, reference=None):
+            motion_bandwidth=None, force_filter=None, reference=None, schedule=True):
         """Gains of this law for this arm and contact with a stated margin
         (:func:`kdgc.control.stability.fit_gains` documents every argument).
 
@@ -90,13 +90,15 @@ class Gains:
         keeps a damping ratio of ``margin`` at the effective masses along E_F met along
         ``reference`` (else at robot.q0 or the given ``configurations``): K_F = I_F with
         the least D_v [N s/m] that gives it (hybrid laws), K_F = 100·k [N/m] critically
-        damped with M_F = 1 [kg] (impedance).
+        damped with M_F = 1 [kg] (impedance). With ``schedule`` (default) the hybrid law's
+        force gains are scheduled on the live effective mass (``HybridGains.m_F0``, the
+        smallest m_F met); the other laws' are fixed.
 
         Args:
             robot, surface, contact: the arm, the task's surface and its
                 :class:`kdgc.SpringDamperContact`; dt [s], delay [samples].
             configurations, margin, force_bandwidth, motion_bandwidth [rad/s],
-            force_filter [Hz], reference: see ``fit_gains``.
+            force_filter [Hz], reference, schedule: see ``fit_gains``.
 
         Raises:
             ConfigurationError: a bad argument, or no force gain keeps the margin.
@@ -107,4 +109,4 @@ class Gains:
         return fit_gains(cls, robot, surface, contact, dt=dt, delay=delay,
                          configurations=configurations, margin=margin,
                          force_bandwidth=force_bandwidth, motion_bandwidth=motion_bandwidth,
-                         force_filter=force_filter, reference=reference)
+                         force_filter=force_filter, reference=reference, schedule=schedule)

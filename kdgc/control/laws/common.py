@@ -136,3 +136,14 @@ def tangential_lowpass(E_P, f, s_prev, alpha):
     if s_prev is not None:
         f = alpha * s_prev + (1.0 - alpha) * f
     return E_P.dot(E_P.T.dot(f))
+
+
+def effective_masses(M, J, E_F):
+    """The effective mass of the tip along each force direction, m_F,j = (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹
+    (k,) [kg] for the columns e_j of E_F (m, k), J (m, n) in task coordinates (world axes):
+    what the force loop of that direction pushes against (docs/stability.md). The
+    scheduled force gains follow it (:func:`kdgc.control.laws.hybrid.scheduled`); with one
+    force direction it is the m_F of :func:`kdgc.control.stability.effective_mass`."""
+    W = J.T.dot(E_F)                      # Jᵀ e_j (n, k)
+    X = np.linalg.solve(M, W)             # M⁻¹ Jᵀ e_j
+    return 1.0 / np.einsum("ij,ij->j", W, X)

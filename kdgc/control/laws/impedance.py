@@ -67,8 +67,9 @@ class ImpedanceParams(Gains):
         picks them with :meth:`with_force_gain`); the null loop K_n = w_null, D_n = 1."""
         return cls(K_P=w * w, D_P=1.6 * w, M_P=1.0, M_F=1.0, K_n=w_null, D_n=1.0)
 
-    def with_force_gain(self, kf: float):
-        """The gains fit tries for the force gain kf: the target stiffness along E_F
+    def with_force_gain(self, kf: float, m_design: float | None = None):
+        """The gains fit tries for the force gain kf (``m_design``: unused, the impedance
+        law's gains are not scheduled): the target stiffness along E_F
         K_F = 100·kf [N/m], critically damped, D_F = 2√(K_F M_F) [N s/m]."""
         K_F = kf * 100.0
         yield replace(self, K_F=K_F, D_F=2.0 * np.sqrt(K_F * self.M_F))
@@ -118,7 +119,7 @@ def reference(G, s, js, ts, e, e_dot, a_ff, g, g_dot, f, **_):
 
 
 def kernel(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, f, f_d, f_tan,
-           zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk):
+           zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk):
     """The compiled form of the law's task command (the signature of
     :func:`kdgc.control.laws.hybrid.kernel`; the force laws' inputs f_d, f_tan, zP, zF,
     incontact, v_app, K_app are not used): writes a (m,) and f_c = f (m,) of

@@ -97,7 +97,7 @@ def reference(G, s, js, ts, e, e_dot, a_ff, g, g_dot, f, f_d=None, z_P=None, z_F
 
 
 def kernel(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, f, f_d, f_tan,
-           zP, zF, incontact, v_app, K_app, a, f_c, tm, tl, tk):
+           zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk):
     """The compiled form of the law's task command (the signature of
     :func:`kdgc.control.laws.hybrid.kernel`; curved, E_Pd, E_Fd, f_tan, incontact, v_app,
     K_app are not used: no Ė terms, no tangential force fed through, no contact-loss
