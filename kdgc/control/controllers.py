@@ -260,6 +260,17 @@ class _KDGCController:
         if b.spec.observing and b.obs[L.SOB_FLAG_PREV] > 0.5:
             b.obs_tau[:] = as_array(tau, (self.robot.nv,), "applied torque")
 
+    def _applied_unchecked(self, tau, offset=None) -> None:
+        """:meth:`applied` without its input check, for the control loop's every cycle (it
+        hands over a finite float64 array (n,) of its own making): τ, or τ + ``offset``
+        (the gravity a robot adds to what it is sent), as the observer's τ_prev."""
+        b = self._buf
+        if b.spec.observing and b.obs[L.SOB_FLAG_PREV] > 0.5:
+            if offset is None:
+                b.obs_tau[:] = tau
+            else:
+                np.add(tau, offset, out=b.obs_tau)
+
     @property
     def law_gains(self):
         """The law's gains (``gains`` of the hybrid law, ``params`` of the impedance law)."""

@@ -35,6 +35,7 @@ EFFORT_LIMIT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 #: collision thresholds for contact work: (lower, upper) torque [N m], (lower, upper) force
 #: [N] (Franka's force-control examples)
 CONTACT_THRESHOLDS = ((100.0,) * 7, (100.0,) * 7, (100.0,) * 6, (100.0,) * 6)
+_clock, _array, _negative, _FLOAT = time.perf_counter, np.array, np.negative, np.float64
 #: default tolerance of the start-up model check: ‖M_kdgc − M_robot‖ / ‖M_robot‖ [-]
 MODEL_RTOL = 0.01
 #: absolute tolerance of the gravity and Coriolis checks [N m]
@@ -116,6 +117,7 @@ class Franka:
         self._ctrl = None
         self._pending = False
         self._last = np.zeros(7)
+        self._cmd = plf.Torques([0.0] * 7)
         self._t = 0.0
         # perf_counter() when each readOnce was called and returned [s]: the wait for the
         # robot's state is between them, the loop's own time between a return and the next
@@ -173,34 +175,39 @@ class Franka:
     # ------------------------------------------------------------ the interface
     def read_state(self) -> RobotState:
         """The robot's next state (blocks in readOnce until it comes, 1 ms)."""
+        ctrl = self._ctrl
         try:
-            if self._ctrl is None:
-                self._ctrl = self._franka.start_torque_control()
+            if ctrl is None:
+                ctrl = self._ctrl = self._franka.start_torque_control()
                 self._t = 0.0
-            w0 = time.perf_counter()
-            s, d = self._ctrl.readOnce()
-            self.read_calls.append(w0)
-            self.read_returns.append(time.perf_counter())
+            w0 = _clock()
+            s, d = ctrl.readOnce()
+            w1 = _clock()
         except self._errors as exc:
             self._ctrl, self._pending = None, False
             raise HardwareError(f"the Franka at {self.address!r} failed: "
                                 f"{type(exc).__name__}: {exc}", t=self._t) from exc
+        self.read_calls.append(w0)
+        self.read_returns.append(w1)
         self._pending = True
-        self._t += d.to_sec()
-        q, v = np.array(s.q), np.array(s.dq)
+        self._t = t = self._t + d.to_sec()
         force = self.force
-        if force == "robot":
-            wrench = -np.array(s.O_F_ext_hat_K)  # the environment on the robot → the robot's
-        elif force is None:
-            wrench = None
-        else:
-            wrench = np.asarray(force(self._t, q, v), dtype=float)
-        return RobotState(self._t, q, v, np.array(s.tau_J), wrench, "world")
+        if force == "robot":  # one array of q, dq, tau_J and the wrench (views of it)
+            x = _array(s.q + s.dq + s.tau_J + s.O_F_ext_hat_K, _FLOAT)
+            wrench = x[21:]
+            _negative(wrench, out=wrench)  # the environment on the robot → the robot's
+            return RobotState(t, x[:7], x[7:14], x[14:21], wrench, "world")
+        x = _array(s.q + s.dq + s.tau_J, _FLOAT)
+        q, v = x[:7], x[7:14]
+        wrench = None if force is None else np.asarray(force(t, q, v), dtype=float)
+        return RobotState(t, q, v, x[14:21], wrench, "world")
 
     def write(self, tau) -> None:
         """Send τ (7,) [N m], without gravity (the robot adds it), for the next 1 ms."""
+        cmd = self._cmd  # one command object, refilled (writeOnce copies it)
+        cmd.tau_J = tau.tolist()
         try:
-            self._ctrl.writeOnce(self._plf.Torques(tau.tolist()))
+            self._ctrl.writeOnce(cmd)
         except self._errors as exc:
             self._ctrl, self._pending = None, False
             raise HardwareError(f"the Franka at {self.address!r} failed: "

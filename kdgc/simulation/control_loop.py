@@ -20,13 +20,20 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc._checks import as_array, as_scalar
+from kdgc.control.controllers import _KDGCController
 from kdgc.control.diagnostics import from_records
 from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
 from kdgc.robot import LWA, Robot
 from kdgc.simulation import preflight
 from kdgc.simulation.interface import check_state, require_interface
 from kdgc.simulation.result import SimulationResult
-from kdgc.simulation.safety import HardwareError, Safety, SafetyStop
+from kdgc.simulation.safety import (
+    HardwareError,
+    Safety,
+    SafetyStop,
+    _bound_into_numpy,
+    bound_kernel,
+)
 from kdgc.simulation.timing import timing_summary
 
 
@@ -61,6 +68,19 @@ def _controller_output(tau, n: int, t: float) -> np.ndarray:
     if not math.isfinite(tau.sum()):  # NaN and ±inf reach the sum (a third of np.isfinite's
         raise SimulationDiverged(t, "the controller returned non-finite tau")  # time)
     return tau
+
+
+_FLOAT = np.dtype(np.float64)
+
+
+def _as_slice(rows):
+    """``rows`` (indices) as a slice where they are a range (a view, not a copy, of the
+    wrench each cycle), else as they are."""
+    rows = np.asarray(rows)
+    if rows.ndim == 1 and rows.size and np.array_equal(rows, np.arange(rows[0],
+                                                                       rows[0] + rows.size)):
+        return slice(int(rows[0]), int(rows[0]) + rows.size)
+    return rows
 
 
 def _records_of(controller):
@@ -302,16 +322,39 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     # reads the torque of the last period; the clipped part is no contact force)
     applied = getattr(controller, "applied", None) if guard else None
     applied = applied if callable(applied) else None
+    # a kdgc controller's own applied() (not a subclass's): its unchecked entry, handed
+    # the written torque and the gravity the robot adds (the loop's arrays are checked)
+    applied_fast = (controller._applied_unchecked if applied is not None
+                    and getattr(type(controller), "applied", None) is _KDGCController.applied
+                    else None)
+    # the hot path's names, looked up once (each cycle: the state, the controller, the log,
+    # the safety layer and the write, with no allocation of the loop's own but f)
+    read, write = interface.read_state, interface.write
+    out_t, out_q, out_v, out_tau, out_f = (out[key] for key in ("t", "q", "v", "tau", "f"))
+    kin_p, kin_pdot = kin["p"], kin["pdot"]
+    model = robot.model
+    generalized_gravity = pin.computeGeneralizedGravity
+    f_rows = _as_slice(rows)  # the task's rows of the wrench: a view where they are a range
+    zeros, ndarray, isfinite, shape_n = np.zeros, np.ndarray, math.isfinite, (n,)
+    if written is not None:  # the bounds of the written torque, neutral where there are none
+        bound = bound_kernel()
+        inf = np.full(n, np.inf)
+        b_low = -inf if effort is None or not guard else np.ascontiguousarray(neg_effort, float)
+        b_high = inf if effort is None or not guard else np.ascontiguousarray(effort, float)
+        b_step = inf if step is None or not guard else np.ascontiguousarray(step, float)
+        zero_n = np.zeros(n)
     # the last torque written: the first command ramps from what the arm applies at the
     # start, zero where the robot adds gravity itself (a Franka), g(q0) where it does not
     # (a simulated arm starts held against gravity); set at the first state
     prev = np.zeros(n)
     t_prev = 0.0
     state = None
+    kin_on = False
+    g_q = None
     try:
         for k in it:
             try:
-                state = interface.read_state()
+                state = read()
             except KdgcError as exc:  # the interface's own (a simulation's refusal, ...)
                 if not isinstance(exc, HardwareError):
                     raise
@@ -321,13 +364,15 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 stop_interface()
                 raise hardware_error(exc, k, t_prev) from exc
             c0 = clock()
-            t, q, v = state.t, state.q, state.v
+            t = state.t
+            q = state.q
+            v = state.v
             if k == 0:
                 if check_first:
                     check_state(state, robot.nq, n)
                     if state.tau_measured is not None:
                         measured = np.empty((T, n))
-                has_kin[0] = state.p is not None
+                kin_on = has_kin[0] = state.p is not None
                 if guard and not adds_gravity:
                     prev = gravity(np.asarray(q)).copy()
                 if preflight_contact is not None:
@@ -339,20 +384,25 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     counts["run"] += gap
                     counts["longest"] = max(counts["longest"], counts["run"])
                     if counts["run"] > max_missed:
-                        out["t"][k], out["q"][k], out["v"][k] = t, q, v
+                        out_t[k], out_q[k], out_v[k] = t, q, v
                         damped_stop(state, prev, f"the watchdog: {counts['run']} periods in a "
                                     f"row missed or late (more than max_missed = "
                                     f"{max_missed})", k)
             t_prev = t
             wrench = state.wrench
-            f = np.zeros(m) if wrench is None else wrench[rows]
+            f = zeros(m) if wrench is None else wrench[f_rows]
             try:
                 if sensor is None:
                     f_meas = f
                 else:
                     f_meas = as_array(sensor(t, f), (m,), "sensor output (measured force)")
                     diags.setdefault("f_measured", []).append(f_meas)
-                tau = _controller_output(controller(t, q, v, f_meas), n, t)
+                tau = controller(t, q, v, f_meas)
+                # a finite float64 array (n,) as it is (the sum of 7 floats: a fifth of
+                # tau.sum()'s time), anything else through the checks
+                if not (type(tau) is ndarray and tau.dtype is _FLOAT and tau.shape == shape_n
+                        and isfinite(sum(tau.tolist()))):
+                    tau = _controller_output(tau, n, t)
             except Exception as exc:
                 if not guard:
                     if isinstance(exc, SimulationDiverged):
@@ -360,11 +410,16 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     elif isinstance(exc, KdgcError) and hasattr(exc, "add_note"):
                         exc.add_note(f"raised at t = {t:.4f} s of the simulation")
                     raise
-                out["t"][k], out["q"][k], out["v"][k] = t, q, v
+                out_t[k], out_q[k], out_v[k] = t, q, v
                 damped_stop(state, prev, _fault_cause(exc), k, exc)
-            out["t"][k], out["q"][k], out["v"][k], out["tau"][k], out["f"][k] = t, q, v, tau, f
-            if has_kin[0]:
-                kin["p"][k], kin["pdot"][k] = state.p, state.pdot
+            out_t[k] = t
+            out_q[k] = q
+            out_v[k] = v
+            out_tau[k] = tau
+            out_f[k] = f
+            if kin_on:
+                kin_p[k] = state.p
+                kin_pdot[k] = state.pdot
                 if R is not None:
                     R[k] = state.R
             if measured is not None:
@@ -385,14 +440,24 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     written[k] = prev
                 compute[k] = clock() - c0
                 break
-            g_q = gravity(q) if adds_gravity else None
-            tau_w = tau - g_q if adds_gravity else tau
-            if guard:
-                tau_w = limited(tau_w, prev)
-                if applied is not None:  # what the arm gets, for the force observer
-                    applied(tau_w + g_q if adds_gravity else tau_w)
-            if written is not None:
-                written[k] = tau_w
+            if written is None:  # (the pass-through on a plant: τ as computed)
+                tau_w = tau
+            else:  # τ − g(q) where the robot adds it, then the bounds, into the log's row
+                tau_w = written[k]
+                if adds_gravity:
+                    g_q = generalized_gravity(model, gdata, q)
+                # limited(τ − g(q), prev) in one compiled call, bit for bit
+                try:
+                    bound(tau, g_q if adds_gravity else zero_n, prev, b_low, b_high, b_step,
+                          tau_w)
+                except TypeError:  # (a controller's τ not C-contiguous or read-only)
+                    _bound_into_numpy(tau, g_q if adds_gravity else zero_n, prev, b_low,
+                                      b_high, b_step, tau_w)
+                if guard:
+                    if applied_fast is not None:  # what the arm gets, for the force observer
+                        applied_fast(tau_w, g_q)
+                    elif applied is not None:
+                        applied(tau_w + g_q if adds_gravity else tau_w)
             prev = tau_w
             c1 = clock()
             compute[k] = c1 - c0
@@ -404,7 +469,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 elif counts["run"]:
                     counts["run"] = 0
             try:
-                interface.write(tau_w)
+                write(tau_w)
             except SimulationDiverged as exc:
                 exc.result = finish(k + 1)
                 raise

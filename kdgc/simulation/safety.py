@@ -158,3 +158,51 @@ class Safety:
         damping = np.broadcast_to(_per_joint(self.damping, "damping", n), (n,)).astype(float)
         budget = 0.5 * dt if self.budget is None else float(self.budget)
         return effort, step, damping, budget
+
+
+def _bound_into(tau, offset, prev, low, high, step, out):
+    """out = the safety layer's bounds on tau − offset: the effort bounds [low, high], then
+    the rate bound |out − prev| ≤ step, per joint; numpy's np.minimum(np.maximum(...))
+    exactly, bit for bit (a NaN propagates; a tie gives the second argument, as numpy's
+    does: the sign of a zero). Neutral values (offset 0, bounds ±inf, step inf) leave a
+    bound out: x − 0 and max(x, −inf) are x."""
+    for i in range(tau.shape[0]):
+        x = tau[i] - offset[i]
+        b = low[i]
+        x = x if (x > b or x != x) else b
+        b = high[i]
+        x = x if (x < b or x != x) else b
+        b = prev[i] - step[i]
+        x = x if (x > b or x != x) else b
+        b = prev[i] + step[i]
+        x = x if (x < b or x != x) else b
+        out[i] = x
+
+
+def _bound_into_numpy(tau, offset, prev, low, high, step, out):
+    """:func:`_bound_into` with numpy's ufuncs (where numba cannot be imported)."""
+    np.subtract(tau, offset, out=out)
+    np.minimum(np.maximum(out, low, out=out), high, out=out)
+    np.minimum(np.maximum(out, prev - step, out=out), prev + step, out=out)
+
+
+def bound_kernel():
+    """The per-cycle bound of the control loop, :func:`_bound_into` compiled by numba for
+    float64 C-contiguous, writeable arrays (once, then loaded from numba's disk cache; a
+    call is a seventh of the seven ufuncs' time on 7 joints), so that no cycle pays for a
+    compilation: arrays of another kind raise TypeError (the loop then takes
+    :func:`_bound_into_numpy`); that function itself where numba cannot be imported."""
+    global _BOUND
+    if _BOUND is None:
+        from kdgc.control.backend import numba_available
+
+        if numba_available():
+            from numba import njit
+
+            _BOUND = njit("void(" + ", ".join(["f8[::1]"] * 7) + ")", cache=True)(_bound_into)
+        else:
+            _BOUND = _bound_into_numpy
+    return _BOUND
+
+
+_BOUND = None
