@@ -132,13 +132,30 @@ def test_server_killed_mid_run_is_a_clear_error_within_100_ms(server, fr3):
     with pytest.raises(HardwareError) as err:
         run(arm, ctrl, 2.0)
     # libfranka waits for the robot's state up to its own receive timeout (1 s, not
-    # exposed by pylibfranka, whose blocking readOnce holds the GIL meanwhile: no Python
-    # watchdog can cut in), then raises NetworkException: the error comes within that
+    # exposed; pylibfranka's blocking readOnce holds the GIL meanwhile): kdgc's connection
+    # watchdog, another process, sees the robot close the connection and wakes the wait
     waited = time.perf_counter() - killed[0]
-    assert waited < 1.5, waited
     print(f"the server was killed; the error came {waited * 1e3:.0f} ms later: {err.value}")
+    assert arm.describe()["watchdog"]
+    assert waited < 0.1, waited
     assert "Franka" in str(err.value) and "NetworkException" in str(err.value)
+    assert "closed its connection" in str(err.value)
     assert err.value.result is not None and err.value.result.t[-1] >= 0.29
+
+
+def test_the_watchdog_ends_with_the_franka_and_frees_the_robot(server, fr3):
+    """close() ends the watchdog process (its copies of the sockets would keep the
+    connection open): the robot takes the next client; without one, nothing is started."""
+    arm = Franka(server.address, fr3)
+    proc = arm._watchdog.proc
+    assert proc.poll() is None
+    arm.close()
+    assert proc.poll() is not None
+    again = Franka(server.address, fr3, watchdog=False)
+    assert again.describe()["watchdog"] is False and again._watchdog is None
+    res = run(again, _move(fr3, again.read_once().q, [0.0, 0.0, 0.0], duration=0.1)[0], 0.1)
+    assert res.meta["complete"]
+    again.close()
 
 
 def test_a_compute_stall_once_is_counted_late_and_the_run_goes_on(server, fr3):
@@ -172,6 +189,7 @@ def test_a_model_that_differs_from_the_robots_is_refused(server):
     (dict(address=""), "address must be"),
     (dict(force="observer"), "force must be 'robot'"),
     (dict(realtime="yes"), "realtime must be 'ignore' or 'enforce'"),
+    (dict(watchdog="yes"), "watchdog must be True or False"),
 ])
 def test_bad_franka_arguments_are_refused(kw, match):
     args = {"address": "127.0.0.1", **kw}

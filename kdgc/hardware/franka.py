@@ -19,12 +19,14 @@ Conventions (docs/hardware.md):
 from __future__ import annotations
 
 import time
+import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from kdgc._checks import as_scalar
 from kdgc.errors import ConfigurationError, ModelMismatch
+from kdgc.hardware import _watchdog
 from kdgc.simulation.interface import RobotState
 from kdgc.simulation.safety import HardwareError
 
@@ -76,6 +78,10 @@ class Franka:
         rtol: the mass matrix's tolerance (relative, Frobenius norm) [-].
         thresholds: the collision thresholds (lower τ (7,), upper τ (7,) [N m], lower f
             (6,), upper f (6,) [N]), or None to leave the robot's own.
+        watchdog: watch the robot's connection from another process
+            (:mod:`kdgc.hardware._watchdog`): a connection the robot closes mid-run is a
+            HardwareError within milliseconds instead of libfranka's 1 s receive timeout
+            (Linux; ``describe()["watchdog"]`` says whether it runs).
 
     Raises:
         ConfigurationError: a bad argument, or pylibfranka missing.
@@ -88,7 +94,7 @@ class Franka:
 
     def __init__(self, address: str, robot=None, force="robot", realtime: str = "ignore",
                  check_model: bool = True, rtol: float = MODEL_RTOL,
-                 thresholds=CONTACT_THRESHOLDS):
+                 thresholds=CONTACT_THRESHOLDS, watchdog: bool = True):
         from kdgc.registry import load_robot
         from kdgc.robot import require_robot
 
@@ -124,16 +130,25 @@ class Franka:
         # call (benchmarks/bench_hardware.py)
         self.read_calls: list[float] = []
         self.read_returns: list[float] = []
+        if not isinstance(watchdog, bool | np.bool_):
+            raise ConfigurationError(f"watchdog must be True or False, got {watchdog!r}")
+        self._watchdog = None
         config = (plf.RealtimeConfig.kIgnore if realtime == "ignore"
                   else plf.RealtimeConfig.kEnforce)
+        before = _watchdog.socket_fds() if watchdog else None
         try:
             self._franka = plf.Robot(address, config)
+            sockets = _watchdog.libfranka_sockets(before) if watchdog else None
             if thresholds is not None:
                 self._franka.set_collision_behavior(*[list(x) for x in thresholds])
             self.model_check = self._check_model() if check_model else None
         except self._errors as exc:
             raise HardwareError(f"cannot use the Franka at {address!r}: "
                                 f"{type(exc).__name__}: {exc}") from exc
+        if sockets is not None:
+            self._watchdog = _watchdog.ConnectionWatchdog(*sockets)
+            # (ended with the object: its copies of the sockets would keep the connection)
+            self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
 
     # ------------------------------------------------------------ start-up
     def _check_model(self) -> dict:
@@ -185,8 +200,7 @@ class Franka:
             w1 = _clock()
         except self._errors as exc:
             self._ctrl, self._pending = None, False
-            raise HardwareError(f"the Franka at {self.address!r} failed: "
-                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+            raise self._failure(exc) from exc
         self.read_calls.append(w0)
         self.read_returns.append(w1)
         self._pending = True
@@ -210,10 +224,20 @@ class Franka:
             self._ctrl.writeOnce(cmd)
         except self._errors as exc:
             self._ctrl, self._pending = None, False
-            raise HardwareError(f"the Franka at {self.address!r} failed: "
-                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+            raise self._failure(exc) from exc
         self._last = tau
         self._pending = False
+
+    def _failure(self, exc) -> HardwareError:
+        """The HardwareError of a failed readOnce or writeOnce."""
+        closed = ""
+        # (it exits right after waking the receive: a network error waits a moment for it)
+        wait = 0.05 if isinstance(exc, self._plf.NetworkException) else 0.0
+        if self._watchdog is not None and self._watchdog.fired(wait):
+            closed = (" (the robot closed its connection; kdgc's connection watchdog ended "
+                      "libfranka's wait for the state)")
+        return HardwareError(f"the Franka at {self.address!r} failed: {type(exc).__name__}: "
+                             f"{exc}{closed}", t=self._t)
 
     def stop(self) -> None:
         """End the torque control: the last torque again, with ``motion_finished`` (the
@@ -242,6 +266,8 @@ class Franka:
                 self.stop()
             except self._errors:
                 pass
+        if self._watchdog is not None:
+            self._stop_watchdog()
         self._ctrl, self._franka = None, None
 
     def __enter__(self):
@@ -254,7 +280,8 @@ class Franka:
         """The interface (kept in ``SimulationResult.meta``)."""
         return {"interface": "franka", "address": self.address,
                 "force": self.force if self.force in (None, "robot") else "callable",
-                "realtime": self.realtime, "model_check": self.model_check}
+                "realtime": self.realtime, "model_check": self.model_check,
+                "watchdog": self._watchdog is not None}
 
     def __repr__(self):
         return f"Franka({self.address!r}, robot={self.robot.name!r}, force={self.force!r})"
