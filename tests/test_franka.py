@@ -187,7 +187,7 @@ def test_a_model_that_differs_from_the_robots_is_refused(server):
 
 @pytest.mark.parametrize("kw, match", [
     (dict(address=""), "address must be"),
-    (dict(force="observer"), "force must be 'robot'"),
+    (dict(force="sensor"), "force must be 'robot'"),
     (dict(realtime="yes"), "realtime must be 'ignore' or 'enforce'"),
     (dict(watchdog="yes"), "watchdog must be True or False"),
 ])
@@ -230,6 +230,34 @@ def test_the_force_is_the_robots_on_the_table_the_opposite_of_O_F_ext_hat_K(tabl
     assert np.all(res.f[pressing, 2] < -5.0)  # the robot presses down [N]
     assert np.allclose(res.f[pressing, :2], 0.0, atol=0.5)  # (no friction in the pair)
     assert server[2] > 2.0  # the table on the robot, upwards
+
+
+def test_the_observer_gives_the_tables_force_from_the_joint_torques(table_server, fr3):
+    """force="observer": kdgc's momentum observer on the measured joint torques tau_J and
+    the model. Pressed on the table (the arm cannot move down) it gives the force the
+    server's contact has; the arm at rest in free space before, next to nothing."""
+    arm = Franka(table_server.address, fr3, force="observer")
+    assert arm.describe()["force"] == "observer"
+    start = arm.read_once()
+    assert np.abs(start.wrench[:3]).max() < 1.5, start.wrench  # touching, no force yet
+    q0 = start.q
+    ctrl, p0 = _move(fr3, q0, [0.0, 0.0, -0.01], duration=0.5)
+    seen = []
+
+    def pressing(t, q, v, f):
+        if t >= 0.9 and not seen:  # the server's own contact force, while pressing
+            seen.append((t, table_server.state(0.0)["wrench"]))
+        return ctrl(t, q, v, f)
+
+    pressing.dt = 1e-3
+    res = run(arm, pressing, 1.0)
+    server = -np.asarray(seen[0][1][:3])  # the table on the robot → the robot on the table
+    k = np.searchsorted(res.t, seen[0][0])
+    est = res.f[k - 100:k + 1].mean(axis=0)  # (the server writes its state every 0.1 s)
+    print(f"observer {est.round(2)} N, server {server.round(2)} N")
+    assert res.meta["complete"] and est[2] < -5.0  # the robot presses down
+    assert np.abs(est - server).max() < 0.1 * abs(server[2]) + 1.0, (est, server)
+    assert np.isfinite(res.f).all() and np.abs(res.f).max() < 3 * abs(server[2]) + 5.0
 
 
 def test_a_contact_force_beyond_the_bound_stops_the_run(table_server, fr3):

@@ -10,7 +10,8 @@ Conventions (docs/hardware.md):
 * **force** ``"robot"``: the robot's own estimate ``O_F_ext_hat_K`` is the wrench the
   **environment applies on the robot**, in the base frame, at the stiffness frame K (the
   TCP by default); kdgc's f is the force the **robot applies**: the state's wrench is
-  −O_F_ext_hat_K;
+  −O_F_ext_hat_K; ``"observer"``: kdgc's own estimate from the measured joint torques
+  ``tau_J`` and the model (:mod:`kdgc.hardware._observer`), at kdgc's tip;
 * **collision thresholds**: set to :data:`CONTACT_THRESHOLDS` (100 N m, 100 N: the
   values of Franka's own force-control examples), so that a deliberate contact does not
   trip the robot's reflex; the safety layer's ``max_force`` bounds the force instead.
@@ -27,6 +28,7 @@ import pinocchio as pin
 from kdgc._checks import as_scalar
 from kdgc.errors import ConfigurationError, ModelMismatch
 from kdgc.hardware import _watchdog
+from kdgc.hardware._observer import MomentumObserver
 from kdgc.simulation.interface import RobotState
 from kdgc.simulation.safety import HardwareError
 
@@ -68,7 +70,10 @@ class Franka:
         address: the robot's host name or IP address.
         robot: the kdgc model of the arm (None: ``kdgc.load_robot("fr3")``).
         force: the wrench handed to the controller: "robot" (−O_F_ext_hat_K, the robot's
-            estimate, base frame), a callable (t [s], q, v) -> (6,) wrench the robot
+            estimate, base frame), "observer" (kdgc's momentum observer on the measured
+            joint torques tau_J and the model, at the model's tip, world; it reads what
+            the joints transmit, so it stays the physical force where the arm cannot
+            move), a callable (t [s], q, v) -> (6,) wrench the robot
             applies [N, N m], world (a user's force-torque sensor turned into that
             convention), or None (no force: zero).
         realtime: "ignore" (pylibfranka's RealtimeConfig.kIgnore: any kernel) or "enforce"
@@ -101,9 +106,11 @@ class Franka:
         if not isinstance(address, str) or not address:
             raise ConfigurationError(f"address must be the robot's host name or IP address "
                                      f"(a str), got {address!r}")
-        if not (force is None or force == "robot" or callable(force)):
+        if not (force is None or (isinstance(force, str) and force in ("robot", "observer"))
+                or callable(force)):
             raise ConfigurationError(
-                f"force must be 'robot' (the robot's estimate O_F_ext_hat_K), a callable "
+                f"force must be 'robot' (the robot's estimate O_F_ext_hat_K), 'observer' "
+                f"(kdgc's, from the measured joint torques and the model), a callable "
                 f"(t, q, v) -> wrench (6,) [N, N m] the robot applies, world, or None; got "
                 f"{force!r}")
         if realtime not in ("ignore", "enforce"):
@@ -120,6 +127,7 @@ class Franka:
         self._plf = plf = _pylibfranka()
         self._errors = _robot_errors(plf)
         self._data = self.robot.model.createData()
+        self._observer = MomentumObserver(self.robot) if force == "observer" else None
         self._ctrl = None
         self._pending = False
         self._last = np.zeros(7)
@@ -195,6 +203,8 @@ class Franka:
             if ctrl is None:
                 ctrl = self._ctrl = self._franka.start_torque_control()
                 self._t = 0.0
+                if self._observer is not None:
+                    self._observer.reset()
             w0 = _clock()
             s, d = ctrl.readOnce()
             w1 = _clock()
@@ -204,7 +214,8 @@ class Franka:
         self.read_calls.append(w0)
         self.read_returns.append(w1)
         self._pending = True
-        self._t = t = self._t + d.to_sec()
+        step = d.to_sec()
+        self._t = t = self._t + step
         force = self.force
         if force == "robot":  # one array of q, dq, tau_J and the wrench (views of it)
             x = _array(s.q + s.dq + s.tau_J + s.O_F_ext_hat_K, _FLOAT)
@@ -212,9 +223,12 @@ class Franka:
             _negative(wrench, out=wrench)  # the environment on the robot → the robot's
             return RobotState(t, x[:7], x[7:14], x[14:21], wrench, "world")
         x = _array(s.q + s.dq + s.tau_J, _FLOAT)
-        q, v = x[:7], x[7:14]
-        wrench = None if force is None else np.asarray(force(t, q, v), dtype=float)
-        return RobotState(t, q, v, x[14:21], wrench, "world")
+        q, v, tau_J = x[:7], x[7:14], x[14:21]
+        if force == "observer":
+            wrench = self._observer(q, v, tau_J, step)
+        else:
+            wrench = None if force is None else np.asarray(force(t, q, v), dtype=float)
+        return RobotState(t, q, v, tau_J, wrench, "world")
 
     def write(self, tau) -> None:
         """Send τ (7,) [N m], without gravity (the robot adds it), for the next 1 ms."""
@@ -253,10 +267,13 @@ class Franka:
         self._pending = False
 
     def read_once(self) -> RobotState:
-        """One state outside a run (no control), t = 0."""
+        """One state outside a run (no control), t = 0; its wrench −O_F_ext_hat_K, or with
+        ``force="observer"`` the observer's static estimate (the arm taken at rest)."""
         s = self._franka.read_once()
-        return RobotState(0.0, np.array(s.q), np.array(s.dq), np.array(s.tau_J),
-                          -np.array(s.O_F_ext_hat_K), "world")
+        q, tau_J = np.array(s.q), np.array(s.tau_J)
+        wrench = (self._observer.static(q, tau_J) if self._observer is not None
+                  else -np.array(s.O_F_ext_hat_K))
+        return RobotState(0.0, q, np.array(s.dq), tau_J, wrench, "world")
 
     def close(self) -> None:
         """Disconnect (the robot accepts one client at a time); the object is unusable
@@ -279,7 +296,7 @@ class Franka:
     def describe(self) -> dict:
         """The interface (kept in ``SimulationResult.meta``)."""
         return {"interface": "franka", "address": self.address,
-                "force": self.force if self.force in (None, "robot") else "callable",
+                "force": self.force if isinstance(self.force, str | None) else "callable",
                 "realtime": self.realtime, "model_check": self.model_check,
                 "watchdog": self._watchdog is not None}
 
