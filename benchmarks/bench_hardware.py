@@ -39,6 +39,9 @@ class Timed:
     def reset(self):
         self.ctrl.reset()
 
+    def _records(self):  # the controller's diagnostics, logged by the loop as in a run
+        return self.ctrl._records()
+
     def __call__(self, t, q, v, f):
         t0 = time.perf_counter()
         tau = self.ctrl(t, q, v, f)
