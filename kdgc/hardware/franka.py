@@ -154,9 +154,12 @@ class Franka:
             raise HardwareError(f"cannot use the Franka at {address!r}: "
                                 f"{type(exc).__name__}: {exc}") from exc
         if sockets is not None:
-            self._watchdog = _watchdog.ConnectionWatchdog(*sockets)
-            # (ended with the object: its copies of the sockets would keep the connection)
-            self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
+            try:
+                self._watchdog = _watchdog.ConnectionWatchdog(*sockets)
+            except OSError:  # no interpreter to start (an embedded Python): libfranka's 1 s
+                self._watchdog = None
+            else:  # (ended with the object: its copies of the sockets keep the connection)
+                self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
 
     # ------------------------------------------------------------ start-up
     def _check_model(self) -> dict:
