@@ -10,7 +10,8 @@ Conventions (docs/hardware.md):
 * **force** ``"robot"``: the robot's own estimate ``O_F_ext_hat_K`` is the wrench the
   **environment applies on the robot**, in the base frame, at the stiffness frame K (the
   TCP by default); kdgc's f is the force the **robot applies**: the state's wrench is
-  −O_F_ext_hat_K;
+  −O_F_ext_hat_K; ``"observer"``: kdgc's own estimate from the measured joint torques
+  ``tau_J`` and the model (:mod:`kdgc.hardware._observer`), at kdgc's tip;
 * **collision thresholds**: set to :data:`CONTACT_THRESHOLDS` (100 N m, 100 N: the
   values of Franka's own force-control examples), so that a deliberate contact does not
   trip the robot's reflex; the safety layer's ``max_force`` bounds the force instead.
@@ -19,12 +20,15 @@ Conventions (docs/hardware.md):
 from __future__ import annotations
 
 import time
+import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from kdgc._checks import as_scalar
 from kdgc.errors import ConfigurationError, ModelMismatch
+from kdgc.hardware import _watchdog
+from kdgc.hardware._observer import MomentumObserver
 from kdgc.simulation.interface import RobotState
 from kdgc.simulation.safety import HardwareError
 
@@ -35,6 +39,7 @@ EFFORT_LIMIT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 #: collision thresholds for contact work: (lower, upper) torque [N m], (lower, upper) force
 #: [N] (Franka's force-control examples)
 CONTACT_THRESHOLDS = ((100.0,) * 7, (100.0,) * 7, (100.0,) * 6, (100.0,) * 6)
+_clock, _array, _negative, _FLOAT = time.perf_counter, np.array, np.negative, np.float64
 #: default tolerance of the start-up model check: ‖M_kdgc − M_robot‖ / ‖M_robot‖ [-]
 MODEL_RTOL = 0.01
 #: absolute tolerance of the gravity and Coriolis checks [N m]
@@ -65,7 +70,10 @@ class Franka:
         address: the robot's host name or IP address.
         robot: the kdgc model of the arm (None: ``kdgc.load_robot("fr3")``).
         force: the wrench handed to the controller: "robot" (−O_F_ext_hat_K, the robot's
-            estimate, base frame), a callable (t [s], q, v) -> (6,) wrench the robot
+            estimate, base frame), "observer" (kdgc's momentum observer on the measured
+            joint torques tau_J and the model, at the model's tip, world; it reads what
+            the joints transmit, so it stays the physical force where the arm cannot
+            move), a callable (t [s], q, v) -> (6,) wrench the robot
             applies [N, N m], world (a user's force-torque sensor turned into that
             convention), or None (no force: zero).
         realtime: "ignore" (pylibfranka's RealtimeConfig.kIgnore: any kernel) or "enforce"
@@ -75,6 +83,10 @@ class Franka:
         rtol: the mass matrix's tolerance (relative, Frobenius norm) [-].
         thresholds: the collision thresholds (lower τ (7,), upper τ (7,) [N m], lower f
             (6,), upper f (6,) [N]), or None to leave the robot's own.
+        watchdog: watch the robot's connection from another process
+            (:mod:`kdgc.hardware._watchdog`): a connection the robot closes mid-run is a
+            HardwareError within milliseconds instead of libfranka's 1 s receive timeout
+            (Linux; ``describe()["watchdog"]`` says whether it runs).
 
     Raises:
         ConfigurationError: a bad argument, or pylibfranka missing.
@@ -87,16 +99,18 @@ class Franka:
 
     def __init__(self, address: str, robot=None, force="robot", realtime: str = "ignore",
                  check_model: bool = True, rtol: float = MODEL_RTOL,
-                 thresholds=CONTACT_THRESHOLDS):
+                 thresholds=CONTACT_THRESHOLDS, watchdog: bool = True):
         from kdgc.registry import load_robot
         from kdgc.robot import require_robot
 
         if not isinstance(address, str) or not address:
             raise ConfigurationError(f"address must be the robot's host name or IP address "
                                      f"(a str), got {address!r}")
-        if not (force is None or force == "robot" or callable(force)):
+        if not (force is None or (isinstance(force, str) and force in ("robot", "observer"))
+                or callable(force)):
             raise ConfigurationError(
-                f"force must be 'robot' (the robot's estimate O_F_ext_hat_K), a callable "
+                f"force must be 'robot' (the robot's estimate O_F_ext_hat_K), 'observer' "
+                f"(kdgc's, from the measured joint torques and the model), a callable "
                 f"(t, q, v) -> wrench (6,) [N, N m] the robot applies, world, or None; got "
                 f"{force!r}")
         if realtime not in ("ignore", "enforce"):
@@ -113,25 +127,39 @@ class Franka:
         self._plf = plf = _pylibfranka()
         self._errors = _robot_errors(plf)
         self._data = self.robot.model.createData()
+        self._observer = MomentumObserver(self.robot) if force == "observer" else None
         self._ctrl = None
         self._pending = False
         self._last = np.zeros(7)
+        self._cmd = plf.Torques([0.0] * 7)
         self._t = 0.0
         # perf_counter() when each readOnce was called and returned [s]: the wait for the
         # robot's state is between them, the loop's own time between a return and the next
         # call (benchmarks/bench_hardware.py)
         self.read_calls: list[float] = []
         self.read_returns: list[float] = []
+        if not isinstance(watchdog, bool | np.bool_):
+            raise ConfigurationError(f"watchdog must be True or False, got {watchdog!r}")
+        self._watchdog = None
         config = (plf.RealtimeConfig.kIgnore if realtime == "ignore"
                   else plf.RealtimeConfig.kEnforce)
+        before = _watchdog.socket_fds() if watchdog else None
         try:
             self._franka = plf.Robot(address, config)
+            sockets = _watchdog.libfranka_sockets(before) if watchdog else None
             if thresholds is not None:
                 self._franka.set_collision_behavior(*[list(x) for x in thresholds])
             self.model_check = self._check_model() if check_model else None
         except self._errors as exc:
             raise HardwareError(f"cannot use the Franka at {address!r}: "
                                 f"{type(exc).__name__}: {exc}") from exc
+        if sockets is not None:
+            try:
+                self._watchdog = _watchdog.ConnectionWatchdog(*sockets)
+            except OSError:  # no interpreter to start (an embedded Python): libfranka's 1 s
+                self._watchdog = None
+            else:  # (ended with the object: its copies of the sockets keep the connection)
+                self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
 
     # ------------------------------------------------------------ start-up
     def _check_model(self) -> dict:
@@ -173,40 +201,60 @@ class Franka:
     # ------------------------------------------------------------ the interface
     def read_state(self) -> RobotState:
         """The robot's next state (blocks in readOnce until it comes, 1 ms)."""
+        ctrl = self._ctrl
         try:
-            if self._ctrl is None:
-                self._ctrl = self._franka.start_torque_control()
+            if ctrl is None:
+                ctrl = self._ctrl = self._franka.start_torque_control()
                 self._t = 0.0
-            w0 = time.perf_counter()
-            s, d = self._ctrl.readOnce()
-            self.read_calls.append(w0)
-            self.read_returns.append(time.perf_counter())
+                if self._observer is not None:
+                    self._observer.reset()
+            w0 = _clock()
+            s, d = ctrl.readOnce()
+            w1 = _clock()
         except self._errors as exc:
             self._ctrl, self._pending = None, False
-            raise HardwareError(f"the Franka at {self.address!r} failed: "
-                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+            raise self._failure(exc) from exc
+        self.read_calls.append(w0)
+        self.read_returns.append(w1)
         self._pending = True
-        self._t += d.to_sec()
-        q, v = np.array(s.q), np.array(s.dq)
+        step = d.to_sec()
+        self._t = t = self._t + step
         force = self.force
-        if force == "robot":
-            wrench = -np.array(s.O_F_ext_hat_K)  # the environment on the robot → the robot's
-        elif force is None:
-            wrench = None
+        if force == "robot":  # one array of q, dq, tau_J and the wrench (views of it)
+            x = _array(s.q + s.dq + s.tau_J + s.O_F_ext_hat_K, _FLOAT)
+            wrench = x[21:]
+            _negative(wrench, out=wrench)  # the environment on the robot → the robot's
+            return RobotState(t, x[:7], x[7:14], x[14:21], wrench, "world")
+        x = _array(s.q + s.dq + s.tau_J, _FLOAT)
+        q, v, tau_J = x[:7], x[7:14], x[14:21]
+        if force == "observer":
+            wrench = self._observer(q, v, tau_J, step)
         else:
-            wrench = np.asarray(force(self._t, q, v), dtype=float)
-        return RobotState(self._t, q, v, np.array(s.tau_J), wrench, "world")
+            wrench = None if force is None else np.asarray(force(t, q, v), dtype=float)
+        return RobotState(t, q, v, tau_J, wrench, "world")
 
     def write(self, tau) -> None:
         """Send τ (7,) [N m], without gravity (the robot adds it), for the next 1 ms."""
+        cmd = self._cmd  # one command object, refilled (writeOnce copies it)
+        cmd.tau_J = tau.tolist()
         try:
-            self._ctrl.writeOnce(self._plf.Torques(tau.tolist()))
+            self._ctrl.writeOnce(cmd)
         except self._errors as exc:
             self._ctrl, self._pending = None, False
-            raise HardwareError(f"the Franka at {self.address!r} failed: "
-                                f"{type(exc).__name__}: {exc}", t=self._t) from exc
+            raise self._failure(exc) from exc
         self._last = tau
         self._pending = False
+
+    def _failure(self, exc) -> HardwareError:
+        """The HardwareError of a failed readOnce or writeOnce."""
+        closed = ""
+        # (it exits right after waking the receive: a network error waits a moment for it)
+        wait = 0.05 if isinstance(exc, self._plf.NetworkException) else 0.0
+        if self._watchdog is not None and self._watchdog.fired(wait):
+            closed = (" (the robot closed its connection; kdgc's connection watchdog ended "
+                      "libfranka's wait for the state)")
+        return HardwareError(f"the Franka at {self.address!r} failed: {type(exc).__name__}: "
+                             f"{exc}{closed}", t=self._t)
 
     def stop(self) -> None:
         """End the torque control: the last torque again, with ``motion_finished`` (the
@@ -222,10 +270,13 @@ class Franka:
         self._pending = False
 
     def read_once(self) -> RobotState:
-        """One state outside a run (no control), t = 0."""
+        """One state outside a run (no control), t = 0; its wrench −O_F_ext_hat_K, or with
+        ``force="observer"`` the observer's static estimate (the arm taken at rest)."""
         s = self._franka.read_once()
-        return RobotState(0.0, np.array(s.q), np.array(s.dq), np.array(s.tau_J),
-                          -np.array(s.O_F_ext_hat_K), "world")
+        q, tau_J = np.array(s.q), np.array(s.tau_J)
+        wrench = (self._observer.static(q, tau_J) if self._observer is not None
+                  else -np.array(s.O_F_ext_hat_K))
+        return RobotState(0.0, q, np.array(s.dq), tau_J, wrench, "world")
 
     def close(self) -> None:
         """Disconnect (the robot accepts one client at a time); the object is unusable
@@ -235,6 +286,8 @@ class Franka:
                 self.stop()
             except self._errors:
                 pass
+        if self._watchdog is not None:
+            self._stop_watchdog()
         self._ctrl, self._franka = None, None
 
     def __enter__(self):
@@ -246,8 +299,9 @@ class Franka:
     def describe(self) -> dict:
         """The interface (kept in ``SimulationResult.meta``)."""
         return {"interface": "franka", "address": self.address,
-                "force": self.force if self.force in (None, "robot") else "callable",
-                "realtime": self.realtime, "model_check": self.model_check}
+                "force": self.force if isinstance(self.force, str | None) else "callable",
+                "realtime": self.realtime, "model_check": self.model_check,
+                "watchdog": self._watchdog is not None}
 
     def __repr__(self):
         return f"Franka({self.address!r}, robot={self.robot.name!r}, force={self.force!r})"
