@@ -30,13 +30,12 @@ amplitude until the tip bounces off or the run diverges.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.linalg import expm
 
 from kdgc._checks import as_array, as_int, as_scalar
-from kdgc.control.laws.base import gain_units
 from kdgc.errors import ConfigurationError, KdgcError, SingularConfiguration
 
 #: loops reported, in this order
@@ -516,7 +515,8 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
                           else configurations_along(robot, reference))
     m = effective_mass(robot, surface, configurations)
     masses = (float(m.min()), float(m.max()))
-    m_design = masses[0] if schedule and "m_F0" in gain_units(cls) else None
+    # (a law whose gains can be scheduled has the field m_F0: the hybrid law's)
+    m_design = masses[0] if schedule and "m_F0" in {f.name for f in fields(cls)} else None
     g = _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, force_bandwidth,
                           m_design)
     if g is None:
