@@ -32,6 +32,7 @@ import pytest
 
 import kdgc
 import kdgc.control.numpy_step
+import kdgc.control.policies
 from kdgc.decomposition import decompose
 from kdgc.simulation.engines import Plant as _Plant
 
@@ -461,7 +462,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         null_errs.append(plain.diagnostics["null_err"])
     # the numpy reference with LAPACK's null basis rotated at random, against the
     # compiled step (which never forms N)
-    orig = kdgc.control.numpy_step._split
+    orig = kdgc.control.policies._split  # (the split of SingularityPolicy.split)
     qrng = np.random.default_rng(SEED + 4)
 
     def rotated(*args, **kwargs):
@@ -470,7 +471,7 @@ def test_torque_does_not_depend_on_the_null_basis(robots, name, kind, monkeypatc
         # the projector rebuilt from the new basis (equal up to rounding)
         return dataclasses.replace(js, P_null=js.N @ js.N.T)
 
-    monkeypatch.setattr(kdgc.control.numpy_step, "_split", rotated)
+    monkeypatch.setattr(kdgc.control.policies, "_split", rotated)
     patched = build(backend="numpy")
     worst = 0.0
     for i, (q, v, f) in enumerate(states):

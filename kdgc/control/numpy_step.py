@@ -46,7 +46,7 @@ from kdgc.control.laws import (
     tangential_observer,
 )
 from kdgc.control.references import evaluate, evaluate_pose
-from kdgc.decomposition import JointSplit, _split
+from kdgc.decomposition import JointSplit
 from kdgc.dynamics import task_split
 from kdgc.errors import ConfigurationError, NonFiniteError, SingularConfiguration
 from kdgc.robot import Snapshot
@@ -56,28 +56,19 @@ _log3 = pin.log3
 
 
 def joint_split(policy, s: Snapshot) -> JointSplit:
-    """J⁺, N, P_null, J̇⁺ at the snapshot under the singularity policy (eqs. 1-9).
+    """J⁺, N, P_null, J̇⁺ at the snapshot under the singularity policy (eqs. 1-9):
+    :meth:`kdgc.SingularityPolicy.split`.
 
     Raises:
         SingularConfiguration: σ_min/σ_max below the policy's threshold ("raise").
     """
-    if policy.mode == "damped":
-        return _split(s.J, s.Jdot, False, 0.0, policy.damping)
-    try:
-        return _split(s.J, s.Jdot, False, policy.threshold, None)
-    except SingularConfiguration as exc:
-        raise singular_error(policy, exc.sigma_min, exc.sigma_max) from exc
+    return policy.split(s)
 
 
 def singular_error(policy, sigma_min: float, sigma_max: float) -> SingularConfiguration:
-    """The error of a step rejected at a singular configuration."""
-    if policy.mode == "damped":  # only J = 0 is singular when damped
-        return SingularConfiguration(sigma_min, sigma_max, "J")
-    return SingularConfiguration(
-        sigma_min, sigma_max, "J",
-        hint=f"sigma_min/sigma_max is below the controller's threshold {policy.threshold:g}; "
-             "move away from the singular configuration or build the controller with "
-             "singularity='damped'")
+    """The error of a step rejected at a singular configuration
+    (:meth:`kdgc.SingularityPolicy.singular`)."""
+    return policy.singular(sigma_min, sigma_max)
 
 
 def surface_split(spec, s: Snapshot) -> TaskSplit:

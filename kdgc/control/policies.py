@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from kdgc._checks import _real_array, as_scalar
-from kdgc.decomposition import DampedLeastSquares
-from kdgc.errors import ConfigurationError, KdgcError, ShapeError
+from kdgc.decomposition import DampedLeastSquares, _split
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SingularConfiguration
 
 SINGULARITY_MODES = ("raise", "damped")
 
@@ -49,6 +49,30 @@ class SingularityPolicy:
                 f"SingularityPolicy.damping must be a kdgc.DampedLeastSquares (e.g. "
                 f"DampedLeastSquares(blend=0.05, "
                 f"max_factor=0.2)), got {type(self.damping).__name__}")
+
+    def split(self, s):
+        """J⁺, N, P_null, J̇⁺ at the snapshot ``s`` under this policy (eqs. 1-9), a
+        :class:`kdgc.JointSplit`.
+
+        Raises:
+            SingularConfiguration: σ_min/σ_max below ``threshold`` ("raise").
+        """
+        if self.mode == "damped":
+            return _split(s.J, s.Jdot, False, 0.0, self.damping)
+        try:
+            return _split(s.J, s.Jdot, False, self.threshold, None)
+        except SingularConfiguration as exc:
+            raise self.singular(exc.sigma_min, exc.sigma_max) from exc
+
+    def singular(self, sigma_min: float, sigma_max: float) -> SingularConfiguration:
+        """The error of a step rejected at a singular configuration."""
+        if self.mode == "damped":  # only J = 0 is singular when damped
+            return SingularConfiguration(sigma_min, sigma_max, "J")
+        return SingularConfiguration(
+            sigma_min, sigma_max, "J",
+            hint=f"sigma_min/sigma_max is below the controller's threshold {self.threshold:g}; "
+                 "move away from the singular configuration or build the controller with "
+                 "singularity='damped'")
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ amplitude until the tip bounces off or the run diverges.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from scipy.linalg import expm
@@ -277,6 +277,21 @@ class StabilityReport:
     dt: float
     delay: int
     notes: tuple = field(default=())
+    #: the force loop's least damped configuration: its index in the configurations
+    #: judged and its effective mass [kg] (None in free space)
+    limiting_configuration: int | None = None
+    limiting_mass: float | None = None
+    #: the time [s] along the run of each configuration judged, when they are the run's
+    #: nominal path (:func:`nominal_path`), else None
+    times: tuple | None = None
+
+    @property
+    def limiting_time(self) -> float | None:
+        """When along the run the force loop's margin is least [s] (None unless the
+        configurations were the run's nominal path)."""
+        if self.times is None or self.limiting_configuration is None:
+            return None
+        return float(self.times[self.limiting_configuration])
 
     @property
     def margin(self) -> float:
@@ -299,6 +314,11 @@ class StabilityReport:
         if self.effective_mass is not None:
             lines.append(f"effective mass along E_F: {self.effective_mass[0]:.3g} to "
                          f"{self.effective_mass[1]:.3g} kg")
+            if self.limiting_mass is not None:
+                when = ("" if self.limiting_time is None
+                        else f" at t = {self.limiting_time:.3g} s of the nominal path")
+                lines.append(f"force loop least damped at m_F = {self.limiting_mass:.3g} kg"
+                             f"{when}")
         for loop, r in self.spectral_radius.items():
             lines.append(f"  {loop:<7} spectral radius {r:.5f}, least damping ratio "
                          f"{self.damping_ratio[loop]:+.3f}: {'stable' if r < 1 else 'UNSTABLE'}")
@@ -348,29 +368,87 @@ def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float =
         radius[name] = max(float(np.max(np.abs(e))) for e in eig_sets)
         zeta[name] = min(damping_ratio(e, dt) for e in eig_sets)
 
+    limiting = None
     if surface is not None and K > 0.0:
         q = robot.q0 if configurations is None else configurations
         m = effective_mass(robot, surface, q)
         mass = (float(m.min()), float(m.max()))
-        judge("force", [force_loop(law, gains, mm, K, D, dt, delay, filter_alpha)
-                        for mm in mass])
+        if getattr(gains, "is_scheduled", False):  # the gains differ at every mass
+            masses = np.unique(m.ravel())
+        else:  # fixed gains: the extremes bound the loop (docs/stability.md)
+            masses = np.array(mass)
+        eigs = [force_loop(law, gains, mm, K, D, dt, delay, filter_alpha) for mm in masses]
+        judge("force", eigs)
+        worst = float(masses[int(np.argmin([damping_ratio(e, dt) for e in eigs]))])
+        rows = np.flatnonzero(np.isclose(m, worst, rtol=0.0, atol=0.0).any(axis=1))
+        limiting = (int(rows[0]) if rows.size else None, worst)
     judge("motion", [motion_loop(law, gains, dt)])
     judge("null", [null_loop(law, gains, dt)])
-    return StabilityReport(law, radius, zeta, mass, K, D, dt, delay)
+    return StabilityReport(law, radius, zeta, mass, K, D, dt, delay,
+                           limiting_configuration=None if limiting is None else limiting[0],
+                           limiting_mass=None if limiting is None else limiting[1])
 
 
-def analyse_controller(controller, contact, delay: int = 0, configurations=None):
-    """:func:`analyse` for a built controller and a :class:`SpringDamperContact`, along
-    the controller's position reference (:func:`configurations_along`) unless
-    ``configurations`` are given."""
+def analyse_controller(controller, contact, delay: int = 0, configurations=None,
+                       q_start=None, duration: float | None = None):
+    """:func:`analyse` for a built controller and a :class:`SpringDamperContact`, over the
+    run's nominal path (:func:`nominal_path` from ``q_start``, default robot.q0, for
+    ``duration`` [s], default the reference's motion) unless ``configurations`` are given:
+    the report then says when along the run the force loop's margin is least."""
     gains = getattr(controller, "law_gains", None)
     ff = controller.force_filter
+    times = None
     if configurations is None and controller.surface is not None:
-        configurations = configurations_along(controller.robot, controller.position)
-    return analyse(controller.robot, gains, controller.surface,
-                   getattr(contact, "stiffness", 0.0), getattr(contact, "damping", 0.0),
-                   controller.dt, delay, configurations,
-                   None if ff is None else ff.alpha)
+        times, configurations = nominal_path(controller, q_start, duration)
+    rep = analyse(controller.robot, gains, controller.surface,
+                  getattr(contact, "stiffness", 0.0), getattr(contact, "damping", 0.0),
+                  controller.dt, delay, configurations,
+                  None if ff is None else ff.alpha)
+    return rep if times is None else replace(rep, times=tuple(float(t) for t in times))
+
+
+#: the nominal path's integration step [s] and its position correction [1/s]
+PATH_STEP, PATH_GAIN = 0.02, 10.0
+
+
+def nominal_path(controller, q_start=None, duration: float | None = None,
+                 step: float = PATH_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """(times (N,) [s], configurations (N, nq) [rad]) of the run's nominal closed loop: the
+    laws' design in rigid contact, where the tip follows the position reference and the
+    null velocity is the null objective's, q̇ = J⁺(ṗ_d + PATH_GAIN e) + P_null g (e the
+    task error, the null field g of the controller's null objective). Integrated with
+    explicit Euler steps of ``step`` [s] on the joints' Lie groups from ``q_start``
+    (default robot.q0) for ``duration`` [s] (default the reference's motion, at least one
+    step). Unlike :func:`configurations_along` (inverse kinematics along the reference),
+    it sees where the null motion takes the arm, and with it the effective mass."""
+    import pinocchio as pin
+
+    from kdgc.control.references import evaluate, evaluate_pose
+
+    robot, spec = controller.robot, controller._spec
+    q = robot.q0.copy() if q_start is None else as_array(q_start, (robot.nq,), "q_start")
+    T = _span(controller.position) if duration is None else as_scalar(duration, "duration")
+    steps = max(1, int(np.ceil(T / step)))
+    times = np.linspace(0.0, steps * step, steps + 1)
+    out = [q.copy()]
+    R_hold = None
+    for t in times[:-1]:
+        s = robot.compute(q, np.zeros(robot.nv))
+        js = spec.singularity.split(s)
+        e = np.zeros(spec.m)
+        if spec.pose:  # (a position-only reference holds the start orientation)
+            if R_hold is None:
+                R_hold = s.R.copy()
+            p_d, R_d, pd_ref, _ = evaluate_pose(spec.position, float(t), R_hold)
+            e[3:] = pin.log3(R_d.dot(s.R.T))
+        else:
+            p_d, pd_ref, _ = evaluate(spec.position, float(t), (spec.m,), "position reference")
+        e[:spec.pdim] = p_d - s.p[:spec.pdim]
+        g, _ = controller.null.field(s, js)
+        qdot = js.J_pinv.dot(pd_ref + PATH_GAIN * e) + js.P_null.dot(g)
+        q = pin.integrate(robot.model, q, qdot * step)
+        out.append(q.copy())
+    return times, np.array(out)
 
 
 # ------------------------------------------------------------------ fitting gains

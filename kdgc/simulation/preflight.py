@@ -18,7 +18,7 @@ Warnings are :class:`kdgc.KdgcWarning`; errors are :class:`kdgc.ConfigurationErr
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -68,10 +68,19 @@ def check(robot, controller, contact, q0, sensor=None):
             f"{rep.spectral_radius[rep.limiting]:.4f} > 1, least damping ratio "
             f"{rep.damping_ratio[rep.limiting]:+.3f}; effective mass along E_F "
             f"{rep.effective_mass[0]:.3g}-{rep.effective_mass[1]:.3g} kg against "
-            f"{rep.stiffness:g} N/m at dt = {rep.dt:g} s, delay {rep.delay}); {suggestion}; "
+            f"{rep.stiffness:g} N/m at dt = {rep.dt:g} s, delay {rep.delay}{_where(rep)}); "
+            f"{suggestion}; "
             "kdgc.control.stability.analyse gives the same verdict for a real robot",
             KdgcWarning, stacklevel=3)
     return verdict
+
+
+def _where(rep) -> str:
+    """Where along the run the force loop's margin is least, for a message."""
+    if rep.limiting != "force" or rep.limiting_mass is None:
+        return ""
+    when = "" if rep.limiting_time is None else f" at t = {rep.limiting_time:.3g} s"
+    return f"; least damped at m_F = {rep.limiting_mass:.3g} kg{when} of the nominal path"
 
 
 def _check_surfaces(surf, env, s) -> None:
@@ -132,15 +141,18 @@ class Verdict:
 
 
 def _verdict(controller, contact, sensor, q0) -> Verdict | None:
-    """The verdict along the controller's position reference followed from the run's q0
-    (None, with a warning, where a configuration on it is singular along E_F)."""
+    """The verdict over the run's nominal path from its q0 (the tip on the position
+    reference, the null motion the null objective's: :func:`kdgc.control.stability.
+    nominal_path`; None, with a warning, where a configuration on it is singular)."""
     from kdgc.control import stability
     from kdgc.simulation.sensing import ForceSensor
 
     delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
-    Q = stability.configurations_along(controller.robot, controller.position, q_start=q0)
-    try:
-        rep = stability.analyse_controller(controller, contact, delay=delay, configurations=Q)
+    try:  # over the run's nominal path: where the null motion takes the arm
+        times, Q = stability.nominal_path(controller, q_start=q0)
+        rep = replace(stability.analyse_controller(controller, contact, delay=delay,
+                                                   configurations=Q),
+                      times=tuple(float(t) for t in times))
     except SingularConfiguration as exc:
         warnings.warn(
             f"the stability of the run's loops is not checked: {exc}", KdgcWarning,
