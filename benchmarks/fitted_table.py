@@ -1,0 +1,123 @@
+"""The table task with fit's (scheduled) gains on every arm, from random start poses.
+
+Run on demand (about a minute; not part of the test suite):
+
+    python benchmarks/fitted_table.py [--poses 3] [--seed 1]
+
+For each arm (the registry's, a hand-written light 4-DOF planar arm and the Kinova
+j2s6s200), ``--poses`` start poses drawn at random (seeded) around the arm's q0 within its
+joint limits, among those with σ_min/σ_max ≥ 0.05: a plane at the start tip (a line for
+the planar arms), slide 0.1 m in 1 s, press 10 → 30 N (an LSPB from 10 N, the issue's
+task), κ = 10 manipulability, gains from ``HybridGains.fit`` (scheduled on the live m_F)
+judged over the run's nominal path; 1.5 s on kdgc's engine. It prints per run the end force
+error [N], the tangential error after 0.1 s [m], the largest |τ|/effort limit after 10 ms
+and the m_F range, against the issue's targets (0.05 N, 1e-4 m, 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+
+import kdgc
+from kdgc.control import stability
+from kdgc.experiments.arms import light_planar
+
+K_ENV, D_ENV = 1e5, 100.0
+
+
+def arms():
+    out = {name: kdgc.load_robot(name, load_visuals=False) for name in kdgc.ROBOTS}
+    out["light4"] = light_planar()
+    from kdgc.registry import example_robot_data_share
+
+    urdf = (example_robot_data_share()
+            / "example-robot-data/robots/kinova_description/robots/kinova.urdf")
+    kinova = kdgc.Robot.from_urdf(urdf, "j2s6s200_end_effector", task="position",
+                                  load_visuals=False)
+    kinova.q0 = kinova.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))
+    out["kinova"] = kinova
+    return out
+
+
+def poses(robot, rng, count):
+    """``count`` start configurations near q0 with σ_min/σ_max ≥ 0.05."""
+    import pinocchio as pin
+
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    out = []
+    for _ in range(2000):
+        q = pin.integrate(robot.model, robot.q0, rng.uniform(-0.5, 0.5, robot.nv))
+        finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+        if np.any((q < lo)[finite] | (q > hi)[finite]):
+            continue
+        sv = np.linalg.svd(robot.compute(q, np.zeros(robot.nv)).J, compute_uv=False)
+        if sv[-1] >= 0.05 * sv[0]:
+            out.append(q)
+            if len(out) == count:
+                break
+    return out
+
+
+def run(robot, q0):
+    s = robot.compute(q0, np.zeros(robot.nv))
+    if robot.position_dim == 2:
+        normal, slide = np.array([1.0, 0.0]), np.array([0.0, 0.1])
+    else:
+        normal, slide = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.1, 0.0])
+    plane = kdgc.Plane(point=s.p[:robot.position_dim], normal=normal)
+    contact = kdgc.SpringDamperContact(plane, K_ENV, D_ENV)
+    pos = kdgc.Quintic(s.p[:robot.position_dim], s.p[:robot.position_dim] + slide, 1.0)
+    force = kdgc.LSPB([10.0], [30.0], 1.0, 0.2)
+    null = kdgc.Manipulability(10.0)
+    ctrl = kdgc.HybridController(robot, plane, position=pos, force=force, null=null,
+                                 torque_limit="urdf")
+    _, Q = stability.nominal_path(ctrl, q_start=q0, duration=1.5)
+    gains = kdgc.HybridGains.fit(robot, plane, contact, configurations=Q)
+    ctrl = kdgc.HybridController(robot, plane, gains, position=pos, force=force, null=null,
+                                 torque_limit="urdf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = kdgc.simulate(robot, ctrl, contact, q0=q0, duration=1.5)
+    d = res.diagnostics
+    t = res.t
+    lim = np.where(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0),
+                   robot.effort_limit, np.inf)
+    effort = float(np.max(np.abs(res.tau[t >= 0.01]) / lim))
+    return dict(force_err=abs(d["f_F"][-1, 0] - 30.0),
+                tangent_err=float(d["tangent_err"][t >= 0.1].max()), effort=effort,
+                m_F=(float(d["m_F"].min()), float(d["m_F"].max())), gains=gains,
+                complete=bool(res.meta.get("complete", True)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--poses", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    print(f"{'arm':<8} {'pose':>4} {'force err N':>12} {'tangent m':>10} {'|tau|/lim':>9} "
+          f"{'m_F kg':>13} {'K_F':>6} {'ok':>3}")
+    passed = total = 0
+    for name, robot in arms().items():
+        for i, q0 in enumerate(poses(robot, rng, args.poses)):
+            try:
+                r = run(robot, q0)
+            except kdgc.KdgcError as exc:
+                print(f"{name:<8} {i:>4} {type(exc).__name__}: {str(exc)[:90]}")
+                total += 1
+                continue
+            ok = r["force_err"] <= 0.05 and r["tangent_err"] <= 1e-4 and r["effort"] <= 1.0
+            passed += ok
+            total += 1
+            print(f"{name:<8} {i:>4} {r['force_err']:>12.4f} {r['tangent_err']:>10.2e} "
+                  f"{r['effort']:>9.2f} {r['m_F'][0]:>6.2f}-{r['m_F'][1]:<6.2f} "
+                  f"{r['gains'].K_F:>6.2f} {'yes' if ok else 'no':>3}")
+    print(f"{passed} of {total} runs within the targets")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
