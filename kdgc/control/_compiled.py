@@ -46,6 +46,11 @@ from kdgc.control._layout import (
     F_NRM_ALPHA,
     F_NRM_BAND,
     F_POSTURE_GAIN,
+    F_RING_FAST,
+    F_RING_FLOOR,
+    F_RING_RATIO,
+    F_RING_SLOW,
+    F_RING_STEPS,
     F_SING_BLEND,
     F_SING_MAX_FACTOR,
     F_SING_THRESHOLD,
@@ -75,6 +80,7 @@ from kdgc.control._layout import (
     I_KERNEL,
     I_L,
     I_M,
+    I_MF,
     I_N,
     I_NFSEG,
     I_NGAIN,
@@ -109,6 +115,7 @@ from kdgc.control._layout import (
     I_SFF,
     I_SING,
     I_SOB,
+    I_SRG,
     I_SRH,
     I_STAMP,
     I_STF,
@@ -125,6 +132,7 @@ from kdgc.control._layout import (
     JMAP_CONSISTENT,
     LAYOUT_STAMP,
     NSOB,
+    NSRG,
     NULL_MANIP,
     NULL_POSTURE,
     NULL_PYTHON,
@@ -133,6 +141,7 @@ from kdgc.control._layout import (
     O_LAMBDA,
     O_NSAT,
     O_RECORDED,
+    O_RING_NEW,
     O_SMAX,
     O_SMIN,
     O_STUCK_NEW,
@@ -149,15 +158,16 @@ from kdgc.control._layout import (
     R_F_F,
     R_F_F_D,
     R_F_UNEXPLAINED,
+    R_FORCE_GROWTH,
     R_G,
     R_IN_CONTACT,
     R_J,
     R_M,
-    R_M_F,
     R_NULL_ERR,
     R_P_D,
     R_PHI,
     R_RDOT_F,
+    R_RINGING,
     R_SATURATED,
     R_STUCK,
     R_TANGENT_ERR,
@@ -175,6 +185,9 @@ from kdgc.control._layout import (
     SOB_STUCK_N,
     SOB_T,
     SOB_WARNED,
+    SRG_COUNT,
+    SRG_SET,
+    SRG_WARNED,
     STALE,
     SURF_FLAT,
     SURF_NATIVE,
@@ -183,6 +196,7 @@ from kdgc.control._layout import (
     TAN_OBSERVER,
 )
 from kdgc.control.laws import KERNELS, osc_joint_acceleration
+from kdgc.control.policies import RING_COUNT_CAP, RING_FAST, RING_SLOW, growth_rate
 from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
@@ -779,7 +793,8 @@ def _effective_masses(M, J, E_F, n, m, k, Lc, w, out):
 
 @njit(cache=True)
 def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual, mF):
+            E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual, ringing,
+            growth):
     """Write the diagnostics record (kdgc.control.diagnostics) of a successful step."""
     rec = I[I_REC]
     _mv_to(E_P.T, e, tl)
@@ -812,8 +827,8 @@ def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, 
         B[I[rec + R_IN_CONTACT]] = all_in
         B[I[rec + R_STUCK]] = 1.0 if stuck else 0.0
         B[I[rec + R_F_UNEXPLAINED]] = residual
-        for j in range(k):
-            B[I[rec + R_M_F] + j] = mF[j]
+        B[I[rec + R_RINGING]] = 1.0 if ringing else 0.0
+        B[I[rec + R_FORCE_GROWTH]] = growth
     else:
         _mv_to(E_F.T, e, tk)
         for j in range(k):
@@ -845,6 +860,8 @@ STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
 
 #: the operational-space law's joint acceleration: the numpy reference's own function
 _osc_joint_acceleration = njit(cache=True)(osc_joint_acceleration)
+#: the ringing monitor's growth rate: the numpy reference's own function
+_growth_rate = njit(cache=True)(growth_rate)
 #: the laws' task commands (kdgc.control.laws.KERNELS, the kernels in the laws' modules),
 #: dispatched on I[I_KERNEL] in the step: a law with a kernel of its own adds a line there
 _kernel0, _kernel1, _kernel2 = (njit(cache=True)(kernel) for kernel in KERNELS)
@@ -1072,6 +1089,13 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     f_d[:] = 0.0
     dt = B[F_DT]
     force = I[I_FORCE] != 0
+    srg = I[I_SRG]  # the ringing monitor's state, its update, its output
+    nrg = NSRG + 3 * k
+    rnew, o = _take(W, o, nrg)
+    for i in range(nrg):
+        rnew[i] = B[srg + i]
+    ringing = False
+    growth = 0.0
     if force:  # the force front end of the laws that command a force (hybrid, osc)
         frc = I[I_FRC]
         if frc != FRC_NONE:
@@ -1184,8 +1208,43 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(n):
                 s += P[i, j] * gv[j]
             zn[i] += dt * s
+        # the force loop's ringing monitor (numpy_step.ringing_monitor): tk = ε = E_Fᵀ(f_d − f)
+        if not all_in or k == 0:
+            rnew[SRG_SET] = 0.0
+            rnew[SRG_COUNT] = 0.0
+        else:
+            for j in range(k):
+                s = 0.0
+                for i in range(m):
+                    s += E_F[i, j] * (f_d[i] - fl[i])
+                tk[j] = s
+            nseen = B[srg + SRG_SET]  # this is the nseen-th increment in contact
+            if nseen > 0.5:
+                af = min(B[F_RING_FAST], 1.0 - 1.0 / nseen)  # (the mean so far, first)
+                asl = min(B[F_RING_SLOW], 1.0 - 1.0 / nseen)
+                rmax = -np.inf
+                above = False
+                for j in range(k):
+                    d2 = (tk[j] - B[srg + NSRG + j]) ** 2
+                    ps = af * B[srg + NSRG + k + j] + (1.0 - af) * d2
+                    pl = asl * B[srg + NSRG + 2 * k + j] + (1.0 - asl) * d2
+                    rnew[NSRG + k + j] = ps
+                    rnew[NSRG + 2 * k + j] = pl
+                    r = ps / pl if pl > 0.0 else 1.0
+                    rmax = max(rmax, r)
+                    if np.sqrt(ps) > B[F_RING_FLOOR] and r > B[F_RING_RATIO]:
+                        above = True
+                rnew[SRG_SET] = min(nseen + 1.0, RING_COUNT_CAP)
+                growth = _growth_rate(rmax, RING_FAST, RING_SLOW)
+                rnew[SRG_COUNT] = B[srg + SRG_COUNT] + 1.0 if above else 0.0
+            else:
+                rnew[SRG_SET] = 1.0
+                rnew[SRG_COUNT] = 0.0
+            for j in range(k):
+                rnew[NSRG + j] = tk[j]
+            ringing = rnew[SRG_COUNT] >= B[F_RING_STEPS]
     mF, o = _take(W, o, max(k, 1))  # the effective mass along each force direction
-    if force and k > 0:
+    if force and k > 0 and I[I_MF] != 0:  # (only for gains that follow it)
         Lc, o = _take2(W, o, n, n)
         wv, o = _take(W, o, n)
         _effective_masses(M, J, E_F, n, m, k, Lc, wv, mF)
@@ -1274,7 +1333,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:
         _record(I, B, force, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
-                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual, mF)
+                E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual,
+                ringing, growth)
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -1316,9 +1376,15 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(3):
                 B[srh + 3 * i + j] = Rd[i, j]
         B[srh + 9] = 1.0
-    if force:  # the contact mask of this step (ctrl.in_contact)
+    B[oi + O_RING_NEW] = 0.0
+    if force:  # the contact mask of this step (ctrl.in_contact), the ringing monitor
         B[oi + O_HYBRID_DONE] = 1.0
         contact[:] = incontact
+        for i in range(nrg):
+            B[srg + i] = rnew[i]
+        if ringing and not B[srg + SRG_WARNED] > 0.5:  # the first time: the controller warns
+            B[srg + SRG_WARNED] = 1.0
+            B[oi + O_RING_NEW] = 1.0
     B[sob_ + SOB_CLOCK_T] = t
     B[sob_ + SOB_CLOCK_SET] = 1.0
-    return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 else OK
+    return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 or B[oi + O_RING_NEW] > 0.5 else OK

@@ -39,6 +39,7 @@ from pathlib import Path
  I_XPOS, I_XFRC, I_XSURF, I_XNULL,           # offsets (in B) of the Python inputs
  I_SZP, I_SZF, I_SZN, I_SFF, I_STF, I_SRH,   # offsets (in B) of the state
  I_SOB,                                      # (the force observer's state)
+ I_SRG,                                      # (the force loop's ringing monitor)
  I_OTAU, I_OINFO, I_OMASK,                   # offsets (in B) of the output
  I_REC,                                      # offset (in I) of the record's offsets
  I_W0, I_NW,                                 # offset (in B) and size of the workspace
@@ -47,7 +48,8 @@ from pathlib import Path
  I_OGAIN, I_NGAIN,                           # offset (in B) and count of the law's gains
  I_FORCE, I_KERNEL, I_JMAP,                  # the law's flags (kdgc.control.laws)
  I_FRIC, I_OFRIC,                            # joint friction compensated, offset (in B)
- NI_FIXED) = range(76)
+ I_MF,                                       # the law's gains follow the live m_F
+ NI_FIXED) = range(78)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
@@ -66,19 +68,21 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
 (F_DT, F_KAPPA, F_POSTURE_GAIN, F_SING_THRESHOLD, F_SING_BLEND, F_SING_MAX_FACTOR,
  F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
  F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS, F_FRIC_SPEED,
- NF_SCALAR) = range(19)
+ F_RING_FAST, F_RING_SLOW, F_RING_RATIO, F_RING_FLOOR, F_RING_STEPS,  # (policies.RING_*)
+ NF_SCALAR) = range(24)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
 #: O_STUCK_NEW: 1 on the step the stuck-arm detector fired for the first time (else 0)
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
- O_STUCK_NEW, NO_INFO) = range(10)
+ O_STUCK_NEW, O_RING_NEW, NO_INFO) = range(11)
 
 # --- status codes of a step ------------------------------------------------------------------
 OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHAPE, STALE = \
     range(11)
-#: t before the previous accepted call's (rejected); OK_STUCK: accepted, and the stuck-arm
-#: detector fired for the first time since construction or reset() (the controller warns)
+#: t before the previous accepted call's (rejected); OK_STUCK: accepted, and a detector fired
+#: for the first time since construction or reset(): the stuck-arm detector (O_STUCK_NEW)
+#: or the force loop's ringing monitor (O_RING_NEW); the controller warns
 BAD_T_ORDER, OK_STUCK = 11, 12
 
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
@@ -93,14 +97,16 @@ RECORD = (
     ("p_d", "pdim", "both"),
     ("f_F_d", "k", "force"), ("f_d", "m", "force"), ("in_contact", "1", "force"),
     ("rdot_F", "k", "force"), ("e_F", "k", "impedance"),
-    ("stuck", "1", "force"), ("f_unexplained", "1", "force"), ("m_F", "k", "force"),
+    ("stuck", "1", "force"), ("f_unexplained", "1", "force"),
+    ("ringing", "1", "force"), ("force_growth", "1", "force"),
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
- R_F_UNEXPLAINED, R_M_F, R_J, R_M, R_EPM, R_EFM, R_G, R_V, NR) = range(25)
+ R_F_UNEXPLAINED, R_RINGING, R_FORCE_GROWTH, R_J, R_M, R_EPM, R_EFM, R_G, R_V,
+ NR) = range(26)
 
 assert NR == len(RECORD)
 
@@ -144,9 +150,10 @@ def observer_offsets(n: int, m: int) -> dict:
 
 #: sources compiled into the step from other modules than kdgc/control/_compiled.py (numba
 #: checks only that file's date before loading its cached step): the laws' kernels and the
-#: native surfaces
+#: native surfaces and the ringing monitor's growth rate (policies.growth_rate)
 _KERNEL_SOURCES = (*sorted((Path(__file__).parent / "laws").glob("*.py")),
-                   Path(__file__).parent.parent / "_surface_kernel.py")
+                   Path(__file__).parent.parent / "_surface_kernel.py",
+                   Path(__file__).parent / "policies.py")
 
 
 def _stamp() -> int:
@@ -161,3 +168,15 @@ def _stamp() -> int:
 #: fingerprint of this layout (numbers above) and of the kernels' sources, checked by the
 #: compiled step (a cached step built from other numbers or sources is recompiled)
 LAYOUT_STAMP = _stamp()
+
+
+#: the ringing monitor's state at B[I[I_SRG] + ...]: the number of errors seen in contact
+#: (0: none, restarted out of contact), its count of periods in a row above the ratio,
+#: whether it has warned, then
+#: per force direction the previous error ε (k), the short and the long average power (k, k)
+SRG_SET, SRG_COUNT, SRG_WARNED, NSRG = range(4)
+
+
+def ring_size(k: int) -> int:
+    """Floats of the ringing monitor's state for k force directions."""
+    return NSRG + 3 * k

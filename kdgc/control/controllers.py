@@ -430,7 +430,7 @@ class _KDGCController:
         if step is None:
             s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
             tau = numpy_step.step(self._spec, self._buf, t, s, f).copy()
-            if self._buf.info[L.O_STUCK_NEW] > 0.5:
+            if self._buf.info[L.O_STUCK_NEW] > 0.5 or self._buf.info[L.O_RING_NEW] > 0.5:
                 self._warn_stuck(t)
             return tau
         if self._python_parts:
@@ -455,8 +455,20 @@ class _KDGCController:
             "thread its own controller (copy.deepcopy(ctrl) before the threads start)")
 
     def _warn_stuck(self, t: float) -> None:
-        """The warning of the first step the stuck-arm detector fired (docs/conventions.md
-        §2.14)."""
+        """The warnings of a step where a detector fired for the first time: the stuck-arm
+        detector (docs/conventions.md §2.14), the force loop's ringing monitor
+        (docs/stability.md)."""
+        info = self._buf.info
+        if info[L.O_RING_NEW] > 0.5:
+            growth = self._buf.rec.get("force_growth", [np.nan])[0]
+            warnings.warn(
+                f"the force loop rings with a growing amplitude (t = {t:g} s): the force "
+                f"error's oscillation grows at {growth:.3g} 1/s (diagnostics['ringing'] = 1, "
+                "'force_growth'), the run is heading for divergence or a bounce off the "
+                "surface; lower the force gains or refit them (kdgc.HybridGains.fit, scheduled "
+                "on the live effective mass), or stop the run", KdgcWarning, stacklevel=3)
+        if not info[L.O_STUCK_NEW] > 0.5:
+            return
         spec = self._spec
         warnings.warn(
             f"the arm does not move as commanded (t = {t:g} s): for {spec.stuck_steps} "

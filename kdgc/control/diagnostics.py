@@ -34,14 +34,19 @@ stuck             ()      hybrid: 1 while the force observer's stuck-arm        
                           the sensor), else 0 (always 0 without an observer)
 f_unexplained     ()      hybrid: ‖f_obs − f‖, the force the observer sees that  N; N m
                           the sensor does not (0 where the observer did not run)
-m_F               (k,)    hybrid: the effective mass along each column of E_F,   kg
-                          (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹, which scheduled force gains
-                          follow (HybridGains.m_F0 > 0)
+ringing           ()      hybrid: 1 while the force loop's ringing monitor sees  —
+                          a growing oscillation of E_Fᵀ(f_d − f) (for RING_TIME;
+                          docs/stability.md), else 0
+force_growth      ()      hybrid: the growth rate σ of that oscillation the      1/s
+                          monitor measures (> 0 growing, < 0 decaying)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —
 qdot_null         (r,)    lazy: q̇_null = Nᵀq̇ in a basis continued in time        rad/s
 qdot_null_d       (r,)    lazy: q̇_null,d = Nᵀg in the same basis                 rad/s
+m_F               (k,)    lazy: the effective mass along each column of E_F,     kg
+                          (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹, which scheduled force gains
+                          follow (HybridGains.m_F0 > 0)
 ================  ======  =====================================================  =========
 
 Frames: task coordinates are world axes at the tip (LOCAL_WORLD_ALIGNED, see
@@ -63,7 +68,7 @@ from kdgc.decomposition import NullBasisContinuation
 #: the record's keys of size 1 (read as floats)
 _SCALARS = frozenset(key for key, size, _ in RECORD if size == "1")
 #: the keys computed from the record when read
-LAZY = ("sigma_min", "cond_J", "cond_A", "qdot_null", "qdot_null_d")
+LAZY = ("sigma_min", "cond_J", "cond_A", "qdot_null", "qdot_null_d", "m_F")
 
 
 def _blocks(spec, rows: np.ndarray, at: dict):
@@ -101,9 +106,12 @@ def lazy_values(spec, rows: np.ndarray, at: dict, continuation: NullBasisContinu
         continuation.commit(N[i])
     A = np.concatenate([M @ (Jp @ E_P), np.swapaxes(J, 1, 2) @ E_F, M @ N], axis=2)
     sA = np.linalg.svd(A, compute_uv=False)
+    W = np.swapaxes(J, 1, 2) @ E_F  # Jᵀ e_j (T, n, k): m_F,j = (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹
+    with np.errstate(divide="ignore"):
+        m_F = 1.0 / np.einsum("tij,tij->tj", W, np.linalg.solve(M, W))
     return {"sigma_min": S[:, -1], "cond_J": _condition(S), "cond_A": _condition(sA),
             "qdot_null": np.einsum("tir,ti->tr", N, v),
-            "qdot_null_d": np.einsum("tir,ti->tr", N, g)}
+            "qdot_null_d": np.einsum("tir,ti->tr", N, g), "m_F": m_F}
 
 
 class Diagnostics(Mapping):

@@ -45,6 +45,7 @@ from kdgc.control.laws import (
     tangential_lowpass,
     tangential_observer,
 )
+from kdgc.control.policies import RING_COUNT_CAP, growth_rate
 from kdgc.control.references import evaluate, evaluate_pose
 from kdgc.decomposition import JointSplit
 from kdgc.dynamics import task_split
@@ -140,6 +141,42 @@ def held_rotation(buf, R: np.ndarray) -> np.ndarray:
     return R.copy()
 
 
+def ringing_monitor(P, state, eps, in_contact: bool):
+    """The force loop's ringing monitor (docs/stability.md, "Watching the force loop run";
+    its constants: :data:`kdgc.control.policies.RING_FAST` ..., packed in P at the
+    ``F_RING_*`` slots of :mod:`kdgc.control._layout`): from its state (the
+    :data:`kdgc.control._layout.SRG_SET` ... layout) and this period's force error
+    ε = E_Fᵀ(f_d − f) (k,) [N], (the new state, ringing now, the growth rate σ [1/s] of
+    the force error's oscillation it measures). Out of contact it restarts."""
+    k = eps.shape[0]
+    new = state.copy()
+    o = L.NSRG
+    prev, Ps, Pl = state[o:o + k], state[o + k:o + 2 * k], state[o + 2 * k:o + 3 * k]
+    growth = 0.0
+    if not in_contact or k == 0:
+        new[L.SRG_SET] = new[L.SRG_COUNT] = 0.0
+        return new, False, growth
+    n = state[L.SRG_SET]  # errors seen in contact so far: this is the n-th increment
+    if n > 0.5:
+        d2 = (eps - prev) ** 2
+        # the mean of the increments so far until the average's own weight is the smaller
+        # (both start unbiased: a first small increment would make the long one too small)
+        a_fast = min(P[L.F_RING_FAST], 1.0 - 1.0 / n)
+        a_slow = min(P[L.F_RING_SLOW], 1.0 - 1.0 / n)
+        Ps = a_fast * Ps + (1.0 - a_fast) * d2
+        Pl = a_slow * Pl + (1.0 - a_slow) * d2
+        new[L.SRG_SET] = min(n + 1.0, RING_COUNT_CAP)
+        ratio = np.where(Pl > 0.0, Ps / np.where(Pl > 0.0, Pl, 1.0), 1.0)
+        growth = growth_rate(float(ratio.max()))
+        above = bool(np.any((np.sqrt(Ps) > P[L.F_RING_FLOOR]) & (ratio > P[L.F_RING_RATIO])))
+        new[L.SRG_COUNT] = state[L.SRG_COUNT] + 1.0 if above else 0.0
+    else:
+        new[L.SRG_SET] = 1.0
+        new[L.SRG_COUNT] = 0.0
+    new[o:o + k], new[o + k:o + 2 * k], new[o + 2 * k:o + 3 * k] = eps, Ps, Pl
+    return new, bool(new[L.SRG_COUNT] >= P[L.F_RING_STEPS]), growth
+
+
 def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     """One control step on validated input; returns τ (n,) [N m] (saturated).
 
@@ -224,7 +261,9 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         z_F = z_F_prev + dt * E_Fc.dot(E_Fc.T.dot(f_d - f_loop))
         z_n = buf.z_n + dt * js.P_null.dot(g - s.v)
         cl = spec.contact_loss
-        m_F = effective_masses(s.M, s.J, ts.E_F)  # (k,) [kg], the force gains may follow it
+        m_F = (effective_masses(s.M, s.J, ts.E_F)  # (k,) [kg], for gains that follow it
+               if getattr(G, "is_scheduled", False) and ts.k else None)
+        ring = ringing_monitor(buf.B, buf.ring, ts.E_F.T.dot(f_d - f_loop), bool(contact.all()))
         front = dict(f_d=f_d, f_P=f_P, z_P=z_P, z_F=z_F, z_n=z_n, E_Fa=E_Fa, E_Fc=E_Fc,
                      v_app=0.0 if cl is None else cl.approach_speed,
                      K_app=0.0 if cl is None else cl.gain, m_F=m_F, contact=contact)
@@ -267,7 +306,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             rec["rdot_F"][:] = ts.E_F.T.dot(s.pdot)
             rec["stuck"][0] = float(stuck)
             rec["f_unexplained"][0] = residual
-            rec["m_F"][:] = m_F
+            rec["ringing"][0], rec["force_growth"][0] = float(ring[1]), ring[2]
         else:
             rec["e_F"][:] = ts.E_F.T.dot(e)
         rec["_J"][:] = s.J.ravel()
@@ -299,6 +338,11 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             ob[L.SOB_FLAG_OBS] = 0.0
         ob[L.SOB_FLAG_PREV], ob[L.SOB_T] = 1.0, t
         buf.obs_v[:], buf.obs_tau[:], buf.obs_h[:], buf.obs_M[:] = s.v, tau, s.h, s.M
+    info[L.O_RING_NEW] = 0.0
+    if force:
+        buf.ring[:] = ring[0]
+        if ring[1] and not buf.ring[L.SRG_WARNED] > 0.5:  # the first time: the controller warns
+            buf.ring[L.SRG_WARNED], info[L.O_RING_NEW] = 1.0, 1.0
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
     clock[L.SOB_CLOCK_T], clock[L.SOB_CLOCK_SET] = t, 1.0

@@ -470,3 +470,29 @@ def _nonnegative(x, name: str, unit: str, how: str) -> float:
 #: (the paper's law) and ``diagnostics["stuck"]`` is 1; the first time, a KdgcWarning.
 STUCK_FORCE = 20.0
 STUCK_TIME = 0.02
+
+
+#: the force loop's ringing monitor (docs/stability.md, "Watching the force loop run"): per
+#: force direction in contact, the power of the force error's increment δ_k = ε_k − ε_k−1
+#: (ε = E_Fᵀ(f_d − f) [N]) averaged over a short and a long time constant [s]; a growing
+#: oscillation keeps the short one above RING_RATIO times the long one, and it fires after
+#: RING_TIME [s] in a row of that with the short one's RMS above RING_FLOOR [N per period]
+RING_FAST, RING_SLOW = 0.05, 0.5
+RING_RATIO = 1.5
+RING_FLOOR = 0.05
+RING_TIME = 0.1
+#: the count of errors in contact the monitor keeps is capped here (a float in its state)
+RING_COUNT_CAP = 1e9
+
+
+def growth_rate(ratio: float, fast: float = RING_FAST, slow: float = RING_SLOW) -> float:
+    """The growth rate σ [1/s] of a mode whose power the two averages see at ``ratio``
+    (short over long): e^{2σt} averaged over τ is e^{2σt}/(1 + 2στ), so
+    ratio = (1 + 2σ τ_slow)/(1 + 2σ τ_fast). Positive: growing (the run will diverge),
+    negative: decaying, down to −1/(2 τ_slow) (a faster decay reads as that: the long
+    average then holds the past); at most 1e3 where the ratio leaves the range it can
+    give. Written for numba too (the compiled step runs this function)."""
+    denom = 2.0 * (slow - ratio * fast)
+    if denom <= 0.0:
+        return 1e3
+    return max(min((ratio - 1.0) / denom, 1e3), -1e3)

@@ -45,7 +45,17 @@ from kdgc.control.null_objectives import (
     NullObjective,
     ZeroNullVelocity,
 )
-from kdgc.control.policies import STUCK_FORCE, STUCK_TIME, ContactLoss, SingularityPolicy
+from kdgc.control.policies import (
+    RING_FAST,
+    RING_FLOOR,
+    RING_RATIO,
+    RING_SLOW,
+    RING_TIME,
+    STUCK_FORCE,
+    STUCK_TIME,
+    ContactLoss,
+    SingularityPolicy,
+)
 from kdgc.control.references import (
     LSPB,
     Arc,
@@ -329,6 +339,7 @@ class Packed:
         self.obs_tau = self.obs[offs["tau"]:offs["tau"] + n]
         self.obs_h = self.obs[offs["h"]:offs["h"] + n]
         self.obs_M = self.obs[offs["M"]:offs["M"] + n * n].reshape(n, n)
+        self.ring = B[I[L.I_SRG]:I[L.I_SRG] + L.ring_size(k)]  # the ringing monitor
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
         self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
@@ -396,6 +407,11 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_NRM_BAND] = spec.normal_band
     F[L.F_STUCK_FORCE], F[L.F_STUCK_STEPS] = spec.stuck_force, float(spec.stuck_steps)
     F[L.F_FRIC_SPEED] = spec.friction_speed
+    # the ringing monitor: the averages' coefficients exp(−dt/τ), ratio, floor, periods
+    F[L.F_RING_FAST] = float(np.exp(-spec.dt / RING_FAST))
+    F[L.F_RING_SLOW] = float(np.exp(-spec.dt / RING_SLOW))
+    F[L.F_RING_RATIO], F[L.F_RING_FLOOR] = RING_RATIO, RING_FLOOR
+    F[L.F_RING_STEPS] = float(max(1, int(round(RING_TIME / spec.dt))))
 
     def put(arr) -> int:
         off = len(F)
@@ -429,7 +445,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     for name, size in (("X0", 0), ("XPOS", inputs["XPOS"]), ("XFRC", max(inputs["XFRC"], 1)),
                        ("XSURF", inputs["XSURF"]), ("XNULL", inputs["XNULL"]), ("S0", 0),
                        ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("STF", m + 1),
-                       ("SRH", 10), ("SOB", L.observer_size(n, m)),
+                       ("SRH", 10), ("SOB", L.observer_size(n, m)), ("SRG", L.ring_size(k)),
                        ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
@@ -447,6 +463,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     law = LAWS[spec.law]
     I[L.I_LAW] = code(spec.law)
     I[L.I_FORCE] = int(law.FORCE)
+    I[L.I_MF] = int(bool(getattr(spec.gains, "is_scheduled", False)))
     I[L.I_KERNEL], I[L.I_JMAP] = KERNELS.index(law.kernel), L.JOINT_MAPS[law.JOINT_MAP]
     I[L.I_N], I[L.I_M], I[L.I_D], I[L.I_K], I[L.I_L] = n, m, d, k, m - k
     I[L.I_NQ] = spec.nq
@@ -472,7 +489,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
     for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
-                 "STF", "SRH", "SOB", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+                 "STF", "SRH", "SOB", "SRG", "O0", "OTAU", "OINFO", "OMASK", "R0"):
         I[getattr(L, "I_" + name)] = lay[name]
     I[L.I_NB] = nb
     I[L.I_CONS] = len(I)

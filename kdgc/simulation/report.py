@@ -36,6 +36,8 @@ saturated_fraction     —       t>=0     share of samples where the controller 
 stuck_time             s       t>=0     time the controller's stuck-arm detector was on
                                         (diagnostic ``stuck``: the arm did not move as
                                         commanded)
+ringing_time           s       t>=0     time the controller's force-loop monitor saw a
+                                        growing oscillation (diagnostic ``ringing``)
 =====================  ======  =======  ===================================================
 
 "over" is the span of samples a value is taken over (:data:`SPANS`; the printed table
@@ -88,7 +90,7 @@ UNITS = {
     "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
     "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
     "contact_lost": "s", "saturated_fraction": "-", "link_contact_depth": "m",
-    "stuck_time": "s",
+    "stuck_time": "s", "ringing_time": "s",
 }
 
 #: default bounds (a value above its bound is flagged; None: reported, not checked).
@@ -109,6 +111,7 @@ DEFAULT_BOUNDS = {
     "saturated_fraction": None,  # [-]
     "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
     "stuck_time": 0.0,          # [s] the arm did not move as commanded (a blocked joint)
+    "ringing_time": 0.0,        # [s] the force loop rang with a growing amplitude
 }
 
 #: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
@@ -362,6 +365,8 @@ def health_report(res, bounds: dict | None = None,
       engine with ``collisions="all"``);
     * ``stuck_time`` ≤ 0 [s]: the stuck-arm detector of the controller's force observer
       never fired (docs/conventions.md §2.14);
+    * ``ringing_time`` ≤ 0 [s]: the force loop's ringing monitor never fired
+      (docs/stability.md);
     * ``force_err_max``, ``null_err_max``, ``impact_speed``, ``effort_ratio_max``,
       ``saturated_fraction``: reported, not checked.
 
@@ -448,6 +453,9 @@ def health_report(res, bounds: dict | None = None,
     stuck = _diag(res, "stuck")  # (a hybrid controller with a force observer)
     if stuck is not None and T > 1:
         values["stuck_time"] = float(np.sum(stuck > 0.5)) * float(t[1] - t[0])
+    ringing = _diag(res, "ringing")  # (the laws that command a force)
+    if ringing is not None and T > 1:
+        values["ringing_time"] = float(np.sum(ringing > 0.5)) * float(t[1] - t[0])
 
     values = {name: values[name] for name in UNITS if name in values}
     used = {name: bnd[name] for name in values}
