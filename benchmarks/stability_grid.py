@@ -5,11 +5,13 @@ Run on demand (a few minutes; not part of the test suite):
     python benchmarks/stability_grid.py [--duration 2.0] [--json out.json]
 
 For each arm (the paper's planar arm, the Panda, the xArm 7, the Kinova j2s6s200
-and a hand-written light 4-DOF planar arm), force gain K_F (= I_F), contact
-stiffness and force-measurement delay, it builds the hybrid controller of a
-Panda-table-like task (a plane at the start tip, press 10 N, slide 0.1 m), asks
-the model for its verdict at the start configuration and simulates the run for
-``duration`` seconds. The simulated outcome is "unstable" when the run diverges
+and a hand-written light 4-DOF planar arm), start pose (q0 and ``--poses`` − 1 drawn at
+random, seeded), force gain K_F (= I_F), contact stiffness and force-measurement delay,
+it builds the hybrid controller of a Panda-table-like task (a plane at the start tip,
+press 10 N, slide 0.1 m), asks the model for its verdict over the run's nominal path
+(``stability.analyse_controller``) and simulates the run for ``duration`` seconds. It
+also prints how much m_F changes over each run and when the force loop's ringing monitor
+fired against when a run diverged. The simulated outcome is "unstable" when the run diverges
 (non-finite state) or the contact force rings with a growing amplitude (its
 oscillation over the last 0.2 s larger than over 0.2-0.4 s, and larger than 1 N);
 the table prints the verdicts and the mismatches.
@@ -49,9 +51,30 @@ def arms():
     return out
 
 
-def task(robot, K_F, stiffness, delay, dt=1e-3):
-    """(controller, contact, sensor) of the table task for this arm."""
-    s = robot.compute(robot.q0, np.zeros(robot.nv))
+def start_poses(robot, count, rng):
+    """robot.q0 and ``count`` − 1 configurations drawn near it within the joint limits with
+    σ_min/σ_max ≥ 0.05 (seeded)."""
+    import pinocchio as pin
+
+    out = [robot.q0]
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    for _ in range(2000):
+        if len(out) >= count:
+            break
+        q = pin.integrate(robot.model, robot.q0, rng.uniform(-0.6, 0.6, robot.nv))
+        if np.any((q < lo)[finite] | (q > hi)[finite]):
+            continue
+        sv = np.linalg.svd(robot.compute(q, np.zeros(robot.nv)).J, compute_uv=False)
+        if sv[-1] >= 0.05 * sv[0]:
+            out.append(q)
+    return out
+
+
+def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3):
+    """(controller, contact, sensor) of the table task for this arm, from q0."""
+    q0 = robot.q0 if q0 is None else q0
+    s = robot.compute(q0, np.zeros(robot.nv))
     d = robot.position_dim
     if d == 2:
         normal = np.array([1.0, 0.0])
@@ -71,50 +94,87 @@ def task(robot, K_F, stiffness, delay, dt=1e-3):
     return ctrl, contact, sensor
 
 
-def simulated_unstable(robot, ctrl, contact, sensor, duration):
+def simulated_unstable(robot, ctrl, contact, sensor, duration, q0):
+    """(unstable, why, t_diverged or None, t the ringing monitor fired or None, the
+    relative change of m_F over the run) of one simulated run."""
+    t_div = None
     try:
-        res = kdgc.simulate(robot, ctrl, contact, duration=duration, sensor=sensor)
-    except kdgc.SimulationDiverged:
-        return True, "diverged"
+        res = kdgc.simulate(robot, ctrl, contact, duration=duration, sensor=sensor, q0=q0)
+    except kdgc.SimulationDiverged as exc:
+        res, t_div = exc.result, float(exc.result.t[-1])
     except kdgc.KdgcError as exc:  # e.g. a singular configuration after the tip flew off
-        return True, type(exc).__name__
+        return True, type(exc).__name__, None, None, np.nan
+    d = res.diagnostics
+    ring = d["ringing"] if "ringing" in d else np.zeros(len(res.t))
+    t_ring = float(res.t[np.argmax(ring > 0.5)]) if ring.max() > 0.5 else None
+    m_F = d["m_F"][np.isfinite(d["m_F"]).all(axis=1), 0] if "m_F" in d else np.array([np.nan])
+    change = float(np.ptp(m_F) / np.min(m_F)) if m_F.size else np.nan
+    if t_div is not None:
+        return True, "diverged", t_div, t_ring, change
     f = np.linalg.norm(res.f, axis=1)
     t = res.t
     end = t >= duration - 0.2
     late = np.ptp(f[end])
     early = np.ptp(f[(t >= 0.2) & (t < 0.4)])
     if np.mean(f[end] < 1.0) > 0.5:  # 10 N demanded: the tip bounced off and stays off
-        return True, f"contact lost (ringing {early:.2g} N before)"
+        return True, f"contact lost (ringing {early:.2g} N before)", None, t_ring, change
     grows = late > max(1.0, early)
-    return bool(grows), f"ringing {early:.2g} -> {late:.2g} N"
+    return bool(grows), f"ringing {early:.2g} -> {late:.2g} N", None, t_ring, change
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--poses", type=int, default=2,
+                    help="start poses per arm: q0 and random ones (seeded)")
+    ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
     rows = []
     t0 = time.perf_counter()
-    grid = list(itertools.product(arms().items(), (1.0, 3.0, 10.0, 40.0), (1e3, 1e4, 1e5, 1e6),
+    points = [(name, robot, i, q0) for name, robot in arms().items()
+              for i, q0 in enumerate(start_poses(robot, args.poses, rng))]
+    grid = list(itertools.product(points, (1.0, 3.0, 10.0, 40.0), (1e3, 1e4, 1e5, 1e6),
                                   (0, 1)))
-    for (name, robot), K_F, K, delay in grid:
-        ctrl, contact, sensor = task(robot, K_F, K, delay)
-        rep = stability.analyse_controller(ctrl, contact, delay=delay)
-        sim, why = simulated_unstable(robot, ctrl, contact, sensor, args.duration)
-        rows.append({"arm": name, "K_F": K_F, "stiffness": K, "delay": delay,
-                     "m_F": rep.effective_mass[0], "model_stable": rep.stable,
+    verdict = {True: "stable", False: "UNSTABLE"}
+    for (name, robot, pose, q0), K_F, K, delay in grid:
+        ctrl, contact, sensor = task(robot, K_F, K, delay, q0)
+        try:  # over the run's nominal path from q0
+            rep = stability.analyse_controller(ctrl, contact, delay=delay, q_start=q0,
+                                               duration=args.duration)
+        except kdgc.KdgcError as exc:
+            print(f"{name:<8} pose {pose} K_F {K_F:g} K {K:.0e} delay {delay}: no verdict "
+                  f"({type(exc).__name__})")
+            continue
+        sim, why, t_div, t_ring, change = simulated_unstable(robot, ctrl, contact, sensor,
+                                                             args.duration, q0)
+        rows.append({"arm": name, "pose": pose, "K_F": K_F, "stiffness": K, "delay": delay,
+                     "m_F": rep.effective_mass[0], "m_F_change": change,
+                     "model_stable": rep.stable,
                      "force_radius": rep.spectral_radius["force"],
                      "force_damping_ratio": rep.damping_ratio["force"],
-                     "sim_stable": not sim, "sim": why})
+                     "sim_stable": not sim, "sim": why, "t_diverged": t_div, "t_ringing": t_ring})
         r = rows[-1]
         mark = "" if r["model_stable"] == r["sim_stable"] else "  <-- mismatch"
-        verdict = {True: "stable", False: "UNSTABLE"}
-        print(f"{name:<8} K_F {K_F:>6g} K {K:>8.0e} delay {delay}  m_F {r['m_F']:7.3f} kg  "
-              f"rho {r['force_radius']:.4f}  model {verdict[r['model_stable']]:8}"
-              f" sim {verdict[r['sim_stable']]:8} ({why}){mark}", flush=True)
+        ring = "" if t_ring is None else f" ringing at {t_ring:.3f} s"
+        print(f"{name:<8} pose {pose} K_F {K_F:>4g} K {K:>6.0e} delay {delay}  m_F "
+              f"{r['m_F']:7.3f} kg (+{100 * change:.0f} %)  rho {r['force_radius']:.4f}  model "
+              f"{verdict[r['model_stable']]:8} sim {verdict[r['sim_stable']]:8} ({why}){ring}"
+              f"{mark}", flush=True)
+    n = len(rows)
     agree = sum(r["model_stable"] == r["sim_stable"] for r in rows)
-    print(f"\n{agree}/{len(rows)} points agree ({100 * agree / len(rows):.1f} %) in "
+    missed = sum(r["model_stable"] and not r["sim_stable"] for r in rows)
+    moving = sum(r["m_F_change"] >= 0.3 for r in rows)
+    div = [r for r in rows if r["t_diverged"] is not None]
+    early = sum(r["t_ringing"] is not None and r["t_diverged"] - r["t_ringing"] >= 0.1
+                for r in div)
+    quiet = [r for r in rows if r["sim_stable"]]
+    false = sum(r["t_ringing"] is not None for r in quiet)
+    print(f"\n{agree}/{n} points agree ({100 * agree / max(n, 1):.1f} %), {missed} "
+          f"'model stable, simulation unstable'; {moving} points where m_F changes by >= 30 % "
+          f"over the run; the ringing monitor warned >= 0.1 s before {early} of {len(div)} "
+          f"divergences and fired on {false} of {len(quiet)} stable runs; "
           f"{time.perf_counter() - t0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
