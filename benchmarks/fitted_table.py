@@ -61,7 +61,7 @@ def poses(robot, rng, count):
     return out
 
 
-def run(robot, q0):
+def run(robot, q0, motion_bandwidth=None):
     s = robot.compute(q0, np.zeros(robot.nv))
     if robot.position_dim == 2:
         normal, slide = np.array([1.0, 0.0]), np.array([0.0, 0.1])
@@ -75,7 +75,8 @@ def run(robot, q0):
     ctrl = kdgc.HybridController(robot, plane, position=pos, force=force, null=null,
                                  torque_limit="urdf")
     _, Q = stability.nominal_path(ctrl, q_start=q0, duration=1.5)
-    gains = kdgc.HybridGains.fit(robot, plane, contact, configurations=Q)
+    gains = kdgc.HybridGains.fit(robot, plane, contact, configurations=Q,
+                                 motion_bandwidth=motion_bandwidth)
     ctrl = kdgc.HybridController(robot, plane, gains, position=pos, force=force, null=null,
                                  torque_limit="urdf")
     with warnings.catch_warnings():
@@ -96,6 +97,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=3)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--motion-bandwidth", type=float, default=None,
+                    help="fit's motion bandwidth [rad/s] (default: fit's own, 30 at 1 kHz)")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     print(f"{'arm':<8} {'pose':>4} {'force err N':>12} {'tangent m':>10} {'|tau|/lim':>9} "
@@ -104,7 +107,7 @@ def main(argv=None) -> int:
     for name, robot in arms().items():
         for i, q0 in enumerate(poses(robot, rng, args.poses)):
             try:
-                r = run(robot, q0)
+                r = run(robot, q0, args.motion_bandwidth)
             except kdgc.KdgcError as exc:
                 print(f"{name:<8} {i:>4} {type(exc).__name__}: {str(exc)[:90]}")
                 total += 1
