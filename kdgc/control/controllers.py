@@ -536,7 +536,7 @@ class _KDGCController:
                 g, g_dot = spec.null.state_field(q, v)
             else:
                 s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
-                g, g_dot = spec.null.field(s, numpy_step.joint_split(spec.singularity, s))
+                g, g_dot = spec.null.field(s, spec.singularity.split(s))
             buf.x_null[:n] = as_array(g, (n,), "null field g")
             buf.x_null[n:] = as_array(g_dot, (n,), "null field rate g_dot")
 
@@ -549,7 +549,7 @@ class _KDGCController:
             x = {"t": np.array([t]), "q": q, "v": v, "f": f}[name]
             return NonFiniteError(name, np.flatnonzero(~np.isfinite(x)).tolist())
         if status == L.SINGULAR:
-            return numpy_step.singular_error(spec.singularity, info[L.O_SMIN], info[L.O_SMAX])
+            return spec.singularity.singular(info[L.O_SMIN], info[L.O_SMAX])
         if status == L.BAD_T_ORDER:
             return numpy_step.time_order_error(t, float(self._buf.obs[L.SOB_CLOCK_T]))
         try:

@@ -63,6 +63,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from kdgc.control._layout import RECORD
+from kdgc.control.laws.common import effective_masses
 from kdgc.decomposition import NullBasisContinuation
 
 #: the record's keys of size 1 (read as floats)
@@ -106,12 +107,9 @@ def lazy_values(spec, rows: np.ndarray, at: dict, continuation: NullBasisContinu
         continuation.commit(N[i])
     A = np.concatenate([M @ (Jp @ E_P), np.swapaxes(J, 1, 2) @ E_F, M @ N], axis=2)
     sA = np.linalg.svd(A, compute_uv=False)
-    W = np.swapaxes(J, 1, 2) @ E_F  # Jᵀ e_j (T, n, k): m_F,j = (e_jᵀ J M⁻¹ Jᵀ e_j)⁻¹
-    with np.errstate(divide="ignore"):
-        m_F = 1.0 / np.einsum("tij,tij->tj", W, np.linalg.solve(M, W))
     return {"sigma_min": S[:, -1], "cond_J": _condition(S), "cond_A": _condition(sA),
             "qdot_null": np.einsum("tir,ti->tr", N, v),
-            "qdot_null_d": np.einsum("tir,ti->tr", N, g), "m_F": m_F}
+            "qdot_null_d": np.einsum("tir,ti->tr", N, g), "m_F": effective_masses(M, J, E_F)}
 
 
 class Diagnostics(Mapping):

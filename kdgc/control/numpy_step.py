@@ -47,29 +47,12 @@ from kdgc.control.laws import (
 )
 from kdgc.control.policies import RING_COUNT_CAP, growth_rate
 from kdgc.control.references import evaluate, evaluate_pose
-from kdgc.decomposition import JointSplit
 from kdgc.dynamics import task_split
-from kdgc.errors import ConfigurationError, NonFiniteError, SingularConfiguration
+from kdgc.errors import ConfigurationError, NonFiniteError
 from kdgc.robot import Snapshot
 from kdgc.task_space import TaskSplit
 
 _log3 = pin.log3
-
-
-def joint_split(policy, s: Snapshot) -> JointSplit:
-    """J⁺, N, P_null, J̇⁺ at the snapshot under the singularity policy (eqs. 1-9):
-    :meth:`kdgc.SingularityPolicy.split`.
-
-    Raises:
-        SingularConfiguration: σ_min/σ_max below the policy's threshold ("raise").
-    """
-    return policy.split(s)
-
-
-def singular_error(policy, sigma_min: float, sigma_max: float) -> SingularConfiguration:
-    """The error of a step rejected at a singular configuration
-    (:meth:`kdgc.SingularityPolicy.singular`)."""
-    return policy.singular(sigma_min, sigma_max)
 
 
 def surface_split(spec, s: Snapshot) -> TaskSplit:
@@ -189,7 +172,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     clock = buf.obs
     if clock[L.SOB_CLOCK_SET] > 0.5 and t < clock[L.SOB_CLOCK_T]:
         raise time_order_error(t, float(clock[L.SOB_CLOCK_T]))
-    js = joint_split(spec.singularity, s)
+    js = spec.singularity.split(s)
     ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
     p_d, pd_ref, a_ff, R_d, held = position_reference(spec, t, R_hold)

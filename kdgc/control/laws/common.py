@@ -143,7 +143,9 @@ def effective_masses(M, J, E_F):
     (k,) [kg] for the columns e_j of E_F (m, k), J (m, n) in task coordinates (world axes):
     what the force loop of that direction pushes against (docs/stability.md). The
     scheduled force gains follow it (:func:`kdgc.control.laws.hybrid.scheduled`); with one
-    force direction it is the m_F of :func:`kdgc.control.stability.effective_mass`."""
-    W = J.T.dot(E_F)                      # Jᵀ e_j (n, k)
+    force direction it is the m_F of :func:`kdgc.control.stability.effective_mass`.
+    Stacks of them work alike: M (T, n, n), J (T, m, n), E_F (T, m, k) -> (T, k)."""
+    W = np.swapaxes(J, -1, -2) @ E_F     # Jᵀ e_j (…, n, k)
     X = np.linalg.solve(M, W)             # M⁻¹ Jᵀ e_j
-    return 1.0 / np.einsum("ij,ij->j", W, X)
+    with np.errstate(divide="ignore"):
+        return 1.0 / np.einsum("...ij,...ij->...j", W, X)
