@@ -411,7 +411,7 @@ class _KDGCController:
                 if status == L.OK_STUCK:  # accepted; the stuck-arm detector fired
                     if python_parts:
                         self._commit_held()
-                    self._warn_stuck(t)
+                    self._warn_detectors(t)
                     return tau.copy()
             return self._checked_call(t, q, v, f)
         finally:
@@ -424,14 +424,13 @@ class _KDGCController:
         f = as_array(f, self._shapes[2], "f")
         q, v, f = _plain(q), _plain(v), _plain(f)
         M, h, J6, J6dot, oMf = self.robot._kinematics(q, v, self._data)
-        if self.joint_friction is not None:  # (the compiled step adds it to data.nle itself)
-            h = h + self.joint_friction * np.tanh(v / self.friction_speed)
+        h = self._passive(h, v, damping=False)  # (_kinematics' h has D v already)
         step = self._step
         if step is None:
             s = self.robot._snapshot(q, v, M, h, J6, J6dot, oMf)
             tau = numpy_step.step(self._spec, self._buf, t, s, f).copy()
             if self._buf.info[L.O_STUCK_NEW] > 0.5 or self._buf.info[L.O_RING_NEW] > 0.5:
-                self._warn_stuck(t)
+                self._warn_detectors(t)
             return tau
         if self._python_parts:
             self._python_inputs(t, q, v, M, h, J6, J6dot, oMf)
@@ -444,7 +443,7 @@ class _KDGCController:
             raise self._rejection(status, t, q, v, f, J6, oMf)
         self._commit_held()
         if status == L.OK_STUCK:
-            self._warn_stuck(t)
+            self._warn_detectors(t)
         return self._tau.copy()
 
     def _concurrent(self) -> ConcurrentCallError:
@@ -454,7 +453,7 @@ class _KDGCController:
             "controller is one control loop, its state advances with every call; give each "
             "thread its own controller (copy.deepcopy(ctrl) before the threads start)")
 
-    def _warn_stuck(self, t: float) -> None:
+    def _warn_detectors(self, t: float) -> None:
         """The warnings of a step where a detector fired for the first time: the stuck-arm
         detector (docs/conventions.md §2.14), the force loop's ringing monitor
         (docs/stability.md)."""
@@ -488,11 +487,12 @@ class _KDGCController:
             if not R[9] > 0.5:
                 R[:9], R[9] = self._buf.x_pos[self._spec.pdim + 2 * self._spec.m:], 1.0
 
-    def _passive(self, h, v):
+    def _passive(self, h, v, damping: bool = True):
         """h (n,) [N m] with the passive joint torques the controller models: the URDF's
-        damping D v and the compensated friction F_c tanh(v / v_s) (a new array; the
-        compiled step adds both to Pinocchio's data.nle itself)."""
-        if self._damping is not None:
+        damping D v (unless ``damping`` is False: an h that has it) and the compensated
+        friction F_c tanh(v / v_s) (a new array where either is added; the compiled step
+        adds both to Pinocchio's data.nle itself)."""
+        if damping and self._damping is not None:
             h = h + self._damping * v
         if self.joint_friction is not None:
             h = h + self.joint_friction * np.tanh(v / self.friction_speed)
