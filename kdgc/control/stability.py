@@ -390,14 +390,14 @@ def analyse(robot, gains, surface=None, stiffness: float = 0.0, damping: float =
 
 
 def analyse_controller(controller, contact, delay: int = 0, configurations=None,
-                       q_start=None, duration: float | None = None):
+                       q_start=None, duration: float | None = None, times=None):
     """:func:`analyse` for a built controller and a :class:`SpringDamperContact`, over the
     run's nominal path (:func:`nominal_path` from ``q_start``, default robot.q0, for
-    ``duration`` [s], default the reference's motion) unless ``configurations`` are given:
-    the report then says when along the run the force loop's margin is least."""
+    ``duration`` [s], default the reference's motion) unless ``configurations`` are given
+    (with their ``times`` [s] along the run, if they have them): the report then says when
+    along the run the force loop's margin is least."""
     gains = getattr(controller, "law_gains", None)
     ff = controller.force_filter
-    times = None
     if configurations is None and controller.surface is not None:
         times, configurations = nominal_path(controller, q_start, duration)
     rep = analyse(controller.robot, gains, controller.surface,

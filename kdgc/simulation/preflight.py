@@ -18,7 +18,7 @@ Warnings are :class:`kdgc.KdgcWarning`; errors are :class:`kdgc.ConfigurationErr
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -150,9 +150,8 @@ def _verdict(controller, contact, sensor, q0) -> Verdict | None:
     delay = sensor.delay_steps if isinstance(sensor, ForceSensor) else 0
     try:  # over the run's nominal path: where the null motion takes the arm
         times, Q = stability.nominal_path(controller, q_start=q0)
-        rep = replace(stability.analyse_controller(controller, contact, delay=delay,
-                                                   configurations=Q),
-                      times=tuple(float(t) for t in times))
+        rep = stability.analyse_controller(controller, contact, delay=delay, configurations=Q,
+                                           times=times)
     except SingularConfiguration as exc:
         warnings.warn(
             f"the stability of the run's loops is not checked: {exc}", KdgcWarning,
