@@ -17,7 +17,9 @@ and the m_F range, against the issue's targets (0.05 N, 1e-4 m, 1).
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -25,40 +27,22 @@ import kdgc
 from kdgc.control import stability
 from kdgc.experiments.arms import light_planar
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stability_grid import kinova, start_poses  # noqa: E402
+
 K_ENV, D_ENV = 1e5, 100.0
 
 
 def arms():
     out = {name: kdgc.load_robot(name, load_visuals=False) for name in kdgc.ROBOTS}
     out["light4"] = light_planar()
-    from kdgc.registry import example_robot_data_share
-
-    urdf = (example_robot_data_share()
-            / "example-robot-data/robots/kinova_description/robots/kinova.urdf")
-    kinova = kdgc.Robot.from_urdf(urdf, "j2s6s200_end_effector", task="position",
-                                  load_visuals=False)
-    kinova.q0 = kinova.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))
-    out["kinova"] = kinova
+    out["kinova"] = kinova()
     return out
 
 
 def poses(robot, rng, count):
-    """``count`` start configurations near q0 with σ_min/σ_max ≥ 0.05."""
-    import pinocchio as pin
-
-    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
-    out = []
-    for _ in range(2000):
-        q = pin.integrate(robot.model, robot.q0, rng.uniform(-0.5, 0.5, robot.nv))
-        finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
-        if np.any((q < lo)[finite] | (q > hi)[finite]):
-            continue
-        sv = np.linalg.svd(robot.compute(q, np.zeros(robot.nv)).J, compute_uv=False)
-        if sv[-1] >= 0.05 * sv[0]:
-            out.append(q)
-            if len(out) == count:
-                break
-    return out
+    """``count`` start configurations within ±0.5 rad of q0 with σ_min/σ_max ≥ 0.05."""
+    return start_poses(robot, count, rng, spread=0.5, include_q0=False)
 
 
 def run(robot, q0, motion_bandwidth=None):

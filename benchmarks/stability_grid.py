@@ -32,37 +32,43 @@ from kdgc.control import stability
 from kdgc.experiments.arms import light_planar
 
 
+def kinova() -> kdgc.Robot:
+    """example-robot-data's Kinova j2s6s200, position task, at a bent start pose."""
+    from kdgc.registry import example_robot_data_share
+
+    urdf = (example_robot_data_share()
+            / "example-robot-data/robots/kinova_description/robots/kinova.urdf")
+    robot = kdgc.Robot.from_urdf(urdf, "j2s6s200_end_effector", task="position",
+                                 load_visuals=False)
+    robot.q0 = robot.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))  # bent
+    return robot
+
+
 def arms():
     out = {"planar3": kdgc.load_robot("planar3", load_visuals=False),
            "panda": kdgc.load_robot("panda", task="position", load_visuals=False),
            "xarm7": kdgc.load_robot("xarm7", task="position", load_visuals=False),
            "light4": light_planar()}
     try:
-        from kdgc.registry import example_robot_data_share
-
-        share = example_robot_data_share()
-        urdf = share / "example-robot-data/robots/kinova_description/robots/kinova.urdf"
-        kinova = kdgc.Robot.from_urdf(urdf, "j2s6s200_end_effector", task="position",
-                                      load_visuals=False)
-        kinova.q0 = kinova.configuration(np.array([4.8, 2.9, 1.0, 4.2, 1.4, 1.3]))  # bent
-        out["kinova"] = kinova
+        out["kinova"] = kinova()
     except Exception as exc:  # noqa: BLE001 (the grid runs without it)
         print(f"kinova not loaded: {exc}")
     return out
 
 
-def start_poses(robot, count, rng):
-    """robot.q0 and ``count`` − 1 configurations drawn near it within the joint limits with
-    σ_min/σ_max ≥ 0.05 (seeded)."""
+def start_poses(robot, count, rng, spread=0.6, include_q0=True):
+    """``count`` start configurations: robot.q0 (unless ``include_q0`` is False) and
+    configurations drawn at random (seeded by ``rng``) within ±``spread`` [rad] of it, inside
+    the joint limits, with σ_min/σ_max ≥ 0.05."""
     import pinocchio as pin
 
-    out = [robot.q0]
+    out = [robot.q0] if include_q0 else []
     lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
     finite = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
     for _ in range(2000):
         if len(out) >= count:
             break
-        q = pin.integrate(robot.model, robot.q0, rng.uniform(-0.6, 0.6, robot.nv))
+        q = pin.integrate(robot.model, robot.q0, rng.uniform(-spread, spread, robot.nv))
         if np.any((q < lo)[finite] | (q > hi)[finite]):
             continue
         sv = np.linalg.svd(robot.compute(q, np.zeros(robot.nv)).J, compute_uv=False)
