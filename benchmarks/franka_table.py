@@ -1,19 +1,20 @@
 """The table task on an FR3 through pylibfranka against franky-sim, on demand (not a
-test: it ended in a safety stop once in three fresh-clone runs, a 100 N contact transient at
-0.4 s, and its tracking is bounded by the FR3's joint friction; docs/hardware.md):
+test: it runs two 2.5 s tasks on the server and two MuJoCo simulations):
 
     python benchmarks/franka_table.py
 
 A plane at the start tip, slide 0.1 m along +y in 1 s, the force ramped 0 → 30 N, held to
 2.5 s, Franka's rate limit on; printed beside the same task in
-kdgc.simulate(engine="mujoco") with the same contact (1e4 N/m, 100 N s/m): the end force
-from the server's contact and the tangential error after 0.1 s from the q it sent.
+kdgc.simulate(engine="mujoco") with the same contact (1e4 N/m, 100 N s/m) on the same
+model: the end force from the server's contact and the tangential error after 0.1 s from
+the q it sent.
 
-Run twice on the server: without and with the joints' Coulomb friction compensated
-(``kdgc.JointFriction`` at franky-sim's own values, :data:`SERVER_FRICTION`, from its FR3
-MJCF; its joints 1-4 also carry a motor armature of 0.195 kg m² that the model it reports
-through ``load_model()`` leaves out, which kdgc's model check therefore cannot take in);
-the MuJoCo runs compensate the URDF's 0.2 N m.
+kdgc's model is franky-sim's FR3 as it simulates it (``Robot.with_joints`` with its MJCF's
+motor armature, joint friction and damping, :func:`franka_server.franky_joints`; its
+``load_model()`` leaves the armature out, as libfranka's does, and the model check takes
+that into account). Run twice: the joints' friction compensated by its model
+(``kdgc.JointFriction()``, F_c tanh(v / v_s)) and by the friction observer
+(``kdgc.JointFriction(observer=True)``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from franka_server import Server  # noqa: E402
+from franka_server import Server, franky_joints  # noqa: E402
 
 import kdgc  # noqa: E402
 from kdgc.experiments.validation import table_setup  # noqa: E402
@@ -38,10 +39,6 @@ def _tip(robot, q):
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, np.asarray(q, dtype=float))
     return data.oMf[robot.tip_id].translation.copy()
-
-
-#: franky-sim's FR3 joint friction (frictionloss [N m] in franky_sim/assets/fr3.xml)
-SERVER_FRICTION = (1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248)
 
 
 def _on_server(fr3, z0, friction):
@@ -71,18 +68,17 @@ def _task(q0):
 
 
 def main() -> int:
-    fr3 = kdgc.load_robot("fr3")
+    fr3 = kdgc.load_robot("fr3").with_joints(**franky_joints())
     z0 = _tip(fr3, fr3.q0)[2]
     code = 0
-    for label, server, sim in (("no friction compensation", None, None),
-                               ("friction compensated", kdgc.JointFriction(SERVER_FRICTION),
-                                "urdf")):
-        out = _on_server(fr3, z0, server)
+    for label, friction in (("friction model", kdgc.JointFriction()),
+                            ("friction observer", kdgc.JointFriction(observer=True))):
+        out = _on_server(fr3, z0, friction)
         if out is None:
             code = 1
             continue
         q0, res, err = out
-        ctrl_sim, contact, _, _ = table_setup(fr3, "hybrid", friction_compensation=sim,
+        ctrl_sim, contact, _, _ = table_setup(fr3, "hybrid", friction_compensation=friction,
                                               **_task(q0))
         mj = kdgc.simulate(fr3, ctrl_sim, contact, q0=q0, duration=2.5, engine="mujoco")
         err_sim = mj.diagnostics["tangent_err"][mj.t >= 0.1].max()

@@ -418,6 +418,45 @@ class Robot:
                      self.collision_model, self.name, self.urdf_path, self.package_dirs,
                      dict(self.locked_joints))
 
+    def with_joints(self, armature=None, friction=None, damping=None) -> Robot:
+        """The same arm with other joint parameters: a copy of its Pinocchio model (the
+        original is not changed), each given per joint (n,) or one number for all joints,
+        None to keep the model's:
+
+        Args:
+            armature: the motor inertia reflected at each joint [kg m²] (added to the
+                diagonal of M(q) by Pinocchio, on both engines and in every controller).
+            friction: the joints' Coulomb friction F_c [N m] (what MuJoCo simulates as
+                ``frictionloss`` and ``JointFriction("urdf")`` compensates).
+            damping: the joints' viscous damping D [N m s/rad] (part of h(q, v) = C v + g +
+                D v on both engines).
+
+        A robot's own model may leave the motor inertia out (libfranka's does:
+        :class:`kdgc.hardware.Franka` checks M(q) without the armature).
+
+        Raises:
+            ConfigurationError, ShapeError: a value that is not finite and >= 0, or not one
+                per joint.
+        """
+        model = pin.Model(self.model)
+        for name, value in (("armature", armature), ("friction", friction),
+                            ("damping", damping)):
+            if value is None:
+                continue
+            if isinstance(value, bool | np.bool_):
+                raise ConfigurationError(f"{name} must be a number or {self.nv} numbers, got "
+                                         f"{value!r}")
+            x = np.asarray(value, dtype=float)
+            if x.ndim == 0:
+                x = np.full(self.nv, float(x))
+            x = as_array(x, (self.nv,), name)
+            if np.any(x < 0):
+                raise ConfigurationError(f"joint {name} must be >= 0 per joint, got {x}")
+            setattr(model, name, x.copy())
+        return Robot(model, self.tip_frame, self.task, self.q0.copy(), self.visual_model,
+                     self.collision_model, self.name, self.urdf_path, self.package_dirs,
+                     dict(self.locked_joints))
+
     # ------------------------------------------------------------ properties
     @property
     def nq(self) -> int:

@@ -41,6 +41,7 @@ from kdgc.control._layout import (
     F_CL_THRESHOLD,
     F_DT,
     F_FILTER_ALPHA,
+    F_FRIC_ALPHA,
     F_FRIC_SPEED,
     F_KAPPA,
     F_NRM_ALPHA,
@@ -70,6 +71,7 @@ from kdgc.control._layout import (
     I_DIAG,
     I_EDOT,
     I_FILT,
+    I_FOBS,
     I_FORCE,
     I_FRC,
     I_FRIC,
@@ -172,6 +174,7 @@ from kdgc.control._layout import (
     R_STUCK,
     R_TANGENT_ERR,
     R_TAU_CMD_MAX,
+    R_TAU_FRICTION,
     R_V,
     REF_NATIVE,
     SEG_CONSTANT,
@@ -897,16 +900,45 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         od = I[I_ODAMP]
         for j in range(n_):
             h[j] += B[od + j] * v[j]
-    if I[I_FRIC] != 0:  # the compensated joint friction: h + F_c tanh(v / v_s)
-        of, vs = I[I_OFRIC], B[F_FRIC_SPEED]
-        for j in range(n_):
-            h[j] += B[of + j] * np.tanh(v[j] / vs)
     n, m, d, k, l = I[I_N], I[I_M], I[I_D], I[I_K], I[I_L]
     pose, pdim = I[I_POSE], I[I_PDIM]
     rows = I[I_ROW0:I_ROW0 + m]
     oi = I[I_OINFO]
     W = B[I[I_W0]:I[I_W0] + I[I_NW]]  # the workspace
     o = 0
+    # ---- the compensated joint friction τ̂_f, added to h (laws.friction_observer)
+    tf, o = _take(W, o, n)
+    tf[:] = 0.0
+    if I[I_FRIC] != 0:
+        of = I[I_OFRIC]
+        if I[I_FOBS] != 0:  # the observer: the residual of the last period, within ±F_c
+            sob = I[I_SOB]
+            o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
+            o_fr = o_M + n * n
+            dt_k = t - B[sob + SOB_T]
+            if B[sob + SOB_FLAG_PREV] > 0.5 and 0.5 * B[F_DT] <= dt_k <= 2.0 * B[F_DT]:
+                alpha_f = B[F_FRIC_ALPHA]
+                for i in range(n):
+                    s = 0.0
+                    for j in range(n):
+                        s += (M[i, j] + B[o_M + i * n + j]) * (v[j] - B[o_v + j])
+                    jtf = 0.0
+                    for ir in range(m):
+                        jtf += J6[rows[ir], i] * f_in[ir]
+                    # (the stored h has the last estimate in it: its model part is h − τ̂_f)
+                    res_f = (B[o_tau + i] - 0.5 * (h[i] + B[o_h + i] - B[o_fr + i])
+                             - 0.5 * s / dt_k)
+                    est_f = alpha_f * B[o_fr + i] + (1.0 - alpha_f) * (res_f - jtf)
+                    tf[i] = min(max(est_f, -B[of + i]), B[of + i])
+            else:  # held where the last call is not one period back
+                for i in range(n):
+                    tf[i] = B[o_fr + i]
+        else:  # the model: F_c tanh(v / v_s)
+            vs = B[F_FRIC_SPEED]
+            for i in range(n):
+                tf[i] = B[of + i] * np.tanh(v[i] / vs)
+        for i in range(n):
+            h[i] += tf[i]
     # ---- kinematics of the tip
     J, o = _take2(W, o, m, n)
     Jdot, o = _take2(W, o, m, n)
@@ -1335,6 +1367,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         _record(I, B, force, n, m, d, k, l, pdim, e, fl, f_d, phi, P, gv, lam, nsat, tmax, p_d,
                 E_P, E_F, pdot, incontact, J, M, g, v, tl, tk, tm, stuck, residual,
                 ringing, growth)
+        otf = I[I[I_REC] + R_TAU_FRICTION]
+        for i in range(n):
+            B[otf + i] = tf[i]
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -1362,6 +1397,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             B[sob + SOB_WARNED] = 1.0
             B[oi + O_STUCK_NEW] = 1.0
         B[sob + SOB_FLAG_OBS] = 1.0 if obs_ok else 0.0
+    if I[I_TAN] == TAN_OBSERVER or I[I_NRM] != 0 or I[I_FOBS] != 0:  # the previous call
+        sob = I[I_SOB]
+        o_s, o_f, o_v, o_tau, o_h, o_M = _observer_slots(sob, m, n)
         B[sob + SOB_FLAG_PREV] = 1.0
         B[sob + SOB_T] = t
         for i in range(n):
@@ -1370,6 +1408,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             B[o_h + i] = h[i]
             for j in range(n):
                 B[o_M + i * n + j] = M[i, j]
+            B[o_M + n * n + i] = tf[i]  # (the friction estimate, after M)
     srh = I[I_SRH]
     if pose and I[I_HOLD] == HOLD_FIRST and not B[srh + 9] > 0.5:
         for i in range(3):

@@ -49,7 +49,8 @@ from pathlib import Path
  I_FORCE, I_KERNEL, I_JMAP,                  # the law's flags (kdgc.control.laws)
  I_FRIC, I_OFRIC,                            # joint friction compensated, offset (in B)
  I_MF,                                       # the law's gains follow the live m_F
- NI_FIXED) = range(78)
+ I_FOBS,                                     # the joint friction observed (not modelled)
+ NI_FIXED) = range(79)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
@@ -69,7 +70,8 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
  F_CL_THRESHOLD, F_CL_SPEED, F_CL_GAIN, F_FILTER_ALPHA, F_TAN_ALPHA, F_NRM_ALPHA,
  F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS, F_FRIC_SPEED,
  F_RING_FAST, F_RING_SLOW, F_RING_RATIO, F_RING_FLOOR, F_RING_STEPS,  # (policies.RING_*)
- NF_SCALAR) = range(24)
+ F_FRIC_ALPHA,                                                       # (JointFriction.cutoff)
+ NF_SCALAR) = range(25)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
@@ -101,12 +103,13 @@ RECORD = (
     ("ringing", "1", "force"), ("force_growth", "1", "force"),
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
+    ("tau_friction", "n", "both"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
  R_F_UNEXPLAINED, R_RINGING, R_FORCE_GROWTH, R_J, R_M, R_EPM, R_EFM, R_G, R_V,
- NR) = range(26)
+ R_TAU_FRICTION, NR) = range(27)
 
 assert NR == len(RECORD)
 
@@ -119,21 +122,23 @@ def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
 
 def workspace_size(n: int, m: int) -> int:
     """Floats of the compiled step's workspace for n joints and m task coordinates."""
-    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + 64
+    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64
 
 
 def observer_size(n: int, m: int) -> int:
-    """Floats of the force observer's state (:data:`SOB_*` offsets within it)."""
-    return 2 * m + NSOB + 3 * n + n * n
+    """Floats of the observers' state (:data:`SOB_*` offsets within it)."""
+    return 2 * m + NSOB + 4 * n + n * n
 
 
-#: the force observer's state at B[I[I_SOB] + ...]: the previous observer output's "set"
+#: the observers' state at B[I[I_SOB] + ...] (the force observer's and the joint friction
+#: observer's: both read the previous call): the previous force observer output's "set"
 #: flag, the previous call's "set" flag and t (written by the observing steps), the last
 #: accepted call's t and its "set" flag (every controller: t must not go backwards), the
 #: stuck-arm detector's count of observer steps in a row above its threshold, its flag and
 #: whether it has warned; then the fusion state s (m, world axes: its E_P part for the
 #: tangential estimate, its E_F part for the normal one), the previous observer output
-#: f_obs (m), then v (n), τ (n, after saturation), h (n) and M (n×n, row-major) of that call
+#: f_obs (m), then v (n), τ (n, after saturation), h (n, with the compensated friction) and
+#: M (n×n, row-major) of that call, and the joint friction estimate τ̂_f (n) it compensated
 (SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T, SOB_CLOCK_T, SOB_CLOCK_SET, SOB_STUCK_N, SOB_STUCK,
  SOB_WARNED, NSOB) = range(9)
 
@@ -142,7 +147,8 @@ def observer_offsets(n: int, m: int) -> dict:
     """Offsets of the observer's state parts (relative to I[I_SOB])."""
     o = NSOB
     out = {"flag_obs": SOB_FLAG_OBS, "flag_prev": SOB_FLAG_PREV, "t": SOB_T}
-    for name, size in (("s", m), ("f_obs", m), ("v", n), ("tau", n), ("h", n), ("M", n * n)):
+    for name, size in (("s", m), ("f_obs", m), ("v", n), ("tau", n), ("h", n), ("M", n * n),
+                       ("fric", n)):
         out[name] = o
         o += size
     return out

@@ -73,7 +73,7 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
                     "singularity", "torque_limit", "force_filter", "tangential", "normal",
                     "backend", "use_Edot", "record_diagnostics", "friction",
-                    "joint_friction", "friction_speed"))
+                    "joint_friction", "friction_speed", "friction_alpha"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
 
 #: the default tangential force estimate of the hybrid law (``HybridController(tangential=
@@ -143,8 +143,6 @@ class _KDGCController:
         # the URDF's joint damping: the compiled step adds D v to data.nle itself; the
         # Python parts get h + D v
         self._damping = self.robot.joint_damping
-        self.friction = friction  # the compensated joint friction (JointFriction), or None
-        self.joint_friction, self.friction_speed = joint_friction(self.robot, friction)
         if surface is not None:
             if not isinstance(surface, Surface):
                 raise ConfigurationError(
@@ -166,6 +164,10 @@ class _KDGCController:
         self.dt = as_scalar(dt, "dt")
         if self.dt <= 0:
             raise ConfigurationError(f"dt must be > 0 [s], got {self.dt}")
+        self.friction = friction  # the compensated joint friction (JointFriction), or None
+        # F_c (or None), the model's v_s and the friction observer's α (None: the model)
+        self.joint_friction, self.friction_speed, self.friction_alpha = joint_friction(
+            self.robot, friction, self.dt)
         self.record_diagnostics = _flag(diagnostics, "diagnostics")
         self.torque_limit = torque_limits(robot, torque_limit)
         self.force_filter = (None if force_filter is None
@@ -261,7 +263,7 @@ class _KDGCController:
         (and could call a rate-limited start a stuck arm). No effect without an observer or
         before the first call."""
         b = self._buf
-        if b.spec.observing and b.obs[L.SOB_FLAG_PREV] > 0.5:
+        if b.spec.keeps_previous and b.obs[L.SOB_FLAG_PREV] > 0.5:
             b.obs_tau[:] = as_array(tau, (self.robot.nv,), "applied torque")
 
     def _applied_unchecked(self, tau, offset=None) -> None:
@@ -269,7 +271,7 @@ class _KDGCController:
         hands over a finite float64 array (n,) of its own making): τ, or τ + ``offset``
         (the gravity a robot adds to what it is sent), as the observer's τ_prev."""
         b = self._buf
-        if b.spec.observing and b.obs[L.SOB_FLAG_PREV] > 0.5:
+        if b.spec.keeps_previous and b.obs[L.SOB_FLAG_PREV] > 0.5:
             if offset is None:
                 b.obs_tau[:] = tau
             else:
@@ -490,11 +492,12 @@ class _KDGCController:
     def _passive(self, h, v, damping: bool = True):
         """h (n,) [N m] with the passive joint torques the controller models: the URDF's
         damping D v (unless ``damping`` is False: an h that has it) and the compensated
-        friction F_c tanh(v / v_s) (a new array where either is added; the compiled step
-        adds both to Pinocchio's data.nle itself)."""
+        friction's model F_c tanh(v / v_s) (a new array where either is added; the compiled
+        step adds both to Pinocchio's data.nle itself). The friction observer's estimate is
+        the step's own (it has the state), added there on both steps."""
         if damping and self._damping is not None:
             h = h + self._damping * v
-        if self.joint_friction is not None:
+        if self.joint_friction is not None and self.friction_alpha is None:
             h = h + self.joint_friction * np.tanh(v / self.friction_speed)
         return h
 

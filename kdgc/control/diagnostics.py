@@ -39,6 +39,9 @@ ringing           ()      hybrid: 1 while the force loop's ringing monitor sees 
                           docs/stability.md), else 0
 force_growth      ()      hybrid: the growth rate σ of that oscillation the      1/s
                           monitor measures (> 0 growing, < 0 decaying)
+tau_friction      (n,)    the joint friction torque the law compensated, τ̂_f    N m
+                          (JointFriction: the model F_c tanh(v/v_s) or the
+                          friction observer's estimate; 0 without)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

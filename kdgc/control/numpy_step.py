@@ -31,6 +31,8 @@ compiled path, which calls them for the parts it has no compiled counterpart of.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 
@@ -39,7 +41,9 @@ from kdgc.control.laws import (
     LAWS,
     effective_masses,
     friction_cone,
+    friction_observer,
     fused_estimate,
+    joint_residual,
     normal_band,
     observer_prediction,
     tangential_lowpass,
@@ -172,6 +176,22 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     clock = buf.obs
     if clock[L.SOB_CLOCK_SET] > 0.5 and t < clock[L.SOB_CLOCK_T]:
         raise time_order_error(t, float(clock[L.SOB_CLOCK_T]))
+    # the compensated joint friction τ̂_f [N m]: the model's is in s.h already (the
+    # controller's _passive); the observer's is added here (it needs the previous call)
+    tau_f = None
+    if spec.friction_observed:
+        ob = buf.obs
+        tau_f = buf.obs_fric.copy()  # held where the last call is not one period back
+        dt_k = t - ob[L.SOB_T]
+        if ob[L.SOB_FLAG_PREV] > 0.5 and 0.5 * spec.dt <= dt_k <= 2.0 * spec.dt:
+            # (the stored h has the last estimate in it: its model part is h − τ̂_f)
+            r = joint_residual(s.M, buf.obs_M, s.h, buf.obs_h - buf.obs_fric, s.v,
+                               buf.obs_v, buf.obs_tau, dt_k)
+            tau_f = friction_observer(r, s.J.T.dot(f_meas), buf.obs_fric,
+                                      spec.friction_alpha, spec.joint_friction)
+        s = replace(s, h=s.h + tau_f)
+    elif spec.joint_friction is not None:
+        tau_f = spec.joint_friction * np.tanh(s.v / spec.friction_speed)
     js = spec.singularity.split(s)
     ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
@@ -298,6 +318,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         rec["_E_F"][:] = ts.E_F.ravel()
         rec["_g"][:] = g
         rec["_v"][:] = s.v
+        rec["tau_friction"][:] = 0.0 if tau_f is None else tau_f
         info[L.O_RECORDED] = 1.0
     # ---- state, committed only now that the step succeeded
     if force:
@@ -319,8 +340,12 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             buf.obs_f[:], ob[L.SOB_FLAG_OBS] = f_obs, 1.0
         else:
             ob[L.SOB_FLAG_OBS] = 0.0
+    if spec.keeps_previous:  # the previous call, for the observers
+        ob = buf.obs
         ob[L.SOB_FLAG_PREV], ob[L.SOB_T] = 1.0, t
         buf.obs_v[:], buf.obs_tau[:], buf.obs_h[:], buf.obs_M[:] = s.v, tau, s.h, s.M
+        if spec.friction_observed:
+            buf.obs_fric[:] = tau_f
     info[L.O_RING_NEW] = 0.0
     if force:
         buf.ring[:] = ring[0]

@@ -155,34 +155,64 @@ def torque_limits(robot, torque_limit) -> np.ndarray | None:
 
 #: the default speed scale v_s [rad/s] of the joint-friction compensation's smoothing
 FRICTION_SPEED = 0.01
+#: the default cutoff f_c [Hz] of the joint friction observer's low-pass
+FRICTION_CUTOFF = 100.0
 
 
 @dataclass(frozen=True)
 class JointFriction:
-    """Compensation of the joints' Coulomb friction: the controller's model of the passive
-    joint torques becomes h + D v + F_c tanh(v / v_s) (docs/conventions.md §2.15), so the
-    law's τ supplies what the joints' friction takes while they move.
+    """Compensation of the joints' Coulomb friction (docs/conventions.md §2.15): the
+    controller's model of the passive joint torques becomes h + D v + τ̂_f, so the law's τ
+    supplies what the joints' friction takes.
+
+    Two ways to know τ̂_f (n,) [N m]:
+
+    * the model (``observer=False``, the default): τ̂_f = F_c tanh(v / v_s), the friction
+      of a moving joint; zero at rest, as static friction cannot be known from the state;
+    * the **friction observer** (``observer=True``): τ̂_f from the joints' residual over
+      the last period, the torque the rigid-body model, the joint's damping and the
+      measured contact force Jᵀf do not explain,
+      r_k = τ_k−1 − ½(h_k + h_k−1) − ½(M_k + M_k−1)(v_k − v_k−1)/Δt − J_kᵀ f_k,
+      low-passed at ``cutoff`` and held within ±F_c per joint:
+      τ̂_f,k = clip(α τ̂_f,k−1 + (1 − α) r_k, −F_c, F_c), α = exp(−2π f_c dt). It sees the
+      friction that holds a joint at rest (stiction) and its sign as the joint breaks
+      away, which the model cannot; F_c bounds what it may compensate, so where the arm
+      is blocked it adds at most F_c per joint, a physical friction torque.
 
     Args:
         torque: F_c per joint (n,) [N m], one number for all joints, or "urdf" (the URDF's
             ``<dynamics friction>``, ``robot.model.friction``).
-        speed: v_s [rad/s] > 0, the speed below which the compensation fades out
-            linearly (tanh): at rest it is zero, as static friction cannot be known
-            from the state (the motion integral I_P removes a static offset).
+        speed: v_s [rad/s] > 0, the speed below which the model's compensation fades out
+            linearly (tanh) (the model only).
+        observer: estimate τ̂_f with the friction observer (True) instead of the model.
+        cutoff: f_c [Hz] of the observer's low-pass, at most the Nyquist frequency
+            1/(2 dt) of the controller (the observer only).
 
-    Compensate only friction the joints have: F_c above the true friction acts as a
-    negative damping F_c / v_s [N m s/rad] near rest. kdgc's own engine simulates no
-    Coulomb friction; MuJoCo simulates the URDF's (``frictionloss``).
+    Compensate only friction the joints have: with the model, F_c above the true friction
+    acts as a negative damping F_c / v_s [N m s/rad] near rest; with the observer, F_c
+    above it only allows a larger estimate. kdgc's own engine simulates no Coulomb
+    friction; MuJoCo simulates the URDF's (``frictionloss``).
     """
 
     torque: object = "urdf"
     speed: float = FRICTION_SPEED
+    observer: bool = False
+    cutoff: float = FRICTION_CUTOFF
 
     def __post_init__(self):
         speed = _nonnegative(self.speed, "JointFriction.speed", " [rad/s]", "give v_s > 0")
         if not speed > 0:
             raise ConfigurationError(f"JointFriction.speed must be > 0 [rad/s], got {speed}")
         object.__setattr__(self, "speed", speed)
+        if not isinstance(self.observer, bool | np.bool_):
+            raise ConfigurationError(
+                f"JointFriction.observer must be True (the friction observer) or False (the "
+                f"model F_c tanh(v / v_s)), got {self.observer!r}")
+        object.__setattr__(self, "observer", bool(self.observer))
+        object.__setattr__(self, "cutoff", _cutoff(
+            self.cutoff, "JointFriction.cutoff",
+            f"give the friction observer's cutoff frequency f_c > 0 in Hz, e.g. "
+            f"JointFriction(observer=True, cutoff={FRICTION_CUTOFF:g})"))
         t = self.torque
         if isinstance(t, str):
             if t != "urdf":
@@ -226,12 +256,24 @@ class JointFriction:
                                      f"got {F}")
         return F
 
+    def alpha(self, dt: float) -> float | None:
+        """The friction observer's low-pass coefficient α = exp(−2π f_c dt) at the control
+        period dt [s], or None for the model (``observer=False``).
 
-def joint_friction(robot, friction) -> tuple[np.ndarray | None, float]:
-    """(F_c (n,) [N m] or None, v_s [rad/s]) of a controller's ``friction`` setting: None,
-    "urdf" or a :class:`JointFriction`. None also where every F_c is zero."""
+        Raises:
+            ConfigurationError: f_c above the Nyquist frequency 1/(2 dt).
+        """
+        if not self.observer:
+            return None
+        return LowPass(self.cutoff, dt, "friction observer cutoff (JointFriction.cutoff)").alpha
+
+
+def joint_friction(robot, friction, dt: float) -> tuple[np.ndarray | None, float, float | None]:
+    """(F_c (n,) [N m] or None, v_s [rad/s], the observer's α or None) of a controller's
+    ``friction`` setting: None, "urdf" or a :class:`JointFriction`, at the control period
+    dt [s]. F_c is None also where every F_c is zero."""
     if friction is None:
-        return None, FRICTION_SPEED
+        return None, FRICTION_SPEED, None
     if isinstance(friction, str):
         if friction != "urdf":
             raise ConfigurationError(f"friction must be None, 'urdf' or a kdgc.JointFriction, "
@@ -241,7 +283,9 @@ def joint_friction(robot, friction) -> tuple[np.ndarray | None, float]:
         raise ConfigurationError(f"friction must be None, 'urdf' or a kdgc.JointFriction, got "
                                  f"{type(friction).__name__}")
     F = friction.torques(robot)
-    return (F if np.any(F > 0) else None), friction.speed
+    if not np.any(F > 0):
+        return None, friction.speed, None
+    return F, friction.speed, friction.alpha(dt)
 
 
 class LowPass:

@@ -108,6 +108,9 @@ class StepSpec:
     #: None; v_s = friction_speed [rad/s] (kdgc.control.policies.JointFriction)
     joint_friction: np.ndarray | None
     friction_speed: float
+    #: the friction observer's low-pass coefficient α, or None (the model F_c tanh(v/v_s));
+    #: its estimate is held within ±F_c (JointFriction(observer=True))
+    friction_alpha: float | None
     filter_alpha: float | None    #: low-pass coefficient α of the force filter, or None
     #: low-pass coefficient α of the hybrid law's tangential force estimate, or None (the
     #: measured E_PE_Pᵀf fed through unfiltered)
@@ -175,6 +178,17 @@ class StepSpec:
     def observing(self) -> bool:
         """Whether the step runs the force observer (for either estimate)."""
         return self.tangential_mode == L.TAN_OBSERVER or self.normal_fused
+
+    @property
+    def friction_observed(self) -> bool:
+        """Whether the step runs the joint friction observer."""
+        return self.joint_friction is not None and self.friction_alpha is not None
+
+    @property
+    def keeps_previous(self) -> bool:
+        """Whether the step keeps the previous call's v, τ, h and M (an observer reads
+        them)."""
+        return self.observing or self.friction_observed
 
     @property
     def python_parts(self) -> bool:
@@ -285,6 +299,7 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         effort_limit=_effort_limits(robot),
         joint_damping=robot.joint_damping,
         joint_friction=ctrl.joint_friction, friction_speed=ctrl.friction_speed,
+        friction_alpha=ctrl.friction_alpha,
         filter_alpha=None if ctrl.force_filter is None else ctrl.force_filter.alpha,
         tangential_alpha=(None if law != "hybrid" or ctrl.tangential is None
                           else ctrl.tangential.alpha(ctrl.dt)),
@@ -339,6 +354,7 @@ class Packed:
         self.obs_tau = self.obs[offs["tau"]:offs["tau"] + n]
         self.obs_h = self.obs[offs["h"]:offs["h"] + n]
         self.obs_M = self.obs[offs["M"]:offs["M"] + n * n].reshape(n, n)
+        self.obs_fric = self.obs[offs["fric"]:offs["fric"] + n]  # the friction estimate
         self.ring = B[I[L.I_SRG]:I[L.I_SRG] + L.ring_size(k)]  # the ringing monitor
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
@@ -407,6 +423,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_NRM_BAND] = spec.normal_band
     F[L.F_STUCK_FORCE], F[L.F_STUCK_STEPS] = spec.stuck_force, float(spec.stuck_steps)
     F[L.F_FRIC_SPEED] = spec.friction_speed
+    F[L.F_FRIC_ALPHA] = 0.0 if spec.friction_alpha is None else spec.friction_alpha
     # the ringing monitor: the averages' coefficients exp(−dt/τ), ratio, floor, periods
     F[L.F_RING_FAST] = float(np.exp(-spec.dt / RING_FAST))
     F[L.F_RING_SLOW] = float(np.exp(-spec.dt / RING_SLOW))
@@ -485,6 +502,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_SAT] = int(spec.torque_limit is not None)
     I[L.I_DAMP] = int(spec.joint_damping is not None)
     I[L.I_FRIC] = int(spec.joint_friction is not None)
+    I[L.I_FOBS] = int(spec.friction_observed)
     I[L.I_DIAG] = int(spec.diagnostics)
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0

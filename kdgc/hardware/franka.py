@@ -79,7 +79,9 @@ class Franka:
         realtime: "ignore" (pylibfranka's RealtimeConfig.kIgnore: any kernel) or "enforce"
             (a real-time kernel required; use it on a real robot).
         check_model: compare kdgc's M(q), Coriolis and gravity with the robot's
-            ``load_model()`` at the measured start state and refuse a difference.
+            ``load_model()`` at the measured start state and refuse a difference (M(q)
+            without the model's armature: libfranka's model is the links' own, without the
+            motor inertia, which a model may declare with ``Robot.with_joints(armature=)``).
         rtol: the mass matrix's tolerance (relative, Frobenius norm) [-].
         thresholds: the collision thresholds (lower τ (7,), upper τ (7,) [N m], lower f
             (6,), upper f (6,) [N]), or None to leave the robot's own.
@@ -171,7 +173,9 @@ class Franka:
         c_r, g_r = np.array(model.coriolis(state)), np.array(model.gravity(state))
         rm, data = self.robot.model, self._data
         M = pin.crba(rm, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        # (libfranka's model is the links' own: the motor inertia a kdgc model declares as
+        # armature, Robot.with_joints, is not in it)
+        M = np.triu(M) + np.triu(M, 1).T - np.diag(np.asarray(rm.armature, dtype=float))
         c = pin.computeCoriolisMatrix(rm, data, q, v) @ v
         g = pin.computeGeneralizedGravity(rm, data, q).copy()
         eM = float(np.linalg.norm(M - M_r) / np.linalg.norm(M_r))

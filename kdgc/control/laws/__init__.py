@@ -23,8 +23,10 @@ from kdgc.control.laws.base import gain, gain_units
 from kdgc.control.laws.common import (
     effective_masses,
     friction_cone,
+    friction_observer,
     fused_estimate,
     joint_acceleration,
+    joint_residual,
     normal_band,
     null_rate,
     observer_prediction,
@@ -56,8 +58,9 @@ def code(name: str) -> int:
 
 __all__ = [
     "FORCE_LAWS", "GAINS", "KERNELS", "LAWS", "HybridGains", "ImpedanceParams", "OSCGains", "code",
-    "effective_masses", "friction_cone", "fused_estimate", "gain", "gain_units", "hybrid",
-    "hybrid_torque", "impedance", "impedance_torque", "joint_acceleration", "normal_band",
+    "effective_masses", "friction_cone", "friction_observer", "fused_estimate", "gain",
+    "gain_units", "hybrid", "hybrid_torque", "impedance", "impedance_torque",
+    "joint_acceleration", "joint_residual", "normal_band",
     "null_rate", "observer_prediction", "osc", "osc_joint_acceleration", "osc_torque",
     "tangential_lowpass", "tangential_observer",
 ]

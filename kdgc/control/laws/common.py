@@ -56,21 +56,39 @@ def null_rate(J_pinv, Jdot, g, g_dot, gv, K, z=None, I=0.0):
     return w
 
 
-def tangential_observer(J_pinv, M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k):
-    """The force the robot applied over the last period from the model, f_obs (m,) [N].
+def joint_residual(M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k):
+    """The joint torque (n,) [N m] the model does not explain over the last period:
 
-    τ_k−1 (n,) [N m], the torque of the previous call (after saturation), was held over
-    [t_k−1, t_k] (Δt = ``dt_k`` [s]); M q̈ + h + Jᵀf = τ averaged over that period,
-    with M and h by the trapezoid rule and q̈ by the difference of v (n,) [rad/s]:
+        r_k = τ_k−1 − ½(h_k + h_k−1) − ½(M_k + M_k−1)(v_k − v_k−1)/Δt,
+
+    τ_k−1 (n,) [N m] the torque of the previous call (after saturation), held over
+    [t_k−1, t_k] (Δt = ``dt_k`` [s]): M q̈ + h + Jᵀf = τ averaged over that period, with M
+    and h by the trapezoid rule and q̈ by the difference of v (n,) [rad/s]. What the joints
+    transmit to the environment (Jᵀf) and every torque the model does not know (joint
+    friction, a payload error) is in it."""
+    return tau_prev - 0.5 * (h + h_prev) - (0.5 * (M + M_prev)).dot(v - v_prev) / dt_k
+
+
+def tangential_observer(J_pinv, M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k):
+    """The force the robot applied over the last period from the model, f_obs (m,) [N]:
+    the :func:`joint_residual` in task coordinates,
 
         f_obs,k = J⁺ᵀ (τ_k−1 − ½(h_k + h_k−1) − ½(M_k + M_k−1)(v_k − v_k−1)/Δt),
 
-    in task coordinates, with the law's J⁺ (damped near singularities: there J J⁺ ≠ I and
-    the estimate is biased, like the law). Every torque the model does not know (joint
-    friction, a payload error) is in it.
+    with the law's J⁺ (damped near singularities: there J J⁺ ≠ I and the estimate is
+    biased, like the law). Every torque the model does not know (joint friction, a payload
+    error) is in it.
     """
-    r = tau_prev - 0.5 * (h + h_prev) - (0.5 * (M + M_prev)).dot(v - v_prev) / dt_k
-    return J_pinv.T.dot(r)
+    return J_pinv.T.dot(joint_residual(M, M_prev, h, h_prev, v, v_prev, tau_prev, dt_k))
+
+
+def friction_observer(r, Jtf, est_prev, alpha, F_c):
+    """The joint friction observer's estimate τ̂_f (n,) [N m] (docs/conventions.md §2.15):
+    the :func:`joint_residual` r (n,) less what the joints transmit to the measured contact
+    force, Jᵀf (n,) [N m], low-passed and held within ±F_c (n,) [N m]:
+
+        τ̂_f,k = clip(α τ̂_f,k−1 + (1 − α)(r_k − J_kᵀf_k), −F_c, F_c)."""
+    return np.clip(alpha * est_prev + (1.0 - alpha) * (r - Jtf), -F_c, F_c)
 
 
 def observer_prediction(f_obs, f_obs_prev=None):
