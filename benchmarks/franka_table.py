@@ -10,7 +10,7 @@ model: the end force from the server's contact and the tangential error after 0.
 the q it sent.
 
 kdgc's model is franky-sim's FR3 as it simulates it (``Robot.with_joints`` with its MJCF's
-motor armature, joint friction and damping, :func:`franka_server.franky_joints`; its
+motor armature, joint friction and damping, ``kdgc.hardware.franky_sim.robot()``; its
 ``load_model()`` leaves the armature out, as libfranka's does, and the model check takes
 that into account). Run twice: the joints' friction compensated by its model
 (``kdgc.JointFriction()``, F_c tanh(v / v_s)) and by the friction observer
@@ -28,11 +28,11 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from franka_server import Server, franky_joints  # noqa: E402
+from franka_server import Server  # noqa: E402
 
 import kdgc  # noqa: E402
 from kdgc.experiments.validation import table_setup  # noqa: E402
-from kdgc.hardware import Franka, SafetyStop, run  # noqa: E402
+from kdgc.hardware import Franka, SafetyStop, franky_sim, run  # noqa: E402
 
 
 def _tip(robot, q):
@@ -68,7 +68,7 @@ def _task(q0):
 
 
 def main() -> int:
-    fr3 = kdgc.load_robot("fr3").with_joints(**franky_joints())
+    fr3 = franky_sim.robot()  # kdgc's FR3 with franky-sim's joints
     z0 = _tip(fr3, fr3.q0)[2]
     code = 0
     for label, friction in (("friction model", kdgc.JointFriction()),

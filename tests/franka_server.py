@@ -89,23 +89,11 @@ class Server:
 
 
 def franky_joints() -> dict:
-    """franky-sim's FR3 joint parameters, read from its MJCF (franky_sim/assets/fr3.xml):
-    ``armature`` [kg m²] (the motor inertia, which its ``load_model()`` leaves out, as
-    libfranka's does), ``friction`` [N m] (MuJoCo's ``frictionloss``) and ``damping``
-    [N m s/rad] of joints 1-7, each (7,): the arguments of ``Robot.with_joints`` that make
-    kdgc's FR3 the arm this server simulates."""
-    import franky_sim
+    """franky-sim's FR3 joint parameters (:func:`kdgc.hardware.franky_sim.joints`): the
+    ``Robot.with_joints`` arguments that make kdgc's FR3 the arm this server simulates."""
+    from kdgc.hardware import franky_sim
 
-    root = ET.parse(Path(franky_sim.__file__).parent / "assets" / "fr3.xml").getroot()
-    default = next(d for d in root.iter("default") if d.get("class") == "fr3")
-    base = default.find("joint").attrib
-    joints = {j.get("name"): j.attrib for j in root.iter("joint") if j.get("name")}
-    out = {}
-    for key, attr in (("armature", "armature"), ("friction", "frictionloss"),
-                      ("damping", "damping")):
-        out[key] = np.array([float(joints[f"fr3_joint{i}"].get(attr, base.get(attr, 0.0)))
-                             for i in range(1, 8)])
-    return out
+    return franky_sim.joints()
 
 
 def _table_scene(sim, z: float, radius: float, stiffness: float, damping: float):

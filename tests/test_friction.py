@@ -129,6 +129,7 @@ def test_the_observer_adds_at_most_F_c_where_the_arm_is_blocked(fr3, backend):
             est = ctrls[1].diagnostics["tau_friction"]
             assert np.all(np.abs(est) <= F_c + 1e-12)
             top = max(top, float(np.abs(tau[0] - fr3.compute(fr3.q0, v).h).max()))
+    print(f"residual {top:.1f} N m")
     assert top > 10 * F_c  # (the residual the estimate did not follow) [N m]
     assert np.abs(est).max() == pytest.approx(F_c)
 

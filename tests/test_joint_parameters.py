@@ -1,0 +1,65 @@
+"""A robot's joint parameters (Robot.with_joints: motor armature, Coulomb friction,
+damping) in the dynamics of both engines and of the controllers, and franky-sim's FR3
+(kdgc.hardware.franky_sim) read from its MJCF."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import kdgc
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return kdgc.load_robot("fr3")
+
+
+def test_the_armature_is_on_the_diagonal_of_M_and_the_original_is_kept(fr3, rng):
+    arm = rng.uniform(0.05, 0.3, fr3.nv)
+    heavy = fr3.with_joints(armature=arm, friction=0.5, damping=[0.1] * fr3.nv)
+    q, v = fr3.q0 + rng.uniform(-0.2, 0.2, fr3.nv), rng.uniform(-0.5, 0.5, fr3.nv)
+    a, b = fr3.compute(q, v), heavy.compute(q, v)
+    assert np.allclose(b.M - a.M, np.diag(arm), atol=1e-12)
+    assert np.allclose(b.h - a.h, (0.1 - fr3.model.damping) * v, atol=1e-12)
+    assert np.allclose(heavy.model.friction, 0.5)
+    assert np.all(fr3.model.armature == 0.0) and np.allclose(fr3.model.friction, 0.2)
+    tau = rng.uniform(-1, 1, fr3.nv)
+    qdd = heavy.forward_dynamics(q, v, tau)
+    assert np.allclose(b.M @ qdd + b.h, tau, atol=1e-9)  # (h with D v: the plant's −D v)
+
+
+def test_mujoco_simulates_the_declared_joints(fr3):
+    """The MuJoCo engine builds its joints from the model (its start-up check compares
+    the armature, damping and friction with Pinocchio's); with the armature the arm falls
+    slower under the same torque."""
+    heavy = fr3.with_joints(armature=0.5)
+    drops = []
+    for robot in (fr3, heavy):
+        plant = kdgc.hardware.SimulatedRobot(robot, None, "mujoco", 1e-3, 1, robot.q0)
+        for _ in range(50):  # no gravity compensation: the arm falls for 50 ms
+            plant.read_state()
+            plant.write(np.zeros(7))
+        drops.append(np.linalg.norm(plant.read_state().q - robot.q0))
+    assert drops[1] < 0.8 * drops[0], drops
+
+
+def test_bad_joint_parameters_are_refused(fr3):
+    for kw, match in ((dict(armature=-0.1), "armature must be >= 0"),
+                      (dict(friction=[0.1, 0.2]), "friction"),
+                      (dict(damping=float("nan")), "damping"),
+                      (dict(armature=True), "armature must be a number")):
+        with pytest.raises(kdgc.KdgcError, match=match):
+            fr3.with_joints(**kw)
+
+
+def test_franky_sims_fr3_has_the_joints_of_its_mjcf():
+    pytest.importorskip("franky_sim")
+    from kdgc.hardware import franky_sim
+
+    j = franky_sim.joints()
+    assert np.allclose(j["armature"], [0.195] * 4 + [0.074] * 3)
+    assert np.allclose(j["friction"], [1.137] * 4 + [0.763, 0.44, 0.248])
+    assert np.allclose(j["damping"], 0.21)
+    robot = franky_sim.robot()
+    assert np.allclose(robot.model.armature, j["armature"])
