@@ -6,18 +6,24 @@ Starts franky-sim (tests/franka_server.py, another process on the loopback), run
 impedance controller holding the FR3's tip through pylibfranka for 10 s at 1 kHz, and
 prints, per cycle, p50 and p99 of
 
-* the loop's own time: from readOnce's return to the next readOnce call — the state
-  conversion, the controller, the safety layer, the logging, the command; the wait in
-  readOnce is excluded;
+* the loop's own time: from readOnce's return to the next readOnce call, less the time in
+  libfranka's writeOnce — the state conversion, the controller, the safety layer, the
+  logging, the command object; libfranka's two calls (the wait in readOnce, the send in
+  writeOnce) are excluded, and printed apart;
 * the controller step alone, timed in the same run;
 * the overhead, own − step, split into the loop's part (the safety layer, the logging:
   ``diagnostics["compute_time"]`` less the step) and the interface's (the state's
-  conversion to numpy, the command object, writeOnce). The target: p99 of the own
-  time <= 100 us, overhead <= 2x the step; CI does not gate on timing.
+  conversion to numpy, the command object). The target: p99 of the own time <= 100 us,
+  overhead <= 2x the step; CI does not gate on timing.
+
+The server runs on the last core and the loop on the others where the machine has more
+than one (``os.sched_setaffinity``), as a robot's PC keeps its control loop off the other
+work.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 import time
@@ -56,8 +62,12 @@ def main(seconds: float = 10.0) -> None:
     from kdgc.hardware import Franka, run
 
     fr3 = kdgc.load_robot("fr3")
+    cores = sorted(os.sched_getaffinity(0))
     with tempfile.TemporaryDirectory() as tmp:
         server = Server(Path(tmp))
+        if len(cores) > 1:  # the server on the last core, the loop on the others
+            os.sched_setaffinity(server.proc.pid, {cores[-1]})
+            os.sched_setaffinity(0, set(cores[:-1]))
         try:
             arm = Franka(server.address, fr3)
             q0 = arm.read_once().q
@@ -69,7 +79,10 @@ def main(seconds: float = 10.0) -> None:
         finally:
             server.close()
     calls, returns = np.array(arm.read_calls), np.array(arm.read_returns)
-    own = (calls[1:] - returns[:-1])[100:]  # (the first 0.1 s warms the caches)
+    write = np.array(arm.write_times)[100:len(calls) + 99]
+    cycle = (calls[1:] - returns[:-1])[100:]  # (the first 0.1 s warms the caches)
+    write = write[:len(cycle)]
+    own = cycle - write
     step = np.array(timed.times)[100:len(own) + 100]
     wait = (returns - calls)[100:]
     loop_part = res.diagnostics["compute_time"][100:len(own) + 100]  # read → write call
@@ -79,7 +92,9 @@ def main(seconds: float = 10.0) -> None:
     for name, x in (("loop's own time", own), ("controller step", step),
                     ("overhead (own - step)", own - step),
                     ("  in the loop", loop_part - step),
-                    ("  in the interface", own - loop_part), ("wait in readOnce", wait)):
+                    ("  in the interface", own - loop_part),
+                    ("libfranka writeOnce", write), ("own + writeOnce", cycle),
+                    ("wait in readOnce", wait)):
         print(f"  {name:<22} p50 {np.percentile(x, 50) * us:7.1f} us   "
               f"p99 {np.percentile(x, 99) * us:7.1f} us")
     ratio = np.percentile(own - step, 50) / np.percentile(step, 50)

@@ -84,6 +84,25 @@ def test_run_defaults_log_written_torque_timing_and_meta(panda):
     assert "timing (301 cycles" in str(res.report())
 
 
+def test_the_garbage_collector_is_held_during_a_run_and_restored(panda):
+    import gc
+
+    ctrl = _hold(panda, (0, 0.0, 0))
+    seen = []
+
+    def watching(t, q, v, f):
+        seen.append(gc.isenabled())
+        return ctrl(t, q, v, f)
+
+    watching.dt = ctrl.dt
+    assert gc.isenabled()
+    run(Recording(panda), watching, 0.01)
+    assert seen and not any(seen) and gc.isenabled()
+    with pytest.raises(SafetyStop):
+        run(Recording(panda), lambda t, q, v, f: np.full(7, np.nan), 0.01)
+    assert gc.isenabled()
+
+
 def test_first_command_ramps_from_zero(panda):
     """On a robot that adds gravity the controller's first τ − g(q) jumps (a 2 cm step of
     the reference): the writes climb 1 N m a cycle from zero. A robot that does not add

@@ -140,6 +140,8 @@ class Franka:
         # call (benchmarks/bench_hardware.py)
         self.read_calls: list[float] = []
         self.read_returns: list[float] = []
+        # the time each writeOnce took [s] (libfranka's send: not the loop's own time)
+        self.write_times: list[float] = []
         if not isinstance(watchdog, bool | np.bool_):
             raise ConfigurationError(f"watchdog must be True or False, got {watchdog!r}")
         self._watchdog = None
@@ -242,7 +244,9 @@ class Franka:
         cmd = self._cmd  # one command object, refilled (writeOnce copies it)
         cmd.tau_J = tau.tolist()
         try:
+            w0 = _clock()
             self._ctrl.writeOnce(cmd)
+            self.write_times.append(_clock() - w0)
         except self._errors as exc:
             self._ctrl, self._pending = None, False
             raise self._failure(exc) from exc

@@ -13,6 +13,7 @@ instead of a write.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 
@@ -120,6 +121,9 @@ def run(interface, controller, duration: float, safety: Safety | None = None,
     Raises:
         SafetyStop: the safety layer stopped the run (raised after the damped stop).
         HardwareError: the robot or its connection failed (with ``.result``).
+
+    Python's cyclic garbage collector is disabled during the run (``gc.disable()``, restored
+    after it): a collection inside a cycle would make it late.
         ConfigurationError: a bad argument; the pre-flight checks of :func:`kdgc.simulate`
             on the measured start state (a flipped surface, a pulling force reference).
     """
@@ -147,9 +151,17 @@ def run(interface, controller, duration: float, safety: Safety | None = None,
     steps = control_steps(duration, dt)
     if hasattr(controller, "reset"):
         controller.reset()
-    return loop(interface, controller, robot, steps, dt, safety, progress=progress,
-                meta={"duration": duration}, preflight_contact=getattr(interface, "contact",
-                                                                      None))
+    # Python's cyclic garbage collector is held for the run (a collection in a cycle is a
+    # late cycle; the loop's objects are freed by reference counting), and restored after
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return loop(interface, controller, robot, steps, dt, safety, progress=progress,
+                    meta={"duration": duration},
+                    preflight_contact=getattr(interface, "contact", None))
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Safety,
