@@ -18,6 +18,8 @@ damped mode (s = ln λ / dt). The derivation is in docs/stability.md.
 
 * :func:`effective_mass`: m_F at configurations (its range along a reference);
 * :func:`force_loop`, :func:`motion_loop`, :func:`null_loop`: ρ of one loop;
+* :func:`force_mode`: the force loop's dominant mode (:class:`Mode`), the design a force
+  step's response measured by :func:`step_mode` is compared with;
 * :func:`analyse`: the verdict of a controller against a contact model
   (:class:`StabilityReport`);
 * :func:`fit_gains` (``HybridGains.fit``,
@@ -183,6 +185,11 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
         dt: control period [s]; delay: measurement delay [samples];
         filter_alpha: coefficient of the controller's force filter, or None.
     """
+    return _force_loop(gains, m, stiffness, damping, dt, delay, filter_alpha)[0]
+
+
+def _force_loop(gains, m, stiffness, damping, dt, delay, filter_alpha):
+    """(eigenvalues, whether the loop has its integral state) of :func:`force_loop`."""
     Phi, Gam = _contact_plant(m, stiffness, damping, dt)
     C = np.array([stiffness, damping])  # f = C s
     d = int(delay)
@@ -211,7 +218,7 @@ def force_loop(law: str, gains, m: float, stiffness: float, damping: float, dt: 
     if not integral:  # no integral: drop the unused z state
         keep = [i for i in range(nz) if i != iz]
         rows = rows[np.ix_(keep, keep)]
-    return np.linalg.eigvals(rows)
+    return np.linalg.eigvals(rows), bool(integral)
 
 
 def motion_loop(law: str, gains, dt: float) -> np.ndarray:
@@ -251,6 +258,127 @@ def damping_ratio(eigenvalues, dt: float) -> float:
         zeta = 1.0 if mag == 0.0 else -sz.real / mag
         out = min(out, zeta)
     return float(out)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One mode e^{st} of a loop, s [1/s] with Im s >= 0: from an eigenvalue λ of a sampled
+    loop (s = ln λ / dt, :meth:`of`, as :func:`damping_ratio` reads it), or measured from a
+    response (:func:`step_mode`)."""
+
+    s: complex
+
+    @classmethod
+    def of(cls, eigenvalue, dt: float) -> Mode:
+        """The mode of the eigenvalue λ ≠ 0 of a loop sampled at dt [s]."""
+        s = complex(np.log(complex(eigenvalue))) / dt
+        return cls(s.conjugate() if s.imag < 0.0 else s)
+
+    @property
+    def damping_ratio(self) -> float:
+        """ζ = −Re s / |s| [-]: 1 for a real decaying mode, < 0 for a growing one."""
+        mag = abs(self.s)
+        return 1.0 if mag == 0.0 else float(-self.s.real / mag)
+
+    @property
+    def natural_frequency(self) -> float:
+        """ω_n = |s| [rad/s]."""
+        return float(abs(self.s))
+
+    @property
+    def time_constant(self) -> float:
+        """τ = −1 / Re s [s] of the envelope (negative for a growing mode, inf for none)."""
+        return float(-1.0 / self.s.real) if self.s.real != 0.0 else float("inf")
+
+
+def force_mode(gains, stiffness: float, damping: float, dt: float = 1e-3, delay: int = 0,
+               filter_alpha: float | None = None, m: float | None = None) -> Mode:
+    """The dominant mode of the sampled force loop (:func:`force_loop`) at the effective
+    mass m [kg], by default the m_F0 scheduled gains are designed at: the design a force
+    step's response is compared with (:func:`step_mode`, docs/stability.md "Scheduling the
+    force loop").
+
+    It is the least damped mode, the one :func:`damping_ratio` reports (an oscillating
+    pair, or a growing mode). Where every mode is real and decays (an overdamped loop), it
+    is the slowest of them other than the integral's: with an integral (I_F > 0) the
+    slowest mode is the integral's, at about −I_F/(1 + K_F) [1/s], which the zero of the
+    hybrid law's (1 + K_F) f_d + I_F ∫f_d nearly cancels in the response to a step of f_d.
+
+    Args:
+        gains: the law's gains; stiffness [N/m], damping [N s/m]: the contact.
+        dt: control period [s]; delay: measurement delay [samples];
+        filter_alpha: the force filter's α, or None.
+        m: effective mass along E_F [kg]; required for gains that are not scheduled.
+
+    Raises:
+        ConfigurationError: no m for fixed gains, or m not > 0.
+    """
+    _law_of(gains)
+    if m is None:
+        if not getattr(gains, "is_scheduled", False):
+            raise ConfigurationError(
+                "give m, the effective mass [kg] to judge the force loop at: these gains "
+                "are not scheduled, so they have no design mass m_F0")
+        m = gains.m_F0
+    m = as_scalar(m, "m")
+    if not m > 0.0:
+        raise ConfigurationError(f"m (an effective mass) must be > 0 [kg], got {m}")
+    dt = as_scalar(dt, "dt")
+    eigs, integral = _force_loop(gains, m, as_scalar(stiffness, "stiffness"),
+                                 as_scalar(damping, "damping"), dt,
+                                 as_int(delay, "delay", minimum=0), filter_alpha)
+    modes = [Mode.of(lam, dt) for lam in eigs if abs(lam) > 0.0]
+    least = min(modes, key=lambda md: md.damping_ratio)
+    if least.damping_ratio < 1.0:
+        return least
+    slowest = sorted(modes, key=lambda md: md.s.real, reverse=True)
+    return slowest[1] if integral and len(slowest) > 1 else slowest[0]
+
+
+def step_mode(t, y, t_step: float, duration: float | None = None) -> Mode:
+    """The dominant mode of a response y(t) to a step at ``t_step`` [s], measured: a
+    second-order response with an unknown final value, y_{k+1} = a₁ y_k + a₂ y_{k−1} + c,
+    fitted by least squares to the samples in (t_step, t_step + duration] (linear
+    prediction); the roots λ of z² − a₁ z − a₂ are the modes (s = ln λ / dt, as the model's,
+    :class:`Mode`). Two complex roots: their mode; two real ones (an overdamped response):
+    the slower.
+
+    For the force loop: y the force along E_F (``diagnostics["f_F"][:, j]``) after a small
+    step of f_d with the contact closed; compare with :func:`force_mode`. On a moving arm the
+    difference with the same run without the step isolates the step's response.
+
+    Args:
+        t: (N,) sample times [s], evenly spaced; y: (N,) the response (any unit).
+        t_step: the time of the step [s].
+        duration: how long after the step to fit [s] (default: to the end of the samples).
+
+    Raises:
+        ConfigurationError: times not evenly spaced, fewer than 8 samples in the window, or
+            a response without a mode to fit (constant).
+    """
+    t = as_array(t, (None,), "t")
+    y = as_array(y, (len(t),), "y")
+    t_step = as_scalar(t_step, "t_step")
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    if not dt > 0.0 or np.ptp(np.diff(t)) > 1e-6 * dt:
+        raise ConfigurationError("t must be evenly spaced, increasing sample times [s]")
+    end = np.inf if duration is None else t_step + as_scalar(duration, "duration")
+    e = y[(t > t_step + 1e-9 * dt) & (t <= end + 1e-9 * dt)]
+    if len(e) < 8:
+        raise ConfigurationError(
+            f"step_mode needs at least 8 samples after the step at t_step = {t_step:g} s "
+            f"(within duration), got {len(e)}")
+    e = (e - e.mean()) / max(float(np.ptp(e)), np.finfo(float).tiny)  # (conditioning)
+    A = np.c_[e[1:-1], e[:-2], np.ones(len(e) - 2)]
+    (a1, a2, _), _, rank, _ = np.linalg.lstsq(A, e[2:], rcond=None)
+    if rank < 3:
+        raise ConfigurationError("the response has no mode to fit after the step (it is "
+                                 "constant, or a single exponential)")
+    lam = np.roots([1.0, -a1, -a2])
+    if np.iscomplexobj(lam) and lam[0].imag != 0.0:  # an oscillating pair
+        return Mode.of(lam[0], dt)
+    lam = lam.real[np.abs(lam) > 0.0]
+    return Mode.of(lam[np.argmax(np.abs(lam))], dt)  # real: the slower
 
 
 @dataclass(frozen=True)
