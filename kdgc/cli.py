@@ -31,7 +31,7 @@ COMMANDS = {
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
     "sweep": ("sweep SPEC.toml --out DIR", "a task over a grid of gains/contacts on Dask"),
-    "franka": ("franka ADDRESS [--task table|hold] --out DIR",
+    "franka": ("franka ADDRESS [--task table|hold] [--force observer] --out DIR",
                "the table task on a Franka at an address (real or simulated)"),
 }
 
@@ -490,7 +490,7 @@ def cmd_franka(args) -> int:
     from kdgc.registry import load_robot
 
     robot = load_robot("fr3")
-    arm = Franka(args.address, robot, realtime=args.realtime)
+    arm = Franka(args.address, robot, force=args.force, realtime=args.realtime)
     q0 = arm.read_once().q
     if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
         # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
@@ -605,6 +605,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="table", choices=["table", "hold"],
                    help="table: a plane at the start tip, slide 0.1 m pressing 0 -> 30 N "
                         "(hybrid law); hold: the impedance law holding the start tip")
+    p.add_argument("--force", default="robot", choices=["robot", "observer"],
+                   help="the force the controller reads: robot (the robot's own estimate, "
+                        "-O_F_ext_hat_K; franky-sim leaves it at zero) or observer (kdgc's "
+                        "momentum observer on the measured joint torques tau_J and the "
+                        "model, docs/hardware.md)")
     p.add_argument("--duration", type=float, default=2.5,
                    help="run length [s] (the table task: a 1 s slide, then a hold)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],

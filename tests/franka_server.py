@@ -14,7 +14,13 @@ What it adds to franky-sim's scene (``--table Z``):
 * **a stand-in for the robot's estimate**: franky-sim leaves ``O_F_ext_hat_K`` at zero
   (a real FR3 estimates it from its joint torques); this server reports the tip's
   MuJoCo contact wrench there instead, in Franka's convention: the wrench the
-  environment applies on the robot, base frame, moment about the TCP.
+  environment applies on the robot, base frame, moment about the TCP;
+* with ``--link-torque``, **a stand-in for the robot's torque sensors**: franky-sim
+  reports as ``tau_J`` the torque it applies (its command plus gravity), before its
+  joints' friction (1.137 N m on joints 1-4), damping and motor armature; an FR3
+  measures ``tau_J`` on the link side of the gear (libfranka: "measured link-side joint
+  torque"). This server then reports the applied torque less those three, from MuJoCo:
+  what the joint transmits to the link (kdgc's force observer reads it as that).
 
 The first line it prints is ``kdgc-franka-server <address>`` once it listens; then,
 each time the robot's motion ends, nothing; on SIGTERM it exits. With ``--state FILE``
@@ -133,12 +139,28 @@ def _tip_wrench(mjm, mjd, tip: int, tcp) -> np.ndarray:
     return w
 
 
+def _link_torque(mjm, mjd, dofs) -> np.ndarray:
+    """The joints' link-side torque (7,) [N m] over the last step: the torque applied less
+    what the drive spends on its own friction, damping and armature (an FR3's torque
+    sensors are on the link side of the gear)."""
+    import mujoco
+
+    tau = mjd.qfrc_applied[dofs] + mjd.qfrc_passive[dofs] - mjm.dof_armature[dofs] * mjd.qacc[dofs]
+    friction = np.zeros(mjm.nv)
+    rows = mjd.efc_type[:mjd.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF
+    np.add.at(friction, mjd.efc_id[:mjd.nefc][rows], mjd.efc_force[:mjd.nefc][rows])
+    return tau + friction[dofs]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--table", type=float, default=None, help="table top height [m]")
     ap.add_argument("--radius", type=float, default=0.005, help="tip sphere radius [m]")
     ap.add_argument("--stiffness", type=float, default=1e4, help="table stiffness [N/m]")
     ap.add_argument("--damping", type=float, default=100.0, help="table damping [N s/m]")
+    ap.add_argument("--link-torque", action="store_true",
+                    help="report as tau_J the link-side joint torque (an FR3's, measured after "
+                         "the gear) instead of franky-sim's applied torque")
     ap.add_argument("--state", default=None, help="file the server's state is written to")
     ap.add_argument("--hostname", default="127.0.0.1")
     args = ap.parse_args(argv)
@@ -155,8 +177,10 @@ def main(argv=None) -> int:
         @property
         def state(self):
             st = super().state
-            w = holder.get("wrench")
-            return st if w is None else st.replace(O_F_ext_hat_K=tuple(w.tolist()))
+            w, tau = holder.get("wrench"), holder.get("tau_link")
+            if w is not None:
+                st = st.replace(O_F_ext_hat_K=tuple(w.tolist()))
+            return st if tau is None else st.replace(tau_J=tuple(tau.tolist()))
 
     def write_state(robot, tcp):
         w = holder.get("wrench")
@@ -178,10 +202,14 @@ def main(argv=None) -> int:
                 holder["tip"] = mjm.geom("kdgc_tip").id if args.table is not None else None
                 holder["hand"] = mjm.body("robot0_hand").id
                 holder["n"] = 0
+                holder["dofs"] = [int(mjm.joint(f"robot0_fr3_joint{i}").dofadr[0])
+                                  for i in range(1, 8)]
             rot = mjd.xmat[holder["hand"]].reshape(3, 3)
             tcp = mjd.xpos[holder["hand"]] + rot @ np.array([0.0, 0.0, 0.1034])
             if holder["tip"] is not None:
                 holder["wrench"] = _tip_wrench(mjm, mjd, holder["tip"], tcp)
+            if args.link_torque:
+                holder["tau_link"] = _link_torque(mjm, mjd, holder["dofs"])
             holder["n"] += 1
             holder["tcp"] = tcp
             if args.state and holder["n"] % 50 == 0:

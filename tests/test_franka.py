@@ -5,7 +5,10 @@ starve it). Each fixture starts its server and always stops it."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -13,7 +16,7 @@ import pytest
 from franka_server import Server
 
 import kdgc
-from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, run
+from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, franka, run
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
@@ -185,6 +188,64 @@ def test_a_model_that_differs_from_the_robots_is_refused(server):
         Franka(server.address, robot)
 
 
+@pytest.fixture
+def other_client():
+    """start(address, seconds, torque): another client of the server in its own process
+    (tests/franka_client.py: pushes joint 1 in torque control, ends its run with the arm
+    moving), returned once it is in torque control; every one started is killed at the end
+    (and each kills itself after 20 s)."""
+    procs = []
+
+    def start(address, seconds, torque):
+        proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("franka_client.py")),
+                                 address, str(seconds), str(torque)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(proc)
+        line = proc.stdout.readline()
+        assert line.strip() == "driving", line + proc.stderr.read()
+        return proc
+
+    try:
+        yield start
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+
+
+def test_a_connection_right_after_a_run_that_left_the_arm_moving(server, fr3, other_client,
+                                                                 monkeypatch):
+    """franky-sim takes one client at a time: a second connection waits (in the listen
+    backlog) until the first closes, and is served at once then, while the arm still moves
+    (the server's joint controller brakes it: 0.1-0.16 rad/s at the first state, at rest
+    ~0.35 s later). The measured tau_J is the gravity torque only at rest: the model check
+    waits for it (it was a ModelMismatch: the arm moving, kdgc's g against the model's
+    zeros); not at rest within franka.REST_WAIT, the gravity is not checked, and it says
+    so."""
+    client = other_client(server.address, 0.5, 3.0)
+    arm = Franka(server.address, fr3)  # (waits for the other client's run to end)
+    line = client.stdout.readline()
+    assert line.startswith("ended"), line + client.stderr.read()
+    ended = [float(x) for x in line.split()[1:]]
+    check = arm.model_check
+    print(f"the other client ended at {max(map(abs, ended)):.2f} rad/s; the check began at "
+          f"{check['speed']:.3f} rad/s, at rest {check['rest_after']:.3f} s later: {check}")
+    assert abs(ended[0]) > 0.2  # (it left the arm moving)
+    assert check["speed"] > 10 * franka.REST_SPEED and check["rest_after"] > 0.05
+    assert check["gravity_from"] == "tau_J at rest" and check["gravity_abs"] < 0.5
+    arm.close()
+    other_client(server.address, 0.5, 3.0)
+    monkeypatch.setattr(franka, "REST_WAIT", 0.02)
+    with pytest.warns(kdgc.KdgcWarning, match="gravity torque was not checked.* did not come"):
+        arm = Franka(server.address, fr3)
+    check = arm.model_check
+    assert check["gravity_from"].startswith("not checked: the arm moved (joint ")
+    assert check["gravity_abs"] is None and check["mass_rel"] < 0.01  # (M, C: checked)
+    assert arm.describe()["model_check"] is check
+    arm.close()
+
+
 @pytest.mark.parametrize("kw, match", [
     (dict(address=""), "address must be"),
     (dict(force="sensor"), "force must be 'robot'"),
@@ -202,18 +263,30 @@ def test_unreachable_robot_is_a_hardware_error():
         Franka("127.0.0.9")
 
 
-@pytest.fixture
-def table_server(tmp_path, fr3):
-    """A server whose table top is 5 mm below the start TCP: the tip sphere (5 mm) touches
-    it at the start; the contact a spring of 1e4 N/m, 100 N s/m (kdgc's MuJoCo mapping)."""
+def _table_server(tmp_path, fr3, *args):
     z0 = _tip(fr3, fr3.q0)[2]
     srv = Server(tmp_path, "--table", f"{z0 - 0.005:.6f}", "--stiffness", "1e4",
-                 "--damping", "100")
+                 "--damping", "100", *args)
     try:
         yield srv
     finally:
         srv.close()
         assert srv.proc.poll() is not None
+
+
+@pytest.fixture
+def table_server(tmp_path, fr3):
+    """A server whose table top is 5 mm below the start TCP: the tip sphere (5 mm) touches
+    it at the start; the contact a spring of 1e4 N/m, 100 N s/m (kdgc's MuJoCo mapping)."""
+    yield from _table_server(tmp_path, fr3)
+
+
+@pytest.fixture
+def link_table_server(tmp_path, fr3):
+    """The table server reporting as tau_J the link-side joint torque, as an FR3's torque
+    sensors measure it (franky-sim's own tau_J is the torque it applies, before its joints'
+    friction and armature: tests/franka_server.py --link-torque)."""
+    yield from _table_server(tmp_path, fr3, "--link-torque")
 
 
 def test_the_force_is_the_robots_on_the_table_the_opposite_of_O_F_ext_hat_K(table_server,
@@ -260,6 +333,73 @@ def test_the_observer_gives_the_tables_force_from_the_joint_torques(table_server
     assert np.isfinite(res.f).all() and np.abs(res.f).max() < 3 * abs(server[2]) + 5.0
 
 
+class _ContactLog:
+    """Stands in for a Franka's pylibfranka robot (``arm._franka``) and keeps, from every
+    state of the run, the server's own contact wrench, which it reports as O_F_ext_hat_K
+    and which force="observer" does not read: the force the table really has, at each
+    cycle."""
+
+    def __init__(self, robot):
+        self._robot, self.wrenches = robot, []
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def start_torque_control(self):
+        ctrl, log = self._robot.start_torque_control(), self.wrenches
+
+        class Control:
+            def readOnce(self):
+                state, period = ctrl.readOnce()
+                log.append(state.O_F_ext_hat_K)
+                return state, period
+
+            def writeOnce(self, cmd):
+                ctrl.writeOnce(cmd)
+
+        return Control()
+
+
+def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_server, fr3):
+    """The table task (kdgc.experiments.validation.table_setup: hybrid law, slide 2 cm,
+    0 → 30 N in 1 s, then held) on force="observer": the force the server's contact has
+    follows the reference, every cycle from 0.1 s on, within 1.5 N, without a safety stop.
+    (The bound: the observer's own error on this server, 0.47 N at rest, MuJoCo's FR3
+    heavier on the joints than kdgc's URDF, up to 1.0 N while sliding; the force loop
+    holds the estimate to 0.25 N. Measured: 1.0-1.15 N. docs/hardware.md)"""
+    from kdgc.control.references import LSPB
+    from kdgc.experiments.validation import table_setup
+
+    arm = Franka(link_table_server.address, fr3, force="observer")
+    arm._franka = log = _ContactLog(arm._franka)
+    q0 = arm.read_once().q
+    ctrl, _, _, _ = table_setup(fr3, "hybrid", q0=q0, slide=(0.0, 0.02, 0.0),
+                                force=(0.0, 30.0), stiffness=1e4, damping=100.0)
+    seen = []
+
+    def pressing(t, q, v, f):
+        if t >= 1.4 and not seen:  # the server's state file, while it holds 30 N
+            seen.append((t, link_table_server.state(0.0)["wrench"][2]))
+        return ctrl(t, q, v, f)
+
+    pressing.dt = 1e-3
+    res = run(arm, pressing, 1.5)
+    assert res.meta["complete"] and "stop" not in res.meta
+    table = np.array(log.wrenches[:len(res.t)])[:, 2]  # the table on the robot, up [N]
+    # (the log is the server's contact: its state file, written every 50 ms, has it too)
+    k = np.searchsorted(res.t, seen[0][0])
+    assert table[k - 60:k + 1].min() - 0.1 <= seen[0][1] <= table[k - 60:k + 1].max() + 0.1
+    err = table - np.array([LSPB([0.0], [30.0], 1.0, 0.2)(t)[0][0] for t in res.t])
+    for a, b in ((0.1, 0.3), (0.3, 1.0), (1.0, 1.5)):
+        m = (res.t >= a) & (res.t <= b)
+        print(f"[{a}, {b}] s: server - reference max {np.abs(err[m]).max():.2f} mean "
+              f"{err[m].mean():+.2f} N; observer - server max "
+              f"{np.abs(-res.f[m, 2] - table[m]).max():.2f} N")
+    late = res.t >= 0.1
+    assert np.abs(err[late]).max() < 1.5, np.abs(err[late]).max()
+    assert abs(err[-1]) < 1.0
+
+
 def test_a_contact_force_beyond_the_bound_stops_the_run(table_server, fr3):
     arm = Franka(table_server.address, fr3)
     q0 = arm.read_once().q
@@ -270,13 +410,24 @@ def test_a_contact_force_beyond_the_bound_stops_the_run(table_server, fr3):
     assert np.abs(table_server.state(0.05)["dq"]).max() <= 0.1
 
 
-def test_the_cli_holds_a_franka_and_writes_the_run(server, tmp_path, capsys):
+def test_the_cli_holds_a_franka_and_writes_the_run(link_table_server, tmp_path, capsys):
+    """kdgc franka: a hold on the robot's force, then the table task (hybrid law) on kdgc's
+    observer (--force observer), each written and reported."""
     from kdgc import cli
 
-    code = cli.main(["franka", server.address, "--task", "hold", "--duration", "0.3",
+    address = link_table_server.address
+    code = cli.main(["franka", address, "--task", "hold", "--duration", "0.3",
                      "--out", str(tmp_path), "--no-progress"])
     cap = capsys.readouterr()
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
     assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
-
+    assert res.meta["force"] == "robot"
+    code = cli.main(["franka", address, "--task", "table", "--force", "observer",
+                     "--duration", "0.3", "--out", str(tmp_path), "--no-progress"])
+    cap = capsys.readouterr()
+    assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
+    res = kdgc.SimulationResult.load(tmp_path / "franka_table.npz")
+    assert res.meta["force"] == "observer" and res.meta["complete"]
+    print(f"the observer at 0.3 s: {-res.f[-1, 2]:.2f} N (the reference 7.5 N)")
+    assert abs(-res.f[-1, 2] - 7.5) < 1.0  # pressing, on the ramp to 30 N

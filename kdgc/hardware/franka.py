@@ -20,13 +20,14 @@ Conventions (docs/hardware.md):
 from __future__ import annotations
 
 import time
+import warnings
 import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from kdgc._checks import as_scalar
-from kdgc.errors import ConfigurationError, ModelMismatch
+from kdgc.errors import ConfigurationError, KdgcWarning, ModelMismatch
 from kdgc.hardware import _watchdog
 from kdgc.hardware._observer import MomentumObserver
 from kdgc.simulation.interface import RobotState
@@ -44,6 +45,11 @@ _clock, _array, _negative, _FLOAT = time.perf_counter, np.array, np.negative, np
 MODEL_RTOL = 0.01
 #: absolute tolerance of the gravity and Coriolis checks [N m]
 MODEL_ATOL = 0.5
+#: where the robot's model gives no gravity (a simulator's), the measured tau_J stands for
+#: it once the arm is at rest: every joint's speed at most REST_SPEED [rad/s] over
+#: REST_WINDOW [s] of successive states, waited for up to REST_WAIT [s] (the robot's clock);
+#: an arm still moving then has its gravity not checked, with a KdgcWarning (docs/hardware.md)
+REST_SPEED, REST_WINDOW, REST_WAIT = 1e-3, 0.05, 1.0
 
 
 def _pylibfranka():
@@ -71,15 +77,19 @@ class Franka:
         robot: the kdgc model of the arm (None: ``kdgc.load_robot("fr3")``).
         force: the wrench handed to the controller: "robot" (−O_F_ext_hat_K, the robot's
             estimate, base frame), "observer" (kdgc's momentum observer on the measured
-            joint torques tau_J and the model, at the model's tip, world; it reads what
-            the joints transmit, so it stays the physical force where the arm cannot
-            move), a callable (t [s], q, v) -> (6,) wrench the robot
-            applies [N, N m], world (a user's force-torque sensor turned into that
-            convention), or None (no force: zero).
+            joint torques tau_J, link-side as an FR3 measures them, and the model, at the
+            model's tip, world; it reads what the joints transmit, so it stays the
+            physical force where the arm cannot move), a callable (t [s], q, v) -> (6,)
+            wrench the robot applies [N, N m], world (a user's force-torque sensor turned
+            into that convention), or None (no force: zero).
         realtime: "ignore" (pylibfranka's RealtimeConfig.kIgnore: any kernel) or "enforce"
             (a real-time kernel required; use it on a real robot).
         check_model: compare kdgc's M(q), Coriolis and gravity with the robot's
-            ``load_model()`` at the measured start state and refuse a difference.
+            ``load_model()`` at the measured start state and refuse a difference
+            (``model_check`` holds the numbers). Where that model gives no gravity (a
+            simulator's) the measured tau_J stands for it once the arm is at rest, waited
+            for up to :data:`REST_WAIT`; an arm still moving then has its gravity not
+            checked, with a KdgcWarning (docs/hardware.md).
         rtol: the mass matrix's tolerance (relative, Frobenius norm) [-].
         thresholds: the collision thresholds (lower τ (7,), upper τ (7,) [N m], lower f
             (6,), upper f (6,) [N]), or None to leave the robot's own.
@@ -163,7 +173,16 @@ class Franka:
 
     # ------------------------------------------------------------ start-up
     def _check_model(self) -> dict:
-        """Compare kdgc's dynamics with the robot's ``load_model()`` at the measured state."""
+        """Compare kdgc's dynamics with the robot's ``load_model()`` at the measured state.
+
+        M(q) and the Coriolis torque are compared at the first state, moving or not. The
+        gravity torque is the model's where it gives one (a real robot's); where it gives
+        none (franky-sim's: no gravity vector in its state) the measured tau_J stands for
+        it, but only at rest (moving, tau_J also holds M q̈ + C v and what the model does
+        not know: a simulator's joint friction and motor armature). The check then waits
+        up to :data:`REST_WAIT` for the arm to come to rest (a previous client's run may
+        have left it moving) and, if it does not, leaves the gravity unchecked and says
+        so (``gravity_from``, a KdgcWarning)."""
         state = self._franka.read_once()
         model = self._franka.load_model()
         q, v = np.array(state.q), np.array(state.dq)
@@ -173,30 +192,72 @@ class Franka:
         M = pin.crba(rm, data, q)
         M = np.triu(M) + np.triu(M, 1).T
         c = pin.computeCoriolisMatrix(rm, data, q, v) @ v
-        g = pin.computeGeneralizedGravity(rm, data, q).copy()
         eM = float(np.linalg.norm(M - M_r) / np.linalg.norm(M_r))
         ec = float(np.abs(c - c_r).max())
-        if np.all(g_r == 0.0) and float(np.abs(v).max()) < 1e-2:
-            # the robot's model gives no gravity (a simulator's): the measured torque at
-            # rest is the gravity torque
-            g_r, g_source = np.array(state.tau_J), "tau_J at rest"
+        rest_after, g = None, None
+        if np.all(g_r == 0.0):  # the robot's model gives no gravity (a simulator's)
+            rest = self._rest(state)
+            if rest[0] is None:
+                speed, joint = rest[1:]
+                g_source = (f"not checked: the arm moved (joint {joint} at up to {speed:.2g} "
+                            f"rad/s) and did not come to rest within {REST_WAIT:g} s")
+                warnings.warn(
+                    f"the Franka at {self.address!r}: kdgc's gravity torque was not checked: "
+                    f"the robot's model gives none (a simulator's) and the measured tau_J "
+                    f"stands for it only at rest (every joint at most {REST_SPEED:g} rad/s "
+                    f"for {REST_WINDOW:g} s), but the arm moved (joint {joint} at up to "
+                    f"{speed:.2g} rad/s) and did not come to rest within {REST_WAIT:g} s. The "
+                    f"mass matrix and the Coriolis torque were checked; connect with the arm "
+                    f"still to check the gravity too", KdgcWarning, stacklevel=3)
+            else:
+                q_rest, g_r, rest_after = rest
+                g_source = "tau_J at rest"
+                g = pin.computeGeneralizedGravity(rm, data, q_rest).copy()
         else:
             g_source = "load_model().gravity"
-        eg = float(np.abs(g - g_r).max())
+            g = pin.computeGeneralizedGravity(rm, data, q).copy()
+        eg = None if g is None else float(np.abs(g - g_r).max())
         check = {"mass_rel": eM, "coriolis_abs": ec, "gravity_abs": eg,
-                 "gravity_from": g_source, "rtol": self.rtol, "atol": MODEL_ATOL}
-        if eM > self.rtol or ec > MODEL_ATOL or eg > MODEL_ATOL:
-            j = int(np.argmax(np.abs(g - g_r)))
+                 "gravity_from": g_source, "speed": float(np.abs(v).max()),
+                 "rest_after": rest_after, "rtol": self.rtol, "atol": MODEL_ATOL}
+        if eM > self.rtol or ec > MODEL_ATOL or (eg is not None and eg > MODEL_ATOL):
+            if eg is None:
+                gravity = f"the gravity torque was {g_source}"
+            else:
+                j = int(np.argmax(np.abs(g - g_r)))
+                gravity = (f"the gravity torque by {eg:.3g} N m (tolerance {MODEL_ATOL:g} N m; "
+                           f"joint {j + 1}: kdgc {g[j]:.4g}, robot {g_r[j]:.4g} N m, from "
+                           f"{g_source})")
             raise ModelMismatch(
                 f"kdgc's model '{self.robot.name}' is not the robot's at {self.address}: at the "
                 f"measured q the mass matrix differs by {eM:.3g} (relative, Frobenius; "
-                f"tolerance {self.rtol:g}), the Coriolis torque by {ec:.3g} N m and the "
-                f"gravity torque by {eg:.3g} N m (tolerance {MODEL_ATOL:g} N m; joint {j + 1}: "
-                f"kdgc {g[j]:.4g}, robot {g_r[j]:.4g} N m, from {g_source}); M(q) diagonal "
+                f"tolerance {self.rtol:g}), the Coriolis torque by {ec:.3g} N m (tolerance "
+                f"{MODEL_ATOL:g} N m) and {gravity}; M(q) diagonal "
                 f"kdgc {np.round(np.diag(M), 4).tolist()}, robot "
                 f"{np.round(np.diag(M_r), 4).tolist()} kg m²; load the robot's own model "
                 f"(kdgc.load_robot('fr3') for an FR3, with its load)")
         return check
+
+    def _rest(self, state):
+        """The arm at rest from ``state`` on: (q [rad], tau_J [N m], the means over the first
+        :data:`REST_WINDOW` of successive states with every joint's speed at most
+        :data:`REST_SPEED`; the robot's time until then [s]), or, if it did not come to rest
+        within :data:`REST_WAIT`, (None, the highest speed seen [rad/s], its joint, from 1)."""
+        t0 = state.time.to_sec()
+        window, fastest = [], (0.0, 0)
+        while True:
+            t, v = state.time.to_sec(), np.abs(state.dq)
+            if v.max() > REST_SPEED:
+                window = []
+                fastest = max(fastest, (float(v.max()), int(np.argmax(v))))
+            else:
+                window.append((t, state.q, state.tau_J))
+                if t - window[0][0] >= REST_WINDOW - 1e-9:
+                    return (np.mean([w[1] for w in window], axis=0),
+                            np.mean([w[2] for w in window], axis=0), window[0][0] - t0)
+            if t - t0 >= REST_WAIT:
+                return None, fastest[0], fastest[1] + 1
+            state = self._franka.read_once()
 
     # ------------------------------------------------------------ the interface
     def read_state(self) -> RobotState:
