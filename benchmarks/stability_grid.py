@@ -4,17 +4,20 @@ Run on demand (a few minutes; not part of the test suite):
 
     python benchmarks/stability_grid.py [--duration 2.0] [--json out.json]
 
-For each arm (the paper's planar arm, the Panda, the xArm 7, the Kinova j2s6s200
-and a hand-written light 4-DOF planar arm), start pose (q0 and ``--poses`` − 1 drawn at
+For each arm (the paper's planar arm, the Panda, the xArm 7, the Kinova j2s6s200 and a
+hand-written light 4-DOF planar arm), start pose (q0 and ``--poses`` − 1 drawn at
 random, seeded), force gain K_F (= I_F), contact stiffness and force-measurement delay,
 it builds the hybrid controller of a Panda-table-like task (a plane at the start tip,
-press 10 N, slide 0.1 m), asks the model for its verdict over the run's nominal path
-(``stability.analyse_controller``) and simulates the run for ``duration`` seconds. It
-also prints how much m_F changes over each run and when the force loop's ringing monitor
-fired against when a run diverged. The simulated outcome is "unstable" when the run diverges
-(non-finite state) or the contact force rings with a growing amplitude (its
-oscillation over the last 0.2 s larger than over 0.2-0.4 s, and larger than 1 N);
-the table prints the verdicts and the mismatches.
+press 10 N ramped from zero over 0.2 s, slide 0.1 m), asks the model for its verdict
+over the run's nominal path (``stability.analyse_controller``) and simulates the run for
+``duration`` seconds. It also prints how much m_F changes over each run and when the
+force loop's ringing monitor fired against when a run diverged. The simulated outcome is
+"unstable" when the run diverges (non-finite state), the tip leaves the surface while
+more than 1 N is demanded after it first pressed (a bounce: an unstable loop's
+oscillation grows until the contact opens, and the arm may come back elsewhere, where
+the loop is stable), the contact force exceeds 10× the 10 N pressed, or the force rings
+with a growing amplitude (its oscillation over the last 0.2 s larger than over 0.2-0.4
+s, and larger than 1 N); the table prints the verdicts and the mismatches.
 """
 
 from __future__ import annotations
@@ -77,6 +80,13 @@ def start_poses(robot, count, rng, spread=0.6, include_q0=True):
     return out
 
 
+#: the force pressed [N], ramped from zero over RAMP [s] (as every shipped task: a force step
+#: with the tip on the surface bounces a well-damped loop off it too)
+FORCE, RAMP = 10.0, 0.2
+#: a contact force beyond this many times FORCE is not a stable run's (a bounce)
+BOUND = 10.0
+
+
 def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3):
     """(controller, contact, sensor) of the table task for this arm, from q0."""
     q0 = robot.q0 if q0 is None else q0
@@ -92,7 +102,7 @@ def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3):
     gains = kdgc.HybridGains(K_F=K_F, I_F=K_F)
     ctrl = kdgc.HybridController(robot, surface, gains, position=kdgc.Quintic(s.p, s.p + slide,
                                                                               1.0),
-                                 force=kdgc.ConstantReference([10.0]),
+                                 force=kdgc.LSPB([0.0], [FORCE], RAMP, 0.25 * RAMP),
                                  null=kdgc.Manipulability(10.0),
                                  dt=dt, singularity="damped")
     contact = kdgc.SpringDamperContact(surface, stiffness=stiffness, damping=100.0)
@@ -119,11 +129,19 @@ def simulated_unstable(robot, ctrl, contact, sensor, duration, q0):
         return True, "diverged", t_div, t_ring, change
     f = np.linalg.norm(res.f, axis=1)
     t = res.t
+    # the tip off the surface while more than 1 N is demanded, after it first pressed
+    demand = d["f_F_d"][:, 0] > 1.0
+    off = (d["phi"][:, 0] < 0.0) & demand
+    pressed = np.flatnonzero(d["phi"][:, 0] > 0.0)
+    if pressed.size and off[pressed[0]:].any():
+        k = pressed[0] + int(np.argmax(off[pressed[0]:]))
+        return True, f"contact lost at {t[k]:.3f} s", None, t_ring, change
+    if f.max() > BOUND * FORCE:
+        k = int(np.argmax(f))
+        return True, f"force {f[k]:.3g} N at {t[k]:.3f} s", None, t_ring, change
     end = t >= duration - 0.2
     late = np.ptp(f[end])
     early = np.ptp(f[(t >= 0.2) & (t < 0.4)])
-    if np.mean(f[end] < 1.0) > 0.5:  # 10 N demanded: the tip bounced off and stays off
-        return True, f"contact lost (ringing {early:.2g} N before)", None, t_ring, change
     grows = late > max(1.0, early)
     return bool(grows), f"ringing {early:.2g} -> {late:.2g} N", None, t_ring, change
 
