@@ -31,7 +31,7 @@ COMMANDS = {
     "robots": ("robots", "list the robot registry"),
     "summary": ("summary", "decomposition summary of each robot"),
     "sweep": ("sweep SPEC.toml --out DIR", "a task over a grid of gains/contacts on Dask"),
-    "franka": ("franka ADDRESS [--task table|hold] [--force observer] --out DIR",
+    "franka": ("franka ADDRESS [--task table|hold] [--model franky-sim] --out DIR",
                "the table task on a Franka at an address (real or simulated)"),
 }
 
@@ -485,18 +485,26 @@ def cmd_franka(args) -> int:
     """The table task (or a hold) on a Franka through kdgc.hardware (docs/hardware.md)."""
     import numpy as np
 
+    from kdgc.control.policies import JointFriction
     from kdgc.experiments.validation import table_setup
     from kdgc.hardware import Franka, SafetyStop, run
     from kdgc.registry import load_robot
 
-    robot = load_robot("fr3")
+    if args.model == "franky-sim":  # the FR3 with franky-sim's motor armature and friction
+        from kdgc.hardware import franky_sim
+
+        robot = franky_sim.robot()
+    else:
+        robot = load_robot("fr3")
+    friction = {"none": None, "model": JointFriction(),
+                "observer": JointFriction(observer=True)}[args.friction]
     arm = Franka(args.address, robot, force=args.force, realtime=args.realtime)
     q0 = arm.read_once().q
     if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
         # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
         # the tip, which Franka's 1 N m per cycle rate limit cannot follow)
         ctrl, _, _, _ = table_setup(robot, "hybrid", q0=q0, slide=(0.0, 0.1, 0.0),
-                                    force=(0.0, 30.0))
+                                    force=(0.0, 30.0), friction_compensation=friction)
     else:
         from kdgc.control.controllers import ImpedanceController
         from kdgc.control.null_objectives import JointPosture
@@ -504,7 +512,7 @@ def cmd_franka(args) -> int:
 
         p0 = robot.compute(q0, np.zeros(robot.nv)).p
         ctrl = ImpedanceController(robot, None, position=ConstantReference(p0),
-                                   null=JointPosture(q0, 2.0))
+                                   null=JointPosture(q0, 2.0), friction=friction)
     out = _output_dir(args.out)
     try:
         res = run(arm, ctrl, args.duration, progress=not args.no_progress)
@@ -610,6 +618,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "-O_F_ext_hat_K; franky-sim leaves it at zero) or observer (kdgc's "
                         "momentum observer on the measured joint torques tau_J and the "
                         "model, docs/hardware.md)")
+    p.add_argument("--model", default="fr3", choices=["fr3", "franky-sim"],
+                   help="kdgc's model of the arm: fr3 (kdgc.load_robot('fr3'), a real FR3) "
+                        "or franky-sim (the FR3 with franky-sim's motor armature, joint "
+                        "friction and damping, which its load_model() does not report)")
+    p.add_argument("--friction", default="observer", choices=["none", "model", "observer"],
+                   help="the joints' Coulomb friction compensated by the friction observer "
+                        "(default; within the model's F_c), the model F_c tanh(v/v_s), or "
+                        "not (docs/conventions.md §2.15)")
     p.add_argument("--duration", type=float, default=2.5,
                    help="run length [s] (the table task: a 1 s slide, then a hold)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],

@@ -2,7 +2,8 @@
 libfranka's network protocol, run as its own process (``python tests/franka_server.py``;
 pylibfranka's blocking calls starve a server thread in the client's process).
 
-What it adds to franky-sim's scene (``--table Z``):
+What it adds to franky-sim's scene (``--table Z``, or ``--table tcp`` for a table that
+touches the tip at the FR3's start pose):
 
 * a tip sphere of radius ``--radius`` [m] centred on the hand's TCP (``fr3_hand_tcp``,
   0.1034 m along the hand's z axis), and a table whose top is at height Z [m];
@@ -102,6 +103,18 @@ def franky_joints() -> dict:
     return franky_sim.joints()
 
 
+def _start_tcp_height() -> float:
+    """The TCP's height [m] at the FR3's start pose (kdgc's, franky-sim's home)."""
+    import pinocchio as pin
+
+    import kdgc
+
+    fr3 = kdgc.load_robot("fr3")
+    data = fr3.model.createData()
+    pin.framesForwardKinematics(fr3.model, data, fr3.q0)
+    return float(data.oMf[fr3.tip_id].translation[2])
+
+
 def _table_scene(sim, z: float, radius: float, stiffness: float, damping: float):
     """Add the tip sphere, the table and their contact to franky-sim's scene (before
     the server starts); returns a function that turns MuJoCo's contact into the wrench."""
@@ -162,7 +175,9 @@ def _link_torque(mjm, mjd, dofs) -> np.ndarray:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--table", type=float, default=None, help="table top height [m]")
+    ap.add_argument("--table", default=None,
+                    help="table top height [m], or 'tcp': under the tip sphere at the FR3's "
+                         "start pose (kdgc.load_robot('fr3').q0), touching it")
     ap.add_argument("--radius", type=float, default=0.005, help="tip sphere radius [m]")
     ap.add_argument("--stiffness", type=float, default=1e4, help="table stiffness [N/m]")
     ap.add_argument("--damping", type=float, default=100.0, help="table damping [N s/m]")
@@ -172,6 +187,10 @@ def main(argv=None) -> int:
     ap.add_argument("--state", default=None, help="file the server's state is written to")
     ap.add_argument("--hostname", default="127.0.0.1")
     args = ap.parse_args(argv)
+    if args.table == "tcp":
+        args.table = _start_tcp_height() - args.radius
+    elif args.table is not None:
+        args.table = float(args.table)
 
     import franky_sim
     from franky_sim.mujoco_simulator import FrankaMujocoRobot, MujocoSimulator
