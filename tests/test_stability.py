@@ -348,7 +348,7 @@ def test_fit_refuses_bad_arguments_by_name(cls, arg, bad, match):
 
 
 def test_fit_says_what_it_does():
-    """fit sets every gain: at dt = 1e-3 s the motion loop is K_P = 900, D_P = 48, I_P = 0
+    """fit sets every gain: at dt = 1e-3 s the motion loop is K_P = 2500, D_P = 80, I_P = 0
     (not the paper's 1000, 50, 5); its docstrings say so and document every argument
     (`reference`, the one the README uses, was missing), and the README and
     docs/stability.md do not claim it keeps the paper's motion loop."""
@@ -357,20 +357,20 @@ def test_fit_says_what_it_does():
 
     robot, wall, contact = _fit_case()
     g = kdgc.HybridGains.fit(robot, wall, contact)
-    assert (g.K_P, g.D_P, g.I_P, g.K_n, g.I_n) == pytest.approx((900.0, 48.0, 0.0, 100.0, 0.0))
+    assert (g.K_P, g.D_P, g.I_P, g.K_n, g.I_n) == pytest.approx((2500.0, 80.0, 0.0, 100.0, 0.0))
     p = kdgc.ImpedanceParams.fit(robot, wall, contact)
     assert (p.K_P, p.D_P, p.M_P, p.M_F, p.K_n, p.D_n) == pytest.approx(
-        (900.0, 48.0, 1.0, 1.0, 100.0, 1.0))
+        (2500.0, 80.0, 1.0, 1.0, 100.0, 1.0))
     for fn in (kdgc.HybridGains.fit, kdgc.ImpedanceParams.fit, S.fit_gains):
         doc = inspect.getdoc(fn)
         for name in inspect.signature(fn).parameters:
             if name != "cls":
                 assert name in doc, (fn.__qualname__, name)
-        assert "900" in doc and "48" in doc, fn.__qualname__
+        assert "2500" in doc and "80" in doc, fn.__qualname__
         assert fn.__qualname__ == "ImpedanceParams.fit" or "I_P = 0" in doc, fn.__qualname__
     root = Path(__file__).resolve().parents[1]
     for page in ("README.md", "docs/stability.md"):
         text = " ".join((root / page).read_text().split())
         assert "keep the paper's motion" not in text and "keeps the motion and null loops " \
             "of the paper" not in text, page
-        assert "K_P = 900" in text, page
+        assert "K_P = 2500" in text, page

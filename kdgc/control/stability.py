@@ -604,9 +604,9 @@ def _best_force_gains(law, base, masses, K, D, dt, delay, margin, alpha, bandwid
 #: the largest force gain K_F that fit picks unless asked for another (twice the paper's)
 DEFAULT_FORCE_GAIN = 20.0
 
-#: the motion loop's bandwidth ω [rad/s] fit picks by default: min(PAPER_OMEGA,
+#: the motion loop's bandwidth ω [rad/s] fit picks by default: min(OMEGA_MAX,
 #: DEFAULT_OMEGA_DT/dt); a requested one is at most MAX_OMEGA_DT/dt
-PAPER_OMEGA, DEFAULT_OMEGA_DT, MAX_OMEGA_DT = 31.6, 0.03, 0.15
+OMEGA_MAX, DEFAULT_OMEGA_DT, MAX_OMEGA_DT = 50.0, 0.05, 0.15
 
 
 def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
@@ -618,12 +618,14 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
     Every gain is set, none is kept from ``cls``'s defaults (the paper's values):
 
     * motion loop, designed as a PD at a damping ratio ζ = 0.8: K_P = ω², D_P = 2ζω =
-      1.6ω with ω = ``motion_bandwidth`` [rad/s], by default min(31.6, 0.03/dt) (the
-      paper's ω = √1000 at most, and ω dt ≤ 0.03); I_P = 0, as the laws make
+      1.6ω with ω = ``motion_bandwidth`` [rad/s], by default min(50, 0.05/dt) (ω dt ≤
+      0.05: the sampled PD's poles where the design puts them; faster than the paper's
+      ω = √1000, which leaves the start-up transient of a force step, under torque
+      saturation, above 1e-4 m at 0.1 s on some arms); I_P = 0, as the laws make
       r̈_P = u_P exactly on the model and a PD then leaves no steady error (an integral
       would add a third, slow pole the design does not place; add one with
       ``dataclasses.replace`` where a load is not modelled, :func:`analyse` judges it).
-      At dt = 1e-3 s: ω = 30 rad/s, K_P = 900 [1/s²], D_P = 48 [1/s], I_P = 0, not the
+      At dt = 1e-3 s: ω = 50 rad/s, K_P = 2500 [1/s²], D_P = 80 [1/s], I_P = 0, not the
       paper's 1000, 50, 5. Impedance: K_P = ω² [N/m], D_P = 1.6ω [N s/m], M_P = 1 [kg].
     * null loop: K_n = min(100, 0.3/dt) [1/s] (the paper's 100 at 1 kHz), I_n = 0
       (hybrid); K_n = min(100, 0.3/dt), D_n = 1 (impedance: the rate K_n/D_n).
@@ -689,14 +691,14 @@ def fit_gains(cls, robot, surface, contact, dt: float = 1e-3, delay: int = 0,
     K, D = _check_contact(surface, contact)
     w_max = MAX_OMEGA_DT / dt
     if motion_bandwidth is None:
-        w = min(PAPER_OMEGA, DEFAULT_OMEGA_DT / dt)
+        w = min(OMEGA_MAX, DEFAULT_OMEGA_DT / dt)
     else:
         w = _number(motion_bandwidth, "motion_bandwidth", "rad/s")
         if not 0.0 < w <= w_max:
             raise ConfigurationError(
                 f"motion_bandwidth must be in (0, {w_max:g}] [rad/s] (ω dt <= "
                 f"{MAX_OMEGA_DT:g} at dt = {dt:g} s), got {w:g}; None picks "
-                f"min({PAPER_OMEGA:g}, {DEFAULT_OMEGA_DT:g}/dt)")
+                f"min({OMEGA_MAX:g}, {DEFAULT_OMEGA_DT:g}/dt)")
     if force_bandwidth is None:
         force_bandwidth = DEFAULT_FORCE_GAIN
     else:

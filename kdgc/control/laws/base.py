@@ -82,10 +82,11 @@ class Gains:
 
         Every gain is set, none kept from the paper's (the law's module says how:
         ``cls.designed`` for the motion and null loops, ``with_force_gain`` for the force
-        loop). The motion loop is a PD at ζ = 0.8 of bandwidth ω = min(31.6, 0.03/dt)
+        loop). The motion loop is a PD at ζ = 0.8 of bandwidth ω = min(50, 0.05/dt)
         [rad/s]: for the hybrid laws K_P = ω², D_P = 1.6ω, I_P = 0 (at dt = 1e-3 s
-        K_P = 900 [1/s²], D_P = 48 [1/s], I_P = 0), for the impedance law K_P = ω² [N/m],
-        D_P = 1.6ω [N s/m], M_P = 1 [kg] (900, 48, 1); the null loop K_n = min(100, 0.3/dt).
+        K_P = 2500 [1/s²], D_P = 80 [1/s], I_P = 0), for the impedance law K_P = ω² [N/m],
+        D_P = 1.6ω [N s/m], M_P = 1 [kg] (2500, 80, 1); the null loop K_n =
+        min(100, 0.3/dt).
         The force loop gets the largest gain up to ``force_bandwidth`` (default 20) that
         keeps a damping ratio of ``margin`` at the effective masses along E_F met along
         ``reference`` (else at robot.q0 or the given ``configurations``): K_F = I_F with
