@@ -64,6 +64,7 @@ from kdgc.simulation import (
 from kdgc.simulation.safety import HardwareError, SafetyStop
 from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
 from kdgc.task_space import TaskSplit
+from kdgc.tool import Tool
 
 __all__ = [
     "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
@@ -76,8 +77,8 @@ __all__ = [
     "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
     "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
     "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit",
-    "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
-    "load_robot", "simulate", "task_split",
+    "Tool", "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose",
+    "kdgc_model", "load_robot", "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded

@@ -23,7 +23,8 @@ from kdgc.robot import AUTO_LOCK, Robot, _lock_spec, auto_locked_joints
 
 #: keyword arguments of :meth:`Robot.from_urdf` that :func:`load_robot` passes on
 #: (``task`` and ``gravity`` are arguments of load_robot itself)
-OVERRIDABLE = ("tip_frame", "q0", "locked_joints", "package_dirs", "name", "load_visuals")
+OVERRIDABLE = ("tip_frame", "q0", "locked_joints", "package_dirs", "name", "load_visuals",
+               "tool")
 
 
 def robots_dir() -> Path:
@@ -233,7 +234,8 @@ def load_robot(name: str | None = None, /, task: str | None = None, gravity="def
             choice (planar3: off, i.e. a horizontal plane), None Pinocchio's −z.
         **kwargs: passed to :meth:`Robot.from_urdf`, overriding the registry's
             choice: ``tip_frame``, ``q0`` (nq,), ``locked_joints``, ``package_dirs``,
-            ``name`` and ``load_visuals`` (e.g. ``load_visuals=False``). When
+            ``name``, ``load_visuals`` (e.g. ``load_visuals=False``) and ``tool`` (a
+            :class:`~kdgc.Tool` on the tip frame, which becomes its TCP). When
             ``locked_joints`` is given without ``q0``, the registry's start angles are
             kept for the joints that remain, and the newly locked joints are held at
             their start angle (unless a dict gives their position); with

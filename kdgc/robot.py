@@ -34,6 +34,7 @@ from kdgc.errors import (
     UnnormalizedConfiguration,
     URDFError,
 )
+from kdgc.tool import Tool, attach_tool, detach_tool, require_tool
 from kdgc.urdf import mimic_joints, validate_urdf
 
 #: rows of the 6-D LOCAL_WORLD_ALIGNED frame Jacobian used by each task kind
@@ -113,6 +114,11 @@ class Robot:
             one degree of freedom, held at its neutral configuration); empty when none
             were. With ``from_urdf(..., locked_joints="auto")`` these are the joints
             that do not move the tip.
+        tool: the :class:`~kdgc.Tool` on the flange, or None. With a tool the tip frame is
+            its TCP (``"kdgc_tcp"``, an ``OP_FRAME`` the tool added to the model) and the
+            model carries its mass (docs/conventions.md §2.16).
+        flange_frame: the frame the tool is mounted on (the tip frame the robot was
+            loaded with); the tip frame itself when there is no tool.
     """
 
     model: pin.Model
@@ -125,6 +131,8 @@ class Robot:
     urdf_path: str | None = None
     package_dirs: tuple = ()
     locked_joints: dict = field(default_factory=dict)
+    tool: Tool | None = None
+    flange_frame: str | None = None
     data: pin.Data = field(init=False, repr=False)
     #: the URDF's viscous joint damping D (n,) [N m s/rad] (``<dynamics damping>``), or
     #: None when zero: part of h(q, v) = C(q, v) v + g(q) + D v here and in the plant
@@ -148,6 +156,7 @@ class Robot:
         if not self.model.existFrame(self.tip_frame):
             raise UnknownFrameError(self.tip_frame, frames)
         self.tip_id = self.model.getFrameId(self.tip_frame)
+        self._check_tool()
         self.rows = np.array(TASK_ROWS[self.task])
         self.data = self.model.createData()
         # the robot's own Pinocchio data is shared by its methods: one thread at a time
@@ -172,6 +181,38 @@ class Robot:
             )
         self._check_tip_moves()
 
+    def _check_tool(self) -> None:
+        """``tool`` and ``flange_frame`` describe the model: the tip frame is the TCP a
+        kdgc.Tool added on the flange (a Robot built with ``tool=`` from a model that has
+        no such frame would claim a tool its dynamics do not carry)."""
+        self.tool = require_tool(self.tool)
+        if self.tool is None:
+            if self.flange_frame not in (None, self.tip_frame):
+                raise ConfigurationError(
+                    f"flange_frame {self.flange_frame!r} is the frame a tool is mounted on, "
+                    f"but the robot has no tool: leave flange_frame out (it is the tip frame "
+                    f"{self.tip_frame!r}), or mount a tool with robot.with_tool(kdgc.Tool(...))")
+            self.flange_frame = self.tip_frame
+            return
+        how = ("attach a tool with Robot.from_urdf(..., tool=kdgc.Tool(...)), "
+               "kdgc.load_robot(name, tool=...) or robot.with_tool(tool), which add its TCP "
+               "frame and its mass to the model")
+        if not isinstance(self.flange_frame, str) or not self.model.existFrame(
+                self.flange_frame):
+            raise ConfigurationError(
+                f"a Robot with a tool needs its flange_frame, the frame the tool is mounted on "
+                f"(got {self.flange_frame!r}, not a frame of the model); {how}")
+        flange = self.model.frames[self.model.getFrameId(self.flange_frame)]
+        tip = self.model.frames[self.tip_id]
+        expected = flange.placement * self.tool.offset
+        if (tip.parentJoint != flange.parentJoint or tip.type != pin.FrameType.OP_FRAME
+                or not np.allclose(tip.placement.homogeneous, expected.homogeneous,
+                                   rtol=0.0, atol=1e-12)):
+            raise ConfigurationError(
+                f"the tip frame '{self.tip_frame}' is not the TCP of this tool on "
+                f"'{self.flange_frame}' (not at flange placement · offset on the flange's "
+                f"joint); {how}")
+
     def __repr__(self) -> str:
         """Two lines: name, task, sizes, tip frame and URDF (not the Pinocchio model)."""
         model = getattr(self, "model", None)
@@ -180,9 +221,12 @@ class Robot:
         m = len(TASK_ROWS.get(self.task, ())) if isinstance(self.task, str) else "?"
         r = nv - m if isinstance(nv, int) and isinstance(m, int) else "?"
         locked = len(getattr(self, "locked_joints", None) or ())
+        tool = getattr(self, "tool", None)
+        on = (f", tool on {self.flange_frame!r} ({tool.mass:g} kg)" if tool is not None
+              else "")
         return (f"Robot({self.name!r}, task={self.task!r}, nq={nq}, nv={nv}, "
                 f"tip_frame={self.tip_frame!r}, m={m}, r={r}"
-                f"{f', locked={locked}' if locked else ''},\n"
+                f"{f', locked={locked}' if locked else ''}{on},\n"
                 f"      urdf_path={self.urdf_path!r})")
 
     def _support_dofs(self, frame_id: int) -> int:
@@ -201,10 +245,12 @@ class Robot:
         if not movers:
             movers = [f.name for i, f in enumerate(self.model.frames)
                       if self._support_dofs(i) >= self.task_dim]
+        what = (f"tip frame '{self.tip_frame}'" if self.tool is None else
+                f"tip frame '{self.tip_frame}' (the TCP of the tool on '{self.flange_frame}')")
         moved = ("is attached to the fixed base (no joint moves it, its Jacobian is zero)"
                  if k == 0 else f"is moved by only {k} joint velocit{'y' if k == 1 else 'ies'}")
         raise ConfigurationError(
-            f"tip frame '{self.tip_frame}' {moved}, but task '{self.task}' has "
+            f"{what} {moved}, but task '{self.task}' has "
             f"{self.task_dim} coordinates, so J would be singular in every configuration; "
             "the tip frame must move with the joints: choose a frame at the end of the arm, "
             f"e.g. {', '.join(repr(n) for n in movers[-5:][::-1])}"
@@ -269,6 +315,7 @@ class Robot:
         q0=None,
         name: str | None = None,
         load_visuals: bool = True,
+        tool: Tool | None = None,
     ) -> Robot:
         """Load any URDF arm.
 
@@ -300,6 +347,9 @@ class Robot:
                 the configuration with :meth:`configuration` instead.
             name: a short name (default: the file's stem).
             load_visuals: also load the visual geometry (needs the meshes).
+            tool: a :class:`~kdgc.Tool` mounted on ``tip_frame`` (the flange): its TCP
+                becomes the tip frame (the task's point and orientation) and its mass
+                part of the dynamics; :attr:`flange_frame` keeps the flange's name.
 
         Raises:
             URDFError: not a path, missing or malformed file, mimic joints that are
@@ -307,11 +357,12 @@ class Robot:
                 negative mass, or a joint-space inertia matrix that is not positive
                 definite (the reason is in the message).
             UnknownFrameError: ``tip_frame`` or a locked joint does not exist.
-            ConfigurationError: bad ``task``, ``locked_joints``, ``name``, or a tip frame
-                that the joints do not move (e.g. on the fixed base).
+            ConfigurationError: bad ``task``, ``locked_joints``, ``name``, ``tool``, or a
+                tip frame that the joints do not move (e.g. on the fixed base).
             ShapeError, UnnormalizedConfiguration: bad ``q0``.
         """
         p = validate_urdf(path)
+        tool = require_tool(tool)
         if name is not None and not isinstance(name, str):
             raise ConfigurationError(f"name must be a str, got {name!r}")
         auto = isinstance(locked_joints, str) and locked_joints == AUTO_LOCK
@@ -399,6 +450,9 @@ class Robot:
         if gravity is not None:
             model.gravity.linear = as_array(gravity, (3,), "gravity")
         _check_inertia(model, p)
+        flange = tip_frame
+        if tool is not None:
+            tip_frame = attach_tool(model, flange, tool)
         return cls(
             model=model,
             tip_frame=tip_frame,
@@ -410,13 +464,41 @@ class Robot:
             urdf_path=str(p),
             package_dirs=tuple(dirs),
             locked_joints=held,
+            tool=tool,
+            flange_frame=flange if tool is not None else None,
         )
 
     def with_task(self, task: str) -> Robot:
         """The same arm with another task kind (shares the Pinocchio model)."""
         return Robot(self.model, self.tip_frame, task, self.q0.copy(), self.visual_model,
                      self.collision_model, self.name, self.urdf_path, self.package_dirs,
-                     dict(self.locked_joints))
+                     dict(self.locked_joints), self.tool, self._flange())
+
+    def _flange(self) -> str | None:
+        """The flange frame to hand a copy (None without a tool)."""
+        return self.flange_frame if self.tool is not None else None
+
+    def with_tool(self, tool: Tool | None) -> Robot:
+        """The same arm with ``tool`` on its flange in place of its present tool (None: no
+        tool, the tip frame is the flange again); a copy of its Pinocchio model (the
+        original is not changed).
+
+        Args:
+            tool: a :class:`~kdgc.Tool` (offset from the flange [m, rad], mass [kg], centre
+                of mass [m] and inertia [kg m²] in the flange frame), or None.
+
+        Raises:
+            ConfigurationError: ``tool`` is not a Tool or None.
+        """
+        tool = require_tool(tool)
+        model = pin.Model(self.model)
+        flange = self.flange_frame
+        if self.tool is not None:
+            detach_tool(model, flange, self.tool)
+        tip = flange if tool is None else attach_tool(model, flange, tool)
+        return Robot(model, tip, self.task, self.q0.copy(), self.visual_model,
+                     self.collision_model, self.name, self.urdf_path, self.package_dirs,
+                     dict(self.locked_joints), tool, flange if tool is not None else None)
 
     def with_joints(self, armature=None, friction=None, damping=None) -> Robot:
         """The same arm with other joint parameters: a copy of its Pinocchio model (the
@@ -455,7 +537,7 @@ class Robot:
             setattr(model, name, x.copy())
         return Robot(model, self.tip_frame, self.task, self.q0.copy(), self.visual_model,
                      self.collision_model, self.name, self.urdf_path, self.package_dirs,
-                     dict(self.locked_joints))
+                     dict(self.locked_joints), self.tool, self._flange())
 
     # ------------------------------------------------------------ properties
     @property

@@ -240,6 +240,9 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                 counts["longest"])
         info = {"robot": getattr(robot, "name", ""), "task": robot.task, "dt": dt,
                 **(meta or {}), "complete": k == T}
+        tool = getattr(robot, "tool", None)
+        if tool is not None:  # (a saved run keeps the tool: flange_frame, TCP, mass)
+            info["tool"] = {"flange_frame": robot.flange_frame, **tool.to_dict()}
         describe = getattr(interface, "describe", None)
         info.update(describe() if callable(describe) else
                     {"interface": type(interface).__name__})
