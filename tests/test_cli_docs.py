@@ -7,7 +7,6 @@ import argparse
 import contextlib
 import io
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -135,11 +134,8 @@ def test_readme_impedance_example_runs_and_prints_what_it_shows():
     robot, ctrl, _ = paper_setup("impedance")  # compile the step first (cached on disk)
     ctrl(0.0, robot.q0, np.zeros(robot.nv), np.zeros(2))
     out = io.StringIO()
-    start = time.perf_counter()
-    with contextlib.redirect_stdout(out):
+    with contextlib.redirect_stdout(out):  # (its speed is the benchmarks', not a test's)
         exec(compile(code, "README.md", "exec"), {})
-    elapsed = time.perf_counter() - start
-    assert elapsed < 5.0, f"the README example took {elapsed:.1f} s"
     assert out.getvalue() == shown
     measured, predicted = (float(x) for x in re.findall(r"(\d+\.\d+) N", shown))
     assert predicted == pytest.approx(1000 * 1e5 / (1000 + 1e5) * 0.01, abs=5e-4)
