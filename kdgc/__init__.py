@@ -18,6 +18,15 @@ from kdgc._version import __version__  # noqa: F401 (kdgc.__version__)
 from kdgc.control.controllers import HybridController, ImpedanceController, OSCHybridController
 from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
+from kdgc.control.patterns import (
+    Circle,
+    Line,
+    Polyline,
+    Raster,
+    Spiral,
+    SurfacePath,
+    SurfacePose,
+)
 from kdgc.control.policies import (
     ContactLoss,
     JointFriction,
@@ -66,16 +75,17 @@ from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
 from kdgc.task_space import TaskSplit
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "Circle", "ConcurrentCallError", "ConfigurationError",
     "ConstantReference", "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares",
     "ForceSensor", "HardwareError", "HoldOrientation", "HybridController", "HybridGains",
     "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointFriction",
-    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability",
-    "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation",
-    "NullObjective", "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot",
-    "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
-    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
-    "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit",
+    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Line",
+    "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
+    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "Plane",
+    "Polyline", "Quintic", "Raster", "Robot", "RobotDescription", "SafetyStop", "ShapeError",
+    "SimulationDiverged", "SimulationResult", "SingularConfiguration", "SingularityPolicy",
+    "Snapshot", "Sphere", "Spiral", "SpringDamperContact", "StackedReference", "Surface",
+    "SurfaceMismatch", "SurfacePath", "SurfacePose", "TangentialEstimate", "TaskSplit",
     "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
     "load_robot", "simulate", "task_split",
 ]

@@ -98,6 +98,15 @@ def env() -> SimpleNamespace:
     E.constant = kdgc.ConstantReference([1.0, 2.0])
     E.stack = kdgc.StackedReference(kdgc.ConstantReference([0.4]), kdgc.Quintic(-0.4, 0.4, 1.0))
     E.hold = kdgc.HoldOrientation(kdgc.ConstantReference([0.1, 0.2, 0.3]), np.eye(3))
+    E.table = kdgc.Plane([0.0, 0.0, 0.3], [0.0, 0.0, -1.0])
+    E.ball3 = kdgc.Sphere([0.4, 0.0, 0.0], 0.3)
+    E.saddle = kdgc.ImplicitSurface(lambda p: 0.3 - 3.0 * p[1] ** 2 - p[2],
+                                    lambda p: np.array([0.0, -6.0 * p[1], -1.0]),
+                                    lambda p: np.diag([0.0, -6.0, 0.0]), dim=3)
+    E.circle = kdgc.Circle([-0.02, 0.0], 0.02)
+    E.path = kdgc.SurfacePath(E.table, E.circle, 0.05, [0.4, 0.0, 0.3])
+    E.saddle_path = kdgc.SurfacePath(E.saddle, E.circle, 0.05, [0.4, 0.0, 0.3])
+    E.surface_pose = kdgc.SurfacePose(E.path)
     E.hybrid = kdgc.HybridController(E.r, E.wall, position=E.position, force=E.force,
                                      null=kdgc.Manipulability(100.0))
     E.impedance = kdgc.ImpedanceController(
@@ -260,6 +269,68 @@ SPECS = [
       for name, attr in (("Quintic", "quintic"), ("LSPB", "lspb"), ("Arc", "arc"),
                          ("ConstantReference", "constant"), ("StackedReference", "stack"),
                          ("HoldOrientation", "hold"))),
+    # ------------------------------------------------------------ patterns
+    Spec("Line", lambda E: kdgc.Line, {"start": [0.0, 0.0], "end": [0.1, 0.0]},
+         extra={"end": [("the start", [0.0, 0.0]), ("3-D", [0.1, 0.0, 0.0])]}),
+    Spec("Polyline", lambda E: kdgc.Polyline,
+         {"points": [[0.0, 0.0], [0.05, 0.0], [0.05, 0.05]], "blend": 0.005},
+         none_ok=_s("blend"),  # the largest the segments allow, at most 1 cm
+         extra={"points": [("one point", [[0.0, 0.0]]), ("3 columns", np.zeros((3, 3))),
+                           ("1-D", [0.0, 0.1]), ("repeated", [[0, 0], [0.1, 0], [0.1, 0]]),
+                           ("ragged", [[0.0, 0.0], [1.0]])],
+                "blend": [("zero", 0.0), ("negative", -0.01), ("too long", 0.2)]},
+         # (a longer list of points is a longer path)
+         skip={"points": _s("longer")}),
+    Spec("Raster", lambda E: kdgc.Raster,
+         {"width": 0.05, "pitch": 0.005, "passes": 3, "origin": [0.0, 0.0],
+          "direction": [1.0, 0.0], "blend": 0.004},
+         none_ok=_s("blend"),  # min(pitch, 1 cm)
+         extra={"width": [("zero", 0.0), ("negative", -0.05)],
+                "pitch": [("zero", 0.0), ("negative", -0.005)],
+                "passes": [("zero", 0), ("negative", -2)],
+                "direction": [("zero", [0.0, 0.0])],
+                "blend": [("zero", 0.0), ("above the pitch", 0.006)]}),
+    Spec("Circle", lambda E: kdgc.Circle,
+         {"center": [0.0, 0.0], "radius": 0.02, "turns": 1.0, "start_angle": 0.0},
+         extra={"radius": [("zero", 0.0), ("negative", -0.02)], "turns": [("zero", 0.0)]}),
+    Spec("Spiral", lambda E: kdgc.Spiral,
+         {"center": [0.0, 0.0], "r0": 0.0, "r1": 0.03, "turns": 2.0, "start_angle": 0.0},
+         extra={"r0": [("negative", -0.01), ("r1", 0.03)], "r1": [("negative", -0.01)],
+                "turns": [("zero", 0.0)]}),
+    Spec("Circle.point", lambda E: E.circle.point, {"s": 0.01}),
+    Spec("SurfacePath", lambda E: kdgc.SurfacePath,
+         {"surface": lazy("table"), "pattern": lazy("circle"), "speed": 0.05,
+          "origin": [0.4, 0.0, 0.3], "axis": [1.0, 0.0, 0.0], "ramp": 0.2, "t0": 0.0},
+         none_ok=_s("axis"),  # the world x axis projected
+         extra={"surface": [("2-D", lazy("wall")), ("3-D line", Lazy(lambda E: kdgc.Intersection(
+                    E.table, E.wall3)))],
+                "pattern": [("a reference", lazy("quintic"))],
+                "speed": [("zero", 0.0), ("negative", -0.05)],
+                "axis": [("along the normal", [0.0, 0.0, 1.0]), ("zero", [0.0, 0.0, 0.0])],
+                "ramp": [("zero", 0.0), ("longer than the path", 10.0)]}),
+    Spec("SurfacePath(sphere)", lambda E: kdgc.SurfacePath,
+         {"surface": lazy("ball3"), "pattern": lazy("circle"), "speed": 0.05,
+          "origin": [0.4, 0.0, 0.3]}, only_extra=_s("pattern", "origin"),
+         extra={"pattern": [("beyond the hemisphere", kdgc.Circle([0.0, 0.0], 0.5))],
+                "origin": [("the center", [0.4, 0.0, 0.0])]}),
+    Spec("SurfacePath(saddle)", lambda E: kdgc.SurfacePath,
+         {"surface": lazy("saddle"), "pattern": lazy("circle"), "speed": 0.05,
+          "origin": [0.4, 0.0, 0.3]}, only_extra=_s("pattern"),
+         extra={"pattern": [("off the chart", kdgc.Line([0.0, 0.0], [0.0, 1.0]))]}),
+    Spec("SurfacePath.frame", lambda E: E.path.frame, {"t": 0.5},
+         extra={"t": [("vector", [0.0, 1.0])]}),
+    Spec("SurfacePath.frame(saddle)", lambda E: lambda: E.saddle_path.frame(0.5), {}),
+    Spec("SurfacePose", lambda E: kdgc.SurfacePose,
+         {"path": lazy("path"), "rotation": np.diag([1.0, -1.0, -1.0])},
+         none_ok=_s("rotation"),  # the surface frame itself
+         extra={"path": [("a Python chart", lazy("saddle_path")),
+                         ("a reference", lazy("quintic"))],
+                "rotation": [("scaled", 2 * np.eye(3)), ("reflection", np.diag([1.0, 1.0, -1.0])),
+                             ("2x2", np.eye(2))]}),
+    *(Spec(f"{name}(t)", lambda E, a=attr: getattr(E, a), {"t": 0.5},
+           extra={"t": [("vector", [0.0, 1.0])]})
+      for name, attr in (("SurfacePath", "path"), ("SurfacePath(saddle)", "saddle_path"),
+                         ("SurfacePose", "surface_pose"))),
     # ----------------------------------------------------------- policies
     Spec("SingularityPolicy", lambda E: kdgc.SingularityPolicy,
          {"mode": "damped", "threshold": 0.01, "damping": kdgc.DampedLeastSquares()},

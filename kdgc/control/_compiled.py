@@ -26,6 +26,7 @@ from numba import carray, farray, njit, types
 from numba.extending import intrinsic
 
 from kdgc._surface_kernel import compiled as _compiled_constraint
+from kdgc.control import _pattern_kernel
 from kdgc.control._layout import (
     BAD_F,
     BAD_Q,
@@ -64,6 +65,7 @@ from kdgc.control._layout import (
     FRC_TASK,
     HOLD_FIRST,
     HOLD_FIXED,
+    HOLD_PATH,
     I_CL,
     I_CONS,
     I_D,
@@ -133,6 +135,7 @@ from kdgc.control._layout import (
     I_XSURF,
     JMAP_CONSISTENT,
     LAYOUT_STAMP,
+    NPATH,
     NSOB,
     NSRG,
     NULL_MANIP,
@@ -177,8 +180,10 @@ from kdgc.control._layout import (
     R_TAU_FRICTION,
     R_V,
     REF_NATIVE,
+    SEG_ARC,
     SEG_CONSTANT,
     SEG_QUINTIC,
+    SEG_SURFACE,
     SINGULAR,
     SOB_CLOCK_SET,
     SOB_CLOCK_T,
@@ -203,6 +208,9 @@ from kdgc.control.policies import RING_COUNT_CAP, RING_FAST, RING_SLOW, growth_r
 from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
+#: a surface path's evaluation: the functions SurfacePath.__call__ runs, compiled
+_surface_path = _pattern_kernel.make(njit(cache=True))[0]
+assert _pattern_kernel.NOUT <= NPATH
 
 
 @intrinsic
@@ -398,8 +406,10 @@ def _lspb(t, T, tb, t0):
 
 
 @njit(cache=True)
-def _eval_segments(I, B, first, nseg, t, val, d1, d2):
-    """A reference encoded as segments (type, dim, offset in B) into val, d1, d2."""
+def _eval_segments(I, B, first, nseg, t, val, d1, d2, scratch):
+    """A reference encoded as segments (type, dim, offset in B) into val, d1, d2; a surface
+    path leaves its whole output (kdgc.control._pattern_kernel: p, ṗ, p̈, the surface frame
+    F, ω, α) in scratch (NPATH,)."""
     pos = 0
     for s in range(nseg):
         typ = I[first + 3 * s]
@@ -422,7 +432,7 @@ def _eval_segments(I, B, first, nseg, t, val, d1, d2):
                 val[pos + i] = st + sc * delta
                 d1[pos + i] = scd * delta
                 d2[pos + i] = scdd * delta
-        else:  # arc: center (dim), radius, θ0, θ1, T, t0, u (dim), w (dim)
+        elif typ == SEG_ARC:  # center (dim), radius, θ0, θ1, T, t0, u (dim), w (dim)
             R = B[off + dim]
             th0 = B[off + dim + 1]
             dth = B[off + dim + 2] - th0
@@ -437,6 +447,12 @@ def _eval_segments(I, B, first, nseg, t, val, d1, d2):
                 val[pos + i] = B[off + i] + R * radial
                 d1[pos + i] = R * thd * tangent
                 d2[pos + i] = R * thdd * tangent - R * thd**2 * radial
+        elif typ == SEG_SURFACE:  # a pattern on a surface (3 coordinates)
+            _surface_path(B, off, t, scratch)
+            for i in range(3):
+                val[pos + i] = scratch[i]
+                d1[pos + i] = scratch[3 + i]
+                d2[pos + i] = scratch[6 + i]
         pos += dim
 
 
@@ -997,11 +1013,22 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     e[:] = 0.0
     pd_ref[:] = 0.0
     a_ff[:] = 0.0
+    path, o = _take(W, o, NPATH)  # a surface path's output
     if I[I_POS] == REF_NATIVE:
-        _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd_ref, a_ff)
+        _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd_ref, a_ff, path)
         if not (_all_finite(p_d) and _all_finite(pd_ref) and _all_finite(a_ff)):
             return BAD_REF
-        if pose:
+        if pose and I[I_HOLD] == HOLD_PATH:  # R_d = F T, (ω, α) of the surface frame
+            src = I[I_ORFIX]
+            for i in range(3):
+                pd_ref[3 + i] = path[18 + i]
+                a_ff[3 + i] = path[21 + i]
+                for j in range(3):
+                    Rd[i, j] = (path[9 + 3 * i] * B[src + j] + path[10 + 3 * i] * B[src + 3 + j]
+                                + path[11 + 3 * i] * B[src + 6 + j])
+            if not (_all_finite(pd_ref) and _all_finite(a_ff) and _all_finite(path[9:18])):
+                return BAD_REF
+        elif pose:
             hold = I[I_HOLD]
             srh = I[I_SRH]
             if hold == HOLD_FIXED:
@@ -1136,7 +1163,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             if I[I_NFSEG] > 0:  # native segments
                 fd1, o = _take(W, o, fdim)
                 fd2, o = _take(W, o, fdim)
-                _eval_segments(I, B, I[I_FSEG], I[I_NFSEG], t, fv, fd1, fd2)
+                _eval_segments(I, B, I[I_FSEG], I[I_NFSEG], t, fv, fd1, fd2, path)
                 if not _all_finite(fv):
                     return BAD_REF
             else:  # evaluated in Python

@@ -58,11 +58,14 @@ JOINT_MAPS = {"projector": JMAP_PROJECTOR, "dynamically consistent": JMAP_CONSIS
 # how each part of the step is given to the compiled step
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
-HOLD_NONE, HOLD_FIXED, HOLD_FIRST = 0, 1, 2            # orientation of a "pose" reference
+#: orientation of a "pose" reference: none, a fixed rotation, the tip's at the first step, or
+#: the surface frame of a native SurfacePath times a fixed tool rotation (SurfacePose)
+HOLD_NONE, HOLD_FIXED, HOLD_FIRST, HOLD_PATH = 0, 1, 2, 3
 FRC_NONE, FRC_TASK, FRC_NORMAL = 0, 1, 2               # force reference (m,) or (k,)
 NULL_ZERO, NULL_MANIP, NULL_POSTURE, NULL_PYTHON = 0, 1, 2, 3
 TAN_RAW, TAN_LOWPASS, TAN_OBSERVER = 0, 1, 2           # the hybrid law's tangential estimate
-SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
+#: native reference segments; SEG_SURFACE: a SurfacePath (kdgc.control._pattern_kernel's block)
+SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC, SEG_SURFACE = 0, 1, 2, 3, 4
 
 # --- scalar parameters B[F_*] (the law's gains are a block of their own, at I[I_OGAIN], in
 # the order of the gains' fields: kdgc.control.laws.base.packed) -------------------------------
@@ -120,9 +123,14 @@ def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
     return {key: eval(size, {}, env) for key, size, _ in RECORD}  # noqa: S307 (own table)
 
 
+#: floats of the workspace a surface path's evaluation takes (kdgc.control._pattern_kernel's
+#: NOUT, rounded up)
+NPATH = 40
+
+
 def workspace_size(n: int, m: int) -> int:
     """Floats of the compiled step's workspace for n joints and m task coordinates."""
-    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64
+    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64 + NPATH
 
 
 def observer_size(n: int, m: int) -> int:
@@ -156,9 +164,11 @@ def observer_offsets(n: int, m: int) -> dict:
 
 #: sources compiled into the step from other modules than kdgc/control/_compiled.py (numba
 #: checks only that file's date before loading its cached step): the laws' kernels and the
-#: native surfaces and the ringing monitor's growth rate (policies.growth_rate)
+#: native surfaces, the surface paths and the ringing monitor's growth rate
+#: (policies.growth_rate)
 _KERNEL_SOURCES = (*sorted((Path(__file__).parent / "laws").glob("*.py")),
                    Path(__file__).parent.parent / "_surface_kernel.py",
+                   Path(__file__).parent / "_pattern_kernel.py",
                    Path(__file__).parent / "policies.py")
 
 

@@ -19,8 +19,10 @@ handed to the compiled step as input (``*_mode`` fields below):
   ∇²φ from Python;
 * references: the shipped :class:`Quintic`, :class:`LSPB`, :class:`ConstantReference`,
   :class:`Arc`, :class:`StackedReference` of these and :class:`HoldOrientation` of these
-  natively (exact types: a subclass may change ``__call__``); any other callable
-  is called in Python and its (value, d/dt, d²/dt²) handed in;
+  natively, and a :class:`SurfacePath` on a Plane, Sphere or Cylinder (and a
+  :class:`SurfacePose` of one: the surface frame's orientation) (exact types: a subclass
+  may change ``__call__``); any other callable is called in Python and its (value, d/dt,
+  d²/dt²) handed in;
 * null objectives: :class:`Manipulability`, :class:`JointPosture` (vector-space
   joints) and none natively; any other objective's field from Python.
 
@@ -45,6 +47,7 @@ from kdgc.control.null_objectives import (
     NullObjective,
     ZeroNullVelocity,
 )
+from kdgc.control.patterns import SurfacePath, SurfacePose
 from kdgc.control.policies import (
     RING_FAST,
     RING_FLOOR,
@@ -215,6 +218,8 @@ def encode_reference(ref) -> list | None:
         return [(L.SEG_ARC, ref.center.size,
                  np.r_[ref.center, ref.radius, ref.start_angle, ref.goal_angle, ref.duration,
                        ref.t0, ref.u, ref.w])]
+    if cls is SurfacePath:  # on a Plane, Sphere or Cylinder (else its chart runs in Python)
+        return [(L.SEG_SURFACE, 3, ref._par)] if ref.native else None
     if cls is StackedReference:  # the parts' segments one after the other, if all are native
         parts = [encode_reference(part) for part in ref.parts]
         return None if None in parts else [seg for segs in parts for seg in segs]
@@ -276,6 +281,8 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         hold = L.HOLD_FIRST
         if type(ref) is HoldOrientation:
             hold, R_fix, ref = L.HOLD_FIXED, ref.rotation, ref.position
+        elif type(ref) is SurfacePose:  # R_d = F(t) T: the path's frame, the tool's T
+            hold, R_fix, ref = L.HOLD_PATH, ref.tool, ref.path
     pdim = 3 if pose else m
     segs = encode_reference(ref)
     if segs is None or sum(s[1] for s in segs) != pdim:
