@@ -18,6 +18,15 @@ from kdgc._version import __version__  # noqa: F401 (kdgc.__version__)
 from kdgc.control.controllers import HybridController, ImpedanceController, OSCHybridController
 from kdgc.control.gains import HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import JointPosture, Manipulability, NullObjective
+from kdgc.control.patterns import (
+    Circle,
+    Line,
+    Polyline,
+    Raster,
+    Spiral,
+    SurfacePath,
+    SurfacePose,
+)
 from kdgc.control.policies import (
     ContactLoss,
     JointFriction,
@@ -67,18 +76,19 @@ from kdgc.task_space import TaskSplit
 from kdgc.tool import Tool
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "ConcurrentCallError", "ConfigurationError",
-    "ConstantReference", "ContactLoss", "Contacts", "Cylinder", "DampedLeastSquares",
-    "ForceSensor", "HardwareError", "HoldOrientation", "HybridController", "HybridGains",
-    "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointFriction",
-    "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability",
-    "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation",
-    "NullObjective", "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot",
-    "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
-    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
-    "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit",
-    "Tool", "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose",
-    "kdgc_model", "load_robot", "simulate", "task_split",
+    "LSPB", "ROBOTS", "Arc", "CheckFailed", "Circle", "ConcurrentCallError",
+    "ConfigurationError", "ConstantReference", "ContactLoss", "Contacts", "Cylinder",
+    "DampedLeastSquares", "ForceSensor", "HardwareError", "HoldOrientation", "HybridController",
+    "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
+    "JointFriction", "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning",
+    "Line", "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
+    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "Plane",
+    "Polyline", "Quintic", "Raster", "Robot", "RobotDescription", "SafetyStop", "ShapeError",
+    "SimulationDiverged", "SimulationResult", "SingularConfiguration", "SingularityPolicy",
+    "Snapshot", "Sphere", "Spiral", "SpringDamperContact", "StackedReference", "Surface",
+    "SurfaceMismatch", "SurfacePath", "SurfacePose", "TangentialEstimate", "TaskSplit", "Tool",
+    "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
+    "load_robot", "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded
