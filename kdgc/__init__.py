@@ -57,8 +57,11 @@ from kdgc.simulation import (
     Contacts,
     ForceSensor,
     MuJoCo,
+    PayloadEstimate,
     SimulationResult,
     SpringDamperContact,
+    WristSensor,
+    identify_payload,
     simulate,
 )
 from kdgc.simulation.safety import HardwareError, SafetyStop
@@ -72,12 +75,12 @@ __all__ = [
     "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection", "JointFriction",
     "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Manipulability",
     "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate", "NullBasisContinuation",
-    "NullObjective", "OSCGains", "OSCHybridController", "Plane", "Quintic", "Robot",
-    "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
-    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "SpringDamperContact",
-    "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate", "TaskSplit",
-    "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
-    "load_robot", "simulate", "task_split",
+    "NullObjective", "OSCGains", "OSCHybridController", "PayloadEstimate", "Plane", "Quintic",
+    "Robot", "RobotDescription", "SafetyStop", "ShapeError", "SimulationDiverged",
+    "SimulationResult", "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere",
+    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch", "TangentialEstimate",
+    "TaskSplit", "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "WristSensor",
+    "decompose", "identify_payload", "kdgc_model", "load_robot", "simulate", "task_split",
 ]
 
 #: subpackages imported on first use (pandas, Dask, meshcat and matplotlib stay unloaded

@@ -105,6 +105,8 @@ def env() -> SimpleNamespace:
                                           kdgc.Quintic(-0.4, 0.4, 1.0)))
     E.contact = kdgc.SpringDamperContact(E.wall)
     E.sensor = kdgc.ForceSensor(noise_std=0.1, seed=1)
+    E.wrist = kdgc.WristSensor(offset=[0.0, 0.0, 0.05], payload=(0.5, [0.0, 0.0, 0.02]),
+                               noise_std=0.1, seed=1)
     E.other_robot = kdgc.load_robot("panda", task="position", load_visuals=False)
     return E
 
@@ -378,6 +380,41 @@ SPECS = [
     Spec("ForceSensor(bias)(t, f)", lambda E: kdgc.ForceSensor(bias=[1.0, 2.0, 3.0]),
          {"t": 0.0, "f": [1.0, 2.0, 3.0]}, only_extra=_s("f"), walk=("f",),
          extra={"f": [("other length than bias", [1.0, 2.0])]}),
+    Spec("WristSensor", lambda E: kdgc.WristSensor,
+         {"offset": [0.0, 0.0, 0.05, 0.0, 0.0, 0.5], "frame": "link3", "bias": [0.0] * 6,
+          "payload": (0.5, [0.0, 0.0, 0.02]), "noise_std": 0.1, "seed": 3,
+          "estimate": (0.5, [0.0, 0.0, 0.02], [0.0] * 6), "inertia": "sensed"},
+         none_ok=_s("offset", "frame", "seed", "estimate"),  # identity, flange, fresh, exact
+         extra={"offset": [("not a rotation", 2.0 * np.eye(4)), ("3x3", np.eye(3))],
+                "payload": [("negative mass", (-0.5, [0.0, 0.0, 0.0])),
+                            ("2-D com", (0.5, [0.0, 0.0]))],
+                "noise_std": [("negative", -0.1)], "seed": [("negative", -1)],
+                "estimate": [("two values", (0.5, [0.0, 0.0, 0.0]))],
+                "inertia": [("unknown", "exact")]},
+         # any name is a frame's until the robot is known (UnknownFrameError at use)
+         skip={"frame": _s("str")}),
+    Spec("WristSensor.reading", lambda E: E.wrist.reading,
+         {"robot": lazy("r"), "q": Q0, "v": V0, "a": V0, "f_tip": [1.0, 2.0]},
+         none_ok=_s("v", "a", "f_tip"),  # at rest, no contact
+         extra={"robot": [("another robot", lazy("other_robot"))]}),
+    *(Spec(f"WristSensor.{name}", lambda E, n=name: getattr(E.wrist, n),
+           {"robot": lazy("r"), "q": Q0, "reading": [0.0, 0.0, 5.0, 0.0, 0.0, 0.0], "v": V0,
+            "a": V0}, none_ok=_s("v", "a"))  # the static compensation
+      for name in ("wrench", "tip_wrench")),
+    Spec("WristSensor(t, f, robot, q, v, a)", lambda E: E.wrist,
+         {"t": 0.0, "f": [1.0, 2.0], "robot": lazy("r"), "q": Q0, "v": V0, "a": V0},
+         none_ok=_s("v", "a")),  # zero
+    Spec("WristSensor.mount_on", lambda E: E.wrist.mount_on, {"robot": lazy("r")}),
+    Spec("WristSensor.with_estimate", lambda E: E.wrist.with_estimate,
+         {"estimate": (0.4, [0.0, 0.0, 0.01], [0.1] * 6)}, none_ok=_s("estimate")),
+    Spec("identify_payload", lambda E: kdgc.identify_payload,
+         {"robot": lazy("other_robot"), "source": lazy("wrist"), "poses": None, "mount": None,
+          "samples": 2},
+         none_ok=_s("poses", "mount"),  # the default poses, the sensor's own mounting
+         extra={"robot": [("without gravity", lazy("r"))], "samples": [("zero", 0)],
+                "source": [("one pair", [([0.0] * 7, [0.0] * 6)]),
+                           ("two poses", ([[0.0] * 7] * 2, [[0.0] * 6] * 2))],
+                "poses": [("two", [[0.0] * 7] * 2), ("one joint short", [[0.0] * 6] * 5)]}),
     # ------------------------------------------------------------- contact
     Spec("SpringDamperContact", lambda E: kdgc.SpringDamperContact,
          {"surface": lazy("wall"), "stiffness": 1e5, "damping": 100.0, "clamp_tension": False,
@@ -624,6 +661,7 @@ NOT_WALKED = {
     "RobotDescription": "registry entries built by kdgc; their load() is load_robot's",
     "Snapshot": "returned by Robot.compute, not built from user input",
     "NullObjective": "an abstract base (Manipulability and JointPosture are walked)",
+    "PayloadEstimate": "returned by identify_payload (WristSensor's estimate is walked)",
 }
 
 

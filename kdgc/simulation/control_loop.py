@@ -347,6 +347,14 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     model = robot.model
     generalized_gravity = pin.computeGeneralizedGravity
     f_rows = _as_slice(rows)  # the task's rows of the wrench: a view where they are a range
+    # a sensor that declares ``needs_state`` (a kdgc.WristSensor) is called
+    # sensor(t, f, robot, q, v, a), a the interface's joint acceleration where it has one
+    # (a simulated plant) and the sensor does not decline it (needs_acceleration False),
+    # else None; any other sensor(t, f)
+    stateful = sensor is not None and getattr(sensor, "needs_state", False) is True
+    accel = (getattr(interface, "acceleration", None)
+             if stateful and getattr(sensor, "needs_acceleration", True) else None)
+    accel = accel if callable(accel) else None
     zeros, ndarray, isfinite, shape_n = np.zeros, np.ndarray, math.isfinite, (n,)
     if written is not None:  # the bounds of the written torque, neutral where there are none
         bound = bound_kernel()
@@ -407,7 +415,10 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 if sensor is None:
                     f_meas = f
                 else:
-                    f_meas = as_array(sensor(t, f), (m,), "sensor output (measured force)")
+                    f_meas = as_array(sensor(t, f) if not stateful else
+                                      sensor(t, f, robot, q, v,
+                                             None if accel is None else accel()),
+                                      (m,), "sensor output (measured force)")
                     diags.setdefault("f_measured", []).append(f_meas)
                 tau = controller(t, q, v, f_meas)
                 # a finite float64 array (n,) as it is (the sum of 7 floats: a fifth of

@@ -102,7 +102,11 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         sensor: optional callable (t, f_true) -> f_measured applied to the
             force given to the controller (e.g. :class:`kdgc.ForceSensor` with
             noise, bias, delay); ``res.f`` keeps the true force and
-            ``res.diagnostics["f_measured"]`` the measured one.
+            ``res.diagnostics["f_measured"]`` the measured one. A sensor with the
+            attribute ``needs_state = True`` (:class:`kdgc.WristSensor`) is called
+            (t, f_true, robot, q, v, a) -> f_measured instead, a the plant's joint
+            acceleration [rad/s²] under the torque held over the last period (None for
+            a sensor whose ``needs_acceleration`` is False).
         engine: the plant: "kdgc" (kdgc's own simulator,
             :mod:`kdgc.simulation.engines.kdgc_engine`), "mujoco"
             (a MuJoCo model of the same arm with MuJoCo's own contact solver; the
@@ -134,7 +138,8 @@ def simulate(robot: Robot, controller, contact=None, q0=None, v0=None, duration:
         _check_contact(robot, contact)
     if sensor is not None and not callable(sensor):
         raise ConfigurationError(
-            f"sensor must be a callable (t, f_true) -> f_measured (e.g. kdgc.ForceSensor), "
+            f"sensor must be a callable (t, f_true) -> f_measured (e.g. kdgc.ForceSensor, "
+            f"kdgc.WristSensor), "
             f"got {type(sensor).__name__}")
     if dt is None:
         dt = getattr(controller, "dt", None)

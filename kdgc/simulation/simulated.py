@@ -5,6 +5,7 @@ its safety layer on without one."""
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from kdgc._checks import as_array, as_int, as_scalar
 from kdgc.errors import ConfigurationError, SimulationDiverged
@@ -72,6 +73,7 @@ class SimulatedRobot:
         self._m, self._d, self._rows = robot.task_dim, robot.position_dim, robot.rows
         self._R = robot.task == "pose"
         self.contact_report = getattr(self.plant, "contact_report", None)
+        self._tau = None  # the torque held over the last period (None before the first)
 
     def read_state(self) -> RobotState:
         """The state at t = k·dt: q, v, the wrench the robot applies (world), the tip."""
@@ -103,7 +105,21 @@ class SimulatedRobot:
                                      cause=self._step_limit(t) or
                                      preflight.divergence_cause(self.verdict))
         self.q, self.v = q, v
+        self._tau = tau
         self._k += 1
+
+    def acceleration(self) -> np.ndarray:
+        """The joint acceleration q̈ (n,) [rad/s²] at the last state read, under the torque
+        held over the period that ended there and the contact (the left limit at t_k: what
+        the arm's acceleration is when the state is sampled, before the new torque); before
+        the first write under g(q) (the arm held against gravity). The engine's own
+        dynamics: kdgc's plant's ABA, MuJoCo's qacc. For a sensor that declares
+        ``needs_state`` (kdgc.WristSensor: its payload's inertia)."""
+        tau = self._tau
+        if tau is None:
+            model = self.robot.model
+            tau = pin.computeGeneralizedGravity(model, model.createData(), self.q).copy()
+        return np.array(self.plant.acceleration(self.q, self.v, tau, self._t), dtype=float)
 
     def _step_limit(self, t: float) -> str | None:
         """(kdgc's plant) the contact term its RK4 step cannot integrate, for the message

@@ -308,6 +308,15 @@ class MujocoPlant:
                                    -float(con.dist), con.pos)
         return f, J
 
+    def acceleration(self, q, v, tau, t):
+        """q̈ (n,) [rad/s²] at (q, v) under the torque τ (n,) [N m] and MuJoCo's contact
+        (its ``qacc`` after ``mj_forward``; ``advance`` sets the applied torque anew)."""
+        mj, mjm, mjd = self._mj, self.mjmodel, self.mjdata
+        self._load(q, v)
+        mjd.qfrc_applied[:] = tau
+        mj.mj_forward(mjm, mjd)
+        return mjd.qacc.copy()
+
     def _link_contact(self, t: float, link: str, depth: float, point) -> None:
         """Keep a link–surface contact seen at the control instant t [s] (aggregated:
         the deepest per sample and a summary per link, so a long run stays small)."""
