@@ -66,8 +66,11 @@ from kdgc.simulation import (
     Contacts,
     ForceSensor,
     MuJoCo,
+    PayloadEstimate,
     SimulationResult,
     SpringDamperContact,
+    WristSensor,
+    identify_payload,
     simulate,
 )
 from kdgc.simulation.safety import HardwareError, SafetyStop
@@ -82,12 +85,13 @@ __all__ = [
     "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
     "JointFriction", "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning",
     "Line", "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
-    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "Plane",
-    "Polyline", "Quintic", "Raster", "Robot", "RobotDescription", "SafetyStop", "ShapeError",
-    "SimulationDiverged", "SimulationResult", "SingularConfiguration", "SingularityPolicy",
-    "Snapshot", "Sphere", "Spiral", "SpringDamperContact", "StackedReference", "Surface",
-    "SurfaceMismatch", "SurfacePath", "SurfacePose", "TangentialEstimate", "TaskSplit", "Tool",
-    "URDFError", "UnknownFrameError", "UnnormalizedConfiguration", "decompose", "kdgc_model",
+    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController",
+    "PayloadEstimate", "Plane", "Polyline", "Quintic", "Raster", "Robot", "RobotDescription",
+    "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
+    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "Spiral",
+    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch", "SurfacePath",
+    "SurfacePose", "TangentialEstimate", "TaskSplit", "Tool", "URDFError", "UnknownFrameError",
+    "UnnormalizedConfiguration", "WristSensor", "decompose", "identify_payload", "kdgc_model",
     "load_robot", "simulate", "task_split",
 ]
 
