@@ -535,6 +535,11 @@ class Robot:
             if np.any(x < 0):
                 raise ConfigurationError(f"joint {name} must be >= 0 per joint, got {x}")
             setattr(model, name, x.copy())
+        return self._with_model(model)
+
+    def _with_model(self, model: pin.Model) -> Robot:
+        """This arm (its frames, task, q0, geometry, names, tool) on ``model``, a modified
+        copy of its Pinocchio model (other joint parameters, a payload appended)."""
         return Robot(model, self.tip_frame, self.task, self.q0.copy(), self.visual_model,
                      self.collision_model, self.name, self.urdf_path, self.package_dirs,
                      dict(self.locked_joints), self.tool, self._flange())

@@ -389,3 +389,16 @@ def test_bad_chain_inputs_are_refused(panda):
         s.reading(panda, panda.q0, a=np.zeros(6))
     with pytest.raises(kdgc.KdgcError, match="expected a kdgc.Robot"):
         s.reading("panda", panda.q0)
+
+
+def test_mounting_the_payload_keeps_the_robots_tool():
+    """mount_on copies the robot with its tool (TCP frame, flange, tool mass) kept."""
+    robot = kdgc.load_robot("panda", task="pose", tool=kdgc.Tool((0.0, 0.0, 0.1), mass=0.5))
+    sensor = kdgc.WristSensor(offset=(0.0, 0.0, 0.05), frame="panda_link8",
+                              payload=(0.8, (0.03, 0.0, 0.02)))
+    mounted = sensor.mount_on(robot)
+    assert mounted.tool == robot.tool and mounted.flange_frame == robot.flange_frame
+    assert mounted.tip_frame == robot.tip_frame
+    zero = np.zeros(robot.nv)
+    g = mounted.compute(robot.q0, zero).h - robot.compute(robot.q0, zero).h
+    assert np.abs(g).max() > 0.1  # [N m] (the payload's weight is in it)

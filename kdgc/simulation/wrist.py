@@ -274,9 +274,7 @@ class WristSensor:
             model.appendBodyToJoint(frame.parentJoint,
                                     pin.Inertia(self.mass, self.com, np.zeros((3, 3))),
                                     frame.placement * self.offset)
-        return Robot(model, robot.tip_frame, robot.task, robot.q0.copy(), robot.visual_model,
-                     robot.collision_model, robot.name, robot.urdf_path, robot.package_dirs,
-                     dict(robot.locked_joints))
+        return robot._with_model(model)  # (its tool, flange and names kept)
 
     def _kinematics(self, robot: Robot, q, v=None, a=None):
         """(oMs, tMs, v_s, a_s) at (q, v, a): the sensor's placement in the world and in
