@@ -42,6 +42,7 @@ from kdgc.control.references import (
     Quintic,
     StackedReference,
 )
+from kdgc.control.tasks import Approach, Retract, SurfaceTask
 from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinuation, decompose
 from kdgc.dynamics import KDGCModel, kdgc_model, task_split
 from kdgc.errors import (
@@ -79,18 +80,18 @@ from kdgc.task_space import TaskSplit
 from kdgc.tool import Tool
 
 __all__ = [
-    "LSPB", "ROBOTS", "Arc", "CheckFailed", "Circle", "ConcurrentCallError",
+    "LSPB", "ROBOTS", "Approach", "Arc", "CheckFailed", "Circle", "ConcurrentCallError",
     "ConfigurationError", "ConstantReference", "ContactLoss", "Contacts", "Cylinder",
     "DampedLeastSquares", "ForceSensor", "HardwareError", "HoldOrientation", "HybridController",
     "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
-    "JointFriction", "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning",
-    "Line", "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
-    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController",
-    "PayloadEstimate", "Plane", "Polyline", "Quintic", "Raster", "Robot", "RobotDescription",
-    "SafetyStop", "ShapeError", "SimulationDiverged", "SimulationResult",
-    "SingularConfiguration", "SingularityPolicy", "Snapshot", "Sphere", "Spiral",
-    "SpringDamperContact", "StackedReference", "Surface", "SurfaceMismatch", "SurfacePath",
-    "SurfacePose", "TangentialEstimate", "TaskSplit", "Tool", "URDFError", "UnknownFrameError",
+    "JointFriction", "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Line",
+    "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
+    "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "PayloadEstimate",
+    "Plane", "Polyline", "Quintic", "Raster", "Retract", "Robot", "RobotDescription", "SafetyStop",
+    "ShapeError", "SimulationDiverged", "SimulationResult", "SingularConfiguration",
+    "SingularityPolicy", "Snapshot", "Sphere", "Spiral", "SpringDamperContact", "StackedReference",
+    "Surface", "SurfaceMismatch", "SurfacePath", "SurfacePose", "SurfaceTask",
+    "TangentialEstimate", "TaskSplit", "Tool", "URDFError", "UnknownFrameError",
     "UnnormalizedConfiguration", "WristSensor", "decompose", "identify_payload", "kdgc_model",
     "load_robot", "simulate", "task_split",
 ]

@@ -107,6 +107,7 @@ def env() -> SimpleNamespace:
     E.path = kdgc.SurfacePath(E.table, E.circle, 0.05, [0.4, 0.0, 0.3])
     E.saddle_path = kdgc.SurfacePath(E.saddle, E.circle, 0.05, [0.4, 0.0, 0.3])
     E.surface_pose = kdgc.SurfacePose(E.path)
+    E.surface_task = kdgc.SurfaceTask(E.table, E.circle, [0.4, 0.0, 0.3])
     E.hybrid = kdgc.HybridController(E.r, E.wall, position=E.position, force=E.force,
                                      null=kdgc.Manipulability(100.0))
     E.impedance = kdgc.ImpedanceController(
@@ -333,6 +334,51 @@ SPECS = [
            extra={"t": [("vector", [0.0, 1.0])]})
       for name, attr in (("SurfacePath", "path"), ("SurfacePath(saddle)", "saddle_path"),
                          ("SurfacePose", "surface_pose"))),
+    # ----------------------------------------------------------- surface tasks
+    Spec("Approach", lambda E: kdgc.Approach,
+         {"speed": 0.01, "threshold": 1.0, "gain": 200.0, "align": 0.5},
+         extra={"speed": [("zero", 0.0), ("negative", -0.01)],
+                "threshold": [("zero", 0.0), ("negative", -1.0)], "gain": [("zero", 0.0)],
+                "align": [("negative", -0.5)]}),
+    Spec("Retract", lambda E: kdgc.Retract, {"distance": 0.02, "speed": 0.01, "ramp": 0.2},
+         extra={"distance": [("zero", 0.0), ("shorter than its ramps", 0.001)],
+                "speed": [("zero", 0.0), ("negative", -0.01)], "ramp": [("zero", 0.0)]}),
+    Spec("SurfaceTask", lambda E: kdgc.SurfaceTask,
+         {"surface": lazy("table"), "pattern": lazy("circle"), "origin": [0.4, 0.0, 0.3],
+          "force": 10.0, "speed": 0.05, "approach": kdgc.Approach(),
+          "retract": kdgc.Retract(), "ramp": 0.1, "axis": [1.0, 0.0, 0.0],
+          "rotation": np.diag([1.0, -1.0, -1.0]), "speed_ramp": 0.2},
+         none_ok=_s("axis", "rotation"),  # the world x axis projected; the normal's frame
+         extra={"surface": [("a Python surface", lazy("saddle")), ("2-D", lazy("wall"))],
+                "pattern": [("a reference", lazy("quintic"))],
+                "force": [("zero", 0.0), ("below the threshold", 0.5)],
+                "speed": [("zero", 0.0)], "ramp": [("zero", 0.0), ("negative", -0.1)],
+                "approach": [("a ContactLoss", kdgc.ContactLoss())],
+                "retract": [("an Approach", kdgc.Approach())],
+                "rotation": [("scaled", 2 * np.eye(3)),
+                             ("reflection", np.diag([1.0, 1.0, -1.0]))],
+                "speed_ramp": [("zero", 0.0), ("longer than the path", 10.0)]}),
+    Spec("SurfaceTask.start_pose", lambda E: E.surface_task.start_pose, {"gap": 0.02},
+         extra={"gap": [("negative", -0.01)]}),
+    Spec("SurfaceTask.expected_duration", lambda E: E.surface_task.expected_duration,
+         {"gap": 0.02}, extra={"gap": [("negative", -0.01)]}),
+    Spec("HybridController(task)", lambda E: kdgc.HybridController,
+         {"robot": lazy("other_robot"), "surface": lazy("table"), "task": lazy("surface_task"),
+          "position": None, "force": None, "contact_loss": None},
+         walk=("robot", "surface", "task", "position", "force", "contact_loss"),
+         none_ok=_s("surface", "position", "force", "contact_loss"),
+         only_extra=_s("robot", "surface"),
+         extra={"robot": [("planar", lazy("r"))],
+                "surface": [("another surface", lazy("ball3"))],
+                "task": [("a path", lazy("path"))],
+                "position": [("a reference", lazy("path"))],
+                "force": [("a reference", lazy("quintic"))],
+                "contact_loss": [("a policy", kdgc.ContactLoss())]}),
+    Spec("ImpedanceController(task)", lambda E: kdgc.ImpedanceController,
+         {"robot": lazy("other_robot"), "surface": None, "task": lazy("surface_task"),
+          "position": None}, walk=("task", "position"), none_ok=_s("position"),
+         extra={"task": [("a path", lazy("path"))],
+                "position": [("a reference", lazy("path"))]}),
     # ----------------------------------------------------------- policies
     Spec("SingularityPolicy", lambda E: kdgc.SingularityPolicy,
          {"mode": "damped", "threshold": 0.01, "damping": kdgc.DampedLeastSquares()},

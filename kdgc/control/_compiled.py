@@ -26,7 +26,7 @@ from numba import carray, farray, njit, types
 from numba.extending import intrinsic
 
 from kdgc._surface_kernel import compiled as _compiled_constraint
-from kdgc.control import _pattern_kernel
+from kdgc.control import _pattern_kernel, _task_kernel
 from kdgc.control._layout import (
     BAD_F,
     BAD_Q,
@@ -123,11 +123,13 @@ from kdgc.control._layout import (
     I_SRH,
     I_STAMP,
     I_STF,
+    I_STK,
     I_SURF,
     I_SZF,
     I_SZN,
     I_SZP,
     I_TAN,
+    I_TASK,
     I_W0,
     I_XFRC,
     I_XNULL,
@@ -138,6 +140,7 @@ from kdgc.control._layout import (
     NPATH,
     NSOB,
     NSRG,
+    NTASK,
     NULL_MANIP,
     NULL_POSTURE,
     NULL_PYTHON,
@@ -170,6 +173,7 @@ from kdgc.control._layout import (
     R_M,
     R_NULL_ERR,
     R_P_D,
+    R_PHASE,
     R_PHI,
     R_RDOT_F,
     R_RINGING,
@@ -180,6 +184,7 @@ from kdgc.control._layout import (
     R_TAU_FRICTION,
     R_V,
     REF_NATIVE,
+    REF_TASK,
     SEG_ARC,
     SEG_CONSTANT,
     SEG_QUINTIC,
@@ -209,8 +214,12 @@ from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
 #: a surface path's evaluation: the functions SurfacePath.__call__ runs, compiled
-_surface_path = _pattern_kernel.make(njit(cache=True))[0]
+_pattern = _pattern_kernel.make(njit(cache=True))
+_surface_path = _pattern[0]
 assert _pattern_kernel.NOUT <= NPATH
+#: a surface task's references and state: the functions the numpy step runs, compiled
+_task_start, _task_reference, _task_commit = _task_kernel.make(njit(cache=True), _pattern)[:3]
+assert _task_kernel.NSTATE + _task_kernel.NOUT <= NTASK
 
 
 @intrinsic
@@ -1014,7 +1023,30 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     pd_ref[:] = 0.0
     a_ff[:] = 0.0
     path, o = _take(W, o, NPATH)  # a surface path's output
-    if I[I_POS] == REF_NATIVE:
+    # a surface task (kdgc.control._task_kernel): its pending state and its output
+    tst, o = _take(W, o, _task_kernel.NSTATE)
+    tout, o = _take(W, o, _task_kernel.NOUT)
+    task = I[I_TASK] >= 0
+    task_contact = False  # (the step's contact test, for the task's first contact)
+    if task:
+        for i in range(_task_kernel.NSTATE):
+            tst[i] = B[I[I_STK] + i]
+    if I[I_POS] == REF_TASK:  # the task's references at t (its state: the first contact)
+        if not tst[_task_kernel.S_SET] > 0.5:
+            _task_start(B, I[I_TASK], tst, 0, t, p, Rtip)
+        _task_reference(B, I[I_TASK], tst, 0, t, tout)
+        for i in range(3):
+            p_d[i] = tout[_task_kernel.O_P + i]
+            pd_ref[i] = tout[_task_kernel.O_V + i]
+            a_ff[i] = tout[_task_kernel.O_A + i]
+            if pose:
+                pd_ref[3 + i] = tout[_task_kernel.O_W + i]
+                a_ff[3 + i] = tout[_task_kernel.O_AL + i]
+                for j in range(3):
+                    Rd[i, j] = tout[_task_kernel.O_R + 3 * i + j]
+        if not (_all_finite(p_d) and _all_finite(pd_ref) and _all_finite(a_ff)):
+            return BAD_REF
+    elif I[I_POS] == REF_NATIVE:
         _eval_segments(I, B, I[I_PSEG], I[I_NPSEG], t, p_d, pd_ref, a_ff, path)
         if not (_all_finite(p_d) and _all_finite(pd_ref) and _all_finite(a_ff)):
             return BAD_REF
@@ -1173,6 +1205,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                 f_d[:] = fv
             else:
                 _mv_to(E_F, fv, f_d)
+        if task:  # the task's force along the normal (k = 1)
+            for i in range(m):
+                f_d[i] = E_F[i, 0] * tout[_task_kernel.O_FN]
         # the force observer (either estimate) and the estimates, world axes
         # (laws.tangential_observer, observer_prediction, fused_estimate): f_tan, the
         # tangential force fed back; fl, the force the force loop reads (the sensor, or
@@ -1248,6 +1283,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             if I[I_CL] != 0 and not tk[j] > B[F_CL_THRESHOLD]:
                 incontact[j] = 0.0
                 all_in = False
+        task_contact = all_in
+        if task and tout[_task_kernel.O_VELOCITY] > 0.5:  # the task's velocity mode
+            for j in range(k):
+                incontact[j] = 0.0
+            all_in = False
         if not all_in:
             zF[:] = 0.0  # anti-windup: the force integral restarts from zero
         # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
@@ -1302,6 +1342,12 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             for j in range(k):
                 rnew[NSRG + j] = tk[j]
             ringing = rnew[SRG_COUNT] >= B[F_RING_STEPS]
+    if task and not force:  # the task's contact test: the force along E_F above f_th
+        _mv_to(E_F.T, f, tk)
+        task_contact = True
+        for j in range(k):
+            if not tk[j] > B[I[I_TASK] + _task_kernel.K_THRESHOLD]:
+                task_contact = False
     mF, o = _take(W, o, max(k, 1))  # the effective mass along each force direction
     if force and k > 0 and I[I_MF] != 0:  # (only for gains that follow it)
         Lc, o = _take2(W, o, n, n)
@@ -1311,6 +1357,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     # f_c (m,) and the null loop's gains
     G = B[I[I_OGAIN]:I[I_OGAIN] + I[I_NGAIN]]
     v_app, K_app = B[F_CL_SPEED], B[F_CL_GAIN]
+    if task:  # (the task's velocity along E_F: the approach, or the retract away from it)
+        v_app = tout[_task_kernel.O_SPEED]
     if I[I_KERNEL] == 0:
         K, In = _kernel0(G, m, k, l, curved, E_P, E_F, E_Pd, E_Fd, e, pd_ref, pdot, a_ff, fl,
                          f_d, f_tan, zP, zF, incontact, v_app, K_app, mF, a, f_c, tm, tl, tk)
@@ -1397,6 +1445,8 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         otf = I[I[I_REC] + R_TAU_FRICTION]
         for i in range(n):
             B[otf + i] = tf[i]
+        if task:
+            B[I[I[I_REC] + R_PHASE]] = tout[_task_kernel.O_PHASE]
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -1451,6 +1501,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         if ringing and not B[srg + SRG_WARNED] > 0.5:  # the first time: the controller warns
             B[srg + SRG_WARNED] = 1.0
             B[oi + O_RING_NEW] = 1.0
+    if task:  # the task's state: its start, its first contact, its phase
+        _task_commit(tst, 0, t, p, task_contact, tout[_task_kernel.O_PHASE])
+        for i in range(_task_kernel.NSTATE):
+            B[I[I_STK] + i] = tst[i]
     B[sob_ + SOB_CLOCK_T] = t
     B[sob_ + SOB_CLOCK_SET] = 1.0
     return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 or B[oi + O_RING_NEW] > 0.5 else OK

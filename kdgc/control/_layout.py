@@ -50,7 +50,8 @@ from pathlib import Path
  I_FRIC, I_OFRIC,                            # joint friction compensated, offset (in B)
  I_MF,                                       # the law's gains follow the live m_F
  I_FOBS,                                     # the joint friction observed (not modelled)
- NI_FIXED) = range(79)
+ I_TASK, I_STK,                              # offsets (in B) of a surface task's block and state
+ NI_FIXED) = range(81)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
@@ -58,6 +59,8 @@ JOINT_MAPS = {"projector": JMAP_PROJECTOR, "dynamically consistent": JMAP_CONSIS
 # how each part of the step is given to the compiled step
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
+#: the position (and orientation, and force) of a surface task (kdgc.control._task_kernel)
+REF_TASK = 2
 #: orientation of a "pose" reference: none, a fixed rotation, the tip's at the first step, or
 #: the surface frame of a native SurfacePath times a fixed tool rotation (SurfacePose)
 HOLD_NONE, HOLD_FIXED, HOLD_FIRST, HOLD_PATH = 0, 1, 2, 3
@@ -93,8 +96,8 @@ BAD_T_ORDER, OK_STUCK = 11, 12
 # --- the diagnostics record: key, size (a function of the dimensions), laws ----------------
 #: eager keys, written by both implementations at every step (see kdgc.control.diagnostics for
 #: their meaning and units); keys starting with "_" are raw blocks for the lazy keys; the
-#: laws column: "both" (every law), "force" (the laws that command a force, a law's FORCE)
-#: or one law's name
+#: laws column: "both" (every law), "force" (the laws that command a force, a law's FORCE),
+#: "task" (a controller running a surface task) or one law's name
 RECORD = (
     ("e_P", "l", "both"), ("tangent_err", "1", "both"), ("f_F", "k", "both"),
     ("phi", "k", "both"), ("null_err", "1", "both"), ("damping", "1", "both"),
@@ -107,12 +110,13 @@ RECORD = (
     ("_J", "m*n", "both"), ("_M", "n*n", "both"), ("_E_P", "m*l", "both"),
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
     ("tau_friction", "n", "both"),
+    ("phase", "1", "task"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
  R_F_UNEXPLAINED, R_RINGING, R_FORCE_GROWTH, R_J, R_M, R_EPM, R_EFM, R_G, R_V,
- R_TAU_FRICTION, NR) = range(27)
+ R_TAU_FRICTION, R_PHASE, NR) = range(28)
 
 assert NR == len(RECORD)
 
@@ -128,9 +132,14 @@ def record_sizes(n: int, m: int, k: int, pdim: int) -> dict:
 NPATH = 40
 
 
+#: floats of the workspace a surface task takes: its pending state and its output
+#: (kdgc.control._task_kernel's NSTATE and NOUT, rounded up)
+NTASK = 100
+
+
 def workspace_size(n: int, m: int) -> int:
     """Floats of the compiled step's workspace for n joints and m task coordinates."""
-    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64 + NPATH
+    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64 + NPATH + NTASK
 
 
 def observer_size(n: int, m: int) -> int:
@@ -164,11 +173,12 @@ def observer_offsets(n: int, m: int) -> dict:
 
 #: sources compiled into the step from other modules than kdgc/control/_compiled.py (numba
 #: checks only that file's date before loading its cached step): the laws' kernels and the
-#: native surfaces, the surface paths and the ringing monitor's growth rate
+#: native surfaces, the surface paths, the surface tasks and the ringing monitor's growth rate
 #: (policies.growth_rate)
 _KERNEL_SOURCES = (*sorted((Path(__file__).parent / "laws").glob("*.py")),
                    Path(__file__).parent.parent / "_surface_kernel.py",
                    Path(__file__).parent / "_pattern_kernel.py",
+                   Path(__file__).parent / "_task_kernel.py",
                    Path(__file__).parent / "policies.py")
 
 

@@ -49,6 +49,7 @@ from kdgc.control.policies import (
 )
 from kdgc.control.references import _check_output, evaluate, evaluate_pose
 from kdgc.control.step import Packed, build
+from kdgc.control.tasks import PHASES, SurfaceTask
 from kdgc.decomposition import NullBasisContinuation
 from kdgc.dynamics import task_split_at
 from kdgc.errors import (
@@ -73,7 +74,7 @@ _gfjtv = pin.getFrameJacobianTimeVariation
 _FIXED = frozenset(("robot", "surface", "position", "force", "null", "dt", "contact_loss",
                     "singularity", "torque_limit", "force_filter", "tangential", "normal",
                     "backend", "use_Edot", "record_diagnostics", "friction",
-                    "joint_friction", "friction_speed", "friction_alpha"))
+                    "joint_friction", "friction_speed", "friction_alpha", "task"))
 _NONFINITE = {L.BAD_T: "t", L.BAD_Q: "q", L.BAD_V: "v", L.BAD_F: "f"}
 
 #: the default tangential force estimate of the hybrid law (``HybridController(tangential=
@@ -329,6 +330,26 @@ class _KDGCController:
         ft, m = self._buf.f_tan, self.robot.task_dim
         on = self._buf.spec.tangential_mode != L.TAN_RAW
         return ft[:m].copy() if on and ft[m] > 0.5 else None
+
+    @property
+    def task_state(self) -> dict | None:
+        """A surface task's state (None without a task): ``phase``, the last accepted step's
+        phase ("approach", "press", "pattern", "retract", "done"; None before the first
+        step), ``times``, the phase change times [s] (``SurfaceTask.phase_times``: None
+        for those not known yet), ``start_point`` (3,) [m], the tip at the first step, and
+        ``contact_point`` (3,) [m], the tip at the first contact (None before), world
+        frame."""
+        task = getattr(self, "task", None)
+        if task is None:
+            return None
+        from kdgc.control import _task_kernel as TK
+
+        S = self._buf.task_state
+        started, touched = S[TK.S_SET] > 0.5, S[TK.S_CONTACT] > 0.5
+        return {"phase": PHASES[int(S[TK.S_PHASE])] if started else None,
+                "times": task.phase_times(S),
+                "start_point": S[TK.S_P0:TK.S_P0 + 3].copy() if started else None,
+                "contact_point": S[TK.S_PC:TK.S_PC + 3].copy() if touched else None}
 
     @property
     def in_contact(self) -> np.ndarray | None:
@@ -632,6 +653,32 @@ def _normal(normal, dt: float) -> NormalEstimate | None:
                      " (a cutoff: kdgc.NormalEstimate(cutoff={}))", dt)
 
 
+def _task(task, robot, surface, given: dict):
+    """The validated ``task`` argument of a controller and the surface it runs on: a
+    :class:`SurfaceTask` on a 3-D position task, without the references it gives."""
+    if not isinstance(task, SurfaceTask):
+        raise ConfigurationError(f"task must be a kdgc.SurfaceTask or None, got "
+                                 f"{type(task).__name__}")
+    robot = require_robot(robot)
+    if robot.task not in ("position", "pose"):
+        raise ConfigurationError(
+            f"a SurfaceTask needs a robot loaded with task 'position' or 'pose' (the pattern "
+            f"is on a surface in 3-D), got task {robot.task!r}")
+    for name, value in given.items():
+        if value is not None:
+            raise ConfigurationError(
+                f"give either task= or {name}=: the SurfaceTask gives the controller its "
+                f"{name.replace('_', ' ')} (its approach: kdgc.Approach); drop {name}=")
+    if surface is None:
+        return task.surface
+    if surface is not task.surface:
+        raise ConfigurationError(
+            "the controller's surface is not the SurfaceTask's: the task's pattern is drawn on "
+            "task.surface; give HybridController(robot, task.surface, task=task) (or "
+            "surface=None)")
+    return surface
+
+
 def _flag(x, name: str) -> bool:
     if not isinstance(x, bool | np.bool_):
         raise ConfigurationError(f"{name} must be True or False, got {x!r}")
@@ -710,6 +757,13 @@ class HybridController(_KDGCController):
         contact_loss: a :class:`ContactLoss` policy (anti-windup and bounded
             approach velocity when the tip leaves the surface), or None
             (default: the paper's law, unchanged).
+        task: a :class:`kdgc.SurfaceTask` (docs/surface_tasks.md): it gives the position,
+            orientation and force references, the contact-loss policy (its
+            :class:`kdgc.Approach`) and the phase (``diagnostics["phase"]``,
+            ``task_state``), evaluated by the step itself (natively in the compiled step);
+            then ``position``, ``force`` and ``contact_loss`` are not given and become
+            the task's nominal references (as if the contact were made at t = 0, what the
+            stability model judges). ``surface`` is the task's (or None).
         backend: "auto" (default) or "numba": the compiled step
             (:mod:`kdgc.control._compiled`), whatever the other settings; "numpy": the numpy
             reference (:mod:`kdgc.control.numpy_step`, the same τ to 1e-10), also used where
@@ -725,10 +779,17 @@ class HybridController(_KDGCController):
                  force=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
                  force_filter=None, contact_loss: ContactLoss | None = None,
-                 backend: str = "auto", tangential=TANGENTIAL, normal=None, friction=None):
+                 backend: str = "auto", tangential=TANGENTIAL, normal=None, friction=None,
+                 task=None):
         self.gains = gains or HybridGains()
         if not isinstance(self.gains, HybridGains):
             raise ConfigurationError("gains must be a kdgc.HybridGains")
+        self.task = task
+        if task is not None:
+            surface = _task(task, robot, surface, {"position": position, "force": force,
+                                                   "contact_loss": contact_loss})
+            position = task.nominal_position(require_robot(robot).task == "pose")
+            force, contact_loss = task.nominal_force(), task.approach.policy
         if position is None:
             raise ConfigurationError("HybridController needs a position reference")
         if force is not None and not callable(force):
@@ -762,15 +823,23 @@ class ImpedanceController(_KDGCController):
             reference), which sets both the motion- and force-controlled
             directions; pushing it into the surface by δ gives a force of
             about K_F·K_env/(K_F + K_env)·δ at rest.
+        task: a :class:`kdgc.SurfaceTask`: the virtual trajectory from it (approach along
+            the normal at the approach's speed, the virtual point pressed δ = F/K_F below
+            the surface from the first contact, the pattern, the retract;
+            docs/surface_tasks.md); ``position`` is then not given.
     """
 
     def __init__(self, robot, surface=None, params: ImpedanceParams | None = None,
                  position=None, null=None, dt: float = 1e-3, diagnostics: bool = True,
                  use_Edot: bool = True, singularity=None, torque_limit=None,
-                 force_filter=None, backend: str = "auto", friction=None):
+                 force_filter=None, backend: str = "auto", friction=None, task=None):
         self.params = params or ImpedanceParams()
         if not isinstance(self.params, ImpedanceParams):
             raise ConfigurationError("params must be a kdgc.ImpedanceParams")
+        self.task = task
+        if task is not None:
+            surface = _task(task, robot, surface, {"position": position})
+            position = task.nominal_position(require_robot(robot).task == "pose")
         if position is None:
             raise ConfigurationError("ImpedanceController needs a (virtual) position reference")
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
@@ -827,6 +896,7 @@ class OSCHybridController(_KDGCController):
                 "singularity='damped'")
         self.force = force
         self.contact_loss = None
+        self.task = None
         super().__init__(robot, surface, position, null, dt, diagnostics, False,
                          singularity, torque_limit, force_filter, backend, friction=friction)
 

@@ -42,6 +42,10 @@ force_growth      ()      hybrid: the growth rate σ of that oscillation the    
 tau_friction      (n,)    the joint friction torque the law compensated, τ̂_f    N m
                           (JointFriction: the model F_c tanh(v/v_s) or the
                           friction observer's estimate; 0 without)
+phase             ()      a surface task's phase (kdgc.SurfaceTask, only with    —
+                          one): 0 approach, 1 press, 2 pattern, 3 retract, 4
+                          done (kdgc.control.tasks.PHASES), from the state at
+                          the step's start (the first contact's step is still 0)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

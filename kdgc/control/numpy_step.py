@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc.control import _layout as L
+from kdgc.control import _task_kernel as TK
 from kdgc.control.laws import (
     LAWS,
     effective_masses,
@@ -49,6 +50,8 @@ from kdgc.control.laws import (
     tangential_lowpass,
     tangential_observer,
 )
+from kdgc.control.patterns import _evaluate as _path_evaluate
+from kdgc.control.patterns import _timing as _path_timing
 from kdgc.control.policies import RING_COUNT_CAP, growth_rate
 from kdgc.control.references import evaluate, evaluate_pose
 from kdgc.dynamics import task_split
@@ -57,6 +60,9 @@ from kdgc.robot import Snapshot
 from kdgc.task_space import TaskSplit
 
 _log3 = pin.log3
+#: a surface task's kernel in plain Python (the compiled step compiles the same functions)
+_task_start, _task_reference, _task_commit = TK.make(
+    lambda f: f, (_path_evaluate, _path_timing))[:3]
 
 
 def surface_split(spec, s: Snapshot) -> TaskSplit:
@@ -79,6 +85,26 @@ def position_reference(spec, t: float, R_hold):
         return p_d, twist, acc, R_d, R_d is R_hold
     p_d, pd, pdd = evaluate(spec.position, t, (spec.m,), "position reference")
     return p_d, pd, pdd, None, False
+
+
+def task_reference(spec, buf, t: float, s: Snapshot):
+    """A surface task's references at t: (p_d (3,), ṗ_d (m,), p̈_d (m,), R_d (3, 3) or None,
+    its pending state, its output (kdgc.control._task_kernel's layout)); the state is the
+    controller's with the first step's latch (committed by :func:`task_commit`)."""
+    o = int(buf.I[L.I_TASK])
+    st = buf.task_state.copy()
+    if not st[TK.S_SET] > 0.5:
+        _task_start(buf.B, o, st, 0, t, s.p, s.R)
+    out = np.zeros(TK.NOUT)
+    _task_reference(buf.B, o, st, 0, t, out)
+    m = spec.m
+    pd, pdd = np.zeros(m), np.zeros(m)
+    pd[:3], pdd[:3] = out[TK.O_V:TK.O_V + 3], out[TK.O_A:TK.O_A + 3]
+    R_d = None
+    if spec.pose:
+        pd[3:], pdd[3:] = out[TK.O_W:TK.O_W + 3], out[TK.O_AL:TK.O_AL + 3]
+        R_d = out[TK.O_R:TK.O_R + 9].reshape(3, 3).copy()
+    return out[TK.O_P:TK.O_P + 3].copy(), pd, pdd, R_d, st, out
 
 
 def force_reference(spec, t: float) -> np.ndarray:
@@ -195,7 +221,15 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     js = spec.singularity.split(s)
     ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
-    p_d, pd_ref, a_ff, R_d, held = position_reference(spec, t, R_hold)
+    task = spec.task is not None
+    if task:  # a surface task: its kernel (the phase from its state)
+        p_d, pd_ref, a_ff, R_d, t_state, t_out = task_reference(spec, buf, t, s)
+        held = False
+        if not (np.all(np.isfinite(p_d)) and np.all(np.isfinite(pd_ref))
+                and np.all(np.isfinite(a_ff))):
+            raise NonFiniteError("reference", [])
+    else:
+        p_d, pd_ref, a_ff, R_d, held = position_reference(spec, t, R_hold)
     e = np.zeros(m)
     e[:spec.pdim] = p_d - s.p[:spec.pdim]
     if spec.pose:
@@ -208,7 +242,9 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     G = spec.gains
     if force:  # the front end of the laws that command a force
         f_d = np.zeros(m)
-        if spec.force is not None:
+        if task:  # the task's force along the normal
+            f_d = ts.E_F.dot(np.array([t_out[TK.O_FN]]))
+        elif spec.force is not None:
             val = force_reference(spec, t)
             f_d = val if spec.force_dim == m else ts.E_F.dot(val)
         # the force observer (either estimate) and the estimates; f_loop: what the force
@@ -256,6 +292,9 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         contact = np.ones(ts.k, dtype=bool)
         if spec.contact_loss is not None and ts.k:
             contact = ts.E_F.T.dot(f_loop) > spec.contact_loss.threshold
+        task_contact = bool(contact.all())
+        if task and t_out[TK.O_VELOCITY] > 0.5:  # the task's velocity mode along E_F
+            contact = np.zeros(ts.k, dtype=bool)
         E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
         z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
         dt = spec.dt
@@ -267,11 +306,17 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         m_F = (effective_masses(s.M, s.J, ts.E_F)  # (k,) [kg], for gains that follow it
                if getattr(G, "is_scheduled", False) and ts.k else None)
         ring = ringing_monitor(buf.B, buf.ring, ts.E_F.T.dot(f_d - f_loop), bool(contact.all()))
+        v_app = 0.0 if cl is None else cl.approach_speed
+        if task:  # the approach's, or the retract's away from the surface
+            v_app = float(t_out[TK.O_SPEED])
         front = dict(f_d=f_d, f_P=f_P, z_P=z_P, z_F=z_F, z_n=z_n, E_Fa=E_Fa, E_Fc=E_Fc,
-                     v_app=0.0 if cl is None else cl.approach_speed,
+                     v_app=v_app,
                      K_app=0.0 if cl is None else cl.gain, m_F=m_F, contact=contact)
     else:
         f_loop, front = f, {}
+        if task:  # the task's contact test: the force along E_F above f_th
+            thr = buf.B[int(buf.I[L.I_TASK]) + TK.K_THRESHOLD]
+            task_contact = bool(np.all(ts.E_F.T.dot(f) > thr))
     # the law (kdgc.control.laws: the reference in the law's module)
     tau = LAWS[spec.law].reference(G, s, js, ts, e, e_dot, a_ff, g, g_dot, f_loop, **front)
     if not np.all(np.isfinite(tau)):
@@ -319,6 +364,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         rec["_g"][:] = g
         rec["_v"][:] = s.v
         rec["tau_friction"][:] = 0.0 if tau_f is None else tau_f
+        if task:
+            rec["phase"][0] = t_out[TK.O_PHASE]
         info[L.O_RECORDED] = 1.0
     # ---- state, committed only now that the step succeeded
     if force:
@@ -353,5 +400,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             buf.ring[L.SRG_WARNED], info[L.O_RING_NEW] = 1.0, 1.0
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
+    if task:  # the task's state: its start, its first contact, its phase
+        _task_commit(t_state, 0, t, s.p, task_contact, t_out[TK.O_PHASE])
+        buf.task_state[:] = t_state
     clock[L.SOB_CLOCK_T], clock[L.SOB_CLOCK_SET] = t, 1.0
     return tau

@@ -39,6 +39,7 @@ import numpy as np
 
 from kdgc._surface_kernel import BLOCK, encode
 from kdgc.control import _layout as L
+from kdgc.control import _task_kernel as TK
 from kdgc.control.laws import KERNELS, LAWS, code
 from kdgc.control.laws.base import Gains, packed
 from kdgc.control.null_objectives import (
@@ -146,6 +147,11 @@ class StepSpec:
     force_segments: tuple
     null_mode: int
     null_from_state: bool         #: a Python null objective given by state_field(q, v)
+    #: a surface task (kdgc.control.tasks.SurfaceTask) giving the position, orientation and
+    #: force references and the phase (position_mode REF_TASK), or None
+    task: object | None = None
+    #: the impedance law's depth δ [m] of the virtual point for the task's force (F/K_F)
+    task_depth: float = 0.0
 
     @property
     def l(self) -> int:
@@ -276,21 +282,24 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
     if smode == L.SURF_FLAT:
         flat_split = task_split_at(surf, m, np.zeros(d), None)
     ref = ctrl.position
+    task = getattr(ctrl, "task", None)
     hold, R_fix = L.HOLD_NONE, None
-    if pose:
+    if pose and task is None:
         hold = L.HOLD_FIRST
         if type(ref) is HoldOrientation:
             hold, R_fix, ref = L.HOLD_FIXED, ref.rotation, ref.position
         elif type(ref) is SurfacePose:  # R_d = F(t) T: the path's frame, the tool's T
             hold, R_fix, ref = L.HOLD_PATH, ref.tool, ref.path
     pdim = 3 if pose else m
-    segs = encode_reference(ref)
-    if segs is None or sum(s[1] for s in segs) != pdim:
+    segs = encode_reference(ref) if task is None else ()
+    if task is not None:  # the task's own kernel (its position and force references nominal)
+        pmode = L.REF_TASK
+    elif segs is None or sum(s[1] for s in segs) != pdim:
         pmode, segs, hold, R_fix = L.REF_PYTHON, (), L.HOLD_NONE, None
     else:
         pmode = L.REF_NATIVE
     fmode_ref, fsegs = L.REF_NATIVE, ()
-    if force is not None:
+    if force is not None and task is None:
         fsegs = encode_reference(force)
         if fsegs is None or sum(s[1] for s in fsegs) != force_dim:
             fmode_ref, fsegs = L.REF_PYTHON, ()
@@ -321,7 +330,16 @@ def build(ctrl, law: str, gains, force, force_dim: int, contact_loss) -> StepSpe
         diagnostics=ctrl.record_diagnostics, surface_mode=smode, constraints=cons,
         flat_split=flat_split, position_mode=pmode, position_segments=tuple(segs),
         hold=hold, hold_rotation=R_fix, force_mode=fmode_ref, force_segments=tuple(fsegs),
-        null_mode=nmode, null_from_state=from_state)
+        null_mode=nmode, null_from_state=from_state, task=task,
+        task_depth=task_depth(task, law, gains))
+
+
+def task_depth(task, law: str, gains) -> float:
+    """The impedance law's depth δ = F/K_F [m] of its virtual point below the surface for
+    the task's force F (0 for the other laws or without a task)."""
+    if task is None or law != "impedance":
+        return 0.0
+    return task.force / gains.K_F if gains.K_F > 0.0 else 0.0
 
 
 def _effort_limits(robot) -> np.ndarray | None:
@@ -363,6 +381,7 @@ class Packed:
         self.obs_M = self.obs[offs["M"]:offs["M"] + n * n].reshape(n, n)
         self.obs_fric = self.obs[offs["fric"]:offs["fric"] + n]  # the friction estimate
         self.ring = B[I[L.I_SRG]:I[L.I_SRG] + L.ring_size(k)]  # the ringing monitor
+        self.task_state = B[I[L.I_STK]:I[L.I_STK] + (TK.NSTATE if spec.task is not None else 0)]
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
         self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
@@ -388,9 +407,12 @@ class Packed:
 
     def set_gains(self, gains) -> None:
         """Write new gains (same law) into the parameters, keeping the state."""
-        self.spec = replace(self.spec, gains=gains)
+        self.spec = replace(self.spec, gains=gains,
+                            task_depth=task_depth(self.spec.task, self.spec.law, gains))
         o = self.I[L.I_OGAIN]
         self.B[o:o + self.I[L.I_NGAIN]] = packed(gains)
+        if self.spec.task is not None:  # (the impedance law's δ = F/K_F follows its K_F)
+            self.B[self.I[L.I_TASK] + TK.K_DEPTH] = self.spec.task_depth
 
     # pickling: the views are rebuilt from the arrays
     def __getstate__(self):
@@ -462,6 +484,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         psegs += [typ, dim, put(par)]
     for typ, dim, par in spec.force_segments:
         fsegs += [typ, dim, put(par)]
+    I[L.I_TASK] = (put(spec.task.block(spec.law, spec.task_depth)) if spec.task is not None
+                   else -1)
     # the Python inputs, the state, the output, the record
     o = len(F)
     lay = {}
@@ -470,13 +494,15 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
                        ("XSURF", inputs["XSURF"]), ("XNULL", inputs["XNULL"]), ("S0", 0),
                        ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("STF", m + 1),
                        ("SRH", 10), ("SOB", L.observer_size(n, m)), ("SRG", L.ring_size(k)),
+                       ("STK", TK.NSTATE if spec.task is not None else 0),
                        ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
     rec_offsets = []
     sizes = L.record_sizes(n, m, k, pdim)
     for key, _, laws in L.RECORD:
-        if laws == "both" or laws == spec.law or (laws == "force" and spec.commands_force):
+        if (laws == "both" or laws == spec.law or (laws == "force" and spec.commands_force)
+                or (laws == "task" and spec.task is not None)):
             rec_offsets.append(o)
             o += sizes[key]
         else:
@@ -496,7 +522,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         I[L.I_ROW0 + i] = r
     I[L.I_SURF], I[L.I_EDOT] = spec.surface_mode, int(spec.use_Edot)
     I[L.I_POS], I[L.I_HOLD] = spec.position_mode, spec.hold
-    if spec.force is None:
+    if spec.force is None or spec.task is not None:  # (a task's force is its kernel's)
         I[L.I_FRC] = L.FRC_NONE
     else:
         I[L.I_FRC] = L.FRC_TASK if spec.force_dim == m else L.FRC_NORMAL
@@ -514,7 +540,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
     for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
-                 "STF", "SRH", "SOB", "SRG", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+                 "STF", "SRH", "SOB", "SRG", "STK", "O0", "OTAU", "OINFO", "OMASK", "R0"):
         I[getattr(L, "I_" + name)] = lay[name]
     I[L.I_NB] = nb
     I[L.I_CONS] = len(I)

@@ -250,10 +250,55 @@ def _panel_torque(ax, res: SimulationResult) -> None:
     ax.set_title(f"{head}\n{note}", fontsize=9)
 
 
+#: a surface task's phases (``diagnostics["phase"]``): name and shading colour of each code
+PHASE_STYLE = (("approach", "#1f77b4"), ("press", "#d62728"), ("pattern", "#2ca02c"),
+               ("retract", "#9467bd"), ("done", "#7f7f7f"))
+#: the shading's opacity
+PHASE_ALPHA = 0.08
+
+
+def phase_spans(t: np.ndarray, phase: np.ndarray) -> list:
+    """A surface task's phases as spans [(code, t_start, t_end)] of consecutive samples of
+    one phase (``diagnostics["phase"]``; t [s])."""
+    phase = np.asarray(phase, dtype=float).ravel()
+    if len(t) == 0 or phase.shape[0] != len(t):
+        return []
+    cuts = np.flatnonzero(np.diff(phase) != 0.0) + 1
+    starts, ends = np.r_[0, cuts], np.r_[cuts, len(t)]
+    return [(int(phase[a]), float(t[a]), float(t[min(b, len(t) - 1)]))
+            for a, b in zip(starts, ends, strict=True)]
+
+
+def shade_phases(ax, res: SimulationResult) -> list:
+    """Shade a surface task's phases on ``ax`` (no label: the title names them); returns the
+    spans (:func:`phase_spans`), empty for a run without a task."""
+    phase = (res.diagnostics or {}).get("phase")
+    if phase is None:
+        return []
+    spans = phase_spans(res.t, phase)
+    for code, a, b in spans:
+        if 0 <= code < len(PHASE_STYLE) and b > a:
+            ax.axvspan(a, b, color=PHASE_STYLE[code][1], alpha=PHASE_ALPHA, lw=0, zorder=0)
+    return spans
+
+
+def phase_line(spans: list) -> str:
+    """The phases of a run, for a figure's title: "phases (shaded): approach 0-2.005 s
+    (blue), press ... (red), ..."."""
+    colours = {"#1f77b4": "blue", "#d62728": "red", "#2ca02c": "green", "#9467bd": "purple",
+               "#7f7f7f": "grey"}
+    parts = [f"{PHASE_STYLE[c][0]} {a:.4g}–{b:.4g} s ({colours[PHASE_STYLE[c][1]]})"
+             for c, a, b in spans if 0 <= c < len(PHASE_STYLE)]
+    return "phases (shaded): " + ", ".join(parts) if parts else ""
+
+
 def plot_run(res: SimulationResult, path=None, title: str | None = None):
     """Six panels: force vs its target, tangential position error, penetration,
     null velocity vs desired, joint torques with their effort limits, joint velocities
     (time in s).
+
+    A surface task's run (``diagnostics["phase"]``) has its phases shaded in every panel
+    (approach, press, pattern, retract, done; named with their times in the title).
 
     Panel (a) draws the force's target: the desired force of a hybrid run, the rest
     force of an impedance run that records it (``diagnostics["f_F_d"]``, as
@@ -330,14 +375,21 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
     ax.set_title("(f) joint velocities")
     legends.append((ax, [ax], (2, 4)))
 
+    spans = []
     for a in axs.flat:
         a.grid(True, alpha=0.3)
+        spans = shade_phases(a, res)
     for a in axs[-1]:
         a.set_xlabel("time t [s]")
     for a in axs[:-1].flat:
         a.tick_params(labelbottom=True)
         a.set_xlabel("time t [s]")
-    fig.suptitle(figure_title(res, title))
+    suptitle = figure_title(res, title)
+    if spans:
+        import textwrap
+
+        suptitle += "\n" + "\n".join(textwrap.wrap(phase_line(spans), 110))
+    fig.suptitle(suptitle)
     fig.tight_layout()
 
     renderer = _renderer(fig)

@@ -261,9 +261,15 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             info.update(extra_meta)
         if isinstance(getattr(controller, "law", None), str) and controller.law:
             info["law"] = controller.law  # (a kdgc controller's; the figures name it)
+        reference = getattr(controller, "position", None)
+        task = getattr(controller, "task_state", None)
+        if task is not None:  # a surface task: its phase times, its landing point
+            info["phases"] = task["times"]
+            info["contact_point"] = (None if task["contact_point"] is None
+                                     else task["contact_point"].tolist())
+            reference = None  # (its position attribute is nominal: the p_d diagnostic is it)
         return SimulationResult(**o, R=Rk, diagnostics=diag, meta=info, robot=robot,
-                                surface=surface,
-                                reference=getattr(controller, "position", None),
+                                surface=surface, reference=reference,
                                 effort_limit=robot.effort_limit.copy())
 
     neg_effort = None if effort is None else -effort

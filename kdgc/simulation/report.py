@@ -32,6 +32,8 @@ effort_limit           —       t>=0     the same, checked (≤ 1: within the l
 contact_lost           s       t>=0     time with a force demanded (``f_F_d`` > 1 N) while
                                         the force measured along E_F (``f_F``) is ≤
                                         :data:`CONTACT_THRESHOLD`, after the first contact
+                                        (a surface task's run: in its press, pattern and
+                                        retract phases only, ``diagnostics["phase"]``)
 saturated_fraction     —       t>=0     share of samples where the controller clipped τ
 stuck_time             s       t>=0     time the controller's stuck-arm detector was on
                                         (diagnostic ``stuck``: the arm did not move as
@@ -157,6 +159,8 @@ class HealthReport:
             from t = 0).
         timing: the control loop's timing (``meta["timing"]``, kdgc.simulation.timing),
             printed after the table, or None.
+        phases: a surface task's phase change times [s] (``meta["phases"]``: phase name
+            → time, None where not reached), printed after the table, or None.
     """
 
     ok: bool
@@ -165,6 +169,7 @@ class HealthReport:
     bounds: dict
     window: float = 0.1
     timing: dict | None = None
+    phases: dict | None = None
 
     @property
     def units(self) -> dict:
@@ -195,6 +200,10 @@ class HealthReport:
                          "values cover the samples it has)")
         if not self.values:
             lines.append("  (no value could be computed from this run)")
+        if self.phases:
+            lines.append("surface task phases from t = " + ", ".join(
+                f"{name} {'-' if when is None else f'{when:.4g} s'}"
+                for name, when in self.phases.items()))
         if self.timing:
             lines.append(format_timing(self.timing))
         return "\n".join(lines)
@@ -274,14 +283,27 @@ def _incomplete(res, t: np.ndarray) -> float | None:
 LOST_DEMAND = 1.0
 
 
+#: the phases of a surface task (``diagnostics["phase"]``) in which it demands a contact:
+#: the press, the pattern and the retract (whose force ramps down before it leaves)
+_PRESSING = (1.0, 3.0)
+
+
 def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
     """(mask (T,) of the samples out of contact while a force is demanded, index of the
-    first contact), or None when no sample is in contact."""
+    first contact), or None when no sample is in contact. In a surface task's run only its
+    phases from the first contact to the retract count (its approach demands the contact
+    threshold until it touches, its retract leaves on purpose)."""
     touching = f_F > CONTACT_THRESHOLD
-    full = np.flatnonzero(touching.all(axis=1))
+    full = touching.all(axis=1)
+    phase = _diag(res, "phase")
+    if phase is not None and len(phase) == len(full):
+        full &= (phase >= _PRESSING[0]) & (phase <= _PRESSING[1])
+    full = np.flatnonzero(full)
     if full.size == 0:
         return None
     lost = ((f_d > LOST_DEMAND) & ~touching).any(axis=1)
+    if phase is not None and len(phase) == len(lost):
+        lost &= (phase >= _PRESSING[0]) & (phase <= _PRESSING[1])
     lost[:full[0]] = False
     return lost, int(full[0])
 
@@ -461,9 +483,11 @@ def health_report(res, bounds: dict | None = None,
     used = {name: bnd[name] for name in values}
     flags = tuple(name for name, val in values.items()
                   if used[name] is not None and not val <= used[name])  # nan is flagged
-    timing = res.meta.get("timing") if isinstance(getattr(res, "meta", None), dict) else None
+    meta = res.meta if isinstance(getattr(res, "meta", None), dict) else {}
+    timing, phases = meta.get("timing"), meta.get("phases")
     return HealthReport(ok=not flags, flags=flags, values=values, bounds=used,
-                        window=window, timing=timing if isinstance(timing, dict) else None)
+                        window=window, timing=timing if isinstance(timing, dict) else None,
+                        phases=phases if isinstance(phases, dict) else None)
 
 
 # ------------------------------------------------------------ end-of-run warning
