@@ -14,7 +14,7 @@ nbclient = pytest.importorskip("nbclient", reason="pip install -e '.[test]' inst
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
 EXPECTED = {"01_quickstart", "02_paper_hybrid", "03_paper_impedance",
-            "04_panda_table_and_curved"}
+            "04_panda_table_and_curved", "05_mujoco_and_friction", "06_surface_task"}
 
 
 def test_the_notebooks_are_there():

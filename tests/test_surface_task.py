@@ -8,9 +8,13 @@ compensated and not, the impedance law, and bad input."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
 import pickle
+import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -222,6 +226,58 @@ def test_the_approach_turns_smoothly_from_the_start_pose(panda):
     assert np.linalg.norm(turn) == pytest.approx(beta, rel=1e-10)
 
 
+@pytest.mark.parametrize(("fixed", "turn"), [(True, 0.0), (True, 1.0), (True, np.pi - 1e-9),
+                                              (True, np.pi), (False, 0.0), (False, 0.4),
+                                              (False, np.pi - 1e-7), (False, np.pi)])
+def test_the_alignment_turns_about_one_axis_by_the_right_angle(fixed, turn):
+    """The kernel's start latch, for a fixed tool rotation (the log of R_target R₀ᵀ, near
+    and at half a turn too) and for the tool's axis turned onto the normal (the smallest
+    rotation; half a turn about the tool's x when it points away): mid-way the reference
+    is the turn's half about the same axis, at the end the target exactly."""
+    start, reference = _task_kernel.make(lambda f: f, (patterns._evaluate,
+                                                        patterns._timing))[:2]
+    plane = kdgc.Plane([0.0, 0.0, 0.3], [0.0, 0.0, -1.0])
+    F_s = np.diag([1.0, -1.0, -1.0])  # the plane's frame: z down, into the material
+    axis = np.array([0.3, -0.5, 0.8]) if fixed else np.array([0.6, 0.8, 0.0])
+    axis /= np.linalg.norm(axis)
+    R_target = F_s @ pin.exp3(np.array([0.0, 0.0, 0.7]))  # the tool's axis on the normal
+    R0 = pin.exp3(-turn * axis) @ R_target
+    task = kdgc.SurfaceTask(plane, kdgc.Circle([-0.01, 0.0], 0.01), [0.4, 0.0, 0.3],
+                            rotation=R_target if fixed else None)
+    P = task.block("hybrid")
+    S, out = np.zeros(_task_kernel.NSTATE), np.zeros(_task_kernel.NOUT)
+    start(P, 0, S, 0, 0.0, np.array([0.4, 0.0, 0.35]), R0)
+    o = _task_kernel.O_R
+    reference(P, 0, S, 0, task.approach.align, out)
+    R_end = out[o:o + 9].reshape(3, 3)
+    np.testing.assert_allclose(R_end[:, 2], F_s[:, 2], atol=1e-12)  # the axis on the normal
+    if fixed or turn < np.pi:  # (a smallest turn: about z₀ × n, however close to π)
+        np.testing.assert_allclose(R_end, R_target, atol=1e-9)
+    else:  # half a turn about the tool's x (axis is perpendicular to the normal)
+        np.testing.assert_allclose(R_end, pin.exp3(np.pi * R0[:, 0]) @ R0, atol=1e-9)
+    reference(P, 0, S, 0, 0.5 * task.approach.align, out)  # σ(½) = ½: half the turn
+    half = pin.log3(out[o:o + 9].reshape(3, 3) @ R0.T)
+    full = S[_task_kernel.S_ANGLE] * S[_task_kernel.S_AXIS:_task_kernel.S_AXIS + 3]
+    np.testing.assert_allclose(half, 0.5 * full, atol=1e-9)
+    assert S[_task_kernel.S_ANGLE] == pytest.approx(turn, abs=1e-7)
+
+
+def test_solve_pose_places_the_tip(panda):
+    task = _ball_task(panda)
+    target = task.start_pose(0.05)
+    q = kdgc.ik.solve_pose(panda, target, panda.q0)
+    M = panda.tip_placement(q)
+    assert np.linalg.norm(M.translation - target.translation) < 1e-11
+    assert np.linalg.norm(pin.log3(M.rotation @ target.rotation.T)) < 1e-11
+    np.testing.assert_allclose(kdgc.ik.solve_pose(panda, target.homogeneous, q), q, atol=1e-9)
+    with pytest.raises(kdgc.ConfigurationError, match="rotation"):
+        kdgc.ik.solve_pose(panda, 2.0 * np.eye(4))
+    with pytest.raises(kdgc.ConfigurationError, match="solve_position"):
+        kdgc.ik.solve_pose(kdgc.load_robot("planar3", load_visuals=False), target)
+    with pytest.raises(kdgc.KdgcError, match="did not converge|outside"):
+        kdgc.ik.solve_pose(panda, pin.SE3(np.eye(3), np.array([2.0, 0.0, 0.5])), max_iter=20)
+
+
 def test_the_state_is_reset_and_survives_a_copy_and_a_pickle(panda):
     task = _ball_task(panda)
     ctrl = kdgc.HybridController(panda, task.surface, task=task)
@@ -291,6 +347,21 @@ def test_the_panda_wipes_a_raster_from_free_space(surface, engine, record_proper
     assert "surface task phases" in str(res.report())
 
 
+def test_a_task_run_is_saved_with_its_phases_and_plotted_with_them(tmp_path):
+    from kdgc.experiments import plot_run
+
+    robot, ctrl, contact, q0, _, task = st.wipe_setup("ball", passes=1)
+    res = kdgc.simulate(robot, ctrl, contact, q0=q0, duration=2.5)
+    assert res.meta["phases"]["press"] is not None and res.meta["phases"]["done"] > 2.5
+    assert res.reference is None  # (the replay draws the p_d diagnostic: the real timing)
+    loaded = kdgc.SimulationResult.load(res.save(tmp_path / "task.npz"))
+    assert loaded.meta["phases"] == res.meta["phases"]
+    np.testing.assert_array_equal(loaded.diagnostics["phase"], res.diagnostics["phase"])
+    fig = plot_run(res, tmp_path / "task.png")
+    assert "phases (shaded): approach 0–" in fig._suptitle.get_text()
+    assert (tmp_path / "task.png").stat().st_size > 10_000
+
+
 @pytest.fixture(scope="module")
 def identified(panda):
     return st.identified_sensor(panda)
@@ -326,6 +397,24 @@ def test_the_impedance_law_runs_the_task_in_closed_loop():
     f_n = np.einsum("ij,ij->i", res.f[last, :3], n)
     assert 9.5 < f_n.mean() < 10.1, f_n.mean()
     assert m["peak_force"] < 15.0
+
+
+def test_the_readme_example_prints_what_it_shows():
+    """The README's "Surface tasks" example runs and prints the output shown below it."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("\n### Surface tasks\n"):]
+    section = section[:section.index("\n## ", 1)]
+    code, shown = re.findall(r"```python\n(.*?)```\s*```\n(.*?)```", section, flags=re.S)[0]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, "README.md", "exec"), {})
+    assert out.getvalue() == shown
+
+
+def test_the_phase_diagnostic_is_documented():
+    import kdgc.control.diagnostics as D
+
+    assert "\nphase " in D.__doc__
 
 
 # --------------------------------------------------------------- bad input
