@@ -326,8 +326,9 @@ def test_the_panda_wipes_a_raster_from_free_space(surface, engine, record_proper
     tip within 1e-4 m of the pattern along the surface, the normal force within 0.1 N of
     10 N, the tool axis within 0.2° of the normal; the peak force (the impact and the
     press) at most 15 N and |τ| within the effort limits over the whole run; the report
-    clean. Measured (2 passes; 5 passes in docs/surface_tasks.md): tracking 4.4-9.1 µm,
-    force within 0.0022 N, axis 0.0011-0.0030°, peak 10.3-10.45 N, effort 0.38-0.41."""
+    clean. Measured (2 passes; 5 passes in docs/surface_tasks.md): tracking 4.0-9.1 µm,
+    force within 0.0020 N, axis 0.0010-0.0029°, impact 2.7-3.4 N, peak 10.3-10.45 N (the
+    press's ramp), effort 0.39-0.42."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", kdgc.KdgcWarning)  # clean: no health warning, ringing
         res = st.wipe(surface, engine, passes=PASSES)
@@ -426,6 +427,8 @@ def test_bad_task_settings_are_refused_with_how_to_fix(panda):
         kdgc.HybridController(panda, kdgc.Sphere([0, 0, 0], 0.1), task=task)
     with pytest.raises(kdgc.ConfigurationError, match="task 'position' or 'pose'"):
         kdgc.HybridController(kdgc.load_robot("planar3", load_visuals=False), task=task)
+    with pytest.raises(kdgc.ConfigurationError, match="needs origin="):
+        kdgc.SurfaceTask(task.surface, task.pattern, force=10.0)
     with pytest.raises(kdgc.ConfigurationError, match="not above the approach's"):
         kdgc.SurfaceTask(task.surface, task.pattern, task.origin, force=0.5)
     with pytest.raises(kdgc.ConfigurationError, match="Plane, Sphere or Cylinder"):

@@ -90,7 +90,7 @@ def position_reference(spec, t: float, R_hold):
 def task_reference(spec, buf, t: float, s: Snapshot):
     """A surface task's references at t: (p_d (3,), ṗ_d (m,), p̈_d (m,), R_d (3, 3) or None,
     its pending state, its output (kdgc.control._task_kernel's layout)); the state is the
-    controller's with the first step's latch (committed by :func:`task_commit`)."""
+    controller's with the first step's latch, committed at the end of an accepted step."""
     o = int(buf.I[L.I_TASK])
     st = buf.task_state.copy()
     if not st[TK.S_SET] > 0.5:

@@ -22,7 +22,9 @@ handed to the compiled step as input (``*_mode`` fields below):
   natively, and a :class:`SurfacePath` on a Plane, Sphere or Cylinder (and a
   :class:`SurfacePose` of one: the surface frame's orientation) (exact types: a subclass
   may change ``__call__``); any other callable is called in Python and its (value, d/dt,
-  d²/dt²) handed in;
+  d²/dt²) handed in; a :class:`SurfaceTask` gives the position, orientation and force
+  references and the phase natively (``REF_TASK``: :mod:`kdgc.control._task_kernel`, the
+  same functions in both steps, its state with the controller's);
 * null objectives: :class:`Manipulability`, :class:`JointPosture` (vector-space
   joints) and none natively; any other objective's field from Python.
 

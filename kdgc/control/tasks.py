@@ -77,7 +77,11 @@ class Approach:
     Attributes:
         speed: v [m/s] > 0, toward the surface.
         threshold: f_th [N] > 0: contact is the force along E_F above it.
-        gain: K_v [1/s] > 0 of the velocity loop.
+        gain: K_v [1/s] > 0 of the velocity loop (default 200, four times
+            ContactLoss's: after the impact the force loop swings the tip back, and the
+            velocity loop must catch it before it leaves the surface; at 50 1/s the Panda
+            left the ball for 16 ms after landing at 1 cm/s, at 200 it stays on:
+            docs/surface_tasks.md §2).
         align: T_a [s] >= 0, the time the references take to turn from the start pose onto
             the approach line and the normal (0: at once).
     """
@@ -172,7 +176,7 @@ class SurfaceTask:
             in surface coordinates (u, v) [m].
         origin: the chart's origin (3,) [m], world frame, projected onto the surface: the
             point of (u, v) = (0, 0) (e.g. the tip's start: the pattern is then drawn from
-            below it). The pattern's start point is p_s = the pattern's first point there.
+            below it); required. The pattern's start point p_s is the pattern's first point.
         force: F [N] > the approach's threshold, along the normal into the material.
         speed: V [m/s] > 0 along the pattern.
         approach: an :class:`Approach`.
@@ -199,7 +203,7 @@ class SurfaceTask:
 
     surface: Surface
     pattern: Pattern
-    origin: np.ndarray
+    origin: np.ndarray | None = None
     force: float = 10.0
     speed: float = 0.05
     approach: Approach = Approach()
@@ -222,6 +226,11 @@ class SurfaceTask:
         if not isinstance(self.retract, Retract):
             raise ConfigurationError(f"SurfaceTask: 'retract' must be a kdgc.Retract, got "
                                      f"{type(self.retract).__name__}")
+        if self.origin is None:
+            raise ConfigurationError(
+                "SurfaceTask needs origin=(x, y, z) [m], world frame: the point the pattern is "
+                "drawn from (projected onto the surface: (u, v) = (0, 0)), e.g. the tip's start "
+                "position robot.tip_placement(q0).translation")
         force = _number(self.force, "force", "[N] (along the normal into the material)")
         if not force > self.approach.threshold:
             raise ConfigurationError(
