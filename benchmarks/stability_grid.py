@@ -2,7 +2,8 @@
 
 Run on demand (a few minutes; not part of the test suite):
 
-    python benchmarks/stability_grid.py [--duration 2.0] [--json out.json]
+    python benchmarks/stability_grid.py [--duration 2.0] [--json out.json] [--signals DIR]
+        [--noise 0.5]
 
 For each arm (the paper's planar arm, the Panda, the xArm 7, the Kinova j2s6s200 and a
 hand-written light 4-DOF planar arm), start pose (q0 and ``--poses`` − 1 drawn at
@@ -18,6 +19,11 @@ oscillation grows until the contact opens, and the arm may come back elsewhere, 
 the loop is stable), the contact force exceeds 10× the 10 N pressed, or the force rings
 with a growing amplitude (its oscillation over the last 0.2 s larger than over 0.2-0.4
 s, and larger than 1 N); the table prints the verdicts and the mismatches.
+
+``--signals DIR`` saves each run's input of the ringing monitor and what the monitor made
+of it (time, f_F, f_F_d, in_contact, ringing, force_growth, phi) as an npz per run, for
+designing the monitor offline (docs/stability.md, "Watching the force loop run");
+``--noise`` [N] adds the force sensor's noise to every run (seeded per point).
 """
 
 from __future__ import annotations
@@ -87,8 +93,9 @@ FORCE, RAMP = 10.0, 0.2
 BOUND = 10.0
 
 
-def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3):
-    """(controller, contact, sensor) of the table task for this arm, from q0."""
+def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3, noise=0.0, seed=0):
+    """(controller, contact, sensor) of the table task for this arm, from q0; ``noise``
+    [N]: the sensor's noise (ForceSensor(noise_std=noise, seed=seed))."""
     q0 = robot.q0 if q0 is None else q0
     s = robot.compute(q0, np.zeros(robot.nv))
     d = robot.position_dim
@@ -106,13 +113,20 @@ def task(robot, K_F, stiffness, delay, q0=None, dt=1e-3):
                                  null=kdgc.Manipulability(10.0),
                                  dt=dt, singularity="damped")
     contact = kdgc.SpringDamperContact(surface, stiffness=stiffness, damping=100.0)
-    sensor = kdgc.ForceSensor(delay_steps=delay) if delay else None
+    sensor = (kdgc.ForceSensor(delay_steps=delay, noise_std=noise, seed=seed)
+              if delay or noise else None)
     return ctrl, contact, sensor
 
 
-def simulated_unstable(robot, ctrl, contact, sensor, duration, q0):
+#: the run's signals a replay of the ringing monitor needs (its input ε = f_F_d − f_F in
+#: contact, and what the controller's own monitor made of it), saved by ``--signals``
+SIGNALS = ("f_F", "f_F_d", "in_contact", "force_growth", "ringing", "phi")
+
+
+def simulated_unstable(robot, ctrl, contact, sensor, duration, q0, signals=None):
     """(unstable, why, t_diverged or None, t the ringing monitor fired or None, the
-    relative change of m_F over the run) of one simulated run."""
+    relative change of m_F over the run) of one simulated run; ``signals`` (a path):
+    an npz of the run's time and SIGNALS diagnostics there."""
     t_div = None
     try:
         res = kdgc.simulate(robot, ctrl, contact, duration=duration, sensor=sensor, q0=q0)
@@ -121,6 +135,8 @@ def simulated_unstable(robot, ctrl, contact, sensor, duration, q0):
     except kdgc.KdgcError as exc:  # e.g. a singular configuration after the tip flew off
         return True, type(exc).__name__, None, None, np.nan
     d = res.diagnostics
+    if signals is not None:
+        np.savez_compressed(signals, t=res.t, dt=ctrl.dt, **{k: d[k] for k in SIGNALS if k in d})
     ring = d["ringing"] if "ringing" in d else np.zeros(len(res.t))
     t_ring = float(res.t[np.argmax(ring > 0.5)]) if ring.max() > 0.5 else None
     m_F = d["m_F"][np.isfinite(d["m_F"]).all(axis=1), 0] if "m_F" in d else np.array([np.nan])
@@ -153,7 +169,14 @@ def main(argv=None):
                     help="start poses per arm: q0 and random ones (seeded)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--json")
+    ap.add_argument("--noise", type=float, default=0.0,
+                    help="the force sensor's noise [N] (ForceSensor(noise_std=...), seeded)")
+    ap.add_argument("--signals", metavar="DIR",
+                    help="save each run's monitor input (time, f_F, f_F_d, in_contact, ...) "
+                         "as DIR/<arm>_p<pose>_KF<K_F>_K<stiffness>_d<delay>.npz")
     args = ap.parse_args(argv)
+    if args.signals:
+        Path(args.signals).mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     rows = []
     t0 = time.perf_counter()
@@ -162,8 +185,8 @@ def main(argv=None):
     grid = list(itertools.product(points, (1.0, 3.0, 10.0, 40.0), (1e3, 1e4, 1e5, 1e6),
                                   (0, 1)))
     verdict = {True: "stable", False: "UNSTABLE"}
-    for (name, robot, pose, q0), K_F, K, delay in grid:
-        ctrl, contact, sensor = task(robot, K_F, K, delay, q0)
+    for i, ((name, robot, pose, q0), K_F, K, delay) in enumerate(grid):
+        ctrl, contact, sensor = task(robot, K_F, K, delay, q0, noise=args.noise, seed=i)
         try:  # over the run's nominal path from q0
             rep = stability.analyse_controller(ctrl, contact, delay=delay, q_start=q0,
                                                duration=args.duration)
@@ -171,9 +194,12 @@ def main(argv=None):
             print(f"{name:<8} pose {pose} K_F {K_F:g} K {K:.0e} delay {delay}: no verdict "
                   f"({type(exc).__name__})")
             continue
+        run = f"{name}_p{pose}_KF{K_F:g}_K{K:.0e}_d{delay}"
+        sig = None if not args.signals else Path(args.signals) / f"{run}.npz"
         sim, why, t_div, t_ring, change = simulated_unstable(robot, ctrl, contact, sensor,
-                                                             args.duration, q0)
-        rows.append({"arm": name, "pose": pose, "K_F": K_F, "stiffness": K, "delay": delay,
+                                                             args.duration, q0, sig)
+        rows.append({"run": run, "arm": name, "pose": pose, "K_F": K_F, "stiffness": K,
+                     "delay": delay,
                      "m_F": rep.effective_mass[0], "m_F_change": change,
                      "model_stable": rep.stable,
                      "force_radius": rep.spectral_radius["force"],
@@ -191,15 +217,21 @@ def main(argv=None):
     missed = sum(r["model_stable"] and not r["sim_stable"] for r in rows)
     moving = sum(r["m_F_change"] >= 0.3 for r in rows)
     div = [r for r in rows if r["t_diverged"] is not None]
-    early = sum(r["t_ringing"] is not None and r["t_diverged"] - r["t_ringing"] >= 0.1
-                for r in div)
+    lead = np.array([r["t_diverged"] - r["t_ringing"] for r in div if r["t_ringing"] is not None])
+    early = int(np.sum(lead >= 0.1 - 1e-9))
+    fast = sum(r["t_diverged"] < 0.1 for r in div)  # no monitor warns 0.1 s ahead of these
     quiet = [r for r in rows if r["sim_stable"]]
     false = sum(r["t_ringing"] is not None for r in quiet)
+    other = [r for r in rows if not r["sim_stable"] and r["t_diverged"] is None]
+    fired = sum(r["t_ringing"] is not None for r in other)
+    q = np.percentile(lead, [10, 50, 90]) if lead.size else [np.nan] * 3
     print(f"\n{agree}/{n} points agree ({100 * agree / max(n, 1):.1f} %), {missed} "
           f"'model stable, simulation unstable'; {moving} points where m_F changes by >= 30 % "
           f"over the run; the ringing monitor warned >= 0.1 s before {early} of {len(div)} "
-          f"divergences and fired on {false} of {len(quiet)} stable runs; "
-          f"{time.perf_counter() - t0:.0f} s")
+          f"divergences ({fast} diverge before t = 0.1 s; it warned before {lead.size}, "
+          f"lead time 10/50/90 %: {q[0]:.3f}/{q[1]:.3f}/{q[2]:.3f} s), fired on {false} of "
+          f"{len(quiet)} stable runs and on {fired} of the {len(other)} other unstable ones "
+          f"(bounces, forces, growing rings); {time.perf_counter() - t0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 

@@ -47,8 +47,11 @@ from kdgc.control._layout import (
     F_NRM_ALPHA,
     F_NRM_BAND,
     F_POSTURE_GAIN,
+    F_RING_BOUNCE,
+    F_RING_BOUNCE_STEPS,
     F_RING_FAST,
     F_RING_FLOOR,
+    F_RING_FORCE_MIN,
     F_RING_RATIO,
     F_RING_SLOW,
     F_RING_STEPS,
@@ -177,6 +180,8 @@ from kdgc.control._layout import (
     R_TAU_FRICTION,
     R_V,
     REF_NATIVE,
+    RING_BOUNCED,
+    RING_GROWTH,
     SEG_CONSTANT,
     SEG_QUINTIC,
     SINGULAR,
@@ -188,6 +193,7 @@ from kdgc.control._layout import (
     SOB_STUCK_N,
     SOB_T,
     SOB_WARNED,
+    SRG_BOUNCE,
     SRG_COUNT,
     SRG_SET,
     SRG_WARNED,
@@ -830,7 +836,7 @@ def _record(I, B, force, n, m, d, k, l, pdim, e, f, f_d, phi, P, gv, lam, nsat, 
         B[I[rec + R_IN_CONTACT]] = all_in
         B[I[rec + R_STUCK]] = 1.0 if stuck else 0.0
         B[I[rec + R_F_UNEXPLAINED]] = residual
-        B[I[rec + R_RINGING]] = 1.0 if ringing else 0.0
+        B[I[rec + R_RINGING]] = 1.0 if ringing > 0 else 0.0
         B[I[rec + R_FORCE_GROWTH]] = growth
     else:
         _mv_to(E_F.T, e, tk)
@@ -1122,11 +1128,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     dt = B[F_DT]
     force = I[I_FORCE] != 0
     srg = I[I_SRG]  # the ringing monitor's state, its update, its output
-    nrg = NSRG + 3 * k
+    nrg = NSRG + 4 * k
     rnew, o = _take(W, o, nrg)
     for i in range(nrg):
         rnew[i] = B[srg + i]
-    ringing = False
+    ringing = 0  # which of its tests fired: 0, RING_GROWTH or RING_BOUNCED
     growth = 0.0
     if force:  # the force front end of the laws that command a force (hybrid, osc)
         frc = I[I_FRC]
@@ -1244,6 +1250,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         if not all_in or k == 0:
             rnew[SRG_SET] = 0.0
             rnew[SRG_COUNT] = 0.0
+            rnew[SRG_BOUNCE] = 0.0
         else:
             for j in range(k):
                 s = 0.0
@@ -1254,27 +1261,42 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             if nseen > 0.5:
                 af = min(B[F_RING_FAST], 1.0 - 1.0 / nseen)  # (the mean so far, first)
                 asl = min(B[F_RING_SLOW], 1.0 - 1.0 / nseen)
+                fmin2 = B[F_RING_FORCE_MIN] * B[F_RING_FORCE_MIN]
+                bounce2 = B[F_RING_BOUNCE] * B[F_RING_BOUNCE]
                 rmax = -np.inf
                 above = False
+                bounce = False
                 for j in range(k):
                     d2 = (tk[j] - B[srg + NSRG + j]) ** 2
                     ps = af * B[srg + NSRG + k + j] + (1.0 - af) * d2
                     pl = asl * B[srg + NSRG + 2 * k + j] + (1.0 - asl) * d2
+                    fdj = 0.0  # the demanded force E_Fᵀ f_d along j
+                    for i in range(m):
+                        fdj += E_F[i, j] * f_d[i]
+                    pd = af * B[srg + NSRG + 3 * k + j] + (1.0 - af) * fdj * fdj
                     rnew[NSRG + k + j] = ps
                     rnew[NSRG + 2 * k + j] = pl
+                    rnew[NSRG + 3 * k + j] = pd
                     r = ps / pl if pl > 0.0 else 1.0
                     rmax = max(rmax, r)
                     if np.sqrt(ps) > B[F_RING_FLOOR] and r > B[F_RING_RATIO]:
                         above = True
+                    if ps > bounce2 * max(pd, fmin2):
+                        bounce = True
                 rnew[SRG_SET] = min(nseen + 1.0, RING_COUNT_CAP)
                 growth = _growth_rate(rmax, RING_FAST, RING_SLOW)
                 rnew[SRG_COUNT] = B[srg + SRG_COUNT] + 1.0 if above else 0.0
+                rnew[SRG_BOUNCE] = B[srg + SRG_BOUNCE] + 1.0 if bounce else 0.0
             else:
                 rnew[SRG_SET] = 1.0
                 rnew[SRG_COUNT] = 0.0
+                rnew[SRG_BOUNCE] = 0.0
             for j in range(k):
                 rnew[NSRG + j] = tk[j]
-            ringing = rnew[SRG_COUNT] >= B[F_RING_STEPS]
+            if rnew[SRG_COUNT] >= B[F_RING_STEPS]:
+                ringing = RING_GROWTH
+            elif rnew[SRG_BOUNCE] >= B[F_RING_BOUNCE_STEPS]:
+                ringing = RING_BOUNCED
     mF, o = _take(W, o, max(k, 1))  # the effective mass along each force direction
     if force and k > 0 and I[I_MF] != 0:  # (only for gains that follow it)
         Lc, o = _take2(W, o, n, n)
@@ -1421,9 +1443,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         contact[:] = incontact
         for i in range(nrg):
             B[srg + i] = rnew[i]
-        if ringing and not B[srg + SRG_WARNED] > 0.5:  # the first time: the controller warns
+        if ringing > 0 and not B[srg + SRG_WARNED] > 0.5:  # the first time: it warns
             B[srg + SRG_WARNED] = 1.0
-            B[oi + O_RING_NEW] = 1.0
+            B[oi + O_RING_NEW] = float(ringing)
     B[sob_ + SOB_CLOCK_T] = t
     B[sob_ + SOB_CLOCK_SET] = 1.0
     return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 or B[oi + O_RING_NEW] > 0.5 else OK

@@ -71,13 +71,19 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC = 0, 1, 2, 3
  F_TAN_MU, F_TAN_RADIUS, F_NRM_BAND, F_STUCK_FORCE, F_STUCK_STEPS, F_FRIC_SPEED,
  F_RING_FAST, F_RING_SLOW, F_RING_RATIO, F_RING_FLOOR, F_RING_STEPS,  # (policies.RING_*)
  F_FRIC_ALPHA,                                                       # (JointFriction.cutoff)
- NF_SCALAR) = range(25)
+ F_RING_BOUNCE, F_RING_FORCE_MIN, F_RING_BOUNCE_STEPS,               # (policies.RING_*)
+ NF_SCALAR) = range(28)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
-#: O_STUCK_NEW: 1 on the step the stuck-arm detector fired for the first time (else 0)
+#: O_STUCK_NEW: 1 on the step the stuck-arm detector fired for the first time (else 0);
+#: O_RING_NEW: on the step the ringing monitor fired for the first time, RING_GROWTH or
+#: RING_BOUNCED (which of its tests fired; else 0)
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
  O_STUCK_NEW, O_RING_NEW, NO_INFO) = range(11)
+
+#: the ringing monitor's tests (O_RING_NEW): a growing oscillation, a bouncing contact
+RING_GROWTH, RING_BOUNCED = 1, 2
 
 # --- status codes of a step ------------------------------------------------------------------
 OK, SINGULAR, BAD_Q, BAD_V, BAD_F, BAD_T, BAD_REF, BAD_TAU, BAD_SURFACE, BAD_SHAPE, STALE = \
@@ -177,12 +183,13 @@ LAYOUT_STAMP = _stamp()
 
 
 #: the ringing monitor's state at B[I[I_SRG] + ...]: the number of errors seen in contact
-#: (0: none, restarted out of contact), its count of periods in a row above the ratio,
-#: whether it has warned, then
-#: per force direction the previous error ε (k), the short and the long average power (k, k)
-SRG_SET, SRG_COUNT, SRG_WARNED, NSRG = range(4)
+#: (0: none, restarted out of contact), its counts of periods in a row of a growing
+#: oscillation and of a bouncing contact, whether it has warned, then per force direction
+#: the previous error ε (k), the short and the long average power of its increment (k, k)
+#: and the short average of the demanded force's square (k)
+SRG_SET, SRG_COUNT, SRG_BOUNCE, SRG_WARNED, NSRG = range(5)
 
 
 def ring_size(k: int) -> int:
     """Floats of the ringing monitor's state for k force directions."""
-    return NSRG + 3 * k
+    return NSRG + 4 * k

@@ -39,6 +39,9 @@ from kdgc.control.diagnostics import Diagnostics
 from kdgc.control.gains import GAINS, HybridGains, ImpedanceParams, OSCGains
 from kdgc.control.null_objectives import NullObjective, ZeroNullVelocity
 from kdgc.control.policies import (
+    RING_BOUNCE,
+    RING_FAST,
+    RING_FORCE_MIN,
     ContactLoss,
     LowPass,
     NormalEstimate,
@@ -462,12 +465,17 @@ class _KDGCController:
         info = self._buf.info
         if info[L.O_RING_NEW] > 0.5:
             growth = self._buf.rec.get("force_growth", [np.nan])[0]
+            what = (f"the force error's oscillation grows at {growth:.3g} 1/s"
+                    if info[L.O_RING_NEW] < L.RING_BOUNCED - 0.5 else
+                    f"the force error's increments per control period (their RMS over "
+                    f"{1e3 * RING_FAST:g} ms) exceed {RING_BOUNCE:g} times the demanded force "
+                    f"(at least {RING_FORCE_MIN:g} N): the contact bounces")
             warnings.warn(
-                f"the force loop rings with a growing amplitude (t = {t:g} s): the force "
-                f"error's oscillation grows at {growth:.3g} 1/s (diagnostics['ringing'] = 1, "
-                "'force_growth'), the run is heading for divergence or a bounce off the "
-                "surface; lower the force gains or refit them (kdgc.HybridGains.fit, scheduled "
-                "on the live effective mass), or stop the run", KdgcWarning, stacklevel=3)
+                f"the force loop rings with a growing amplitude (t = {t:g} s): {what} "
+                "(diagnostics['ringing'] = 1, 'force_growth'), the run is heading for "
+                "divergence or a bounce off the surface; lower the force gains or refit them "
+                "(kdgc.HybridGains.fit, scheduled on the live effective mass), or stop the run",
+                KdgcWarning, stacklevel=3)
         if not info[L.O_STUCK_NEW] > 0.5:
             return
         spec = self._spec

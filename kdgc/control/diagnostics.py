@@ -35,8 +35,10 @@ stuck             ()      hybrid: 1 while the force observer's stuck-arm        
 f_unexplained     ()      hybrid: ‖f_obs − f‖, the force the observer sees that  N; N m
                           the sensor does not (0 where the observer did not run)
 ringing           ()      hybrid: 1 while the force loop's ringing monitor sees  —
-                          a growing oscillation of E_Fᵀ(f_d − f) (for RING_TIME;
-                          docs/stability.md), else 0
+                          a growing oscillation of E_Fᵀ(f_d − f) (for RING_TIME)
+                          or a bouncing contact (its increments beyond
+                          RING_BOUNCE times the demanded force, for
+                          RING_BOUNCE_TIME; docs/stability.md), else 0
 force_growth      ()      hybrid: the growth rate σ of that oscillation the      1/s
                           monitor measures (> 0 growing, < 0 decaying)
 tau_friction      (n,)    the joint friction torque the law compensated, τ̂_f    N m

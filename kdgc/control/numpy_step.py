@@ -128,21 +128,23 @@ def held_rotation(buf, R: np.ndarray) -> np.ndarray:
     return R.copy()
 
 
-def ringing_monitor(P, state, eps, in_contact: bool):
+def ringing_monitor(P, state, eps, f_demand, in_contact: bool):
     """The force loop's ringing monitor (docs/stability.md, "Watching the force loop run";
     its constants: :data:`kdgc.control.policies.RING_FAST` ..., packed in P at the
     ``F_RING_*`` slots of :mod:`kdgc.control._layout`): from its state (the
-    :data:`kdgc.control._layout.SRG_SET` ... layout) and this period's force error
-    ε = E_Fᵀ(f_d − f) (k,) [N], (the new state, ringing now, the growth rate σ [1/s] of
-    the force error's oscillation it measures). Out of contact it restarts."""
+    :data:`kdgc.control._layout.SRG_SET` ... layout), this period's force error
+    ε = E_Fᵀ(f_d − f) (k,) [N] and demanded force E_Fᵀf_d (k,) [N], (the new state, which of
+    its tests fires now: 0, ``RING_GROWTH`` or ``RING_BOUNCED`` (growth first), the growth
+    rate σ [1/s] of the force error's oscillation it measures). Out of contact it restarts."""
     k = eps.shape[0]
     new = state.copy()
     o = L.NSRG
-    prev, Ps, Pl = state[o:o + k], state[o + k:o + 2 * k], state[o + 2 * k:o + 3 * k]
+    prev, Ps = state[o:o + k], state[o + k:o + 2 * k]
+    Pl, Pd = state[o + 2 * k:o + 3 * k], state[o + 3 * k:o + 4 * k]
     growth = 0.0
     if not in_contact or k == 0:
-        new[L.SRG_SET] = new[L.SRG_COUNT] = 0.0
-        return new, False, growth
+        new[L.SRG_SET] = new[L.SRG_COUNT] = new[L.SRG_BOUNCE] = 0.0
+        return new, 0, growth
     n = state[L.SRG_SET]  # errors seen in contact so far: this is the n-th increment
     if n > 0.5:
         d2 = (eps - prev) ** 2
@@ -152,16 +154,23 @@ def ringing_monitor(P, state, eps, in_contact: bool):
         a_slow = min(P[L.F_RING_SLOW], 1.0 - 1.0 / n)
         Ps = a_fast * Ps + (1.0 - a_fast) * d2
         Pl = a_slow * Pl + (1.0 - a_slow) * d2
+        Pd = a_fast * Pd + (1.0 - a_fast) * f_demand ** 2
         new[L.SRG_SET] = min(n + 1.0, RING_COUNT_CAP)
         ratio = np.where(Pl > 0.0, Ps / np.where(Pl > 0.0, Pl, 1.0), 1.0)
         growth = growth_rate(float(ratio.max()))
         above = bool(np.any((np.sqrt(Ps) > P[L.F_RING_FLOOR]) & (ratio > P[L.F_RING_RATIO])))
+        bounce = bool(np.any(Ps > P[L.F_RING_BOUNCE] ** 2
+                             * np.maximum(Pd, P[L.F_RING_FORCE_MIN] ** 2)))
         new[L.SRG_COUNT] = state[L.SRG_COUNT] + 1.0 if above else 0.0
+        new[L.SRG_BOUNCE] = state[L.SRG_BOUNCE] + 1.0 if bounce else 0.0
     else:
         new[L.SRG_SET] = 1.0
-        new[L.SRG_COUNT] = 0.0
-    new[o:o + k], new[o + k:o + 2 * k], new[o + 2 * k:o + 3 * k] = eps, Ps, Pl
-    return new, bool(new[L.SRG_COUNT] >= P[L.F_RING_STEPS]), growth
+        new[L.SRG_COUNT] = new[L.SRG_BOUNCE] = 0.0
+    new[o:o + k], new[o + k:o + 2 * k] = eps, Ps
+    new[o + 2 * k:o + 3 * k], new[o + 3 * k:o + 4 * k] = Pl, Pd
+    fired = (L.RING_GROWTH if new[L.SRG_COUNT] >= P[L.F_RING_STEPS] else
+             L.RING_BOUNCED if new[L.SRG_BOUNCE] >= P[L.F_RING_BOUNCE_STEPS] else 0)
+    return new, fired, growth
 
 
 def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
@@ -266,7 +275,8 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         cl = spec.contact_loss
         m_F = (effective_masses(s.M, s.J, ts.E_F)  # (k,) [kg], for gains that follow it
                if getattr(G, "is_scheduled", False) and ts.k else None)
-        ring = ringing_monitor(buf.B, buf.ring, ts.E_F.T.dot(f_d - f_loop), bool(contact.all()))
+        ring = ringing_monitor(buf.B, buf.ring, ts.E_F.T.dot(f_d - f_loop), ts.E_F.T.dot(f_d),
+                               bool(contact.all()))
         front = dict(f_d=f_d, f_P=f_P, z_P=z_P, z_F=z_F, z_n=z_n, E_Fa=E_Fa, E_Fc=E_Fc,
                      v_app=0.0 if cl is None else cl.approach_speed,
                      K_app=0.0 if cl is None else cl.gain, m_F=m_F, contact=contact)
@@ -309,7 +319,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             rec["rdot_F"][:] = ts.E_F.T.dot(s.pdot)
             rec["stuck"][0] = float(stuck)
             rec["f_unexplained"][0] = residual
-            rec["ringing"][0], rec["force_growth"][0] = float(ring[1]), ring[2]
+            rec["ringing"][0], rec["force_growth"][0] = float(ring[1] > 0), ring[2]
         else:
             rec["e_F"][:] = ts.E_F.T.dot(e)
         rec["_J"][:] = s.J.ravel()
@@ -350,7 +360,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     if force:
         buf.ring[:] = ring[0]
         if ring[1] and not buf.ring[L.SRG_WARNED] > 0.5:  # the first time: the controller warns
-            buf.ring[L.SRG_WARNED], info[L.O_RING_NEW] = 1.0, 1.0
+            buf.ring[L.SRG_WARNED], info[L.O_RING_NEW] = 1.0, float(ring[1])
     if held and not buf.R_held[9] > 0.5:
         buf.R_held[:9], buf.R_held[9] = R_d.ravel(), 1.0
     clock[L.SOB_CLOCK_T], clock[L.SOB_CLOCK_SET] = t, 1.0

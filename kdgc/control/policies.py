@@ -518,13 +518,28 @@ STUCK_TIME = 0.02
 
 #: the force loop's ringing monitor (docs/stability.md, "Watching the force loop run"): per
 #: force direction in contact, the power of the force error's increment δ_k = ε_k − ε_k−1
-#: (ε = E_Fᵀ(f_d − f) [N]) averaged over a short and a long time constant [s]; a growing
-#: oscillation keeps the short one above RING_RATIO times the long one, and it fires after
-#: RING_TIME [s] in a row of that with the short one's RMS above RING_FLOOR [N per period]
+#: (ε = E_Fᵀ(f_d − f) [N]) averaged over a short and a long time constant [s]. It fires when
+#: either of two things lasts:
+#:
+#: * growth: a growing oscillation keeps the short average above RING_RATIO times the long
+#:   one (a growth rate σ above growth_rate(RING_RATIO) = 1.25 1/s), for RING_TIME [s] in a
+#:   row with the short average's RMS above RING_FLOOR [N per period];
+#: * bounce: the short average's RMS exceeds RING_BOUNCE times the RMS of the demanded force
+#:   E_Fᵀf_d over the same time constant (RING_FORCE_MIN [N] where that is smaller), for
+#:   RING_BOUNCE_TIME [s] in a row. A force oscillating about f_d with an amplitude A
+#:   changes by at most 2A per period, so this takes A > RING_BOUNCE/2 f_d = 1.5 f_d: the
+#:   force would have to go below zero, which a contact that cannot pull does not do; the
+#:   tip bounces off the surface.
+#:
+#: The constants are set on the stability grid's runs (benchmarks/stability_grid.py
+#: --signals, docs/stability.md has the numbers)
 RING_FAST, RING_SLOW = 0.05, 0.5
-RING_RATIO = 1.5
+RING_RATIO = 2.0
 RING_FLOOR = 0.05
 RING_TIME = 0.1
+RING_BOUNCE = 3.0
+RING_FORCE_MIN = 1.0
+RING_BOUNCE_TIME = 0.005
 #: the count of errors in contact the monitor keeps is capped here (a float in its state)
 RING_COUNT_CAP = 1e9
 

@@ -46,8 +46,11 @@ from kdgc.control.null_objectives import (
     ZeroNullVelocity,
 )
 from kdgc.control.policies import (
+    RING_BOUNCE,
+    RING_BOUNCE_TIME,
     RING_FAST,
     RING_FLOOR,
+    RING_FORCE_MIN,
     RING_RATIO,
     RING_SLOW,
     RING_TIME,
@@ -429,6 +432,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_RING_SLOW] = float(np.exp(-spec.dt / RING_SLOW))
     F[L.F_RING_RATIO], F[L.F_RING_FLOOR] = RING_RATIO, RING_FLOOR
     F[L.F_RING_STEPS] = float(max(1, int(round(RING_TIME / spec.dt))))
+    F[L.F_RING_BOUNCE], F[L.F_RING_FORCE_MIN] = RING_BOUNCE, RING_FORCE_MIN
+    F[L.F_RING_BOUNCE_STEPS] = float(max(1, int(round(RING_BOUNCE_TIME / spec.dt))))
 
     def put(arr) -> int:
         off = len(F)

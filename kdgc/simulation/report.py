@@ -37,7 +37,8 @@ stuck_time             s       t>=0     time the controller's stuck-arm detector
                                         (diagnostic ``stuck``: the arm did not move as
                                         commanded)
 ringing_time           s       t>=0     time the controller's force-loop monitor saw a
-                                        growing oscillation (diagnostic ``ringing``)
+                                        growing oscillation or a bouncing contact
+                                        (diagnostic ``ringing``)
 =====================  ======  =======  ===================================================
 
 "over" is the span of samples a value is taken over (:data:`SPANS`; the printed table
@@ -111,7 +112,7 @@ DEFAULT_BOUNDS = {
     "saturated_fraction": None,  # [-]
     "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
     "stuck_time": 0.0,          # [s] the arm did not move as commanded (a blocked joint)
-    "ringing_time": 0.0,        # [s] the force loop rang with a growing amplitude
+    "ringing_time": 0.0,        # [s] the force loop rang with a growing amplitude, bounced
 }
 
 #: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
