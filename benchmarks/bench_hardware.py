@@ -23,7 +23,6 @@ work.
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time
@@ -62,12 +61,8 @@ def main(seconds: float = 10.0) -> None:
     from kdgc.hardware import Franka, run
 
     fr3 = kdgc.load_robot("fr3")
-    cores = sorted(os.sched_getaffinity(0))
     with tempfile.TemporaryDirectory() as tmp:
-        server = Server(Path(tmp))
-        if len(cores) > 1:  # the server on the last core, the loop on the others
-            os.sched_setaffinity(server.proc.pid, {cores[-1]})
-            os.sched_setaffinity(0, set(cores[:-1]))
+        server = Server(Path(tmp))  # (on the last core, this process on the others)
         try:
             arm = Franka(server.address, fr3)
             q0 = arm.read_once().q

@@ -76,6 +76,18 @@ class Server:
             raise RuntimeError(f"the franky-sim server did not start: {line} "
                                f"{self.proc.stderr.read() if self.proc.poll() is not None else ''}")
         self.address = line[0].split()[-1]
+        # the server on the last core, this process (the client's 1 kHz loop) on the others,
+        # as a robot's PC keeps its control loop to itself: on a shared core the two fight
+        # and the loop runs late (the FR3 table task then tracks 1.2-5.5e-4 m, not 8.6e-5)
+        self._affinity = None
+        cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        if len(cores) > 1:
+            try:
+                os.sched_setaffinity(self.proc.pid, {cores[-1]})
+                self._affinity = set(cores)
+                os.sched_setaffinity(0, set(cores[:-1]))
+            except OSError:  # (not allowed here: both stay where the kernel puts them)
+                self._affinity = None
 
     def state(self, wait: float = 0.2) -> dict:
         """The server's own state (q, dq, TCP, the tip wrench), a moment from now."""
@@ -86,6 +98,9 @@ class Server:
         self.proc.send_signal(signal.SIGKILL)
 
     def close(self):
+        if self._affinity is not None:  # this process back on every core it had
+            os.sched_setaffinity(0, self._affinity)
+            self._affinity = None
         if self.proc.poll() is None:
             self.proc.terminate()
             try:

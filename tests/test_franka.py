@@ -5,6 +5,7 @@ starve it). Each fixture starts its server and always stops it."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -59,6 +60,9 @@ def test_free_space_move_holds_the_target_and_respects_the_limits(server, fr3):
     ctrl, p0 = _move(fr3, q0, [0.0, 0.04, -0.03])
     res = run(arm, ctrl, 2.5)
     assert res.meta["complete"] and res.meta["interface"] == "franka"
+    # the CPUs held out of deep idle while connected (root here), released by close()
+    assert arm.describe()["cpu_latency"] == (0 if os.access("/dev/cpu_dma_latency", os.W_OK)
+                                             else None)
     target = p0 + [0.0, 0.04, -0.03]
     end = _tip(fr3, server.state()["q"])  # the server's own final q
     assert np.linalg.norm(end - target) < 1e-3
@@ -251,6 +255,8 @@ def test_a_connection_right_after_a_run_that_left_the_arm_moving(server, fr3, ot
     (dict(force="sensor"), "force must be 'robot'"),
     (dict(realtime="yes"), "realtime must be 'ignore' or 'enforce'"),
     (dict(watchdog="yes"), "watchdog must be True or False"),
+    (dict(cpu_latency=-1), "cpu_latency must be None or a whole number"),
+    (dict(cpu_latency=True), "cpu_latency must be None or a whole number"),
 ])
 def test_bad_franka_arguments_are_refused(kw, match):
     args = {"address": "127.0.0.1", **kw}
