@@ -182,6 +182,20 @@ def make(jit):
         return spiral(P, b, s)
 
     @jit
+    def rotation(Q, c, s, k, a0, a1, a2):
+        """Q (9,) row-major = c I + s [a]× + k a aᵀ (a rotation in axis-angle form: the
+        sphere's exponential map, the cylinder's turn about its axis)."""
+        Q[0] = c + k * a0 * a0
+        Q[1] = -s * a2 + k * a0 * a1
+        Q[2] = s * a1 + k * a0 * a2
+        Q[3] = s * a2 + k * a1 * a0
+        Q[4] = c + k * a1 * a1
+        Q[5] = -s * a0 + k * a1 * a2
+        Q[6] = -s * a1 + k * a2 * a0
+        Q[7] = s * a0 + k * a2 * a1
+        Q[8] = c + k * a2 * a2
+
+    @jit
     def frame(P, o, Q, out):
         """out[9:18] = Q F0 (Q a rotation given row-major as 9 numbers)."""
         f = o + K_FRAME
@@ -243,16 +257,7 @@ def make(jit):
             ap = (x * sx - 4.0 * sh * sh) / (x2 * x2)
             bp = 2.0 * sh * sh / (x2 * x2) - 3.0 * (x - sx) / (x2 * x2 * x)
         cth = 1.0 - a2 * x2  # cos x
-        # Q = cos x I + a1 [θ]× + a2 θθᵀ (row-major)
-        Q[0] = cth + a2 * th0 * th0
-        Q[1] = -a1 * th2 + a2 * th0 * th1
-        Q[2] = a1 * th1 + a2 * th0 * th2
-        Q[3] = a1 * th2 + a2 * th1 * th0
-        Q[4] = cth + a2 * th1 * th1
-        Q[5] = -a1 * th0 + a2 * th1 * th2
-        Q[6] = -a1 * th1 + a2 * th2 * th0
-        Q[7] = a1 * th0 + a2 * th2 * th1
-        Q[8] = cth + a2 * th2 * th2
+        rotation(Q, cth, a1, a2, th0, th1, th2)  # Q = cos x I + a1 [θ]× + a2 θθᵀ
         frame(P, o, Q, out)
         # ω = θ̇ + a2 θ×θ̇ + b θ×(θ×θ̇)
         c0, c1, c2 = th1 * d2 - th2 * d1, th2 * d0 - th0 * d2, th0 * d1 - th1 * d0  # θ×θ̇
@@ -306,16 +311,8 @@ def make(jit):
             out[18 + i] = scd / R * aa
             out[21 + i] = scdd / R * aa
         a0, a1, a2 = P[c + 10], P[c + 11], P[c + 12]
-        one = 1.0 - cb  # Rot(a, β) = cos β I + sin β [a]× + (1 − cos β) a aᵀ
-        Q[0] = cb + one * a0 * a0
-        Q[1] = -sb * a2 + one * a0 * a1
-        Q[2] = sb * a1 + one * a0 * a2
-        Q[3] = sb * a2 + one * a1 * a0
-        Q[4] = cb + one * a1 * a1
-        Q[5] = -sb * a0 + one * a1 * a2
-        Q[6] = -sb * a1 + one * a2 * a0
-        Q[7] = sb * a0 + one * a2 * a1
-        Q[8] = cb + one * a2 * a2
+        # Rot(a, β) = cos β I + sin β [a]× + (1 − cos β) a aᵀ
+        rotation(Q, cb, sb, 1.0 - cb, a0, a1, a2)
         frame(P, o, Q, out)
 
     @jit
