@@ -366,6 +366,7 @@ class _ContactLog:
         return Control()
 
 
+@pytest.mark.unsteady  # (bounced into a 101 N safety stop in 1 of 5 fresh-clone runs)
 def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_server, fr3):
     """The table task (kdgc.experiments.validation.table_setup: hybrid law, slide 2 cm,
     0 → 30 N in 1 s, then held) on force="observer": the force the server's contact has
