@@ -43,6 +43,7 @@ from kdgc.control.references import (
     StackedReference,
 )
 from kdgc.control.tasks import Approach, Retract, SurfaceTask
+from kdgc.control.unknown_surface import UnknownSurface
 from kdgc.decomposition import DampedLeastSquares, JointSplit, NullBasisContinuation, decompose
 from kdgc.dynamics import KDGCModel, kdgc_model, task_split
 from kdgc.errors import (
@@ -91,7 +92,7 @@ __all__ = [
     "ShapeError", "SimulationDiverged", "SimulationResult", "SingularConfiguration",
     "SingularityPolicy", "Snapshot", "Sphere", "Spiral", "SpringDamperContact", "StackedReference",
     "Surface", "SurfaceMismatch", "SurfacePath", "SurfacePose", "SurfaceTask",
-    "TangentialEstimate", "TaskSplit", "Tool", "URDFError", "UnknownFrameError",
+    "TangentialEstimate", "TaskSplit", "Tool", "URDFError", "UnknownFrameError", "UnknownSurface",
     "UnnormalizedConfiguration", "WristSensor", "decompose", "identify_payload", "kdgc_model",
     "load_robot", "simulate", "task_split",
 ]

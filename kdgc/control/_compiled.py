@@ -26,7 +26,7 @@ from numba import carray, farray, njit, types
 from numba.extending import intrinsic
 
 from kdgc._surface_kernel import compiled as _compiled_constraint
-from kdgc.control import _pattern_kernel, _task_kernel
+from kdgc.control import _normal_kernel, _pattern_kernel, _task_kernel
 from kdgc.control._layout import (
     BAD_F,
     BAD_Q,
@@ -89,6 +89,7 @@ from kdgc.control._layout import (
     I_M,
     I_MF,
     I_N,
+    I_NEST,
     I_NFSEG,
     I_NGAIN,
     I_NPSEG,
@@ -121,6 +122,7 @@ from kdgc.control._layout import (
     I_SAT,
     I_SFF,
     I_SING,
+    I_SNE,
     I_SOB,
     I_SRG,
     I_SRH,
@@ -140,6 +142,7 @@ from kdgc.control._layout import (
     I_XSURF,
     JMAP_CONSISTENT,
     LAYOUT_STAMP,
+    NNEST,
     NPATH,
     NSOB,
     NSRG,
@@ -174,6 +177,9 @@ from kdgc.control._layout import (
     R_IN_CONTACT,
     R_J,
     R_M,
+    R_NORMAL_CONF,
+    R_NORMAL_HAT,
+    R_NORMAL_RATE,
     R_NULL_ERR,
     R_P_D,
     R_PHASE,
@@ -208,6 +214,7 @@ from kdgc.control._layout import (
     SRG_SET,
     SRG_WARNED,
     STALE,
+    SURF_ESTIMATED,
     SURF_FLAT,
     SURF_NATIVE,
     SURF_NONE,
@@ -226,6 +233,8 @@ assert _pattern_kernel.NOUT <= NPATH
 #: a surface task's references and state: the functions the numpy step runs, compiled
 _task_start, _task_reference, _task_commit = _task_kernel.make(njit(cache=True), _pattern)[:3]
 assert _task_kernel.NSTATE + _task_kernel.NOUT <= NTASK
+_normal_start, _normal_estimate, _normal_plan = _normal_kernel.make(njit(cache=True))
+assert _normal_kernel.NSTATE + _normal_kernel.NOUT <= NNEST
 
 
 @intrinsic
@@ -982,6 +991,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     # ---- task-space split E_P (m, l), E_F (m, k), Ė (only when curved), φ (k)
     surf = I[I_SURF]
     curved = False
+    # an unknown surface (kdgc.control._normal_kernel): its pending state and its output
+    nst, o = _take(W, o, _normal_kernel.NSTATE)
+    nout, o = _take(W, o, _normal_kernel.NOUT)
     phi, o = _take(W, o, k)
     G, o = _take2(W, o, k, d)
     Gd, o = _take2(W, o, k, d)
@@ -998,7 +1010,17 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         E_Pd, E_Fd = E_P, E_F  # unused (not curved)
         _constraints(I, B, p, pdot, k, d, phi, G, Gd)
     else:
-        if surf == SURF_NATIVE:
+        if surf == SURF_ESTIMATED:  # an unknown surface: its normal estimate's split
+            for i in range(_normal_kernel.NSTATE):
+                nst[i] = B[I[I_SNE] + i]
+            if not nst[_normal_kernel.S_SET] > 0.5:
+                _normal_start(B, I[I_NEST], nst, 0, p)
+            _normal_estimate(B, I[I_NEST], nst, 0, t, p, pdot, f_in, B[F_DT], nout)
+            phi[0] = nout[_normal_kernel.O_PHI]
+            for i in range(3):
+                G[0, i] = nout[_normal_kernel.O_N + i]
+                Gd[0, i] = nout[_normal_kernel.O_RATE + i]
+        elif surf == SURF_NATIVE:
             if not _constraints(I, B, p, pdot, k, d, phi, G, Gd):
                 return BAD_SURFACE
         else:  # SURF_PYTHON: φ, J_φ, ∇²φ evaluated in Python at this p
@@ -1093,6 +1115,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             return BAD_REF
     for i in range(pdim):
         e[i] = p_d[i] - p[i]
+    if (surf == SURF_ESTIMATED and I[I_FORCE] != 0
+            and B[I[I_NEST] + _normal_kernel.P_PLAN] > 0.5):  # the reference in plan view
+        _normal_plan(B, I[I_NEST], pdot, e, pd_ref, a_ff)
     if pose:
         Rerr, o = _take2(W, o, 3, 3)  # R_d R_tipᵀ
         for i in range(3):
@@ -1469,6 +1494,12 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             B[otf + i] = tf[i]
         if task:
             B[I[I[I_REC] + R_PHASE]] = tout[_task_kernel.O_PHASE]
+        if surf == SURF_ESTIMATED:
+            onh, onr = I[I[I_REC] + R_NORMAL_HAT], I[I[I_REC] + R_NORMAL_RATE]
+            for i in range(3):
+                B[onh + i] = nout[_normal_kernel.O_N + i]
+                B[onr + i] = nout[_normal_kernel.O_RATE + i]
+            B[I[I[I_REC] + R_NORMAL_CONF]] = nout[_normal_kernel.O_CONF]
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP
@@ -1527,6 +1558,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         _task_commit(tst, 0, t, p, task_contact, tout[_task_kernel.O_PHASE])
         for i in range(_task_kernel.NSTATE):
             B[I[I_STK] + i] = tst[i]
+    if surf == SURF_ESTIMATED:  # the normal estimate's state
+        for i in range(_normal_kernel.NSTATE):
+            B[I[I_SNE] + i] = nst[i]
     B[sob_ + SOB_CLOCK_T] = t
     B[sob_ + SOB_CLOCK_SET] = 1.0
     return OK_STUCK if B[oi + O_STUCK_NEW] > 0.5 or B[oi + O_RING_NEW] > 0.5 else OK

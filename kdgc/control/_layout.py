@@ -51,13 +51,16 @@ from pathlib import Path
  I_MF,                                       # the law's gains follow the live m_F
  I_FOBS,                                     # the joint friction observed (not modelled)
  I_TASK, I_STK,                              # offsets (in B) of a surface task's block and state
- NI_FIXED) = range(81)
+ I_NEST, I_SNE,                              # offsets (in B) of an unknown surface's estimator
+ NI_FIXED) = range(83)
 
 # how the law's task command is mapped to the joints (a law's JOINT_MAP)
 JMAP_PROJECTOR, JMAP_CONSISTENT = 0, 1
 JOINT_MAPS = {"projector": JMAP_PROJECTOR, "dynamically consistent": JMAP_CONSISTENT}
 # how each part of the step is given to the compiled step
 SURF_NONE, SURF_FLAT, SURF_NATIVE, SURF_PYTHON = 0, 1, 2, 3
+#: an UnknownSurface: the split from the online normal estimate (kdgc.control._normal_kernel)
+SURF_ESTIMATED = 4
 REF_NATIVE, REF_PYTHON = 0, 1                          # position / force references
 #: the position (and orientation, and force) of a surface task (kdgc.control._task_kernel)
 REF_TASK = 2
@@ -117,12 +120,14 @@ RECORD = (
     ("_E_F", "m*k", "both"), ("_g", "n", "both"), ("_v", "n", "both"),
     ("tau_friction", "n", "both"),
     ("phase", "1", "task"),
+    ("normal_hat", "3", "estimated"), ("normal_rate", "3", "estimated"),
+    ("normal_confidence", "1", "estimated"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
  R_F_UNEXPLAINED, R_RINGING, R_FORCE_GROWTH, R_J, R_M, R_EPM, R_EFM, R_G, R_V,
- R_TAU_FRICTION, R_PHASE, NR) = range(28)
+ R_TAU_FRICTION, R_PHASE, R_NORMAL_HAT, R_NORMAL_RATE, R_NORMAL_CONF, NR) = range(31)
 
 assert NR == len(RECORD)
 
@@ -142,10 +147,14 @@ NPATH = 40
 #: (kdgc.control._task_kernel's NSTATE and NOUT, rounded up)
 NTASK = 100
 
+#: floats of the workspace an unknown surface's estimate takes: its pending state and its
+#: output (kdgc.control._normal_kernel's NSTATE and NOUT, rounded up)
+NNEST = 32
+
 
 def workspace_size(n: int, m: int) -> int:
     """Floats of the compiled step's workspace for n joints and m task coordinates."""
-    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64 + NPATH + NTASK
+    return 12 * (n + 6) ** 2 + 16 * m * m + 48 * (n + m) + n + 64 + NPATH + NTASK + NNEST
 
 
 def observer_size(n: int, m: int) -> int:
@@ -185,6 +194,7 @@ _KERNEL_SOURCES = (*sorted((Path(__file__).parent / "laws").glob("*.py")),
                    Path(__file__).parent.parent / "_surface_kernel.py",
                    Path(__file__).parent / "_pattern_kernel.py",
                    Path(__file__).parent / "_task_kernel.py",
+                   Path(__file__).parent / "_normal_kernel.py",
                    Path(__file__).parent / "policies.py")
 
 

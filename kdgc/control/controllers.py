@@ -53,6 +53,7 @@ from kdgc.control.policies import (
 from kdgc.control.references import _check_output, evaluate, evaluate_pose
 from kdgc.control.step import Packed, build
 from kdgc.control.tasks import PHASES, SurfaceTask
+from kdgc.control.unknown_surface import UnknownSurface
 from kdgc.decomposition import NullBasisContinuation
 from kdgc.dynamics import task_split_at
 from kdgc.errors import (
@@ -67,6 +68,9 @@ from kdgc.robot import LWA, require_robot
 from kdgc.surfaces import Surface
 
 _INF = float("inf")
+#: the hybrid law's approach speed [m/s] along the guess of an UnknownSurface (its default
+#: ContactLoss policy): an impact of about (D + √(K m)) v, 11 N on a 1e5 N/m table
+UNKNOWN_APPROACH_SPEED = 0.02
 _nd = np.ndarray
 # Pinocchio's per-step calls, bound once
 _jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects
@@ -808,6 +812,10 @@ class HybridController(_KDGCController):
         self.force = force
         if contact_loss is not None and not isinstance(contact_loss, ContactLoss):
             raise ConfigurationError("contact_loss must be a kdgc.ContactLoss or None")
+        if contact_loss is None and isinstance(surface, UnknownSurface):
+            # an unknown surface: approach along the guess until the first contact
+            contact_loss = ContactLoss(threshold=surface.threshold,
+                                       approach_speed=UNKNOWN_APPROACH_SPEED)
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend, tangential, normal,

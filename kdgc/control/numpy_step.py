@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc.control import _layout as L
+from kdgc.control import _normal_kernel as NK
 from kdgc.control import _task_kernel as TK
 from kdgc.control.laws import (
     LAWS,
@@ -54,6 +55,7 @@ from kdgc.control.patterns import _evaluate as _path_evaluate
 from kdgc.control.patterns import _timing as _path_timing
 from kdgc.control.policies import RING_COUNT_CAP, growth_rate
 from kdgc.control.references import evaluate, evaluate_pose
+from kdgc.control.unknown_surface import estimated_split
 from kdgc.dynamics import task_split
 from kdgc.errors import ConfigurationError, NonFiniteError
 from kdgc.robot import Snapshot
@@ -63,6 +65,8 @@ _log3 = pin.log3
 #: a surface task's kernel in plain Python (the compiled step compiles the same functions)
 _task_start, _task_reference, _task_commit = TK.make(
     lambda f: f, (_path_evaluate, _path_timing))[:3]
+#: an unknown surface's normal estimate in plain Python (the compiled step compiles it too)
+_normal_start, _normal_estimate, _normal_plan = NK.make(lambda f: f)
 
 
 def surface_split(spec, s: Snapshot) -> TaskSplit:
@@ -72,6 +76,22 @@ def surface_split(spec, s: Snapshot) -> TaskSplit:
         # Ė = 0: a flat surface, free space, or the ablation that pretends the surface is flat
         ts = TaskSplit(ts.E_P, ts.E_F, None, None, ts.phi, ts.J_phi)
     return ts
+
+
+def estimated_surface_split(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray):
+    """An :class:`~kdgc.UnknownSurface`'s split at t from its normal estimate: (the split
+    in task coordinates, the estimator's pending state, its output
+    (:mod:`kdgc.control._normal_kernel`'s layout)); the state is committed at the end of an
+    accepted step."""
+    o = int(buf.I[L.I_NEST])
+    st = buf.normal_state.copy()
+    if not st[NK.S_SET] > 0.5:
+        _normal_start(buf.B, o, st, 0, s.p)
+    out = np.zeros(NK.NOUT)
+    _normal_estimate(buf.B, o, st, 0, t, s.p, s.pdot, f_meas, spec.dt, out)
+    n = out[NK.O_N:NK.O_N + 3].copy()
+    rate = out[NK.O_RATE:NK.O_RATE + 3].copy() if spec.use_Edot else None
+    return estimated_split(n, rate, float(out[NK.O_PHI]), spec.m), st, out
 
 
 def position_reference(spec, t: float, R_hold):
@@ -228,7 +248,10 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     elif spec.joint_friction is not None:
         tau_f = spec.joint_friction * np.tanh(s.v / spec.friction_speed)
     js = spec.singularity.split(s)
-    ts = surface_split(spec, s)
+    if spec.estimated:  # an unknown surface: the split of its online normal estimate
+        ts, n_state, n_out = estimated_surface_split(spec, buf, t, s, f_meas)
+    else:
+        ts = surface_split(spec, s)
     R_hold = held_rotation(buf, s.R) if spec.pose else None
     task = spec.task is not None
     if task:  # a surface task: its kernel (the phase from its state)
@@ -243,6 +266,9 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     e[:spec.pdim] = p_d - s.p[:spec.pdim]
     if spec.pose:
         e[3:] = _log3(R_d.dot(s.R.T))
+    if spec.estimated and force and buf.B[int(buf.I[L.I_NEST]) + NK.P_PLAN] > 0.5:
+        pd_ref, a_ff = pd_ref.copy(), a_ff.copy()  # the reference in plan view
+        _normal_plan(buf.B, int(buf.I[L.I_NEST]), s.pdot, e, pd_ref, a_ff)
     e_dot = pd_ref - s.pdot
     f = f_meas
     if spec.filter_alpha is not None and buf.f_filt[m] > 0.5:
@@ -376,6 +402,10 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
         rec["tau_friction"][:] = 0.0 if tau_f is None else tau_f
         if task:
             rec["phase"][0] = t_out[TK.O_PHASE]
+        if spec.estimated:
+            rec["normal_hat"][:] = n_out[NK.O_N:NK.O_N + 3]
+            rec["normal_rate"][:] = n_out[NK.O_RATE:NK.O_RATE + 3]
+            rec["normal_confidence"][0] = n_out[NK.O_CONF]
         info[L.O_RECORDED] = 1.0
     # ---- state, committed only now that the step succeeded
     if force:
@@ -413,5 +443,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     if task:  # the task's state: its start, its first contact, its phase
         _task_commit(t_state, 0, t, s.p, task_contact, t_out[TK.O_PHASE])
         buf.task_state[:] = t_state
+    if spec.estimated:  # the normal estimate's state
+        buf.normal_state[:] = n_state
     clock[L.SOB_CLOCK_T], clock[L.SOB_CLOCK_SET] = t, 1.0
     return tau

@@ -41,6 +41,7 @@ import numpy as np
 
 from kdgc._surface_kernel import BLOCK, encode
 from kdgc.control import _layout as L
+from kdgc.control import _normal_kernel as NK
 from kdgc.control import _task_kernel as TK
 from kdgc.control.laws import KERNELS, LAWS, code
 from kdgc.control.laws.base import Gains, packed
@@ -73,6 +74,7 @@ from kdgc.control.references import (
     Quintic,
     StackedReference,
 )
+from kdgc.control.unknown_surface import UnknownSurface
 from kdgc.dynamics import task_split_at
 from kdgc.surfaces import Plane, Surface, primitives
 from kdgc.task_space import TaskSplit
@@ -205,6 +207,12 @@ class StepSpec:
         return self.observing or self.friction_observed
 
     @property
+    def estimated(self) -> bool:
+        """Whether the surface is an :class:`~kdgc.UnknownSurface` (the split from the
+        step's online normal estimate)."""
+        return self.surface_mode == L.SURF_ESTIMATED
+
+    @property
     def python_parts(self) -> bool:
         """Whether some part is evaluated in Python before the compiled call."""
         return (self.surface_mode == L.SURF_PYTHON or self.position_mode == L.REF_PYTHON
@@ -242,6 +250,8 @@ def encode_surface(surface) -> tuple[int, tuple]:
     (exact types, as references)."""
     if surface is None:
         return L.SURF_NONE, ()
+    if isinstance(surface, UnknownSurface):
+        return L.SURF_ESTIMATED, ()
     parts = primitives(surface)
     if parts is None:
         return L.SURF_PYTHON, ()
@@ -387,6 +397,7 @@ class Packed:
         self.obs_fric = self.obs[offs["fric"]:offs["fric"] + n]  # the friction estimate
         self.ring = B[I[L.I_SRG]:I[L.I_SRG] + L.ring_size(k)]  # the ringing monitor
         self.task_state = B[I[L.I_STK]:I[L.I_STK] + (TK.NSTATE if spec.task is not None else 0)]
+        self.normal_state = B[I[L.I_SNE]:I[L.I_SNE] + (NK.NSTATE if spec.estimated else 0)]
         self.tau = B[I[L.I_OTAU]:I[L.I_OTAU] + n]
         self.info = B[I[L.I_OINFO]:I[L.I_OINFO] + L.NO_INFO]
         self.mask = B[I[L.I_OMASK]:I[L.I_OMASK] + k]
@@ -493,6 +504,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
         fsegs += [typ, dim, put(par)]
     I[L.I_TASK] = (put(spec.task.block(spec.law, spec.task_depth)) if spec.task is not None
                    else -1)
+    I[L.I_NEST] = put(spec.surface.block()) if spec.estimated else -1
     # the Python inputs, the state, the output, the record
     o = len(F)
     lay = {}
@@ -502,6 +514,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
                        ("SZP", m), ("SZF", m), ("SZN", n), ("SFF", m + 1), ("STF", m + 1),
                        ("SRH", 10), ("SOB", L.observer_size(n, m)), ("SRG", L.ring_size(k)),
                        ("STK", TK.NSTATE if spec.task is not None else 0),
+                       ("SNE", NK.NSTATE if spec.estimated else 0),
                        ("O0", 0), ("OTAU", n), ("OINFO", L.NO_INFO), ("OMASK", k), ("R0", 0)):
         lay[name] = o
         o += size
@@ -509,7 +522,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     sizes = L.record_sizes(n, m, k, pdim)
     for key, _, laws in L.RECORD:
         if (laws == "both" or laws == spec.law or (laws == "force" and spec.commands_force)
-                or (laws == "task" and spec.task is not None)):
+                or (laws == "task" and spec.task is not None)
+                or (laws == "estimated" and spec.estimated)):
             rec_offsets.append(o)
             o += sizes[key]
         else:
@@ -547,7 +561,7 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     I[L.I_NPSEG] = len(psegs) // 3
     I[L.I_NFSEG] = len(fsegs) // 3 if spec.force_mode == L.REF_NATIVE else 0
     for name in ("X0", "XPOS", "XFRC", "XSURF", "XNULL", "S0", "SZP", "SZF", "SZN", "SFF",
-                 "STF", "SRH", "SOB", "SRG", "STK", "O0", "OTAU", "OINFO", "OMASK", "R0"):
+                 "STF", "SRH", "SOB", "SRG", "STK", "SNE", "O0", "OTAU", "OINFO", "OMASK", "R0"):
         I[getattr(L, "I_" + name)] = lay[name]
     I[L.I_NB] = nb
     I[L.I_CONS] = len(I)
