@@ -12,17 +12,18 @@ One period (dt_k = t − t_prev [s]; the first call and a repeated t take dt_k =
 * contact: the measured force along the estimate, n̂ᵀf, above f_th [N] (the first
   time: t_c is latched and the estimate starts from the guess);
 * the measurement: the force with its part along the tip's velocity removed,
-  z = f − w_v (fᵀṗ / ‖ṗ‖²) ṗ, w_v = ‖ṗ‖² / (‖ṗ‖² + v_s²) (Coulomb friction lies along
-  the slip, which is tangent to the surface: z is along the normal at any μ), ẑ = z/‖z‖,
-  trusted (weight w) once the impact has settled (a smoothstep over T_s after t_c) and
-  while ‖z‖ ≥ ½‖f‖ (the velocity is not along the force);
+  z = f − (fᵀṗ / ‖ṗ‖²) ṗ (Coulomb friction lies along the slip, which is tangent to the
+  surface: z is along the normal at any μ), ẑ = z/‖z‖, with the weight
+  w = σ((t − t_c)/T_s) w_v, w_v = ‖ṗ‖² / (‖ṗ‖² + v_s²) (σ a smoothstep: the impact settles
+  after the first contact; at rest the slip is not seen and the estimate holds), and w = 0
+  where ‖z‖ < ½‖f‖ (the velocity is then mostly along the force);
 * the filter, on the unit sphere: the innovation e = w (I − n̂n̂ᵀ) ẑ, the rate
   ω_n = (I − n̂n̂ᵀ) C ṗ + k₁ e [1/s] (the estimate's time derivative, ṅ̂ = ω_n: the
   Ė_F the laws use), C ← C + dt_k k₂ e ṗᵀ / (‖ṗ‖² + v_s²) (the normal's rate per unit
   of tip velocity [1/m]: the surface's shape operator along the path, learnt), and
   n̂ ← (n̂ + dt_k ω_n) / ‖n̂ + dt_k ω_n‖;
-* the confidence, in [0, 1]: w w_v (1 when the tip slides well above v_s after the
-  impact, 0 before contact and at rest, where only the force is seen).
+* the confidence, in [0, 1]: w (1 when the tip slides well above v_s after the impact, 0
+  before contact, at rest and at the impact).
 
 Out of contact after the first contact, the estimate and C are held (ω_n = 0).
 
@@ -160,9 +161,10 @@ def make(jit):
             S[C + 3 * i] += gi * v0
             S[C + 3 * i + 1] += gi * v1
             S[C + 3 * i + 2] += gi * v2
-        a0, a1, a2 = n0 + dt_k * w0, n1 + dt_k * w1, n2 + dt_k * w2
-        na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        S[s + S_N], S[s + S_N + 1], S[s + S_N + 2] = a0 / na, a1 / na, a2 / na
+        if w0 != 0.0 or w1 != 0.0 or w2 != 0.0:  # (at rest it holds, to the last bit)
+            a0, a1, a2 = n0 + dt_k * w0, n1 + dt_k * w1, n2 + dt_k * w2
+            na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            S[s + S_N], S[s + S_N + 1], S[s + S_N + 2] = a0 / na, a1 / na, a2 / na
 
     @jit
     def plan(P, o, pdot, e, pd_ref, a_ff):

@@ -69,8 +69,8 @@ from kdgc.surfaces import Surface
 
 _INF = float("inf")
 #: the hybrid law's approach speed [m/s] along the guess of an UnknownSurface (its default
-#: ContactLoss policy): an impact of about (D + √(K m)) v, 11 N on a 1e5 N/m table
-UNKNOWN_APPROACH_SPEED = 0.02
+#: ContactLoss policy): an impact of about (D + √(K m)) v, some 7 N on a 1e5 N/m table
+UNKNOWN_APPROACH_SPEED = 0.01
 _nd = np.ndarray
 # Pinocchio's per-step calls, bound once
 _jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects

@@ -15,7 +15,9 @@ e_P               (l,)    motion-controlled error E_Pᵀ(p_d − p)             
 tangent_err       ()      ‖E_P E_Pᵀ e‖ over the position rows                    m
 f_F               (k,)    force along E_F the force loop read, E_Fᵀf (after the  N
                           filter; the estimate f̂_F with a NormalEstimate)
-phi               (k,)    constraint values φ(p) (> 0: penetration)              m
+phi               (k,)    constraint values φ(p) (> 0: penetration; with an      m
+                          UnknownSurface n̂ᵀ(p − p_c), p_c the tip at the last
+                          step in contact)
 null_err          ()      ‖P_null(g − q̇)‖ = ‖N(q̇_null,d − q̇_null)‖ (basis-free)  rad/s
 damping           ()      damping λ of the damped least squares (0: exact law)   as J
 damped            ()      1 while the damped inverse is active, else 0           —
@@ -48,6 +50,14 @@ phase             ()      a surface task's phase (kdgc.SurfaceTask, only with   
                           one): 0 approach, 1 press, 2 pattern, 3 retract, 4
                           done (kdgc.control.tasks.PHASES), from the state at
                           the step's start (the first contact's step is still 0)
+normal_hat        (3,)    an UnknownSurface's normal estimate n̂ this step used   —
+                          (E_F = n̂; world axes, unit, into the material; the
+                          guess before the first contact)
+normal_rate       (3,)    its rate ṅ̂ = Ė_F, from the estimator's own dynamics    1/s
+                          (docs/unknown_surface.md)
+normal_confidence ()      its measurement's weight in [0, 1]: 0 before contact,  —
+                          at rest and during the impact, 1 sliding well above
+                          the estimator's slip_speed
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

@@ -84,7 +84,7 @@ class UnknownSurface(Surface):
     k = 1
     flat = False
 
-    def __init__(self, guess=DOWN, bandwidth: float = 20.0, threshold: float = 1.0,
+    def __init__(self, guess=DOWN, bandwidth: float = 30.0, threshold: float = 1.0,
                  slip_speed: float = 0.01, settle: float = 0.02, plan_view: bool = True):
         g = as_array(DOWN if guess is None else guess, (None,), "guess")
         if g.shape != (3,):
@@ -106,6 +106,15 @@ class UnknownSurface(Surface):
                 f"UnknownSurface: 'plan_view' must be True or False, got {plan_view!r}")
         self.plan_view = bool(plan_view)
         self._freeze()
+
+    def check_dim(self, d: int) -> None:
+        """Raise :class:`SurfaceMismatch` unless the task is 3-D (the estimate is a 3-D
+        normal)."""
+        if d != 3:
+            raise SurfaceMismatch(
+                f"UnknownSurface estimates a 3-D normal, but the task has {d} position "
+                "coordinates; use it with the 'position' or 'pose' task (load_robot(..., "
+                "task='position')), or give a planar task its known surface")
 
     # the nominal geometry (the guess, a plane through the tip): what the checks that run
     # before a run see (the stability model, the pre-flight's flipped-normal test)

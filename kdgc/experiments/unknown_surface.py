@@ -170,7 +170,7 @@ def reference(c: Case, on_surface: bool, z0: float):
 
 
 def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 0.0,
-          flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 20.0):
+          flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 30.0):
     """(robot, controller, contact, q0, duration [s], case) of one run.
 
     Args:
@@ -208,7 +208,7 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
 
 def run(name: str, mu: float = 0.3, known: bool = False, engine="kdgc",
         guess_error: float = 0.0, flat: bool = False, noise: float = NOISE, seed: int = 1,
-        bandwidth: float = 20.0, progress: bool = False):
+        bandwidth: float = 30.0, progress: bool = False):
     """Run one case (:func:`setup`'s arguments; ``engine``: "kdgc" or "mujoco") and
     measure it: (the :class:`~kdgc.SimulationResult`, :func:`metrics`)."""
     robot, ctrl, contact, q0, duration, c, sensor, guess = setup(
@@ -240,15 +240,17 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
     (at the first contact plus :data:`SETTLE`), ``force_rms`` [N], ``force_min`` [N] (over
     the whole contact after its first 50 ms), ``distance_max``, ``distance_mean`` [m]."""
     D = res.diagnostics
-    inc = np.ravel(D["in_contact"]) > 0.5
+    surf = c.surface
+    n_true = np.array([surf.split(p).E_F[:, 0] for p in res.p])
+    fn = np.einsum("ij,ij->i", res.f[:, :3], n_true)
+    # the first contact: the hybrid law's contact test, else the true normal force above it
+    inc = (np.ravel(D["in_contact"]) > 0.5) if "in_contact" in D else fn > THRESHOLD
     if not inc.any():
         return {"contact_time": None}
     ic = int(np.flatnonzero(inc)[0])
     tc = float(res.t[ic])
     t_slide_end = c.length / SPEED + BLEND
     win = (res.t >= tc + SETTLE) & (res.t <= max(t_slide_end, tc + SETTLE))
-    surf = c.surface
-    n_true = np.array([surf.split(p).E_F[:, 0] for p in res.p])
     out = {"contact_time": tc}
     if "normal_hat" in D:
         nh = D["normal_hat"]
@@ -257,7 +259,6 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
                    angle_p95_deg=float(np.percentile(ang[win], 95)),
                    angle_max_deg=float(ang[win].max()),
                    angle_at_settle_deg=float(ang[np.searchsorted(res.t, tc + SETTLE)]))
-    fn = np.einsum("ij,ij->i", res.f[:, :3], n_true)
     out["force_rms"] = float(np.sqrt(np.mean((fn[win] - FORCE) ** 2)))
     out["force_min"] = float(fn[ic + 50:].min()) if ic + 50 < len(fn) else float("nan")
     # the reference on the surface: the plan-view point carried along the guess onto it
@@ -266,3 +267,57 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
     d = np.linalg.norm(pd - res.p[win], axis=1)
     out["distance_max"], out["distance_mean"] = float(d.max()), float(d.mean())
     return out
+
+
+def traces(res, c: Case, guess: np.ndarray) -> dict:
+    """Per step: ``t`` [s], ``angle_deg`` (the estimate against the true normal; None with a
+    known surface), ``force`` (the true normal force [N]), ``distance`` [m] (the tip from its
+    reference on the surface)."""
+    n_true = np.array([c.surface.split(p).E_F[:, 0] for p in res.p])
+    ang = None
+    if "normal_hat" in res.diagnostics:
+        dots = np.einsum("ij,ij->i", res.diagnostics["normal_hat"], n_true)
+        ang = np.degrees(np.arccos(np.clip(dots, -1.0, 1.0)))
+    ref = reference(c, False, float(res.p[0, 2]))
+    pd = np.array([on_surface(c.surface, ref(float(t))[0], guess) for t in res.t])
+    return {"t": res.t, "angle_deg": ang, "force": np.einsum("ij,ij->i", res.f[:, :3], n_true),
+            "distance": np.linalg.norm(pd - res.p, axis=1)}
+
+
+def figure(path=None, name: str = "tilted", mu: float = 0.3, engine="kdgc"):
+    """The side-by-side figure: the controller given no surface and given the true one (and
+    the flat-plane ablation) on one case: the normal's angle error, the normal force and the
+    tip's distance from its reference, against time. Returns the matplotlib figure (saved
+    to ``path`` when given)."""
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = {}
+    for label, kw in (("unknown surface (estimated)", {}), ("true surface given", {"known": True}),
+                      ("flat guess given (ablation)", {"flat": True})):
+        robot, ctrl, contact, q0, duration, c, sensor, guess = setup(name, mu, **kw)
+        res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
+                       engine=engine)
+        runs[label] = traces(res, c, guess)
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for (label, tr), style in zip(runs.items(), ("-", "--", ":"), strict=True):
+        if tr["angle_deg"] is not None:
+            ax[0].plot(tr["t"], tr["angle_deg"], style, lw=0.8, label=label)
+        ax[1].plot(tr["t"], tr["force"], style, lw=0.8, label=label)
+        ax[2].plot(tr["t"], 1e3 * tr["distance"], style, lw=0.8, label=label)
+    ax[0].axhline(0.0, color="C1", ls="--", lw=0.8, label="true surface given (exact)")
+    ax[0].set(ylabel="normal's angle error [°]", ylim=(0, 10))
+    ax[1].set(ylabel="normal force [N]", ylim=(0, 20))
+    ax[2].set(ylabel="distance from reference [mm]", xlabel="t [s]", yscale="log",
+              ylim=(1e-3, 100))
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="upper right")
+    ax[0].set_title(f"{name}, μ = {mu:g}, sensor σ = {NOISE} N, {engine} engine")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=90)
+    return fig

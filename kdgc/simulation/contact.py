@@ -58,6 +58,14 @@ class SpringDamperContact:
         self.active = active
         if not isinstance(surface, Surface):
             raise ConfigurationError("SpringDamperContact needs a kdgc surface")
+        from kdgc.control.unknown_surface import UnknownSurface
+
+        if isinstance(surface, UnknownSurface):
+            raise ConfigurationError(
+                "SpringDamperContact needs the real surface: an UnknownSurface is the "
+                "controller's estimate of one and has no geometry; give the contact the "
+                "surface the tip touches (Plane, Sphere, Cylinder, ImplicitSurface, ...) and "
+                "the controller the UnknownSurface")
         self.surface = surface
         self.stiffness = as_scalar(stiffness, "stiffness")
         self.damping = as_scalar(damping, "damping")

@@ -140,6 +140,8 @@ SPANS = {
 
 #: a force direction is in contact while the force measured along it exceeds this [N]
 CONTACT_THRESHOLD = 0.1
+#: the first contact is the first sample from which the contact holds this many samples
+CONTACT_HOLD = 10
 
 #: the flags :func:`kdgc.simulate` warns about at the end of a run
 WARN_FLAGS = ("effort_limit", "peak_force", "contact_lost", "link_contact_depth")
@@ -299,6 +301,13 @@ def _contact_lost(res, f_F: np.ndarray, f_d: np.ndarray):
     phase = _diag(res, "phase")
     if phase is not None and len(phase) == len(full):
         full &= (phase >= _PRESSING[0]) & (phase <= _PRESSING[1])
+    # the first contact: the first sample from which it holds for CONTACT_HOLD samples (a
+    # noisy sensor's reading crosses the threshold for a sample or two before any contact)
+    n_hold = min(CONTACT_HOLD, len(full))
+    if n_hold > 1:
+        held = np.convolve(full.astype(float), np.ones(n_hold), mode="valid") >= n_hold - 0.5
+        full = np.zeros_like(full)
+        full[:held.size] = held
     full = np.flatnonzero(full)
     if full.size == 0:
         return None
