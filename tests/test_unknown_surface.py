@@ -267,6 +267,22 @@ def test_the_estimate_rate_is_the_surface_normal_rate():
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings(*RUN_WARNINGS)
+@pytest.mark.parametrize(("name", "mu", "kappa"), [("cylinder_around", 0.3, 10.0),
+                                                    ("tilted", 0.6, 0.0)])
+def test_the_curvature_is_learnt_from_the_path(name, mu, kappa):
+    """diagnostics["curvature"], −ṗᵀCṗ/‖ṗ‖², is the normal curvature along the slide: 1/R
+    around a cylinder of radius 0.1 m (within 15 %: it is still learning), 0 on a plane."""
+    res, m = _run(name, mu)
+    k = np.ravel(res.diagnostics["curvature"])
+    end = US.case(name, res.p[0]).length / US.SPEED + US.BLEND
+    w = (res.t > m["contact_time"] + 0.5) & (res.t < end - US.BLEND)
+    assert w.sum() > 1000
+    assert abs(np.mean(k[w]) - kappa) < max(0.15 * kappa, 0.05)
+    assert np.all(k[np.ravel(res.diagnostics["in_contact"]) < 0.5] == 0.0)
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*RUN_WARNINGS)
 @pytest.mark.parametrize(("name", "mu"), [("tilted", 0.6), ("cylinder_around", 0.3)])
 def test_acceptance(name, mu):
     res, m = _run(name, mu)

@@ -162,6 +162,7 @@ from kdgc.control._layout import (
     O_TMAX,
     OK,
     OK_STUCK,
+    R_CURVATURE,
     R_DAMPED,
     R_DAMPING,
     R_E_F,
@@ -1500,6 +1501,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                 B[onh + i] = nout[_normal_kernel.O_N + i]
                 B[onr + i] = nout[_normal_kernel.O_RATE + i]
             B[I[I[I_REC] + R_NORMAL_CONF]] = nout[_normal_kernel.O_CONF]
+            B[I[I[I_REC] + R_CURVATURE]] = nout[_normal_kernel.O_CURV]
         B[oi + O_RECORDED] = 1.0
     # commit the state only now that the step succeeded
     B[I[I_SZP]:I[I_SZP] + m] = zP

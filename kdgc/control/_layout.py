@@ -121,13 +121,13 @@ RECORD = (
     ("tau_friction", "n", "both"),
     ("phase", "1", "task"),
     ("normal_hat", "3", "estimated"), ("normal_rate", "3", "estimated"),
-    ("normal_confidence", "1", "estimated"),
+    ("normal_confidence", "1", "estimated"), ("curvature", "1", "estimated"),
 )
 #: slots of each record key's offset (in B) at I[I[I_REC] + R_*]; -1 where the law has none
 (R_E_P, R_TANGENT_ERR, R_F_F, R_PHI, R_NULL_ERR, R_DAMPING, R_DAMPED, R_SATURATED,
  R_TAU_CMD_MAX, R_P_D, R_F_F_D, R_F_D, R_IN_CONTACT, R_RDOT_F, R_E_F, R_STUCK,
  R_F_UNEXPLAINED, R_RINGING, R_FORCE_GROWTH, R_J, R_M, R_EPM, R_EFM, R_G, R_V,
- R_TAU_FRICTION, R_PHASE, R_NORMAL_HAT, R_NORMAL_RATE, R_NORMAL_CONF, NR) = range(31)
+ R_TAU_FRICTION, R_PHASE, R_NORMAL_HAT, R_NORMAL_RATE, R_NORMAL_CONF, R_CURVATURE, NR) = range(32)
 
 assert NR == len(RECORD)
 

@@ -37,7 +37,8 @@ step in contact; before the first, at the first step), S_IN (in contact at the l
 step).
 
 The output (:data:`NOUT` floats): n̂ (3) used by this step, ω_n (3) [1/s], φ̂ = n̂ᵀ(p −
-p_c) [m], the confidence, the contact flag.
+p_c) [m], the confidence, the contact flag, the learnt normal curvature along the slide
+κ = −ṗᵀCṗ/‖ṗ‖² [1/m] (> 0 convex, as a ball pressed from outside; 0 at rest).
 
 Private. Plain Python with ``math`` that numba compiles as it is.
 """
@@ -59,8 +60,8 @@ S_IN = 20
 NSTATE = 21
 
 # --- the output
-O_N, O_RATE, O_PHI, O_CONF, O_IN = 0, 3, 6, 7, 8
-NOUT = 9
+O_N, O_RATE, O_PHI, O_CONF, O_IN, O_CURV = 0, 3, 6, 7, 8, 9
+NOUT = 10
 
 #: the measurement is not trusted where removing its part along ṗ leaves less than this
 #: fraction of the force (the velocity is then mostly along the force: an impact)
@@ -110,7 +111,7 @@ def make(jit):
         pc0, pc1, pc2 = S[s + S_PC], S[s + S_PC + 1], S[s + S_PC + 2]
         out[O_PHI] = n0 * (p[0] - pc0) + n1 * (p[1] - pc1) + n2 * (p[2] - pc2)
         out[O_RATE] = out[O_RATE + 1] = out[O_RATE + 2] = 0.0
-        out[O_CONF] = 0.0
+        out[O_CONF] = out[O_CURV] = 0.0
         out[O_IN] = 1.0 if contact else 0.0
         S[s + S_T], S[s + S_TSET] = t, 1.0
         S[s + S_IN] = 1.0 if contact else 0.0
@@ -148,6 +149,8 @@ def make(jit):
         r1 = S[C + 3] * v0 + S[C + 4] * v1 + S[C + 5] * v2
         r2 = S[C + 6] * v0 + S[C + 7] * v1 + S[C + 8] * v2
         rn = n0 * r0 + n1 * r1 + n2 * r2
+        if speed2 > 0.0:  # the curvature along the slide: ṅ = −κ ṗ for a ball, κ = 1/R
+            out[O_CURV] = -(v0 * r0 + v1 * r1 + v2 * r2) / speed2
         k1 = P[o + P_K1]
         w0 = r0 - rn * n0 + k1 * e0
         w1 = r1 - rn * n1 + k1 * e1

@@ -58,6 +58,9 @@ normal_rate       (3,)    its rate ṅ̂ = Ė_F, from the estimator's own dynami
 normal_confidence ()      its measurement's weight in [0, 1]: 0 before contact,  —
                           at rest and during the impact, 1 sliding well above
                           the estimator's slip_speed
+curvature         ()      an UnknownSurface's learnt normal curvature along the  1/m
+                          slide, −ṗᵀCṗ/‖ṗ‖² (> 0 convex: 1/R on a ball of radius
+                          R pressed from outside; 0 at rest and out of contact)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

@@ -406,6 +406,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
             rec["normal_hat"][:] = n_out[NK.O_N:NK.O_N + 3]
             rec["normal_rate"][:] = n_out[NK.O_RATE:NK.O_RATE + 3]
             rec["normal_confidence"][0] = n_out[NK.O_CONF]
+            rec["curvature"][0] = n_out[NK.O_CURV]
         info[L.O_RECORDED] = 1.0
     # ---- state, committed only now that the step succeeded
     if force:
