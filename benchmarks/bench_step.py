@@ -21,6 +21,7 @@ prints the ratio step / floor:
 * Panda hybrid "position" with a user-written Python reference (a closure), with
   the callable's own time printed beside it and subtracted;
 * Panda hybrid "position" on a Sphere (curved: Ė terms);
+* Panda hybrid "position" on an UnknownSurface, in contact (the normal estimated online);
 * Panda impedance "pose";
 * the numpy reference (``backend="numpy"``) on the same Panda "pose" case, and the
   paper's planar arm, for scale.
@@ -131,6 +132,10 @@ def panda_cases():
         "hybrid position, Sphere": (kdgc.HybridController(position, ball, position=slide,
                                                           force=press, null=null),
                                     np.zeros(3), None),
+        "hybrid position, UnknownSurface": (
+            kdgc.HybridController(position, kdgc.UnknownSurface(), position=slide,
+                                  force=press, null=null),
+            np.array([0.5, 0.0, -10.0]), None),  # (in contact: the estimate runs)
         "impedance pose": (kdgc.ImpedanceController(pose, table, position=held, null=null),
                            np.zeros(6), None),
         "hybrid pose, numpy reference": (

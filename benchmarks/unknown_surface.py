@@ -8,8 +8,8 @@ The Panda ("position" task, hybrid law) holds 10 N while sliding at 5 cm/s, from
 the surface along the guess (straight down), with a force sensor of noise σ = 0.5 N, on
 the surfaces of kdgc.experiments.unknown_surface (a plane tilted 30°, a ball of radius
 0.15 m, a cylinder of radius 0.1 m around and along, a sinusoidal height of 1 cm
-amplitude and 10 cm wavelength), μ ∈ {0, 0.3, 0.6}, on kdgc's engine and on MuJoCo (which
-cannot represent the sinusoid: its geoms are convex solids). Each case runs twice: the
+amplitude and 10 cm wavelength, a kdgc.HeightField: a MuJoCo height field there), μ ∈
+{0, 0.3, 0.6}, on kdgc's engine and on MuJoCo. Each case runs twice: the
 controller given no surface (kdgc.UnknownSurface) and given the true one; then a 20°
 wrong guess, and the ablation that must fail (the flat plane of the guess given as if it
 were the surface, on the tilted plane). Printed (markdown), from the first contact + 0.3 s
@@ -63,10 +63,6 @@ def main() -> None:
     failed = 0
     for engine in engines:
         for name in args.cases.split(","):
-            if engine == "mujoco" and name == "sine":
-                print(f"| {engine} | {name} | — | MuJoCo cannot represent this surface "
-                      "(kdgc's engine only) | | | | |")
-                continue
             for mu in mus:
                 u = run(name, mu, engine)
                 k = run(name, mu, engine, known=True)

@@ -76,15 +76,24 @@ from kdgc.simulation import (
     simulate,
 )
 from kdgc.simulation.safety import HardwareError, SafetyStop
-from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere, Surface
+from kdgc.surfaces import (
+    Cylinder,
+    HeightField,
+    ImplicitSurface,
+    Intersection,
+    Plane,
+    Sphere,
+    Surface,
+)
 from kdgc.task_space import TaskSplit
 from kdgc.tool import Tool
 
 __all__ = [
     "LSPB", "ROBOTS", "Approach", "Arc", "CheckFailed", "Circle", "ConcurrentCallError",
     "ConfigurationError", "ConstantReference", "ContactLoss", "Contacts", "Cylinder",
-    "DampedLeastSquares", "ForceSensor", "HardwareError", "HoldOrientation", "HybridController",
-    "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface", "Intersection",
+    "DampedLeastSquares", "ForceSensor", "HardwareError", "HeightField", "HoldOrientation",
+    "HybridController", "HybridGains", "ImpedanceController", "ImpedanceParams", "ImplicitSurface",
+    "Intersection",
     "JointFriction", "JointPosture", "JointSplit", "KDGCModel", "KdgcError", "KdgcWarning", "Line",
     "Manipulability", "ModelMismatch", "MuJoCo", "NonFiniteError", "NormalEstimate",
     "NullBasisContinuation", "NullObjective", "OSCGains", "OSCHybridController", "PayloadEstimate",

@@ -2,7 +2,8 @@
 
 Convention (written once, here): the environment occupies the side φ > 0, so
 the force direction E_F = +∇φ/‖∇φ‖ points **into** the environment. For the
-shipped surfaces φ is a signed distance [m] (positive = penetration depth).
+shipped surfaces φ is a signed distance [m] (positive = penetration depth), except a
+:class:`HeightField`'s (the vertical gap h(x, y) − z [m]).
 
 Every surface gives, at a position p (d,) [m] in the world frame (d = 2 for a
 planar "xy" task, 3 otherwise):
@@ -14,12 +15,13 @@ planar "xy" task, 3 otherwise):
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
 
 from kdgc._checks import _real_array, as_array, as_int, as_scalar
-from kdgc.errors import ConfigurationError, ShapeError, SurfaceMismatch
+from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SurfaceMismatch
 from kdgc.task_space import TaskSplit, split_from_constraint
 
 
@@ -346,6 +348,232 @@ class ImplicitSurface(Surface):
         return self._call(self._h, p, (self.k, p.shape[0], p.shape[0]), "hess")
 
 
+#: the most samples a HeightField's MuJoCo grid may have (MuJoCo keeps them as float32)
+HEIGHTFIELD_MAX_SAMPLES = 4_000_000
+#: where a HeightField's MuJoCo grid starts below the region's low corner, in steps along
+#: x and y (different irrational fractions: round coordinates miss the facets' edges)
+GRID_SHIFT = np.array([(3.0 - 5.0**0.5) / 2.0, 2.0**0.5 - 1.0 - 0.138])
+#: HeightField's material sides: φ = h − z ("below") or z − h ("above")
+_MATERIALS = {"below": 1.0, "above": -1.0}
+
+
+class HeightField(Surface):
+    """A surface z = h(x, y) over the xy plane of the world frame (3-D), given by callables.
+
+    φ = h(x, y) − z when the material is below the surface (``material="below"``: a table
+    with bumps, pressed from above) and φ = z − h(x, y) when it is above
+    (``material="above"``: a ceiling, pressed from below) [m], p = (x, y, z) [m] in the
+    world frame. With s = +1 (below) or −1 (above):
+
+        ∇φ = s (h_x, h_y, −1),    ∇²φ = s [[∂²h, 0], [0, 0]] (∂²h the 2×2 xy block) [1/m].
+
+    φ is **not** a signed distance: it is the vertical gap, and ‖∇φ‖ = √(1 + |∇h|²) ≥ 1.
+    The penetration :class:`~kdgc.SpringDamperContact` takes, δ = φ/‖∇φ‖, is the depth
+    below the tangent plane at (x, y, h(x, y)): the distance to the surface to first
+    order in the depth (its relative error grows as κ δ, κ the curvature [1/m]: below
+    0.03 % on waves of 1 cm and 10 cm period, κ ≤ 40 1/m, at δ = 0.1 mm).
+
+    kdgc's own engine evaluates the callables wherever the tip is (in Python, as an
+    :class:`ImplicitSurface`). The MuJoCo engine builds a MuJoCo height field (an
+    ``hfield`` geom) over ``region`` only, sampled every ``spacing`` (docs/mujoco.md):
+    there the tip must stay within the region, and the contact normal is a facet's, off
+    the smooth normal by about κ · spacing / 2.
+
+    Args:
+        height: (x, y) ↦ h [m], x and y [m] floats (world frame).
+        gradient: (x, y) ↦ (∂h/∂x, ∂h/∂y) [-].
+        hessian: (x, y) ↦ the 2×2 matrix of the second derivatives of h [1/m].
+        region: ((x_min, x_max), (y_min, y_max)) [m], world frame: where the MuJoCo
+            engine builds the surface.
+        spacing: the step of the MuJoCo grid [m] > 0 (see :meth:`grid`); at most
+            HEIGHTFIELD_MAX_SAMPLES (4e6) samples in all.
+        material: "below" or "above".
+
+    The MuJoCo grid (:meth:`grid`) calls ``height`` and ``gradient`` on arrays of x and y
+    when they broadcast (checked against point-by-point calls at a few samples), point
+    by point otherwise. The callables are checked (shapes, finite values) at the
+    region's centre here.
+
+    Example: a table at z = 0.3 m with waves of 1 cm along y (period 10 cm), material
+    below::
+
+        k = 2 * np.pi / 0.1
+        HeightField(lambda x, y: 0.3 + 0.01 * np.sin(k * y),
+                    lambda x, y: (0.0, 0.01 * k * np.cos(k * y)),
+                    lambda x, y: [[0.0, 0.0], [0.0, -0.01 * k**2 * np.sin(k * y)]],
+                    region=((0.3, 0.6), (-0.2, 0.2)))
+    """
+
+    dim = 3
+
+    def __init__(self, height, gradient, hessian, region, spacing: float = 5e-4,
+                 material: str = "below"):
+        for name, f in (("height", height), ("gradient", gradient), ("hessian", hessian)):
+            if not callable(f):
+                raise ConfigurationError(
+                    f"HeightField: '{name}' must be a callable (x, y) -> "
+                    f"{_HF_RETURNS[name]}, got {type(f).__name__}")
+        if not isinstance(material, str) or material not in _MATERIALS:
+            raise ConfigurationError(
+                f"HeightField: material must be 'below' (φ = h − z: pressed from above) or "
+                f"'above' (φ = z − h: pressed from below), got {material!r}")
+        self._height, self._gradient, self._hess = height, gradient, hessian
+        self.material = material
+        self.sign = _MATERIALS[material]
+        self.region = as_array(region, (2, 2), "HeightField: region ((x_min, x_max), "
+                                               "(y_min, y_max)) [m]")
+        extent = self.region[:, 1] - self.region[:, 0]
+        if not np.all(extent > 0) or not np.all(np.isfinite(extent)):
+            raise ConfigurationError(
+                f"HeightField: region must be ((x_min, x_max), (y_min, y_max)) with x_min < "
+                f"x_max and y_min < y_max [m], got {self.region.tolist()}")
+        self.spacing = as_scalar(spacing, "HeightField: spacing [m]")
+        if not 0 < self.spacing <= extent.min():
+            raise ConfigurationError(
+                f"HeightField: spacing must be > 0 and at most the region's smaller side "
+                f"{extent.min():g} m (two samples along each axis), got {self.spacing} m")
+        # samples along x and y: from GRID_SHIFT steps below the low corner to the high one
+        # or beyond (the round-off of an exact multiple adds none)
+        counts = np.ceil((extent / self.spacing + GRID_SHIFT) * (1.0 - 1e-12)) + 1.0
+        if counts[0] * counts[1] > HEIGHTFIELD_MAX_SAMPLES:
+            raise ConfigurationError(
+                f"HeightField: a spacing of {self.spacing:g} m over the region "
+                f"{self.region.tolist()} m makes {counts[0]:.3g} × {counts[1]:.3g} samples, "
+                f"more than {HEIGHTFIELD_MAX_SAMPLES:.0e}; give a coarser spacing or a "
+                f"smaller region (the part of the surface the tip reaches)")
+        self.shape = (int(counts[1]), int(counts[0]))  # (rows along y, columns along x)
+        xc, yc = (float(c) for c in self.region.mean(axis=1))
+        for name, f in (("height", self._h_at), ("gradient", self._g_at),
+                        ("hessian", self._H_at)):
+            try:
+                f(xc, yc)
+            except Exception as exc:  # a user callable: any error is a configuration error
+                what = (str(exc) if isinstance(exc, KdgcError)
+                        else f"it raised {type(exc).__name__}: {exc}")
+                raise ConfigurationError(
+                    f"HeightField: {name}(x, y) at the region's centre ({xc:g}, {yc:g}) m: "
+                    f"{what}; it must take two floats x, y [m] and return "
+                    f"{_HF_RETURNS[name]}, finite") from exc
+        self._freeze()
+
+    # the callables at one point, checked (a float, or a float array, is taken as is)
+    def _h_at(self, x: float, y: float) -> float:
+        v = self._height(x, y)
+        if isinstance(v, float) and math.isfinite(v):  # (NumPy's float64 is a float)
+            return float(v)
+        return as_scalar(v, "HeightField.height(x, y)")
+
+    def _g_at(self, x: float, y: float) -> np.ndarray:
+        return _floats(self._gradient(x, y), (2,), "HeightField.gradient(x, y)")
+
+    def _H_at(self, x: float, y: float) -> np.ndarray:
+        return _floats(self._hess(x, y), (2, 2), "HeightField.hessian(x, y)")
+
+    def _phi(self, p):
+        return np.array([self.sign * (self._h_at(float(p[0]), float(p[1])) - p[2])])
+
+    def _jacobian(self, p):
+        g = self._g_at(float(p[0]), float(p[1]))
+        return (self.sign * np.array([g[0], g[1], -1.0]))[None, :]
+
+    def _hessian(self, p):
+        out = np.zeros((1, 3, 3))
+        out[0, :2, :2] = self.sign * self._H_at(float(p[0]), float(p[1]))
+        return out
+
+    def grid(self):
+        """The samples of the MuJoCo height field, world frame: (x (nx,) [m], y (ny,) [m],
+        h (ny, nx) [m], ∇h (ny, nx, 2) [-]), row i at y[i] and column j at x[j].
+
+        The grid steps by ``spacing`` and covers the region, from GRID_SHIFT (0.38 and
+        0.28) of a step below its low corner to less than a step beyond its high one: points
+        of round coordinates, such as a tip resting at the region's centre, are then not on
+        a facet's edge, where MuJoCo makes a contact with each facet (twice the force) and
+        the force chatters.
+
+        Raises:
+            ConfigurationError: a callable gives a non-finite value in the region.
+        """
+        ny, nx = self.shape
+        x0, y0 = self.region[:, 0] - GRID_SHIFT * self.spacing
+        x = x0 + self.spacing * np.arange(nx)
+        y = y0 + self.spacing * np.arange(ny)
+        X, Y = np.meshgrid(x, y)
+        h = self._sampled(self._height, self._h_at, X, Y, ())
+        g = self._sampled(self._gradient, self._g_at, X, Y, (2,))
+        for name, v in (("height", h), ("gradient", g)):
+            bad = ~np.isfinite(v.reshape(ny, nx, -1)).all(axis=-1)
+            if bad.any():
+                i, j = np.argwhere(bad)[0]
+                raise ConfigurationError(
+                    f"HeightField: {name}(x, y) is not finite at ({x[j]:.4g}, {y[i]:.4g}) m, "
+                    f"where the MuJoCo engine samples it (the region {self.region.tolist()} "
+                    f"m and up to a step beyond); give a surface defined there, or a smaller "
+                    f"region")
+        return x, y, h, g
+
+    @staticmethod
+    def _sampled(f, at, X, Y, shape: tuple) -> np.ndarray:
+        """f over the grid (X, Y): one call on the arrays if f broadcasts (its values equal
+        point-by-point calls ``at(x, y)`` at a few samples), point by point otherwise."""
+        n = X.size
+        picks = sorted({0, n - 1, n // 2, X.shape[1] - 1, n - X.shape[1], n // 3, 2 * n // 3})
+        try:
+            with np.errstate(all="ignore"):
+                out = f(X, Y)
+            if shape and type(out) in (tuple, list) and len(out) == 2:  # e.g. (0.0, array)
+                out = np.broadcast_arrays(*(_real_array(o, (), "") for o in out))
+            out = _real_array(out, (), "")
+            if shape:  # (2,) or (2, ny, nx) -> (ny, nx, 2)
+                out = np.moveaxis(np.broadcast_to(
+                    out.reshape(out.shape + (1, 1)) if out.shape == shape else out,
+                    shape + X.shape), 0, -1)
+            else:
+                out = np.broadcast_to(out, X.shape)
+            for k in picks:
+                i, j = divmod(k, X.shape[1])
+                if not np.allclose(out[i, j], at(float(X[i, j]), float(Y[i, j])),
+                                   rtol=1e-9, atol=1e-12):
+                    raise ValueError("not elementwise")
+            return np.array(out, dtype=float)
+        except Exception:  # does not broadcast: point by point
+            pass
+        out = np.empty(X.shape + shape)
+        for i in range(X.shape[0]):
+            for j in range(X.shape[1]):
+                x, y = float(X[i, j]), float(Y[i, j])
+                try:
+                    out[i, j] = at(x, y)
+                except Exception as exc:  # a user callable: say where it failed
+                    raise ConfigurationError(
+                        f"HeightField: at ({x:.4g}, {y:.4g}) m, where the MuJoCo engine "
+                        f"samples the surface (its region and up to a step beyond), {exc}; "
+                        f"give a surface defined (finite) there, or a smaller region") from exc
+        return out
+
+    def __repr__(self):
+        return (f"HeightField(region={self.region.tolist()}, spacing={self.spacing}, "
+                f"material={self.material!r})")
+
+
+def _floats(v, shape: tuple, name: str) -> np.ndarray:
+    """``v`` (a user callable's value) as a finite float array of ``shape``: numbers in
+    a list or a tuple are taken without :func:`as_array`'s slow path, anything else
+    (text, None, complex, another shape) gets its message."""
+    if type(v) in (tuple, list):
+        try:
+            a = np.asarray(v)
+        except (TypeError, ValueError):
+            a = None
+        if a is not None and a.dtype == np.float64:
+            v = a
+    return as_array(v, shape, name)
+
+
+_HF_RETURNS = {"height": "the height z [m]", "gradient": "(∂h/∂x, ∂h/∂y) [-]",
+               "hessian": "the 2×2 matrix of second derivatives [1/m]"}
+
+
 class Intersection(Surface):
     """Several constraints at once: φ = (φ₁; φ₂; …), k = Σ kᵢ.
 
@@ -386,7 +614,8 @@ def primitives(surface) -> list | None:
     """The shipped surfaces (exact :class:`Plane`, :class:`Sphere`, :class:`Cylinder`)
     whose constraints make up ``surface``, in the order of its φ (an
     :class:`Intersection` flattened), or None when any part is another kind of surface
-    (an :class:`ImplicitSurface`, a subclass): what the compiled code can evaluate."""
+    (an :class:`ImplicitSurface`, a :class:`HeightField`, a subclass): what the compiled
+    code can evaluate (the others are evaluated in Python)."""
     if type(surface) in (Plane, Sphere, Cylinder):
         return [surface]
     if type(surface) is Intersection:

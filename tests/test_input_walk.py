@@ -133,6 +133,18 @@ def _hess(p):
     return np.zeros((2, 2))
 
 
+def _height(x, y):
+    return 0.3 + 0.01 * np.sin(60.0 * y)
+
+
+def _height_gradient(x, y):
+    return (0.0, 0.6 * np.cos(60.0 * y))
+
+
+def _height_hessian(x, y):
+    return [[0.0, 0.0], [0.0, -36.0 * np.sin(60.0 * y)]]
+
+
 def _returning(value):
     """An ImplicitSurface whose phi returns ``value`` (a user callable gone wrong)."""
     return kdgc.ImplicitSurface(lambda p: value, _grad, _hess)
@@ -211,6 +223,27 @@ SPECS = [
          none_ok=_s("dim"),  # dim=None: adapts to the input
          extra={"dim": [("5", 5), ("1", 1), ("bool", True), ("2.5", 2.5)],
                 "k": [("zero", 0), ("negative", -1), ("bool", True)]}),
+    Spec("HeightField", lambda E: kdgc.HeightField,
+         {"height": _height, "gradient": _height_gradient, "hessian": _height_hessian,
+          "region": [[0.3, 0.5], [-0.1, 0.1]], "spacing": 1e-3, "material": "below"},
+         extra={"height": [("returns a vector", lambda x, y: [x, y]),
+                           ("returns nan", lambda x, y: NAN),
+                           ("takes one argument", lambda p: 0.0)],
+                "gradient": [("returns a scalar", lambda x, y: 0.0),
+                             ("returns complex", lambda x, y: (1j, 0.0))],
+                "hessian": [("returns a vector", lambda x, y: [0.0, 0.0])],
+                "region": [("empty x", [[0.5, 0.3], [-0.1, 0.1]]), ("1-D", [0.3, 0.5])],
+                "spacing": [("zero", 0.0), ("negative", -1e-3), ("above the region", 1.0),
+                            ("too fine", 1e-7)],
+                "material": [("inside", "inside")]}),
+    Spec("UnknownSurface", lambda E: kdgc.UnknownSurface,
+         {"guess": [0.0, 0.0, -1.0], "bandwidth": 30.0, "threshold": 1.0, "slip_speed": 0.01,
+          "settle": 0.02, "plan_view": True},
+         none_ok=_s("guess"),  # guess=None: the default, a table below
+         extra={"guess": [("zero", [0.0, 0.0, 0.0]), ("2-D", [0.0, -1.0])],
+                "bandwidth": [("zero", 0.0), ("negative", -1.0), ("bool", True)],
+                "threshold": [("zero", 0.0)], "slip_speed": [("zero", 0.0)],
+                "settle": [("negative", -0.1)], "plan_view": [("int", 1)]}),
     Spec("Intersection", lambda E: lambda a, b: kdgc.Intersection(a, b),
          {"a": lazy("wall"), "b": lazy("floor")},
          extra={"b": [("3-D", lazy("wall3"))]}),

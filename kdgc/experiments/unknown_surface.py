@@ -31,7 +31,7 @@ import numpy as np
 from kdgc.control.controllers import HybridController
 from kdgc.control.null_objectives import Manipulability
 from kdgc.control.policies import ContactLoss, NormalEstimate
-from kdgc.control.references import ConstantReference
+from kdgc.control.references import LSPB, ConstantReference
 from kdgc.control.unknown_surface import UnknownSurface
 from kdgc.errors import ConfigurationError
 from kdgc.ik import solve_position
@@ -39,7 +39,7 @@ from kdgc.registry import load_robot
 from kdgc.simulation import simulate
 from kdgc.simulation.contact import SpringDamperContact
 from kdgc.simulation.sensing import ForceSensor
-from kdgc.surfaces import Cylinder, ImplicitSurface, Plane, Sphere
+from kdgc.surfaces import Cylinder, HeightField, Plane, Sphere
 
 #: the task: the normal force [N], the slide's speed [m/s] and its blend [s], the length of
 #: the slide [m], the tip's start [m] (world) and its gap above the surface [m]
@@ -75,6 +75,8 @@ class Case:
     path: object
     length: float
     height: object
+    #: the plan-view path is the straight line p0 + s ALONG (a native LSPB reference)
+    line: bool = True
 
 
 def case(name: str, p0: np.ndarray) -> Case:
@@ -96,7 +98,8 @@ def case(name: str, p0: np.ndarray) -> Case:
         c[2] = top[2] - np.sqrt(r * r - rc * rc)
         return Case(Sphere(c, r), lambda s: c * [1, 1, 0] + [0, 0, p0[2]]
                     + rc * (np.cos(s / rc) * ALONG + np.sin(s / rc) * ACROSS), LENGTH,
-                    lambda x, y: c[2] + np.sqrt(r * r - (x - c[0]) ** 2 - (y - c[1]) ** 2))
+                    lambda x, y: c[2] + np.sqrt(r * r - (x - c[0]) ** 2 - (y - c[1]) ** 2),
+                    line=False)
     if name == "cylinder_around":
         r, th = 0.1, np.radians(40.0)
         c = p0 + r * np.sin(th) * ALONG
@@ -117,23 +120,35 @@ def case(name: str, p0: np.ndarray) -> Case:
 
 
 def sine_surface(origin, amplitude: float = 0.01, wavelength: float = 0.1,
-                 along=ALONG) -> ImplicitSurface:
+                 along=ALONG, half_width: float = 0.06,
+                 length: float = LENGTH + 0.06, spacing: float = 5e-4) -> HeightField:
     """The height z = z₀ + A sin(2π uᵀ(p − p₀)/λ) over the plane through ``origin`` (3,) [m]
-    (u = ``along``, horizontal), material below: φ = z(p) − z [m]."""
+    (u = ``along``, horizontal), material below, as a :class:`~kdgc.HeightField` over the
+    slide's strip (``length`` along u from ``origin``, 3 cm before it, ``half_width`` to
+    either side [m]: where the MuJoCo engine builds it)."""
     o, u = np.asarray(origin, dtype=float), np.asarray(along, dtype=float)
     k, A = 2.0 * np.pi / wavelength, amplitude
-    e3 = np.array([0.0, 0.0, 1.0])
 
-    def phi(p):
-        return np.array([o[2] + A * np.sin(k * (u @ (p - o))) - p[2]])
+    def arg(x, y):
+        return k * (u[0] * (x - o[0]) + u[1] * (y - o[1]))
 
-    def grad(p):
-        return (A * k * np.cos(k * (u @ (p - o))) * u - e3)[None]
+    def height(x, y):
+        return o[2] + A * np.sin(arg(x, y))
 
-    def hess(p):
-        return (-A * k * k * np.sin(k * (u @ (p - o))) * np.outer(u, u))[None]
+    def gradient(x, y):
+        c = A * k * np.cos(arg(x, y))
+        return c * u[0], c * u[1]
 
-    return ImplicitSurface(phi, grad, hess, dim=3)
+    def hessian(x, y):
+        return -A * k * k * np.sin(arg(x, y)) * np.outer(u[:2], u[:2])
+
+    w = np.array([-u[1], u[0]])
+    ends = [o[:2] - 0.03 * u[:2] + a * w for a in (-half_width, half_width)]
+    ends += [e + length * u[:2] for e in ends]
+    lo, hi = np.min(ends, axis=0), np.max(ends, axis=0)
+    return HeightField(height, gradient, hessian,
+                       region=((lo[0], hi[0]), (lo[1], hi[1])), spacing=spacing,
+                       material="below")
 
 
 def arc_length(L: float, t: float):
@@ -195,8 +210,12 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
         surf = Plane(p0 - GAP * np.array([0.0, 0.0, 1.0]), GUESS)
     else:
         surf = UnknownSurface(guess=guess, bandwidth=bandwidth, threshold=THRESHOLD)
+    if c.line and not (known or flat):  # the plan-view line: compiled, no Python per step
+        position = LSPB(p0, p0 + c.length * ALONG, c.length / SPEED + BLEND, BLEND)
+    else:
+        position = reference(c, known or flat, p0[2])
     ctrl = HybridController(
-        robot, surf, position=reference(c, known or flat, p0[2]),
+        robot, surf, position=position,
         force=ConstantReference([FORCE]), null=Manipulability(10.0),
         contact_loss=ContactLoss(threshold=THRESHOLD, approach_speed=APPROACH),
         normal=NormalEstimate())

@@ -38,7 +38,7 @@ def _vec(v) -> str:
 
 def describe_surface(surface) -> str | None:
     """A short description of a kdgc surface (its kind, placement and material side)."""
-    from kdgc.surfaces import Cylinder, ImplicitSurface, Intersection, Plane, Sphere
+    from kdgc.surfaces import Cylinder, HeightField, ImplicitSurface, Intersection, Plane, Sphere
 
     if surface is None:
         return None
@@ -64,6 +64,10 @@ def describe_surface(surface) -> str | None:
     if isinstance(surface, Intersection):
         parts = [describe_surface(s) or type(s).__name__ for s in surface.surfaces]
         return " ∩ ".join(parts)
+    if isinstance(surface, HeightField):
+        (x0, x1), (y0, y1) = surface.region
+        return (f"height field z = h(x, y) over x in [{_num(x0)}, {_num(x1)}] m, y in "
+                f"[{_num(y0)}, {_num(y1)}] m (material {surface.material})")
     if isinstance(surface, ImplicitSurface):
         return f"implicit surface ({surface.k} constraint{'s' if surface.k > 1 else ''})"
     return type(surface).__name__

@@ -10,8 +10,9 @@ acceleration Pinocchio returns. This compiled path is taken for a
 :class:`~kdgc.Sphere`, :class:`~kdgc.Cylinder`, an :class:`~kdgc.Intersection`
 of those) without an ``active`` schedule, or without contact, and a vector-space
 configuration (nq = n). Any other contact model (:class:`~kdgc.Contacts`, an
-:class:`~kdgc.ImplicitSurface`, a schedule, a user model with ``force(p, ṗ, t)``)
-is called from Python at every stage, as is ``pin.integrate`` for other joints.
+:class:`~kdgc.ImplicitSurface` or a :class:`~kdgc.HeightField`, a schedule, a user
+model with ``force(p, ṗ, t)``) is called from Python at every stage, as is
+``pin.integrate`` for other joints.
 
 The contact model is read once, when the plant is built (the compiled path keeps
 its stiffness, damping and surface as an array).

@@ -11,11 +11,12 @@ URDF's (zero unless it gives them). MuJoCo joint limits are off: kdgc's own engi
 does not enforce them either. Gravity is the Pinocchio model's.
 
 The tip carries a small sphere (radius ``tip_radius`` [m]) that touches the contact
-surfaces through explicit MuJoCo contact pairs; the surfaces are MuJoCo geoms grown
-or moved by that radius, so that MuJoCo's penetration equals kdgc's φ at the tip
-point (docs/mujoco.md). With ``collisions="all"`` the links' collision geometry
-(the URDF's ``<collision>``, or its ``<visual>`` where it has none) also collides
-with the surfaces, except the links that move rigidly with the tip (the tool).
+surfaces through explicit MuJoCo contact pairs; the surfaces are MuJoCo geoms (a
+:class:`~kdgc.HeightField` a MuJoCo height field) shrunk or moved by that radius, so
+that MuJoCo's penetration equals kdgc's φ at the tip point (docs/mujoco.md). With
+``collisions="all"`` the links' collision geometry (the URDF's ``<collision>``, or its
+``<visual>`` where it has none) also collides with the surfaces, except the links that
+move rigidly with the tip (the tool).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import pinocchio as pin
 
 from kdgc.errors import ConfigurationError, KdgcError
 from kdgc.robot import Robot
-from kdgc.surfaces import Cylinder, Intersection, Plane, Sphere, primitives
+from kdgc.surfaces import Cylinder, HeightField, Intersection, Plane, Sphere
 
 try:  # mujoco is a dependency of kdgc; a clear error if the install lacks it
     import mujoco
@@ -39,10 +40,16 @@ _HINGES = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUn
            "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
            "JointModelRevoluteUnboundedUnaligned"}
 _SLIDES = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
-#: the surfaces MuJoCo can represent (each a convex solid: the material inside)
-REPRESENTABLE = "Plane, Sphere(inside=True), Cylinder(inside=True) and Intersection of those"
+#: the surfaces MuJoCo can represent (convex solids with the material inside, and height
+#: fields over their region)
+REPRESENTABLE = ("Plane, Sphere(inside=True), Cylinder(inside=True), HeightField (over its "
+                 "region) and Intersection of those")
 #: half-length [m] of the MuJoCo capsule standing for an infinite kdgc Cylinder
 _LONG = 50.0
+#: thickness [m] of the solid under a MuJoCo height field's lowest sample (its base)
+_HFIELD_BASE = 0.05
+#: MuJoCo's elevation scale (size[2]) [m] of a flat height field (it must be > 0)
+_HFIELD_FLAT = 1e-9
 #: MuJoCo's integrators by kdgc's name, and the collision modes of the engine
 INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
                "implicitfast": "mjINT_IMPLICITFAST"}
@@ -95,18 +102,53 @@ def _embed(x, d: int) -> np.ndarray:
     return x if d == 3 else np.r_[x, 0.0]
 
 
-def _surface_geoms(surface, d: int, radius: float) -> list[dict]:
-    """MuJoCo geom descriptions of ``surface`` (Plane, Sphere, Cylinder, Intersection).
+def _leaves(surface) -> list:
+    """The surfaces making up ``surface``, an Intersection (nested or not) flattened."""
+    if isinstance(surface, Intersection):
+        return [leaf for s in surface.surfaces for leaf in _leaves(s)]
+    return [surface]
 
-    Each solid is grown (or moved into the material) by the tip sphere's radius, so
-    that MuJoCo's penetration of the tip sphere equals kdgc's φ at the tip point.
+
+def _height_field(s: HeightField, radius: float) -> dict:
+    """The MuJoCo height field of a kdgc :class:`HeightField`, its surface moved into the
+    material by the tip sphere's radius r along the normal (to first order: each sample
+    lowered by r √(1 + |∇h|²) for material below, raised for material above), so that
+    MuJoCo's penetration of the tip sphere is kdgc's φ/‖∇φ‖ at the tip point.
+
+    MuJoCo's height field is solid below its surface: for material above, the geom is
+    turned upside down (half a turn about x, its rows reversed)."""
+    x, y, h, g = s.grid()
+    grow = radius * np.sqrt(1.0 + np.einsum("ijk,ijk->ij", g, g))
+    if s.material == "below":
+        z = h - grow
+        top, quat = float(z.min()), [1.0, 0.0, 0.0, 0.0]
+        elevation = z - top
+    else:  # upside down: local (x, y, z) is world (x, -y, -z) about pos
+        z = h + grow
+        top, quat = float(z.max()), [0.0, 1.0, 0.0, 0.0]
+        elevation = (top - z)[::-1]
+    span = float(elevation.max())
+    data = elevation / span if span > 0 else np.zeros_like(elevation)
+    return {"type": "hfield", "quat": quat,
+            "pos": [0.5 * (x[0] + x[-1]), 0.5 * (y[0] + y[-1]), top],
+            "size": [0.5 * (x[-1] - x[0]), 0.5 * (y[-1] - y[0]),
+                     span if span > 0 else _HFIELD_FLAT, _HFIELD_BASE],
+            "nrow": len(y), "ncol": len(x), "data": data}
+
+
+def _surface_geoms(surface, d: int, radius: float) -> list[dict]:
+    """MuJoCo geom descriptions of ``surface`` (Plane, Sphere, Cylinder, HeightField,
+    Intersection).
+
+    Each solid is shrunk (or moved into the material) by the tip sphere's radius, so
+    that MuJoCo's penetration of the tip sphere equals kdgc's φ at the tip point; a
+    HeightField becomes an "hfield" description (its samples, see :func:`_height_field`).
 
     Raises:
         ConfigurationError: a surface MuJoCo cannot represent (the error says which can).
     """
-    parts = primitives(surface) if isinstance(surface, Intersection) else (surface,)
     out = []
-    for s in parts:
+    for s in _leaves(surface):
         kind = type(s)
         if kind is Plane:
             n = _embed(s.normal, d)
@@ -140,13 +182,20 @@ def _surface_geoms(surface, d: int, radius: float) -> list[dict]:
             # a capsule: exact against a sphere away from its far ends (±_LONG m)
             out.append({"type": "capsule", "pos": s.point, "quat": _quat(R),
                         "size": [s.radius - radius, _LONG, 0]})
+        elif kind is HeightField:
+            if d != 3:
+                raise ConfigurationError(
+                    "a HeightField is a 3-D surface; the MuJoCo engine builds it for the "
+                    "'position' and 'pose' tasks only")
+            out.append(_height_field(s, radius))
         else:
             what = (f"{kind.__name__}(inside=False)" if kind in (Sphere, Cylinder)
                     else repr(s) if kind in (Plane, Intersection) else kind.__name__)
             raise ConfigurationError(
-                f"MuJoCo cannot represent the surface {what}: its geoms are convex solids, "
-                f"so the engine takes {REPRESENTABLE}; simulate this surface with "
-                f"engine='kdgc' (kdgc's own contact handles any surface)")
+                f"MuJoCo cannot represent the surface {what}: its geoms are convex solids "
+                f"and height fields, so the engine takes {REPRESENTABLE}; simulate this "
+                f"surface with engine='kdgc' (kdgc's own contact handles any surface), or "
+                f"give a surface z = h(x, y) as a kdgc.HeightField")
     return out
 
 
@@ -220,8 +269,8 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
 
     Args:
         robot: the arm.
-        surfaces: kdgc surfaces (each Plane, Sphere, Cylinder or an Intersection of
-            those), in the task's position space.
+        surfaces: kdgc surfaces (each Plane, Sphere, Cylinder, HeightField or an
+            Intersection of those), in the task's position space.
         tip_radius: radius of the contact sphere at the tip [m].
         collisions: "tip" (only the tip touches the surfaces) or "all" (the links too).
         timestep: MuJoCo's integration step [s].
@@ -316,8 +365,17 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
             g = spec.worldbody.add_geom()
             g.name = f"kdgc_surface_{k}_{j}"
             g.type = {"plane": mj.mjtGeom.mjGEOM_PLANE, "sphere": mj.mjtGeom.mjGEOM_SPHERE,
-                      "capsule": mj.mjtGeom.mjGEOM_CAPSULE}[desc["type"]]
-            g.pos, g.quat, g.size = desc["pos"], desc["quat"], desc["size"]
+                      "capsule": mj.mjtGeom.mjGEOM_CAPSULE,
+                      "hfield": mj.mjtGeom.mjGEOM_HFIELD}[desc["type"]]
+            g.pos, g.quat = desc["pos"], desc["quat"]
+            if desc["type"] == "hfield":  # its asset: the samples, normalised to [0, 1]
+                hf = spec.add_hfield()
+                hf.name = g.name + "_hfield"
+                hf.nrow, hf.ncol, hf.size = desc["nrow"], desc["ncol"], desc["size"]
+                hf.userdata = desc["data"].ravel().tolist()
+                g.hfieldname = hf.name
+            else:
+                g.size = desc["size"]
             g.contype, g.conaffinity = 0, 0  # touched through explicit pairs only
             g.rgba = [0.6, 0.6, 0.65, 0.5]
             pair = spec.add_pair()
