@@ -201,8 +201,16 @@ def test_at_rest_the_estimate_holds():
 _RUNS: dict = {}
 
 
+#: the tilted plane's slide in these tests [m] (0.1 m up the slope, 2.8 s; the full 0.3 m of
+#: the issue's matrix is benchmarks/unknown_surface.py)
+TILTED_LENGTH = 0.1
+
+
 def _run(*args, **kwargs):
-    """kdgc.experiments.unknown_surface.run, once per module for each set of arguments."""
+    """kdgc.experiments.unknown_surface.run, once per module for each set of arguments (the
+    tilted plane's slide TILTED_LENGTH long)."""
+    if args[0] == "tilted":
+        kwargs.setdefault("length", TILTED_LENGTH)
     key = (args, tuple(sorted(kwargs.items())))
     if key not in _RUNS:
         _RUNS[key] = US.run(*args, **kwargs)
@@ -274,9 +282,12 @@ def test_the_curvature_is_learnt_from_the_path(name, mu, kappa):
     around a cylinder of radius 0.1 m (within 15 %: it is still learning), 0 on a plane."""
     res, m = _run(name, mu)
     k = np.ravel(res.diagnostics["curvature"])
-    end = US.case(name, res.p[0]).length / US.SPEED + US.BLEND
+    length = TILTED_LENGTH if name == "tilted" else US.case(name, res.p[0]).length
+    end = length / US.SPEED + US.BLEND
     w = (res.t > m["contact_time"] + 0.5) & (res.t < end - US.BLEND)
     assert w.sum() > 1000
+    slow = np.linalg.norm(res.pdot[:, :3], axis=1) < kdgc.UnknownSurface().slip_speed
+    assert np.all(k[slow] == 0.0)  # (below the slip speed the direction is the noise's)
     assert abs(np.mean(k[w]) - kappa) < max(0.15 * kappa, 0.05)
     assert np.all(k[np.ravel(res.diagnostics["in_contact"]) < 0.5] == 0.0)
 

@@ -38,7 +38,8 @@ step).
 
 The output (:data:`NOUT` floats): n̂ (3) used by this step, ω_n (3) [1/s], φ̂ = n̂ᵀ(p −
 p_c) [m], the confidence, the contact flag, the learnt normal curvature along the slide
-κ = −ṗᵀCṗ/‖ṗ‖² [1/m] (> 0 convex, as a ball pressed from outside; 0 at rest).
+κ = −ṗᵀCṗ/‖ṗ‖² [1/m] (> 0 convex, as a ball pressed from outside; 0 below v_s, where
+the slide's direction is the noise's).
 
 Private. Plain Python with ``math`` that numba compiles as it is.
 """
@@ -149,7 +150,7 @@ def make(jit):
         r1 = S[C + 3] * v0 + S[C + 4] * v1 + S[C + 5] * v2
         r2 = S[C + 6] * v0 + S[C + 7] * v1 + S[C + 8] * v2
         rn = n0 * r0 + n1 * r1 + n2 * r2
-        if speed2 > 0.0:  # the curvature along the slide: ṅ = −κ ṗ for a ball, κ = 1/R
+        if speed2 >= vs * vs:  # the curvature along the slide: ṅ = −κ ṗ on a ball, κ = 1/R
             out[O_CURV] = -(v0 * r0 + v1 * r1 + v2 * r2) / speed2
         k1 = P[o + P_K1]
         w0 = r0 - rn * n0 + k1 * e0

@@ -60,7 +60,8 @@ normal_confidence ()      its measurement's weight in [0, 1]: 0 before contact, 
                           the estimator's slip_speed
 curvature         ()      an UnknownSurface's learnt normal curvature along the  1/m
                           slide, −ṗᵀCṗ/‖ṗ‖² (> 0 convex: 1/R on a ball of radius
-                          R pressed from outside; 0 at rest and out of contact)
+                          R pressed from outside; 0 below its slip_speed and
+                          out of contact)
 sigma_min         ()      lazy: smallest singular value of J                     as J
 cond_J            ()      lazy: σ_max/σ_min of J                                 —
 cond_A            ()      lazy: 2-norm condition of Ã = [M J⁺E_P | JᵀE_F | M N]  —

@@ -24,7 +24,7 @@ contact, the least normal force (no loss of contact).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -185,8 +185,9 @@ def reference(c: Case, on_surface: bool, z0: float):
 
 
 def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 0.0,
-          flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 30.0):
-    """(robot, controller, contact, q0, duration [s], case) of one run.
+          flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 30.0,
+          length: float | None = None):
+    """(robot, controller, contact, q0, duration [s], case, sensor, guess) of one run.
 
     Args:
         name: the surface (:data:`CASES`).
@@ -197,11 +198,15 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
             the surface (a known, wrong surface).
         noise: the force sensor's noise σ [N]; seed: its seed.
         bandwidth: the estimator's ω [rad/s].
+        length: the plan-view length of a straight slide [m] (None: the case's; the ball's
+            circle keeps its own).
     """
     robot = load_robot("panda", task="position")
     q0 = solve_position(robot, START, robot.q0)
     p0 = robot.compute(q0, np.zeros(robot.nv)).p.copy()
     c = case(name, p0)
+    if length is not None and c.line:
+        c = replace(c, length=float(length))
     a = np.radians(guess_error)
     guess = np.cos(a) * GUESS + np.sin(a) * np.cross(ALONG, GUESS)
     if known:
@@ -227,11 +232,11 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
 
 def run(name: str, mu: float = 0.3, known: bool = False, engine="kdgc",
         guess_error: float = 0.0, flat: bool = False, noise: float = NOISE, seed: int = 1,
-        bandwidth: float = 30.0, progress: bool = False):
+        bandwidth: float = 30.0, progress: bool = False, length: float | None = None):
     """Run one case (:func:`setup`'s arguments; ``engine``: "kdgc" or "mujoco") and
     measure it: (the :class:`~kdgc.SimulationResult`, :func:`metrics`)."""
     robot, ctrl, contact, q0, duration, c, sensor, guess = setup(
-        name, mu, known, guess_error, flat, noise, seed, bandwidth)
+        name, mu, known, guess_error, flat, noise, seed, bandwidth, length)
     res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
                    engine=engine, progress=progress)
     res.meta.update(case=name, mu=mu, known=known, flat=flat, guess_error_deg=guess_error)
