@@ -186,7 +186,7 @@ def reference(c: Case, on_surface: bool, z0: float):
 
 def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 0.0,
           flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 30.0,
-          length: float | None = None):
+          length: float | None = None, stiffness: float = STIFFNESS):
     """(robot, controller, contact, q0, duration [s], case, sensor, guess) of one run.
 
     Args:
@@ -200,6 +200,7 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
         bandwidth: the estimator's ω [rad/s].
         length: the plan-view length of a straight slide [m] (None: the case's; the ball's
             circle keeps its own).
+        stiffness: the contact's K [N/m] (its damping stays :data:`DAMPING`).
     """
     robot = load_robot("panda", task="position")
     q0 = solve_position(robot, START, robot.q0)
@@ -224,7 +225,7 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
         force=ConstantReference([FORCE]), null=Manipulability(10.0),
         contact_loss=ContactLoss(threshold=THRESHOLD, approach_speed=APPROACH),
         normal=NormalEstimate())
-    contact = SpringDamperContact(c.surface, STIFFNESS, DAMPING, friction=mu)
+    contact = SpringDamperContact(c.surface, stiffness, DAMPING, friction=mu)
     duration = round(c.length / SPEED + BLEND + 0.6, 3)
     sensor = ForceSensor(noise_std=noise, seed=seed) if noise > 0 else None
     return robot, ctrl, contact, q0, duration, c, sensor, guess
@@ -232,11 +233,12 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
 
 def run(name: str, mu: float = 0.3, known: bool = False, engine="kdgc",
         guess_error: float = 0.0, flat: bool = False, noise: float = NOISE, seed: int = 1,
-        bandwidth: float = 30.0, progress: bool = False, length: float | None = None):
+        bandwidth: float = 30.0, progress: bool = False, length: float | None = None,
+        stiffness: float = STIFFNESS):
     """Run one case (:func:`setup`'s arguments; ``engine``: "kdgc" or "mujoco") and
     measure it: (the :class:`~kdgc.SimulationResult`, :func:`metrics`)."""
     robot, ctrl, contact, q0, duration, c, sensor, guess = setup(
-        name, mu, known, guess_error, flat, noise, seed, bandwidth, length)
+        name, mu, known, guess_error, flat, noise, seed, bandwidth, length, stiffness)
     res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
                    engine=engine, progress=progress)
     res.meta.update(case=name, mu=mu, known=known, flat=flat, guess_error_deg=guess_error)
