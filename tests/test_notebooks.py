@@ -14,7 +14,12 @@ nbclient = pytest.importorskip("nbclient", reason="pip install -e '.[test]' inst
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
 EXPECTED = {"01_quickstart", "02_paper_hybrid", "03_paper_impedance",
-            "04_panda_table_and_curved", "05_mujoco_and_friction", "06_surface_task"}
+            "04_panda_table_and_curved", "05_mujoco_and_friction", "06_surface_task",
+            "07_unknown_surface"}
+#: the notebooks run by tests/test_notebooks_late.py (the longest, in a file of their own so
+#: that the parallel suite, one file per worker, runs them beside these)
+LATE = ("05_", "06_", "07_")
+EARLY = [p for p in PATHS if not p.stem.startswith(LATE)]
 
 
 def test_the_notebooks_are_there():
@@ -49,8 +54,13 @@ def test_no_assertion_on_the_notebook_s_own_run_time(path):
             assert not clocks & set(re.findall(r"\w+", line)), line
 
 
-@pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
+@pytest.mark.parametrize("path", EARLY, ids=[p.stem for p in EARLY])
 def test_runs_top_to_bottom(path):
+    run_top_to_bottom(path)
+
+
+def run_top_to_bottom(path):
+    """Execute the notebook at ``path``: no error, the inline viewer and the figures shown."""
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(NOTEBOOKS)}})

@@ -198,15 +198,15 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
             the surface (a known, wrong surface).
         noise: the force sensor's noise σ [N]; seed: its seed.
         bandwidth: the estimator's ω [rad/s].
-        length: the plan-view length of a straight slide [m] (None: the case's; the ball's
-            circle keeps its own).
+        length: the plan-view length of the slide [m] (None: the case's; the ball's circle
+            is as long, around from its start; around the cylinder, at most the case's).
         stiffness: the contact's K [N/m] (its damping stays :data:`DAMPING`).
     """
     robot = load_robot("panda", task="position")
     q0 = solve_position(robot, START, robot.q0)
     p0 = robot.compute(q0, np.zeros(robot.nv)).p.copy()
     c = case(name, p0)
-    if length is not None and c.line:
+    if length is not None:
         c = replace(c, length=float(length))
     a = np.radians(guess_error)
     guess = np.cos(a) * GUESS + np.sin(a) * np.cross(ALONG, GUESS)
