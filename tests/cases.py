@@ -62,3 +62,27 @@ def assert_same_steps(robot, ref, other, seed, steps=6, scale=0.2):
         assert np.linalg.norm(ta - tb) <= 1e-10 * np.linalg.norm(ta)
     for z in ("z_P", "z_F", "z_n"):
         np.testing.assert_allclose(getattr(other, z), getattr(ref, z), rtol=1e-10, atol=1e-14)
+
+
+#: a point mass on three prismatic joints (x, y, z) with its tip 0.1 m below, as a URDF
+#: (``.format(mass=...)``: the z link's mass [kg]); the MuJoCo tests' simplest arm
+CARTESIAN = """<?xml version="1.0"?>
+<robot name="cartesian">
+  <link name="base"/>
+  <joint name="x" type="prismatic"><parent link="base"/><child link="lx"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
+  <link name="lx"><inertial><mass value="1.0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="y" type="prismatic"><parent link="lx"/><child link="ly"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
+  <link name="ly"><inertial><mass value="1.0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="z" type="prismatic"><parent link="ly"/><child link="lz"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
+  <link name="lz"><inertial><mass value="{mass}"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="tool" type="fixed"><parent link="lz"/><child link="tip"/>
+    <origin xyz="0 0 -0.1"/></joint>
+  <link name="tip"/>
+</robot>
+"""

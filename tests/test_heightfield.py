@@ -18,6 +18,7 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
+from cases import CARTESIAN
 
 import kdgc
 import kdgc.ik
@@ -28,26 +29,6 @@ A, PERIOD = 0.01, 0.1  # the waves: 1 cm high, 10 cm long, along y [m]
 WAVE = 2 * np.pi / PERIOD  # [1/m]
 KAPPA = A * WAVE**2  # their largest curvature, 39.5 1/m
 
-CARTESIAN = """<?xml version="1.0"?>
-<robot name="cartesian">
-  <link name="base"/>
-  <joint name="x" type="prismatic"><parent link="base"/><child link="lx"/>
-    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="lx"><inertial><mass value="1.0"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="y" type="prismatic"><parent link="lx"/><child link="ly"/>
-    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="ly"><inertial><mass value="1.0"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="z" type="prismatic"><parent link="ly"/><child link="lz"/>
-    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="lz"><inertial><mass value="1.0"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="tool" type="fixed"><parent link="lz"/><child link="tip"/>
-    <origin xyz="0 0 -0.1"/></joint>
-  <link name="tip"/>
-</robot>
-"""
 
 
 def waves(z0=0.0, y0=0.0, material="below", region=((-0.02, 0.02), (-0.06, 0.06)),
@@ -173,7 +154,7 @@ def test_spring_damper_force_is_along_the_normal_on_kdgc_engine():
 @pytest.fixture(scope="module")
 def cartesian(tmp_path_factory):
     urdf = tmp_path_factory.mktemp("hf") / "cartesian.urdf"
-    urdf.write_text(CARTESIAN)
+    urdf.write_text(CARTESIAN.format(mass=1.0))
     return kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
 
 

@@ -7,33 +7,13 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from cases import CARTESIAN
 
 import kdgc
 from kdgc.experiments.paper import ACCEPTANCE_MUJOCO, paper_setup, paper_wall
 from kdgc.experiments.validation import panda_table
 from kdgc.simulation.engines import MuJoCo, check_dynamics
 from kdgc.simulation.engines.mujoco_model import build_spec, compile_model
-
-CARTESIAN = """<?xml version="1.0"?>
-<robot name="cartesian">
-  <link name="base"/>
-  <joint name="x" type="prismatic"><parent link="base"/><child link="lx"/>
-    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="lx"><inertial><mass value="1.0"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="y" type="prismatic"><parent link="lx"/><child link="ly"/>
-    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="ly"><inertial><mass value="1.0"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="z" type="prismatic"><parent link="ly"/><child link="lz"/>
-    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="100" velocity="1"/></joint>
-  <link name="lz"><inertial><mass value="{mass}"/>
-    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="tool" type="fixed"><parent link="lz"/><child link="tip"/>
-    <origin xyz="0 0 -0.1"/></joint>
-  <link name="tip"/>
-</robot>
-"""
 
 
 def _free_controller(robot, goal):
