@@ -6,7 +6,7 @@ import operator
 
 import numpy as np
 
-from kdgc.errors import ConfigurationError, NonFiniteError, ShapeError
+from kdgc.errors import ConfigurationError, KdgcError, NonFiniteError, ShapeError
 
 
 def as_array(x, shape: tuple, name: str) -> np.ndarray:
@@ -129,3 +129,19 @@ def as_int(x, name: str, minimum: int | None = None) -> int:
     if minimum is not None and i < minimum:
         raise ConfigurationError(f"{name} must be an integer >= {minimum}, got {i}")
     return int(i)
+
+
+def as_number(x, name: str, what: str, positive: bool = True) -> float:
+    """A finite number (> 0, or ≥ 0 with ``positive`` False), else a ConfigurationError
+    naming ``name`` and saying what it is (``what``)."""
+    if isinstance(x, bool | np.bool_):  # (as_scalar refuses it too, less plainly)
+        raise ConfigurationError(f"'{name}' must be a number {what}, got {x!r}")
+    try:
+        x = as_scalar(x, name)
+    except KdgcError as exc:
+        raise ConfigurationError(f"'{name}' must be a finite number {what}, got {x!r}") from exc
+    if positive and not x > 0.0:
+        raise ConfigurationError(f"'{name}' must be > 0 {what}, got {x:g}")
+    if not positive and not x >= 0.0:
+        raise ConfigurationError(f"'{name}' must be >= 0 {what}, got {x:g}")
+    return x

@@ -26,34 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from kdgc._checks import as_array, as_scalar
+from kdgc._checks import as_array, as_number
 from kdgc.control import _task_kernel as TK
 from kdgc.control.patterns import RAMP, Pattern, SurfacePath, SurfacePose
 from kdgc.control.policies import ContactLoss
 from kdgc.control.references import Quintic
-from kdgc.errors import ConfigurationError, KdgcError
+from kdgc.errors import ConfigurationError
 from kdgc.surfaces import Cylinder, Plane, Sphere, Surface
 
 PHASES = TK.PHASES
 #: the phase codes of ``diagnostics["phase"]``
 APPROACH, PRESS, PATTERN, RETRACT, DONE = (int(x) for x in (TK.APPROACH, TK.PRESS,
                                                              TK.PATTERN, TK.RETRACT, TK.DONE))
-
-
-def _number(x, name: str, what: str, positive: bool = True) -> float:
-    """A finite number (> 0, or ≥ 0 with ``positive`` False), else a ConfigurationError
-    naming ``name`` and saying what it is (``what``)."""
-    if isinstance(x, bool | np.bool_):
-        raise ConfigurationError(f"'{name}' must be a number {what}, got {x!r}")
-    try:
-        x = as_scalar(x, name)
-    except KdgcError as exc:
-        raise ConfigurationError(f"'{name}' must be a finite number {what}, got {x!r}") from exc
-    if positive and not x > 0.0:
-        raise ConfigurationError(f"'{name}' must be > 0 {what}, got {x:g}")
-    if not positive and not x >= 0.0:
-        raise ConfigurationError(f"'{name}' must be >= 0 {what}, got {x:g}")
-    return x
 
 
 @dataclass(frozen=True)
@@ -95,9 +79,9 @@ class Approach:
         for name, what in (("speed", "[m/s] (toward the surface)"),
                            ("threshold", "[N] (the force along E_F that is contact)"),
                            ("gain", "[1/s] (the approach's velocity loop)")):
-            object.__setattr__(self, name, _number(getattr(self, name), f"Approach.{name}",
+            object.__setattr__(self, name, as_number(getattr(self, name), f"Approach.{name}",
                                                    what))
-        object.__setattr__(self, "align", _number(
+        object.__setattr__(self, "align", as_number(
             self.align, "Approach.align", "[s] (the time to turn onto the approach line)",
             positive=False))
 
@@ -130,7 +114,7 @@ class Retract:
     def __post_init__(self):
         for name, what in (("distance", "[m] (away from the surface)"), ("speed", "[m/s]"),
                            ("ramp", "[s] (the time of the speed's ramps)")):
-            object.__setattr__(self, name, _number(getattr(self, name), f"Retract.{name}",
+            object.__setattr__(self, name, as_number(getattr(self, name), f"Retract.{name}",
                                                    what))
         if self.distance < self.speed * self.ramp:
             raise ConfigurationError(
@@ -231,13 +215,13 @@ class SurfaceTask:
                 "SurfaceTask needs origin=(x, y, z) [m], world frame: the point the pattern is "
                 "drawn from (projected onto the surface: (u, v) = (0, 0)), e.g. the tip's start "
                 "position robot.tip_placement(q0).translation")
-        force = _number(self.force, "force", "[N] (along the normal into the material)")
+        force = as_number(self.force, "force", "[N] (along the normal into the material)")
         if not force > self.approach.threshold:
             raise ConfigurationError(
                 f"SurfaceTask: the force {force:g} N is not above the approach's contact "
                 f"threshold {self.approach.threshold:g} N (the press ramps from the threshold "
                 "up to it); give a larger force or kdgc.Approach(threshold=...) below it")
-        ramp = _number(self.ramp, "ramp", "[s] (the force's ramps)")
+        ramp = as_number(self.ramp, "ramp", "[s] (the force's ramps)")
         path = SurfacePath(surf, self.pattern, self.speed, self.origin, axis=self.axis,
                            ramp=self.speed_ramp, t0=0.0)
         F_s = path.frame(0.0)[0].copy()
@@ -274,7 +258,7 @@ class SurfaceTask:
         """The run's length [s] from a start ``gap`` [m] from the surface along the
         normal: the approach at its speed (gap/speed, and 1/gain for its velocity loop to
         reach it), then :attr:`duration` (the pattern not before the alignment's end)."""
-        gap = _number(gap, "gap", "[m] (the start's distance from the surface)",
+        gap = as_number(gap, "gap", "[m] (the start's distance from the surface)",
                       positive=False)
         a = self.approach
         t_c = gap / a.speed + 1.0 / a.gain
@@ -285,7 +269,7 @@ class SurfaceTask:
         """The tip's placement ``gap`` [m] from the pattern's start along the normal, on the
         material's outside, its axis along the normal (the surface frame F_s, or the fixed
         ``rotation``): a start for :func:`kdgc.ik.solve_pose`."""
-        gap = _number(gap, "gap", "[m] (the start's distance from the surface)",
+        gap = as_number(gap, "gap", "[m] (the start's distance from the surface)",
                       positive=False)
         R = self.start_frame if self.rotation is None else self.rotation
         return pin.SE3(np.array(R), self.start - gap * self.normal)

@@ -14,28 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from kdgc._checks import as_array, as_scalar
+from kdgc._checks import as_array, as_number
 from kdgc.control import _normal_kernel as NK
-from kdgc.errors import ConfigurationError, KdgcError, SurfaceMismatch
+from kdgc.errors import ConfigurationError, SurfaceMismatch
 from kdgc.surfaces import Surface
 from kdgc.task_space import TaskSplit, split_from_constraint
 
 #: the guess when none is given: a table below the tip (material at lower z)
 DOWN = (0.0, 0.0, -1.0)
-
-
-def _positive(x, name: str, what: str, zero: bool = False) -> float:
-    if isinstance(x, bool | np.bool_):
-        raise ConfigurationError(f"UnknownSurface: '{name}' must be a number {what}, got {x!r}")
-    try:
-        x = as_scalar(x, name)
-    except KdgcError as exc:
-        raise ConfigurationError(
-            f"UnknownSurface: '{name}' must be a finite number {what}, got {x!r}") from exc
-    if not (x >= 0.0 if zero else x > 0.0):
-        raise ConfigurationError(
-            f"UnknownSurface: '{name}' must be {'>= 0' if zero else '> 0'} {what}, got {x:g}")
-    return x
 
 
 class UnknownSurface(Surface):
@@ -97,10 +83,10 @@ class UnknownSurface(Surface):
                 "UnknownSurface: 'guess' must be a non-zero vector, into the material (e.g. "
                 "[0, 0, -1] for a table below the tip)")
         self.guess = g / ng
-        self.bandwidth = _positive(bandwidth, "bandwidth", "[rad/s]")
-        self.threshold = _positive(threshold, "threshold", "[N]")
-        self.slip_speed = _positive(slip_speed, "slip_speed", "[m/s]")
-        self.settle = _positive(settle, "settle", "[s]", zero=True)
+        self.bandwidth = as_number(bandwidth, "UnknownSurface.bandwidth", "[rad/s]")
+        self.threshold = as_number(threshold, "UnknownSurface.threshold", "[N]")
+        self.slip_speed = as_number(slip_speed, "UnknownSurface.slip_speed", "[m/s]")
+        self.settle = as_number(settle, "UnknownSurface.settle", "[s]", positive=False)
         if not isinstance(plan_view, bool | np.bool_):
             raise ConfigurationError(
                 f"UnknownSurface: 'plan_view' must be True or False, got {plan_view!r}")
