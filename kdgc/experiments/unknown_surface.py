@@ -266,9 +266,8 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
     (at the first contact plus :data:`SETTLE`), ``force_rms`` [N], ``force_min`` [N] (over
     the whole contact after its first 50 ms), ``distance_max``, ``distance_mean`` [m]."""
     D = res.diagnostics
-    surf = c.surface
-    n_true = np.array([surf.split(p).E_F[:, 0] for p in res.p])
-    fn = np.einsum("ij,ij->i", res.f[:, :3], n_true)
+    tr = traces(res, c, guess)
+    fn, ang = tr["force"], tr["angle_deg"]
     # the first contact: the hybrid law's contact test, else the true normal force above it
     inc = (np.ravel(D["in_contact"]) > 0.5) if "in_contact" in D else fn > THRESHOLD
     if not inc.any():
@@ -278,19 +277,14 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
     t_slide_end = c.length / SPEED + BLEND
     win = (res.t >= tc + SETTLE) & (res.t <= max(t_slide_end, tc + SETTLE))
     out = {"contact_time": tc}
-    if "normal_hat" in D:
-        nh = D["normal_hat"]
-        ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", nh, n_true), -1.0, 1.0)))
+    if ang is not None:
         out.update(angle_mean_deg=float(ang[win].mean()),
                    angle_p95_deg=float(np.percentile(ang[win], 95)),
                    angle_max_deg=float(ang[win].max()),
                    angle_at_settle_deg=float(ang[np.searchsorted(res.t, tc + SETTLE)]))
     out["force_rms"] = float(np.sqrt(np.mean((fn[win] - FORCE) ** 2)))
     out["force_min"] = float(fn[ic + 50:].min()) if ic + 50 < len(fn) else float("nan")
-    # the reference on the surface: the plan-view point carried along the guess onto it
-    ref = reference(c, False, float(res.p[0, 2]))
-    pd = np.array([on_surface(surf, ref(float(t))[0], guess) for t in res.t[win]])
-    d = np.linalg.norm(pd - res.p[win], axis=1)
+    d = tr["distance"][win]
     out["distance_max"], out["distance_mean"] = float(d.max()), float(d.mean())
     return out
 
@@ -298,7 +292,8 @@ def metrics(res, c: Case, guess: np.ndarray) -> dict:
 def traces(res, c: Case, guess: np.ndarray) -> dict:
     """Per step: ``t`` [s], ``angle_deg`` (the estimate against the true normal; None with a
     known surface), ``force`` (the true normal force [N]), ``distance`` [m] (the tip from its
-    reference on the surface)."""
+    reference on the surface: the plan-view point carried along the guess onto it), the
+    series :func:`metrics` takes its numbers from."""
     n_true = np.array([c.surface.split(p).E_F[:, 0] for p in res.p])
     ang = None
     if "normal_hat" in res.diagnostics:
