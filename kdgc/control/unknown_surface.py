@@ -103,7 +103,8 @@ class UnknownSurface(Surface):
                 "task='position')), or give a planar task its known surface")
 
     # the nominal geometry (the guess, a plane through the tip): what the checks that run
-    # before a run see (the stability model, the pre-flight's flipped-normal test)
+    # before a run see (the stability model, the pre-flight's flipped-normal test); its
+    # split (Surface.split) is the one before the first contact: E_F = the guess, Ė = 0
     def _phi(self, p):
         return np.zeros(1)
 
@@ -112,14 +113,6 @@ class UnknownSurface(Surface):
 
     def _hessian(self, p):
         return np.zeros((1, 3, 3))
-
-    def split(self, p, pdot=None) -> TaskSplit:
-        """The split before the first contact: E_F = the guess, Ė = 0 (the estimate's own
-        split at a step is in that step's diagnostics)."""
-        p = self._point(p)
-        return split_from_constraint(self.guess[None, :], None if pdot is None
-                                     else np.zeros((1, 3)), phi=np.zeros(1),
-                                     where="UnknownSurface")
 
     def block(self) -> np.ndarray:
         """The estimator's parameters (:mod:`kdgc.control._normal_kernel`'s block)."""
