@@ -375,9 +375,11 @@ class HeightField(Surface):
 
     kdgc's own engine evaluates the callables wherever the tip is (in Python, as an
     :class:`ImplicitSurface`). The MuJoCo engine builds a MuJoCo height field (an
-    ``hfield`` geom) over ``region`` only, sampled every ``spacing`` (docs/mujoco.md):
-    there the tip must stay within the region, and the contact normal is a facet's, off
-    the smooth normal by about κ · spacing / 2.
+    ``hfield`` geom) over ``region`` only, sampled every ``spacing`` (docs/mujoco.md),
+    and takes the tip's contact with it from the callables (kdgc's penetration and the
+    smooth normal, ``MuJoCo(height_field="smooth")``): there the tip must stay within the
+    region. With ``MuJoCo(height_field="facets")`` the contact is MuJoCo's own, a facet's
+    normal off the smooth one by about κ · spacing / 2, a contact per facet touched.
 
     Args:
         height: (x, y) ↦ h [m], x and y [m] floats (world frame).

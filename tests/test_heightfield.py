@@ -1,13 +1,16 @@
 """kdgc.HeightField: a surface z = h(x, y) from callables, simulated on kdgc's engine (in
 Python) and on MuJoCo (an hfield geom sampled over its region).
 
-The MuJoCo numbers the bounds come from (docs/mujoco.md, "Height fields"): on waves of
-1 cm and 10 cm period (curvature κ up to 39.5 1/m), the tip sphere 0.1 mm deep, MuJoCo's
-deepest contact has kdgc's depth within κ s²/8 (the facets' chord) and a normal off the
-smooth one by at most 0.56° (s = 0.5 mm) and 1.13° (s = 1 mm), κ s / 2 = 0.57° and
-1.13°. MuJoCo makes one contact per facet the sphere overlaps, so its contact is stiffer
-than K on a curved height field (1.0 to 5.1 K, mean 2.2 K, with the 1 mm tip sphere and
-s = 0.5 mm; 2000 points).
+On MuJoCo the tip's contact with it is, by default, computed from the smooth surface
+(``MuJoCo(height_field="smooth")``, kdgc.simulation.engines.mujoco_smooth): the same
+penetration and normal as kdgc's contact, so both engines hold the same force. MuJoCo's
+own height field (``height_field="facets"``) is tested too; its numbers
+(docs/mujoco.md, "Height fields"): on waves of 1 cm and 10 cm period (curvature κ up to
+39.5 1/m), the tip sphere 0.1 mm deep, MuJoCo's deepest contact has kdgc's depth within
+κ s²/8 (the facets' chord) and a normal off the smooth one by at most 0.56° (s = 0.5 mm)
+and 1.13° (s = 1 mm), κ s / 2 = 0.57° and 1.13°. MuJoCo makes one contact per facet the
+sphere overlaps, so its contact is stiffer than K on a curved height field (1.0 to 5.1 K,
+mean 2.2 K, with the 1 mm tip sphere and s = 0.5 mm; 2000 points).
 """
 
 from __future__ import annotations
@@ -162,11 +165,13 @@ def cartesian(tmp_path_factory):
 @pytest.mark.parametrize("spacing, normal_bound", [(5e-4, 0.65), (1e-3, 1.2)])
 def test_mujoco_height_field_has_kdgc_depth_and_a_facet_normal(cartesian, material, spacing,
                                                                normal_bound):
-    """The tip sphere (1 mm) 0.1 mm deep at 200 random points of the waves' region:
-    MuJoCo's deepest contact has kdgc's depth φ/‖∇φ‖ within the facets' chord κ s²/8 and
-    a normal within about κ s / 2 of the smooth normal (measured: 0.56° and 1.13°, bounds
-    0.65° and 1.2°); the force of all its contacts points within that of the normal, and
-    is 0.9 to 6 K δ (several facets touched: measured 0.95 to 5.1)."""
+    """MuJoCo's own height field (a model built here, not registered with the smooth
+    contact: MuJoCo's prisms). The tip sphere (1 mm) 0.1 mm deep at 200 random points of
+    the waves' region: MuJoCo's deepest contact has kdgc's depth φ/‖∇φ‖ within the
+    facets' chord κ s²/8 and a normal within about κ s / 2 of the smooth normal
+    (measured: 0.56° and 1.13°, bounds 0.65° and 1.2°); the force of all its contacts
+    points within that of the normal, and is 0.9 to 6 K δ (several facets touched:
+    measured 0.95 to 5.1)."""
     surf = waves(z0=-0.2, material=material, spacing=spacing)
     spec, parts = build_spec(cartesian, [surf], tip_radius=1e-3)
     model = compile_model(spec, parts)
@@ -240,15 +245,16 @@ def _press(surf, phase, engine):
 @pytest.mark.parametrize("phase", [0.0, np.pi / 4, 5 * np.pi / 4],
                          ids=["steepest", "near a crest", "near a trough"])
 def test_mujoco_presses_like_kdgc_on_the_waves(phase):
-    """The Panda holds 10 N on the slope of the waves (0.5 mm grid, 1 mm tip sphere): the
-    normal force (its mean over the last 50 ms) within 1 % on both engines (measured:
-    kdgc 3e-5; MuJoCo 2e-5 to 4.3e-3, where the tip settles on a facet's edge and the
-    force rings by ±1.8 N about it), MuJoCo's force within 0.5° of the smooth normal
-    (measured 0.01° to 0.07°) and of kdgc's force (0.1°)."""
+    """The Panda holds 10 N on the slope of the waves (1 mm tip sphere): the normal force
+    (its mean over the last 50 ms) within 1 % on both engines and along the smooth normal
+    within 0.5°, MuJoCo's force along kdgc's within 0.05°, and the tip as deep on both
+    (MuJoCo's smooth contact is kdgc's penetration: 1e-4 m within 2 %, the soft
+    constraint's raised mass aside)."""
     p0, z0, y0 = _panda_waves()
     surf = waves(z0, y0, region=_region(p0))
     a, b = _press(surf, phase, "kdgc"), _press(surf, phase, "mujoco")
     assert a.meta["complete"] and b.meta["complete"]
+    assert b.meta["height_field"] == "smooth"
     for res in (a, b):
         f = res.f[-50:, :3].mean(axis=0)
         g = surf.jacobian(res.p[-1])[0]
@@ -256,20 +262,21 @@ def test_mujoco_presses_like_kdgc_on_the_waves(phase):
         assert f @ n == pytest.approx(10.0, rel=0.01)
         assert np.degrees(np.arccos(min(1.0, f @ n / np.linalg.norm(f)))) < 0.5
     fa, fb = a.f[-50:, :3].mean(axis=0), b.f[-50:, :3].mean(axis=0)
-    assert np.degrees(np.arccos(min(1.0, fa @ fb / np.linalg.norm(fa) / np.linalg.norm(fb)))) < 0.5
-    # the tip presses less deep on MuJoCo (several facets touched: a stiffer contact)
+    assert np.degrees(np.arccos(min(1.0, fa @ fb / np.linalg.norm(fa) / np.linalg.norm(fb)))) < 0.05
     depth = kdgc.SpringDamperContact(surf).penetration
     assert depth(a.p[-1])[0] == pytest.approx(1e-4, rel=1e-3)
-    assert 0.2e-4 < depth(b.p[-1])[0] <= 1.02e-4
+    assert depth(b.p[-1])[0] == pytest.approx(1e-4, rel=0.02)
 
 
 def test_sliding_across_the_waves_on_both_engines():
     """10 N while the tip slides 5 cm across the waves at 5 cm/s (LSPB in y, the point on
-    the surface): both engines complete and track the path within 0.15 mm. kdgc's normal
-    force stays 10 N; MuJoCo's averages 10 N within 1 % but its facets make it rough
-    (measured: between 1.9 and 24.6 N, standard deviation 1.9 N, as the facets under the
-    tip come and go; its direction within 0.52° of the smooth normal; tracking within
-    93 µm, kdgc's 55 µm)."""
+    the surface): every engine completes and tracks the path within 0.15 mm. kdgc's
+    normal force stays 10 N within 0.01 N, MuJoCo's with the smooth contact within
+    0.05 N, along the smooth normal within 0.05°. MuJoCo's own height field
+    (``height_field="facets"``) averages 10 N within 1 % but its facets make the force
+    rough, as the prisms under the tip come and go (measured: between 1.9 and 24.6 N,
+    standard deviation 1.9 N; its direction within 0.52° of the smooth normal): the reason
+    the smooth contact is the default."""
     robot = _panda()
     p0, z0, y0 = _panda_waves()
     surf = waves(z0, y0, region=_region(p0))
@@ -287,8 +294,10 @@ def test_sliding_across_the_waves_on_both_engines():
                                  null=kdgc.Manipulability(10.0))
     contact = kdgc.SpringDamperContact(surf, 1e5, 100.0)
     out = {}
-    for engine in ("kdgc", "mujoco"):
-        with warnings.catch_warnings():  # (MuJoCo's rough force is judged below)
+    engines = {"kdgc": "kdgc", "smooth": kdgc.MuJoCo(),
+               "facets": kdgc.MuJoCo(height_field="facets")}
+    for name, engine in engines.items():
+        with warnings.catch_warnings():  # (the facets' rough force is judged below)
             warnings.simplefilter("ignore", kdgc.KdgcWarning)
             res = kdgc.simulate(robot, ctrl, contact, duration=1.7, engine=engine)
         assert res.meta["complete"]
@@ -300,15 +309,17 @@ def test_sliding_across_the_waves_on_both_engines():
         fn = np.einsum("ij,ij->i", f, n)
         err = np.abs(res.p[sliding, 1] - [path(t)[0][1] for t in res.t[sliding]])
         assert err.max() < 1.5e-4
-        out[engine] = fn, f, n
-    fn, f, n = out["kdgc"]
+        out[name] = fn, np.degrees(np.arccos(np.clip(fn / np.linalg.norm(f, axis=1), -1, 1)))
+    fn, angle = out["kdgc"]
     np.testing.assert_allclose(fn, 10.0, atol=0.01)
-    fn, f, n = out["mujoco"]
+    fn, angle = out["smooth"]
+    np.testing.assert_allclose(fn, 10.0, atol=0.05)
+    assert angle.max() < 0.05
+    fn, angle = out["facets"]
     assert fn.mean() == pytest.approx(10.0, rel=0.01)
     assert fn.min() > 0.5 and fn.max() < 35.0 and fn.std() < 3.5
-    firm = fn > 5.0
-    angle = np.degrees(np.arccos(np.clip(fn[firm] / np.linalg.norm(f[firm], axis=1), -1, 1)))
-    assert angle.max() < 1.0
+    assert fn.std() > 0.5  # rough: what the smooth contact removes
+    assert angle[fn > 5.0].max() < 1.0
 
 
 def test_intersections_and_refusals_on_mujoco(cartesian):

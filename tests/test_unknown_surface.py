@@ -9,7 +9,7 @@ online from the friction-corrected force and the tip's velocity.
 * Ė_F is the estimate's own rate: n̂[k+1] − n̂[k] = dt ṅ̂[k] in a closed-loop run;
 * the acceptance runs (kdgc.experiments.unknown_surface): tilted plane at μ = 0.6, the
   cylinder slid around at μ = 0.3, a 20° wrong guess recovered, the flat-plane ablation
-  failing, and one run on MuJoCo;
+  failing, and two runs on MuJoCo (the tilted plane, the sinusoid);
 * the configuration errors, and reset().
 """
 
@@ -336,6 +336,19 @@ def test_acceptance_on_mujoco():
     assert res.meta["engine"] == "mujoco"
     assert not _meets(m), _meets(m)
     assert m["force_min"] > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*RUN_WARNINGS)
+def test_the_sinusoid_on_mujoco():
+    """The waves (1 cm, 10 cm period; a HeightField, whose contact MuJoCo takes from the
+    smooth surface), 12 cm across them at μ = 0.3: within every bound (on MuJoCo's own
+    height field, its facets, the contact was lost: docs/unknown_surface.md)."""
+    pytest.importorskip("mujoco")
+    res, m = _run("sine", 0.3, engine="mujoco", length=0.12)
+    assert res.meta["engine"] == "mujoco" and res.meta["height_field"] == "smooth"
+    assert not _meets(m), _meets(m)
+    assert m["force_min"] > 9.0
 
 
 # ------------------------------------------------------------------ errors, reset

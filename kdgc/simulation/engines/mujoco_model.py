@@ -73,6 +73,8 @@ class ModelParts:
         tip_geom: id of the tip sphere geom; tip_body: id of its body.
         surface_geoms: ids of the surface geoms, one per kdgc surface primitive.
         link_geoms: geom id → Pinocchio link name of the colliding link geometry.
+        height_fields: geom name → the kdgc HeightField a height field geom stands for
+            (:mod:`~kdgc.simulation.engines.mujoco_smooth` serves its contact with the tip).
         q_index, angle_index: how Pinocchio's q maps to MuJoCo's qpos (see
             :func:`to_qpos`).
     """
@@ -85,6 +87,7 @@ class ModelParts:
     link_names: dict = field(default_factory=dict)  # geom name → link name
     link_bodies: dict = field(default_factory=dict)  # geom name → MuJoCo body name
     surface_index: dict = field(default_factory=dict)  # geom name → index of its surface
+    height_fields: dict = field(default_factory=dict)  # geom name → its HeightField
     continuous: list = field(default_factory=list)  # (pinocchio idx_q, mujoco qpos idx)
     simple: tuple = ((), ())  # (pinocchio idx_q, mujoco qpos idx) of 1-dof joints
 
@@ -361,7 +364,8 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
     surface_names = parts.surface_names
     for k, surface in enumerate(surfaces):
         params = (contact_params or [{}] * len(surfaces))[k]
-        for j, desc in enumerate(_surface_geoms(surface, d, tip_radius)):
+        for j, (desc, leaf) in enumerate(zip(_surface_geoms(surface, d, tip_radius),
+                                             _leaves(surface), strict=True)):
             g = spec.worldbody.add_geom()
             g.name = f"kdgc_surface_{k}_{j}"
             g.type = {"plane": mj.mjtGeom.mjGEOM_PLANE, "sphere": mj.mjtGeom.mjGEOM_SPHERE,
@@ -374,6 +378,7 @@ def build_spec(robot: Robot, surfaces=(), *, tip_radius: float = 1e-3,
                 hf.nrow, hf.ncol, hf.size = desc["nrow"], desc["ncol"], desc["size"]
                 hf.userdata = desc["data"].ravel().tolist()
                 g.hfieldname = hf.name
+                parts.height_fields[g.name] = leaf
             else:
                 g.size = desc["size"]
             g.contype, g.conaffinity = 0, 0  # touched through explicit pairs only

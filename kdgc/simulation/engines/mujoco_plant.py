@@ -18,6 +18,7 @@ from kdgc._checks import as_scalar
 from kdgc.errors import ConfigurationError, ModelMismatch
 from kdgc.robot import LWA, Robot
 from kdgc.simulation.contact import Contacts, SpringDamperContact
+from kdgc.simulation.engines import mujoco_smooth
 from kdgc.simulation.engines.kdgc_engine import tip_views
 from kdgc.simulation.engines.mujoco_contact import DEFAULT_IMPEDANCE, contact_params, robot_force
 from kdgc.simulation.engines.mujoco_model import (
@@ -36,6 +37,8 @@ MODEL_RTOL = 1e-6
 #: the most MuJoCo steps per control period a run takes (a timestep of 1e-15 s would ask
 #: mj_step for 1e12 steps per period, more than it can count, and would never finish)
 MAX_STEPS_PER_PERIOD = 10**6
+#: how the MuJoCo engine's tip touches a HeightField (see MuJoCo's height_field)
+HEIGHT_FIELDS = ("smooth", "facets")
 
 
 class MuJoCo:
@@ -61,6 +64,12 @@ class MuJoCo:
             dynamics are checked against Pinocchio after it: an edit that changes them
             is refused.
         check: compare M(q) and h(q, v) with Pinocchio at start-up (default True).
+        height_field: how the tip touches a :class:`~kdgc.HeightField`: "smooth"
+            (default: one contact at the tip point from the surface itself, its exact
+            normal and kdgc's penetration φ/‖∇φ‖, handed to MuJoCo's solver,
+            :mod:`kdgc.simulation.engines.mujoco_smooth`) or "facets" (MuJoCo's own
+            height field: a contact per prism touched, so the force jumps at the facets'
+            edges; docs/mujoco.md "Height fields").
     """
 
     name = "mujoco"
@@ -68,7 +77,7 @@ class MuJoCo:
     def __init__(self, timestep: float | None = None, integrator: str = "RK4",
                  collisions: str = "tip", tip_radius: float = 1e-3,
                  impedance: float = DEFAULT_IMPEDANCE, friction_damping: float | None = None,
-                 edit=None, check: bool = True):
+                 edit=None, check: bool = True, height_field: str = "smooth"):
         self.timestep = None if timestep is None else as_scalar(timestep, "timestep")
         if self.timestep is not None and not self.timestep > 0:
             raise ConfigurationError(f"timestep must be > 0 [s], got {self.timestep}")
@@ -90,6 +99,11 @@ class MuJoCo:
         if not isinstance(check, bool | np.bool_):
             raise ConfigurationError(f"check must be True or False, got {check!r}")
         self.edit, self.check = edit, bool(check)
+        if not isinstance(height_field, str) or height_field not in HEIGHT_FIELDS:
+            raise ConfigurationError(
+                f"height_field must be 'smooth' (the contact from kdgc's surface) or "
+                f"'facets' (MuJoCo's own prisms), got {height_field!r}")
+        self.height_field = height_field
 
     def plant(self, robot: Robot, contact, dt: float, substeps: int):
         """The :class:`MujocoPlant` of one run: MuJoCo steps of ``timestep`` (default
@@ -104,11 +118,11 @@ class MuJoCo:
                 "integrator": self.integrator, "collisions": self.collisions,
                 "tip_radius": self.tip_radius, "impedance": self.impedance,
                 "friction_damping": self.friction_damping, "timestep": self.timestep,
-                "edited": self.edit is not None}
+                "edited": self.edit is not None, "height_field": self.height_field}
 
     def __repr__(self):
         return (f"MuJoCo(integrator={self.integrator!r}, collisions={self.collisions!r}, "
-                f"tip_radius={self.tip_radius})")
+                f"tip_radius={self.tip_radius}, height_field={self.height_field!r})")
 
 
 def _contact_models(contact) -> list:
@@ -240,7 +254,12 @@ class MujocoPlant:
                 f"(kdgc.simulation.engines.mujoco_plant.MAX_STEPS_PER_PERIOD); give "
                 f"MuJoCo(timestep=...) of at least {dt / MAX_STEPS_PER_PERIOD:g} s (the "
                 f"default, dt / substeps, is 1e-4 s at 1 kHz with 10 substeps)")
-        self.mjdata = mj.MjData(self.mjmodel)
+        self._smooth = engine.height_field == "smooth" and bool(parts.height_fields)
+        if self._smooth:
+            mujoco_smooth.register(self.mjmodel, {
+                (mj.mj_name2id(self.mjmodel, mj.mjtObj.mjOBJ_GEOM, name), parts.tip_geom): leaf
+                for name, leaf in parts.height_fields.items()})
+        self.mjdata = mujoco_smooth.new_data(self.mjmodel)
         self._mj = mj
         self.model, self.data = robot.model, robot.model.createData()
         self.tip_translation, self.tip_rotation = tip_views(robot, self.data)
@@ -291,6 +310,8 @@ class MujocoPlant:
             self._refuse_links_inside(q)
         self._load(q, v)
         mj.mj_forward(mjm, mjd)
+        if self._smooth:
+            mujoco_smooth.check(mjm)
         J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)
         f = np.zeros(self.m)
         tip = self.parts.tip_geom
@@ -350,6 +371,8 @@ class MujocoPlant:
             mj.mj_step(mjm, mjd, steps)
         finally:
             mj.set_mju_user_warning(previous)
+        if self._smooth:
+            mujoco_smooth.check(mjm)
         if mjd.warning[self._badqacc].number != bad:
             # MuJoCo met a non-finite acceleration and reset its state to qpos0: the run
             # diverged (simulate raises SimulationDiverged on the non-finite state)
