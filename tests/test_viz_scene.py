@@ -226,6 +226,37 @@ def test_ball_is_drawn_as_a_cap_around_the_path(experiment_run):
         == "SphereGeometry"
 
 
+@pytest.mark.parametrize("material", ["below", "above"])
+def test_height_field_is_drawn_over_the_paths_plan_view(material):
+    """A HeightField (waves 1 cm high): a mesh over the tip path's plan view plus the
+    margin, clipped to its region, its vertices on the surface, its normals out of the
+    material, its triangles facing along them; a path outside the region is refused."""
+    k = 2 * np.pi / 0.1
+    surf = kdgc.HeightField(lambda x, y: 0.3 + 0.01 * np.sin(k * y),
+                            lambda x, y: (0.0, 0.01 * k * np.cos(k * y)),
+                            lambda x, y: [[0.0, 0.0], [0.0, -0.01 * k**2 * np.sin(k * y)]],
+                            region=((0.3, 0.6), (-0.2, 0.2)), material=material)
+    path = np.array([[0.4, -0.05, 0.3], [0.45, 0.05, 0.31]])
+    parts = dict((name, geom) for name, geom, _ in
+                 shapes.surface_parts(surf, 3, path[0], path=path, margin=0.02))
+    mesh = parts["height_field"]
+    V, F = mesh.vertices.astype(float), mesh.faces
+    assert np.allclose(V[:, :2].min(axis=0), [0.38, -0.07])
+    assert np.allclose(V[:, :2].max(axis=0), [0.47, 0.07])
+    assert np.allclose(V[:, 2], [surf._h_at(x, y) for x, y in V[:, :2]], atol=1e-6)
+    n = mesh.normals.astype(float)
+    into = np.array([surf.split(v).E_F[:, 0] for v in V[::50]])
+    assert np.allclose(n[::50], -into, atol=1e-6)  # out of the material
+    tri = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert np.all(np.einsum("ij,ij->i", tri, n[F[:, 0]]) > 0)  # facing out
+    assert max(mesh.grid) <= shapes.HEIGHT_FIELD_VERTICES
+    assert "height_field_lines" in parts
+    whole = shapes.surface_parts(surf, 3, path[0])[0][1]  # no path: the whole region
+    assert np.allclose(whole.vertices[:, :2].max(axis=0), [0.6, 0.2])
+    with pytest.raises(kdgc.ConfigurationError, match="region"):
+        shapes.surface_parts(surf, 3, path[0], path=path + [1.0, 0.0, 0.0], margin=0.0)
+
+
 # ---------------------------------------------------------------- 3. page size
 def _in_view(scene, points, aspect=1.25):
     """Whether every point (k, 3) [m] is inside the camera's view (vertical field of view

@@ -208,9 +208,10 @@ class Scene:
 
         Plane: a thin slab (3-D) or a vertical wall slab (planar "xy" task);
         Sphere: a ball, or for the planar task a disc extruded along z;
-        Cylinder: a finite piece of it; Intersection: each part. With ``path``
-        only the part around the path is drawn (a square patch of a plane, a
-        wall as long as the path, a cap of a ball; see
+        Cylinder: a finite piece of it; HeightField: a mesh over its region;
+        Intersection: each part. With ``path`` only the part around the path is
+        drawn (a square patch of a plane, a wall as long as the path, a cap of a
+        ball, the height field over the path's plan view; see
         :func:`kdgc.viz.shapes.surface_parts`), so the robot stays visible.
 
         Args:

@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc.errors import ConfigurationError, SurfaceMismatch
-from kdgc.surfaces import Cylinder, Intersection, Plane, Sphere
+from kdgc.surfaces import Cylinder, HeightField, Intersection, Plane, Sphere
 
 EY = np.array([0.0, 1.0, 0.0])
 EZ = np.array([0.0, 0.0, 1.0])
@@ -31,6 +31,8 @@ PATCH_MARGIN_3D = 0.06
 PATCH_MARGIN_2D = 0.1
 #: smallest side [m] of a plane patch fitted to a path
 PATCH_MIN_SIDE = 0.2
+#: the most vertices along each side of a drawn HeightField patch
+HEIGHT_FIELD_VERTICES = 121
 
 
 def rotation_between(a, b) -> np.ndarray:
@@ -94,7 +96,9 @@ def surface_parts(surface, d: int, center, extent: float = 1.0, thickness: float
 
     Args:
         surface: :class:`~kdgc.Plane`, :class:`~kdgc.Sphere`,
-            :class:`~kdgc.Cylinder` or an :class:`~kdgc.Intersection` of them.
+            :class:`~kdgc.Cylinder`, :class:`~kdgc.HeightField` (a mesh over its region,
+            or over the path's plan view plus ``margin`` within it) or an
+            :class:`~kdgc.Intersection` of them.
         d: the task's position dimension (2 for planar "xy", 3 otherwise).
         center: where the scene happens (d,) or (3,) [m]; planes and cylinder
             axes are drawn around its projection.
@@ -174,9 +178,13 @@ def surface_parts(surface, d: int, center, extent: float = 1.0, thickness: float
         foot = surface.point + a * float(a @ (c3 - surface.point))
         return [("cylinder", mg.Cylinder(extent, surface.radius),
                  homogeneous(rotation_between(EY, a), foot))]
+    if isinstance(surface, HeightField):
+        patch = height_field_patch(surface, path, 0.0 if margin is None else margin)
+        return [("height_field", patch, np.eye(4)),
+                ("height_field_lines", patch_lines(patch), np.eye(4))]
     raise ConfigurationError(
-        f"cannot draw a {type(surface).__name__}: kdgc.viz draws Plane, Sphere, Cylinder "
-        "and their Intersection; pass surface=None to leave it out"
+        f"cannot draw a {type(surface).__name__}: kdgc.viz draws Plane, Sphere, Cylinder, "
+        "HeightField and their Intersection; pass surface=None to leave it out"
     )
 
 
@@ -416,6 +424,63 @@ def sphere_cap(center, radius: float, path, margin: float, rings: int = 18,
     geom = MeshGeometry(c + R * dirs, np.vstack(faces), dirs)
     geom.grid = (rings, segments)
     return geom
+
+
+def height_field_patch(surface: HeightField, path=None, margin: float = 0.0,
+                       vertices: int = HEIGHT_FIELD_VERTICES) -> MeshGeometry:
+    """A :class:`~kdgc.HeightField` as a mesh (world frame): over its region, or over the
+    plan view (x, y) of ``path`` (N, 3) [m] plus ``margin`` [m] clipped to the region; at
+    most ``vertices`` along each side, normals out of the material.
+
+    Raises:
+        ConfigurationError: the path's plan view lies outside the region.
+    """
+    (x0, x1), (y0, y1) = surface.region
+    if path is not None:
+        lo = np.asarray(path, dtype=float)[:, :2].min(axis=0) - margin
+        hi = np.asarray(path, dtype=float)[:, :2].max(axis=0) + margin
+        x0, y0 = max(x0, lo[0]), max(y0, lo[1])
+        x1, y1 = min(x1, hi[0]), min(y1, hi[1])
+        if not (x0 < x1 and y0 < y1):
+            raise ConfigurationError(
+                f"the path's plan view does not meet the HeightField's region "
+                f"{surface.region.tolist()} m: draw the surface without the path, or give "
+                f"the HeightField the region the tip goes through")
+    step = max(x1 - x0, y1 - y0) / (vertices - 1)
+    xs = np.linspace(x0, x1, max(2, int(np.ceil((x1 - x0) / step)) + 1))
+    ys = np.linspace(y0, y1, max(2, int(np.ceil((y1 - y0) / step)) + 1))
+    h = np.array([[surface._h_at(float(x), float(y)) for x in xs] for y in ys])
+    g = np.array([[surface._g_at(float(x), float(y)) for x in xs] for y in ys])
+    X, Y = np.meshgrid(xs, ys)
+    points = np.column_stack([X.ravel(), Y.ravel(), h.ravel()])
+    up = np.column_stack([-g[..., 0].ravel(), -g[..., 1].ravel(), np.ones(X.size)])
+    normals = surface.sign * up / np.linalg.norm(up, axis=1, keepdims=True)
+    nx = len(xs)
+    r, c = np.meshgrid(np.arange(len(ys) - 1), np.arange(nx - 1), indexing="ij")
+    a = (r * nx + c).ravel()
+    faces = np.vstack([np.column_stack([a, a + 1, a + nx + 1]),
+                       np.column_stack([a, a + nx + 1, a + nx])])
+    if surface.sign < 0:  # seen from below: the other winding
+        faces = faces[:, ::-1]
+    geom = MeshGeometry(points, faces, normals)
+    geom.grid = (len(ys), nx)
+    return geom
+
+
+def patch_lines(patch: MeshGeometry, color: int = 0x8C6D3F, lines: int = 6):
+    """Line segments along a few rows and columns of a :func:`height_field_patch` (they
+    show its relief through the translucent surface)."""
+    ny, nx = patch.grid
+    v = patch.vertices
+    segs = []
+    for i in np.unique(np.linspace(0, ny - 1, lines).round().astype(int)):
+        row = i * nx + np.arange(nx)
+        segs.append(np.column_stack([row[:-1], row[1:]]))
+    for j in np.unique(np.linspace(0, nx - 1, lines).round().astype(int)):
+        col = np.arange(ny) * nx + j
+        segs.append(np.column_stack([col[:-1], col[1:]]))
+    pts = v[np.vstack(segs).ravel()].astype(np.float32)
+    return mg.LineSegments(mg.PointsGeometry(pts.T), mg.LineBasicMaterial(color=color))
 
 
 def cap_lines(cap: MeshGeometry, color: int = 0x8C6D3F, parallels: int = 3,
