@@ -155,6 +155,14 @@ class Franka:
         if realtime not in ("ignore", "enforce"):
             raise ConfigurationError(f"realtime must be 'ignore' or 'enforce' (a real-time "
                                      f"kernel, on a real robot), got {realtime!r}")
+        if not isinstance(watchdog, bool | np.bool_):
+            raise ConfigurationError(f"watchdog must be True or False, got {watchdog!r}")
+        if cpu_latency is not None and (isinstance(cpu_latency, bool | np.bool_)
+                                        or not isinstance(cpu_latency, int | np.integer)
+                                        or cpu_latency < 0):
+            raise ConfigurationError(f"cpu_latency must be None or a whole number of "
+                                     f"microseconds >= 0 (0: no deep idle states while "
+                                     f"connected), got {cpu_latency!r}")
         self.robot = load_robot("fr3") if robot is None else require_robot(robot)
         if self.robot.nv != 7:
             raise ConfigurationError(f"a Franka has 7 joints, the robot model "
@@ -179,14 +187,6 @@ class Franka:
         self.read_returns: list[float] = []
         # the time each writeOnce took [s] (libfranka's send: not the loop's own time)
         self.write_times: list[float] = []
-        if not isinstance(watchdog, bool | np.bool_):
-            raise ConfigurationError(f"watchdog must be True or False, got {watchdog!r}")
-        if cpu_latency is not None and (isinstance(cpu_latency, bool | np.bool_)
-                                        or not isinstance(cpu_latency, int | np.integer)
-                                        or cpu_latency < 0):
-            raise ConfigurationError(f"cpu_latency must be None or a whole number of "
-                                     f"microseconds >= 0 (0: no deep idle states while "
-                                     f"connected), got {cpu_latency!r}")
         self._latency = _hold_cpu_latency(cpu_latency)
         self.cpu_latency = None if self._latency is None else int(cpu_latency)
         self._watchdog = None
