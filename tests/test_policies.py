@@ -172,6 +172,50 @@ def test_without_contact_loss_policy_the_arm_flies_off(planar3):
 def test_contact_loss_validation():
     with pytest.raises(kdgc.ConfigurationError, match="approach_speed"):
         kdgc.ContactLoss(approach_speed=0.0)
+    with pytest.raises(kdgc.ConfigurationError, match="ramp must be >= 0"):
+        kdgc.ContactLoss(ramp=-0.1)
+    assert kdgc.ContactLoss().ramp == 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["numpy", "auto"])
+def test_a_ramp_after_contact_takes_the_overshoot_out(planar3, wall_removed, backend):
+    """The wall removed and another one appearing 2 cm further (the fixture's run), with
+    ContactLoss(ramp=0.1): after the re-contact the reference the loop meets is
+    f_0 + w (f_d − f_0), w = 3s² − 2s³, f_0 the largest force read since engaging (at
+    least the threshold, at most f_d: the recorded reference, to 1e-12), the contact held
+    through the blend, and the peak force is the impact's (55.4 N, the tip meeting the
+    wall at 5 cm/s) where the step to f_d overshot to 82.5 N; both steps give the same run
+    (τ to 1e-10)."""
+    c1 = kdgc.SpringDamperContact(WALL, 1e5, 100.0, active=lambda t: t < 0.5)
+    c2 = kdgc.SpringDamperContact(kdgc.Plane([0.42, 0.0], [1.0, 0.0]), 1e5, 100.0,
+                                  active=lambda t: t >= 0.6)
+    cl = kdgc.ContactLoss(approach_speed=APPROACH, ramp=0.1)
+    ctrl = _paper_hybrid(planar3, contact_loss=cl, backend=backend)
+    with pytest.warns(kdgc.KdgcWarning, match="contact"):
+        res = kdgc.simulate(planar3, ctrl, kdgc.Contacts(c1, c2), duration=1.5)
+    t, D = res.t, res.diagnostics
+    inc = np.ravel(D["in_contact"]) > 0.5
+    back = np.flatnonzero(inc[1:] & ~inc[:-1] & (t[1:] >= 0.6))[0] + 1  # the new wall
+    assert inc[back:].all()  # engaged from there on
+    s = np.clip((t[back:] - t[back]) / cl.ramp, 0.0, 1.0)
+    w = s * s * (3.0 - 2.0 * s)
+    f_d = np.array([ctrl.force(x)[0][0] for x in t[back:]])  # the reference, along E_F
+    f_0 = np.maximum(cl.threshold, np.maximum.accumulate(np.ravel(D["f_F"])[back:]))
+    start = np.minimum(f_0, f_d)
+    np.testing.assert_allclose(np.ravel(D["f_F_d"])[back:], start + w * (f_d - start),
+                               rtol=0, atol=1e-12)
+    peak, step = res.f[back:, 0].max(), wall_removed.f[t >= 0.6, 0].max()
+    assert peak < 60.0 and step > 75.0  # measured 55.4 N (the impact's), 82.5 N
+    assert res.f[-1, 0] == pytest.approx(50.0, abs=0.1)
+    if backend == "numpy":
+        _RAMP_RUNS["numpy"] = res.tau
+    elif "numpy" in _RAMP_RUNS:
+        ref = _RAMP_RUNS["numpy"]
+        assert np.abs(res.tau - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+_RAMP_RUNS: dict = {}
 
 
 # -------------------------------------------------------------- torque limits

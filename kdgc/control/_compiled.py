@@ -38,6 +38,7 @@ from kdgc.control._layout import (
     BAD_TAU,
     BAD_V,
     F_CL_GAIN,
+    F_CL_RAMP,
     F_CL_SPEED,
     F_CL_THRESHOLD,
     F_DT,
@@ -204,6 +205,7 @@ from kdgc.control._layout import (
     SINGULAR,
     SOB_CLOCK_SET,
     SOB_CLOCK_T,
+    SOB_ENGAGED,
     SOB_FLAG_OBS,
     SOB_FLAG_PREV,
     SOB_STUCK,
@@ -1219,6 +1221,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         rnew[i] = B[srg + i]
     ringing = 0  # which of its tests fired: 0, RING_GROWTH or RING_BOUNCED
     growth = 0.0
+    t_engaged = B[sob_ + SOB_ENGAGED]  # when the force loop last engaged (ContactLoss.ramp)
+    rf0, o = _take(W, o, max(k, 1))  # the blend's start f_0 along E_F (k)
+    of0_ = sob_ + NSOB + 2 * m + 4 * n + n * n  # (the observers' state's "f0" part)
+    for j in range(k):
+        rf0[j] = B[of0_ + j]
     if force:  # the force front end of the laws that command a force (hybrid, osc)
         frc = I[I_FRC]
         if frc != FRC_NONE:
@@ -1310,9 +1317,17 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                 fl[i] = f[i] - f_c[i] + a[i]
         all_in = True
         _mv_to(E_F.T, fl, tk)  # E_Fᵀ f, as the force loop reads it
+        thr_loss = B[F_CL_THRESHOLD]  # (numpy_step.contact_threshold: half while blending)
+        if B[F_CL_RAMP] > 0.0 and t - t_engaged < B[F_CL_RAMP]:
+            engaged = k > 0
+            for j in range(k):
+                if not contact[j] > 0.5:
+                    engaged = False
+            if engaged:
+                thr_loss = 0.5 * B[F_CL_THRESHOLD]
         for j in range(k):
             incontact[j] = 1.0
-            if I[I_CL] != 0 and not tk[j] > B[F_CL_THRESHOLD]:
+            if I[I_CL] != 0 and not tk[j] > thr_loss:
                 incontact[j] = 0.0
                 all_in = False
         task_contact = all_in
@@ -1322,6 +1337,35 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             all_in = False
         if not all_in:
             zF[:] = 0.0  # anti-windup: the force integral restarts from zero
+        # the force reference blended in after the loop engages (numpy_step.engaged_ramp)
+        if I[I_CL] != 0 and B[F_CL_RAMP] > 0.0 and k > 0 and all_in:
+            was_in = True
+            for j in range(k):
+                if not contact[j] > 0.5:
+                    was_in = False
+            thr = B[F_CL_THRESHOLD]
+            if not was_in:
+                t_engaged = t
+            for j in range(k):  # f_0: the largest force read since engaging (f_loop: E_Fᵀ)
+                s = 0.0
+                for i in range(m):
+                    s += E_F[i, j] * fl[i]
+                if not was_in:
+                    rf0[j] = max(thr, s)
+                else:
+                    rf0[j] = max(B[of0_ + j], s)
+            x = (t - t_engaged) / B[F_CL_RAMP]
+            if x < 1.0:
+                w = x * x * (3.0 - 2.0 * x) if x > 0.0 else 0.0
+                _mv_to(E_F.T, f_d, tk)
+                for j in range(k):
+                    start = min(rf0[j], tk[j])
+                    tk[j] = start + w * (tk[j] - start) - tk[j]
+                for i in range(m):
+                    s = 0.0
+                    for j in range(k):
+                        s += E_F[i, j] * tk[j]
+                    f_d[i] += s
         # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
         if not stuck:  # (anti-windup: held while the arm is stuck)
             _proj_to(E_P, e, tl, tm)
@@ -1551,6 +1595,9 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     if force:  # the contact mask of this step (ctrl.in_contact), the ringing monitor
         B[oi + O_HYBRID_DONE] = 1.0
         contact[:] = incontact
+        B[sob_ + SOB_ENGAGED] = t_engaged
+        for j in range(k):
+            B[of0_ + j] = rf0[j]
         for i in range(nrg):
             B[srg + i] = rnew[i]
         if ringing > 0 and not B[srg + SRG_WARNED] > 0.5:  # the first time: it warns

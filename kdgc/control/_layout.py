@@ -81,7 +81,8 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC, SEG_SURFACE = 0, 1, 2, 3, 4
  F_RING_FAST, F_RING_SLOW, F_RING_RATIO, F_RING_FLOOR, F_RING_STEPS,  # (policies.RING_*)
  F_FRIC_ALPHA,                                                       # (JointFriction.cutoff)
  F_RING_BOUNCE, F_RING_FORCE_MIN, F_RING_BOUNCE_STEPS,               # (policies.RING_*)
- NF_SCALAR) = range(28)
+ F_CL_RAMP,                                                          # (ContactLoss.ramp)
+ NF_SCALAR) = range(29)
 
 # --- output B[I_OINFO + O_*] ---------------------------------------------------------------
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
@@ -159,7 +160,7 @@ def workspace_size(n: int, m: int) -> int:
 
 def observer_size(n: int, m: int) -> int:
     """Floats of the observers' state (:data:`SOB_*` offsets within it)."""
-    return 2 * m + NSOB + 4 * n + n * n
+    return 3 * m + NSOB + 4 * n + n * n
 
 
 #: the observers' state at B[I[I_SOB] + ...] (the force observer's and the joint friction
@@ -167,12 +168,14 @@ def observer_size(n: int, m: int) -> int:
 #: flag, the previous call's "set" flag and t (written by the observing steps), the last
 #: accepted call's t and its "set" flag (every controller: t must not go backwards), the
 #: stuck-arm detector's count of observer steps in a row above its threshold, its flag and
-#: whether it has warned; then the fusion state s (m, world axes: its E_P part for the
-#: tangential estimate, its E_F part for the normal one), the previous observer output
+#: whether it has warned, the time the force loop last engaged (ContactLoss.ramp); then
+#: the fusion state s (m, world axes: its E_P part for the tangential estimate, its E_F
+#: part for the normal one), the previous observer output
 #: f_obs (m), then v (n), τ (n, after saturation), h (n, with the compensated friction) and
-#: M (n×n, row-major) of that call, and the joint friction estimate τ̂_f (n) it compensated
+#: M (n×n, row-major) of that call, the joint friction estimate τ̂_f (n) it compensated,
+#: and the start of ContactLoss.ramp's blend along each force direction (k of m floats)
 (SOB_FLAG_OBS, SOB_FLAG_PREV, SOB_T, SOB_CLOCK_T, SOB_CLOCK_SET, SOB_STUCK_N, SOB_STUCK,
- SOB_WARNED, NSOB) = range(9)
+ SOB_WARNED, SOB_ENGAGED, NSOB) = range(10)
 
 
 def observer_offsets(n: int, m: int) -> dict:
@@ -180,7 +183,7 @@ def observer_offsets(n: int, m: int) -> dict:
     o = NSOB
     out = {"flag_obs": SOB_FLAG_OBS, "flag_prev": SOB_FLAG_PREV, "t": SOB_T}
     for name, size in (("s", m), ("f_obs", m), ("v", n), ("tau", n), ("h", n), ("M", n * n),
-                       ("fric", n)):
+                       ("fric", n), ("f0", m)):
         out[name] = o
         o += size
     return out

@@ -71,6 +71,9 @@ _INF = float("inf")
 #: the hybrid law's approach speed [m/s] along the guess of an UnknownSurface (its default
 #: ContactLoss policy): an impact of about (D + √(K m)) v, some 7 N on a 1e5 N/m table
 UNKNOWN_APPROACH_SPEED = 0.01
+#: the blend [s] of the force reference after the first contact on an UnknownSurface (its
+#: default ContactLoss.ramp): f_d rises from the threshold instead of stepping to it
+UNKNOWN_RAMP = 0.1
 _nd = np.ndarray
 # Pinocchio's per-step calls, bound once
 _jjtv, _crba, _nle = pin.computeJointJacobiansTimeVariation, pin.crba, pin.nonLinearEffects
@@ -815,7 +818,8 @@ class HybridController(_KDGCController):
         if contact_loss is None and isinstance(surface, UnknownSurface):
             # an unknown surface: approach along the guess until the first contact
             contact_loss = ContactLoss(threshold=surface.threshold,
-                                       approach_speed=UNKNOWN_APPROACH_SPEED)
+                                       approach_speed=UNKNOWN_APPROACH_SPEED,
+                                       ramp=UNKNOWN_RAMP)
         self.contact_loss = contact_loss
         super().__init__(robot, surface, position, null, dt, diagnostics, use_Edot,
                          singularity, torque_limit, force_filter, backend, tangential, normal,

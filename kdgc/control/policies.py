@@ -88,21 +88,42 @@ class ContactLoss:
     integrator would give. The impact force is set by the approach speed
     (≈ (D_env + √(K_env m_eff)) v_app for a spring-damper surface).
 
+    With ``ramp`` = T > 0 the demanded force is blended in after the force loop engages
+    (every force direction in contact after a period where one was not, the first
+    contact included): along each force direction j,
+
+        f_d,j ← f_th + w (f_d,j − f_th),   w = 3s² − 2s³,  s = min((t − t_c)/T, 1),
+
+    t_c [s] the period it engaged, f_th the threshold: the reference the force loop meets
+    rises smoothly from the force it found at contact to f_d instead of stepping to it (a
+    step excites the force loop's least damped mode: fitted gains at a damping ratio of
+    0.1-0.2 overshoot by 50-70 %). While it blends the contact is lost only below half the
+    threshold (the blend starts at the threshold, where a noisy force would end it at
+    once). ``diagnostics["f_d"]`` and ``["f_F_d"]`` hold the blended reference. T = 0 (the
+    default) leaves f_d and the test as they were.
+
     Attributes:
         threshold: contact is declared when E_Fᵀ f > threshold [N].
         approach_speed: v_app [m/s] > 0 along E_F (into the surface).
         gain: K_v [1/s] of the approach-velocity loop.
+        ramp: T [s] >= 0, the blend of f_d after the force loop engages (0: none).
     """
 
     threshold: float = 1.0
     approach_speed: float = 0.05
     gain: float = 50.0
+    ramp: float = 0.0
 
     def __post_init__(self):
         for name in ("threshold", "approach_speed", "gain"):
             x = as_scalar(getattr(self, name), name)
             if x <= 0:
                 raise ConfigurationError(f"ContactLoss.{name} must be > 0, got {x}")
+        x = as_scalar(self.ramp, "ramp")
+        if not x >= 0:
+            raise ConfigurationError(
+                f"ContactLoss.ramp must be >= 0 [s] (0: no blend of the force reference after "
+                f"contact), got {x}")
 
 
 def torque_limits(robot, torque_limit) -> np.ndarray | None:

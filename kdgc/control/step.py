@@ -395,6 +395,7 @@ class Packed:
         self.obs_h = self.obs[offs["h"]:offs["h"] + n]
         self.obs_M = self.obs[offs["M"]:offs["M"] + n * n].reshape(n, n)
         self.obs_fric = self.obs[offs["fric"]:offs["fric"] + n]  # the friction estimate
+        self.obs_f0 = self.obs[offs["f0"]:offs["f0"] + m]  # ContactLoss.ramp's start
         self.ring = B[I[L.I_SRG]:I[L.I_SRG] + L.ring_size(k)]  # the ringing monitor
         self.task_state = B[I[L.I_STK]:I[L.I_STK] + (TK.NSTATE if spec.task is not None else 0)]
         self.normal_state = B[I[L.I_SNE]:I[L.I_SNE] + (NK.NSTATE if spec.estimated else 0)]
@@ -459,8 +460,8 @@ def _pack(spec: StepSpec) -> tuple[np.ndarray, np.ndarray]:
     F[L.F_SING_BLEND] = pol.damping.blend
     F[L.F_SING_MAX_FACTOR] = pol.damping.max_factor
     if cl is not None:
-        F[L.F_CL_THRESHOLD], F[L.F_CL_SPEED], F[L.F_CL_GAIN] = (
-            cl.threshold, cl.approach_speed, cl.gain)
+        F[L.F_CL_THRESHOLD], F[L.F_CL_SPEED], F[L.F_CL_GAIN], F[L.F_CL_RAMP] = (
+            cl.threshold, cl.approach_speed, cl.gain, cl.ramp)
     F[L.F_FILTER_ALPHA] = 0.0 if spec.filter_alpha is None else spec.filter_alpha
     F[L.F_TAN_ALPHA] = 0.0 if spec.tangential_alpha is None else spec.tangential_alpha
     F[L.F_NRM_ALPHA] = 0.0 if spec.normal_alpha is None else spec.normal_alpha

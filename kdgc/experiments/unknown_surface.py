@@ -54,6 +54,9 @@ GUESS = np.array([0.0, 0.0, -1.0])
 STIFFNESS, DAMPING, NOISE, THRESHOLD = 1e5, 100.0, 0.5, 3.0
 #: the approach speed along the guess [m/s]
 APPROACH = 0.02
+#: the blend of the force reference after the first contact [s] (ContactLoss.ramp: f_d
+#: rises from the threshold to 10 N instead of stepping, which overshot to 15-18 N)
+RAMP = 0.1
 #: the metrics start SETTLE [s] after the first contact
 SETTLE = 0.3
 #: the issue's bounds: the normal's angle (mean, 95th percentile) [deg], the normal force's
@@ -223,7 +226,7 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
     ctrl = HybridController(
         robot, surf, position=position,
         force=ConstantReference([FORCE]), null=Manipulability(10.0),
-        contact_loss=ContactLoss(threshold=THRESHOLD, approach_speed=APPROACH),
+        contact_loss=ContactLoss(threshold=THRESHOLD, approach_speed=APPROACH, ramp=RAMP),
         normal=NormalEstimate())
     contact = SpringDamperContact(c.surface, stiffness, DAMPING, friction=mu)
     duration = round(c.length / SPEED + BLEND + 0.6, 3)
