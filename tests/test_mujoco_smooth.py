@@ -99,6 +99,37 @@ def test_the_contact_is_kdgcs_penetration_and_normal(cartesian, material):
     p = np.array([0.0, 0.0, surf._h_at(0.0, 0.0)]) - 1e-4 * surf.split(
         np.array([0.0, 0.0, surf._h_at(0.0, 0.0)])).E_F[:, 0]
     assert _contacts(model, smooth, parts, cartesian, p) == []
+    # off the region (x within ±0.02 m, and a step beyond), 0.1 mm deep: none, as MuJoCo's
+    for x in (0.03, -0.05):
+        top = np.array([x, 0.01, surf._h_at(x, 0.01)])
+        p = top + 1e-4 * surf.split(top).E_F[:, 0]
+        assert _contacts(model, smooth, parts, cartesian, p) == []
+        assert _contacts(model, facets, parts, cartesian, p) == []
+
+
+def test_an_interrupt_in_the_narrow_phase_is_raised_after_mujocos_step(cartesian):
+    """A KeyboardInterrupt (Ctrl-C while MuJoCo steps) inside the surface's callable: the
+    call makes no contact (MuJoCo gets a count of 0, not an undefined one), and check()
+    raises the KeyboardInterrupt itself after the step."""
+    stop = {"now": False}
+
+    def height(x, y):
+        if stop["now"]:
+            raise KeyboardInterrupt
+        return -0.2 + 0.0 * x
+
+    surf = kdgc.HeightField(height, lambda x, y: (0.0, 0.0), lambda x, y: np.zeros((2, 2)),
+                            region=((-0.02, 0.02), (-0.02, 0.02)))
+    model, parts = _model(cartesian, surf)
+    mujoco_smooth.register(model, {(parts.surface_geoms[0], parts.tip_geom): surf})
+    data = mujoco_smooth.new_data(model)
+    p = np.array([0.0, 0.0, -0.2 - 1e-4])
+    assert len(_contacts(model, data, parts, cartesian, p)) == 1
+    stop["now"] = True
+    assert _contacts(model, data, parts, cartesian, p) == []
+    with pytest.raises(KeyboardInterrupt):
+        mujoco_smooth.check(model)
+    mujoco_smooth.check(model)  # (raised once)
 
 
 def test_an_unregistered_model_keeps_mujocos_height_field(cartesian):
@@ -170,6 +201,11 @@ def test_the_abi_is_read_from_the_headers(tmp_path):
         .replace("int g1, int g2,", "int g1, int g2, int flags,"))
     errors = mujoco_smooth._header_errors(str(tmp_path))
     assert len(errors) == 2 and "mjPreContact" in errors[0] and "mjfCollision" in errors[1]
+    # a field of another type before the first: seen too
+    (tmp_path / "mjdata.h").write_text(
+        text.replace("mjtNum dist;", "int geom[2];\n  mjtNum dist;", 1))
+    errors = mujoco_smooth._header_errors(str(tmp_path))
+    assert len(errors) == 1 and "'int', 'geom', 2" in errors[0]
     assert "cannot be read" in mujoco_smooth._header_errors(str(tmp_path / "none"))[0]
 
 

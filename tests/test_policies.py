@@ -172,14 +172,16 @@ def test_without_contact_loss_policy_the_arm_flies_off(planar3):
 def test_contact_loss_validation():
     with pytest.raises(kdgc.ConfigurationError, match="approach_speed"):
         kdgc.ContactLoss(approach_speed=0.0)
-    with pytest.raises(kdgc.ConfigurationError, match="ramp must be >= 0"):
+    with pytest.raises(kdgc.ConfigurationError, match="ramp must be a finite number >= 0"):
         kdgc.ContactLoss(ramp=-0.1)
+    for bad in (np.inf, np.nan):
+        with pytest.raises(kdgc.KdgcError, match="ramp"):
+            kdgc.ContactLoss(ramp=bad)
     assert kdgc.ContactLoss().ramp == 0.0
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("backend", ["numpy", "auto"])
-def test_a_ramp_after_contact_takes_the_overshoot_out(planar3, wall_removed, backend):
+def test_a_ramp_after_contact_takes_the_overshoot_out(planar3, wall_removed):
     """The wall removed and another one appearing 2 cm further (the fixture's run), with
     ContactLoss(ramp=0.1): after the re-contact the reference the loop meets is
     f_0 + w (f_d − f_0), w = 3s² − 2s³, f_0 the largest force read since engaging (at
@@ -191,9 +193,14 @@ def test_a_ramp_after_contact_takes_the_overshoot_out(planar3, wall_removed, bac
     c2 = kdgc.SpringDamperContact(kdgc.Plane([0.42, 0.0], [1.0, 0.0]), 1e5, 100.0,
                                   active=lambda t: t >= 0.6)
     cl = kdgc.ContactLoss(approach_speed=APPROACH, ramp=0.1)
-    ctrl = _paper_hybrid(planar3, contact_loss=cl, backend=backend)
-    with pytest.warns(kdgc.KdgcWarning, match="contact"):
-        res = kdgc.simulate(planar3, ctrl, kdgc.Contacts(c1, c2), duration=1.5)
+    runs = {}
+    for backend in ("numpy", "numba"):  # (numba: the compiled step, or an error)
+        ctrl = _paper_hybrid(planar3, contact_loss=cl, backend=backend)
+        with pytest.warns(kdgc.KdgcWarning, match="contact"):
+            runs[backend] = kdgc.simulate(planar3, ctrl, kdgc.Contacts(c1, c2), duration=1.5)
+    ref = runs["numpy"].tau  # both steps give the same run
+    assert np.abs(runs["numba"].tau - ref).max() <= 1e-10 * np.abs(ref).max()
+    res = runs["numba"]
     t, D = res.t, res.diagnostics
     inc = np.ravel(D["in_contact"]) > 0.5
     back = np.flatnonzero(inc[1:] & ~inc[:-1] & (t[1:] >= 0.6))[0] + 1  # the new wall
@@ -208,14 +215,8 @@ def test_a_ramp_after_contact_takes_the_overshoot_out(planar3, wall_removed, bac
     peak, step = res.f[back:, 0].max(), wall_removed.f[t >= 0.6, 0].max()
     assert peak < 60.0 and step > 75.0  # measured 55.4 N (the impact's), 82.5 N
     assert res.f[-1, 0] == pytest.approx(50.0, abs=0.1)
-    if backend == "numpy":
-        _RAMP_RUNS["numpy"] = res.tau
-    elif "numpy" in _RAMP_RUNS:
-        ref = _RAMP_RUNS["numpy"]
-        assert np.abs(res.tau - ref).max() <= 1e-10 * np.abs(ref).max()
 
 
-_RAMP_RUNS: dict = {}
 
 
 # -------------------------------------------------------------- torque limits

@@ -5,6 +5,7 @@ controller; ``None`` switches a policy off.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,10 +93,13 @@ class ContactLoss:
     (every force direction in contact after a period where one was not, the first
     contact included): along each force direction j,
 
-        f_d,j ← f_th + w (f_d,j − f_th),   w = 3s² − 2s³,  s = min((t − t_c)/T, 1),
+        f_d,j ← f_0,j + w (f_d,j − f_0,j),   w = 3s² − 2s³,  s = min((t − t_c)/T, 1),
 
-    t_c [s] the period it engaged, f_th the threshold: the reference the force loop meets
-    rises smoothly from the force it found at contact to f_d instead of stepping to it (a
+    t_c [s] the period it engaged, f_0,j [N] the largest force the loop has read along j
+    since then, at least the threshold and at most f_d,j (it never asks for less than an
+    impact pressed, which would pull the tip off again): the reference the force loop
+    meets rises smoothly from the force it found at contact to f_d instead of stepping
+    to it (a
     step excites the force loop's least damped mode: fitted gains at a damping ratio of
     0.1-0.2 overshoot by 50-70 %). While it blends the contact is lost only below half the
     threshold (the blend starts at the threshold, where a noisy force would end it at
@@ -120,10 +124,10 @@ class ContactLoss:
             if x <= 0:
                 raise ConfigurationError(f"ContactLoss.{name} must be > 0, got {x}")
         x = as_scalar(self.ramp, "ramp")
-        if not x >= 0:
+        if not (x >= 0 and math.isfinite(x)):
             raise ConfigurationError(
-                f"ContactLoss.ramp must be >= 0 [s] (0: no blend of the force reference after "
-                f"contact), got {x}")
+                f"ContactLoss.ramp must be a finite number >= 0 [s] (0: no blend of the force "
+                f"reference after contact), got {x}")
 
 
 def torque_limits(robot, torque_limit) -> np.ndarray | None:

@@ -437,8 +437,10 @@ def height_field_patch(surface: HeightField, path=None, margin: float = 0.0,
     """
     (x0, x1), (y0, y1) = surface.region
     if path is not None:
-        lo = np.asarray(path, dtype=float)[:, :2].min(axis=0) - margin
-        hi = np.asarray(path, dtype=float)[:, :2].max(axis=0) + margin
+        # the plan view plus the margin, at least two of the surface's steps wide
+        half = np.maximum(margin, surface.spacing)
+        lo = np.asarray(path, dtype=float)[:, :2].min(axis=0) - half
+        hi = np.asarray(path, dtype=float)[:, :2].max(axis=0) + half
         x0, y0 = max(x0, lo[0]), max(y0, lo[1])
         x1, y1 = min(x1, hi[0]), min(y1, hi[1])
         if not (x0 < x1 and y0 < y1):
@@ -447,8 +449,8 @@ def height_field_patch(surface: HeightField, path=None, margin: float = 0.0,
                 f"{surface.region.tolist()} m: draw the surface without the path, or give "
                 f"the HeightField the region the tip goes through")
     step = max(x1 - x0, y1 - y0) / (vertices - 1)
-    xs = np.linspace(x0, x1, max(2, int(np.ceil((x1 - x0) / step)) + 1))
-    ys = np.linspace(y0, y1, max(2, int(np.ceil((y1 - y0) / step)) + 1))
+    xs = np.linspace(x0, x1, max(2, int(np.ceil((x1 - x0) / step - 1e-9)) + 1))
+    ys = np.linspace(y0, y1, max(2, int(np.ceil((y1 - y0) / step - 1e-9)) + 1))
     h = np.array([[surface._h_at(float(x), float(y)) for x in xs] for y in ys])
     g = np.array([[surface._g_at(float(x), float(y)) for x in xs] for y in ys])
     X, Y = np.meshgrid(xs, ys)
