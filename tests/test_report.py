@@ -578,3 +578,35 @@ def test_a_force_step_on_the_surface_is_flagged_and_the_ramp_is_not(ur10):
     ramp = np.linalg.norm(res.f, axis=1)
     assert ramp.max() <= 1.05 * np.abs(res.diagnostics["f_F_d"]).max()
     assert rep.values["effort_limit"] < 0.3
+
+
+@pytest.mark.slow
+def test_a_sensor_bias_is_named_in_the_warning():
+    """The Panda on a table, the tip at 0 N on it, a force sensor reading 5 N of pressing
+    it does not apply (bias −5 N along z): the hybrid law pulls away, comes back and
+    slams the table; the end-of-run warning names the likely cause, the observer's 5 N
+    (median) of unexplained force, and the report has it (reported, not checked). The
+    same run with an unbiased sensor: no unexplained force, no warning."""
+    robot = kdgc.load_robot("panda", task="position", load_visuals=False)
+    p0 = robot.compute(robot.q0, np.zeros(7)).p
+    table = kdgc.Plane(p0, [0.0, 0.0, -1.0])
+    contact = kdgc.SpringDamperContact(table, 1e5, 100.0)
+
+    def run(bias):
+        ctrl = kdgc.HybridController(robot, table, position=kdgc.ConstantReference(p0),
+                                     force=kdgc.LSPB([0.0], [10.0], 0.3, 0.1),
+                                     null=kdgc.Manipulability(10.0))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = kdgc.simulate(robot, ctrl, contact, duration=0.6,
+                                sensor=kdgc.ForceSensor(bias=[0.0, 0.0, bias]))
+        return res, [str(w.message) for w in caught if issubclass(w.category, kdgc.KdgcWarning)]
+
+    res, said = run(-5.0)
+    rep = res.report()
+    assert rep.values["force_unexplained"] == pytest.approx(5.0, abs=0.05)
+    assert "force_unexplained" not in rep.flags  # (reported, not checked)
+    assert any("sensor bias" in s and "5 N (median)" in s for s in said), said
+    res, said = run(0.0)
+    assert res.report().values["force_unexplained"] < 0.05
+    assert not any("sensor bias" in s for s in said)

@@ -41,6 +41,12 @@ stuck_time             s       t>=0     time the controller's stuck-arm detector
 ringing_time           s       t>=0     time the controller's force-loop monitor saw a
                                         growing oscillation or a bouncing contact
                                         (diagnostic ``ringing``)
+force_unexplained      N       t>=0     median of ‖f_obs − f‖, the force the controller's
+                                        force observer finds from the model against the
+                                        sensor's (diagnostic ``f_unexplained``): a few
+                                        newtons held through a run is a sensor bias or an
+                                        unmodelled payload; reported, not checked (named
+                                        in the end-of-run warning, see warning_message)
 =====================  ======  =======  ===================================================
 
 "over" is the span of samples a value is taken over (:data:`SPANS`; the printed table
@@ -93,7 +99,7 @@ UNITS = {
     "null_err_max": "rad/s", "null_err_end": "rad/s", "peak_force": "N",
     "impact_speed": "m/s", "effort_ratio_max": "-", "effort_limit": "-",
     "contact_lost": "s", "saturated_fraction": "-", "link_contact_depth": "m",
-    "stuck_time": "s", "ringing_time": "s",
+    "stuck_time": "s", "ringing_time": "s", "force_unexplained": "N",
 }
 
 #: default bounds (a value above its bound is flagged; None: reported, not checked).
@@ -115,7 +121,12 @@ DEFAULT_BOUNDS = {
     "link_contact_depth": 0.0,  # [m] a link (not the tool) inside the surface (MuJoCo)
     "stuck_time": 0.0,          # [s] the arm did not move as commanded (a blocked joint)
     "ringing_time": 0.0,        # [s] the force loop rang with a growing amplitude, bounced
+    "force_unexplained": None,  # [N] a sensor bias, an unmodelled payload: reported
 }
+
+#: the median ‖f_obs − f‖ [N] above which the end-of-run warning of a run it flags for
+#: another reason names a sensor bias or an unmodelled payload as a likely cause
+FORCE_UNEXPLAINED_HINT = 2.0
 
 #: default bound of ``force_err_end``: the larger of 1 N and 5 % of the demanded force
 FORCE_ERR_END_ABS = 1.0  # [N]
@@ -135,7 +146,7 @@ SPANS = {
     "force_err_end": "end", "null_err_max": "window", "null_err_end": "end",
     "peak_force": "run", "impact_speed": "run", "effort_ratio_max": "run",
     "effort_limit": "run", "contact_lost": "run", "saturated_fraction": "run",
-    "link_contact_depth": "run",
+    "link_contact_depth": "run", "force_unexplained": "run",
 }
 
 #: a force direction is in contact while the force measured along it exceeds this [N]
@@ -489,6 +500,10 @@ def health_report(res, bounds: dict | None = None,
     if ringing is not None and T > 1:
         values["ringing_time"] = float(np.sum(ringing > 0.5)) * float(t[1] - t[0])
 
+    unexplained = _diag(res, "f_unexplained")  # (a hybrid controller's force observer)
+    if unexplained is not None and T:
+        values["force_unexplained"] = float(np.median(unexplained))
+
     values = {name: values[name] for name in UNITS if name in values}
     used = {name: bnd[name] for name in values}
     flags = tuple(name for name, val in values.items()
@@ -572,6 +587,14 @@ def warning_message(res, report: HealthReport) -> str | None:
             f"keep the links clear, e.g. with a null objective, or move the surface")
     if not parts:
         return None
+    unexplained = report.values.get("force_unexplained")
+    if unexplained is not None and unexplained > FORCE_UNEXPLAINED_HINT:
+        parts.append(
+            f"throughout the run the controller's force observer found a force "
+            f"{unexplained:.3g} N (median) away from the sensor's (diagnostics"
+            f"['f_unexplained']): a force sensor bias or a payload the model does not have "
+            f"is a likely cause; zero the sensor with the arm in free space, or identify the "
+            f"payload (kdgc.identify_payload) and give the robot its tool")
     return ("; ".join(parts) + " (res.report() lists every check; "
             "kdgc.simulation.report.health_report "
             "takes other bounds)")
@@ -593,5 +616,6 @@ def warn_if_unhealthy(res, stacklevel: int = 2) -> HealthReport:
 
 
 __all__ = ["CONTACT_THRESHOLD", "DEFAULT_BOUNDS", "FORCE_ERR_END_ABS", "FORCE_ERR_END_REL",
+           "FORCE_UNEXPLAINED_HINT",
            "PEAK_FORCE_ABS", "PEAK_FORCE_REL", "SPANS", "UNITS", "WARN_FLAGS", "HealthReport",
            "health_report", "warn_if_unhealthy", "warning_message"]
