@@ -26,6 +26,8 @@ COMMANDS = {
     "curved": ("curved --out DIR [--engine mujoco]", "curved surfaces with/without Ė; xArm 7"),
     "compare": ("compare --out DIR [--engine mujoco]",
                 "the KDGC hybrid law against the operational-space hybrid law"),
+    "unknown": ("unknown [SURFACE|all] --out DIR [--engine mujoco] [--mu MU]",
+                "a surface the controller is not told: the normal estimated online"),
     "view": ("view ROBOT|URDF [--tip FRAME] [--html PATH] [--no-wait]",
              "a registry robot or a URDF at q0 in meshcat"),
     "robots": ("robots", "list the robot registry"),
@@ -42,9 +44,9 @@ position/force and impedance control on the KDGC model).
 commands:
 {table}
 
-paper, panda and curved write, for every run, <run>.png (figure), <run>.npz
-(arrays), metrics.json and <run>.html: a meshcat replay (robot, surface,
-desired path, tip trajectory, force arrow) that plays from disk in any
+paper, panda, curved and unknown write, for every run, <run>.png (figure),
+<run>.npz (arrays), metrics.json and <run>.html: a meshcat replay (robot,
+surface, desired path, tip trajectory, force arrow) that plays from disk in any
 browser, with no server.
 
 Run 'kdgc COMMAND --help' for the options of a command.
@@ -243,6 +245,39 @@ def cmd_curved(args) -> int:
 
     runs = _run_engines(args, make)
     ok = _write_runs(runs, out, lambda n: n.replace("_", " "), **opts)
+    return 0 if ok or not args.strict else 1
+
+
+def cmd_unknown(args) -> int:
+    """The unknown-surface runs (docs/unknown_surface.md): on each surface the controller
+    given no surface (kdgc.UnknownSurface) and given the true one, their files and the
+    side-by-side figure <surface>_side_by_side.png."""
+    from kdgc.errors import ConfigurationError
+    from kdgc.experiments import unknown_surface as us
+
+    if not (args.mu >= 0.0 and np.isfinite(args.mu)):
+        raise ConfigurationError(f"--mu must be a friction coefficient >= 0, got {args.mu}")
+    if args.length is not None and not (args.length > 0.0 and np.isfinite(args.length)):
+        raise ConfigurationError(f"--length must be a slide length > 0 [m], got {args.length}")
+    opts = _html_opts(args)
+    out = _output_dir(args.out)
+    names = us.CASES if args.surface == "all" else (args.surface,)
+    progress = _progress(args)
+
+    def make(engine):
+        return {f"{name}_{key}": us.run(name, args.mu, known=known, engine=engine,
+                                        length=args.length, progress=progress)[0]
+                for name in names for key, known in (("unknown", False), ("known", True))}
+
+    runs = _run_engines(args, make)
+    ok = _write_runs(runs, out, lambda n: n.replace("_", " ") + f", μ = {args.mu:g}", **opts)
+    for suffix in ("", "_mujoco") if args.engine == "mujoco" else ("",):
+        for name in names:
+            path = out / f"{name}_side_by_side{suffix}.png"
+            us.figure(path, name, args.mu, length=args.length,
+                      results={key: runs[f"{name}_{key}{suffix}"] for key in ("unknown",
+                                                                             "known")})
+            print(f"side by side: {path}")
     return 0 if ok or not args.strict else 1
 
 
@@ -577,6 +612,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/compare", help="output folder")
     _add_engine_arg(p)
     p.set_defaults(func=cmd_compare)
+    p = add("unknown")
+    p.add_argument("surface", nargs="?", default="tilted",
+                   choices=["tilted", "sphere", "cylinder_around", "cylinder_along", "sine",
+                            "all"],
+                   help="the surface (kdgc.experiments.unknown_surface.CASES; default tilted, "
+                        "a plane tilted 30° with the flat plane as the guess)")
+    p.add_argument("--mu", type=float, default=0.3, help="friction coefficient (default 0.3)")
+    p.add_argument("--length", type=float, default=None,
+                   help="the slide's length [m] (default the case's: 0.3 m, around the "
+                        "cylinder its ±40°)")
+    p.add_argument("--out", default="results/unknown", help="output folder")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
+    p.add_argument("--strict", action="store_true", help="exit 1 if a bound is missed")
+    _add_engine_arg(p)
+    _add_html_args(p)
+    p.set_defaults(func=cmd_unknown)
     p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
     p.add_argument("robot", help="a registry name (see 'kdgc robots') or the path of a URDF")
     p.add_argument("--task", default=None,

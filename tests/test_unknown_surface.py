@@ -418,3 +418,49 @@ def test_reset_starts_the_estimate_again_from_the_guess(law, backend):
         np.testing.assert_array_equal(ctrl(t, q, v, f), fresh(t, q, v, f))
         np.testing.assert_array_equal(ctrl.diagnostics["normal_hat"],
                                       fresh.diagnostics["normal_hat"])
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*RUN_WARNINGS)
+def test_the_cli_runs_a_surface_unknown_and_known(tmp_path, capsys):
+    """``kdgc unknown sphere --length 0.05``: the controller given no surface and given the
+    ball, each run's files, its acceptance table (the bounds of the issue), and the
+    side-by-side figure; a bad --mu is refused before any run."""
+    import json
+
+    from kdgc import cli
+
+    assert cli.main(["unknown", "sphere", "--length", "0.05", "--out", str(tmp_path),
+                     "--no-html", "--no-progress", "--strict"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(metrics) == {"sphere_unknown", "sphere_known"}
+    assert metrics["sphere_unknown"]["angle_mean_deg"] <= US.ACCEPTANCE["angle_mean_deg"]
+    assert "angle_mean_deg" not in metrics["sphere_known"]
+    for name in ("sphere_unknown.png", "sphere_unknown.npz", "sphere_known.png",
+                 "sphere_side_by_side.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    res = kdgc.SimulationResult.load(tmp_path / "sphere_unknown.npz")
+    assert all(row["passed"] for row in res.meta["acceptance"].values())
+    out = capsys.readouterr().out
+    assert "angle_p95_deg" in out and "side by side" in out
+    assert cli.main(["unknown", "--mu", "-1", "--out", str(tmp_path)]) == 2
+    assert "--mu must be" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*RUN_WARNINGS)
+def test_the_run_figure_draws_the_true_penetration():
+    """plot_run's panel (c) of a run on an UnknownSurface: the true surface's penetration
+    φ/‖∇φ‖ (1 cm out at the start, 0.1 mm in once pressing), not the estimate's φ (which
+    grows with the approach before the first contact)."""
+    from kdgc.experiments import plot_run
+
+    res, m = _run("tilted", 0.3, engine="mujoco")
+    fig = plot_run(res)
+    ax = fig.axes[2]  # (c), below (a)
+    assert "the true one" in ax.get_title()
+    y = ax.get_lines()[0].get_ydata()  # [mm]
+    true = np.array([res.surface.phi(p)[0] / np.linalg.norm(res.surface.jacobian(p)[0])
+                     for p in res.p])
+    np.testing.assert_allclose(y, 1e3 * true, atol=1e-9)
+    assert y[0] < -5.0 and 0.05 < y[-1] < 0.2  # (the estimate's φ was > 0 in the air)

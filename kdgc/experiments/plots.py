@@ -347,11 +347,19 @@ def plot_run(res: SimulationResult, path=None, title: str | None = None):
 
     ax = axs[1, 0]
     phi = D["phi"].reshape(len(t), -1)
+    panel = "(c) penetration into the surface"
+    surface = getattr(res, "surface", None)
+    if "normal_hat" in D and surface is not None and len(t):
+        # an UnknownSurface: its φ is the estimate's (n̂ᵀ(p − p_c), p_c unknown before the
+        # first contact); the true surface's penetration φ/‖∇φ‖ at the tip is drawn instead
+        phi = np.array([surface.phi(p) / np.linalg.norm(surface.jacobian(p), axis=1)
+                        for p in np.asarray(res.p)])
+        panel += " (the true one; the controller had none)"
     for i in range(phi.shape[1]):
         ax.plot(t, phi[:, i] * 1e3)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_ylabel(r"penetration $\phi(p)$ [mm]")
-    ax.set_title("(c) penetration into the surface")
+    ax.set_title(panel)
 
     ax = axs[1, 1]
     qn = D["qdot_null"].reshape(len(t), -1)

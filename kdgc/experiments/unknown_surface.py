@@ -34,6 +34,7 @@ from kdgc.control.policies import ContactLoss, NormalEstimate
 from kdgc.control.references import LSPB, ConstantReference
 from kdgc.control.unknown_surface import UnknownSurface
 from kdgc.errors import ConfigurationError
+from kdgc.experiments.metrics import acceptance_meta, check_acceptance
 from kdgc.ik import solve_position
 from kdgc.registry import load_robot
 from kdgc.simulation import simulate
@@ -64,6 +65,9 @@ SETTLE = 0.3
 #: 20° wrong guess [deg]
 ACCEPTANCE = {"angle_mean_deg": 1.0, "angle_p95_deg": 3.0, "force_rms": 0.5,
               "distance_max": 1e-3, "guess_recovered_deg": 2.0}
+#: the least normal force [N] of a run that did not lose the contact (the health report's
+#: contact threshold, kdgc.simulation.report.CONTACT_THRESHOLD)
+CONTACT_FORCE = 0.1
 #: the cases
 CASES = ("tilted", "sphere", "cylinder_around", "cylinder_along", "sine")
 
@@ -245,7 +249,24 @@ def run(name: str, mu: float = 0.3, known: bool = False, engine="kdgc",
     res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
                    engine=engine, progress=progress)
     res.meta.update(case=name, mu=mu, known=known, flat=flat, guess_error_deg=guess_error)
-    return res, metrics(res, c, guess)
+    m = metrics(res, c, guess)
+    res.meta["metrics"] = m
+    res.meta["acceptance"] = acceptance_meta(check_acceptance(m, acceptance(known or flat)))
+    return res, m
+
+
+def acceptance(known: bool = False) -> dict:
+    """The issue's bounds on one run, as :func:`kdgc.experiments.metrics.check_acceptance`
+    takes them: the normal's angle (mean, 95th percentile) [°] for an unknown surface, the
+    normal force's RMS error [N], the tip's largest distance from its reference [m] and no
+    loss of contact (the least normal force at least :data:`CONTACT_FORCE`) for every
+    run."""
+    rows = {} if known else {"angle_mean_deg": ("<=", ACCEPTANCE["angle_mean_deg"]),
+                             "angle_p95_deg": ("<=", ACCEPTANCE["angle_p95_deg"])}
+    rows.update(force_rms=("<=", ACCEPTANCE["force_rms"]),
+                distance_max=("<=", ACCEPTANCE["distance_max"]),
+                force_min=(">=", CONTACT_FORCE))
+    return rows
 
 
 def on_surface(surface, p: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -308,30 +329,45 @@ def traces(res, c: Case, guess: np.ndarray) -> dict:
             "distance": np.linalg.norm(pd - res.p, axis=1)}
 
 
-def figure(path=None, name: str = "tilted", mu: float = 0.3, engine="kdgc"):
+def figure(path=None, name: str = "tilted", mu: float = 0.3, engine="kdgc",
+           results: dict | None = None, length: float | None = None):
     """The side-by-side figure: the controller given no surface and given the true one (and
     the flat-plane ablation) on one case: the normal's angle error, the normal force and the
     tip's distance from its reference, against time. Returns the matplotlib figure (saved
-    to ``path`` when given)."""
+    to ``path`` when given).
+
+    ``results``: the runs to draw, {"unknown": res, "known": res, "flat": res} (any of them;
+    from :func:`run` with this case, μ and ``length``), instead of running the three."""
     import matplotlib
 
     if path is not None:
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    labels = {"unknown": ("unknown surface (estimated)", {}),
+              "known": ("true surface given", {"known": True}),
+              "flat": ("flat guess given (ablation)", {"flat": True})}
     runs = {}
-    for label, kw in (("unknown surface (estimated)", {}), ("true surface given", {"known": True}),
-                      ("flat guess given (ablation)", {"flat": True})):
-        robot, ctrl, contact, q0, duration, c, sensor, guess = setup(name, mu, **kw)
-        res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
-                       engine=engine)
+    for key, (label, kw) in labels.items():
+        robot, ctrl, contact, q0, duration, c, sensor, guess = setup(name, mu, length=length,
+                                                                     **kw)
+        if results is None:
+            res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
+                           engine=engine)
+        elif key in results:
+            res = results[key]
+        else:
+            continue
         runs[label] = traces(res, c, guess)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for (label, tr), style in zip(runs.items(), ("-", "--", ":"), strict=True):
+    styles = {"unknown surface (estimated)": ("-", "C0"), "true surface given": ("--", "C1"),
+              "flat guess given (ablation)": (":", "C2")}
+    for label, tr in runs.items():
+        style, color = styles[label]
         if tr["angle_deg"] is not None:
-            ax[0].plot(tr["t"], tr["angle_deg"], style, lw=0.8, label=label)
-        ax[1].plot(tr["t"], tr["force"], style, lw=0.8, label=label)
-        ax[2].plot(tr["t"], 1e3 * tr["distance"], style, lw=0.8, label=label)
+            ax[0].plot(tr["t"], tr["angle_deg"], style, color=color, lw=0.8, label=label)
+        ax[1].plot(tr["t"], tr["force"], style, color=color, lw=0.8, label=label)
+        ax[2].plot(tr["t"], 1e3 * tr["distance"], style, color=color, lw=0.8, label=label)
     ax[0].axhline(0.0, color="C1", ls="--", lw=0.8, label="true surface given (exact)")
     ax[0].set(ylabel="normal's angle error [°]", ylim=(0, 10))
     ax[1].set(ylabel="normal force [N]", ylim=(0, 20))
@@ -340,6 +376,8 @@ def figure(path=None, name: str = "tilted", mu: float = 0.3, engine="kdgc"):
     for a in ax:
         a.grid(alpha=0.3)
         a.legend(fontsize=7, loc="upper right")
+    if results:  # (the engine the given runs ran on)
+        engine = next(iter(results.values())).meta.get("engine", engine)
     ax[0].set_title(f"{name}, μ = {mu:g}, sensor σ = {NOISE} N, {engine} engine")
     fig.tight_layout()
     if path is not None:
