@@ -225,7 +225,14 @@ from kdgc.control._layout import (
     TAN_OBSERVER,
 )
 from kdgc.control.laws import KERNELS, osc_joint_acceleration
-from kdgc.control.policies import RING_COUNT_CAP, RING_FAST, RING_SLOW, growth_rate
+from kdgc.control.policies import (
+    RING_COUNT_CAP,
+    RING_FAST,
+    RING_SLOW,
+    blend_reference,
+    growth_rate,
+    loss_threshold,
+)
 from kdgc.task_space import GRAD_TOL
 
 _constraint = _compiled_constraint()
@@ -274,6 +281,13 @@ def _observer_slots(sob, m, n):
     o_tau = o_v + n
     o_h = o_tau + n
     return o_s, o_f, o_v, o_tau, o_h, o_h + n
+
+
+@njit(cache=True, inline="always")
+def _observer_f0(sob, m, n):
+    """Offset in B of ContactLoss.ramp's blend start f_0 (k) in the observers' state: after
+    M (n × n) and the friction estimate (n) (layout.observer_offsets' "f0")."""
+    return _observer_slots(sob, m, n)[5] + n * n + n
 
 
 @njit(cache=True, inline="always")
@@ -908,6 +922,8 @@ STEP_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _MAT, _MAT,
 _osc_joint_acceleration = njit(cache=True)(osc_joint_acceleration)
 #: the ringing monitor's growth rate: the numpy reference's own function
 _growth_rate = njit(cache=True)(growth_rate)
+_loss_threshold = njit(cache=True)(loss_threshold)
+_blend_reference = njit(cache=True)(blend_reference)
 #: the laws' task commands (kdgc.control.laws.KERNELS, the kernels in the laws' modules),
 #: dispatched on I[I_KERNEL] in the step: a law with a kernel of its own adds a line there
 _kernel0, _kernel1, _kernel2 = (njit(cache=True)(kernel) for kernel in KERNELS)
@@ -1223,7 +1239,7 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     growth = 0.0
     t_engaged = B[sob_ + SOB_ENGAGED]  # when the force loop last engaged (ContactLoss.ramp)
     rf0, o = _take(W, o, max(k, 1))  # the blend's start f_0 along E_F (k)
-    of0_ = sob_ + NSOB + 2 * m + 4 * n + n * n  # (the observers' state's "f0" part)
+    of0_ = _observer_f0(sob_, m, n)
     for j in range(k):
         rf0[j] = B[of0_ + j]
     if force:  # the force front end of the laws that command a force (hybrid, osc)
@@ -1317,14 +1333,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
                 fl[i] = f[i] - f_c[i] + a[i]
         all_in = True
         _mv_to(E_F.T, fl, tk)  # E_Fᵀ f, as the force loop reads it
-        thr_loss = B[F_CL_THRESHOLD]  # (numpy_step.contact_threshold: half while blending)
-        if B[F_CL_RAMP] > 0.0 and t - t_engaged < B[F_CL_RAMP]:
-            engaged = k > 0
-            for j in range(k):
-                if not contact[j] > 0.5:
-                    engaged = False
-            if engaged:
-                thr_loss = 0.5 * B[F_CL_THRESHOLD]
+        was_in = True  # engaged at the last period (the contact mask of the last step)
+        for j in range(k):
+            if not contact[j] > 0.5:
+                was_in = False
+        thr_loss = _loss_threshold(B[F_CL_THRESHOLD], B[F_CL_RAMP], t, t_engaged, was_in)
         for j in range(k):
             incontact[j] = 1.0
             if I[I_CL] != 0 and not tk[j] > thr_loss:
@@ -1337,35 +1350,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
             all_in = False
         if not all_in:
             zF[:] = 0.0  # anti-windup: the force integral restarts from zero
-        # the force reference blended in after the loop engages (numpy_step.engaged_ramp)
+        # the force reference blended in after the loop engages (policies.blend_reference)
         if I[I_CL] != 0 and B[F_CL_RAMP] > 0.0 and k > 0 and all_in:
-            was_in = True
-            for j in range(k):
-                if not contact[j] > 0.5:
-                    was_in = False
-            thr = B[F_CL_THRESHOLD]
-            if not was_in:
-                t_engaged = t
-            for j in range(k):  # f_0: the largest force read since engaging (f_loop: E_Fᵀ)
-                s = 0.0
-                for i in range(m):
-                    s += E_F[i, j] * fl[i]
-                if not was_in:
-                    rf0[j] = max(thr, s)
-                else:
-                    rf0[j] = max(B[of0_ + j], s)
-            x = (t - t_engaged) / B[F_CL_RAMP]
-            if x < 1.0:
-                w = x * x * (3.0 - 2.0 * x) if x > 0.0 else 0.0
-                _mv_to(E_F.T, f_d, tk)
-                for j in range(k):
-                    start = min(rf0[j], tk[j])
-                    tk[j] = start + w * (tk[j] - start) - tk[j]
-                for i in range(m):
-                    s = 0.0
-                    for j in range(k):
-                        s += E_F[i, j] * tk[j]
-                    f_d[i] += s
+            t_engaged = _blend_reference(E_F, fl, f_d, rf0, tk, t, t_engaged,
+                                         B[F_CL_THRESHOLD], B[F_CL_RAMP], was_in)
         # integrals of E_PE_Pᵀe, E_FcE_Fcᵀ(f_d − f), P_null(g − q̇) at the control rate
         if not stuck:  # (anti-windup: held while the arm is stuck)
             _proj_to(E_P, e, tl, tm)

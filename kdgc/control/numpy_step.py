@@ -53,7 +53,12 @@ from kdgc.control.laws import (
 )
 from kdgc.control.patterns import _evaluate as _path_evaluate
 from kdgc.control.patterns import _timing as _path_timing
-from kdgc.control.policies import RING_COUNT_CAP, growth_rate
+from kdgc.control.policies import (
+    RING_COUNT_CAP,
+    blend_reference,
+    growth_rate,
+    loss_threshold,
+)
 from kdgc.control.references import evaluate, evaluate_pose
 from kdgc.control.unknown_surface import estimated_split
 from kdgc.dynamics import task_split
@@ -219,39 +224,6 @@ def ringing_monitor(P, state, eps, f_demand, in_contact: bool):
     return new, fired, growth
 
 
-def contact_threshold(cl, t: float, t_engaged: float, was_in: bool) -> float:
-    """The force [N] along E_F below which ContactLoss declares the contact lost: its
-    threshold, and half of it while the blend of f_d after engaging runs (``was_in``: the
-    loop engaged at the last period; t − t_c < ramp): the blend starts at the threshold,
-    where the measured force's noise would otherwise end it at once."""
-    if cl.ramp > 0.0 and was_in and t - t_engaged < cl.ramp:
-        return 0.5 * cl.threshold
-    return cl.threshold
-
-
-def engaged_ramp(E_F, f_d, f_F, threshold: float, ramp: float, t: float, t_engaged: float,
-                 f0, was_in: bool):
-    """The force reference blended in after the force loop engages (ContactLoss.ramp, in
-    contact along every force direction now), from the force the contact has shown:
-    (f_d (m,) with, along each direction j of E_F, f_0,j + w (E_F,jᵀ f_d − f_0,j) for
-    E_F,jᵀ f_d, w = 3s² − 2s³, s = (t − t_c)/T while below 1; t_c [s] and f_0 (k,) [N]).
-    f_0 is the largest force the loop has read since it engaged (at least the threshold;
-    at most the reference): the blend never asks for less than an impact pressed (that
-    pulls the tip off the surface again). Engaging now (``was_in`` False): t_c = t and
-    f_0 = max(threshold, f_F), f_F = E_Fᵀ f (k,) the force the loop reads."""
-    if was_in:
-        t_c, f0 = t_engaged, np.maximum(f0, f_F)
-    else:
-        t_c, f0 = t, np.maximum(threshold, f_F)
-    x = (t - t_c) / ramp
-    if x >= 1.0:
-        return f_d, t_c, f0
-    w = x * x * (3.0 - 2.0 * x) if x > 0.0 else 0.0
-    fdF = E_F.T.dot(f_d)
-    start = np.minimum(f0, fdF)
-    return f_d + E_F.dot(start + w * (fdF - start) - fdF), t_c, f0
-
-
 def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     """One control step on validated input; returns τ (n,) [N m] (saturated).
 
@@ -357,19 +329,20 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
                 f_loop = f - ts.E_F.dot(ts.E_F.T.dot(f)) + f_F
             if f_P is None:
                 f_P = ts.E_P.dot(ts.E_P.T.dot(f))
+        cl = spec.contact_loss
+        t_engaged, f0 = buf.obs[L.SOB_ENGAGED], buf.obs_f0[:ts.k].copy()
+        was_in = bool((buf.mask > 0.5).all())  # (engaged at the last period)
         contact = np.ones(ts.k, dtype=bool)
-        if spec.contact_loss is not None and ts.k:
-            contact = ts.E_F.T.dot(f_loop) > contact_threshold(
-                spec.contact_loss, t, buf.obs[L.SOB_ENGAGED], bool((buf.mask > 0.5).all()))
+        if cl is not None and ts.k:
+            contact = ts.E_F.T.dot(f_loop) > loss_threshold(cl.threshold, cl.ramp, t,
+                                                            t_engaged, was_in)
         task_contact = bool(contact.all())
         if task and t_out[TK.O_VELOCITY] > 0.5:  # the task's velocity mode along E_F
             contact = np.zeros(ts.k, dtype=bool)
-        cl = spec.contact_loss
-        t_engaged, f0 = buf.obs[L.SOB_ENGAGED], buf.obs_f0[:ts.k].copy()
         if cl is not None and cl.ramp > 0.0 and ts.k and contact.all():
-            f_d, t_engaged, f0 = engaged_ramp(
-                ts.E_F, f_d, ts.E_F.T.dot(f_loop), cl.threshold, cl.ramp, t, t_engaged, f0,
-                bool((buf.mask > 0.5).all()))
+            f_d = f_d.copy()  # (blended in place: the reference's own array is left alone)
+            t_engaged = blend_reference(ts.E_F, f_loop, f_d, f0, np.empty(ts.k), t,
+                                        t_engaged, cl.threshold, cl.ramp, was_in)
         E_Fc, E_Fa = ts.E_F[:, contact], ts.E_F[:, ~contact]
         z_F_prev = buf.z_F if contact.all() else np.zeros(m)  # anti-windup
         dt = spec.dt

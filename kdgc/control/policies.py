@@ -5,7 +5,6 @@ controller; ``None`` switches a policy off.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,11 +122,58 @@ class ContactLoss:
             x = as_scalar(getattr(self, name), name)
             if x <= 0:
                 raise ConfigurationError(f"ContactLoss.{name} must be > 0, got {x}")
-        x = as_scalar(self.ramp, "ramp")
-        if not (x >= 0 and math.isfinite(x)):
+        x = as_scalar(self.ramp, "ramp")  # (refuses inf and nan)
+        if not x >= 0:
             raise ConfigurationError(
                 f"ContactLoss.ramp must be a finite number >= 0 [s] (0: no blend of the force "
                 f"reference after contact), got {x}")
+
+
+def loss_threshold(threshold: float, ramp: float, t: float, t_engaged: float,
+                   was_in: bool) -> float:
+    """The force [N] along E_F below which :class:`ContactLoss` declares the contact lost:
+    its threshold, and half of it while the blend of f_d after engaging runs (``was_in``:
+    engaged at the last period, t − t_c < ramp): the blend starts at the threshold, where
+    the measured force's noise would otherwise end it at once. Written for numba too
+    (both steps run this function)."""
+    if ramp > 0.0 and was_in and t - t_engaged < ramp:
+        return 0.5 * threshold
+    return threshold
+
+
+def blend_reference(E_F, f_loop, f_d, f0, proj, t: float, t_engaged: float,
+                    threshold: float, ramp: float, was_in: bool) -> float:
+    """ContactLoss.ramp's blend of the force reference, in contact along every force
+    direction now; returns t_c [s], the time the loop engaged (t when it was not engaged
+    at the last period, ``was_in`` False, else ``t_engaged``).
+
+    In place: f0 (k,) [N], the largest force the loop has read along each direction of E_F
+    (m, k) since engaging (``f_loop`` (m,) the force it reads; at least the threshold);
+    f_d (m,) [N], along each direction j, f_0,j + w (E_F,jᵀ f_d − f_0,j) with f_0,j at most
+    E_F,jᵀ f_d, w = 3s² − 2s³ and s = (t − t_c)/ramp while below 1. ``proj`` (k,) is
+    scratch. Written for numba too (both steps run this function)."""
+    m, k = E_F.shape
+    t_c = t_engaged if was_in else t
+    for j in range(k):
+        s = 0.0
+        for i in range(m):
+            s += E_F[i, j] * f_loop[i]
+        f0[j] = max(f0[j], s) if was_in else max(threshold, s)
+    x = (t - t_c) / ramp
+    if x < 1.0:
+        w = x * x * (3.0 - 2.0 * x) if x > 0.0 else 0.0
+        for j in range(k):
+            s = 0.0
+            for i in range(m):
+                s += E_F[i, j] * f_d[i]
+            start = min(f0[j], s)
+            proj[j] = start + w * (s - start) - s
+        for i in range(m):
+            s = 0.0
+            for j in range(k):
+                s += E_F[i, j] * proj[j]
+            f_d[i] += s
+    return t_c
 
 
 def torque_limits(robot, torque_limit) -> np.ndarray | None:
