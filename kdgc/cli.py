@@ -510,6 +510,17 @@ def _side_by_side(runs: dict, mj: dict) -> str:
     return "\n".join(lines)
 
 
+def _add_run_args(p, out: str, strict: str) -> None:
+    """The options of a command that runs simulations and writes their files: --out,
+    --no-progress, --strict (its help ``strict``), the engine's and the replays'."""
+    p.add_argument("--out", default=out, help="output folder")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
+    p.add_argument("--strict", action="store_true", help=strict)
+    _add_engine_arg(p)
+    _add_html_args(p)
+
+
 def _add_html_args(p) -> None:
     p.add_argument("--no-html", action="store_true", help="do not write the HTML replays")
     p.add_argument("--replay-speed", type=float, default=0.5,
@@ -582,31 +593,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("paper")
     p.add_argument("kind", nargs="?", default="all", choices=["hybrid", "impedance", "all"])
-    p.add_argument("--out", default="results/paper", help="output folder")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
-    _add_engine_arg(p)
-    _add_html_args(p)
+    _add_run_args(p, "results/paper", "exit 1 if a threshold is missed")
     p.set_defaults(func=cmd_paper)
     p = add("panda")
     p.add_argument("task", nargs="?", default="all", choices=["position", "pose", "all"])
-    p.add_argument("--out", default="results/panda", help="output folder")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--strict", action="store_true", help="exit 1 if a threshold is missed")
-    _add_engine_arg(p)
-    _add_html_args(p)
+    _add_run_args(p, "results/panda", "exit 1 if a threshold is missed")
     p.set_defaults(func=cmd_panda)
     p = add("curved")
-    p.add_argument("--out", default="results/curved", help="output folder")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--strict", action="store_true",
-                   help="exit 1 if a threshold is missed (the runs without Ė must show a "
-                        "y_err_max at least 5x that of the runs with Ė)")
-    _add_engine_arg(p)
-    _add_html_args(p)
+    _add_run_args(p, "results/curved", "exit 1 if a threshold is missed (the runs without Ė "
+                  "must show a y_err_max at least 5x that of the runs with Ė)")
     p.set_defaults(func=cmd_curved)
     p = add("compare")
     p.add_argument("--out", default="results/compare", help="output folder")
@@ -622,12 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--length", type=float, default=None,
                    help="the slide's length [m] (default the case's: 0.3 m, around the "
                         "cylinder its ±40°)")
-    p.add_argument("--out", default="results/unknown", help="output folder")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (there is none when stderr is not a terminal)")
-    p.add_argument("--strict", action="store_true", help="exit 1 if a bound is missed")
-    _add_engine_arg(p)
-    _add_html_args(p)
+    _add_run_args(p, "results/unknown", "exit 1 if a bound is missed")
     p.set_defaults(func=cmd_unknown)
     p = add("view", argparse.RawDescriptionHelpFormatter, VIEW_DESCRIPTION)
     p.add_argument("robot", help="a registry name (see 'kdgc robots') or the path of a URDF")
