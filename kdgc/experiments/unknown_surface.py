@@ -191,6 +191,16 @@ def reference(c: Case, on_surface: bool, z0: float):
     return ref
 
 
+def _case(name: str, p0: np.ndarray, length: float | None, guess_error: float):
+    """(the :class:`Case` of ``name`` from the tip's start p0 (3,) [m], its slide ``length``
+    [m] (None: the case's), the guess (3,) turned by ``guess_error`` [deg] about the slide)."""
+    c = case(name, p0)
+    if length is not None:
+        c = replace(c, length=float(length))
+    a = np.radians(guess_error)
+    return c, np.cos(a) * GUESS + np.sin(a) * np.cross(ALONG, GUESS)
+
+
 def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 0.0,
           flat: bool = False, noise: float = NOISE, seed: int = 1, bandwidth: float = 30.0,
           length: float | None = None, stiffness: float = STIFFNESS):
@@ -212,11 +222,7 @@ def setup(name: str, mu: float = 0.3, known: bool = False, guess_error: float = 
     robot = load_robot("panda", task="position")
     q0 = solve_position(robot, START, robot.q0)
     p0 = robot.compute(q0, np.zeros(robot.nv)).p.copy()
-    c = case(name, p0)
-    if length is not None:
-        c = replace(c, length=float(length))
-    a = np.radians(guess_error)
-    guess = np.cos(a) * GUESS + np.sin(a) * np.cross(ALONG, GUESS)
+    c, guess = _case(name, p0, length, guess_error)
     if known:
         surf = c.surface
     elif flat:
@@ -344,26 +350,25 @@ def figure(path=None, name: str = "tilted", mu: float = 0.3, engine="kdgc",
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = {"unknown": ("unknown surface (estimated)", {}),
-              "known": ("true surface given", {"known": True}),
-              "flat": ("flat guess given (ablation)", {"flat": True})}
-    runs = {}
-    for key, (label, kw) in labels.items():
-        robot, ctrl, contact, q0, duration, c, sensor, guess = setup(name, mu, length=length,
-                                                                     **kw)
+    # key: (its label, setup()'s arguments, its line style and colour)
+    kinds = {"unknown": ("unknown surface (estimated)", {}, "-", "C0"),
+             "known": ("true surface given", {"known": True}, "--", "C1"),
+             "flat": ("flat guess given (ablation)", {"flat": True}, ":", "C2")}
+    runs = []
+    for key, (label, kw, style, color) in kinds.items():
         if results is None:
+            robot, ctrl, contact, q0, duration, c, sensor, guess = setup(
+                name, mu, length=length, **kw)
             res = simulate(robot, ctrl, contact, q0=q0, duration=duration, sensor=sensor,
                            engine=engine)
-        elif key in results:
+        elif key in results:  # (its case from its start: the tip at q0, p0)
             res = results[key]
+            c, guess = _case(name, res.p[0], length, res.meta.get("guess_error_deg", 0.0))
         else:
             continue
-        runs[label] = traces(res, c, guess)
+        runs.append((label, style, color, traces(res, c, guess)))
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    styles = {"unknown surface (estimated)": ("-", "C0"), "true surface given": ("--", "C1"),
-              "flat guess given (ablation)": (":", "C2")}
-    for label, tr in runs.items():
-        style, color = styles[label]
+    for label, style, color, tr in runs:
         if tr["angle_deg"] is not None:
             ax[0].plot(tr["t"], tr["angle_deg"], style, color=color, lw=0.8, label=label)
         ax[1].plot(tr["t"], tr["force"], style, color=color, lw=0.8, label=label)
