@@ -500,9 +500,7 @@ class HeightField(Surface):
         x0, y0 = self.region[:, 0] - GRID_SHIFT * self.spacing
         x = x0 + self.spacing * np.arange(nx)
         y = y0 + self.spacing * np.arange(ny)
-        X, Y = np.meshgrid(x, y)
-        h = self._sampled(self._height, self._h_at, X, Y, ())
-        g = self._sampled(self._gradient, self._g_at, X, Y, (2,))
+        h, g = self.values(*np.meshgrid(x, y))
         for name, v in (("height", h), ("gradient", g)):
             bad = ~np.isfinite(v.reshape(ny, nx, -1)).all(axis=-1)
             if bad.any():
@@ -513,6 +511,16 @@ class HeightField(Surface):
                     f"m and up to a step beyond); give a surface defined there, or a smaller "
                     f"region")
         return x, y, h, g
+
+    def values(self, X, Y):
+        """(h (X.shape) [m], ∇h (X.shape + (2,)) [-]) at the points (X, Y) [m], world
+        frame, arrays of one shape: one call of each callable on the arrays when it
+        broadcasts, point by point otherwise (:meth:`_sampled`); not checked finite.
+
+        Raises:
+            ConfigurationError: a callable fails at a point (the point is named)."""
+        return (self._sampled(self._height, self._h_at, X, Y, ()),
+                self._sampled(self._gradient, self._g_at, X, Y, (2,)))
 
     @staticmethod
     def _sampled(f, at, X, Y, shape: tuple) -> np.ndarray:
