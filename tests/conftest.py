@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from cases import CARTESIAN
 
 import kdgc
 from kdgc.registry import example_robot_data_share
@@ -63,6 +64,15 @@ def panda_pose() -> kdgc.Robot:
 def xarm7() -> kdgc.Robot:
     """UFactory xArm 7 from the registry, position task (m = 3, r = 4)."""
     return kdgc.load_robot("xarm7")
+
+
+@pytest.fixture(scope="session")
+def cartesian(tmp_path_factory) -> kdgc.Robot:
+    """The Cartesian point mass of tests/cases.py (three prismatic joints, 1 kg), the
+    position task: its q is the tip's displacement."""
+    urdf = tmp_path_factory.mktemp("cartesian") / "cartesian.urdf"
+    urdf.write_text(CARTESIAN.format(mass=1.0))
+    return kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
 
 
 @pytest.fixture(scope="session")

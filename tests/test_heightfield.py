@@ -21,7 +21,6 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
-from cases import CARTESIAN
 
 import kdgc
 import kdgc.ik
@@ -154,13 +153,6 @@ def test_spring_damper_force_is_along_the_normal_on_kdgc_engine():
 
 
 # ------------------------------------------------------------------ MuJoCo's hfield
-@pytest.fixture(scope="module")
-def cartesian(tmp_path_factory):
-    urdf = tmp_path_factory.mktemp("hf") / "cartesian.urdf"
-    urdf.write_text(CARTESIAN.format(mass=1.0))
-    return kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
-
-
 @pytest.mark.parametrize("material", ["below", "above"])
 @pytest.mark.parametrize("spacing, normal_bound", [(5e-4, 0.65), (1e-3, 1.2)])
 def test_mujoco_height_field_has_kdgc_depth_and_a_facet_normal(cartesian, material, spacing,

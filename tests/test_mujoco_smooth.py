@@ -19,7 +19,6 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
-from cases import CARTESIAN
 
 import kdgc
 from kdgc.simulation.engines import mujoco_smooth
@@ -38,13 +37,6 @@ def waves(z0=-0.2, material="below", fail=None):
         height, lambda x, y: (x, A * WAVE * np.cos(WAVE * y)),
         lambda x, y: [[1.0, 0.0], [0.0, -A * WAVE**2 * np.sin(WAVE * y)]],
         region=((-0.02, 0.02), (-0.06, 0.06)), material=material)
-
-
-@pytest.fixture(scope="module")
-def cartesian(tmp_path_factory):
-    urdf = tmp_path_factory.mktemp("smooth") / "cartesian.urdf"
-    urdf.write_text(CARTESIAN.format(mass=1.0))
-    return kdgc.Robot.from_urdf(urdf, tip_frame="tip", task="position")
 
 
 def _model(robot, surf):
