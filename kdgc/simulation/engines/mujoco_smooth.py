@@ -71,10 +71,15 @@ COLLISION = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
 def _shared() -> dict:
     """The module's state, kept on the ``mujoco`` module: a reload of this module (Jupyter's
     autoreload) finds the table entry it installed, the function there and the registries
-    that function reads, instead of wrapping its own trampoline as MuJoCo's function."""
-    import mujoco as mj
-
-    return mj.__dict__.setdefault("_kdgc_smooth_height_field", {
+    that function reads, instead of wrapping its own trampoline as MuJoCo's function.
+    (Without mujoco installed, a state of its own: nothing can be installed then, and
+    kdgc still imports, as kdgc.simulation.engines.mujoco_model lets it.)"""
+    try:
+        import mujoco as mj
+    except ImportError:  # pragma: no cover - exercised only on a broken install
+        mj = None
+    home = {} if mj is None else mj.__dict__
+    return home.setdefault("_kdgc_smooth_height_field", {
         "lock": threading.Lock(),
         "state": {},  # "table", "index", "original", "function" once installed
         "models": {},  # model address → {(height field geom, tip geom): (surface, box)}
