@@ -26,16 +26,15 @@ import time
 import warnings
 
 from kdgc.experiments import unknown_surface as us
+from kdgc.experiments.metrics import check_acceptance
 
 A = us.ACCEPTANCE
 
 
 def passes(m: dict) -> bool:
-    """The issue's bounds on one unknown-surface run."""
-    return (m["angle_mean_deg"] <= A["angle_mean_deg"]
-            and m["angle_p95_deg"] <= A["angle_p95_deg"]
-            and m["force_rms"] <= A["force_rms"] and m["distance_max"] <= A["distance_max"]
-            and m["force_min"] > 0.0)
+    """The issue's bounds on one unknown-surface run (unknown_surface.acceptance, the rows
+    run() keeps in its meta)."""
+    return all(ok for _, _, ok in check_acceptance(m, us.acceptance()).values())
 
 
 def run(name: str, mu: float, engine: str, **kw) -> dict:
