@@ -607,10 +607,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/compare", help="output folder")
     _add_engine_arg(p)
     p.set_defaults(func=cmd_compare)
+    from kdgc.experiments.unknown_surface import CASES  # (kdgc is imported already)
+
     p = add("unknown")
-    p.add_argument("surface", nargs="?", default="tilted",
-                   choices=["tilted", "sphere", "cylinder_around", "cylinder_along", "sine",
-                            "all"],
+    p.add_argument("surface", nargs="?", default="tilted", choices=[*CASES, "all"],
                    help="the surface (kdgc.experiments.unknown_surface.CASES; default tilted, "
                         "a plane tilted 30° with the flat plane as the guess)")
     p.add_argument("--mu", type=float, default=0.3, help="friction coefficient (default 0.3)")
