@@ -54,7 +54,12 @@ class Timed:
         return tau
 
 
-def main(seconds: float = 10.0) -> None:
+OWN = "loop's own time"
+
+
+def measure(seconds: float, wait: str) -> dict:
+    """One run of ``seconds`` against a new server, the Franka's ``wait`` as given: the
+    per-cycle times [s] of the docstring's rows, and the loop's late/missed counts."""
     from franka_server import Server
 
     import kdgc
@@ -64,13 +69,14 @@ def main(seconds: float = 10.0) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         server = Server(Path(tmp))  # (on the last core, this process on the others)
         try:
-            arm = Franka(server.address, fr3)
+            arm = Franka(server.address, fr3, wait=wait)
             q0 = arm.read_once().q
             s0 = fr3.compute(q0, np.zeros(7))
             ctrl = kdgc.ImpedanceController(fr3, None, position=kdgc.ConstantReference(s0.p),
                                             null=kdgc.JointPosture(q0, 2.0))
             timed = Timed(ctrl)
             res = run(arm, timed, seconds)
+            arm.close()
         finally:
             server.close()
     calls, returns = np.array(arm.read_calls), np.array(arm.read_returns)
@@ -79,23 +85,41 @@ def main(seconds: float = 10.0) -> None:
     write = write[:len(cycle)]
     own = cycle - write
     step = np.array(timed.times)[100:len(own) + 100]
-    wait = (returns - calls)[100:]
+    wait_t = (returns - calls)[100:]
     loop_part = res.diagnostics["compute_time"][100:len(own) + 100]  # read → write call
+    return {"rows": {OWN: own, "controller step": step,
+                     "overhead (own - step)": own - step,
+                     "  in the loop": loop_part - step,
+                     "  in the interface": own - loop_part,
+                     "libfranka writeOnce": write, "own + writeOnce": cycle,
+                     "wait for the state": wait_t},
+            "cycles": len(own), "wait": arm.describe()["wait"],
+            "late": res.meta["timing"]["late"], "missed": res.meta["timing"]["missed"]}
+
+
+def main(seconds: float = 10.0) -> None:
     us = 1e6
-    print(f"FR3 on franky-sim, {seconds:g} s at 1 kHz, {len(own)} cycles "
-          f"(pylibfranka, impedance controller, diagnostics on)")
-    for name, x in (("loop's own time", own), ("controller step", step),
-                    ("overhead (own - step)", own - step),
-                    ("  in the loop", loop_part - step),
-                    ("  in the interface", own - loop_part),
-                    ("libfranka writeOnce", write), ("own + writeOnce", cycle),
-                    ("wait in readOnce", wait)):
-        print(f"  {name:<22} p50 {np.percentile(x, 50) * us:7.1f} us   "
-              f"p99 {np.percentile(x, 99) * us:7.1f} us")
-    ratio = np.percentile(own - step, 50) / np.percentile(step, 50)
-    print(f"  overhead / step (p50) {ratio:.2f} (target <= 2); own p99 target <= 100 us")
-    print(f"  the loop's timing: late {res.meta['timing']['late']}, missed "
-          f"{res.meta['timing']['missed']}")
+    runs = {wait: measure(seconds, wait) for wait in ("block", "spin")}
+    print(f"FR3 on franky-sim, {seconds:g} s at 1 kHz per run (pylibfranka, impedance "
+          f"controller, diagnostics on); Franka(wait='spin'), the default, against "
+          f"wait='block' (the baseline: libfranka's blocking receive), measured in this run")
+    print(f"  {'':<24}{'block p50':>11}{'p99':>9}   {'spin p50':>10}{'p99':>9}   "
+          f"{'spin/block p50':>15}{'p99':>7}")
+    b, s = runs["block"]["rows"], runs["spin"]["rows"]
+    for name in b:
+        pb, ps = (np.percentile(b[name], (50, 99)) * us, np.percentile(s[name], (50, 99)) * us)
+        ratio = ("" if name.startswith("  ") or name.startswith("overhead") else
+                 f"{ps[0] / pb[0]:15.2f}{ps[1] / pb[1]:7.2f}")
+        print(f"  {name:<24}{pb[0]:9.1f}us{pb[1]:8.1f}us   {ps[0]:8.1f}us{ps[1]:8.1f}us   "
+              f"{ratio}")
+    for wait, r in runs.items():
+        x = r["rows"]
+        ratio = (np.percentile(x["overhead (own - step)"], 50)
+                 / np.percentile(x["controller step"], 50))
+        print(f"  {wait} (as run: {r['wait']}): {r['cycles']} cycles, overhead / step (p50) "
+              f"{ratio:.2f} (target <= 2), own p99 "
+              f"{np.percentile(x[OWN], 99) * us:.1f} us (target <= 100 us); "
+              f"late {r['late']}, missed {r['missed']}")
 
 
 if __name__ == "__main__":

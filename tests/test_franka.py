@@ -63,6 +63,10 @@ def test_free_space_move_holds_the_target_and_respects_the_limits(server, fr3):
     # the CPUs held out of deep idle while connected (root here), released by close()
     assert arm.describe()["cpu_latency"] == (0 if os.access("/dev/cpu_dma_latency", os.W_OK)
                                              else None)
+    # the wait for each state polled libfranka's own UDP socket (Linux): a state came
+    # within SPIN_LIMIT (2 ms) on all but a few cycles, when the server was late (polling
+    # another socket, every wait would reach it)
+    assert arm.describe()["wait"] == "spin" and arm.spin_timeouts < 0.01 * len(res.t)
     target = p0 + [0.0, 0.04, -0.03]
     end = _tip(fr3, server.state()["q"])  # the server's own final q
     assert np.linalg.norm(end - target) < 1e-3
@@ -90,7 +94,8 @@ def test_gravity_is_neither_missing_nor_counted_twice(server, fr3):
     run(arm, ctrl, 1.0)
     arm.close()  # (one client at a time)
     assert np.linalg.norm(_tip(fr3, server.state()["q"]) - p0) < 1e-3
-    twice = Franka(server.address, fr3)
+    twice = Franka(server.address, fr3, wait="block")  # (and libfranka's blocking wait)
+    assert twice.describe()["wait"] == "block"
     twice.adds_gravity = False  # the loop then writes kdgc's τ with g(q) in it
     q1 = twice.read_once().q
     ctrl, p1 = _move(fr3, q1, [0.0, 0.0, 0.0], duration=0.5)
@@ -257,6 +262,7 @@ def test_a_connection_right_after_a_run_that_left_the_arm_moving(server, fr3, ot
     (dict(watchdog="yes"), "watchdog must be True or False"),
     (dict(cpu_latency=-1), "cpu_latency must be None or a whole number"),
     (dict(cpu_latency=True), "cpu_latency must be None or a whole number"),
+    (dict(wait="busy"), "wait must be 'spin'"),
 ])
 def test_bad_franka_arguments_are_refused(kw, match):
     args = {"address": "127.0.0.1", **kw}

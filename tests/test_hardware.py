@@ -239,6 +239,73 @@ def test_contact_force_beyond_the_bound_stops():
     assert arm.events[-1] == "stop"
 
 
+def test_the_guard_kernel_is_numpys_bounds_bit_for_bit_and_its_checks():
+    """The loop's one compiled call per cycle (kdgc.simulation.safety.guard_kernel): the
+    bounds equal numpy's np.minimum(np.maximum(...)) bit for bit (ties, signed zeros,
+    neutral bounds), a non-finite τ is refused before anything is written, and the force
+    bound is ‖f[:d]‖ ≤ max_force (a NaN force is beyond it)."""
+    from kdgc.simulation import safety as sf
+
+    kernel = sf.guard_kernel()
+    assert kernel is not sf._guard_into_numpy  # (numba is installed by the test extra)
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        n = 7
+        tau = rng.normal(0, 30, n)
+        tau[rng.random(n) < 0.2] = 0.0 if trial % 2 else -0.0
+        offset = rng.normal(0, 5, n) if trial % 3 else np.zeros(n)
+        prev = rng.normal(0, 30, n)
+        low, high = -np.abs(rng.normal(20, 5, n)), np.abs(rng.normal(20, 5, n))
+        step = np.abs(rng.normal(1, 0.5, n))
+        if trial % 5 == 0:  # neutral bounds
+            low, high, step = np.full(n, -np.inf), np.full(n, np.inf), np.full(n, np.inf)
+        if np.isfinite(step[0]):
+            tau[0] = prev[0] + step[0] + offset[0]  # a tie at the rate bound
+        f = rng.normal(0, 10, 6)
+        bound = float(np.linalg.norm(f[:3])) * (1.0 + (-1e-9 if trial % 4 == 0 else 1e-9))
+        out_c, out_n = np.full(n, 7.0), np.full(n, 7.0)
+        args = (tau, offset, prev, low, high, step, f, 3, bound)
+        status_c, status_n = kernel(*args, out_c), sf._guard_into_numpy(*args, out_n)
+        assert status_c == status_n == (sf.GUARD_FORCE if trial % 4 == 0 else sf.GUARD_OK)
+        assert np.array_equal(out_c.view(np.int64), out_n.view(np.int64))
+    for bad in (np.nan, np.inf, -np.inf):
+        tau = np.ones(7)
+        tau[4] = bad
+        out = np.full(7, 7.0)
+        z, inf = np.zeros(7), np.full(7, np.inf)
+        assert kernel(tau, z, z, -inf, inf, inf, np.zeros(6), 3, 1.0, out) == sf.GUARD_NONFINITE
+        assert np.all(out == 7.0)  # nothing written
+    f = np.array([np.nan, 0, 0, 0, 0, 0])
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 3, 1e9, out) == sf.GUARD_FORCE
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 0, 1e9, out) == sf.GUARD_OK  # (d = 0)
+
+
+class _ReturnsNaN:
+    """A plain controller whose τ (returned, not raised) is NaN from ``t_bad`` on."""
+
+    def __init__(self, inner, t_bad):
+        self.inner, self.t_bad, self.dt = inner, t_bad, inner.dt
+
+    def __call__(self, t, q, v, f):
+        tau = self.inner(t, q, v, f)
+        return np.full_like(tau, np.nan) if t >= self.t_bad else tau
+
+
+def test_a_returned_nan_torque_is_a_damped_stop_and_never_written(panda):
+    arm = Recording(panda, adds_gravity=True)
+    with pytest.raises(SafetyStop, match="non-finite torque") as err:
+        run(arm, _ReturnsNaN(_hold(panda), 0.1), 0.3)
+    res = err.value.result
+    assert arm.events[-1] == "stop" and len(res.t) == 100
+    assert np.all(np.isfinite(res.diagnostics["tau_written"]))
+    # without the safety layer (Safety.off() on a robot that adds gravity): the loop's
+    # SimulationDiverged, with the run up to the bad sample
+    arm = Recording(panda, adds_gravity=True)
+    with pytest.raises(kdgc.SimulationDiverged) as err:
+        run(arm, _ReturnsNaN(_hold(panda), 0.1), 0.3, safety=Safety.off())
+    assert len(err.value.result.t) == 100 and arm.events[-1] == "stop"
+
+
 def test_interface_failure_is_a_hardware_error_with_the_log(panda):
     arm = Recording(panda, fail_read_at=40)
     with pytest.raises(HardwareError, match="ConnectionResetError") as err:

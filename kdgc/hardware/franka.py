@@ -19,6 +19,7 @@ Conventions (docs/hardware.md):
 
 from __future__ import annotations
 
+import select
 import struct
 import time
 import warnings
@@ -51,6 +52,10 @@ MODEL_ATOL = 0.5
 #: REST_WINDOW [s] of successive states, waited for up to REST_WAIT [s] (the robot's clock);
 #: an arm still moving then has its gravity not checked, with a KdgcWarning (docs/hardware.md)
 REST_SPEED, REST_WINDOW, REST_WAIT = 1e-3, 0.05, 1.0
+#: with ``wait="spin"``, the longest the loop polls libfranka's UDP socket for the next
+#: state [s] before it leaves the wait to libfranka's blocking receive (two periods: a
+#: state that late is a missed cycle either way)
+SPIN_LIMIT = 2e-3
 
 
 def _pylibfranka():
@@ -125,6 +130,15 @@ class Franka:
             (:mod:`kdgc.hardware._watchdog`): a connection the robot closes mid-run is a
             HardwareError within milliseconds instead of libfranka's 1 s receive timeout
             (Linux; ``describe()["watchdog"]`` says whether it runs).
+        wait: how the loop waits for the robot's next state: "spin" polls libfranka's UDP
+            socket (``poll()`` with no timeout, at most :data:`SPIN_LIMIT`) until the state
+            is there, then reads it; the core stays busy between cycles, so the cycle does
+            not start on a core woken from idle, with its caches cold (here that wake-up
+            made every cycle 2-3x slower: the loop's own p99 143 us blocking, see
+            docs/hardware.md "Timing"); it uses one core fully while the torque control
+            runs. "block" leaves the wait to libfranka's blocking receive (the core idles).
+            Where libfranka's socket is not found (not Linux), it is "block":
+            ``describe()["wait"]`` says which.
 
     Raises:
         ConfigurationError: a bad argument, or pylibfranka missing.
@@ -138,7 +152,7 @@ class Franka:
     def __init__(self, address: str, robot=None, force="robot", realtime: str = "ignore",
                  check_model: bool = True, rtol: float = MODEL_RTOL,
                  thresholds=CONTACT_THRESHOLDS, watchdog: bool = True,
-                 cpu_latency: int | None = 0):
+                 cpu_latency: int | None = 0, wait: str = "spin"):
         from kdgc.registry import load_robot
         from kdgc.robot import require_robot
 
@@ -163,6 +177,10 @@ class Franka:
             raise ConfigurationError(f"cpu_latency must be None or a whole number of "
                                      f"microseconds >= 0 (0: no deep idle states while "
                                      f"connected), got {cpu_latency!r}")
+        if wait not in ("spin", "block"):
+            raise ConfigurationError(f"wait must be 'spin' (poll for the next state: the "
+                                     f"core stays busy and warm) or 'block' (libfranka's "
+                                     f"blocking receive), got {wait!r}")
         self.robot = load_robot("fr3") if robot is None else require_robot(robot)
         if self.robot.nv != 7:
             raise ConfigurationError(f"a Franka has 7 joints, the robot model "
@@ -192,10 +210,11 @@ class Franka:
         self._watchdog = None
         config = (plf.RealtimeConfig.kIgnore if realtime == "ignore"
                   else plf.RealtimeConfig.kEnforce)
-        before = _watchdog.socket_fds() if watchdog else None
+        find = watchdog or wait == "spin"
+        before = _watchdog.socket_fds() if find else None
         try:
             self._franka = plf.Robot(address, config)
-            sockets = _watchdog.libfranka_sockets(before) if watchdog else None
+            sockets = _watchdog.libfranka_sockets(before) if find else None
             if thresholds is not None:
                 self._franka.set_collision_behavior(*[list(x) for x in thresholds])
             self.model_check = self._check_model() if check_model else None
@@ -205,7 +224,16 @@ class Franka:
                 self._latency = None
             raise HardwareError(f"cannot use the Franka at {address!r}: "
                                 f"{type(exc).__name__}: {exc}") from exc
-        if sockets is not None:
+        # the poll of libfranka's UDP socket for wait="spin" (its bound method), or None
+        self._spin = None
+        if sockets is not None and wait == "spin":
+            poller = select.poll()
+            poller.register(sockets[1], select.POLLIN)  # (POLLERR, POLLHUP: always)
+            self._spin = poller.poll
+        self.wait = "spin" if self._spin is not None else "block"
+        #: the waits of ``wait="spin"`` that reached :data:`SPIN_LIMIT` without a state
+        self.spin_timeouts = 0
+        if sockets is not None and watchdog:
             try:
                 self._watchdog = _watchdog.ConnectionWatchdog(*sockets)
             except OSError:  # no interpreter to start (an embedded Python): libfranka's 1 s
@@ -314,6 +342,13 @@ class Franka:
                 if self._observer is not None:
                     self._observer.reset()
             w0 = _clock()
+            spin = self._spin
+            if spin is not None:  # the state is there (or SPIN_LIMIT): readOnce then takes
+                end = w0 + SPIN_LIMIT  # it from the socket without blocking
+                while not spin(0):
+                    if _clock() >= end:  # (counted: a 1 kHz robot is never that late)
+                        self.spin_timeouts += 1
+                        break
             s, d = ctrl.readOnce()
             w1 = _clock()
         except self._errors as exc:
@@ -411,7 +446,7 @@ class Franka:
         return {"interface": "franka", "address": self.address,
                 "force": self.force if isinstance(self.force, str | None) else "callable",
                 "realtime": self.realtime, "model_check": self.model_check,
-                "cpu_latency": self.cpu_latency,
+                "cpu_latency": self.cpu_latency, "wait": self.wait,
                 "watchdog": self._watchdog is not None}
 
     def __repr__(self):

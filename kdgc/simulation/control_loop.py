@@ -29,11 +29,12 @@ from kdgc.simulation import preflight
 from kdgc.simulation.interface import check_state, require_interface
 from kdgc.simulation.result import SimulationResult
 from kdgc.simulation.safety import (
+    GUARD_NONFINITE,
     HardwareError,
     Safety,
     SafetyStop,
-    _bound_into_numpy,
-    bound_kernel,
+    _guard_into_numpy,
+    guard_kernel,
 )
 from kdgc.simulation.timing import timing_summary
 
@@ -366,12 +367,17 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     accel = accel if callable(accel) else None
     zeros, ndarray, isfinite, shape_n = np.zeros, np.ndarray, math.isfinite, (n,)
     if written is not None:  # the bounds of the written torque, neutral where there are none
-        bound = bound_kernel()
+        guard_cycle = guard_kernel()
         inf = np.full(n, np.inf)
         b_low = -inf if effort is None or not guard else np.ascontiguousarray(neg_effort, float)
         b_high = inf if effort is None or not guard else np.ascontiguousarray(effort, float)
         b_step = inf if step is None or not guard else np.ascontiguousarray(step, float)
         zero_n = np.zeros(n)
+    # (the kernel checks τ's finiteness and the force too, on every cycle that writes; the
+    # last state, which writes nothing, is checked here)
+    fused = written is not None
+    force_bound = max_force if guard and max_force is not None else math.inf
+    force_dim = d if guard and max_force is not None else 0
     # the last torque written: the first command ramps from what the arm applies at the
     # start, zero where the robot adds gravity itself (a Franka), g(q0) where it does not
     # (a simulated arm starts held against gravity); set at the first state
@@ -380,6 +386,23 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     state = None
     kin_on = False
     g_q = None
+    def controller_fault(exc, k: int, t: float, state):
+        """A controller that raised (or returned a non-finite τ) at sample k: the error
+        with the run up to k (no safety layer), else the damped stop."""
+        if not guard:
+            if isinstance(exc, SimulationDiverged):
+                exc.result = finish(k)
+            elif isinstance(exc, KdgcError) and hasattr(exc, "add_note"):
+                exc.add_note(f"raised at t = {t:.4f} s of the simulation")
+            raise exc
+        out_t[k], out_q[k], out_v[k] = state.t, state.q, state.v
+        damped_stop(state, prev, _fault_cause(exc), k, exc)
+
+    def force_stop(f_meas, k: int, state):
+        fd = np.asarray(f_meas[:d], dtype=float)
+        damped_stop(state, prev, f"the contact force {math.sqrt(fd.dot(fd)):.4g} N is beyond "
+                    f"the bound max_force = {max_force:g} N", k + 1)
+
     try:
         for k in it:
             try:
@@ -430,20 +453,14 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                       (m,), "sensor output (measured force)")
                     diags.setdefault("f_measured", []).append(f_meas)
                 tau = controller(t, q, v, f_meas)
-                # a finite float64 array (n,) as it is (the sum of 7 floats: a fifth of
-                # tau.sum()'s time), anything else through the checks
+                # a float64 array (n,) as it is, finite (the sum of 7 floats: a fifth of
+                # tau.sum()'s time; the guard kernel's check where it runs below), anything
+                # else through the checks
                 if not (type(tau) is ndarray and tau.dtype is _FLOAT and tau.shape == shape_n
-                        and isfinite(sum(tau.tolist()))):
+                        and ((fused and k < steps) or isfinite(sum(tau.tolist())))):
                     tau = _controller_output(tau, n, t)
             except Exception as exc:
-                if not guard:
-                    if isinstance(exc, SimulationDiverged):
-                        exc.result = finish(k)
-                    elif isinstance(exc, KdgcError) and hasattr(exc, "add_note"):
-                        exc.add_note(f"raised at t = {t:.4f} s of the simulation")
-                    raise
-                out_t[k], out_q[k], out_v[k] = t, q, v
-                damped_stop(state, prev, _fault_cause(exc), k, exc)
+                controller_fault(exc, k, t, state)
             out_t[k] = t
             out_q[k] = q
             out_v[k] = v
@@ -461,15 +478,13 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             else:
                 for key, val in getattr(controller, "diagnostics", {}).items():
                     diags.setdefault(key, []).append(val)
-            if guard and max_force is not None and wrench is not None:
-                fd = f_meas[:d]
-                fn = math.sqrt(fd.dot(fd))
-                if fn > max_force:
-                    damped_stop(state, prev, f"the contact force {fn:.4g} N is beyond the "
-                                f"bound max_force = {max_force:g} N", k + 1)
             if k == steps:  # the last state: no write, the interface's stop
                 if written is not None:
                     written[k] = prev
+                if force_dim and wrench is not None:
+                    fd = f_meas[:d]
+                    if not fd.dot(fd) <= max_force * max_force:
+                        force_stop(f_meas, k, state)
                 compute[k] = clock() - c0
                 break
             if written is None:  # (the pass-through on a plant: τ as computed)
@@ -478,13 +493,22 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 tau_w = written[k]
                 if adds_gravity:
                     g_q = generalized_gravity(model, gdata, q)
-                # limited(τ − g(q), prev) in one compiled call, bit for bit
+                # τ finite, limited(τ − g(q), prev) bit for bit, the force within its bound:
+                # one compiled call
+                dk = force_dim if wrench is not None else 0
                 try:
-                    bound(tau, g_q if adds_gravity else zero_n, prev, b_low, b_high, b_step,
-                          tau_w)
-                except TypeError:  # (a controller's τ not C-contiguous or read-only)
-                    _bound_into_numpy(tau, g_q if adds_gravity else zero_n, prev, b_low,
-                                      b_high, b_step, tau_w)
+                    status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
+                                         b_high, b_step, f_meas, dk, force_bound, tau_w)
+                except TypeError:  # (τ or f not C-contiguous, read-only, ...)
+                    status = _guard_into_numpy(tau, g_q if adds_gravity else zero_n, prev,
+                                               b_low, b_high, b_step, f_meas, dk, force_bound,
+                                               tau_w)
+                if status:
+                    if status == GUARD_NONFINITE:
+                        controller_fault(SimulationDiverged(
+                            t, "the controller returned non-finite tau"), k, t, state)
+                    tau_w[:] = prev  # (not sent: the damped stop follows the held torque)
+                    force_stop(f_meas, k, state)
                 if guard:
                     if applied_fast is not None:  # what the arm gets, for the force observer
                         applied_fast(tau_w, g_q)

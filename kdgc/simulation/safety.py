@@ -160,12 +160,29 @@ class Safety:
         return effort, step, damping, budget
 
 
-def _bound_into(tau, offset, prev, low, high, step, out):
-    """out = the safety layer's bounds on tau − offset: the effort bounds [low, high], then
-    the rate bound |out − prev| ≤ step, per joint; numpy's np.minimum(np.maximum(...))
-    exactly, bit for bit (a NaN propagates; a tie gives the second argument, as numpy's
-    does: the sign of a zero). Neutral values (offset 0, bounds ±inf, step inf) leave a
-    bound out: x − 0 and max(x, −inf) are x."""
+#: :func:`guard_kernel`'s statuses: the torque bounded; τ not finite (nothing written to
+#: ``out``); the contact force beyond the bound (``out`` holds the bounded τ, not sent)
+GUARD_OK, GUARD_NONFINITE, GUARD_FORCE = 0, 1, 2
+
+
+def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, out):
+    """The safety layer's checks and bounds of one cycle, in one call:
+
+    * τ finite (its sum, as the loop's check: NaN and ±inf reach it), else
+      :data:`GUARD_NONFINITE` and ``out`` untouched;
+    * out = the bounds on τ − offset: the effort bounds [low, high], then the rate bound
+      |out − prev| ≤ step, per joint; numpy's np.minimum(np.maximum(...)) exactly, bit for
+      bit (a tie gives the second argument, as numpy's does: the sign of a zero). Neutral
+      values (offset 0, bounds ±inf, step inf) leave a bound out: x − 0 and max(x, −inf)
+      are x;
+    * the force ‖force[:d]‖ [N] against ``max_force`` (inf: no bound): beyond it (or NaN),
+      :data:`GUARD_FORCE`.
+    """
+    total = 0.0
+    for i in range(tau.shape[0]):
+        total += tau[i]
+    if not total - total == 0.0:  # NaN or ±inf
+        return GUARD_NONFINITE
     for i in range(tau.shape[0]):
         x = tau[i] - offset[i]
         b = low[i]
@@ -177,32 +194,45 @@ def _bound_into(tau, offset, prev, low, high, step, out):
         b = prev[i] + step[i]
         x = x if (x < b or x != x) else b
         out[i] = x
+    square = 0.0
+    for i in range(d):
+        square += force[i] * force[i]
+    if not square <= max_force * max_force:  # (NaN: beyond)
+        return GUARD_FORCE
+    return GUARD_OK
 
 
-def _bound_into_numpy(tau, offset, prev, low, high, step, out):
-    """:func:`_bound_into` with numpy's ufuncs (where numba cannot be imported)."""
+def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, out):
+    """:func:`_guard_into` with numpy's ufuncs (arrays numba's signature does not take:
+    not C-contiguous, read-only, ...; or numba missing)."""
+    if not np.isfinite(np.sum(tau)):
+        return GUARD_NONFINITE
     np.subtract(tau, offset, out=out)
     np.minimum(np.maximum(out, low, out=out), high, out=out)
     np.minimum(np.maximum(out, prev - step, out=out), prev + step, out=out)
+    fd = np.asarray(force[:d], dtype=float)
+    return GUARD_OK if fd.dot(fd) <= max_force * max_force else GUARD_FORCE
 
 
-def bound_kernel():
-    """The per-cycle bound of the control loop, :func:`_bound_into` compiled by numba for
-    float64 C-contiguous, writeable arrays (once, then loaded from numba's disk cache; a
-    call is a seventh of the seven ufuncs' time on 7 joints), so that no cycle pays for a
-    compilation: arrays of another kind raise TypeError (the loop then takes
-    :func:`_bound_into_numpy`); that function itself where numba cannot be imported."""
-    global _BOUND
-    if _BOUND is None:
+def guard_kernel():
+    """The per-cycle checks and bounds of the control loop, :func:`_guard_into` compiled by
+    numba for float64 C-contiguous, writeable arrays (once, then loaded from numba's disk
+    cache; one call in place of the loop's finiteness check, bounds and force check, a
+    third of their time), so that no cycle pays for a compilation: arrays of another kind
+    raise TypeError (the loop then takes :func:`_guard_into_numpy`); that function itself
+    where numba cannot be imported."""
+    global _GUARD
+    if _GUARD is None:
         from kdgc.control.backend import numba_available
 
         if numba_available():
             from numba import njit
 
-            _BOUND = njit("void(" + ", ".join(["f8[::1]"] * 7) + ")", cache=True)(_bound_into)
+            _GUARD = njit("i8(" + ", ".join(["f8[::1]"] * 7) + ", i8, f8, f8[::1])",
+                          cache=True)(_guard_into)
         else:
-            _BOUND = _bound_into_numpy
-    return _BOUND
+            _GUARD = _guard_into_numpy
+    return _GUARD
 
 
-_BOUND = None
+_GUARD = None
