@@ -1,7 +1,7 @@
 """The table task on an FR3 through pylibfranka against franky-sim, on demand (not a
 test: it runs two 2.5 s tasks on the server and two MuJoCo simulations):
 
-    python benchmarks/franka_table.py
+    python benchmarks/franka_table.py [spin|block]   (the Franka's wait; default spin)
 
 A plane at the start tip, slide 0.1 m along +y in 1 s, the force ramped 0 → 30 N, held to
 2.5 s, Franka's rate limit on; printed beside the same task in
@@ -41,11 +41,11 @@ def _tip(robot, q):
     return data.oMf[robot.tip_id].translation.copy()
 
 
-def _on_server(fr3, z0, friction):
+def _on_server(fr3, z0, friction, wait="spin"):
     srv = Server(Path(tempfile.mkdtemp()), "--table", f"{z0 - 0.005:.6f}", "--stiffness",
                  "1e4", "--damping", "100")
     try:
-        arm = Franka(srv.address, fr3)
+        arm = Franka(srv.address, fr3, wait=wait)
         q0 = np.asarray(arm.read_once().q)
         ctrl, _, _, _ = table_setup(fr3, "hybrid", friction_compensation=friction, **_task(q0))
         try:
@@ -67,13 +67,13 @@ def _task(q0):
     return dict(q0=q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4, damping=100.0)
 
 
-def main() -> int:
+def main(wait: str = "spin") -> int:
     fr3 = franky_sim.robot()  # kdgc's FR3 with franky-sim's joints
     z0 = _tip(fr3, fr3.q0)[2]
     code = 0
     for label, friction in (("friction model", kdgc.JointFriction()),
                             ("friction observer", kdgc.JointFriction(observer=True))):
-        out = _on_server(fr3, z0, friction)
+        out = _on_server(fr3, z0, friction, wait)
         if out is None:
             code = 1
             continue
@@ -93,4 +93,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(*sys.argv[1:2]))
