@@ -28,7 +28,7 @@ demo: install
 
 test: install-test
 	$(VENV)/bin/ruff check kdgc tests benchmarks
-	$(PY) -m pytest -q -n auto --dist loadfile -m 'not robot'
+	$(PY) -m pytest -q -n auto --dist worksteal -m 'not robot'
 	$(PY) -m pytest -q -m 'robot and not unsteady'
 
 bench: install

@@ -40,6 +40,7 @@ class Timed:
     def __init__(self, ctrl):
         self.ctrl, self.dt, self.times = ctrl, ctrl.dt, []
         self.position, self.surface = ctrl.position, ctrl.surface
+        self._buf = ctrl._buf  # (its step's info: the tip speed the safety layer bounds)
 
     def reset(self):
         self.ctrl.reset()

@@ -544,7 +544,8 @@ def cmd_franka(args) -> int:
         robot = load_robot("fr3")
     friction = {"none": None, "model": JointFriction(),
                 "observer": JointFriction(observer=True)}[args.friction]
-    arm = Franka(args.address, robot, force=args.force, realtime=args.realtime)
+    arm = Franka(args.address, robot, force=args.force, realtime=args.realtime,
+                 wait=args.wait)
     q0 = arm.read_once().q
     if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
         # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
@@ -672,6 +673,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run length [s] (the table task: a 1 s slide, then a hold)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],
                    help="enforce on a real robot (a real-time kernel)")
+    p.add_argument("--wait", default="spin", choices=["spin", "block"],
+                   help="how each cycle waits for the robot's state: spin (poll libfranka's "
+                        "socket: the core stays awake, one core at 100 %%) or block "
+                        "(libfranka's blocking receive; docs/hardware.md)")
     p.add_argument("--out", default="results/franka", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_franka)

@@ -437,12 +437,14 @@ def test_the_cli_holds_a_franka_and_writes_the_run(link_table_server, tmp_path, 
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
     assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
-    assert res.meta["force"] == "robot"
+    assert res.meta["force"] == "robot" and res.meta["wait"] == "spin"
     code = cli.main(["franka", address, "--task", "table", "--force", "observer",
-                     "--duration", "0.3", "--out", str(tmp_path), "--no-progress"])
+                     "--wait", "block", "--duration", "0.3", "--out", str(tmp_path),
+                     "--no-progress"])
     cap = capsys.readouterr()
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     res = kdgc.SimulationResult.load(tmp_path / "franka_table.npz")
     assert res.meta["force"] == "observer" and res.meta["complete"]
+    assert res.meta["wait"] == "block"
     print(f"the observer at 0.3 s: {-res.f[-1, 2]:.2f} N (the reference 7.5 N)")
     assert abs(-res.f[-1, 2] - 7.5) < 1.0  # pressing, on the ramp to 30 N

@@ -264,7 +264,7 @@ def test_the_guard_kernel_is_numpys_bounds_bit_for_bit_and_its_checks():
         f = rng.normal(0, 10, 6)
         bound = float(np.linalg.norm(f[:3])) * (1.0 + (-1e-9 if trial % 4 == 0 else 1e-9))
         out_c, out_n = np.full(n, 7.0), np.full(n, 7.0)
-        args = (tau, offset, prev, low, high, step, f, 3, bound)
+        args = (tau, offset, prev, low, high, step, f, 3, bound, 0.5, 1.0)
         status_c, status_n = kernel(*args, out_c), sf._guard_into_numpy(*args, out_n)
         assert status_c == status_n == (sf.GUARD_FORCE if trial % 4 == 0 else sf.GUARD_OK)
         assert np.array_equal(out_c.view(np.int64), out_n.view(np.int64))
@@ -273,11 +273,17 @@ def test_the_guard_kernel_is_numpys_bounds_bit_for_bit_and_its_checks():
         tau[4] = bad
         out = np.full(7, 7.0)
         z, inf = np.zeros(7), np.full(7, np.inf)
-        assert kernel(tau, z, z, -inf, inf, inf, np.zeros(6), 3, 1.0, out) == sf.GUARD_NONFINITE
+        assert (kernel(tau, z, z, -inf, inf, inf, np.zeros(6), 3, 1.0, 0.0, 1.0, out)
+                == sf.GUARD_NONFINITE)
         assert np.all(out == 7.0)  # nothing written
     f = np.array([np.nan, 0, 0, 0, 0, 0])
-    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 3, 1e9, out) == sf.GUARD_FORCE
-    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 0, 1e9, out) == sf.GUARD_OK  # (d = 0)
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 3, 1e9, 0.0, 1.0, out) == sf.GUARD_FORCE
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 0, 1e9, 0.0, 1.0, out) == sf.GUARD_OK
+    # the tip speed against its bound (inf: none; NaN: beyond)
+    for speed, bound, status in ((1.0, 1.0, sf.GUARD_OK), (1.0 + 1e-12, 1.0, sf.GUARD_SPEED),
+                                 (np.nan, 1.0, sf.GUARD_SPEED), (1e9, np.inf, sf.GUARD_OK)):
+        args = (np.ones(7), z, z, -inf, inf, inf, np.zeros(6), 3, 1e9, speed, bound)
+        assert kernel(*args, out) == sf._guard_into_numpy(*args, out) == status
 
 
 class _ReturnsNaN:
@@ -304,6 +310,88 @@ def test_a_returned_nan_torque_is_a_damped_stop_and_never_written(panda):
     with pytest.raises(kdgc.SimulationDiverged) as err:
         run(arm, _ReturnsNaN(_hold(panda), 0.1), 0.3, safety=Safety.off())
     assert len(err.value.result.t) == 100 and arm.events[-1] == "stop"
+
+
+class _BiasedSensor(SimulatedRobot):
+    """A simulated arm whose force sensor reads ``bias`` [N] (world, added to the true
+    force the robot applies): a wrist sensor not zeroed."""
+
+    def __init__(self, *args, bias, **kw):
+        super().__init__(*args, **kw)
+        self.bias, self.true_force = np.asarray(bias, float), []
+
+    def read_state(self):
+        state = super().read_state()
+        self.true_force.append(state.wrench[:3].copy())
+        state.wrench = state.wrench + np.r_[self.bias, np.zeros(3)][:state.wrench.shape[0]]
+        return state
+
+
+def test_a_runaway_off_a_biased_sensor_is_stopped_before_it_strikes(panda):
+    """The Panda resting on a table at 0 N, its sensor reading 5 N of pressing it does not
+    apply, the force reference ramped 0 -> 10 N: the hybrid law pulls the tip off to bring
+    the reading to 0 and brings it back at 3 m/s (701.6 N in kdgc.simulate). The safety
+    layer's tip-speed bound (Safety.max_speed, 1 m/s) stops it in the air: no force above
+    the bias's; without that bound the strike comes, stopped only by the force bound."""
+    p0 = panda.compute(panda.q0, np.zeros(7)).p
+    table = kdgc.Plane(p0, [0.0, 0.0, -1.0])
+    contact = kdgc.SpringDamperContact(table, 1e5, 100.0)
+
+    def attempt(safety):
+        ctrl = kdgc.HybridController(panda, table, position=kdgc.ConstantReference(p0),
+                                     force=kdgc.LSPB([0.0], [10.0], 0.3, 0.1),
+                                     null=kdgc.Manipulability(10.0))
+        arm = _BiasedSensor(panda, contact, bias=[0.0, 0.0, -5.0])  # (pressing: -z)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", kdgc.KdgcWarning)
+            with pytest.raises(SafetyStop) as err:
+                run(arm, ctrl, 0.6, safety=safety)
+        strike = max(np.linalg.norm(f) for f in arm.true_force)
+        return err.value, strike, arm
+
+    stop, strike, arm = attempt(Safety())
+    assert "tip speed" in stop.cause and "max_speed = 1 m/s" in stop.cause, stop.cause
+    assert strike < 1.0  # (the tip never came back onto the table)
+    res = stop.result
+    speed = np.linalg.norm(res.pdot[:, :3], axis=1)
+    assert speed[:-1].max() <= 1.0 < speed[-1] + 0.05  # stopped at the first period past it
+    assert arm.q is not None and np.abs(arm.v).max() <= Safety().stop_speed + 1e-12
+    assert res.meta["safety"]["max_speed"] == 1.0
+    stop, strike, _ = attempt(Safety(max_speed=None))
+    assert "contact force" in stop.cause and strike > 100.0  # the strike
+
+
+def test_the_tip_speed_is_bounded_for_any_controller_and_a_kdgc_steps_own(panda):
+    """A plain callable controller (no step of kdgc's) throwing the arm: the loop computes
+    the tip's speed from q, v and stops it past the bound. A kdgc controller's own speed
+    (its step's info, both steps) is the tip's ‖J v‖."""
+    g_data = panda.model.createData()
+
+    def throw(t, q, v, f):
+        return pin.computeGeneralizedGravity(panda.model, g_data, q) + [0, 30.0, 0, 0, 0, 0, 0]
+
+    throw.dt = 1e-3
+    arm = Recording(panda)
+    with pytest.raises(SafetyStop, match="tip speed .* max_speed = 0.5 m/s") as err:
+        run(arm, throw, 1.0, safety=Safety(max_speed=0.5, effort=None))
+    speed = np.linalg.norm(err.value.result.pdot, axis=1)
+    assert speed[:-1].max() <= 0.5 < speed[-1] + 0.05 and arm.events[-1] == "stop"
+    rng = np.random.default_rng(0)
+    data = panda.model.createData()
+    for backend in ("compiled", "numpy"):
+        ctrl = _hold(panda)
+        if backend == "numpy":
+            ctrl = kdgc.ImpedanceController(panda, None, position=ctrl.position,
+                                            null=kdgc.JointPosture(panda.q0, 2.0),
+                                            backend="numpy")
+        for i in range(5):
+            q = panda.q0 + rng.normal(0, 0.2, 7)
+            v = rng.normal(0, 0.5, 7)
+            ctrl(1e-3 * i, q, v, np.zeros(3))
+            J = pin.computeFrameJacobian(panda.model, data, q, panda.tip_id,
+                                         pin.LOCAL_WORLD_ALIGNED)
+            assert ctrl._buf.info[kdgc.control._layout.O_SPEED] == pytest.approx(
+                np.linalg.norm(J[:3] @ v), rel=1e-12, abs=1e-15)
 
 
 def test_interface_failure_is_a_hardware_error_with_the_log(panda):
@@ -347,6 +435,9 @@ def test_simulate_keeps_raising_simulation_diverged_on_nan_torque():
     (dict(max_force=0.0), "max_force must be > 0"),
     (dict(max_missed=1.5), "max_missed must be an integer"),
     (dict(damping=[1.0, np.nan]), "damping must be finite"),
+    (dict(damping="viscous"), "damping must be 'inertia'"),
+    (dict(brake_time=0.0), "brake_time must be > 0"),
+    (dict(max_speed=-1.0), "max_speed must be > 0"),
 ])
 def test_bad_safety_settings_are_refused(kw, match):
     with pytest.raises(kdgc.ConfigurationError, match=match):

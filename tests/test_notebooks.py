@@ -17,7 +17,7 @@ EXPECTED = {"01_quickstart", "02_paper_hybrid", "03_paper_impedance",
             "04_panda_table_and_curved", "05_mujoco_and_friction", "06_surface_task",
             "07_unknown_surface"}
 #: the notebooks run by tests/test_notebooks_late.py (the longest, in a file of their own so
-#: that the parallel suite, one file per worker, runs them beside these)
+#: that the parallel suite, its workers stealing tests from each other, runs them beside these)
 LATE = ("05_", "06_", "07_")
 EARLY = [p for p in PATHS if not p.stem.startswith(LATE)]
 

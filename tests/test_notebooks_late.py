@@ -1,6 +1,6 @@
 """The longest notebooks run top to bottom (tests/test_notebooks.py runs the others and
-checks them all): a file of their own, so that the parallel suite (one file per worker)
-runs them beside the others."""
+checks them all): a file of their own, so that the parallel suite (its workers steal
+tests from each other) runs them beside the others."""
 
 from __future__ import annotations
 

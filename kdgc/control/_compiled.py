@@ -159,6 +159,7 @@ from kdgc.control._layout import (
     O_RING_NEW,
     O_SMAX,
     O_SMIN,
+    O_SPEED,
     O_STUCK_NEW,
     O_TMAX,
     OK,
@@ -1516,6 +1517,10 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
         tau[i] = ti
     B[oi + O_NSAT] = nsat
     B[oi + O_TMAX] = tmax
+    speed = 0.0
+    for i in range(d):
+        speed += pdot[i] * pdot[i]
+    B[oi + O_SPEED] = np.sqrt(speed)
     B[oi + O_DETAIL] = 0.0
     B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:

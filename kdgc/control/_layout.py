@@ -88,9 +88,11 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC, SEG_SURFACE = 0, 1, 2, 3, 4
 #: O_DETAIL: after a BAD_TAU step, the non-finite entries of τ as a bit mask (Σ 2^i);
 #: O_STUCK_NEW: 1 on the step the stuck-arm detector fired for the first time (else 0);
 #: O_RING_NEW: on the step the ringing monitor fired for the first time, RING_GROWTH or
-#: RING_BOUNCED (which of its tests fired; else 0)
+#: RING_BOUNCED (which of its tests fired; else 0);
+#: O_SPEED: the tip's translational speed ‖ṗ[:d]‖ [m/s] (world) at the step's state (the
+#: control loop's bound on it, kdgc.hardware.Safety.max_speed, reads it)
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
- O_STUCK_NEW, O_RING_NEW, NO_INFO) = range(11)
+ O_STUCK_NEW, O_RING_NEW, O_SPEED, NO_INFO) = range(12)
 
 #: the ringing monitor's tests (O_RING_NEW): a growing oscillation, a bouncing contact
 RING_GROWTH, RING_BOUNCED = 1, 2

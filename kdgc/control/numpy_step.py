@@ -381,6 +381,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     info = buf.info
     info[L.O_SMIN], info[L.O_SMAX], info[L.O_LAMBDA] = S[-1], S[0], js.damping
     info[L.O_NSAT], info[L.O_TMAX] = n_sat, np.abs(tau_cmd).max()
+    info[L.O_SPEED] = np.sqrt(s.pdot[:d].dot(s.pdot[:d]))
     buf.tau[:] = tau
     if spec.diagnostics:
         rec = buf.rec

@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from kdgc._checks import as_array, as_scalar
+from kdgc.control import _layout as L
 from kdgc.control.controllers import _KDGCController
 from kdgc.control.diagnostics import from_records
 from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
@@ -30,6 +31,7 @@ from kdgc.simulation.interface import check_state, require_interface
 from kdgc.simulation.result import SimulationResult
 from kdgc.simulation.safety import (
     GUARD_NONFINITE,
+    GUARD_SPEED,
     HardwareError,
     Safety,
     SafetyStop,
@@ -181,6 +183,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     effort, step, damping, budget = safety.limits(robot, interface, dt)
     adds_gravity = bool(getattr(interface, "adds_gravity", False))
     max_force = safety.max_force
+    max_speed = safety.max_speed if guard else None
     max_missed = safety.max_missed
     gdata = robot.model.createData() if (adds_gravity or guard) else None
 
@@ -251,7 +254,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         if guard:
             info["safety"] = {"effort": None if effort is None else effort.tolist(),
                               "rate": None if step is None else (step / dt).tolist(),
-                              "max_force": max_force, "budget": budget,
+                              "max_force": max_force, "max_speed": max_speed,
+                              "budget": budget,
                               "max_missed": max_missed}
         if stop_info:
             info["stop"] = dict(stop_info)
@@ -315,7 +319,13 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         try:
             while True:
                 q, v = np.asarray(state.q), np.asarray(state.v)
-                tau_w = -damping * v if adds_gravity else gravity(q) - damping * v
+                if damping is None:  # "inertia": every joint's speed decays alike, in T
+                    M = pin.crba(robot.model, gdata, q)
+                    M = np.triu(M) + np.triu(M, 1).T
+                    brake = -(M @ v) / safety.brake_time
+                else:
+                    brake = -damping * v
+                tau_w = brake if adds_gravity else gravity(q) + brake
                 prev = limited(tau_w, prev)
                 interface.write(prev)
                 state = interface.read_state()
@@ -378,6 +388,25 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     fused = written is not None
     force_bound = max_force if guard and max_force is not None else math.inf
     force_dim = d if guard and max_force is not None else 0
+    # the tip's speed for Safety.max_speed: a kdgc controller's step computes it (its info
+    # block, O_SPEED); for any other controller the loop does, from q, v
+    speed_bound = math.inf if max_speed is None else float(max_speed)
+    info = getattr(getattr(controller, "_buf", None), "info", None)
+    speed_info = (info if max_speed is not None and isinstance(info, np.ndarray)
+                  and info.shape == (L.NO_INFO,) else None)
+    speed_rows = np.asarray(rows)[:d]  # (the task's position rows: world x, y, z)
+    vdata = robot.model.createData() if max_speed is not None and speed_info is None else None
+    tip_id = robot.tip_id
+
+    def tip_speed(q, v) -> float:
+        """‖ṗ‖ [m/s] of the tip, world, at (q, v): the controller's, else Pinocchio's."""
+        if speed_info is not None:
+            return speed_info[L.O_SPEED]
+        if vdata is None:
+            return 0.0
+        pin.forwardKinematics(model, vdata, q, v)
+        lin = pin.getFrameVelocity(model, vdata, tip_id, LWA).linear[speed_rows]
+        return math.sqrt(lin.dot(lin))
     # the last torque written: the first command ramps from what the arm applies at the
     # start, zero where the robot adds gravity itself (a Franka), g(q0) where it does not
     # (a simulated arm starts held against gravity); set at the first state
@@ -397,6 +426,12 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             raise exc
         out_t[k], out_q[k], out_v[k] = state.t, state.q, state.v
         damped_stop(state, prev, _fault_cause(exc), k, exc)
+
+    def speed_stop(speed, k: int, state):
+        damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
+                    f"max_speed = {max_speed:g} m/s (a runaway: the force loop driving the "
+                    f"tip off its surface, e.g. on a biased force sensor, docs/hardware.md)",
+                    k + 1)
 
     def force_stop(f_meas, k: int, state):
         fd = np.asarray(f_meas[:d], dtype=float)
@@ -485,6 +520,10 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     fd = f_meas[:d]
                     if not fd.dot(fd) <= max_force * max_force:
                         force_stop(f_meas, k, state)
+                if max_speed is not None:
+                    speed = tip_speed(q, v)
+                    if not speed <= max_speed:
+                        speed_stop(speed, k, state)
                 compute[k] = clock() - c0
                 break
             if written is None:  # (the pass-through on a plant: τ as computed)
@@ -496,18 +535,22 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 # τ finite, limited(τ − g(q), prev) bit for bit, the force within its bound:
                 # one compiled call
                 dk = force_dim if wrench is not None else 0
+                speed = tip_speed(q, v) if max_speed is not None else 0.0
                 try:
                     status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
-                                         b_high, b_step, f_meas, dk, force_bound, tau_w)
+                                         b_high, b_step, f_meas, dk, force_bound, speed,
+                                         speed_bound, tau_w)
                 except TypeError:  # (τ or f not C-contiguous, read-only, ...)
                     status = _guard_into_numpy(tau, g_q if adds_gravity else zero_n, prev,
                                                b_low, b_high, b_step, f_meas, dk, force_bound,
-                                               tau_w)
+                                               speed, speed_bound, tau_w)
                 if status:
                     if status == GUARD_NONFINITE:
                         controller_fault(SimulationDiverged(
                             t, "the controller returned non-finite tau"), k, t, state)
                     tau_w[:] = prev  # (not sent: the damped stop follows the held torque)
+                    if status == GUARD_SPEED:
+                        speed_stop(speed, k, state)
                     force_stop(f_meas, k, state)
                 if guard:
                     if applied_fast is not None:  # what the arm gets, for the force observer

@@ -13,11 +13,15 @@ gravity itself):
 * the watchdog: a state older than one period (missed periods) or a compute longer than
   the budget (a late cycle) is counted; more than ``max_missed`` periods in a row →
   a damped stop;
-* the contact force: ‖f‖ (force part) beyond ``max_force`` [N] → a damped stop.
+* the contact force: ‖f‖ (force part) beyond ``max_force`` [N] → a damped stop;
+* the tip's speed: ‖ṗ‖ (translational, world) beyond ``max_speed`` [m/s] → a damped
+  stop (a runaway: a force loop that drove the tip off its surface, stopped before it
+  comes back onto it).
 
-A damped stop writes τ = g(q) − D v (less g(q) where the robot adds it), rate-limited,
-until every |v| ≤ ``stop_speed`` or for ``stop_time``, then calls the interface's
-``stop()``, and only then raises :class:`SafetyStop`.
+A damped stop writes τ = g(q) − M(q) v / T (``damping="inertia"``, the default; or
+g(q) − D v), less g(q) where the robot adds it, within the effort and rate bounds, until
+every |v| ≤ ``stop_speed`` or for ``stop_time``, then calls the interface's ``stop()``,
+and only then raises :class:`SafetyStop`.
 """
 
 from __future__ import annotations
@@ -84,24 +88,41 @@ class Safety:
             a number or one per joint, or None (only the robot's own bound).
         rate: the bound on the written torque's rate [N m/s], a number or one per joint
             (default 1000, Franka's), or None; the first command ramps from zero.
-        damping: the damped stop's joint damping D [N m s/rad] (number or per joint).
+        damping: the damped stop's joint damping: "inertia" (the default) brakes every
+            joint alike, τ = g(q) − M(q) v / ``brake_time`` (the joints' speeds decay with
+            that time constant, the arm's own inertia setting each joint's damping: a
+            uniform D strong enough for the shoulder is unstable on the wrist at 1 kHz, one
+            stable on the wrist leaves a 1 m/s runaway of the Panda at 0.19 rad/s after 1 s),
+            or D [N m s/rad], a number or one per joint: τ = g(q) − D v.
+        brake_time: the time constant T [s] of the "inertia" damping (≥ 20 periods: the
+            explicit step of the loop is stable for T > period / 2).
         stop_speed: the damped stop ends when every |v| ≤ this [rad/s].
         stop_time: the damped stop's longest duration [s].
         budget: the compute budget of one cycle [s] (None: half the period): a cycle
             computed later is counted as late.
         max_missed: periods in a row that may be missed or late before a damped stop.
         max_force: the bound on the contact force's magnitude ‖f‖ [N], or None.
+        max_speed: the bound on the tip's translational speed ‖ṗ‖ [m/s] (world frame, at
+            the model's tip), or None. A force loop that drives the tip off its surface
+            (a sensor bias read as pressing, a surface that is not where it was declared)
+            accelerates it through free space and brings it back onto the surface fast:
+            a tip faster than this is a runaway, stopped before it strikes. The default,
+            1 m/s, is far above kdgc's contact tasks (cm/s) and below a Franka's own
+            Cartesian limits. A kdgc controller reports the speed its step computed; for
+            any other controller the loop computes it from q, v.
         enabled: False for the pass-through (no clipping, no stop; faults raise).
     """
 
     effort: object = "urdf"
     rate: object = 1000.0
-    damping: object = 5.0
+    damping: object = "inertia"
+    brake_time: float = 0.05
     stop_speed: float = 0.05
     stop_time: float = 1.0
     budget: float | None = None
     max_missed: int = 20
     max_force: float | None = 100.0
+    max_speed: float | None = 1.0
     enabled: bool = True
 
     def __post_init__(self):
@@ -110,10 +131,18 @@ class Safety:
         elif isinstance(self.effort, str) and self.effort != "urdf":
             raise ConfigurationError(f"Safety's effort must be 'urdf', a bound [N m] or None, "
                                      f"got {self.effort!r}")
+        if isinstance(self.damping, str) and self.damping != "inertia":
+            raise ConfigurationError(f"Safety's damping must be 'inertia' (τ = g − M(q) v / "
+                                     f"brake_time) or a damping > 0 [N m s/rad], got "
+                                     f"{self.damping!r}")
         for name in ("rate", "damping"):
             _per_joint(getattr(self, name), name, None)
         if self.damping is None:
-            raise ConfigurationError("Safety's damping must be > 0 [N m s/rad], got None")
+            raise ConfigurationError("Safety's damping must be 'inertia' or > 0 [N m s/rad], "
+                                     "got None")
+        if not as_scalar(self.brake_time, "Safety's brake_time") > 0:
+            raise ConfigurationError(f"Safety's brake_time must be > 0 [s], got "
+                                     f"{self.brake_time!r}")
         for name in ("stop_speed", "stop_time"):
             if not as_scalar(getattr(self, name), f"Safety's {name}") > 0:
                 raise ConfigurationError(f"Safety's {name} must be > 0, got "
@@ -125,6 +154,10 @@ class Safety:
                                                         "Safety's max_force") > 0:
             raise ConfigurationError(f"Safety's max_force must be > 0 [N] or None, got "
                                      f"{self.max_force!r}")
+        if self.max_speed is not None and not as_scalar(self.max_speed,
+                                                        "Safety's max_speed") > 0:
+            raise ConfigurationError(f"Safety's max_speed must be > 0 [m/s] or None, got "
+                                     f"{self.max_speed!r}")
         if isinstance(self.max_missed, bool) or not isinstance(self.max_missed, int | np.integer) \
                 or self.max_missed < 0:
             raise ConfigurationError(f"Safety's max_missed must be an integer >= 0, got "
@@ -138,7 +171,8 @@ class Safety:
 
     def limits(self, robot, interface, dt: float):
         """(effort bound (n,) or None [N m], largest step per period (n,) or None [N m],
-        damping (n,) [N m s/rad], budget [s]) for this robot and interface."""
+        damping (n,) [N m s/rad] or None for "inertia", budget [s]) for this robot and
+        interface."""
         n = robot.nv
         effort = None
         if self.effort == "urdf":
@@ -155,17 +189,19 @@ class Safety:
         if own is not None and self.enabled:
             rate = np.asarray(own, float) if rate is None else np.minimum(rate, own)
         step = None if rate is None else rate * dt
-        damping = np.broadcast_to(_per_joint(self.damping, "damping", n), (n,)).astype(float)
+        damping = (None if isinstance(self.damping, str) else
+                   np.broadcast_to(_per_joint(self.damping, "damping", n), (n,)).astype(float))
         budget = 0.5 * dt if self.budget is None else float(self.budget)
         return effort, step, damping, budget
 
 
 #: :func:`guard_kernel`'s statuses: the torque bounded; τ not finite (nothing written to
 #: ``out``); the contact force beyond the bound (``out`` holds the bounded τ, not sent)
-GUARD_OK, GUARD_NONFINITE, GUARD_FORCE = 0, 1, 2
+GUARD_OK, GUARD_NONFINITE, GUARD_FORCE, GUARD_SPEED = 0, 1, 2, 3
 
 
-def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, out):
+def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, speed, max_speed,
+                out):
     """The safety layer's checks and bounds of one cycle, in one call:
 
     * τ finite (its sum, as the loop's check: NaN and ±inf reach it), else
@@ -176,7 +212,9 @@ def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, out):
       values (offset 0, bounds ±inf, step inf) leave a bound out: x − 0 and max(x, −inf)
       are x;
     * the force ‖force[:d]‖ [N] against ``max_force`` (inf: no bound): beyond it (or NaN),
-      :data:`GUARD_FORCE`.
+      :data:`GUARD_FORCE`;
+    * the tip's speed ``speed`` [m/s] against ``max_speed`` (inf: no bound): beyond it (or
+      NaN), :data:`GUARD_SPEED`.
     """
     total = 0.0
     for i in range(tau.shape[0]):
@@ -199,10 +237,13 @@ def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, out):
         square += force[i] * force[i]
     if not square <= max_force * max_force:  # (NaN: beyond)
         return GUARD_FORCE
+    if not speed <= max_speed:
+        return GUARD_SPEED
     return GUARD_OK
 
 
-def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, out):
+def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, speed,
+                      max_speed, out):
     """:func:`_guard_into` with numpy's ufuncs (arrays numba's signature does not take:
     not C-contiguous, read-only, ...; or numba missing)."""
     if not np.isfinite(np.sum(tau)):
@@ -211,7 +252,9 @@ def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, o
     np.minimum(np.maximum(out, low, out=out), high, out=out)
     np.minimum(np.maximum(out, prev - step, out=out), prev + step, out=out)
     fd = np.asarray(force[:d], dtype=float)
-    return GUARD_OK if fd.dot(fd) <= max_force * max_force else GUARD_FORCE
+    if not fd.dot(fd) <= max_force * max_force:
+        return GUARD_FORCE
+    return GUARD_OK if speed <= max_speed else GUARD_SPEED
 
 
 def guard_kernel():
@@ -228,7 +271,7 @@ def guard_kernel():
         if numba_available():
             from numba import njit
 
-            _GUARD = njit("i8(" + ", ".join(["f8[::1]"] * 7) + ", i8, f8, f8[::1])",
+            _GUARD = njit("i8(" + ", ".join(["f8[::1]"] * 7) + ", i8, f8, f8, f8, f8[::1])",
                           cache=True)(_guard_into)
         else:
             _GUARD = _guard_into_numpy
