@@ -396,7 +396,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                   and info.shape == (L.NO_INFO,) else None)
     speed_rows = np.asarray(rows)[:d]  # (the task's position rows: world x, y, z)
     vdata = robot.model.createData() if max_speed is not None and speed_info is None else None
-    tip_id = robot.tip_id
+    tip_id, o_speed = robot.tip_id, L.O_SPEED
 
     def tip_speed(q, v) -> float:
         """‖ṗ‖ [m/s] of the tip, world, at (q, v): the controller's, else Pinocchio's."""
@@ -535,7 +535,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 # τ finite, limited(τ − g(q), prev) bit for bit, the force within its bound:
                 # one compiled call
                 dk = force_dim if wrench is not None else 0
-                speed = tip_speed(q, v) if max_speed is not None else 0.0
+                speed = (speed_info[o_speed] if speed_info is not None else
+                         tip_speed(q, v) if max_speed is not None else 0.0)
                 try:
                     status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
                                          b_high, b_step, f_meas, dk, force_bound, speed,
