@@ -51,6 +51,41 @@ def test_a_moving_arm_pushed_at_the_tip_gives_the_force_it_applies(fr3):
     assert max(errors[settled:]) < 0.2, max(errors[settled:])
 
 
+def test_the_motor_inertia_and_the_drives_damping_are_before_the_sensor(fr3):
+    """An FR3 whose drives carry a motor inertia (franky-sim's armature, 0.195/0.074 kg m²)
+    and damping, moving while its tip applies f: the link-side torque τ_J, what an FR3's
+    sensors measure, is the motor torque less what the drive spends, armature q̈ and D v.
+    The observer takes the model's armature out of M (the links' own dynamics): its
+    estimate converges to f; with the armature left in, it is off by newtons."""
+    from kdgc.hardware import franky_sim
+
+    arm = fr3.with_joints(**franky_sim.joints())
+    model, data = arm.model, arm.model.createData()
+    D, F = arm.joint_damping, np.zeros(7)
+    f_true = np.array([3.0, -2.0, -10.0, 0.0, 0.0, 0.0])
+    q, v = arm.q0.copy(), np.zeros(7)
+    obs = MomentumObserver(arm)
+    dt, sub = 1e-3, 20
+    errors = []
+    tau_J = pin.computeGeneralizedGravity(model, data, q).copy()  # (at rest at the start)
+    for k in range(400):
+        t = k * dt
+        f_est = obs(q, v, tau_J, dt)
+        errors.append(np.abs(f_est[:3] - f_true[:3]).max())
+        q_d = arm.q0 + 0.2 * np.sin(2 * np.pi * 1.5 * t + np.arange(7))
+        tau_m = pin.computeGeneralizedGravity(model, data, q) + 20.0 * (q_d - q) - 1.0 * v
+        for _ in range(sub):  # the plant: (M_L + armature) q̈ + C v + g + D v = τ_m + τ_ext
+            tau_ext = -_jacobian(arm, q).T @ f_true
+            a = pin.aba(model, data, q, v, tau_m + tau_ext - D * v - F)
+            v = v + a * dt / sub
+            q = q + v * dt / sub
+        a = pin.aba(model, data, q, v, tau_m - _jacobian(arm, q).T @ f_true - D * v)
+        tau_J = tau_m - model.armature * a - D * v  # (link side: after the drive)
+    assert 0.2 < np.abs(v).max() < 5.0  # (it did move)
+    settled = int(10 / OBSERVER_GAIN / dt)
+    assert max(errors[settled:]) < 0.2, max(errors[settled:])
+
+
 def test_an_arm_that_cannot_move_shows_what_its_joints_transmit(fr3):
     """Blocked (v = 0): with the drives off or the brakes on, the joints transmit gravity
     alone, and the estimate is no force, whatever the controller commands; pushing

@@ -1,12 +1,15 @@
 """kdgc's estimate of the contact force from a robot's measured joint torques and the model
 (:class:`kdgc.hardware.Franka`'s ``force="observer"``, docs/hardware.md).
 
-A generalized-momentum observer (De Luca's): with p = M(q) v and the dynamics
-M q̈ + C(q, v) v + g(q) + D v = τ_J + τ_ext (τ_J the measured joint torque, τ_ext the
-joint torque of the external forces on the robot, D the URDF's joint damping),
-ṗ = τ_J + Cᵀv − g − D v + τ_ext, and
+A generalized-momentum observer (De Luca's) on the **links' own** dynamics: τ_J is
+measured on the link side of the gear, as an FR3's torque sensors are, so what the
+drive spends before the sensor, the motor inertia (a model's armature,
+``Robot.with_joints``), the joints' friction and damping, is not in what it reads. With
+M_L(q) = M(q) − diag(armature), p = M_L(q) v and the links' dynamics
+M_L q̈ + C(q, v) v + g(q) = τ_J + τ_ext (τ_ext the joint torque of the external forces
+on the robot), ṗ = τ_J + Cᵀv − g + τ_ext, and
 
-    r = K_O (p − p(0) − ∫ (τ_J + Cᵀv − g − D v + r) dt)
+    r = K_O (p − p(0) − ∫ (τ_J + Cᵀv − g + r) dt)
 
 follows τ_ext through a first-order low-pass, ṙ = K_O (τ_ext − r), without q̈. The tip
 wrench the robot applies (kdgc's f, world, at the tip point) is then the least-squares
@@ -41,9 +44,9 @@ class MomentumObserver:
     def __init__(self, robot, gain: float = OBSERVER_GAIN):
         self.model, self.data, self.tip = robot.model, robot.model.createData(), robot.tip_id
         self.gain = float(gain)
+        # (the motor inertia is before the sensor: the links' own mass matrix)
+        self.armature = np.asarray(robot.model.armature, dtype=float).copy()
         n = robot.nv
-        self.damping = (np.zeros(n) if robot.joint_damping is None
-                        else np.asarray(robot.joint_damping, float))
         self.r = np.zeros(n)
         self._integral = None
         self._p0 = None
@@ -62,7 +65,7 @@ class MomentumObserver:
         (q, v, τ_J) reached ``dt`` [s] after the previous one."""
         model, data = self.model, self.data
         M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T  # (crba fills the upper triangle)
+        M = np.triu(M) + np.triu(M, 1).T - np.diag(self.armature)  # (crba: upper triangle)
         C = pin.computeCoriolisMatrix(model, data, q, v)
         g = pin.computeGeneralizedGravity(model, data, q)
         p = M @ v
@@ -71,7 +74,7 @@ class MomentumObserver:
             self._p0 = p
             self._integral = -self.r / self.gain
         else:
-            self._integral += (tau_J + C.T @ v - g - self.damping * v + self.r) * dt
+            self._integral += (tau_J + C.T @ v - g + self.r) * dt
             self.r = self.gain * (p - self._p0 - self._integral)
         return self._wrench(q, self.r)
 
