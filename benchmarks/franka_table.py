@@ -83,6 +83,9 @@ def main(wait: str = "spin") -> int:
         mj = kdgc.simulate(fr3, ctrl_sim, contact, q0=q0, duration=2.5, engine="mujoco")
         err_sim = mj.diagnostics["tangent_err"][mj.t >= 0.1].max()
         f_srv, f_sim = abs(-res.f[-1, 2] - 30.0), abs(mj.diagnostics["f_F"][-1, 0] - 30.0)
+        last = -res.f[-100:, 2] - 30.0
+        print(f"  (franky-sim, the last 0.1 s: mean {last.mean():+.5f} N, std {last.std():.5f} N, "
+              f"max {np.abs(last).max():.5f} N)")
         print(f"{label}:")
         print(f"  franky-sim: end force error {f_srv:.4f} N, tangential error {err:.3e} m, "
               f"stuck {bool(res.diagnostics['stuck'].any())}")

@@ -208,6 +208,7 @@ def main(argv=None) -> int:
         args.table = float(args.table)
 
     import franky_sim
+    import mujoco
     from franky_sim.mujoco_simulator import FrankaMujocoRobot, MujocoSimulator
 
     sim = MujocoSimulator()
@@ -246,6 +247,12 @@ def main(argv=None) -> int:
                 holder["n"] = 0
                 holder["dofs"] = [int(mjm.joint(f"robot0_fr3_joint{i}").dofadr[0])
                                   for i in range(1, 8)]
+            if holder["tip"] is not None or args.link_torque:
+                # (mj_step leaves the contact forces of the state it started from: the
+                # forces at the state the server sends, as a sensor reads them at its
+                # instant and as kdgc's MuJoCo engine gives them, need the forward pass
+                # at it; the next step recomputes it all)
+                mujoco.mj_forward(mjm, mjd)
             rot = mjd.xmat[holder["hand"]].reshape(3, 3)
             tcp = mjd.xpos[holder["hand"]] + rot @ np.array([0.0, 0.0, 0.1034])
             if holder["tip"] is not None:

@@ -63,3 +63,51 @@ def test_franky_sims_fr3_has_the_joints_of_its_mjcf():
     assert np.allclose(j["damping"], 0.21)
     robot = franky_sim.robot()
     assert np.allclose(robot.model.armature, j["armature"])
+
+
+def test_franky_sims_fr3_is_the_arm_franky_sim_simulates():
+    """kdgc.hardware.franky_sim.robot() against franky-sim's own MuJoCo model (its
+    MujocoSimulator, as the server builds it): M(q), armature included, and g(q) equal at
+    random configurations to 1e-12; kdgc's FR3 URDF with franky-sim's joints alone is
+    0.4-0.7 % off in M(q) and 0.1-0.2 N m in g(q) (its hand and fingers, the links'
+    principal axes)."""
+    pytest.importorskip("franky_sim")
+    import mujoco
+    import pinocchio as pin
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    from kdgc.hardware import franky_sim
+
+    sim = MujocoSimulator()
+    arm = sim.add_robot()
+    sim.init()
+    sim.start()
+    try:
+        mjm, mjd = sim._mj_model, sim._mj_data
+        joints = [mjm.joint(f"robot0_fr3_joint{i}") for i in range(1, 8)]
+        dofs = [int(j.dofadr[0]) for j in joints]
+        qadr = [int(j.qposadr[0]) for j in joints]
+        new = franky_sim.robot()
+        urdf = kdgc.load_robot("fr3").with_joints(**franky_sim.joints())
+        rng = np.random.default_rng(0)
+        off = []
+        for _ in range(5):
+            q = np.array(arm.initial_q) + rng.normal(0.0, 0.3, 7)
+            mjd.qpos[qadr], mjd.qvel[:] = q, 0.0
+            mujoco.mj_forward(mjm, mjd)
+            full = np.zeros((mjm.nv, mjm.nv))
+            mujoco.mj_fullM(mjm, mjd, full)
+            M_mj, g_mj = full[np.ix_(dofs, dofs)], mjd.qfrc_bias[dofs]
+            for robot, keep in ((new, None), (urdf, off)):
+                data = robot.model.createData()
+                M = pin.crba(robot.model, data, q)
+                M = np.triu(M) + np.triu(M, 1).T
+                g = pin.computeGeneralizedGravity(robot.model, data, q)
+                rel = np.linalg.norm(M - M_mj) / np.linalg.norm(M_mj)
+                if keep is None:
+                    assert rel < 1e-12 and np.abs(g - g_mj).max() < 1e-12
+                else:
+                    keep.append(rel)
+        assert min(off) > 3e-3  # (the URDF's links are not franky-sim's)
+    finally:
+        sim.cleanup()
