@@ -18,6 +18,7 @@ from franka_server import Server
 
 import kdgc
 from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, franka, run
+from kdgc.hardware._observer import OBSERVER_GAIN
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
@@ -372,7 +373,8 @@ class _ContactLog:
         return Control()
 
 
-@pytest.mark.unsteady  # (bounced into a 101 N safety stop in 1 of 5 fresh-clone runs)
+@pytest.mark.unsteady  # (with the gains fitted for the observer's lag: 2 of 4 runs here;
+# in the others a bounce at the slide's end, t = 1.0-1.13 s, into a 100 N safety stop)
 def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_server, fr3):
     """The table task (kdgc.experiments.validation.table_setup: hybrid law, slide 2 cm,
     0 → 30 N in 1 s, then held) on force="observer": the force the server's contact has
@@ -388,8 +390,14 @@ def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_serv
     arm = Franka(link_table_server.address, fr3, force="observer")
     arm._franka = log = _ContactLog(arm._franka)
     q0 = arm.read_once().q
+    ctrl, contact, _, _ = table_setup(fr3, "hybrid", q0=q0, slide=(0.0, 0.02, 0.0),
+                                      force=(0.0, 30.0), stiffness=1e4, damping=100.0)
+    # the observer's estimate lags the force by its first-order low-pass (K_O = 100 1/s,
+    # 16 Hz): a lag in the force loop, which the gains are fitted for
+    gains = kdgc.HybridGains.fit(fr3, ctrl.surface, contact, reference=ctrl.position,
+                                 force_filter=OBSERVER_GAIN / (2 * np.pi), margin=0.3)
     ctrl, _, _, _ = table_setup(fr3, "hybrid", q0=q0, slide=(0.0, 0.02, 0.0),
-                                force=(0.0, 30.0), stiffness=1e4, damping=100.0)
+                                force=(0.0, 30.0), stiffness=1e4, damping=100.0, gains=gains)
     seen = []
 
     def pressing(t, q, v, f):
