@@ -373,17 +373,15 @@ class _ContactLog:
         return Control()
 
 
-@pytest.mark.unsteady  # (with the gains fitted for the observer's lag: 2 of 4 runs here;
-# in the others a bounce at the slide's end, t = 1.0-1.13 s, into a 100 N safety stop)
 def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_server, fr3):
     """The table task (kdgc.experiments.validation.table_setup: hybrid law, slide 2 cm,
-    0 → 30 N in 1 s, then held) on force="observer": the force the server's contact has
-    follows the reference, every cycle from 0.1 s on, within 3 N (of 30 N), without a safety
-    stop. (The observer's own error on this server, 0.47 N at rest, MuJoCo's FR3 heavier on
-    the joints than kdgc's URDF, up to 1.0 N while sliding; the force loop holds the
-    estimate to 0.25 N. Measured: 1.0-1.16 N in most runs, 1.45-2.4 N in some: the 1 kHz
-    exchange with a real-time server on this 2-core machine jitters. On franky-sim's own
-    tau_J the loop bounced off the table into a 105 N safety stop. docs/hardware.md)"""
+    0 → 30 N in 1 s, then held) on force="observer", its gains fitted for the observer's
+    16 Hz lag: the force the server's contact has follows the reference, every cycle from
+    0.1 s on, within 3 N (of 30 N), without a safety stop. (Measured: within 1.03-1.21 N,
+    0.55 N at the end, in 11 of 11 runs; the observer's own error on this server is most
+    of it, MuJoCo's FR3 heavier on the joints than kdgc's URDF. With the default gains the
+    lag leaves the force loop a damping ratio of 0.07 and 1 of 4 runs bounced into a 100 N
+    safety stop; with a wrapper that did not pass on applied(), 3 of 4. docs/hardware.md)"""
     from kdgc.control.references import LSPB
     from kdgc.experiments.validation import table_setup
 
@@ -406,6 +404,9 @@ def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_serv
         return ctrl(t, q, v, f)
 
     pressing.dt = 1e-3
+    # (the loop hands a kdgc controller the torque its safety layer let through, which its
+    # own observer of the joints' residual reads: a wrapper passes it on)
+    pressing.applied = ctrl.applied
     res = run(arm, pressing, 1.5)
     assert res.meta["complete"] and "stop" not in res.meta
     table = np.array(log.wrenches[:len(res.t)])[:, 2]  # the table on the robot, up [N]

@@ -108,7 +108,11 @@ def run(interface, controller, duration: float, safety: Safety | None = None,
             :class:`kdgc.hardware.Franka`, :class:`kdgc.hardware.SimulatedRobot`).
         controller: a kdgc controller or any callable (t, q, v, f) -> τ [N m] (with
             gravity: the loop takes g(q) off where the robot adds it itself); its
-            ``reset()`` is called first; its ``dt`` must be the interface's period.
+            ``reset()`` is called first; its ``dt`` must be the interface's period; its
+            ``applied(τ)``, where it has one, is handed the torque the safety layer let
+            through each cycle (a function wrapping a kdgc controller passes it on:
+            ``wrapper.applied = ctrl.applied``, else the controller's residual observers
+            read a clipped torque as contact; docs/hardware.md).
         duration: the run's length [s], a whole number of periods.
         safety: the safety layer (None: :class:`Safety`'s defaults, on).
         progress: show a tqdm progress bar.
