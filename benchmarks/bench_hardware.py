@@ -41,6 +41,7 @@ class Timed:
         self.ctrl, self.dt, self.times = ctrl, ctrl.dt, []
         self.position, self.surface = ctrl.position, ctrl.surface
         self._buf = ctrl._buf  # (its step's info: the tip speed the safety layer bounds)
+        self.applied = ctrl.applied  # (the torque the safety layer let through, passed on)
 
     def reset(self):
         self.ctrl.reset()

@@ -419,6 +419,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     state = None
     kin_on = False
     g_q = None
+
     def controller_fault(exc, k: int, t: float, state):
         """A controller that raised (or returned a non-finite τ) at sample k: the error
         with the run up to k (no safety layer), else the damped stop."""
