@@ -550,8 +550,22 @@ def cmd_franka(args) -> int:
     if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
         # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
         # the tip, which Franka's 1 N m per cycle rate limit cannot follow)
-        ctrl, _, _, _ = table_setup(robot, "hybrid", q0=q0, slide=(0.0, 0.1, 0.0),
-                                    force=(0.0, 30.0), friction_compensation=friction)
+        task = dict(q0=q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0),
+                    friction_compensation=friction, stiffness=args.stiffness,
+                    damping=args.contact_damping)
+        ctrl, contact, _, _ = table_setup(robot, "hybrid", **task)
+        if args.force == "observer":  # its 16 Hz low-pass is a lag in the force loop: the
+            # default gains keep a damping ratio of 0.07 with it (docs/hardware.md)
+            from kdgc.control.gains import HybridGains
+            from kdgc.hardware._observer import OBSERVER_GAIN
+
+            gains = HybridGains.fit(robot, ctrl.surface, contact, reference=ctrl.position,
+                                    force_filter=OBSERVER_GAIN / (2 * np.pi), margin=0.3)
+            ctrl, _, _, _ = table_setup(robot, "hybrid", gains=gains, **task)
+            print(f"kdgc: the force gains fitted for the observer's lag "
+                  f"({OBSERVER_GAIN / (2 * np.pi):.0f} Hz) against {args.stiffness:g} N/m: "
+                  f"K_F = {gains.K_F:.3g}, I_F = {gains.I_F:.3g} 1/s, D_v = {gains.D_v:.3g} "
+                  f"N s/m")
     else:
         from kdgc.control.controllers import ImpedanceController
         from kdgc.control.null_objectives import JointPosture
@@ -671,6 +685,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "not (docs/conventions.md §2.15)")
     p.add_argument("--duration", type=float, default=2.5,
                    help="run length [s] (the table task: a 1 s slide, then a hold)")
+    p.add_argument("--stiffness", type=float, default=1e4,
+                   help="the table's contact stiffness [N/m] the task is planned for, and "
+                        "with --force observer the force gains fitted for (default 1e4, "
+                        "tests/franka_server.py's table; a stiffer table needs its own)")
+    p.add_argument("--contact-damping", type=float, default=100.0,
+                   help="the table's contact damping [N s/m] (default 100)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],
                    help="enforce on a real robot (a real-time kernel)")
     p.add_argument("--wait", default="spin", choices=["spin", "block"],

@@ -452,6 +452,7 @@ def test_the_cli_holds_a_franka_and_writes_the_run(link_table_server, tmp_path, 
                      "--no-progress"])
     cap = capsys.readouterr()
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
+    assert "force gains fitted for the observer's lag (16 Hz)" in cap.out, cap.out
     res = kdgc.SimulationResult.load(tmp_path / "franka_table.npz")
     assert res.meta["force"] == "observer" and res.meta["complete"]
     assert res.meta["wait"] == "block"
