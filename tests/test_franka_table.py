@@ -69,10 +69,10 @@ def test_the_table_task_on_the_server_tracks_as_in_mujoco(tmp_path):
     err_mj = mj.diagnostics["tangent_err"][mj.t >= 0.1].max()
     f_err_mj = abs(mj.diagnostics["f_F"][-1, 0] - 30.0)
     print(f"server: {err:.3e} m, {f_err:.4f} N; MuJoCo: {err_mj:.3e} m, {f_err_mj:.4f} N")
-    # measured: MuJoCo 4.5e-5 m and 1.2e-4 N, every run; the server 8.6e-5 m (1.93x) and
-    # 1.0-1.7e-3 N in most runs of this test alone, but 1.2e-4 to 6.9e-4 m in others (a
-    # force oscillation that grows for a while, which the ringing monitor reports: the
-    # 1 kHz exchange with a server in real time on this 2-core machine jitters), so the
-    # test holds what every run meets; kdgc's plain FR3 model (no armature) tracked 4.8 mm
-    assert err <= 1.5e-3 and f_err <= 0.1
+    # measured: MuJoCo 4.5e-5 m and 1.2e-4 N, every run; the server 8.5e-5 m (1.9x) and
+    # 0.7-0.9 mN in 11 of 11 runs since the loop tells the controller the torque the server
+    # applied (tau_J_d: a command applied a period late, as a Franka applies it, had the
+    # controller's observers ring, 1.1-6.3e-4 m in some hours); kdgc's plain FR3 model (no
+    # armature) tracked 4.8 mm. The bounds:
+    assert err <= 1e-4 and f_err <= 0.1
     assert np.abs(np.diff(res.diagnostics["tau_written"], axis=0)).max() <= 1.0 + 1e-9

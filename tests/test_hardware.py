@@ -394,6 +394,54 @@ def test_the_tip_speed_is_bounded_for_any_controller_and_a_kdgc_steps_own(panda)
                 np.linalg.norm(J[:3] @ v), rel=1e-12, abs=1e-15)
 
 
+class _Late(SimulatedRobot):
+    """A simulated arm that applies each command a period late, as a Franka does (from its
+    next 1 kHz cycle), reporting what it applied (``tau_applied``, Franka's tau_J_d) or
+    not."""
+
+    def __init__(self, *args, report: bool, **kw):
+        super().__init__(*args, **kw)
+        self.report, self.held, self.used = report, None, None
+
+    def read_state(self):
+        state = super().read_state()
+        if self.report and self.used is not None:
+            state.tau_applied = self.used.copy()
+        return state
+
+    def write(self, tau):
+        self.used = np.array(tau) if self.held is None else self.held
+        self.held = np.array(tau)
+        super().write(self.used)
+
+
+def test_a_command_applied_a_period_late_is_told_to_the_controller():
+    """franky-sim's FR3 on MuJoCo, the table task with the friction observer, every command
+    applied one period late: told the torque applied (RobotState.tau_applied, before its
+    step), the controller tracks as without the delay; told the torque written, its
+    residual observers read the difference as friction and the loop rings (the tip leaves
+    its path by 0.6 mm). The same reporting took franky-sim
+    runs from ringing in 2 of 3 to 7 of 7 on their path (docs/hardware.md)."""
+    pytest.importorskip("franky_sim")
+    from kdgc.experiments.validation import table_setup
+    from kdgc.hardware import franky_sim
+
+    fr3 = franky_sim.robot()
+    task = dict(q0=fr3.q0, slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4,
+                damping=100.0, friction_compensation=kdgc.JointFriction(observer=True))
+    out = {}
+    for report in (True, False):
+        ctrl, contact, _, _ = table_setup(fr3, "hybrid", **task)
+        arm = _Late(fr3, contact, engine="mujoco", q0=fr3.q0, report=report)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", kdgc.KdgcWarning)
+            res = run(arm, ctrl, 1.5, safety=Safety(max_force=None, max_speed=None))
+        out[report] = (res.diagnostics["tangent_err"][res.t >= 0.1].max(),
+                       bool(res.diagnostics["ringing"].any()))
+    assert out[True][0] < 1e-4 and not out[True][1]  # (measured 6.9e-5 m)
+    assert out[False][0] > 3e-4  # (6.3e-4 m; the ringing monitor fires at about 2 s)
+
+
 def test_interface_failure_is_a_hardware_error_with_the_log(panda):
     arm = Recording(panda, fail_read_at=40)
     with pytest.raises(HardwareError, match="ConnectionResetError") as err:

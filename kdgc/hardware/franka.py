@@ -360,18 +360,21 @@ class Franka:
         step = d.to_sec()
         self._t = t = self._t + step
         force = self.force
-        if force == "robot":  # one array of q, dq, tau_J and the wrench (views of it)
-            x = _array(s.q + s.dq + s.tau_J + s.O_F_ext_hat_K, _FLOAT)
-            wrench = x[21:]
+        # tau_J_d: the command the robot applied over the last period, without gravity
+        # (libfranka: "desired link-side joint torque without gravity")
+        if force == "robot":  # one array of q, dq, tau_J, tau_J_d, the wrench (views of it)
+            x = _array(s.q + s.dq + s.tau_J + s.tau_J_d + s.O_F_ext_hat_K, _FLOAT)
+            wrench = x[28:]
             _negative(wrench, out=wrench)  # the environment on the robot → the robot's
-            return RobotState(t, x[:7], x[7:14], x[14:21], wrench, "world")
-        x = _array(s.q + s.dq + s.tau_J, _FLOAT)
+            return RobotState(t, x[:7], x[7:14], x[14:21], wrench, "world",
+                              tau_applied=x[21:28])
+        x = _array(s.q + s.dq + s.tau_J + s.tau_J_d, _FLOAT)
         q, v, tau_J = x[:7], x[7:14], x[14:21]
         if force == "observer":
             wrench = self._observer(q, v, tau_J, step)
         else:
             wrench = None if force is None else np.asarray(force(t, q, v), dtype=float)
-        return RobotState(t, q, v, tau_J, wrench, "world")
+        return RobotState(t, q, v, tau_J, wrench, "world", tau_applied=x[21:28])
 
     def write(self, tau) -> None:
         """Send τ (7,) [N m], without gravity (the robot adds it), for the next 1 ms."""

@@ -363,6 +363,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     applied_fast = (controller._applied_unchecked if applied is not None
                     and getattr(type(controller), "applied", None) is _KDGCController.applied
                     else None)
+    tell_applied = applied is not None
     # the hot path's names, looked up once (each cycle: the state, the controller, the log,
     # the safety layer and the write, with no allocation of the loop's own but f)
     read, write = interface.read_state, interface.write
@@ -481,6 +482,14 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                     f"row missed or late (more than max_missed = "
                                     f"{max_missed})", k)
             t_prev = t
+            if k and tell_applied and state.tau_applied is not None:
+                # the torque the robot says it applied over the last period (a command
+                # applied a period late is not the one written): to the controller's
+                # residual observers, with the gravity it added (g at the last state)
+                if applied_fast is not None:
+                    applied_fast(state.tau_applied, g_q)
+                else:
+                    applied(state.tau_applied + g_q if adds_gravity else state.tau_applied)
             wrench = state.wrench
             f = zeros(m) if wrench is None else wrench[f_rows]
             try:

@@ -41,6 +41,13 @@ class RobotState:
         p, R, pdot: the tip position (d,) [m], rotation (3, 3) and task velocity (m,),
             world, when the interface computed them already (kdgc's simulated plants);
             None on a robot (the loop computes them from q, v after the run).
+        tau_applied: the torque (n,) [N m] the robot reports it applied over the period
+            that ended at this state, as written (without gravity where the robot adds
+            it; Franka: ``tau_J_d``), or None. The loop hands it, with the gravity the robot
+            added, to the controller's ``applied()`` before the controller's step, in
+            place of the torque it wrote: a robot that applies a command a period late
+            (a Franka does, from the next 1 kHz cycle) would otherwise have the
+            controller's residual observers read the difference as friction or contact.
     """
 
     t: float
@@ -52,6 +59,7 @@ class RobotState:
     p: np.ndarray | None = None
     R: np.ndarray | None = None
     pdot: np.ndarray | None = None
+    tau_applied: np.ndarray | None = None
 
 
 @runtime_checkable
