@@ -567,8 +567,10 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                     if status == GUARD_SPEED:
                         speed_stop(speed, k, state)
                     force_stop(f_meas, k, state)
-                if guard:
-                    if applied_fast is not None:  # what the arm gets, for the force observer
+                # what the arm gets, for the controller's residual observers (where the
+                # robot reports what it applied, that comes at the next state instead)
+                if guard and state.tau_applied is None:
+                    if applied_fast is not None:
                         applied_fast(tau_w, g_q)
                     elif applied is not None:
                         applied(tau_w + g_q if adds_gravity else tau_w)
