@@ -42,6 +42,13 @@ TASK_ROWS = {"xy": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
 #: number of position coordinates (the part a constraint surface acts on)
 POSITION_DIM = {"xy": 2, "position": 3, "pose": 3}
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def mass_matrix(model: pin.Model, data: pin.Data, q) -> np.ndarray:
+    """M(q) (nv, nv) [kg m²], symmetric, a new array: Pinocchio's crba fills the upper
+    triangle only (the model's armature included)."""
+    M = pin.crba(model, data, q)
+    return np.triu(M) + np.triu(M, 1).T
 #: tolerance on |‖u‖² − 1| of the unit-vector part of a configuration (cos θ, sin θ)
 UNIT_TOL = 1e-6
 #: where the unit vector sits in the configuration of joints with nq ≠ nv: (start, size)
@@ -865,8 +872,7 @@ def _check_inertia(model: pin.Model, path) -> None:
     if model.nv == 0:
         return
     data = model.createData()
-    M = pin.crba(model, data, pin.neutral(model))
-    M = np.triu(M) + np.triu(M, 1).T
+    M = mass_matrix(model, data, pin.neutral(model))
     eig, vec = np.linalg.eigh(M)
     if not eig[0] > 1e-12 * max(abs(eig[-1]), 1e-300):
         vmax = int(np.argmax(np.abs(vec[:, 0])))

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from kdgc.robot import LWA
+from kdgc.robot import LWA, mass_matrix
 
 #: the observer's gain K_O [1/s]: the bandwidth of the estimate (16 Hz)
 OBSERVER_GAIN = 100.0
@@ -64,8 +64,7 @@ class MomentumObserver:
         """The wrench (6,) [N, N m] the robot applies at the tip, world, after the state
         (q, v, τ_J) reached ``dt`` [s] after the previous one."""
         model, data = self.model, self.data
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T - np.diag(self.armature)  # (crba: upper triangle)
+        M = mass_matrix(model, data, q) - np.diag(self.armature)
         C = pin.computeCoriolisMatrix(model, data, q, v)
         g = pin.computeGeneralizedGravity(model, data, q)
         p = M @ v

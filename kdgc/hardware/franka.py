@@ -32,6 +32,7 @@ from kdgc._checks import as_scalar
 from kdgc.errors import ConfigurationError, KdgcWarning, ModelMismatch
 from kdgc.hardware import _watchdog
 from kdgc.hardware._observer import MomentumObserver
+from kdgc.robot import mass_matrix
 from kdgc.simulation.interface import RobotState
 from kdgc.simulation.safety import HardwareError
 
@@ -259,10 +260,9 @@ class Franka:
         M_r = np.array(model.mass(state)).reshape(7, 7, order="F")
         c_r, g_r = np.array(model.coriolis(state)), np.array(model.gravity(state))
         rm, data = self.robot.model, self._data
-        M = pin.crba(rm, data, q)
         # (libfranka's model is the links' own: the motor inertia a kdgc model declares as
         # armature, Robot.with_joints, is not in it)
-        M = np.triu(M) + np.triu(M, 1).T - np.diag(np.asarray(rm.armature, dtype=float))
+        M = mass_matrix(rm, data, q) - np.diag(np.asarray(rm.armature, dtype=float))
         c = pin.computeCoriolisMatrix(rm, data, q, v) @ v
         eM = float(np.linalg.norm(M - M_r) / np.linalg.norm(M_r))
         ec = float(np.abs(c - c_r).max())

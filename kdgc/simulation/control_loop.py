@@ -25,7 +25,7 @@ from kdgc.control import _layout as L
 from kdgc.control.controllers import _KDGCController
 from kdgc.control.diagnostics import from_records
 from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
-from kdgc.robot import LWA, Robot
+from kdgc.robot import LWA, Robot, mass_matrix
 from kdgc.simulation import preflight
 from kdgc.simulation.interface import check_state, require_interface
 from kdgc.simulation.result import SimulationResult
@@ -324,9 +324,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             while True:
                 q, v = np.asarray(state.q), np.asarray(state.v)
                 if damping is None:  # "inertia": every joint's speed decays alike, in T
-                    M = pin.crba(robot.model, gdata, q)
-                    M = np.triu(M) + np.triu(M, 1).T
-                    brake = -(M @ v) / safety.brake_time
+                    brake = -(mass_matrix(robot.model, gdata, q) @ v) / safety.brake_time
                 else:
                     brake = -damping * v
                 tau_w = brake if adds_gravity else gravity(q) + brake

@@ -28,7 +28,7 @@ import pinocchio as pin
 
 from kdgc._surface_kernel import BLOCK, compiled, constraint, encode
 from kdgc.errors import KdgcError
-from kdgc.robot import LWA, Robot
+from kdgc.robot import LWA, Robot, mass_matrix
 from kdgc.simulation.contact import SpringDamperContact
 from kdgc.surfaces import Plane, primitives
 
@@ -430,8 +430,7 @@ class Plant:
         models = contact.models if isinstance(contact, Contacts) else (contact,)
         d = self.d
         J = pin.computeFrameJacobian(self.model, self.data, q, self.robot.tip_id, LWA)[:d]
-        M = pin.crba(self.model, self.data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = mass_matrix(self.model, self.data, q)
         A = J @ np.linalg.solve(M, J.T)  # J M⁻¹ Jᵀ [1/kg]
         p = self.tip_translation[:d].copy()
         F = np.asarray(forces, dtype=float)[:, :d]
