@@ -386,8 +386,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         b_high = inf if effort is None or not guard else np.ascontiguousarray(effort, float)
         b_step = inf if step is None or not guard else np.ascontiguousarray(step, float)
         zero_n = np.zeros(n)
-    # (the kernel checks τ's finiteness and the force too, on every cycle that writes; the
-    # last state, which writes nothing, is checked here)
+    # (the kernel checks τ's finiteness, the force and the speed too, on every cycle that
+    # writes, and its numpy twin on the last state, which writes nothing)
     fused = written is not None
     force_bound = max_force if guard and max_force is not None else math.inf
     force_dim = d if guard and max_force is not None else 0
@@ -402,11 +402,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     tip_id, o_speed = robot.tip_id, L.O_SPEED
 
     def tip_speed(q, v) -> float:
-        """‖ṗ‖ [m/s] of the tip, world, at (q, v): the controller's, else Pinocchio's."""
-        if speed_info is not None:
-            return speed_info[L.O_SPEED]
-        if vdata is None:
-            return 0.0
+        """‖ṗ‖ [m/s] of the tip, world, at (q, v), from Pinocchio (a controller without a
+        kdgc step: a kdgc controller's is read from its info block)."""
         pin.forwardKinematics(model, vdata, q, v)
         lin = pin.getFrameVelocity(model, vdata, tip_id, LWA).linear[speed_rows]
         return math.sqrt(lin.dot(lin))
@@ -431,13 +428,16 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         out_t[k], out_q[k], out_v[k] = state.t, state.q, state.v
         damped_stop(state, prev, _fault_cause(exc), k, exc)
 
-    def speed_stop(speed, k: int, state):
-        damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
-                    f"max_speed = {max_speed:g} m/s (a runaway: the force loop driving the "
-                    f"tip off its surface, e.g. on a biased force sensor, docs/hardware.md)",
-                    k + 1)
-
-    def force_stop(f_meas, k: int, state):
+    def breach(status: int, k: int, t: float, state, f_meas, speed):
+        """The damped stop for a guard kernel's status at sample k (not GUARD_OK)."""
+        if status == GUARD_NONFINITE:
+            controller_fault(SimulationDiverged(t, "the controller returned non-finite tau"),
+                             k, t, state)
+        if status == GUARD_SPEED:
+            damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
+                        f"max_speed = {max_speed:g} m/s (a runaway: the force loop driving "
+                        f"the tip off its surface, e.g. on a biased force sensor, "
+                        f"docs/hardware.md)", k + 1)
         fd = np.asarray(f_meas[:d], dtype=float)
         damped_stop(state, prev, f"the contact force {math.sqrt(fd.dot(fd)):.4g} N is beyond "
                     f"the bound max_force = {max_force:g} N", k + 1)
@@ -504,7 +504,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 # tau.sum()'s time; the guard kernel's check where it runs below), anything
                 # else through the checks
                 if not (type(tau) is ndarray and tau.dtype is _FLOAT and tau.shape == shape_n
-                        and ((fused and k < steps) or isfinite(sum(tau.tolist())))):
+                        and (fused or isfinite(sum(tau.tolist())))):
                     tau = _controller_output(tau, n, t)
             except Exception as exc:
                 controller_fault(exc, k, t, state)
@@ -525,17 +525,18 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             else:
                 for key, val in getattr(controller, "diagnostics", {}).items():
                     diags.setdefault(key, []).append(val)
+            if fused:  # (the bounds' inputs: the force part checked, the tip's speed)
+                dk = force_dim if wrench is not None else 0
+                speed = (speed_info[o_speed] if speed_info is not None else
+                         tip_speed(q, v) if max_speed is not None else 0.0)
             if k == steps:  # the last state: no write, the interface's stop
-                if written is not None:
+                if fused:  # (its checks: τ, the force, the speed; the bounded τ unused)
                     written[k] = prev
-                if force_dim and wrench is not None:
-                    fd = f_meas[:d]
-                    if not fd.dot(fd) <= max_force * max_force:
-                        force_stop(f_meas, k, state)
-                if max_speed is not None:
-                    speed = tip_speed(q, v)
-                    if not speed <= max_speed:
-                        speed_stop(speed, k, state)
+                    status = _guard_into_numpy(tau, zero_n, prev, b_low, b_high, b_step,
+                                               f_meas, dk, force_bound, speed, speed_bound,
+                                               zero_n.copy())
+                    if status:
+                        breach(status, k, t, state, f_meas, speed)
                 compute[k] = clock() - c0
                 break
             if written is None:  # (the pass-through on a plant: τ as computed)
@@ -544,11 +545,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 tau_w = written[k]
                 if adds_gravity:
                     g_q = generalized_gravity(model, gdata, q)
-                # τ finite, limited(τ − g(q), prev) bit for bit, the force within its bound:
-                # one compiled call
-                dk = force_dim if wrench is not None else 0
-                speed = (speed_info[o_speed] if speed_info is not None else
-                         tip_speed(q, v) if max_speed is not None else 0.0)
+                # τ finite, limited(τ − g(q), prev) bit for bit, the force and the speed
+                # within their bounds: one compiled call
                 try:
                     status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
                                          b_high, b_step, f_meas, dk, force_bound, speed,
@@ -558,13 +556,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                                                b_low, b_high, b_step, f_meas, dk, force_bound,
                                                speed, speed_bound, tau_w)
                 if status:
-                    if status == GUARD_NONFINITE:
-                        controller_fault(SimulationDiverged(
-                            t, "the controller returned non-finite tau"), k, t, state)
                     tau_w[:] = prev  # (not sent: the damped stop follows the held torque)
-                    if status == GUARD_SPEED:
-                        speed_stop(speed, k, state)
-                    force_stop(f_meas, k, state)
+                    breach(status, k, t, state, f_meas, speed)
                 # what the arm gets, for the controller's residual observers (where the
                 # robot reports what it applied, that comes at the next state instead)
                 if guard and state.tau_applied is None:
