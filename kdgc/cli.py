@@ -556,14 +556,12 @@ def cmd_franka(args) -> int:
         ctrl, contact, _, _ = table_setup(robot, "hybrid", **task)
         if args.force == "observer":  # its 16 Hz low-pass is a lag in the force loop: the
             # default gains keep a damping ratio of 0.07 with it (docs/hardware.md)
-            from kdgc.control.gains import HybridGains
-            from kdgc.hardware._observer import OBSERVER_GAIN
+            from kdgc.hardware._observer import OBSERVER_BANDWIDTH, observer_gains
 
-            gains = HybridGains.fit(robot, ctrl.surface, contact, reference=ctrl.position,
-                                    force_filter=OBSERVER_GAIN / (2 * np.pi), margin=0.3)
+            gains = observer_gains(robot, ctrl.surface, contact, ctrl.position)
             ctrl, _, _, _ = table_setup(robot, "hybrid", gains=gains, **task)
             print(f"kdgc: the force gains fitted for the observer's lag "
-                  f"({OBSERVER_GAIN / (2 * np.pi):.0f} Hz) against {args.stiffness:g} N/m: "
+                  f"({OBSERVER_BANDWIDTH:.0f} Hz) against {args.stiffness:g} N/m: "
                   f"K_F = {gains.K_F:.3g}, I_F = {gains.I_F:.3g} 1/s, D_v = {gains.D_v:.3g} "
                   f"N s/m")
     else:

@@ -18,7 +18,7 @@ from franka_server import Server
 
 import kdgc
 from kdgc.hardware import Franka, HardwareError, Safety, SafetyStop, franka, run
-from kdgc.hardware._observer import OBSERVER_GAIN
+from kdgc.hardware._observer import observer_gains
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
@@ -392,8 +392,7 @@ def test_the_hybrid_law_presses_the_table_on_the_observers_force(link_table_serv
                                       force=(0.0, 30.0), stiffness=1e4, damping=100.0)
     # the observer's estimate lags the force by its first-order low-pass (K_O = 100 1/s,
     # 16 Hz): a lag in the force loop, which the gains are fitted for
-    gains = kdgc.HybridGains.fit(fr3, ctrl.surface, contact, reference=ctrl.position,
-                                 force_filter=OBSERVER_GAIN / (2 * np.pi), margin=0.3)
+    gains = observer_gains(fr3, ctrl.surface, contact, ctrl.position)
     ctrl, _, _, _ = table_setup(fr3, "hybrid", q0=q0, slide=(0.0, 0.02, 0.0),
                                 force=(0.0, 30.0), stiffness=1e4, damping=100.0, gains=gains)
     seen = []

@@ -36,6 +36,27 @@ from kdgc.robot import LWA, mass_matrix
 OBSERVER_GAIN = 100.0
 #: the damping λ² of the least-squares solve for the wrench [-]
 WRENCH_DAMPING = 1e-6
+#: the estimate's bandwidth [Hz]: its first-order low-pass, K_O / 2π (16 Hz)
+OBSERVER_BANDWIDTH = OBSERVER_GAIN / (2.0 * np.pi)
+#: the force loop's least damping ratio :func:`observer_gains` fits for [-]
+OBSERVER_MARGIN = 0.3
+
+
+def observer_gains(robot, surface, contact, reference=None):
+    """Hybrid-law gains for a force loop closed on this observer's estimate:
+    ``kdgc.HybridGains.fit`` with the estimate's low-pass (:data:`OBSERVER_BANDWIDTH`) as
+    the force filter, a lag in the loop, and a damping ratio of :data:`OBSERVER_MARGIN`
+    (the default gains keep 0.07 with that lag on the FR3 table task, docs/hardware.md).
+    Build the controller without a force filter of its own: the lag is the observer's.
+
+    Args:
+        robot, surface, contact, reference: as ``HybridGains.fit``'s (the arm, the task's
+            surface, its :class:`kdgc.SpringDamperContact`, the position reference).
+    """
+    from kdgc.control.gains import HybridGains
+
+    return HybridGains.fit(robot, surface, contact, reference=reference,
+                           force_filter=OBSERVER_BANDWIDTH, margin=OBSERVER_MARGIN)
 
 
 class MomentumObserver:
