@@ -1,7 +1,10 @@
 """Robot/task/surface cases and null objectives shared by the tests that compare
-implementations of one control step (tests/test_fast.py, tests/test_numpy_kernels.py)."""
+implementations of one control step (tests/test_fast.py, tests/test_numpy_kernels.py),
+and the scenes several test files run."""
 
 from __future__ import annotations
+
+import numpy as np
 
 import kdgc
 
@@ -86,3 +89,19 @@ CARTESIAN = """<?xml version="1.0"?>
   <link name="tip"/>
 </robot>
 """
+
+
+def resting_on_a_table(robot):
+    """The tip resting at 0 N on a 1e5 N/m, 100 N s/m table through its start point
+    (material below) and a hybrid controller holding it there while it presses 0 -> 10 N
+    (LSPB, 0.3 s): (the table's contact, a function making a new controller). The case of
+    a force sensor with a bias it is not told (tests/test_report.py, tests/test_hardware.py)."""
+    p0 = robot.compute(robot.q0, np.zeros(robot.nv)).p
+    table = kdgc.Plane(p0, [0.0, 0.0, -1.0])
+
+    def controller():
+        return kdgc.HybridController(robot, table, position=kdgc.ConstantReference(p0),
+                                     force=kdgc.LSPB([0.0], [10.0], 0.3, 0.1),
+                                     null=kdgc.Manipulability(10.0))
+
+    return kdgc.SpringDamperContact(table, 1e5, 100.0), controller

@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
+from cases import resting_on_a_table
 
 import kdgc
 from kdgc.hardware import HardwareError, RobotState, Safety, SafetyStop, SimulatedRobot, run
@@ -333,14 +334,10 @@ def test_a_runaway_off_a_biased_sensor_is_stopped_before_it_strikes(panda):
     the reading to 0 and brings it back at 3 m/s (701.6 N in kdgc.simulate). The safety
     layer's tip-speed bound (Safety.max_speed, 1 m/s) stops it in the air: no force above
     the bias's; without that bound the strike comes, stopped only by the force bound."""
-    p0 = panda.compute(panda.q0, np.zeros(7)).p
-    table = kdgc.Plane(p0, [0.0, 0.0, -1.0])
-    contact = kdgc.SpringDamperContact(table, 1e5, 100.0)
+    contact, controller = resting_on_a_table(panda)
 
     def attempt(safety):
-        ctrl = kdgc.HybridController(panda, table, position=kdgc.ConstantReference(p0),
-                                     force=kdgc.LSPB([0.0], [10.0], 0.3, 0.1),
-                                     null=kdgc.Manipulability(10.0))
+        ctrl = controller()
         arm = _BiasedSensor(panda, contact, bias=[0.0, 0.0, -5.0])  # (pressing: -z)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", kdgc.KdgcWarning)

@@ -10,6 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
+from cases import resting_on_a_table
 
 import kdgc
 from kdgc.ik import solve_position
@@ -588,14 +589,10 @@ def test_a_sensor_bias_is_named_in_the_warning():
     (median) of unexplained force, and the report has it (reported, not checked). The
     same run with an unbiased sensor: no unexplained force, no warning."""
     robot = kdgc.load_robot("panda", task="position", load_visuals=False)
-    p0 = robot.compute(robot.q0, np.zeros(7)).p
-    table = kdgc.Plane(p0, [0.0, 0.0, -1.0])
-    contact = kdgc.SpringDamperContact(table, 1e5, 100.0)
+    contact, controller = resting_on_a_table(robot)
 
     def run(bias):
-        ctrl = kdgc.HybridController(robot, table, position=kdgc.ConstantReference(p0),
-                                     force=kdgc.LSPB([0.0], [10.0], 0.3, 0.1),
-                                     null=kdgc.Manipulability(10.0))
+        ctrl = controller()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             res = kdgc.simulate(robot, ctrl, contact, duration=0.6,
