@@ -22,32 +22,42 @@ def _jacobian(robot, q):
                                     LWA)
 
 
+def _moving_arm_pushed_at_the_tip(arm, f_true, steps: int = 400, dt: float = 1e-3,
+                                  sub: int = 20):
+    """The arm moving under a joint PD about a sinusoid (0.2 rad, 1.5 Hz) while its tip
+    applies f_true (the environment pushes back with −f_true), integrated in ``sub``
+    steps a period: the plant (M_L + armature) q̈ + C v + g + D v = τ_m + τ_ext, the state's
+    τ_J the link-side torque, τ_m − armature q̈ − D v (what an FR3's sensors measure, after
+    the drive). Returns (the observer's error per period [N], the largest joint speed at
+    the end [rad/s])."""
+    model, data = arm.model, arm.model.createData()
+    D = np.zeros(arm.nv) if arm.joint_damping is None else arm.joint_damping
+    q, v = arm.q0.copy(), np.zeros(arm.nv)
+    obs = MomentumObserver(arm)
+    errors = []
+    tau_J = pin.computeGeneralizedGravity(model, data, q).copy()  # (at rest at the start)
+    for k in range(steps):
+        t = k * dt
+        f_est = obs(q, v, tau_J, dt)
+        errors.append(np.abs(f_est[:3] - f_true[:3]).max())
+        q_d = arm.q0 + 0.2 * np.sin(2 * np.pi * 1.5 * t + np.arange(arm.nv))  # it moves
+        tau_m = pin.computeGeneralizedGravity(model, data, q) + 20.0 * (q_d - q) - 1.0 * v
+        for _ in range(sub):
+            tau_ext = -_jacobian(arm, q).T @ f_true
+            a = pin.aba(model, data, q, v, tau_m + tau_ext - D * v)
+            v = v + a * dt / sub
+            q = q + v * dt / sub
+        a = pin.aba(model, data, q, v, tau_m - _jacobian(arm, q).T @ f_true - D * v)
+        tau_J = tau_m - model.armature * a - D * v  # (link side: after the drive)
+    return errors, float(np.abs(v).max())
+
+
 def test_a_moving_arm_pushed_at_the_tip_gives_the_force_it_applies(fr3):
     """The arm moves under joint torques while its tip applies f (the environment pushes
     back with −f): the estimate converges to f, with the observer's time constant."""
-    model, data = fr3.model, fr3.model.createData()
-    f_true = np.array([3.0, -2.0, -10.0, 0.0, 0.0, 0.0])  # [N], the robot on its world
-    q, v = fr3.q0.copy(), np.zeros(7)
-    D = fr3.joint_damping
-    obs = MomentumObserver(fr3)
-    dt, sub = 1e-3, 20
-    errors = []
-    held = pin.computeGeneralizedGravity(model, data, q).copy()  # (at rest at the start)
-    for k in range(400):
-        t = k * dt
-        # the state's τ_J: the torque held over the last period (franky-sim's)
-        f_est = obs(q, v, held, dt)
-        errors.append(np.abs(f_est[:3] - f_true[:3]).max())
-        q_d = fr3.q0 + 0.2 * np.sin(2 * np.pi * 1.5 * t + np.arange(7))  # it moves
-        tau_J = held = (pin.computeGeneralizedGravity(model, data, q)
-                        + 20.0 * (q_d - q) - 1.0 * v)
-        for _ in range(sub):  # the plant: M q̈ + C v + g + D v = τ_J − J6ᵀ f
-            tau_ext = -_jacobian(fr3, q).T @ f_true
-            a = pin.aba(model, data, q, v, tau_J + tau_ext - D * v)
-            v = v + a * dt / sub
-            q = q + v * dt / sub
-    assert 0.2 < np.abs(v).max() < 5.0  # (it did move)
-    settled = int(10 / OBSERVER_GAIN / dt)  # 10 time constants
+    errors, speed = _moving_arm_pushed_at_the_tip(fr3, np.array([3.0, -2.0, -10.0, 0, 0, 0]))
+    assert 0.2 < speed < 5.0  # (it did move)
+    settled = int(10 / OBSERVER_GAIN / 1e-3)  # 10 time constants
     assert max(errors[settled:]) < 0.2, max(errors[settled:])
 
 
@@ -60,29 +70,9 @@ def test_the_motor_inertia_and_the_drives_damping_are_before_the_sensor(fr3):
     from kdgc.hardware import franky_sim
 
     arm = fr3.with_joints(**franky_sim.joints())
-    model, data = arm.model, arm.model.createData()
-    D, F = arm.joint_damping, np.zeros(7)
-    f_true = np.array([3.0, -2.0, -10.0, 0.0, 0.0, 0.0])
-    q, v = arm.q0.copy(), np.zeros(7)
-    obs = MomentumObserver(arm)
-    dt, sub = 1e-3, 20
-    errors = []
-    tau_J = pin.computeGeneralizedGravity(model, data, q).copy()  # (at rest at the start)
-    for k in range(400):
-        t = k * dt
-        f_est = obs(q, v, tau_J, dt)
-        errors.append(np.abs(f_est[:3] - f_true[:3]).max())
-        q_d = arm.q0 + 0.2 * np.sin(2 * np.pi * 1.5 * t + np.arange(7))
-        tau_m = pin.computeGeneralizedGravity(model, data, q) + 20.0 * (q_d - q) - 1.0 * v
-        for _ in range(sub):  # the plant: (M_L + armature) q̈ + C v + g + D v = τ_m + τ_ext
-            tau_ext = -_jacobian(arm, q).T @ f_true
-            a = pin.aba(model, data, q, v, tau_m + tau_ext - D * v - F)
-            v = v + a * dt / sub
-            q = q + v * dt / sub
-        a = pin.aba(model, data, q, v, tau_m - _jacobian(arm, q).T @ f_true - D * v)
-        tau_J = tau_m - model.armature * a - D * v  # (link side: after the drive)
-    assert 0.2 < np.abs(v).max() < 5.0  # (it did move)
-    settled = int(10 / OBSERVER_GAIN / dt)
+    errors, speed = _moving_arm_pushed_at_the_tip(arm, np.array([3.0, -2.0, -10.0, 0, 0, 0]))
+    assert 0.2 < speed < 5.0  # (it did move)
+    settled = int(10 / OBSERVER_GAIN / 1e-3)
     assert max(errors[settled:]) < 0.2, max(errors[settled:])
 
 
