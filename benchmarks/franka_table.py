@@ -12,7 +12,9 @@ the q it sent.
 kdgc's model is franky-sim's FR3 as it simulates it (``Robot.with_joints`` with its MJCF's
 motor armature, joint friction and damping, ``kdgc.hardware.franky_sim.robot()``; its
 ``load_model()`` leaves the armature out, as libfranka's does, and the model check takes
-that into account). Run twice: the joints' friction compensated by its model
+that into account); the gravity the server adds to every command is its own model's
+(``franky_sim.gravity_model()``, given as ``Franka(gravity=)``, as a real Franka's would
+be). Run twice: the joints' friction compensated by its model
 (``kdgc.JointFriction()``, F_c tanh(v / v_s)) and by the friction observer
 (``kdgc.JointFriction(observer=True)``).
 """
@@ -45,7 +47,7 @@ def _on_server(fr3, z0, friction, wait="spin"):
     srv = Server(Path(tempfile.mkdtemp()), "--table", f"{z0 - 0.005:.6f}", "--stiffness",
                  "1e4", "--damping", "100")
     try:
-        arm = Franka(srv.address, fr3, wait=wait)
+        arm = Franka(srv.address, fr3, wait=wait, gravity=franky_sim.gravity_model())
         q0 = np.asarray(arm.read_once().q)
         ctrl, _, _, _ = table_setup(fr3, "hybrid", friction_compensation=friction, **_task(q0))
         try:

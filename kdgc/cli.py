@@ -536,16 +536,17 @@ def cmd_franka(args) -> int:
     from kdgc.hardware import Franka, SafetyStop, run
     from kdgc.registry import load_robot
 
+    gravity = None  # (the gravity the robot adds: kdgc's model's, or franky-sim's own)
     if args.model == "franky-sim":  # the FR3 with franky-sim's motor armature and friction
         from kdgc.hardware import franky_sim
 
-        robot = franky_sim.robot()
+        robot, gravity = franky_sim.robot(), franky_sim.gravity_model()
     else:
         robot = load_robot("fr3")
     friction = {"none": None, "model": JointFriction(),
                 "observer": JointFriction(observer=True)}[args.friction]
     arm = Franka(args.address, robot, force=args.force, realtime=args.realtime,
-                 wait=args.wait)
+                 wait=args.wait, gravity=gravity)
     q0 = arm.read_once().q
     if args.task == "table":  # a plane at the start tip, slide 0.1 m along +y, 0 -> 30 N
         # (ramped from zero: a 10 N start is a step the force loop answers with 110 N at
@@ -676,7 +677,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="fr3", choices=["fr3", "franky-sim"],
                    help="kdgc's model of the arm: fr3 (kdgc.load_robot('fr3'), a real FR3) "
                         "or franky-sim (the FR3 with franky-sim's motor armature, joint "
-                        "friction and damping, which its load_model() does not report)")
+                        "friction, damping and link inertias, which its load_model() does "
+                        "not report, and the gravity it adds to every command taken off as "
+                        "its own model's)")
     p.add_argument("--friction", default="observer", choices=["none", "model", "observer"],
                    help="the joints' Coulomb friction compensated by the friction observer "
                         "(default; within the model's F_c), the model F_c tanh(v/v_s), or "

@@ -264,9 +264,13 @@ def test_a_connection_right_after_a_run_that_left_the_arm_moving(server, fr3, ot
     (dict(cpu_latency=-1), "cpu_latency must be None or a whole number"),
     (dict(cpu_latency=True), "cpu_latency must be None or a whole number"),
     (dict(wait="busy"), "wait must be 'spin'"),
+    (dict(gravity=np.zeros(7)), "gravity must be the model of the gravity the robot adds"),
+    (dict(gravity="planar3"), "nq = 3"),
 ])
 def test_bad_franka_arguments_are_refused(kw, match):
     args = {"address": "127.0.0.1", **kw}
+    if isinstance(args.get("gravity"), str):  # (a kdgc.Robot of another arm)
+        args["gravity"] = kdgc.load_robot("planar3")
     with pytest.raises(kdgc.ConfigurationError, match=match):
         Franka(args.pop("address"), **args)
 

@@ -1,9 +1,10 @@
 """The table task on an FR3 through pylibfranka against franky-sim (tests/franka_server.py,
 in another process), beside the same task in kdgc.simulate(engine="mujoco"): kdgc's model
-is the arm the server simulates (``Robot.with_joints`` with franky-sim's motor armature,
-joint friction and damping, which its ``load_model()`` leaves out but for the links'
-inertias), the joints' friction compensated by the friction observer
-(``kdgc.JointFriction(observer=True)``)."""
+is the arm the server simulates (``kdgc.hardware.franky_sim.robot()``: franky-sim's motor
+armature, joint friction and damping, which its ``load_model()`` leaves out, and its MJCF's
+link inertias), the gravity the server adds to every command is its own model's
+(``franky_sim.gravity_model()``, ``Franka(gravity=)``), the joints' friction compensated by
+the friction observer (``kdgc.JointFriction(observer=True)``)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,11 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
-from franka_server import Server, franky_joints
+from franka_server import Server
 
 import kdgc
 from kdgc.experiments.validation import table_setup
-from kdgc.hardware import Franka, run
+from kdgc.hardware import Franka, franky_sim, run
 
 pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
@@ -36,13 +37,13 @@ def _tip(robot, q):
 
 
 def test_the_table_task_on_the_server_tracks_as_in_mujoco(tmp_path):
-    fr3 = kdgc.load_robot("fr3").with_joints(**franky_joints())
+    fr3 = franky_sim.robot()
     z0 = _tip(fr3, fr3.q0)[2]
     friction = kdgc.JointFriction(observer=True)
     srv = Server(tmp_path, "--table", f"{z0 - 0.005:.6f}", "--stiffness", "1e4",
                  "--damping", "100")
     try:
-        arm = Franka(srv.address, fr3)
+        arm = Franka(srv.address, fr3, gravity=franky_sim.gravity_model())
         try:
             # the model check passes with the armature declared (M(q) without it: measured
             # 0.2 % off the server's load_model(), 9 % with it)
@@ -68,11 +69,14 @@ def test_the_table_task_on_the_server_tracks_as_in_mujoco(tmp_path):
         mj = kdgc.simulate(fr3, sim_ctrl, contact, q0=q0, duration=DURATION, engine="mujoco")
     err_mj = mj.diagnostics["tangent_err"][mj.t >= 0.1].max()
     f_err_mj = abs(mj.diagnostics["f_F"][-1, 0] - 30.0)
-    print(f"server: {err:.3e} m, {f_err:.4f} N; MuJoCo: {err_mj:.3e} m, {f_err_mj:.4f} N")
-    # measured: MuJoCo 4.5e-5 m and 1.2e-4 N, every run; the server 8.5e-5 m (1.9x) and
-    # 0.7-0.9 mN in 11 of 11 runs since the loop tells the controller the torque the server
-    # applied (tau_J_d: a command applied a period late, as a Franka applies it, had the
-    # controller's observers ring, 1.1-6.3e-4 m in some hours); kdgc's plain FR3 model (no
-    # armature) tracked 4.8 mm. The issue's bounds:
+    print(f"server: {err:.3e} m, {f_err:.2e} N; MuJoCo: {err_mj:.3e} m, {f_err_mj:.2e} N")
+    # measured: MuJoCo 4.4e-5 m and 1.2e-4 N, every run; the server 5.0e-5 m and 1.4e-4 N
+    # (1.15x, 1.17x). With kdgc's g(q) taken off for what the server adds (0.13-0.15 N m
+    # off it) the end force was 0.6-0.9 mN (5-9x); told the torque written instead of the
+    # one the server applied (tau_J_d: a command applied a period late, as a Franka applies
+    # it) the controller's observers rang, 1.1-6.3e-4 m in some hours; kdgc's plain FR3
+    # model (no armature) tracked 4.8 mm. The issue's bounds: within 2x of MuJoCo's, at
+    # most 1e-4 m and 0.1 N
     assert err <= 1e-4 and f_err <= 0.1
+    assert err <= 2 * err_mj and f_err <= 2 * f_err_mj
     assert np.abs(np.diff(res.diagnostics["tau_written"], axis=0)).max() <= 1.0 + 1e-9

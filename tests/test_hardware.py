@@ -33,12 +33,16 @@ class Recording(SimulatedRobot):
     """A simulated robot that records the calls in order, and can fail or skip periods."""
 
     def __init__(self, *args, fail_read_at=None, skip_at=None, skip=0, adds_gravity=False,
-                 **kw):
+                 adds=None, gravity_model=None, **kw):
         super().__init__(*args, **kw)
         self.events: list[str] = []
         self.fail_read_at, self.skip_at, self.skip = fail_read_at, skip_at, skip
         self.adds_gravity = adds_gravity
-        self._g = self.robot.model.createData()
+        # the model whose gravity the robot adds (its own: kdgc's unless given), and the one
+        # it tells the loop of (gravity_model; None tells none)
+        self._adds = self.robot.model if adds is None else adds
+        self.gravity_model = gravity_model
+        self._g = self._adds.createData()
         self.reads = 0
 
     def read_state(self):
@@ -53,7 +57,7 @@ class Recording(SimulatedRobot):
     def write(self, tau):
         self.events.append("write")
         if self.adds_gravity:  # like a Franka: the robot adds g(q) to what is written
-            tau = tau + pin.computeGeneralizedGravity(self.robot.model, self._g, self.q)
+            tau = tau + pin.computeGeneralizedGravity(self._adds, self._g, self.q)
         super().write(tau)
 
     def stop(self):
@@ -147,6 +151,41 @@ def test_gravity_is_taken_off_where_the_robot_adds_it(panda):
     # the same run on a robot that does not add gravity holds as well: the torque is τ
     res2 = run(Recording(panda), ctrl, 0.6)
     assert np.allclose(res2.diagnostics["tau_written"][late][:-1], res2.tau[late][:-1])
+
+
+def _heavier_hand(robot, extra):
+    """``robot``'s pinocchio model with ``extra`` [kg] more on its last link, at its joint."""
+    model = pin.Model(robot.model)
+    model.inertias[model.njoints - 1] += pin.Inertia(extra, np.zeros(3), np.eye(3) * 1e-4)
+    return model
+
+
+def test_the_robot_s_own_gravity_model_is_what_the_loop_takes_off(panda):
+    """A robot that adds its own model's gravity (here 0.3 kg more on the last link than
+    kdgc's) gets τ − g_robot(q) when the interface names that model (``gravity_model``),
+    and the impedance hold keeps the tip; taking off kdgc's g(q) instead leaves the
+    difference on the arm, a steady push the hold's stiffness answers with an offset."""
+    own = _heavier_hand(panda, 0.3)
+    told = run(Recording(panda, adds_gravity=True, adds=own, gravity_model=own),
+               _hold(panda), 0.6)
+    data = own.createData()
+    g = np.array([pin.computeGeneralizedGravity(own, data, q).copy() for q in told.q])
+    late = told.t > 0.1  # after the ramp from zero
+    tw = told.diagnostics["tau_written"]
+    assert np.allclose(tw[late][:-1], (told.tau - g)[late][:-1], atol=1e-9)
+    untold = run(Recording(panda, adds_gravity=True, adds=own), _hold(panda), 0.6)
+    off_told = np.linalg.norm(told.p[-1] - told.p[0])
+    off_untold = np.linalg.norm(untold.p[-1] - untold.p[0])
+    print(f"tip offset: told {off_told:.2e} m, untold {off_untold:.2e} m")
+    # measured: told 1.2e-8 m, untold 9.4e-4 m
+    assert off_told < 1e-6 and off_untold > 5e-4
+
+
+def test_a_gravity_model_that_is_not_the_arm_s_is_refused(panda):
+    for bad, match in ((np.zeros(7), "pinocchio.Model"),
+                       (kdgc.load_robot("planar3").model, "nq = 3")):
+        with pytest.raises(kdgc.KdgcError, match=match):
+            run(Recording(panda, adds_gravity=True, gravity_model=bad), _hold(panda), 0.01)
 
 
 class _NaNAfter:

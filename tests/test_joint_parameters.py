@@ -111,3 +111,42 @@ def test_franky_sims_fr3_is_the_arm_franky_sim_simulates():
         assert min(off) > 3e-3  # (the URDF's links are not franky-sim's)
     finally:
         sim.cleanup()
+
+
+def test_franky_sims_gravity_model_is_what_its_server_adds():
+    """kdgc.hardware.franky_sim.gravity_model(): what franky-sim's arm adds to a torque it
+    is sent (BaseRobot.torque_control: zero sent, its gravity applied), to 1e-12 at random
+    configurations; the simulated arm's own g(q) (franky_sim.robot()) is 0.13-0.15 N m off
+    it (the difference Franka(gravity=) removes)."""
+    pytest.importorskip("franky_sim")
+    import mujoco
+    import pinocchio as pin
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    from kdgc.hardware import franky_sim
+
+    sim = MujocoSimulator()
+    arm = sim.add_robot()
+    sim.init()
+    sim.start()
+    try:
+        mjm, mjd = sim._mj_model, sim._mj_data
+        qadr = [int(mjm.joint(f"robot0_fr3_joint{i}").qposadr[0]) for i in range(1, 8)]
+        added, plant = franky_sim.gravity_model(), franky_sim.robot()
+        rng = np.random.default_rng(1)
+        off = []
+        for _ in range(5):
+            q = np.array(arm.initial_q) + rng.normal(0.0, 0.3, 7)
+            mjd.qpos[qadr], mjd.qvel[:] = q, 0.0
+            mujoco.mj_forward(mjm, mjd)
+            arm.torque_control(np.zeros(7))
+            applied = np.array(arm._applied_torques)
+            g = pin.computeGeneralizedGravity(added, added.createData(), q)
+            assert np.abs(g - applied).max() < 1e-12
+            off.append(np.abs(pin.computeGeneralizedGravity(
+                plant.model, plant.model.createData(), q) - applied).max())
+        print(f"the simulated arm's g(q) off what the server adds: {min(off):.3f}-"
+              f"{max(off):.3f} N m")
+        assert min(off) > 0.02
+    finally:
+        sim.cleanup()

@@ -4,7 +4,8 @@
 Conventions (docs/hardware.md):
 
 * **gravity**: the robot adds g(q) to every torque it is sent, so the loop writes kdgc's
-  τ − g(q) (``adds_gravity = True``); ``res.diagnostics["tau_written"]`` is that, as sent;
+  τ − g(q) (``adds_gravity = True``), g(q) of the robot's own gravity model where one is
+  given (``gravity=``), else kdgc's; ``res.diagnostics["tau_written"]`` is that, as sent;
 * **limits**: 1000 N m/s torque rate and 87 N m (joints 1–4) / 12 N m (joints 5–7)
   effort, Franka's, applied by the safety layer before anything is sent;
 * **force** ``"robot"``: the robot's own estimate ``O_F_ext_hat_K`` is the wrench the
@@ -140,6 +141,16 @@ class Franka:
             runs. "block" leaves the wait to libfranka's blocking receive (the core idles).
             Where libfranka's socket is not found (not Linux), it is "block":
             ``describe()["wait"]`` says which.
+        gravity: the model of the gravity torque the robot adds to every command (a
+            :class:`kdgc.Robot` or a ``pinocchio.Model`` of the same 7 joints), which the
+            loop takes off kdgc's τ; None: kdgc's ``robot``. A Franka adds its own model's
+            gravity, with the load set on it: where kdgc's model differs from that (within
+            the model check's 0.5 N m), the difference stays on the arm as a steady torque
+            that the force loop's integral works off only over seconds. On franky-sim
+            (``kdgc.hardware.franky_sim.gravity_model()``) the FR3 table task's end force
+            error is 0.1 mN with it, 0.6 mN with kdgc's (docs/hardware.md). Where the
+            robot's model gives gravity, the start-up check compares this model's with it
+            too (``model_check["added_gravity_abs"]``).
 
     Raises:
         ConfigurationError: a bad argument, or pylibfranka missing.
@@ -153,7 +164,7 @@ class Franka:
     def __init__(self, address: str, robot=None, force="robot", realtime: str = "ignore",
                  check_model: bool = True, rtol: float = MODEL_RTOL,
                  thresholds=CONTACT_THRESHOLDS, watchdog: bool = True,
-                 cpu_latency: int | None = 0, wait: str = "spin"):
+                 cpu_latency: int | None = 0, wait: str = "spin", gravity=None):
         from kdgc.registry import load_robot
         from kdgc.robot import require_robot
 
@@ -187,6 +198,7 @@ class Franka:
             raise ConfigurationError(f"a Franka has 7 joints, the robot model "
                                      f"'{self.robot.name}' has {self.robot.nv}")
         self.address, self.force, self.realtime = address, force, realtime
+        self.gravity_model = self._gravity_model(gravity)
         self.rtol = as_scalar(rtol, "rtol")
         self.effort_limit = np.array(EFFORT_LIMIT)
         self.rate_limit = np.full(7, RATE_LIMIT)
@@ -243,6 +255,20 @@ class Franka:
                 self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
 
     # ------------------------------------------------------------ start-up
+    def _gravity_model(self, gravity):
+        """The ``pinocchio.Model`` of ``gravity`` (None stays None: kdgc's model)."""
+        if gravity is None:
+            return None
+        model = getattr(gravity, "model", gravity)  # (a kdgc.Robot's)
+        if not isinstance(model, pin.Model) or (model.nq, model.nv) != (7, 7):
+            raise ConfigurationError(
+                f"gravity must be the model of the gravity the robot adds: a kdgc.Robot or a "
+                f"pinocchio.Model of the Franka's 7 joints (franky-sim's: "
+                f"kdgc.hardware.franky_sim.gravity_model()), or None for kdgc's own; got "
+                f"{type(gravity).__name__}"
+                + (f" with nq = {model.nq}" if isinstance(model, pin.Model) else ""))
+        return model
+
     def _check_model(self) -> dict:
         """Compare kdgc's dynamics with the robot's ``load_model()`` at the measured state.
 
@@ -289,7 +315,20 @@ class Franka:
             g_source = "load_model().gravity"
             g = pin.computeGeneralizedGravity(rm, data, q).copy()
         eg = None if g is None else float(np.abs(g - g_r).max())
+        # the gravity model given for what the robot adds, against the robot's model's
+        added = self.gravity_model
+        ea = None
+        if added is not None and g_source == "load_model().gravity":
+            ea = float(np.abs(pin.computeGeneralizedGravity(added, added.createData(), q)
+                              - g_r).max())
+            if ea > MODEL_ATOL:
+                raise ModelMismatch(
+                    f"the gravity model given to Franka(gravity=) is not the robot's at "
+                    f"{self.address}: at the measured q its gravity torque differs from the "
+                    f"robot's load_model() by {ea:.3g} N m (tolerance {MODEL_ATOL:g} N m); give "
+                    f"the model the robot adds gravity with (its load too), or None")
         check = {"mass_rel": eM, "coriolis_abs": ec, "gravity_abs": eg,
+                 "added_gravity_abs": ea,
                  "gravity_from": g_source, "speed": float(np.abs(v).max()),
                  "rest_after": rest_after, "rtol": self.rtol, "atol": MODEL_ATOL}
         if eM > self.rtol or ec > MODEL_ATOL or (eg is not None and eg > MODEL_ATOL):
@@ -450,6 +489,8 @@ class Franka:
                 "force": self.force if isinstance(self.force, str | None) else "callable",
                 "realtime": self.realtime, "model_check": self.model_check,
                 "cpu_latency": self.cpu_latency, "wait": self.wait,
+                "gravity": "kdgc's model" if self.gravity_model is None else
+                           f"given ({self.gravity_model.name or 'a pinocchio.Model'})",
                 "watchdog": self._watchdog is not None}
 
     def __repr__(self):

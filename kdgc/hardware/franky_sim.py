@@ -11,6 +11,13 @@ by 0.4 % (relative, Frobenius). :func:`robot` is ``kdgc.load_robot("fr3")`` with
 joint parameters (``Robot.with_joints``) and the links' inertias (:func:`links`), read
 from the installed franky-sim (docs/hardware.md, "franky-sim"): the arm franky-sim
 simulates, to its own M(q).
+
+What franky-sim adds to every torque it is sent is the gravity of another model, as a real
+Franka adds its own model's: Pinocchio on its ``fr3_clean.urdf`` with its default
+end-effector load (``RobotParameters``: 0.73 kg). :func:`gravity_model` is that model, for
+``kdgc.hardware.Franka(gravity=...)``: its g(q) differs from the simulated arm's by up to
+0.14 N m (joint 2 at the start pose), a steady disturbance the force loop's integral works
+off only over seconds.
 """
 
 from __future__ import annotations
@@ -115,3 +122,30 @@ def robot():
     for i, inertia in enumerate(links(), start=1):
         model.inertias[i] = inertia
     return arm._with_model(model)
+
+
+def gravity_model():
+    """The ``pinocchio.Model`` whose gravity torque franky-sim adds to every command (its
+    ``BaseRobot.torque_control``): its ``fr3_clean.urdf`` with its ``RobotParameters``'
+    end-effector load (mass [kg], centre of mass [m] and inertia [kg m²] at link8) on the
+    last joint, the gravity vector of those parameters [m/s²]. It holds while no
+    ``set_load`` is sent to the server (kdgc sends none)."""
+    import pinocchio as pin
+
+    _mjcf()  # (franky-sim installed, or the error that says how)
+    try:
+        from franky_sim.base_simulator import RobotParameters
+        from franky_sim.urdf import URDF_PATH
+    except ImportError as exc:
+        raise ConfigurationError(
+            f"this franky-sim has no franky_sim.urdf.URDF_PATH or "
+            f"franky_sim.base_simulator.RobotParameters ({exc}): its gravity model cannot be "
+            f"read; leave Franka(gravity=None)") from exc
+    par = RobotParameters()
+    model = pin.buildModelFromUrdf(str(URDF_PATH))
+    flange = model.frames[model.getFrameId("link8")]
+    load = pin.Inertia(float(par.ee_mass), np.array(par.ee_com, dtype=float),
+                       np.array(par.ee_inertia, dtype=float).reshape((3, 3), order="F"))
+    model.inertias[flange.parentJoint] += flange.placement.act(load)
+    model.gravity.linear = np.array(par.gravity, dtype=float)
+    return model

@@ -190,6 +190,17 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     max_speed = safety.max_speed if guard else None
     max_missed = safety.max_missed
     gdata = robot.model.createData() if (adds_gravity or guard) else None
+    # the gravity the robot adds: its own model's where the interface gives one, else kdgc's
+    added = getattr(interface, "gravity_model", None) if adds_gravity else None
+    if added is None:
+        added = robot.model
+    elif not isinstance(added, pin.Model) or (added.nq, added.nv) != (robot.nq, robot.nv):
+        raise ConfigurationError(
+            f"the interface's gravity_model must be the pinocchio.Model of the gravity the "
+            f"robot adds, with the arm's nq = {robot.nq}, nv = {robot.nv}; got "
+            f"{type(added).__name__}"
+            + (f" with nq = {added.nq}, nv = {added.nv}" if isinstance(added, pin.Model) else ""))
+    added_data = gdata if added is robot.model else added.createData()
 
     def gravity(q):
         return pin.computeGeneralizedGravity(robot.model, gdata, q)
@@ -544,7 +555,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             else:  # τ − g(q) where the robot adds it, then the bounds, into the log's row
                 tau_w = written[k]
                 if adds_gravity:
-                    g_q = generalized_gravity(model, gdata, q)
+                    g_q = generalized_gravity(added, added_data, q)
                 # τ finite, limited(τ − g(q), prev) bit for bit, the force and the speed
                 # within their bounds: one compiled call
                 try:

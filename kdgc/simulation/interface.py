@@ -72,6 +72,11 @@ class RobotInterface(Protocol):
         dt: the control period [s] (the robot's own rate; Franka: 1e-3).
         adds_gravity: True when the robot adds g(q) to every torque written (Franka does):
             the loop then writes kdgc's τ − g(q).
+        gravity_model: optional: the ``pinocchio.Model`` whose g(q) the robot adds, where
+            that is the robot's own model and not kdgc's (a Franka adds its own model's
+            gravity, with the load set on it); without it (or None) the loop takes off
+            kdgc's g(q). A model that differs from what the robot adds leaves the
+            difference on the arm as a steady torque disturbance.
         effort_limit: the robot's own bound on the written torque (n,) [N m], or None.
         rate_limit: the robot's own bound on the written torque's rate (n,) [N m/s], or
             None.
