@@ -585,6 +585,14 @@ def cmd_franka(args) -> int:
     path = res.save(out / f"franka_{args.task}.npz")
     print(res.report())
     print(f"wrote {path}")
+    if len(res.t) > 1:  # the run's six panels (force, tangential error, ..., joint speeds)
+        from kdgc.experiments.plots import plot_run
+
+        task = {"table": "the table task", "hold": "holding the start tip"}[args.task]
+        figure = out / f"franka_{args.task}.png"
+        plot_run(res, figure, title=f"Franka at {args.address}: {task}"
+                 + ("" if res.meta.get("complete", True) else " (stopped)"))
+        print(f"wrote {figure}")
     return code
 
 

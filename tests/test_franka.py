@@ -448,6 +448,7 @@ def test_the_cli_holds_a_franka_and_writes_the_run(link_table_server, tmp_path, 
     cap = capsys.readouterr()
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     res = kdgc.SimulationResult.load(tmp_path / "franka_hold.npz")
+    assert (tmp_path / "franka_hold.png").stat().st_size > 10_000  # its figure
     assert res.meta["interface"] == "franka" and res.diagnostics["tau_written"].shape == (301, 7)
     assert res.meta["force"] == "robot" and res.meta["wait"] == "spin"
     code = cli.main(["franka", address, "--task", "table", "--force", "observer",
