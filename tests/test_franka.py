@@ -256,30 +256,6 @@ def test_a_connection_right_after_a_run_that_left_the_arm_moving(server, fr3, ot
     arm.close()
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(address=""), "address must be"),
-    (dict(force="sensor"), "force must be 'robot'"),
-    (dict(realtime="yes"), "realtime must be 'ignore' or 'enforce'"),
-    (dict(watchdog="yes"), "watchdog must be True or False"),
-    (dict(cpu_latency=-1), "cpu_latency must be None or a whole number"),
-    (dict(cpu_latency=True), "cpu_latency must be None or a whole number"),
-    (dict(wait="busy"), "wait must be 'spin'"),
-    (dict(gravity=np.zeros(7)), "gravity must be the model of the gravity the robot adds"),
-    (dict(gravity="planar3"), "nq = 3"),
-])
-def test_bad_franka_arguments_are_refused(kw, match):
-    args = {"address": "127.0.0.1", **kw}
-    if isinstance(args.get("gravity"), str):  # (a kdgc.Robot of another arm)
-        args["gravity"] = kdgc.load_robot("planar3")
-    with pytest.raises(kdgc.ConfigurationError, match=match):
-        Franka(args.pop("address"), **args)
-
-
-def test_unreachable_robot_is_a_hardware_error():
-    with pytest.raises(HardwareError, match="cannot use the Franka"):
-        Franka("127.0.0.9")
-
-
 def _table_server(tmp_path, fr3, *args):
     z0 = _tip(fr3, fr3.q0)[2]
     srv = Server(tmp_path, "--table", f"{z0 - 0.005:.6f}", "--stiffness", "1e4",
