@@ -3,10 +3,19 @@
 Pinocchio's URDF parser reports a malformed file with terse messages (or not at
 all); kdgc first parses the XML strictly, then lets ``yourdfpy`` validate the
 robot description, so a bad file gets a readable reason.
+
+A file that passes every check, with no warning, is remembered by its content (its
+SHA-256, with the versions of kdgc and yourdfpy): in this process, and as an empty file
+in the verdict cache on disk (:func:`cache_dir`), so that the next process that loads
+the same URDF skips yourdfpy, whose import (with trimesh and SciPy) takes 0.7 s of
+every ``kdgc`` command, notebook kernel and sweep worker. The cheap checks (the file,
+its XML, its root) run every time; a changed file is a new content and is validated
+again; a file that fails or warns is never remembered.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import warnings
@@ -19,6 +28,60 @@ from kdgc.errors import URDFError
 
 #: joint types that move (and so need a non-zero <axis>)
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
+#: the checks' revision, part of a verdict's key: change it when the checks change
+CHECKS = 1
+#: the verdicts of this process (keys of :func:`_verdict`)
+_VALID: set[str] = set()
+
+
+def cache_dir() -> Path:
+    """The folder of kdgc's caches on disk: ``$KDGC_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/kdgc``, else ``~/.cache/kdgc`` (it is made when first written; where
+    it cannot be, nothing is cached)."""
+    env = os.environ.get("KDGC_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "kdgc"
+
+
+def _verdict(data: bytes) -> str:
+    """The key of a URDF's verdict: its content with the checks' versions."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from kdgc._version import __version__
+
+    try:
+        checker = version("yourdfpy")
+    except PackageNotFoundError:  # (no yourdfpy: the validation says so below)
+        checker = "none"
+    h = hashlib.sha256(data)
+    h.update(f"\0kdgc {__version__} yourdfpy {checker} checks {CHECKS}".encode())
+    return h.hexdigest()
+
+
+def _validated(key: str) -> bool:
+    """Whether the URDF of ``key`` passed every check before (this process or the cache)."""
+    if key in _VALID:
+        return True
+    try:
+        known = (cache_dir() / "urdf-valid" / key).is_file()
+    except OSError:
+        return False
+    if known:
+        _VALID.add(key)
+    return known
+
+
+def _remember(key: str) -> None:
+    """Keep the verdict of a URDF that passed every check (the disk's copy where it can)."""
+    _VALID.add(key)
+    try:
+        folder = cache_dir() / "urdf-valid"
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / key).touch()
+    except OSError:  # a read-only home, ...: this process remembers it still
+        pass
 
 
 def as_path(path) -> Path:
@@ -78,7 +141,8 @@ def validate_urdf(path) -> Path:
     if not p.is_file():
         raise URDFError(p, "is a directory, not a URDF file")
     try:
-        root = ET.parse(p).getroot()
+        data = p.read_bytes()
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         line, col = exc.position
         raise URDFError(p, f"XML syntax error at line {line}, column {col}: {exc}") from exc
@@ -88,6 +152,9 @@ def validate_urdf(path) -> Path:
         raise URDFError(p, f"the root element is <{root.tag}>, a URDF needs <robot>")
     if root.find("link") is None:
         raise URDFError(p, "the robot has no <link>")
+    key = _verdict(data)
+    if _validated(key):  # this content passed every check below before, with no warning
+        return p.resolve()
     import yourdfpy
 
     log = logging.getLogger("yourdfpy")
@@ -121,7 +188,8 @@ def validate_urdf(path) -> Path:
                "connect them with joints"
         )
     _check_joints(p, urdf.robot.joints)
-    _check_inertials(p, urdf.robot.links)
+    if not _check_inertials(p, urdf.robot.links):
+        _remember(key)
     return p.resolve()
 
 
@@ -153,9 +221,10 @@ def _check_joints(p: Path, joints) -> None:
                 )
 
 
-def _check_inertials(p: Path, links) -> None:
+def _check_inertials(p: Path, links) -> bool:
     """Every <inertial> has a finite mass >= 0 and a finite inertia (warn if it is not
-    positive semi-definite)."""
+    positive semi-definite); returns whether it warned."""
+    warned = False
     for link in links:
         inertial = link.inertial
         if inertial is None:
@@ -181,3 +250,5 @@ def _check_inertials(p: Path, links) -> None:
                 f"eigenvalue ({eig[0]:.3g} kg m²), which no body has; fix its <inertia> "
                 "(the principal moments must be >= 0)", stacklevel=3,
             )
+            warned = True
+    return warned

@@ -276,3 +276,41 @@ def test_two_root_links_named(tmp_path):
     )
     with pytest.raises(kdgc.URDFError, match=r"exactly one root link.*\['a', 'c'\]"):
         kdgc.Robot.from_urdf(path, tip_frame="b")
+
+
+def test_a_valid_urdf_is_remembered_by_its_content_a_bad_one_never(tmp_path, monkeypatch):
+    """kdgc.urdf's verdict cache: a URDF that passed every check is not handed to yourdfpy
+    again (here made unimportable, as in a new process that has not imported it), in this
+    process or another (the cache on disk: KDGC_CACHE_DIR); the same name with another
+    content is validated again, and a file that only warns is warned of every time."""
+    import sys
+    import warnings
+
+    from kdgc import urdf as U
+
+    monkeypatch.setenv("KDGC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(U, "_VALID", set())
+    link = ('<link name="b"><inertial><mass value="1"/>'
+            '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>')
+    good = write(tmp_path, "arm.urdf", urdf('  <link name="a"/>\n  ' + link + GOOD_JOINT))
+    assert U.validate_urdf(good) == good.resolve()
+    assert len(list((tmp_path / "cache" / "urdf-valid").iterdir())) == 1
+    monkeypatch.setattr(U, "_VALID", set())  # (another process: only the disk knows it)
+    monkeypatch.setitem(sys.modules, "yourdfpy", None)  # (import yourdfpy: ImportError)
+    assert U.validate_urdf(good) == good.resolve()
+    # the same file, now with a joint that names a link it does not define: checked again
+    good.write_text(urdf('  <link name="a"/>' + GOOD_JOINT))
+    with pytest.raises(ImportError):  # (it reaches yourdfpy: no verdict for this content)
+        U.validate_urdf(good)
+    monkeypatch.delitem(sys.modules, "yourdfpy")
+    _, msg = raises(kdgc.URDFError, U.validate_urdf, good)
+    assert "'b'" in msg
+    # an inertia with a negative eigenvalue loads with a warning, every time
+    odd = write(tmp_path, "odd.urdf", urdf('  <link name="a"/>\n  ' + link.replace(
+        'ixx="0.01" ixy="0"', 'ixx="0.01" ixy="0.05"') + GOOD_JOINT))
+    for _ in range(2):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            U.validate_urdf(odd)
+        assert any("negative" in str(w.message) for w in caught)
+    assert len(list((tmp_path / "cache" / "urdf-valid").iterdir())) == 1
