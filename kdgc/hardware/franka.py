@@ -137,8 +137,9 @@ class Franka:
             is there, then reads it; the core stays busy between cycles, so the cycle does
             not start on a core woken from idle, with its caches cold (here that wake-up
             made every cycle 2-3x slower: the loop's own p99 143 us blocking, see
-            docs/hardware.md "Timing"); it uses one core fully while the torque control
-            runs. "block" leaves the wait to libfranka's blocking receive (the core idles).
+            docs/hardware.md, "Waiting for the state"); it uses one core fully while the
+            torque control runs. "block" leaves the wait to libfranka's blocking receive
+            (the core idles).
             Where libfranka's socket is not found (not Linux), it is "block":
             ``describe()["wait"]`` says which.
         gravity: the model of the gravity torque the robot adds to every command (a
