@@ -445,9 +445,13 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             controller_fault(SimulationDiverged(t, "the controller returned non-finite tau"),
                              k, t, state)
         if status == GUARD_SPEED:
+            fd = np.asarray(f_meas[:d], dtype=float)
             damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
-                        f"max_speed = {max_speed:g} m/s (a runaway: the force loop driving "
-                        f"the tip off its surface, e.g. on a biased force sensor, "
+                        f"max_speed = {max_speed:g} m/s, with {math.sqrt(fd.dot(fd)):.3g} N of "
+                        f"contact force measured (a runaway: the force loop driving the tip "
+                        f"off its surface, e.g. on a biased force sensor, or into a surface "
+                        f"that is not there, the force it waits for never measured: a table "
+                        f"task with no table, a force estimate that reads zero; "
                         f"docs/hardware.md)", k + 1)
         fd = np.asarray(f_meas[:d], dtype=float)
         damped_stop(state, prev, f"the contact force {math.sqrt(fd.dot(fd)):.4g} N is beyond "
