@@ -304,7 +304,7 @@ def test_the_guard_kernel_is_numpys_bounds_bit_for_bit_and_its_checks():
         f = rng.normal(0, 10, 6)
         bound = float(np.linalg.norm(f[:3])) * (1.0 + (-1e-9 if trial % 4 == 0 else 1e-9))
         out_c, out_n = np.full(n, 7.0), np.full(n, 7.0)
-        args = (tau, offset, prev, low, high, step, f, 3, bound, 0.5, 1.0)
+        args = (tau, offset, prev, low, high, step, f, 3, bound, 0.5, 1.0, 0.0, 0.02)
         status_c, status_n = kernel(*args, out_c), sf._guard_into_numpy(*args, out_n)
         assert status_c == status_n == (sf.GUARD_FORCE if trial % 4 == 0 else sf.GUARD_OK)
         assert np.array_equal(out_c.view(np.int64), out_n.view(np.int64))
@@ -313,16 +313,24 @@ def test_the_guard_kernel_is_numpys_bounds_bit_for_bit_and_its_checks():
         tau[4] = bad
         out = np.full(7, 7.0)
         z, inf = np.zeros(7), np.full(7, np.inf)
-        assert (kernel(tau, z, z, -inf, inf, inf, np.zeros(6), 3, 1.0, 0.0, 1.0, out)
+        assert (kernel(tau, z, z, -inf, inf, inf, np.zeros(6), 3, 1.0, 0.0, 1.0, 0.0, 1.0, out)
                 == sf.GUARD_NONFINITE)
         assert np.all(out == 7.0)  # nothing written
     f = np.array([np.nan, 0, 0, 0, 0, 0])
-    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 3, 1e9, 0.0, 1.0, out) == sf.GUARD_FORCE
-    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 0, 1e9, 0.0, 1.0, out) == sf.GUARD_OK
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 3, 1e9, 0.0, 1.0, 0.0, 1.0,
+                  out) == sf.GUARD_FORCE
+    assert kernel(np.ones(7), z, z, -inf, inf, inf, f, 0, 1e9, 0.0, 1.0, 0.0, 1.0,
+                  out) == sf.GUARD_OK
     # the tip speed against its bound (inf: none; NaN: beyond)
     for speed, bound, status in ((1.0, 1.0, sf.GUARD_OK), (1.0 + 1e-12, 1.0, sf.GUARD_SPEED),
                                  (np.nan, 1.0, sf.GUARD_SPEED), (1e9, np.inf, sf.GUARD_OK)):
-        args = (np.ones(7), z, z, -inf, inf, inf, np.zeros(6), 3, 1e9, speed, bound)
+        args = (np.ones(7), z, z, -inf, inf, inf, np.zeros(6), 3, 1e9, speed, bound, 0.0, 1.0)
+        assert kernel(*args, out) == sf._guard_into_numpy(*args, out) == status
+    # the tip's penetration against its bound (inf: none; -inf: nothing to bound; NaN: beyond)
+    for depth, bound, status in ((0.02, 0.02, sf.GUARD_OK), (0.02 + 1e-12, 0.02, sf.GUARD_DEPTH),
+                                 (np.nan, 0.02, sf.GUARD_DEPTH), (-np.inf, 0.02, sf.GUARD_OK),
+                                 (1e9, np.inf, sf.GUARD_OK)):
+        args = (np.ones(7), z, z, -inf, inf, inf, np.zeros(6), 3, 1e9, 0.0, 1.0, depth, bound)
         assert kernel(*args, out) == sf._guard_into_numpy(*args, out) == status
 
 
@@ -395,6 +403,73 @@ def test_a_runaway_off_a_biased_sensor_is_stopped_before_it_strikes(panda):
     assert res.meta["safety"]["max_speed"] == 1.0
     stop, strike, _ = attempt(Safety(max_speed=None))
     assert "contact force" in stop.cause and strike > 100.0  # the strike
+
+
+class _Watched(SimulatedRobot):
+    """A simulated robot that keeps the highest contact force and the lowest tip height
+    of every state it reads, the damped stop's included."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.peak, self.lowest = 0.0, np.inf
+
+    def read_state(self):
+        state = super().read_state()
+        if state.wrench is not None:
+            self.peak = max(self.peak, float(np.linalg.norm(state.wrench[:3])))
+        tip = self.robot.compute(np.asarray(state.q), np.zeros(self.robot.nv)).p
+        self.lowest = min(self.lowest, float(tip[2]))
+        return state
+
+
+def test_a_dive_into_a_surface_that_is_not_there_is_stopped_before_it_strikes(panda):
+    """The Panda's table task told of a table through its tip where the real one is 8 cm
+    lower: no force comes, the hybrid law pushes the tip on down, faster and faster. The
+    penetration bound (Safety.max_penetration, 0.01 m, the kdgc step's own φ) stops it at
+    1 cm, and the damped stop leaves it 4 cm down, the real table untouched; the speed
+    bound alone stops it at 1 m/s, too late: the brake does not hold it before the table
+    (806.6 N measured)."""
+    contact, controller = resting_on_a_table(panda)
+    p0 = panda.compute(panda.q0, np.zeros(panda.nv)).p
+    lower = kdgc.SpringDamperContact(kdgc.Plane(p0 - [0.0, 0.0, 0.08], [0.0, 0.0, -1.0]),
+                                     contact.stiffness, contact.damping)
+
+    def attempt(safety):
+        arm = _Watched(panda, lower)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", kdgc.KdgcWarning)
+            with pytest.raises(SafetyStop) as err:
+                run(arm, controller(), 1.0, safety=safety)
+        return err.value, arm
+
+    stop, arm = attempt(Safety())
+    assert "inside the surface" in stop.cause and "max_penetration = 0.01 m" in stop.cause
+    assert "with 0 N of contact force measured" in stop.cause, stop.cause
+    phi = stop.result.diagnostics["phi"][:, 0]
+    assert phi[:-1].max() <= 0.01 < phi[-1] + 1e-3  # stopped at the first period past it
+    print(f"stopped at t = {stop.result.t[-1]:.3f} s; at rest {p0[2] - arm.lowest:.4f} m "
+          f"down, the table's peak force {arm.peak:.1f} N")
+    assert arm.peak == 0.0 and p0[2] - arm.lowest < 0.06  # (measured: 0.0405 m)
+    assert stop.result.meta["safety"]["max_penetration"] == 0.01
+    stop, arm = attempt(Safety(max_penetration=None))
+    assert "tip speed" in stop.cause and arm.peak > 100.0, (stop.cause, arm.peak)
+    # the penetration a kdgc step reports (its info block, O_DEPTH, both steps): the surface's
+    # φ at the tip, the deepest over the force directions; -inf in free space
+    rng = np.random.default_rng(1)
+    table = contact.surface
+    for backend in ("numba", "numpy"):
+        ctrl = kdgc.HybridController(panda, table, position=kdgc.ConstantReference(p0),
+                                     force=kdgc.ConstantReference([5.0]), backend=backend)
+        free = kdgc.ImpedanceController(panda, None, position=kdgc.ConstantReference(p0),
+                                        backend=backend)
+        for i in range(5):
+            q = panda.q0 + rng.normal(0, 0.1, 7)
+            ctrl(1e-3 * i, q, np.zeros(7), np.zeros(3))
+            free(1e-3 * i, q, np.zeros(7), np.zeros(3))
+            p = panda.compute(q, np.zeros(7)).p
+            assert ctrl._buf.info[kdgc.control._layout.O_DEPTH] == pytest.approx(
+                float(table.phi(p)[0]), rel=1e-12, abs=1e-15)
+            assert free._buf.info[kdgc.control._layout.O_DEPTH] == -np.inf
 
 
 def test_the_tip_speed_is_bounded_for_any_controller_and_a_kdgc_steps_own(panda):

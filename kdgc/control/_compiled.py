@@ -151,6 +151,7 @@ from kdgc.control._layout import (
     NULL_MANIP,
     NULL_POSTURE,
     NULL_PYTHON,
+    O_DEPTH,
     O_DETAIL,
     O_HYBRID_DONE,
     O_LAMBDA,
@@ -1521,6 +1522,11 @@ def step(t, q, v, f_in, J6, J6dot, I, B):
     for i in range(d):
         speed += pdot[i] * pdot[i]
     B[oi + O_SPEED] = np.sqrt(speed)
+    depth = -np.inf
+    for j in range(k):
+        if phi[j] > depth or phi[j] != phi[j]:
+            depth = phi[j]
+    B[oi + O_DEPTH] = depth
     B[oi + O_DETAIL] = 0.0
     B[oi + O_STUCK_NEW] = 0.0
     if I[I_DIAG] != 0:

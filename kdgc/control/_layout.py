@@ -90,9 +90,12 @@ SEG_CONSTANT, SEG_QUINTIC, SEG_LSPB, SEG_ARC, SEG_SURFACE = 0, 1, 2, 3, 4
 #: O_RING_NEW: on the step the ringing monitor fired for the first time, RING_GROWTH or
 #: RING_BOUNCED (which of its tests fired; else 0);
 #: O_SPEED: the tip's translational speed ‖ṗ[:d]‖ [m/s] (world) at the step's state (the
-#: control loop's bound on it, kdgc.hardware.Safety.max_speed, reads it)
+#: control loop's bound on it, kdgc.hardware.Safety.max_speed, reads it);
+#: O_DEPTH: the tip's deepest penetration max_j φ_j [m] into the surface the step is told
+#: of (positive inside), −inf without a force direction (the control loop's bound on it,
+#: kdgc.hardware.Safety.max_penetration, reads it)
 (O_SMIN, O_SMAX, O_LAMBDA, O_NSAT, O_TMAX, O_HYBRID_DONE, O_RECORDED, O_DETAIL,
- O_STUCK_NEW, O_RING_NEW, O_SPEED, NO_INFO) = range(12)
+ O_STUCK_NEW, O_RING_NEW, O_SPEED, O_DEPTH, NO_INFO) = range(13)
 
 #: the ringing monitor's tests (O_RING_NEW): a growing oscillation, a bouncing contact
 RING_GROWTH, RING_BOUNCED = 1, 2

@@ -382,6 +382,7 @@ def step(spec, buf, t: float, s: Snapshot, f_meas: np.ndarray) -> np.ndarray:
     info[L.O_SMIN], info[L.O_SMAX], info[L.O_LAMBDA] = S[-1], S[0], js.damping
     info[L.O_NSAT], info[L.O_TMAX] = n_sat, np.abs(tau_cmd).max()
     info[L.O_SPEED] = np.sqrt(s.pdot[:d].dot(s.pdot[:d]))
+    info[L.O_DEPTH] = float(np.max(ts.phi)) if np.size(ts.phi) else -np.inf
     buf.tau[:] = tau
     if spec.diagnostics:
         rec = buf.rec

@@ -30,6 +30,7 @@ from kdgc.simulation import preflight
 from kdgc.simulation.interface import check_state, require_interface
 from kdgc.simulation.result import SimulationResult
 from kdgc.simulation.safety import (
+    GUARD_DEPTH,
     GUARD_NONFINITE,
     GUARD_SPEED,
     HardwareError,
@@ -188,6 +189,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     adds_gravity = bool(getattr(interface, "adds_gravity", False))
     max_force = safety.max_force
     max_speed = safety.max_speed if guard else None
+    max_penetration = safety.max_penetration if guard else None
     max_missed = safety.max_missed
     gdata = robot.model.createData() if (adds_gravity or guard) else None
     # the gravity the robot adds: its own model's where the interface gives one, else kdgc's
@@ -270,7 +272,7 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
             info["safety"] = {"effort": None if effort is None else effort.tolist(),
                               "rate": None if step is None else (step / dt).tolist(),
                               "max_force": max_force, "max_speed": max_speed,
-                              "budget": budget,
+                              "max_penetration": max_penetration, "budget": budget,
                               "max_missed": max_missed}
         if stop_info:
             info["stop"] = dict(stop_info)
@@ -406,8 +408,13 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     # block, O_SPEED); for any other controller the loop does, from q, v
     speed_bound = math.inf if max_speed is None else float(max_speed)
     info = getattr(getattr(controller, "_buf", None), "info", None)
-    speed_info = (info if max_speed is not None and isinstance(info, np.ndarray)
-                  and info.shape == (L.NO_INFO,) else None)
+    info = info if isinstance(info, np.ndarray) and info.shape == (L.NO_INFO,) else None
+    speed_info = info if max_speed is not None else None
+    # the tip's penetration for Safety.max_penetration: a kdgc controller's step reports it
+    # (O_DEPTH); any other controller's is not bounded (-inf: none)
+    depth_info = info if max_penetration is not None else None
+    depth_bound = math.inf if max_penetration is None else float(max_penetration)
+    o_depth = L.O_DEPTH
     speed_rows = np.asarray(rows)[:d]  # (the task's position rows: world x, y, z)
     vdata = robot.model.createData() if max_speed is not None and speed_info is None else None
     tip_id, o_speed = robot.tip_id, L.O_SPEED
@@ -439,11 +446,20 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         out_t[k], out_q[k], out_v[k] = state.t, state.q, state.v
         damped_stop(state, prev, _fault_cause(exc), k, exc)
 
-    def breach(status: int, k: int, t: float, state, f_meas, speed):
+    def breach(status: int, k: int, t: float, state, f_meas, speed, depth):
         """The damped stop for a guard kernel's status at sample k (not GUARD_OK)."""
         if status == GUARD_NONFINITE:
             controller_fault(SimulationDiverged(t, "the controller returned non-finite tau"),
                              k, t, state)
+        if status == GUARD_DEPTH:
+            fd = np.asarray(f_meas[:d], dtype=float)
+            damped_stop(state, prev, f"the tip is {depth:.4g} m inside the surface its "
+                        f"controller is told of, beyond the bound max_penetration = "
+                        f"{max_penetration:g} m, with {math.sqrt(fd.dot(fd)):.3g} N of contact "
+                        f"force measured: the surface is not where the task says (lower, or "
+                        f"not there: the force loop pushing on for a force that does not "
+                        f"come), or softer than the bound allows (raise max_penetration); "
+                        f"docs/hardware.md", k + 1)
         if status == GUARD_SPEED:
             fd = np.asarray(f_meas[:d], dtype=float)
             damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
@@ -544,14 +560,15 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 dk = force_dim if wrench is not None else 0
                 speed = (speed_info[o_speed] if speed_info is not None else
                          tip_speed(q, v) if max_speed is not None else 0.0)
+                depth = depth_info[o_depth] if depth_info is not None else -math.inf
             if k == steps:  # the last state: no write, the interface's stop
                 if fused:  # (its checks: τ, the force, the speed; the bounded τ unused)
                     written[k] = prev
                     status = _guard_into_numpy(tau, zero_n, prev, b_low, b_high, b_step,
                                                f_meas, dk, force_bound, speed, speed_bound,
-                                               zero_n.copy())
+                                               depth, depth_bound, zero_n.copy())
                     if status:
-                        breach(status, k, t, state, f_meas, speed)
+                        breach(status, k, t, state, f_meas, speed, depth)
                 compute[k] = clock() - c0
                 break
             if written is None:  # (the pass-through on a plant: τ as computed)
@@ -565,14 +582,14 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 try:
                     status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
                                          b_high, b_step, f_meas, dk, force_bound, speed,
-                                         speed_bound, tau_w)
+                                         speed_bound, depth, depth_bound, tau_w)
                 except TypeError:  # (τ or f not C-contiguous, read-only, ...)
                     status = _guard_into_numpy(tau, g_q if adds_gravity else zero_n, prev,
                                                b_low, b_high, b_step, f_meas, dk, force_bound,
-                                               speed, speed_bound, tau_w)
+                                               speed, speed_bound, depth, depth_bound, tau_w)
                 if status:
                     tau_w[:] = prev  # (not sent: the damped stop follows the held torque)
-                    breach(status, k, t, state, f_meas, speed)
+                    breach(status, k, t, state, f_meas, speed, depth)
                 # what the arm gets, for the controller's residual observers (where the
                 # robot reports what it applied, that comes at the next state instead)
                 if guard and state.tau_applied is None:

@@ -16,7 +16,10 @@ gravity itself):
 * the contact force: ‖f‖ (force part) beyond ``max_force`` [N] → a damped stop;
 * the tip's speed: ‖ṗ‖ (translational, world) beyond ``max_speed`` [m/s] → a damped
   stop (a runaway: a force loop that drove the tip off its surface, stopped before it
-  comes back onto it).
+  comes back onto it);
+* the tip's penetration φ into the surface the controller is told of beyond
+  ``max_penetration`` [m] → a damped stop (a surface that is not where the task says:
+  the force loop pushing the tip on through the place where the force should have come).
 
 A damped stop writes τ = g(q) − M(q) v / T (``damping="inertia"``, the default; or
 g(q) − D v), less g(q) where the robot adds it, within the effort and rate bounds, until
@@ -110,6 +113,19 @@ class Safety:
             1 m/s, is far above kdgc's contact tasks (cm/s) and below a Franka's own
             Cartesian limits. A kdgc controller reports the speed its step computed; for
             any other controller the loop computes it from q, v.
+        max_penetration: the bound on the tip's penetration φ [m] into the surface its
+            controller is told of (positive inside), or None. A surface lower than
+            declared, or none at all (a table task on a simulator without the table), lets
+            the force loop push the tip on into the free space where the force should
+            have come, faster and faster: the bound stops that dive at this depth, before
+            the tip meets whatever is further down at speed. The default, 0.01 m, is 100 N
+            on a 1e4 N/m surface (the force bound's); raise it for soft surfaces. The
+            damped stop itself takes the tip 3-4 times as deep again (the rate limit
+            holds the brake back: a table 8 cm below the declared plane, measured on the
+            Panda, is not touched at 0.01 m, touched with 11 N at 0.02 m, struck with 807 N
+            with the speed bound alone). A kdgc controller reports the penetration its step
+            computed (the deepest over its force directions); other controllers are not
+            bounded by it.
         enabled: False for the pass-through (no clipping, no stop; faults raise).
     """
 
@@ -123,6 +139,7 @@ class Safety:
     max_missed: int = 20
     max_force: float | None = 100.0
     max_speed: float | None = 1.0
+    max_penetration: float | None = 0.01
     enabled: bool = True
 
     def __post_init__(self):
@@ -158,6 +175,10 @@ class Safety:
                                                         "Safety's max_speed") > 0:
             raise ConfigurationError(f"Safety's max_speed must be > 0 [m/s] or None, got "
                                      f"{self.max_speed!r}")
+        if self.max_penetration is not None and not as_scalar(
+                self.max_penetration, "Safety's max_penetration") > 0:
+            raise ConfigurationError(f"Safety's max_penetration must be > 0 [m] or None, got "
+                                     f"{self.max_penetration!r}")
         if isinstance(self.max_missed, bool) or not isinstance(self.max_missed, int | np.integer) \
                 or self.max_missed < 0:
             raise ConfigurationError(f"Safety's max_missed must be an integer >= 0, got "
@@ -196,12 +217,13 @@ class Safety:
 
 
 #: :func:`guard_kernel`'s statuses: the torque bounded; τ not finite (nothing written to
-#: ``out``); the contact force beyond the bound (``out`` holds the bounded τ, not sent)
-GUARD_OK, GUARD_NONFINITE, GUARD_FORCE, GUARD_SPEED = 0, 1, 2, 3
+#: ``out``); the contact force, the tip's speed, the tip's penetration beyond its bound
+#: (``out`` holds the bounded τ, not sent)
+GUARD_OK, GUARD_NONFINITE, GUARD_FORCE, GUARD_SPEED, GUARD_DEPTH = 0, 1, 2, 3, 4
 
 
 def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, speed, max_speed,
-                out):
+                depth, max_depth, out):
     """The safety layer's checks and bounds of one cycle, in one call:
 
     * τ finite (its sum, as the loop's check: NaN and ±inf reach it), else
@@ -214,7 +236,9 @@ def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, speed, 
     * the force ‖force[:d]‖ [N] against ``max_force`` (inf: no bound): beyond it (or NaN),
       :data:`GUARD_FORCE`;
     * the tip's speed ``speed`` [m/s] against ``max_speed`` (inf: no bound): beyond it (or
-      NaN), :data:`GUARD_SPEED`.
+      NaN), :data:`GUARD_SPEED`;
+    * the tip's penetration ``depth`` [m] against ``max_depth`` (inf: no bound; −inf
+      depth: none to bound): beyond it (or NaN), :data:`GUARD_DEPTH`.
     """
     total = 0.0
     for i in range(tau.shape[0]):
@@ -239,11 +263,13 @@ def _guard_into(tau, offset, prev, low, high, step, force, d, max_force, speed, 
         return GUARD_FORCE
     if not speed <= max_speed:
         return GUARD_SPEED
+    if not depth <= max_depth:
+        return GUARD_DEPTH
     return GUARD_OK
 
 
 def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, speed,
-                      max_speed, out):
+                      max_speed, depth, max_depth, out):
     """:func:`_guard_into` with numpy's ufuncs (arrays numba's signature does not take:
     not C-contiguous, read-only, ...; or numba missing)."""
     if not np.isfinite(np.sum(tau)):
@@ -254,7 +280,9 @@ def _guard_into_numpy(tau, offset, prev, low, high, step, force, d, max_force, s
     fd = np.asarray(force[:d], dtype=float)
     if not fd.dot(fd) <= max_force * max_force:
         return GUARD_FORCE
-    return GUARD_OK if speed <= max_speed else GUARD_SPEED
+    if not speed <= max_speed:
+        return GUARD_SPEED
+    return GUARD_OK if depth <= max_depth else GUARD_DEPTH
 
 
 def guard_kernel():
@@ -271,8 +299,8 @@ def guard_kernel():
         if numba_available():
             from numba import njit
 
-            _GUARD = njit("i8(" + ", ".join(["f8[::1]"] * 7) + ", i8, f8, f8, f8, f8[::1])",
-                          cache=True)(_guard_into)
+            _GUARD = njit("i8(" + ", ".join(["f8[::1]"] * 7)
+                          + ", i8, f8, f8, f8, f8, f8, f8[::1])", cache=True)(_guard_into)
         else:
             _GUARD = _guard_into_numpy
     return _GUARD
