@@ -562,7 +562,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                          tip_speed(q, v) if max_speed is not None else 0.0)
                 depth = depth_info[o_depth] if depth_info is not None else -math.inf
             if k == steps:  # the last state: no write, the interface's stop
-                if fused:  # (its checks: τ, the force, the speed; the bounded τ unused)
+                if fused:  # (its checks: τ, the force, the speed, the penetration; the
+                    # bounded τ unused)
                     written[k] = prev
                     status = _guard_into_numpy(tau, zero_n, prev, b_low, b_high, b_step,
                                                f_meas, dk, force_bound, speed, speed_bound,
@@ -577,8 +578,8 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
                 tau_w = written[k]
                 if adds_gravity:
                     g_q = generalized_gravity(added, added_data, q)
-                # τ finite, limited(τ − g(q), prev) bit for bit, the force and the speed
-                # within their bounds: one compiled call
+                # τ finite, limited(τ − g(q), prev) bit for bit, the force, the speed and
+                # the penetration within their bounds: one compiled call
                 try:
                     status = guard_cycle(tau, g_q if adds_gravity else zero_n, prev, b_low,
                                          b_high, b_step, f_meas, dk, force_bound, speed,
