@@ -533,7 +533,7 @@ def cmd_franka(args) -> int:
 
     from kdgc.control.policies import JointFriction
     from kdgc.experiments.validation import table_setup
-    from kdgc.hardware import Franka, SafetyStop, run
+    from kdgc.hardware import Franka, Safety, SafetyStop, run
     from kdgc.registry import load_robot
 
     gravity = None  # (the gravity the robot adds: kdgc's model's, or franky-sim's own)
@@ -575,7 +575,8 @@ def cmd_franka(args) -> int:
                                    null=JointPosture(q0, 2.0), friction=friction)
     out = _output_dir(args.out)
     try:
-        res = run(arm, ctrl, args.duration, progress=not args.no_progress)
+        res = run(arm, ctrl, args.duration, progress=not args.no_progress,
+                  safety=Safety(max_penetration=args.max_penetration or None))
         code = 0
     except SafetyStop as exc:
         print(f"kdgc: {exc}", file=sys.stderr)
@@ -700,6 +701,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "tests/franka_server.py's table; a stiffer table needs its own)")
     p.add_argument("--contact-damping", type=float, default=100.0,
                    help="the table's contact damping [N s/m] (default 100)")
+    p.add_argument("--max-penetration", type=float, default=0.01,
+                   help="the safety layer's bound on the tip's depth into the table [m] "
+                        "(default 0.01: 100 N on a 1e4 N/m table; a table lower than the "
+                        "start tip, or none, is stopped there; raise it for a soft "
+                        "surface, 0 for no bound)")
     p.add_argument("--realtime", default="ignore", choices=["ignore", "enforce"],
                    help="enforce on a real robot (a real-time kernel)")
     p.add_argument("--wait", default="spin", choices=["spin", "block"],
