@@ -429,12 +429,12 @@ def test_the_cli_holds_a_franka_and_writes_the_run(link_table_server, tmp_path, 
     assert res.meta["force"] == "robot" and res.meta["wait"] == "spin"
     code = cli.main(["franka", address, "--task", "table", "--force", "observer",
                      "--wait", "block", "--duration", "0.3", "--out", str(tmp_path),
-                     "--no-progress"])
+                     "--no-progress", "--max-penetration", "0.02"])
     cap = capsys.readouterr()
     assert code == 0 and "timing (301 cycles" in cap.out, cap.out + cap.err
     assert "force gains fitted for the observer's lag (16 Hz)" in cap.out, cap.out
     res = kdgc.SimulationResult.load(tmp_path / "franka_table.npz")
     assert res.meta["force"] == "observer" and res.meta["complete"]
-    assert res.meta["wait"] == "block"
+    assert res.meta["wait"] == "block" and res.meta["safety"]["max_penetration"] == 0.02
     print(f"the observer at 0.3 s: {-res.f[-1, 2]:.2f} N (the reference 7.5 N)")
     assert abs(-res.f[-1, 2] - 7.5) < 1.0  # pressing, on the ramp to 30 N
