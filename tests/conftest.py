@@ -151,6 +151,24 @@ def experiment_run():
     return run
 
 
+@pytest.fixture
+def panda_table(request):
+    """``panda_table(task="position", controller="hybrid", **kwargs)`` is
+    ``kdgc.experiments.validation.panda_table(task, controller, **kwargs)``, the same run
+    on the session's Panda (:func:`panda_position` or :func:`panda_pose`): panda_table
+    loads the Panda with its meshes on every call (~0.6 s, as long as the 1.5 s run on
+    kdgc's engine); no run modifies the robot. The experiment's module is looked up at
+    the call, so a test's monkeypatch of it (its HybridController) applies."""
+    from kdgc.experiments import validation
+
+    def run(task="position", controller="hybrid", **kwargs):
+        robot = request.getfixturevalue(f"panda_{task}")
+        return validation.table_experiment(robot, controller,
+                                           name=f"panda_table/{task}/{controller}", **kwargs)
+
+    return run
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """Recorded properties as plain Python numbers (a NumPy scalar does not cross to the

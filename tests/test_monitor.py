@@ -199,12 +199,10 @@ def test_a_step_of_the_demanded_force_is_not_flagged(at, to):
     assert not [w for w in caught if "rings with a growing amplitude" in str(w.message)]
 
 
-def test_sensor_noise_is_not_flagged():
+def test_sensor_noise_is_not_flagged(panda_table):
     """The Panda table with ForceSensor(noise_std=0.5 N): no warning, no ringing."""
-    from kdgc.experiments import validation
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=0))
+        res = panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=0))
     assert res.diagnostics["ringing"].max() == 0.0
     assert not [w for w in caught if "rings with a growing amplitude" in str(w.message)]

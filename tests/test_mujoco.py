@@ -11,7 +11,6 @@ from cases import CARTESIAN
 
 import kdgc
 from kdgc.experiments.paper import ACCEPTANCE_MUJOCO, paper_setup, paper_wall
-from kdgc.experiments.validation import panda_table
 from kdgc.simulation.engines import MuJoCo, check_dynamics
 from kdgc.simulation.engines.mujoco_model import build_spec, compile_model
 
@@ -106,7 +105,7 @@ def test_force_convention_tip_resting_on_a_table(tmp_path):
         np.testing.assert_array_equal(seen[-1], res.f[-1])  # what the controller got
 
 
-def test_pose_task_force_has_the_moment_about_the_tip():
+def test_pose_task_force_has_the_moment_about_the_tip(panda_table):
     """For the "pose" task the wrench handed over is (force, moment about the tip):
     the contact point is the tip sphere's, so the moment is r × f, tiny but there."""
     res = panda_table("pose", "hybrid", engine="mujoco", friction=0.3)
@@ -211,7 +210,7 @@ def test_paper_runs_on_mujoco(kind):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("run", ["paper", "panda"])
-def test_friction_runs_on_mujoco(run):
+def test_friction_runs_on_mujoco(panda_table, run):
     """μ = 0.3, hybrid law on MuJoCo's friction: the run completes, tangential error ≤
     5e-4 m after 0.1 s, end force error ≤ 0.05 N."""
     res = (paper_wall("hybrid", friction=0.3, engine="mujoco") if run == "paper"

@@ -129,7 +129,7 @@ def test_the_force_loop_reads_the_estimate(backend):
 
 # ------------------------------------------------------------------ the acceptance
 @pytest.mark.parametrize("friction", [0.0, 0.3])
-def test_sensor_noise_is_kept_out_of_the_force(friction):
+def test_sensor_noise_is_kept_out_of_the_force(panda_table, friction):
     """Panda table slide, ForceSensor(noise_std=0.5 N), seeds 0-4: the true force's end
     error ≤ 0.1 N on the last sample (measured ≤ 0.0144 N) and on every sample of the last
     50 ms (≤ 0.052 N), against 0.03-0.92 N and 0.89-2.05 N with the sensor loop (its RMS
@@ -137,8 +137,8 @@ def test_sensor_noise_is_kept_out_of_the_force(friction):
     their bounds (RMS at most 5.1e-6 and 6.4e-6 m)."""
     ends, late_max = [], []
     for seed in range(5):
-        res = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=NOISE, seed=seed),
-                                     friction=friction, normal=NORMAL)
+        res = panda_table(sensor=kdgc.ForceSensor(noise_std=NOISE, seed=seed),
+                          friction=friction, normal=NORMAL)
         err = _true_force_error(res)
         ends.append(abs(err[-1]))
         late_max.append(np.abs(err[res.t >= res.t[-1] - 0.05 + 1e-12]).max())
@@ -147,22 +147,21 @@ def test_sensor_noise_is_kept_out_of_the_force(friction):
         assert np.sqrt(np.mean(tan ** 2)) <= (1e-5 if friction == 0.0 else 2.5e-5), seed
     assert max(ends) <= 0.1 and max(late_max) <= 0.1, (ends, late_max)
     # without the estimate the same runs miss it (the noise passes K_F/(1 + K_F))
-    raw = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=NOISE, seed=0),
-                                 friction=friction)
+    raw = panda_table(sensor=kdgc.ForceSensor(noise_std=NOISE, seed=0), friction=friction)
     assert np.sqrt(np.mean(_true_force_error(raw)[raw.t >= 0.1] ** 2)) > 0.3
 
 
-def test_perfect_sensing_keeps_the_acceptance():
+def test_perfect_sensing_keeps_the_acceptance(panda_table):
     """No noise: the table acceptance holds, the end force error stays within 2e-3 N of
     the sensor loop's (measured 7e-4 against 4e-4 N), the tangential error unchanged."""
-    raw, est = validation.panda_table(), validation.panda_table(normal=NORMAL)
+    raw, est = panda_table(), panda_table(normal=NORMAL)
     assert all(a["passed"] for a in est.meta["acceptance"].values()), est.meta["acceptance"]
     assert abs(_true_force_error(est)[-1]) <= 2e-3
     a, b = est.meta["metrics"], raw.meta["metrics"]
     assert abs(a["y_err_max"] - b["y_err_max"]) <= 0.05 * b["y_err_max"]
 
 
-def test_a_sensor_bias_is_still_the_sensors():
+def test_a_sensor_bias_is_still_the_sensors(panda_table):
     """The fusion trusts the sensor below the cutoff: with a 2 N bias the force at rest is
     the one the biased sensor reports, as with the sensor loop (the estimate cannot know
     the bias either). Both true end forces within 0.1 N of the 28 N the biased sensor
@@ -170,8 +169,7 @@ def test_a_sensor_bias_is_still_the_sensors():
     force integral is still settling from below after the 0 → 30 N ramp, 28.05 N with the
     estimate; 27.97 and 28.02 N at 2.5 s)."""
     bias = np.array([0.0, 0.0, -2.0])  # reads 2 N more pressing than applied
-    runs = [validation.panda_table(sensor=kdgc.ForceSensor(bias=bias), normal=n)
-            for n in (None, NORMAL)]
+    runs = [panda_table(sensor=kdgc.ForceSensor(bias=bias), normal=n) for n in (None, NORMAL)]
     ends = [-r.f[-1, 2] for r in runs]
     assert all(abs(end - (30.0 - 2.0)) <= 0.1 for end in ends), ends
 

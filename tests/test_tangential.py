@@ -209,7 +209,7 @@ def test_estimate_is_reprojected_on_a_curved_surface(observer):
 
 # ------------------------------------------------------------------ acceptance (measured)
 @pytest.mark.parametrize("friction", [0.0, 0.3])
-def test_sensor_noise_is_kept_out_of_the_motion(friction):
+def test_sensor_noise_is_kept_out_of_the_motion(panda_table, friction):
     """Panda table slide, ForceSensor(noise_std=0.5 N), seeds 0-4, the default controller:
     tangential RMS after 0.1 s ≤ 1e-5 m frictionless and ≤ 2.5e-5 m with μ = 0.3 (measured:
     at most 6.0e-6 and 7.2e-6 m; the raw law 5.8e-5-8.1e-5 m). End force error
@@ -221,14 +221,13 @@ def test_sensor_noise_is_kept_out_of_the_motion(friction):
     (tests/test_normal_estimate.py::test_sensor_noise_is_kept_out_of_the_force)."""
     errs = []
     for seed in range(5):
-        res = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=seed),
-                                     friction=friction)
+        res = panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=seed), friction=friction)
         assert _rms(_late(res)) <= (1e-5 if friction == 0.0 else 2.5e-5), seed
         errs.append(_end_force_error(res))
     assert max(errs) <= 0.15 and np.mean(errs) <= 0.1, errs
 
 
-def test_friction_is_rejected():
+def test_friction_is_rejected(panda_table):
     """No noise, μ = 0.3, the default controller: tangential error max after 0.1 s ≤ 5e-5
     m and f_err_end ≤ 0.01 N on the paper's wall and the Panda table (measured: wall
     2.4e-5 m, table 1.15e-5 m; the raw law 2.0e-5 and 5.3e-5 m: its half-period delay
@@ -236,19 +235,19 @@ def test_friction_is_rejected():
     for tangential in (None, TANGENTIAL):  # the paper's law (paper_wall's) and the default
         wall = paper.paper_wall("hybrid", friction=0.3, tangential=tangential)
         assert _late(wall).max() <= 5e-5 and wall.meta["metrics"]["f_err_end"] <= 0.01
-    table = validation.panda_table(task="position", friction=0.3)
+    table = panda_table(task="position", friction=0.3)
     assert _late(table).max() <= 5e-5 and table.meta["metrics"]["f_err_end"] <= 0.01
 
 
 @pytest.mark.parametrize("run", ["paper_wall", "panda_table"])
-def test_frictionless_runs_change_negligibly(monkeypatch, run):
+def test_frictionless_runs_change_negligibly(monkeypatch, panda_table, run):
     """Frictionless, perfect sensing: the acceptance still passes and the metrics stay
     those of the raw law (y_err_max within 5 %, f_err_end within 1e-3 N). Not bit for bit:
     the observer's estimate of a zero tangential force is small, not zero."""
     def go(tangential):
         _with(monkeypatch, tangential)
         return (paper.paper_wall("hybrid", tangential=tangential) if run == "paper_wall"
-                else validation.panda_table())
+                else panda_table())
 
     raw, obs = go(None), go(TANGENTIAL)
     assert obs.meta["metrics"] != raw.meta["metrics"]  # the observer did run
@@ -259,7 +258,7 @@ def test_frictionless_runs_change_negligibly(monkeypatch, run):
     assert np.abs(obs.tau - raw.tau).max() <= 0.05  # [N m]
 
 
-def test_low_pass_alone_trade_off_as_measured(monkeypatch):
+def test_low_pass_alone_trade_off_as_measured(monkeypatch, panda_table):
     """Why the low-pass on the sensor alone (observer=False) is not the default: on the
     Panda table with ForceSensor(0.5 N), 5 Hz removes little of the noise that moves the
     tip (it lies below the motion loop's ~3 Hz corner, which a low-pass passes) while,
@@ -267,8 +266,8 @@ def test_low_pass_alone_trade_off_as_measured(monkeypatch):
     the tangential error (docs/conventions.md §2.12; measured 5.7e-5 -> 4.7e-5 m and
     2.0e-5 -> 3.6e-4 m RMS)."""
     def runs():
-        noisy = validation.panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=1))
-        friction = validation.panda_table(friction=0.3)
+        noisy = panda_table(sensor=kdgc.ForceSensor(noise_std=0.5, seed=1))
+        friction = panda_table(friction=0.3)
         return _rms(_late(noisy)), _rms(_late(friction))
 
     _with(monkeypatch, None)
