@@ -44,9 +44,10 @@ CASES = {
 
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_tau_matches_an_independent_implementation_of_khatibs_law(case, backend):
+def test_tau_matches_an_independent_implementation_of_khatibs_law(request, case, backend):
     name, task, surface_at = CASES[case]
-    robot = kdgc.load_robot(name, task=task)
+    # kdgc.load_robot(name, task=task), the session's (planar3, panda_position, panda_pose)
+    robot = request.getfixturevalue(name if task is None else f"{name}_{task}")
     p0 = robot.compute(robot.q0, np.zeros(robot.nv)).p
     surface = surface_at(p0)
     gains = kdgc.OSCGains(K_P=900.0, D_P=40.0, I_P=0.0, K_F=5.0, I_F=0.0, K_n=30.0, D_v=20.0)
