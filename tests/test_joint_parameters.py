@@ -15,6 +15,16 @@ def fr3():
     return kdgc.load_robot("fr3")
 
 
+@pytest.fixture(scope="module")
+def franky_fr3():
+    """kdgc.hardware.franky_sim.robot(), built once (it loads the FR3, ~1 s); the tests
+    only read it."""
+    pytest.importorskip("franky_sim")
+    from kdgc.hardware import franky_sim
+
+    return franky_sim.robot()
+
+
 def test_the_armature_is_on_the_diagonal_of_M_and_the_original_is_kept(fr3, rng):
     arm = rng.uniform(0.05, 0.3, fr3.nv)
     heavy = fr3.with_joints(armature=arm, friction=0.5, damping=[0.1] * fr3.nv)
@@ -53,7 +63,7 @@ def test_bad_joint_parameters_are_refused(fr3):
             fr3.with_joints(**kw)
 
 
-def test_franky_sims_fr3_has_the_joints_of_its_mjcf():
+def test_franky_sims_fr3_has_the_joints_of_its_mjcf(franky_fr3):
     pytest.importorskip("franky_sim")
     from kdgc.hardware import franky_sim
 
@@ -61,11 +71,10 @@ def test_franky_sims_fr3_has_the_joints_of_its_mjcf():
     assert np.allclose(j["armature"], [0.195] * 4 + [0.074] * 3)
     assert np.allclose(j["friction"], [1.137] * 4 + [0.763, 0.44, 0.248])
     assert np.allclose(j["damping"], 0.21)
-    robot = franky_sim.robot()
-    assert np.allclose(robot.model.armature, j["armature"])
+    assert np.allclose(franky_fr3.model.armature, j["armature"])
 
 
-def test_franky_sims_fr3_is_the_arm_franky_sim_simulates():
+def test_franky_sims_fr3_is_the_arm_franky_sim_simulates(fr3, franky_fr3):
     """kdgc.hardware.franky_sim.robot() against franky-sim's own MuJoCo model (its
     MujocoSimulator, as the server builds it): M(q), armature included, and g(q) equal at
     random configurations to 1e-12; kdgc's FR3 URDF with franky-sim's joints alone is
@@ -87,8 +96,8 @@ def test_franky_sims_fr3_is_the_arm_franky_sim_simulates():
         joints = [mjm.joint(f"robot0_fr3_joint{i}") for i in range(1, 8)]
         dofs = [int(j.dofadr[0]) for j in joints]
         qadr = [int(j.qposadr[0]) for j in joints]
-        new = franky_sim.robot()
-        urdf = kdgc.load_robot("fr3").with_joints(**franky_sim.joints())
+        new = franky_fr3  # franky_sim.robot()
+        urdf = fr3.with_joints(**franky_sim.joints())  # (a new robot: fr3 is kept)
         rng = np.random.default_rng(0)
         off = []
         for _ in range(5):
@@ -113,7 +122,7 @@ def test_franky_sims_fr3_is_the_arm_franky_sim_simulates():
         sim.cleanup()
 
 
-def test_franky_sims_gravity_model_is_what_its_server_adds():
+def test_franky_sims_gravity_model_is_what_its_server_adds(franky_fr3):
     """kdgc.hardware.franky_sim.gravity_model(): what franky-sim's arm adds to a torque it
     is sent (BaseRobot.torque_control: zero sent, its gravity applied), to 1e-12 at random
     configurations; the simulated arm's own g(q) (franky_sim.robot()) is 0.13-0.15 N m off
@@ -132,7 +141,7 @@ def test_franky_sims_gravity_model_is_what_its_server_adds():
     try:
         mjm, mjd = sim._mj_model, sim._mj_data
         qadr = [int(mjm.joint(f"robot0_fr3_joint{i}").qposadr[0]) for i in range(1, 8)]
-        added, plant = franky_sim.gravity_model(), franky_sim.robot()
+        added, plant = franky_sim.gravity_model(), franky_fr3  # (franky_sim.robot())
         rng = np.random.default_rng(1)
         off = []
         for _ in range(5):
