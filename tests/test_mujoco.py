@@ -14,6 +14,9 @@ from kdgc.experiments.paper import ACCEPTANCE_MUJOCO, paper_setup, paper_wall
 from kdgc.simulation.engines import MuJoCo, check_dynamics
 from kdgc.simulation.engines.mujoco_model import build_spec, compile_model
 
+#: the conftest's session robot that is kdgc.load_robot(name)
+SESSION = {"planar3": "planar3", "panda": "panda_position", "xarm7": "xarm7"}
+
 
 def _free_controller(robot, goal):
     s = robot.compute(robot.q0, np.zeros(robot.nv))
@@ -22,10 +25,10 @@ def _free_controller(robot, goal):
 
 
 @pytest.mark.parametrize("name", ["planar3", "panda", "xarm7"])
-def test_mujoco_model_has_the_pinocchio_dynamics(name):
+def test_mujoco_model_has_the_pinocchio_dynamics(request, name):
     """M(q) and h(q, v) of the built MuJoCo model equal Pinocchio's (URDF damping,
     armature and joint friction carried over: the xArm 7's URDF has them)."""
-    robot = kdgc.load_robot(name)
+    robot = request.getfixturevalue(SESSION[name])
     spec, parts = build_spec(robot)
     mjm = compile_model(spec, parts)
     check_dynamics(robot, mjm, parts, rtol=1e-9)
@@ -34,10 +37,10 @@ def test_mujoco_model_has_the_pinocchio_dynamics(name):
 
 
 @pytest.mark.parametrize("name, goal", [("planar3", [0.05, 0.1]), ("panda", [0.0, 0.1, -0.05])])
-def test_free_space_trajectories_agree(name, goal):
+def test_free_space_trajectories_agree(request, name, goal):
     """Same controller, same initial state, no contact, 0.5 s: MuJoCo (RK4) and kdgc's
     engine agree to 1e-6 rad (the arm moves by more than 0.1 rad)."""
-    robot = kdgc.load_robot(name)
+    robot = request.getfixturevalue(SESSION[name])
     ctrl = _free_controller(robot, goal)
     a = kdgc.simulate(robot, ctrl, None, duration=0.5)
     b = kdgc.simulate(robot, ctrl, None, duration=0.5, engine="mujoco")
@@ -148,8 +151,8 @@ def test_model_check_refuses_a_mismatched_model():
     kdgc.ImplicitSurface(lambda p: np.array([p[0] - 0.4]), lambda p: np.array([[1.0, 0.0]]),
                          lambda p: np.zeros((1, 2, 2)), dim=2),
 ])
-def test_surfaces_mujoco_cannot_represent_are_refused(surface):
-    robot = kdgc.load_robot("planar3" if surface.dim == 2 else "panda")
+def test_surfaces_mujoco_cannot_represent_are_refused(request, surface):
+    robot = request.getfixturevalue(SESSION["planar3" if surface.dim == 2 else "panda"])
     with pytest.raises(kdgc.ConfigurationError, match="MuJoCo cannot represent"):
         build_spec(robot, [surface])
 
@@ -253,12 +256,12 @@ def test_continuous_joints_map_to_hinge_angles(tmp_path):
     assert np.abs(a.q - b.q).max() <= 1e-6 and np.abs(a.v - b.v).max() <= 1e-5
 
 
-def test_links_inside_the_surface_at_the_start_are_refused():
+def test_links_inside_the_surface_at_the_start_are_refused(panda_position):
     """kdgc's table is an unbounded plane: with collisions="all" the Panda's lower links
     start inside it, which MuJoCo would blow apart; the engine says so, naming them."""
     from kdgc.experiments.validation import table_setup
 
-    robot = kdgc.load_robot("panda", task="position")
+    robot = panda_position  # kdgc.load_robot("panda", task="position")
     ctrl, contact, q0, _ = table_setup(robot, "hybrid")
     with pytest.raises(kdgc.ConfigurationError, match="panda_link1") as info:
         kdgc.simulate(robot, ctrl, contact, q0=q0, duration=0.01,
@@ -290,11 +293,11 @@ def test_timestep_option_sets_the_mujoco_steps():
 
 
 @pytest.mark.parametrize("kind", ["sphere", "cylinder"])
-def test_curved_surfaces_press_alike_on_both_engines(kind):
+def test_curved_surfaces_press_alike_on_both_engines(panda_position, kind):
     """The Panda presses 10 -> 30 N on a ball and on a cylinder (radius 0.25 m, touching
     the tip at q0 from below; their MuJoCo geoms grown by the tip sphere's radius): tip
     path and force agree with kdgc's engine."""
-    robot = kdgc.load_robot("panda", task="position")
+    robot = panda_position  # kdgc.load_robot("panda", task="position")
     p = robot.compute(robot.q0, np.zeros(7)).p
     down = np.array([0.0, 0.0, -1.0])
     surface = (kdgc.Sphere(p + 0.25 * down, 0.25) if kind == "sphere"
@@ -311,10 +314,10 @@ def test_curved_surfaces_press_alike_on_both_engines(kind):
     assert np.linalg.norm(b.f[-1]) == pytest.approx(30.0, abs=0.05)
 
 
-def test_nested_intersection_and_massless_links_build(tmp_path):
+def test_nested_intersection_and_massless_links_build(panda_position, tmp_path):
     """A corner given as Intersection(Intersection(a, b), c) is three geoms; an
     intermediate link without <inertial> still builds (a negligible mass)."""
-    robot = kdgc.load_robot("panda", task="position")
+    robot = panda_position  # kdgc.load_robot("panda", task="position")
     p = robot.compute(robot.q0, np.zeros(7)).p
     a, b, c = (kdgc.Plane(p + 0.1 * e, e) for e in np.eye(3))
     spec, parts = build_spec(robot, [kdgc.Intersection(kdgc.Intersection(a, b), c)])
