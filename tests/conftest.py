@@ -61,6 +61,12 @@ def panda_pose() -> kdgc.Robot:
 
 
 @pytest.fixture(scope="session")
+def fr3() -> kdgc.Robot:
+    """Franka Research 3 from the registry, position task (m = 3, r = 4)."""
+    return kdgc.load_robot("fr3")
+
+
+@pytest.fixture(scope="session")
 def xarm7() -> kdgc.Robot:
     """UFactory xArm 7 from the registry, position task (m = 3, r = 4)."""
     return kdgc.load_robot("xarm7")

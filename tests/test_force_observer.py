@@ -5,16 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
-import kdgc
 from kdgc.hardware._observer import OBSERVER_GAIN, MomentumObserver
 from kdgc.robot import LWA
-
-
-@pytest.fixture(scope="module")
-def fr3():
-    return kdgc.load_robot("fr3")
 
 
 def _jacobian(robot, q):

@@ -13,11 +13,6 @@ import pytest
 import kdgc
 
 
-@pytest.fixture(scope="module")
-def fr3():
-    return kdgc.load_robot("fr3")
-
-
 def _hold(robot, friction, backend="auto"):
     p0 = robot.compute(robot.q0, np.zeros(robot.nv)).p
     return kdgc.HybridController(robot, None, position=kdgc.ConstantReference(p0),

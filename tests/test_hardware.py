@@ -620,14 +620,13 @@ def test_bad_run_arguments_are_refused(panda):
         run(Wrong(panda), _hold(panda), 0.1)
 
 
-def test_a_rate_limited_start_is_no_stuck_arm_for_the_observer():
+def test_a_rate_limited_start_is_no_stuck_arm_for_the_observer(fr3):
     """The FR3 table task on MuJoCo behind the interface, Franka's rate limit on: the loop
     tells the controller the torque it let through (ctrl.applied), so the force observer
     does not read the limiter's clipping as a contact force (17 N of it at the first
     cycles without, 20 N for 20 ms is a stuck arm)."""
     from kdgc.experiments.validation import table_setup
 
-    fr3 = kdgc.load_robot("fr3")
     kw = dict(slide=(0.0, 0.1, 0.0), force=(0.0, 30.0), stiffness=1e4, damping=100.0)
     ctrl, contact, q0, _ = table_setup(fr3, "hybrid", **kw)
     res = run(SimulatedRobot(fr3, contact, engine="mujoco", q0=q0), ctrl, 0.3,

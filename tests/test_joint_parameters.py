@@ -11,11 +11,6 @@ import kdgc
 
 
 @pytest.fixture(scope="module")
-def fr3():
-    return kdgc.load_robot("fr3")
-
-
-@pytest.fixture(scope="module")
 def franky_fr3():
     """kdgc.hardware.franky_sim.robot(), built once (it loads the FR3, ~1 s); the tests
     only read it."""

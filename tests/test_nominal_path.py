@@ -15,8 +15,8 @@ from kdgc.experiments.validation import table_setup
 
 
 @pytest.fixture(scope="module")
-def panda():
-    return kdgc.load_robot("panda")
+def panda(panda_position):
+    return panda_position  # kdgc.load_robot("panda")
 
 
 def _tip(robot, q):
@@ -45,11 +45,10 @@ def test_the_path_follows_the_reference_and_predicts_the_simulated_null_drift(pa
     assert np.linalg.norm(Q[-1] - sim) < 0.05 * drift  # and the path knows where (1.1 mrad)
 
 
-def test_the_path_sees_the_effective_mass_the_run_meets_where_ik_does_not():
+def test_the_path_sees_the_effective_mass_the_run_meets_where_ik_does_not(fr3):
     """The FR3's null motion lowers m_F by a quarter over the slide: the simulated run
     meets 3.01-3.97 kg, the nominal path 3.00-3.97 kg, inverse kinematics along the
     reference 3.85-3.97 kg."""
-    fr3 = kdgc.load_robot("fr3")
     ctrl, contact, q0, _ = table_setup(fr3, "hybrid", slide=(0.0, 0.1, 0.0))
     _, Q = S.nominal_path(ctrl, q_start=q0, duration=1.5)
     with warnings.catch_warnings():
