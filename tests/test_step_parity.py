@@ -173,14 +173,27 @@ def _configs():
 CONFIGS = _configs()
 
 
+def _allclose(x, y, rtol, atol):
+    """Whether np.testing.assert_allclose(x, y, rtol, atol) passes, at no more than its
+    bounds (it is ~100 µs a call, most of these tests' time): the same shape, NaN and ±inf
+    at the same places, |x − y| ≤ atol + rtol |y| elsewhere."""
+    if x.shape != y.shape:
+        return False
+    fx, fy = np.isfinite(x), np.isfinite(y)
+    if not np.array_equal(fx, fy) or not np.array_equal(x[~fx], y[~fy], equal_nan=True):
+        return False
+    return bool(np.all(np.abs(x[fx] - y[fy]) <= atol + rtol * np.abs(y[fy])))
+
+
 def assert_same_diagnostics(a, b):
     da, db = a.diagnostics, b.diagnostics
     assert set(da) == set(db)
     for key in da:
         x, y = np.asarray(da[key], dtype=float), np.asarray(db[key], dtype=float)
         tol = 1e-7 if key in LAZY else 1e-9
-        np.testing.assert_allclose(x, y, rtol=tol, atol=tol * (1 + np.abs(y).max(initial=0)),
-                                   err_msg=key)
+        atol = tol * (1 + np.abs(y).max(initial=0))
+        if not _allclose(x, y, tol, atol):  # (numpy's check, and its message, on a miss)
+            np.testing.assert_allclose(x, y, rtol=tol, atol=atol, err_msg=key)
 
 
 @pytest.mark.parametrize(("case", "law", "ref", "null", "policy"), CONFIGS)
