@@ -22,13 +22,13 @@ DURATION = 0.3  # [s]: the force ringing, the start of the slide and of the forc
 
 
 @pytest.fixture(scope="module")
-def runs(experiment_run):
+def runs(experiment_run, panda_position):
     """Short runs: the paper's hybrid and impedance runs (the impedance run records its
     rest force) and the Panda's impedance run on the table (which does not)."""
     return {
         "paper_hybrid": experiment_run("paper_wall", "hybrid", duration=DURATION),
         "paper_impedance": paper_wall("impedance", duration=DURATION),
-        "panda_impedance": table_experiment(kdgc.load_robot("panda", task="position"),
+        "panda_impedance": table_experiment(panda_position,
                                             "impedance", duration=DURATION,
                                             name="panda_table/position/impedance"),
     }
