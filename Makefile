@@ -5,6 +5,10 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= results/paper
+# the robot tests' files (a 1 kHz loop against franky-sim in real time: run alone, after
+# the parallel run, which deselects them; collecting only these saves the suite's 8 s of
+# collection; tests/test_architecture.py checks that no robot test lives elsewhere)
+ROBOT_TESTS := $(wildcard tests/test_franka*.py)
 
 .PHONY: demo test install install-test bench clean
 
@@ -31,7 +35,7 @@ demo: install
 test: install-test
 	$(VENV)/bin/ruff check kdgc tests benchmarks
 	$(PY) -m pytest -q -n auto --dist worksteal -m 'not robot'
-	$(PY) -m pytest -q -m 'robot and not unsteady'
+	$(PY) -m pytest -q -m 'robot and not unsteady' $(ROBOT_TESTS)
 
 bench: install
 	$(PY) benchmarks/bench_step.py

@@ -165,3 +165,18 @@ def test_import_kdgc_loads_no_sweep_replay_or_table_library():
                          check=True).stdout.splitlines()
     assert out[0] == "[]", out
     assert out[1] == "kdgc.sweep.runner kdgc.viz"
+
+
+def test_every_robot_test_is_in_a_file_make_test_runs_them_from():
+    """make test runs the robot-marked tests (a 1 kHz loop against franky-sim in real
+    time) alone, from its ROBOT_TESTS files only (tests/test_franka*.py), after the
+    parallel run that deselects them: a robot test in another file would run nowhere."""
+    import re
+    from fnmatch import fnmatch
+
+    tests = Path(__file__).resolve().parent
+    mark = re.compile(r"^\s*(pytestmark\s*=.*|@)pytest\.mark\.robot\b", re.M)
+    marked = sorted(p.name for p in tests.glob("test_*.py")
+                    if mark.search(p.read_text(encoding="utf-8")))
+    assert marked and all(fnmatch(name, "test_franka*.py") for name in marked), marked
+    assert "$(wildcard tests/test_franka*.py)" in (tests.parent / "Makefile").read_text()
