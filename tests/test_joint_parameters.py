@@ -69,18 +69,13 @@ def test_franky_sims_fr3_has_the_joints_of_its_mjcf(franky_fr3):
     assert np.allclose(franky_fr3.model.armature, j["armature"])
 
 
-def test_franky_sims_fr3_is_the_arm_franky_sim_simulates(fr3, franky_fr3):
-    """kdgc.hardware.franky_sim.robot() against franky-sim's own MuJoCo model (its
-    MujocoSimulator, as the server builds it): M(q), armature included, and g(q) equal at
-    random configurations to 1e-12; kdgc's FR3 URDF with franky-sim's joints alone is
-    0.4-0.7 % off in M(q) and 0.1-0.2 N m in g(q) (its hand and fingers, the links'
-    principal axes)."""
-    pytest.importorskip("franky_sim")
+def _franky_sim_states(seed: int, count: int = 5):
+    """franky-sim's own MuJoCo arm (its MujocoSimulator, as the server builds it) at
+    ``count`` configurations drawn about its start (seeded, σ = 0.3 rad), at rest: yields
+    (its arm, the MuJoCo model and data, the arm joints' dof addresses, q [rad]) with the
+    state set and forwarded (mj_forward); the simulator is cleaned up after."""
     import mujoco
-    import pinocchio as pin
     from franky_sim.mujoco_simulator import MujocoSimulator
-
-    from kdgc.hardware import franky_sim
 
     sim = MujocoSimulator()
     arm = sim.add_robot()
@@ -91,30 +86,45 @@ def test_franky_sims_fr3_is_the_arm_franky_sim_simulates(fr3, franky_fr3):
         joints = [mjm.joint(f"robot0_fr3_joint{i}") for i in range(1, 8)]
         dofs = [int(j.dofadr[0]) for j in joints]
         qadr = [int(j.qposadr[0]) for j in joints]
-        new = franky_fr3  # franky_sim.robot()
-        urdf = fr3.with_joints(**franky_sim.joints())  # (a new robot: fr3 is kept)
-        rng = np.random.default_rng(0)
-        off = []
-        for _ in range(5):
+        rng = np.random.default_rng(seed)
+        for _ in range(count):
             q = np.array(arm.initial_q) + rng.normal(0.0, 0.3, 7)
             mjd.qpos[qadr], mjd.qvel[:] = q, 0.0
             mujoco.mj_forward(mjm, mjd)
-            full = np.zeros((mjm.nv, mjm.nv))
-            mujoco.mj_fullM(mjm, mjd, full)
-            M_mj, g_mj = full[np.ix_(dofs, dofs)], mjd.qfrc_bias[dofs]
-            for robot, keep in ((new, None), (urdf, off)):
-                data = robot.model.createData()
-                M = pin.crba(robot.model, data, q)
-                M = np.triu(M) + np.triu(M, 1).T
-                g = pin.computeGeneralizedGravity(robot.model, data, q)
-                rel = np.linalg.norm(M - M_mj) / np.linalg.norm(M_mj)
-                if keep is None:
-                    assert rel < 1e-12 and np.abs(g - g_mj).max() < 1e-12
-                else:
-                    keep.append(rel)
-        assert min(off) > 3e-3  # (the URDF's links are not franky-sim's)
+            yield arm, mjm, mjd, dofs, q
     finally:
         sim.cleanup()
+
+
+def test_franky_sims_fr3_is_the_arm_franky_sim_simulates(fr3, franky_fr3):
+    """kdgc.hardware.franky_sim.robot() against franky-sim's own MuJoCo model (its
+    MujocoSimulator, as the server builds it): M(q), armature included, and g(q) equal at
+    random configurations to 1e-12; kdgc's FR3 URDF with franky-sim's joints alone is
+    0.4-0.7 % off in M(q) and 0.1-0.2 N m in g(q) (its hand and fingers, the links'
+    principal axes)."""
+    pytest.importorskip("franky_sim")
+    import mujoco
+    import pinocchio as pin
+
+    from kdgc.hardware import franky_sim
+    from kdgc.robot import mass_matrix
+
+    urdf = fr3.with_joints(**franky_sim.joints())  # (a new robot: fr3 is kept)
+    off = []
+    for _, mjm, mjd, dofs, q in _franky_sim_states(0):
+        full = np.zeros((mjm.nv, mjm.nv))
+        mujoco.mj_fullM(mjm, mjd, full)
+        M_mj, g_mj = full[np.ix_(dofs, dofs)], mjd.qfrc_bias[dofs]
+        for robot, keep in ((franky_fr3, None), (urdf, off)):
+            data = robot.model.createData()
+            M = mass_matrix(robot.model, data, q)
+            g = pin.computeGeneralizedGravity(robot.model, data, q)
+            rel = np.linalg.norm(M - M_mj) / np.linalg.norm(M_mj)
+            if keep is None:
+                assert rel < 1e-12 and np.abs(g - g_mj).max() < 1e-12
+            else:
+                keep.append(rel)
+    assert min(off) > 3e-3  # (the URDF's links are not franky-sim's)
 
 
 def test_franky_sims_gravity_model_is_what_its_server_adds(franky_fr3):
@@ -123,34 +133,19 @@ def test_franky_sims_gravity_model_is_what_its_server_adds(franky_fr3):
     configurations; the simulated arm's own g(q) (franky_sim.robot()) is 0.13-0.15 N m off
     it (the difference Franka(gravity=) removes)."""
     pytest.importorskip("franky_sim")
-    import mujoco
     import pinocchio as pin
-    from franky_sim.mujoco_simulator import MujocoSimulator
 
     from kdgc.hardware import franky_sim
 
-    sim = MujocoSimulator()
-    arm = sim.add_robot()
-    sim.init()
-    sim.start()
-    try:
-        mjm, mjd = sim._mj_model, sim._mj_data
-        qadr = [int(mjm.joint(f"robot0_fr3_joint{i}").qposadr[0]) for i in range(1, 8)]
-        added, plant = franky_sim.gravity_model(), franky_fr3  # (franky_sim.robot())
-        rng = np.random.default_rng(1)
-        off = []
-        for _ in range(5):
-            q = np.array(arm.initial_q) + rng.normal(0.0, 0.3, 7)
-            mjd.qpos[qadr], mjd.qvel[:] = q, 0.0
-            mujoco.mj_forward(mjm, mjd)
-            arm.torque_control(np.zeros(7))
-            applied = np.array(arm._applied_torques)
-            g = pin.computeGeneralizedGravity(added, added.createData(), q)
-            assert np.abs(g - applied).max() < 1e-12
-            off.append(np.abs(pin.computeGeneralizedGravity(
-                plant.model, plant.model.createData(), q) - applied).max())
-        print(f"the simulated arm's g(q) off what the server adds: {min(off):.3f}-"
-              f"{max(off):.3f} N m")
-        assert min(off) > 0.02
-    finally:
-        sim.cleanup()
+    added, plant = franky_sim.gravity_model(), franky_fr3.model
+    off = []
+    for arm, _, _, _, q in _franky_sim_states(1):
+        arm.torque_control(np.zeros(7))
+        applied = np.array(arm._applied_torques)
+        g = pin.computeGeneralizedGravity(added, added.createData(), q)
+        assert np.abs(g - applied).max() < 1e-12
+        off.append(np.abs(pin.computeGeneralizedGravity(plant, plant.createData(), q)
+                          - applied).max())
+    print(f"the simulated arm's g(q) off what the server adds: {min(off):.3f}-"
+          f"{max(off):.3f} N m")
+    assert min(off) > 0.02
