@@ -451,27 +451,25 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
         if status == GUARD_NONFINITE:
             controller_fault(SimulationDiverged(t, "the controller returned non-finite tau"),
                              k, t, state)
+        fd = np.asarray(f_meas[:d], dtype=float)
+        f_norm = math.sqrt(fd.dot(fd))  # the contact force measured [N]
         if status == GUARD_DEPTH:
-            fd = np.asarray(f_meas[:d], dtype=float)
             damped_stop(state, prev, f"the tip is {depth:.4g} m inside the surface its "
                         f"controller is told of, beyond the bound max_penetration = "
-                        f"{max_penetration:g} m, with {math.sqrt(fd.dot(fd)):.3g} N of contact "
-                        f"force measured: the surface is not where the task says (lower, or "
-                        f"not there: the force loop pushing on for a force that does not "
-                        f"come), or softer than the bound allows (raise max_penetration); "
+                        f"{max_penetration:g} m, with {f_norm:.3g} N of contact force "
+                        f"measured: the surface is not where the task says (lower, or not "
+                        f"there: the force loop pushing on for a force that does not come), or "
+                        f"softer than the bound allows (raise max_penetration); "
                         f"docs/hardware.md", k + 1)
         if status == GUARD_SPEED:
-            fd = np.asarray(f_meas[:d], dtype=float)
             damped_stop(state, prev, f"the tip speed {speed:.4g} m/s is beyond the bound "
-                        f"max_speed = {max_speed:g} m/s, with {math.sqrt(fd.dot(fd)):.3g} N of "
-                        f"contact force measured (a runaway: the force loop driving the tip "
-                        f"off its surface, e.g. on a biased force sensor, or into a surface "
-                        f"that is not there, the force it waits for never measured: a table "
-                        f"task with no table, a force estimate that reads zero; "
-                        f"docs/hardware.md)", k + 1)
-        fd = np.asarray(f_meas[:d], dtype=float)
-        damped_stop(state, prev, f"the contact force {math.sqrt(fd.dot(fd)):.4g} N is beyond "
-                    f"the bound max_force = {max_force:g} N", k + 1)
+                        f"max_speed = {max_speed:g} m/s, with {f_norm:.3g} N of contact force "
+                        f"measured (a runaway: the force loop driving the tip off its surface, "
+                        f"e.g. on a biased force sensor, or into a surface that is not there, "
+                        f"the force it waits for never measured: a table task with no table, "
+                        f"a force estimate that reads zero; docs/hardware.md)", k + 1)
+        damped_stop(state, prev, f"the contact force {f_norm:.4g} N is beyond the bound "
+                    f"max_force = {max_force:g} N", k + 1)
 
     try:
         for k in it:
