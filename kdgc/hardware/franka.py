@@ -34,7 +34,7 @@ from kdgc.errors import ConfigurationError, KdgcWarning, ModelMismatch
 from kdgc.hardware import _watchdog
 from kdgc.hardware._observer import MomentumObserver
 from kdgc.robot import mass_matrix
-from kdgc.simulation.interface import RobotState
+from kdgc.simulation.interface import RobotState, gravity_model_of
 from kdgc.simulation.safety import HardwareError
 
 #: Franka's torque rate limit [N m/s] per joint
@@ -199,7 +199,10 @@ class Franka:
             raise ConfigurationError(f"a Franka has 7 joints, the robot model "
                                      f"'{self.robot.name}' has {self.robot.nv}")
         self.address, self.force, self.realtime = address, force, realtime
-        self.gravity_model = self._gravity_model(gravity)
+        self.gravity_model = gravity_model_of(
+            gravity, self.robot.nq, self.robot.nv, "gravity",
+            " (franky-sim's: kdgc.hardware.franky_sim.gravity_model()), or None for kdgc's "
+            "own")
         self.rtol = as_scalar(rtol, "rtol")
         self.effort_limit = np.array(EFFORT_LIMIT)
         self.rate_limit = np.full(7, RATE_LIMIT)
@@ -256,20 +259,6 @@ class Franka:
                 self._stop_watchdog = weakref.finalize(self, self._watchdog.stop)
 
     # ------------------------------------------------------------ start-up
-    def _gravity_model(self, gravity):
-        """The ``pinocchio.Model`` of ``gravity`` (None stays None: kdgc's model)."""
-        if gravity is None:
-            return None
-        model = getattr(gravity, "model", gravity)  # (a kdgc.Robot's)
-        if not isinstance(model, pin.Model) or (model.nq, model.nv) != (7, 7):
-            raise ConfigurationError(
-                f"gravity must be the model of the gravity the robot adds: a kdgc.Robot or a "
-                f"pinocchio.Model of the Franka's 7 joints (franky-sim's: "
-                f"kdgc.hardware.franky_sim.gravity_model()), or None for kdgc's own; got "
-                f"{type(gravity).__name__}"
-                + (f" with nq = {model.nq}" if isinstance(model, pin.Model) else ""))
-        return model
-
     def _check_model(self) -> dict:
         """Compare kdgc's dynamics with the robot's ``load_model()`` at the measured state.
 

@@ -27,7 +27,7 @@ from kdgc.control.diagnostics import from_records
 from kdgc.errors import ConfigurationError, KdgcError, ShapeError, SimulationDiverged
 from kdgc.robot import LWA, Robot, mass_matrix
 from kdgc.simulation import preflight
-from kdgc.simulation.interface import check_state, require_interface
+from kdgc.simulation.interface import check_state, gravity_model_of, require_interface
 from kdgc.simulation.result import SimulationResult
 from kdgc.simulation.safety import (
     GUARD_DEPTH,
@@ -193,15 +193,9 @@ def loop(interface, controller, robot: Robot, steps: int, dt: float, safety: Saf
     max_missed = safety.max_missed
     gdata = robot.model.createData() if (adds_gravity or guard) else None
     # the gravity the robot adds: its own model's where the interface gives one, else kdgc's
-    added = getattr(interface, "gravity_model", None) if adds_gravity else None
-    if added is None:
-        added = robot.model
-    elif not isinstance(added, pin.Model) or (added.nq, added.nv) != (robot.nq, robot.nv):
-        raise ConfigurationError(
-            f"the interface's gravity_model must be the pinocchio.Model of the gravity the "
-            f"robot adds, with the arm's nq = {robot.nq}, nv = {robot.nv}; got "
-            f"{type(added).__name__}"
-            + (f" with nq = {added.nq}, nv = {added.nv}" if isinstance(added, pin.Model) else ""))
+    added = gravity_model_of(getattr(interface, "gravity_model", None) if adds_gravity
+                             else None, robot.nq, robot.nv, "the interface's gravity_model")
+    added = robot.model if added is None else added
     added_data = gdata if added is robot.model else added.createData()
 
     def gravity(q):

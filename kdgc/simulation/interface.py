@@ -72,11 +72,11 @@ class RobotInterface(Protocol):
         dt: the control period [s] (the robot's own rate; Franka: 1e-3).
         adds_gravity: True when the robot adds g(q) to every torque written (Franka does):
             the loop then writes kdgc's τ − g(q).
-        gravity_model: optional: the ``pinocchio.Model`` whose g(q) the robot adds, where
-            that is the robot's own model and not kdgc's (a Franka adds its own model's
-            gravity, with the load set on it); without it (or None) the loop takes off
-            kdgc's g(q). A model that differs from what the robot adds leaves the
-            difference on the arm as a steady torque disturbance.
+        gravity_model: optional: the ``pinocchio.Model`` (or a :class:`kdgc.Robot`) whose
+            g(q) the robot adds, where that is the robot's own model and not kdgc's (a
+            Franka adds its own model's gravity, with the load set on it); without it (or
+            None) the loop takes off kdgc's g(q). A model that differs from what the
+            robot adds leaves the difference on the arm as a steady torque disturbance.
         effort_limit: the robot's own bound on the written torque (n,) [N m], or None.
         rate_limit: the robot's own bound on the written torque's rate (n,) [N m/s], or
             None.
@@ -101,6 +101,25 @@ class RobotInterface(Protocol):
 
     def describe(self) -> dict:
         """The interface, JSON-serialisable (kept in ``SimulationResult.meta``)."""
+
+
+def gravity_model_of(model, nq: int, nv: int, name: str, hint: str = ""):
+    """The ``pinocchio.Model`` of the gravity a robot adds (``model``: that model, or a
+    :class:`kdgc.Robot` holding it; None stays None: kdgc's own), checked against the arm's
+    nq, nv; else a ConfigurationError naming the argument ``name`` (``hint``: where such a
+    model comes from, appended to the message)."""
+    import pinocchio as pin
+
+    if model is None:
+        return None
+    got = getattr(model, "model", model)  # (a kdgc.Robot's)
+    if not isinstance(got, pin.Model) or (got.nq, got.nv) != (nq, nv):
+        raise ConfigurationError(
+            f"{name} must be the model of the gravity the robot adds: a kdgc.Robot or a "
+            f"pinocchio.Model with the arm's nq = {nq}, nv = {nv}{hint}; got "
+            f"{type(model).__name__}"
+            + (f" with nq = {got.nq}, nv = {got.nv}" if isinstance(got, pin.Model) else ""))
+    return got
 
 
 def require_interface(interface) -> None:
