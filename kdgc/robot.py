@@ -42,13 +42,6 @@ TASK_ROWS = {"xy": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
 #: number of position coordinates (the part a constraint surface acts on)
 POSITION_DIM = {"xy": 2, "position": 3, "pose": 3}
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-def mass_matrix(model: pin.Model, data: pin.Data, q) -> np.ndarray:
-    """M(q) (nv, nv) [kg m²], symmetric, a new array: Pinocchio's crba fills the upper
-    triangle only (the model's armature included)."""
-    M = pin.crba(model, data, q)
-    return np.triu(M) + np.triu(M, 1).T
 #: tolerance on |‖u‖² − 1| of the unit-vector part of a configuration (cos θ, sin θ)
 UNIT_TOL = 1e-6
 #: where the unit vector sits in the configuration of joints with nq ≠ nv: (start, size)
@@ -57,6 +50,13 @@ _UNIT_PART = {
     "JointModelRevoluteUnboundedUnaligned": (0, 2), "JointModelPlanar": (2, 2),
     "JointModelSpherical": (0, 4), "JointModelFreeFlyer": (3, 4),
 }
+
+
+def mass_matrix(model: pin.Model, data: pin.Data, q) -> np.ndarray:
+    """M(q) (nv, nv) [kg m²], symmetric, a new array: Pinocchio's crba fills the upper
+    triangle only (the model's armature included)."""
+    M = pin.crba(model, data, q)
+    return np.triu(M) + np.triu(M, 1).T
 
 
 @dataclass(frozen=True, eq=False)
